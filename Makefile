@@ -1,0 +1,37 @@
+# FDPE top-level entry points. Every target installs missing Debian packages first.
+BUILD_DIR ?= build
+JOBS ?= $(shell nproc)
+CTEST_ARGS ?=
+CONFIG ?=
+
+.PHONY: deps configure build demo sim-demo test test-long bench clean
+
+deps:
+	@bash scripts/install-deps.sh
+
+configure: deps
+	@cmake -S . -B $(BUILD_DIR) -DCMAKE_BUILD_TYPE=Release -DFDPE_WERROR=ON > $(BUILD_DIR).configure.log 2>&1 || (cat $(BUILD_DIR).configure.log; exit 1)
+
+build: configure
+	@cmake --build $(BUILD_DIR) -j $(JOBS)
+
+# The main job: the multi-process DDS swarm on loopback, from the embedded default config.
+demo: build
+	@$(BUILD_DIR)/services/swarm/fdpe-swarm up $(CONFIG)
+
+# The in-process simulator that reproduces the paper's Figure 1 (K=100, 2000 epochs).
+sim-demo: build
+	@$(BUILD_DIR)/services/sim/fdpe-sim $(if $(CONFIG),--config $(CONFIG),--config config/auv-default.yaml)
+
+test: build
+	@cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS) -LE long $(CTEST_ARGS)
+
+# Long runs (K=100 process swarm and friends), not run by CI.
+test-long: build
+	@cd $(BUILD_DIR) && ctest --output-on-failure -L long $(CTEST_ARGS)
+
+bench: build
+	@bash scripts/bench.sh $(BUILD_DIR)
+
+clean:
+	@rm -rf $(BUILD_DIR) $(BUILD_DIR).configure.log

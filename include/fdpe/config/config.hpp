@@ -1,0 +1,110 @@
+#pragma once
+// FDPE configuration: one YAML file drives both the simulator (fdpe-sim) and the DDS swarm
+// (fdpe-agent, fdpe-datagen, fdpe-swarm). This header holds plain structs with their defaults;
+// the loader is the only code in FDPE that sees YAML. Field reference: docs/config.md.
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "fdpe/core/algorithm.hpp"
+#include "fdpe/core/auv_lqr.hpp"
+#include "fdpe/core/problem.hpp"
+#include "fdpe/core/topology.hpp"
+
+namespace fdpe::config {
+
+/// A configuration error. what() is one line: "<file>:<line>: <field.path> <problem> (got <value>)".
+class ConfigError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct SwarmConfig {
+  int agents = 10;                ///< K >= 1
+  std::uint64_t seed = 2019;      ///< master seed of every random stream
+  std::string run_id = "fdpe";    ///< names the run in logs, results and DDS messages
+};
+
+struct TopologyConfig {
+  std::string kind = "random_geometric";  ///< random_geometric | explicit
+  double radius = 0.2;                    ///< random_geometric: connection radius, > 0
+  int max_attempts = 10000;               ///< random_geometric: redraws before giving up, >= 1
+  core::CombinationRule rule = core::CombinationRule::kMetropolis;  ///< used unless weights are given
+  std::vector<std::pair<int, int>> edges; ///< explicit: undirected edges [a, b]
+  std::vector<double> weights;            ///< explicit, optional: one weight per edge (else `rule`)
+};
+
+struct ScenarioConfig {
+  std::string kind = "auv_lqr";           ///< only auv_lqr for now
+  core::AuvParams auv;                    ///< `samples` is N; other constants overridable
+  core::ImportanceMode importance = core::ImportanceMode::kOnPolicy;
+  double ess_warn_fraction = 0.1;         ///< warn when ESS < fraction * N (exact mode), in (0, 1]
+};
+
+struct RunConfig {
+  std::string name;                       ///< display name, unique (defaults to the kind's name)
+  core::AlgorithmKind kind = core::AlgorithmKind::kFastDiffusion;
+  core::StepSchedule steps;               ///< mu_theta > 0, mu_omega > 0, decay >= 0
+};
+
+struct AlgorithmConfig {
+  std::int64_t epochs = 2000;             ///< >= 1
+  int minibatch = 2;                      ///< B >= 1, must divide scenario.samples
+  double eta = 1e-4;                      ///< > 0
+  core::Regulariser U = core::Regulariser::kIdentity;
+  std::vector<double> theta_prior;        ///< empty = zeros; else M entries (M=3 for auv_lqr)
+  std::optional<double> q;                ///< q_k; absent ("auto") = 1/K
+  core::InitialPoint init = core::InitialPoint::kZeros;
+  double init_scale = 1.0;
+  double divergence_norm = 1e8;           ///< > 0
+  std::vector<RunConfig> runs;            ///< at least one; default: the three algorithms
+};
+
+struct OutputConfig {
+  std::string dir = "results";            ///< results folder (created)
+  bool export_dataset = true;             ///< write dataset/ and combination matrix
+  bool plot = true;                       ///< write figure1.png with gnuplot
+  bool progress = true;                   ///< terminal progress display
+};
+
+struct DdsConfig {
+  int domain = 0;                          ///< DDS domain id, 0..232
+  std::string profiles_file;               ///< XML profiles; empty = $FASTRTPS_DEFAULT_PROFILES_FILE or built-in
+  std::string participant_profile = "fdpe_participant";
+  double start_timeout_s = 120.0;          ///< start barrier: neighbours matched + data received
+  double iteration_timeout_s = 30.0;       ///< max wait for one iteration's neighbour vectors
+  double end_timeout_s = 30.0;             ///< end barrier: acknowledgment of the last vector
+  double log_interval_s = 2.0;             ///< how often a waiting agent logs what it waits for
+  double liveliness_lease_s = 5.0;         ///< a neighbour silent this long is reported lost
+  int heartbeat_ms = 20;                   ///< reliable writer heartbeat period
+  double datagen_linger_s = 120.0;         ///< datagen waits this long for every agent's confirmation
+};
+
+struct Config {
+  std::string source = "<memory>";  ///< file the config came from (for messages)
+  SwarmConfig swarm;
+  TopologyConfig topology;
+  ScenarioConfig scenario;
+  AlgorithmConfig algorithm;
+  OutputConfig output;
+  DdsConfig dds;
+
+  /// q_k for every agent: algorithm.q or 1/K.
+  double q() const { return algorithm.q ? *algorithm.q : 1.0 / swarm.agents; }
+  /// theta_prior as a vector of M entries (zeros when not given).
+  Eigen::VectorXd theta_prior(int M) const;
+};
+
+/// Parses YAML text. `source` names it in error messages. Throws ConfigError.
+Config parse_config(const std::string& yaml_text, const std::string& source);
+/// Reads and parses a file. Throws ConfigError ("<path>: cannot read ...") when unreadable.
+Config load_config(const std::string& path);
+/// The built-in default (config/auv-default.yaml as embedded at build time).
+Config default_config();
+/// The embedded text of the default config.
+const std::string& default_config_text();
+
+}  // namespace fdpe::config

@@ -1,0 +1,175 @@
+#pragma once
+// Per-agent algorithms as pull-style state machines.
+//
+// One iteration of agent k is always:
+//     const std::vector<double>& v = alg.local_step();   // the vector to send to neighbours
+//     ... deliver v to every neighbour, receive theirs for the same (epoch, iteration) ...
+//     alg.combine(neighbour_vectors);                   // ascending neighbour id
+// The simulator and the DDS agent both drive exactly this object; only who delivers the
+// vectors differs. Nothing here does I/O, logging or threading.
+#include <Eigen/Dense>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "fdpe/core/problem.hpp"
+#include "fdpe/core/rng.hpp"
+#include "fdpe/core/topology.hpp"
+
+namespace fdpe::core {
+
+enum class AlgorithmKind : std::uint8_t { kFastDiffusion = 1, kGtd2 = 2, kAlg2 = 3 };
+AlgorithmKind parse_algorithm_kind(const std::string& s);  ///< fast_diffusion | gtd2 | alg2
+std::string to_string(AlgorithmKind k);
+
+/// mu(e) = mu0 / (1 + decay * e) for each block.
+struct StepSchedule {
+  double mu_theta = 0.0;
+  double mu_omega = 0.0;
+  double decay = 0.0;
+  double theta_at(std::int64_t epoch) const { return mu_theta / (1.0 + decay * static_cast<double>(epoch)); }
+  double omega_at(std::int64_t epoch) const { return mu_omega / (1.0 + decay * static_cast<double>(epoch)); }
+};
+
+enum class InitialPoint { kZeros, kRandom };
+
+struct AlgorithmParams {
+  AlgorithmKind kind = AlgorithmKind::kFastDiffusion;
+  StepSchedule steps;
+  int minibatch = 2;          ///< B; must divide N
+  double q = 0.0;             ///< q_k, the agent's step scaling (default 1/K, chosen by the caller)
+  InitialPoint init = InitialPoint::kZeros;
+  double init_scale = 1.0;    ///< std of the random initial point
+  double divergence_norm = 1e8;  ///< ||psi||_inf above this at an epoch end is divergence
+};
+
+/// The weights an agent uses, already including the (I+L)/2 transform where the algorithm needs it.
+/// Fast Diffusion requires symmetric L (see validate_combination_matrix); the caller checks.
+class AgentAlgorithm {
+ public:
+  virtual ~AgentAlgorithm() = default;
+  AgentAlgorithm(const AgentAlgorithm&) = delete;
+  AgentAlgorithm& operator=(const AgentAlgorithm&) = delete;
+
+  /// Local part of iteration (epoch(), iteration()). Returns the 2M vector to send; the reference
+  /// stays valid until the next call of local_step. Throws InvalidArgument if called twice
+  /// without combine in between.
+  virtual const std::vector<double>& local_step() = 0;
+
+  /// Completes the iteration with the neighbours' vectors for the same (epoch, iteration):
+  /// nbr[i] points to the 2M doubles of neighbours()[i]. The weighted sum runs in ascending
+  /// agent id with the agent's own vector at its place. Advances iteration/epoch. Throws
+  /// DivergenceError at an epoch end when psi is non-finite or above divergence_norm.
+  virtual void combine(const std::vector<const double*>& nbr) = 0;
+
+  int agent() const { return agent_; }
+  AlgorithmKind kind() const { return params_.kind; }
+  std::int64_t epoch() const { return epoch_; }
+  int iteration() const { return iteration_; }
+  int iterations_per_epoch() const { return J_; }
+  int dim() const { return 2 * M_; }  ///< length of psi and of every message
+  const std::vector<int>& neighbours() const { return neighbours_; }
+  const CombineWeights& weights() const { return weights_; }
+  const AlgorithmParams& params() const { return params_; }
+  /// True between local_step and combine.
+  bool mid_iteration() const { return mid_; }
+
+  /// Current iterate psi = [theta; omega].
+  const std::vector<double>& psi() const { return psi_; }
+  Eigen::Map<const Eigen::VectorXd> theta() const { return {psi_.data(), M_}; }
+  Eigen::Map<const Eigen::VectorXd> omega() const { return {psi_.data() + M_, M_}; }
+
+  /// Full state, O(1) in N except the permutation (J entries). Only between iterations.
+  std::vector<std::uint8_t> save_state() const;
+  /// Restores a state saved by the same algorithm kind, agent and dimensions; throws StateError.
+  void restore_state(const std::vector<std::uint8_t>& bytes);
+
+ protected:
+  AgentAlgorithm(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec, AlgorithmParams params,
+                 CombineWeights weights, std::uint64_t seed);
+
+  /// Named state vectors beyond psi, for serialisation (each 2M doubles).
+  virtual std::vector<std::vector<double>*> extra_state() = 0;
+  /// Sum of beta_l(at) over the minibatch j, scaled by 1/B, into out (overwritten).
+  void minibatch_gradient(int j, const double* at, double* out) const;
+  /// out = sum_i w_i * vec_i over ids in ascending order; own vector is `own`.
+  void weighted_sum(const double* own, const std::vector<const double*>& nbr, double* out) const;
+  /// Draws the epoch's permutation when iteration 0 starts.
+  void begin_epoch_if_needed();
+  /// iteration += 1, epoch rolls over after J; runs the divergence check at the roll-over.
+  /// Returns true when an epoch ended.
+  bool advance();
+  void check_divergence() const;
+  void enter_local();
+  void enter_combine(const std::vector<const double*>& nbr) ;
+
+  int agent_;
+  int M_;
+  int N_;
+  int J_;
+  int B_;
+  std::shared_ptr<const LocalDataset> data_;
+  ProblemSpec spec_;
+  AlgorithmParams params_;
+  CombineWeights weights_;
+  std::vector<int> neighbours_;
+  Rng perm_rng_;
+  std::vector<std::uint32_t> perm_;
+  std::int64_t epoch_ = 0;
+  int iteration_ = 0;
+  bool mid_ = false;
+  std::vector<double> psi_;
+  std::vector<double> out_;  ///< the vector returned by local_step
+  std::vector<double> tmp_;  ///< scratch, 2M
+};
+
+/// Fast Diffusion for Policy Evaluation (Algorithm 1): exact diffusion over (I+L)/2 with AVRG.
+/// weights must come from combine_weights(..., exact_diffusion=true).
+class FastDiffusion final : public AgentAlgorithm {
+ public:
+  FastDiffusion(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec, AlgorithmParams params,
+                CombineWeights weights, std::uint64_t seed);
+  const std::vector<double>& local_step() override;
+  void combine(const std::vector<const double*>& nbr) override;
+
+ private:
+  std::vector<std::vector<double>*> extra_state() override;
+  std::vector<double> psi_adapt_prev_, snapshot_, g_, g_next_, v_;
+};
+
+/// Diffusion GTD2 (Macua et al. 2015): adapt-then-combine on both theta and omega, with L.
+class DiffusionGtd2 final : public AgentAlgorithm {
+ public:
+  DiffusionGtd2(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec, AlgorithmParams params,
+                CombineWeights weights, std::uint64_t seed);
+  const std::vector<double>& local_step() override;
+  void combine(const std::vector<const double*>& nbr) override;
+
+ private:
+  std::vector<std::vector<double>*> extra_state() override { return {}; }
+};
+
+/// ALG2 (Stankovic & Stankovic 2016): consensus with L, then a local gradient step.
+class Alg2 final : public AgentAlgorithm {
+ public:
+  Alg2(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec, AlgorithmParams params,
+       CombineWeights weights, std::uint64_t seed);
+  const std::vector<double>& local_step() override;
+  void combine(const std::vector<const double*>& nbr) override;
+
+ private:
+  std::vector<std::vector<double>*> extra_state() override { return {}; }
+};
+
+/// True when the kind combines with (I+L)/2 (exact diffusion) rather than with L.
+bool uses_exact_diffusion(AlgorithmKind k);
+
+/// Builds agent k's algorithm for the network (graph, L): derives its CombineWeights with the
+/// transform the kind needs. Throws InvalidArgument when B does not divide N.
+std::unique_ptr<AgentAlgorithm> make_agent_algorithm(int agent, std::shared_ptr<const LocalDataset> data,
+                                                     const ProblemSpec& spec, const AlgorithmParams& params,
+                                                     const Graph& graph, const Eigen::MatrixXd& L,
+                                                     std::uint64_t seed);
+
+}  // namespace fdpe::core

@@ -1,0 +1,55 @@
+#pragma once
+// Builds everything a network run needs from a Config, deterministically from the seed.
+// The simulator, the data generator and the agents all call these, so they agree bit for bit.
+#include <Eigen/Dense>
+#include <memory>
+#include <vector>
+
+#include "fdpe/config/config.hpp"
+#include "fdpe/core/algorithm.hpp"
+#include "fdpe/core/auv_lqr.hpp"
+#include "fdpe/core/problem.hpp"
+#include "fdpe/core/topology.hpp"
+
+namespace fdpe::sim {
+
+/// The network: graph and combination matrix L, validated for the configured runs.
+struct Network {
+  core::Graph graph;
+  Eigen::MatrixXd L;
+};
+
+/// Builds the graph (random geometric or explicit) and L. Validates Assumption 2, and
+/// (I+L)/2 > 0 when any run is Fast Diffusion (refusing the averaging rule for it).
+/// Throws core::TopologyError with a one-line message.
+Network build_network(const config::Config& cfg);
+
+/// Features, importance weights and diagnostics of one agent from its raw data.
+struct AgentData {
+  std::shared_ptr<const core::LocalDataset> data;
+  core::ImportanceDiagnostics importance;
+};
+AgentData build_agent_data(const config::Config& cfg, const core::LqrSolution& lqr, const core::RawDataset& raw);
+
+/// The whole scenario for in-process runs and for the data generator.
+struct Scenario {
+  Network net;
+  core::LqrSolution lqr;
+  std::vector<core::RawDataset> raw;
+  std::vector<AgentData> agents;
+  std::vector<double> tau;      ///< tau_k = q_k * J
+  core::ProblemSpec problem;
+  core::Estimates estimates;    ///< network A, b, C, U
+  core::SaddlePoint empirical;  ///< theta_emp, omega_emp (eq. 36)
+  Eigen::VectorXd theta_o;      ///< true value parameters (AUV: [W11, W22, 2 W12])
+  int K() const { return net.graph.num_agents; }
+  int J() const;
+};
+Scenario build_scenario(const config::Config& cfg);
+
+/// The problem constants (eta, U, theta_prior) for feature dimension M.
+core::ProblemSpec problem_spec(const config::Config& cfg, int M);
+/// Algorithm parameters of one run.
+core::AlgorithmParams algorithm_params(const config::Config& cfg, const config::RunConfig& run);
+
+}  // namespace fdpe::sim

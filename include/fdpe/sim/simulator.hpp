@@ -1,0 +1,71 @@
+#pragma once
+// fdpe-sim's engine: K per-agent algorithm objects in one process, a perfect synchronous
+// exchange, and observers for metrics. The DDS agent drives the same objects one per process.
+#include <Eigen/Dense>
+#include <atomic>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "fdpe/core/exchange.hpp"
+#include "fdpe/sim/scenario.hpp"
+
+namespace fdpe::sim {
+
+/// Network-average metrics at an epoch boundary (epoch 0 = initial point).
+struct EpochMetrics {
+  std::int64_t epoch = 0;
+  double sq_error = 0.0;      ///< mean_k ||theta_k - theta_o||^2
+  double sq_emp_error = 0.0;  ///< mean_k ||theta_k - theta_emp||^2
+  double disagreement = 0.0;  ///< mean_k ||theta_k - mean_j theta_j||^2
+};
+
+/// Metrics of the agents' thetas against the references.
+EpochMetrics epoch_metrics(std::int64_t epoch, const std::vector<Eigen::VectorXd>& thetas,
+                           const Eigen::VectorXd& theta_o, const Eigen::VectorXd& theta_emp);
+
+/// The outcome of one algorithm run over the whole network.
+struct RunResult {
+  std::string name;
+  core::AlgorithmKind kind = core::AlgorithmKind::kFastDiffusion;
+  std::vector<EpochMetrics> curve;          ///< epochs 0..E (or until divergence)
+  std::vector<Eigen::VectorXd> final_theta; ///< per agent
+  bool diverged = false;
+  std::int64_t diverged_epoch = -1;
+  std::string error;                        ///< divergence message
+  double seconds = 0.0;                     ///< wall time of the run
+};
+
+/// Watches the loop; does the I/O so the loop itself does none.
+class Observer {
+ public:
+  virtual ~Observer() = default;
+  virtual void on_run_start(const config::RunConfig& /*run*/, std::int64_t /*epochs*/) {}
+  virtual void on_epoch(const config::RunConfig& /*run*/, const EpochMetrics& /*m*/) {}
+  virtual void on_run_end(const RunResult& /*r*/) {}
+};
+
+/// In-memory exchange for K agents in one process. Agent k's endpoint publishes into slot k;
+/// collect() reads the neighbours' slots. Valid for lockstep driving: all publishes of a round
+/// happen before any collect of that round.
+class InMemoryExchange {
+ public:
+  InMemoryExchange(const Network& net, int dim);
+  core::NeighbourExchange& endpoint(int k);
+  ~InMemoryExchange();
+
+ private:
+  class Endpoint;
+  std::vector<std::vector<double>> slots_;
+  std::vector<core::IterationTag> tags_;
+  std::vector<std::unique_ptr<Endpoint>> endpoints_;
+};
+
+/// Runs one algorithm for cfg.algorithm.epochs epochs over all K agents. Divergence ends the
+/// run early with diverged=true (the curve holds what happened before). `stop` (optional)
+/// aborts between epochs. run_index becomes IterationTag::run.
+RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run,
+                         std::uint32_t run_index, Observer* observer = nullptr,
+                         const std::atomic<bool>* stop = nullptr);
+
+}  // namespace fdpe::sim

@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 package that FDPE's build, tests, demo and benchmarks need.
+# Idempotent and silent when everything is already present. As root it runs apt-get;
+# otherwise it prints the exact command to run.
+set -euo pipefail
+
+PACKAGES=(
+  build-essential cmake make pkg-config
+  libeigen3-dev
+  libfastrtps-dev libfastcdr-dev fastddsgen fastdds-tools
+  libyaml-cpp-dev libspdlog-dev libfmt-dev
+  libcli11-dev nlohmann-json3-dev
+  libgtest-dev libgmock-dev googletest libbenchmark-dev
+  gnuplot-nox
+  python3
+  procps iproute2
+)
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+
+[ ${#missing[@]} -eq 0 ] && exit 0
+
+cmd=(apt-get install -y --no-install-recommends "${missing[@]}")
+if [ "$(id -u)" -ne 0 ]; then
+  echo "install-deps: missing packages: ${missing[*]}" >&2
+  echo "install-deps: run: sudo apt-get update && sudo ${cmd[*]}" >&2
+  exit 1
+fi
+echo "install-deps: installing ${missing[*]}" >&2
+export DEBIAN_FRONTEND=noninteractive
+apt-get update -qq
+"${cmd[@]}" -qq >/dev/null

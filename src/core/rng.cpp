@@ -1,0 +1,79 @@
+#include "fdpe/core/rng.hpp"
+
+#include <cmath>
+
+namespace fdpe::core {
+
+std::uint64_t splitmix64(std::uint64_t& state) {
+  std::uint64_t z = (state += 0x9E3779B97F4A7C15ULL);
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+  return z ^ (z >> 31);
+}
+
+namespace {
+inline std::uint64_t rotl(std::uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
+}  // namespace
+
+Rng::Rng(std::uint64_t seed) {
+  std::uint64_t sm = seed;
+  for (auto& w : s_) w = splitmix64(sm);
+}
+
+Rng Rng::stream(std::uint64_t seed, std::int64_t agent, StreamPurpose purpose) {
+  // Mix the three identifiers through SplitMix64 one after the other: distinct triples give
+  // unrelated 64-bit seeds, and the seed then expands into the full state.
+  std::uint64_t h = seed;
+  std::uint64_t mixed = splitmix64(h);
+  h = mixed ^ static_cast<std::uint64_t>(agent + 1) * 0xD1B54A32D192ED03ULL;
+  mixed = splitmix64(h);
+  h = mixed ^ static_cast<std::uint64_t>(purpose) * 0xAEF17502108EF2D9ULL;
+  return Rng(splitmix64(h));
+}
+
+std::uint64_t Rng::next_u64() {
+  const std::uint64_t result = rotl(s_[1] * 5, 7) * 9;
+  const std::uint64_t t = s_[1] << 17;
+  s_[2] ^= s_[0];
+  s_[3] ^= s_[1];
+  s_[1] ^= s_[2];
+  s_[0] ^= s_[3];
+  s_[2] ^= t;
+  s_[3] = rotl(s_[3], 45);
+  return result;
+}
+
+double Rng::uniform01() { return static_cast<double>(next_u64() >> 11) * 0x1.0p-53; }
+
+double Rng::uniform(double lo, double hi) { return lo + (hi - lo) * uniform01(); }
+
+std::uint64_t Rng::below(std::uint64_t n) {
+  // Reject the top partial block so that every residue is equally likely.
+  const std::uint64_t limit = (~std::uint64_t{0}) - ((~std::uint64_t{0}) % n + 1) % n;
+  std::uint64_t x;
+  do {
+    x = next_u64();
+  } while (x > limit);
+  return x % n;
+}
+
+double Rng::normal() {
+  double u, v, s;
+  do {
+    u = 2.0 * uniform01() - 1.0;
+    v = 2.0 * uniform01() - 1.0;
+    s = u * u + v * v;
+  } while (s >= 1.0 || s == 0.0);
+  return u * std::sqrt(-2.0 * std::log(s) / s);
+}
+
+void Rng::permutation(std::size_t n, std::vector<std::uint32_t>& out) {
+  out.resize(n);
+  for (std::size_t i = 0; i < n; ++i) out[i] = static_cast<std::uint32_t>(i);
+  for (std::size_t i = n; i > 1; --i) {
+    const std::size_t j = static_cast<std::size_t>(below(i));
+    std::swap(out[i - 1], out[j]);
+  }
+}
+
+}  // namespace fdpe::core
