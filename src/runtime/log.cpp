@@ -1,0 +1,90 @@
+#include "fdpe/runtime/log.hpp"
+
+#include <spdlog/sinks/stdout_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <ctime>
+#include <mutex>
+
+namespace fdpe::runtime {
+
+namespace {
+struct LogState {
+  std::mutex mu;
+  std::string service = "fdpe";
+  int agent = -1;
+  std::shared_ptr<spdlog::logger> logger;
+};
+LogState& state() {
+  static LogState s;
+  return s;
+}
+std::string now_iso() {
+  const auto now = std::chrono::system_clock::now();
+  const auto us = std::chrono::duration_cast<std::chrono::microseconds>(now.time_since_epoch()).count() % 1000000;
+  const std::time_t t = std::chrono::system_clock::to_time_t(now);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%04d-%02d-%02dT%02d:%02d:%02d.%06ldZ", tm.tm_year + 1900, tm.tm_mon + 1,
+                tm.tm_mday, tm.tm_hour, tm.tm_min, tm.tm_sec, static_cast<long>(us));
+  return buf;
+}
+spdlog::level::level_enum to_spd(Level l) {
+  switch (l) {
+    case Level::kDebug: return spdlog::level::debug;
+    case Level::kInfo: return spdlog::level::info;
+    case Level::kWarn: return spdlog::level::warn;
+    case Level::kError: return spdlog::level::err;
+  }
+  return spdlog::level::info;
+}
+const char* name(Level l) {
+  switch (l) {
+    case Level::kDebug: return "debug";
+    case Level::kInfo: return "info";
+    case Level::kWarn: return "warn";
+    case Level::kError: return "error";
+  }
+  return "info";
+}
+std::shared_ptr<spdlog::logger> make_logger() {
+  auto sink = std::make_shared<spdlog::sinks::stderr_sink_mt>();
+  auto lg = std::make_shared<spdlog::logger>("fdpe", sink);
+  lg->set_pattern("%v");
+  lg->flush_on(spdlog::level::debug);
+  return lg;
+}
+}  // namespace
+
+void init_logging(const std::string& service, int agent, const std::string& level) {
+  auto& s = state();
+  std::lock_guard<std::mutex> lk(s.mu);
+  s.service = service;
+  s.agent = agent;
+  if (!s.logger) s.logger = make_logger();
+  s.logger->set_level(spdlog::level::from_str(level == "warn" ? "warning" : level));
+}
+
+void log(Level level, const std::string& event, const nlohmann::json& fields) {
+  auto& s = state();
+  std::shared_ptr<spdlog::logger> lg;
+  nlohmann::json line;
+  {
+    std::lock_guard<std::mutex> lk(s.mu);
+    if (!s.logger) s.logger = make_logger();
+    lg = s.logger;
+    if (!lg->should_log(to_spd(level))) return;
+    line["ts"] = now_iso();
+    line["level"] = name(level);
+    line["service"] = s.service;
+    line["agent"] = s.agent >= 0 ? nlohmann::json(s.agent) : nlohmann::json(nullptr);
+  }
+  line["event"] = event;
+  if (fields.is_object())
+    for (auto it = fields.begin(); it != fields.end(); ++it) line[it.key()] = it.value();
+  lg->log(to_spd(level), line.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
+}
+
+}  // namespace fdpe::runtime
