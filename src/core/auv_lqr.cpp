@@ -172,6 +172,11 @@ LocalDataset auv_features(const AuvParams& prm, const LqrSolution& lqr, const Ra
       const double a = raw.actions[static_cast<std::size_t>(n)];
       lx[static_cast<std::size_t>(n)] = log_normal_pdf(a, lqr.p * (prm.y_d - y) + lqr.d * z, sd_pi) -
                                         log_normal_pdf(a, pk * (prm.y_d - y) + dk * z, sd_b);
+      // exp overflows above ~709: such a ratio carries no usable information, so say so.
+      ensure(lx[static_cast<std::size_t>(n)] < 700.0,
+             who + "importance weight overflows at sample " + std::to_string(n) + " (log xi = " +
+                 std::to_string(lx[static_cast<std::size_t>(n)]) +
+                 "): the behaviour policy is too far from the target; use scenario.importance: on_policy");
       out.xi[static_cast<std::size_t>(n)] = std::exp(lx[static_cast<std::size_t>(n)]);
     }
     dg.min_log_xi = *std::min_element(lx.begin(), lx.end());

@@ -206,9 +206,6 @@ Validation validate_combination_matrix(const Graph& g, const Eigen::MatrixXd& L,
     }
   }
   if (!g.connected()) return fail("graph is not connected");
-  bool self_loop = false;
-  for (int k = 0; k < K; ++k) self_loop = self_loop || L(k, k) > 0.0;
-  if (!self_loop) return fail("no agent has a positive self weight (Assumption 2 needs at least one self-loop)");
   if (require_exact_diffusion) {
     const Eigen::MatrixXd Abar = 0.5 * (Eigen::MatrixXd::Identity(K, K) + L);
     Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(0.5 * (Abar + Abar.transpose()), Eigen::EigenvaluesOnly);
@@ -219,6 +216,9 @@ Validation validate_combination_matrix(const Graph& g, const Eigen::MatrixXd& L,
       return fail(os.str());
     }
   }
+  bool self_loop = false;
+  for (int k = 0; k < K; ++k) self_loop = self_loop || L(k, k) > 0.0;
+  if (!self_loop) return fail("no agent has a positive self weight (Assumption 2 needs at least one self-loop)");
   return {};
 }
 

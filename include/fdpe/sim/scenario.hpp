@@ -42,8 +42,9 @@ struct Scenario {
   core::Estimates estimates;    ///< network A, b, C, U
   core::SaddlePoint empirical;  ///< theta_emp, omega_emp (eq. 36)
   Eigen::VectorXd theta_o;      ///< true value parameters (AUV: [W11, W22, 2 W12])
+  int minibatch = 1;    ///< B
   int K() const { return net.graph.num_agents; }
-  int J() const;
+  int J() const;                ///< N / B
 };
 Scenario build_scenario(const config::Config& cfg);
 
