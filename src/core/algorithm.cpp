@@ -5,13 +5,14 @@
 #include <cstring>
 
 #include "fdpe/core/errors.hpp"
+#include "kernels.hpp"
 
 namespace fdpe::core {
 
 DivergenceError::DivergenceError(int agent, std::int64_t epoch, double norm, const std::string& algorithm)
     : Error(algorithm + " diverged at agent " + std::to_string(agent) + ", epoch " + std::to_string(epoch) +
             " (|psi|_inf = " + std::to_string(norm) +
-            "): reduce algorithm mu_theta/mu_omega (the paper's literal steps diverge on this scenario)"),
+            "): reduce the step sizes (mu_theta, mu_omega) or algorithm.q"),
       agent_(agent),
       epoch_(epoch),
       norm_(norm) {}
@@ -48,7 +49,7 @@ AgentAlgorithm::AgentAlgorithm(int agent, std::shared_ptr<const LocalDataset> da
       perm_rng_(Rng::stream(seed, agent, StreamPurpose::kPermutation)) {
   const std::string who = "agent " + std::to_string(agent) + ": ";
   ensure(data_ != nullptr && M_ > 0 && N_ > 0, who + "empty dataset");
-  ensure(static_cast<int>(data_->d.size()) == N_ * M_, who + "dataset not finalized");
+  ensure(data_->packed.size() == static_cast<std::size_t>(N_) * static_cast<std::size_t>(data_->stride()), who + "dataset not finalized");
   ensure(B_ > 0 && N_ % B_ == 0, who + "minibatch size B=" + std::to_string(B_) + " does not divide N=" +
                                      std::to_string(N_));
   ensure(spec_.theta_prior.size() == M_, who + "theta_prior has " + std::to_string(spec_.theta_prior.size()) +
@@ -59,7 +60,10 @@ AgentAlgorithm::AgentAlgorithm(int agent, std::shared_ptr<const LocalDataset> da
              std::count(weights_.ids.begin(), weights_.ids.end(), agent) == 1,
          who + "combine weights must list ascending ids including the agent itself once");
   J_ = N_ / B_;
+  inv_B_ = 1.0 / B_;
+  inv_N_ = 1.0 / N_;
   neighbours_ = weights_.neighbours();
+  self_pos_ = static_cast<std::size_t>(std::find(weights_.ids.begin(), weights_.ids.end(), agent) - weights_.ids.begin());
   const std::size_t n2 = static_cast<std::size_t>(2 * M_);
   psi_.assign(n2, 0.0);
   out_.assign(n2, 0.0);
@@ -70,26 +74,56 @@ AgentAlgorithm::AgentAlgorithm(int agent, std::shared_ptr<const LocalDataset> da
   }
 }
 
+template <int FM>
+void AgentAlgorithm::minibatch_gradient_t(int j, const double* at, double* out) const {
+  const int n2 = 2 * (FM > 0 ? FM : M_);
+  for (int i = 0; i < n2; ++i) out[i] = 0.0;
+  for (int l = j * B_; l < (j + 1) * B_; ++l) detail::add_beta<FM>(*data_, l, spec_, at, out);
+  const double invB = inv_B_;
+  for (int i = 0; i < n2; ++i) out[i] *= invB;
+}
+
 void AgentAlgorithm::minibatch_gradient(int j, const double* at, double* out) const {
-  const std::size_t n2 = static_cast<std::size_t>(2 * M_);
-  std::fill(out, out + n2, 0.0);
-  for (int l = j * B_; l < (j + 1) * B_; ++l) kernels::add_beta(*data_, l, spec_, at, out);
-  const double invB = 1.0 / B_;
-  for (std::size_t i = 0; i < n2; ++i) out[i] *= invB;
+  if (M_ == 3)
+    minibatch_gradient_t<3>(j, at, out);
+  else
+    minibatch_gradient_t<0>(j, at, out);
+}
+
+template <int FM>
+void AgentAlgorithm::weighted_sum_t(const double* own, const std::vector<const double*>& nbr, double* out) const {
+  // Ascending agent id, the agent's own vector at its place: the order is part of the contract
+  // (simulator and DDS swarm agree bit for bit because they both sum exactly like this).
+  const int n2 = 2 * (FM > 0 ? FM : M_);
+  const std::size_t count = weights_.ids.size();
+  const double* w = weights_.weights.data();
+  auto vec = [&](std::size_t i) { return i < self_pos_ ? nbr[i] : (i == self_pos_ ? own : nbr[i - 1]); };
+  // Accumulate in a local array so that the fixed-size case stays in registers.
+  constexpr int kLocal = FM > 0 ? 2 * FM : 1;
+  double local[kLocal];
+  double* acc = FM > 0 ? local : out;
+  const double* v0 = vec(0);
+  for (int m = 0; m < n2; ++m) acc[m] = w[0] * v0[m];
+  for (std::size_t i = 1; i < count; ++i) {
+    const double* v = vec(i);
+    const double wi = w[i];
+    for (int m = 0; m < n2; ++m) acc[m] += wi * v[m];
+  }
+  if (FM > 0)
+    for (int m = 0; m < n2; ++m) out[m] = acc[m];
 }
 
 void AgentAlgorithm::weighted_sum(const double* own, const std::vector<const double*>& nbr, double* out) const {
-  const std::size_t n2 = static_cast<std::size_t>(2 * M_);
-  std::size_t next_nbr = 0;
-  for (std::size_t i = 0; i < weights_.ids.size(); ++i) {
-    const double* v = weights_.ids[i] == agent_ ? own : nbr[next_nbr++];
-    const double w = weights_.weights[i];
-    if (i == 0) {
-      for (std::size_t m = 0; m < n2; ++m) out[m] = w * v[m];
-    } else {
-      for (std::size_t m = 0; m < n2; ++m) out[m] += w * v[m];
-    }
-  }
+  if (M_ == 3)
+    weighted_sum_t<3>(own, nbr, out);
+  else
+    weighted_sum_t<0>(own, nbr, out);
+}
+
+void AgentAlgorithm::refresh_steps() {
+  step_epoch_ = epoch_;
+  step_theta_ = params_.q * params_.steps.theta_at(epoch_);
+  step_omega_ = params_.q * params_.steps.omega_at(epoch_);
 }
 
 void AgentAlgorithm::enter_local() {
@@ -137,6 +171,7 @@ FastDiffusion::FastDiffusion(int agent, std::shared_ptr<const LocalDataset> data
   g_.assign(n2, 0.0);
   g_next_.assign(n2, 0.0);
   v_.assign(n2, 0.0);
+  delta_.assign(n2, 0.0);
 }
 
 std::vector<std::vector<double>*> FastDiffusion::extra_state() {
@@ -145,43 +180,59 @@ std::vector<std::vector<double>*> FastDiffusion::extra_state() {
 
 const std::vector<double>& FastDiffusion::local_step() {
   enter_local();
-  const std::size_t n2 = static_cast<std::size_t>(2 * M_);
+  if (M_ == 3)
+    local_step_t<3>();
+  else
+    local_step_t<0>();
+  return out_;
+}
+
+template <int FM>
+void FastDiffusion::local_step_t() {
+  const int M = FM > 0 ? FM : M_, n2 = 2 * M;
+  double* psi = psi_.data();
+  double* prev = psi_adapt_prev_.data();
+  double* snap = snapshot_.data();
+  double* g = g_.data();
+  double* gn = g_next_.data();
+  // Scratch lives on the stack when M is fixed, so the compiler can keep it in registers.
+  constexpr int kLocal = FM > 0 ? 2 * FM : 1;
+  double v_local[kLocal], full_local[kLocal], dl_local[kLocal];
+  double* v = FM > 0 ? v_local : v_.data();
+  double* full = FM > 0 ? full_local : tmp_.data();
+  double* dl = FM > 0 ? dl_local : delta_.data();
+  double* out = out_.data();
   if (iteration_ == 0) {
-    snapshot_ = psi_;
-    std::fill(g_next_.begin(), g_next_.end(), 0.0);
+    for (int m = 0; m < n2; ++m) {
+      snap[m] = psi[m];
+      gn[m] = 0.0;
+    }
   }
   const int j = static_cast<int>(perm_[static_cast<std::size_t>(iteration_)]);
-  // tmp_ = sum_l beta_l(psi_i); v_ = sum_l G_l (psi_i - psi_0^e)  (= beta_l(psi_i) - beta_l(psi_0^e)).
-  std::fill(tmp_.begin(), tmp_.end(), 0.0);
-  std::fill(v_.begin(), v_.end(), 0.0);
-  double delta[64];
-  std::vector<double> delta_heap;
-  double* dl = delta;
-  if (n2 > 64) {
-    delta_heap.resize(n2);
-    dl = delta_heap.data();
+  // full = sum_l beta_l(psi_i); v = sum_l G_l (psi_i - psi_0^e) (= beta_l(psi_i) - beta_l(psi_0^e)).
+  for (int m = 0; m < n2; ++m) {
+    full[m] = 0.0;
+    v[m] = 0.0;
+    dl[m] = psi[m] - snap[m];
   }
-  for (std::size_t m = 0; m < n2; ++m) dl[m] = psi_[m] - snapshot_[m];
-  for (int l = j * B_; l < (j + 1) * B_; ++l) {
-    kernels::add_beta(*data_, l, spec_, psi_.data(), tmp_.data());
-    if (epoch_ > 0) kernels::add_beta_linear(*data_, l, spec_, dl, v_.data());
-  }
-  const double invB = 1.0 / B_, invN = 1.0 / N_;
-  if (epoch_ == 0) {
-    for (std::size_t m = 0; m < n2; ++m) v_[m] = tmp_[m] * invB;
+  if (epoch_ > 0) {
+    for (int l = j * B_; l < (j + 1) * B_; ++l) detail::add_beta_and_linear<FM>(*data_, l, spec_, psi, dl, full, v);
   } else {
-    for (std::size_t m = 0; m < n2; ++m) v_[m] = g_[m] + v_[m] * invB;
+    for (int l = j * B_; l < (j + 1) * B_; ++l) detail::add_beta<FM>(*data_, l, spec_, psi, full);
   }
-  for (std::size_t m = 0; m < n2; ++m) g_next_[m] += tmp_[m] * invN;
-  const double st = params_.q * params_.steps.theta_at(epoch_);
-  const double so = params_.q * params_.steps.omega_at(epoch_);
-  const std::size_t M = static_cast<std::size_t>(M_);
-  for (std::size_t m = 0; m < n2; ++m) {
-    const double adapt = psi_[m] - (m < M ? st : so) * v_[m];
-    out_[m] = adapt + (psi_[m] - psi_adapt_prev_[m]);  // correct: phi = adapt + psi - adapt_prev
-    psi_adapt_prev_[m] = adapt;
+  const double invB = inv_B_, invN = inv_N_;
+  if (epoch_ == 0) {
+    for (int m = 0; m < n2; ++m) v[m] = full[m] * invB;
+  } else {
+    for (int m = 0; m < n2; ++m) v[m] = g[m] + v[m] * invB;
   }
-  return out_;
+  for (int m = 0; m < n2; ++m) gn[m] += full[m] * invN;
+  const double st = step_theta(), so = step_omega();
+  for (int m = 0; m < n2; ++m) {
+    const double adapt = psi[m] - (m < M ? st : so) * v[m];
+    out[m] = adapt + (psi[m] - prev[m]);  // correct: phi = adapt + (psi - adapt_prev)
+    prev[m] = adapt;
+  }
 }
 
 void FastDiffusion::combine(const std::vector<const double*>& nbr) {
@@ -201,8 +252,7 @@ const std::vector<double>& DiffusionGtd2::local_step() {
   enter_local();
   const int j = static_cast<int>(perm_[static_cast<std::size_t>(iteration_)]);
   minibatch_gradient(j, psi_.data(), tmp_.data());
-  const double st = params_.q * params_.steps.theta_at(epoch_);
-  const double so = params_.q * params_.steps.omega_at(epoch_);
+  const double st = step_theta(), so = step_omega();
   const std::size_t M = static_cast<std::size_t>(M_), n2 = 2 * M;
   for (std::size_t m = 0; m < n2; ++m) out_[m] = psi_[m] - (m < M ? st : so) * tmp_[m];
   return out_;
@@ -231,8 +281,7 @@ void Alg2::combine(const std::vector<const double*>& nbr) {
   weighted_sum(out_.data(), nbr, psi_.data());
   const int j = static_cast<int>(perm_[static_cast<std::size_t>(iteration_)]);
   minibatch_gradient(j, psi_.data(), tmp_.data());
-  const double st = params_.q * params_.steps.theta_at(epoch_);
-  const double so = params_.q * params_.steps.omega_at(epoch_);
+  const double st = step_theta(), so = step_omega();
   const std::size_t M = static_cast<std::size_t>(M_), n2 = 2 * M;
   for (std::size_t m = 0; m < n2; ++m) psi_[m] -= (m < M ? st : so) * tmp_[m];
   advance();

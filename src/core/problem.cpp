@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "fdpe/core/errors.hpp"
+#include "kernels.hpp"
 
 namespace fdpe::core {
 
@@ -42,6 +43,16 @@ void LocalDataset::finalize() {
          where(agent) + "feature dataset has a non-finite value");
   d.resize(N * m);
   for (std::size_t i = 0; i < N * m; ++i) d[i] = x[i] - gamma * x_next[i];
+  const std::size_t st = 2 * m + 2;
+  packed.resize(N * st);
+  for (std::size_t n = 0; n < N; ++n) {
+    for (std::size_t i = 0; i < m; ++i) {
+      packed[n * st + i] = x[n * m + i];
+      packed[n * st + m + i] = d[n * m + i];
+    }
+    packed[n * st + 2 * m] = xi[n];
+    packed[n * st + 2 * m + 1] = r[n];
+  }
 }
 
 Regulariser parse_regulariser(const std::string& s) {
@@ -140,57 +151,11 @@ double saddle_function(const LocalDataset& data, int n, const ProblemSpec& spec,
 namespace kernels {
 
 void add_beta(const LocalDataset& data, int n, const ProblemSpec& spec, const double* psi, double* out) {
-  const int M = data.M;
-  const std::size_t o = static_cast<std::size_t>(n) * static_cast<std::size_t>(M);
-  const double* x = &data.x[o];
-  const double* d = &data.d[o];
-  const double xi = data.xi[static_cast<std::size_t>(n)];
-  const double r = data.r[static_cast<std::size_t>(n)];
-  const double* theta = psi;
-  const double* omega = psi + M;
-  const double* tp = spec.theta_prior.data();
-  double xw = 0.0, dt = 0.0;
-  for (int m = 0; m < M; ++m) {
-    xw += x[m] * omega[m];
-    dt += d[m] * theta[m];
-  }
-  const double cw = xi * xw;
-  if (spec.U == Regulariser::kIdentity) {
-    for (int m = 0; m < M; ++m) out[m] += spec.eta * (theta[m] - tp[m]) - cw * d[m];
-  } else {
-    double xt = 0.0;
-    for (int m = 0; m < M; ++m) xt += x[m] * (theta[m] - tp[m]);
-    const double c = spec.eta * xt;
-    for (int m = 0; m < M; ++m) out[m] += c * x[m] - cw * d[m];
-  }
-  const double s = xi * dt - xi * r + xw;
-  for (int m = 0; m < M; ++m) out[M + m] += s * x[m];
+  detail::add_beta<0>(data, n, spec, psi, out);
 }
 
 void add_beta_linear(const LocalDataset& data, int n, const ProblemSpec& spec, const double* delta, double* out) {
-  const int M = data.M;
-  const std::size_t o = static_cast<std::size_t>(n) * static_cast<std::size_t>(M);
-  const double* x = &data.x[o];
-  const double* d = &data.d[o];
-  const double xi = data.xi[static_cast<std::size_t>(n)];
-  const double* dth = delta;
-  const double* dom = delta + M;
-  double xw = 0.0, dt = 0.0;
-  for (int m = 0; m < M; ++m) {
-    xw += x[m] * dom[m];
-    dt += d[m] * dth[m];
-  }
-  const double cw = xi * xw;
-  if (spec.U == Regulariser::kIdentity) {
-    for (int m = 0; m < M; ++m) out[m] += spec.eta * dth[m] - cw * d[m];
-  } else {
-    double xt = 0.0;
-    for (int m = 0; m < M; ++m) xt += x[m] * dth[m];
-    const double c = spec.eta * xt;
-    for (int m = 0; m < M; ++m) out[m] += c * x[m] - cw * d[m];
-  }
-  const double s = xi * dt + xw;
-  for (int m = 0; m < M; ++m) out[M + m] += s * x[m];
+  detail::add_beta_linear<0>(data, n, spec, delta, out);
 }
 
 }  // namespace kernels

@@ -48,13 +48,20 @@ double Rng::uniform01() { return static_cast<double>(next_u64() >> 11) * 0x1.0p-
 double Rng::uniform(double lo, double hi) { return lo + (hi - lo) * uniform01(); }
 
 std::uint64_t Rng::below(std::uint64_t n) {
-  // Reject the top partial block so that every residue is equally likely.
-  const std::uint64_t limit = (~std::uint64_t{0}) - ((~std::uint64_t{0}) % n + 1) % n;
-  std::uint64_t x;
-  do {
-    x = next_u64();
-  } while (x > limit);
-  return x % n;
+  // Lemire's multiply-and-reject: unbiased, and a division only on the rare rejection path.
+  __extension__ using u128 = unsigned __int128;
+  std::uint64_t x = next_u64();
+  u128 m = static_cast<u128>(x) * n;
+  std::uint64_t low = static_cast<std::uint64_t>(m);
+  if (low < n) {
+    const std::uint64_t threshold = (0 - n) % n;
+    while (low < threshold) {
+      x = next_u64();
+      m = static_cast<u128>(x) * n;
+      low = static_cast<std::uint64_t>(m);
+    }
+  }
+  return static_cast<std::uint64_t>(m >> 64);
 }
 
 double Rng::normal() {

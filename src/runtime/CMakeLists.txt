@@ -1,7 +1,10 @@
 # fdpe_runtime: daemon glue shared by the services (structured logging, signals, files).
 add_library(fdpe_runtime STATIC
   log.cpp
+  signals.cpp
 )
 add_library(fdpe::runtime ALIAS fdpe_runtime)
 target_include_directories(fdpe_runtime PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>)
 target_link_libraries(fdpe_runtime PUBLIC spdlog::spdlog nlohmann_json::nlohmann_json PRIVATE fdpe_flags)
+find_package(Threads REQUIRED)
+target_link_libraries(fdpe_runtime PUBLIC Threads::Threads)

@@ -31,7 +31,7 @@ class InMemoryExchange::Endpoint final : public core::NeighbourExchange {
   Endpoint(InMemoryExchange& ex, int k, std::vector<int> nbrs) : ex_(ex), k_(k), nbrs_(std::move(nbrs)) {}
   const std::vector<int>& neighbours() const override { return nbrs_; }
   void publish(const core::IterationTag& tag, const std::vector<double>& phi) override {
-    ex_.slots_[static_cast<std::size_t>(k_)] = phi;
+    ex_.slots_[static_cast<std::size_t>(k_)] = phi.data();
     ex_.tags_[static_cast<std::size_t>(k_)] = tag;
   }
   core::ExchangeStatus collect(const core::IterationTag& tag, std::vector<const double*>& out) override {
@@ -39,9 +39,10 @@ class InMemoryExchange::Endpoint final : public core::NeighbourExchange {
     for (std::size_t i = 0; i < nbrs_.size(); ++i) {
       const auto n = static_cast<std::size_t>(nbrs_[i]);
       // Lockstep driving guarantees the tag; a mismatch is a driver bug, not a runtime condition.
-      core::ensure(ex_.tags_[n] == tag, "in-memory exchange: agent " + std::to_string(nbrs_[i]) +
-                                            " has not published " + tag.str());
-      out[i] = ex_.slots_[n].data();
+      if (ex_.tags_[n] != tag)
+        throw core::InvalidArgument("in-memory exchange: agent " + std::to_string(nbrs_[i]) + " has not published " +
+                                    tag.str());
+      out[i] = ex_.slots_[n];
     }
     return core::ExchangeStatus::kOk;
   }
@@ -54,7 +55,8 @@ class InMemoryExchange::Endpoint final : public core::NeighbourExchange {
 
 InMemoryExchange::InMemoryExchange(const Network& net, int dim) {
   const auto K = static_cast<std::size_t>(net.graph.num_agents);
-  slots_.assign(K, std::vector<double>(static_cast<std::size_t>(dim), 0.0));
+  (void)dim;
+  slots_.assign(K, nullptr);
   core::IterationTag none;
   none.epoch = -1;
   tags_.assign(K, none);

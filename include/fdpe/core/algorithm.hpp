@@ -95,12 +95,27 @@ class AgentAlgorithm {
   void minibatch_gradient(int j, const double* at, double* out) const;
   /// out = sum_i w_i * vec_i over ids in ascending order; own vector is `own`.
   void weighted_sum(const double* own, const std::vector<const double*>& nbr, double* out) const;
+  // Implementations; FM = M when fixed at compile time (the AUV's 3), else 0. Same bits either way.
+  template <int FM>
+  void minibatch_gradient_t(int j, const double* at, double* out) const;
+  template <int FM>
+  void weighted_sum_t(const double* own, const std::vector<const double*>& nbr, double* out) const;
   /// Draws the epoch's permutation when iteration 0 starts.
   void begin_epoch_if_needed();
   /// iteration += 1, epoch rolls over after J; runs the divergence check at the roll-over.
   /// Returns true when an epoch ended.
   bool advance();
   void check_divergence() const;
+  /// q_k * mu(epoch) for each block, recomputed once per epoch (the divisions are not free).
+  double step_theta() {
+    if (step_epoch_ != epoch_) refresh_steps();
+    return step_theta_;
+  }
+  double step_omega() {
+    if (step_epoch_ != epoch_) refresh_steps();
+    return step_omega_;
+  }
+  void refresh_steps();
   void enter_local();
   void enter_combine(const std::vector<const double*>& nbr) ;
 
@@ -114,6 +129,10 @@ class AgentAlgorithm {
   AlgorithmParams params_;
   CombineWeights weights_;
   std::vector<int> neighbours_;
+  std::size_t self_pos_ = 0;  ///< index of the agent itself in weights_.ids
+  double inv_B_ = 0.0, inv_N_ = 0.0;
+  std::int64_t step_epoch_ = -1;
+  double step_theta_ = 0.0, step_omega_ = 0.0;
   Rng perm_rng_;
   std::vector<std::uint32_t> perm_;
   std::int64_t epoch_ = 0;
@@ -135,7 +154,9 @@ class FastDiffusion final : public AgentAlgorithm {
 
  private:
   std::vector<std::vector<double>*> extra_state() override;
-  std::vector<double> psi_adapt_prev_, snapshot_, g_, g_next_, v_;
+  template <int FM>
+  void local_step_t();
+  std::vector<double> psi_adapt_prev_, snapshot_, g_, g_next_, v_, delta_;
 };
 
 /// Diffusion GTD2 (Macua et al. 2015): adapt-then-combine on both theta and omega, with L.

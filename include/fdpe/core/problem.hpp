@@ -42,6 +42,10 @@ struct LocalDataset {
   std::vector<double> xi;     ///< N importance weights
   /// N x M, d_n = x_n - gamma x'_n (precomputed by finalize()).
   std::vector<double> d;
+  /// Hot-path layout built by finalize(): per sample [x_n (M), d_n (M), xi_n, r_n], stride 2M+2
+  /// (one 64-byte cache line per sample for M = 3).
+  std::vector<double> packed;
+  int stride() const { return 2 * M + 2; }
   int size() const { return static_cast<int>(r.size()); }
   /// Recomputes d and checks sizes and finiteness; throws InvalidArgument.
   void finalize();

@@ -84,7 +84,7 @@ std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& d
 /// Options of plot_figure1.
 struct PlotOptions {
   std::string gnuplot = "gnuplot";  ///< executable, looked up on PATH when it has no '/'
-  int width = 1800, height = 600;   ///< pixels
+  int width = 1800, height = 640;   ///< pixels
 };
 
 /// Writes dir/figure1.png, the paper's Figure 1: (a) the topology, (b) mean_k ||theta_k -
@@ -92,7 +92,9 @@ struct PlotOptions {
 /// per run (fast diffusion blue, GTD2 orange, ALG2 red), with the dotted level
 /// ||theta_emp - theta_o||^2 in (c). Points that are non-finite or <= 0 are left out, so a run
 /// that diverged shows its curve up to divergence. Also leaves figure1.gp (the script),
-/// figure1_*.dat (its data) and figure1.log (gnuplot's output) in dir.
+/// figure1_*.dat (its data, named relative to dir, so `cd dir && gnuplot figure1.gp` redraws it)
+/// and figure1.log (gnuplot's output) in dir. Uses the pngcairo terminal when gnuplot has it,
+/// else png. Blocks until gnuplot exits.
 /// Returns false with *message set (when message is not null) when gnuplot is missing or fails;
 /// never throws.
 bool plot_figure1(const std::filesystem::path& dir, const ReportContext& ctx, const std::vector<sim::RunResult>& runs,

@@ -46,8 +46,10 @@ class Observer {
 };
 
 /// In-memory exchange for K agents in one process. Agent k's endpoint publishes into slot k;
-/// collect() reads the neighbours' slots. Valid for lockstep driving: all publishes of a round
-/// happen before any collect of that round.
+/// collect() reads the neighbours' slots. Zero-copy and valid for lockstep driving: all
+/// publishes of a round happen before any collect of that round, and a published vector stays
+/// untouched until every neighbour has collected it (local_step's result lives until the next
+/// local_step, which comes after the round's combines).
 class InMemoryExchange {
  public:
   InMemoryExchange(const Network& net, int dim);
@@ -56,7 +58,7 @@ class InMemoryExchange {
 
  private:
   class Endpoint;
-  std::vector<std::vector<double>> slots_;
+  std::vector<const double*> slots_;
   std::vector<core::IterationTag> tags_;
   std::vector<std::unique_ptr<Endpoint>> endpoints_;
 };

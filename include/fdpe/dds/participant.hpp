@@ -1,0 +1,55 @@
+#pragma once
+// One Fast DDS DomainParticipant per process. Every other fdpe_dds class (exchange, trajectory,
+// status and reference I/O) creates its publisher/subscriber inside a Participant. This header
+// does not expose Fast DDS: services build against it without the Fast DDS headers.
+#include <memory>
+#include <string>
+
+#include "fdpe/config/config.hpp"
+
+namespace fdpe::dds {
+
+/// RAII DomainParticipant.
+///
+/// QoS source, in order of precedence (docs/dds.md):
+///  1. cfg.profiles_file, when set: loaded with load_XML_profiles_file(); the participant uses
+///     the profile cfg.participant_profile, which must exist there.
+///  2. else $FASTRTPS_DEFAULT_PROFILES_FILE, when set: loaded with load_profiles(); the profile
+///     cfg.participant_profile is used when the file defines it, else the file's default.
+///  3. else the built-in QoS, equivalent to config/dds/fdpe-profiles.xml.
+/// With XML loaded, each endpoint uses its XML profile (fdpe_combine_writer, ...) when the file
+/// defines it and the built-in QoS otherwise. DdsConfig::heartbeat_ms and liveliness_lease_s
+/// then override the profile's values (a value <= 0 keeps the profile's).
+///
+/// Thread safety: construction and destruction on one thread; the endpoints created inside may
+/// be used from their own threads.
+class Participant {
+ public:
+  /// Creates the participant on cfg.domain, named `name` (e.g. "fdpe-agent-3").
+  /// `participant_id` < 0 lets Fast DDS choose a free RTPS participant id (ports); >= 0 fixes it,
+  /// which is how more than ~120 participants per host and domain are run (docs/dds.md).
+  /// Throws std::runtime_error with a one-line message (unreadable profiles file, unknown
+  /// profile, participant creation failure such as ports exhausted).
+  Participant(const config::DdsConfig& cfg, const std::string& name, int participant_id = -1);
+  /// delete_contained_entities(), then delete_participant(). Endpoint objects created on this
+  /// participant must be destroyed first.
+  ~Participant();
+  Participant(const Participant&) = delete;
+  Participant& operator=(const Participant&) = delete;
+
+  const std::string& name() const;
+  int domain() const;
+  /// Where the participant's QoS came from: the XML path, "$FASTRTPS_DEFAULT_PROFILES_FILE=<path>",
+  /// or "built-in".
+  const std::string& qos_source() const;
+  const config::DdsConfig& config() const;
+
+  /// Internal: the Fast DDS side, for fdpe_dds's own sources (defined in src/dds/detail.hpp).
+  struct Impl;
+  Impl& impl() { return *impl_; }
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace fdpe::dds

@@ -1,0 +1,55 @@
+// fdpe-sim: the in-process network simulator. See `fdpe-sim --help` and docs/operations.md.
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <memory>
+
+#include "fdpe/config/config.hpp"
+#include "fdpe/core/errors.hpp"
+#include "fdpe/runtime/exit_codes.hpp"
+#include "fdpe/runtime/log.hpp"
+#include "fdpe/runtime/signals.hpp"
+#include "sim_app.hpp"
+
+int main(int argc, char** argv) {
+  using namespace fdpe;
+  CLI::App cli{"fdpe-sim: run Fast Diffusion, Diffusion GTD2 and ALG2 over K in-process agents.\n"
+               "Exit codes: 0 ok, 1 error, 2 bad config, 4 diverged, 5 stopped by signal."};
+  std::string config_path, log_level = "info";
+  services::SimOptions opts;
+  std::int64_t epochs = 0;
+  bool no_progress = false;
+  cli.add_option("-c,--config", config_path, "YAML config (default: the embedded auv-default.yaml)");
+  cli.add_option("-o,--out", opts.out_dir, "results folder (overrides output.dir)");
+  cli.add_option("-e,--epochs", epochs, "number of epochs (overrides algorithm.epochs)")->check(CLI::PositiveNumber);
+  cli.add_option("--only", opts.only, "run only these runs (by name)")->delimiter(',');
+  cli.add_flag("--no-progress", no_progress, "no terminal progress display");
+  cli.add_option("--log-level", log_level, "debug, info, warn or error")
+      ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
+  try {
+    cli.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int rc = cli.exit(e);
+    return rc == 0 ? runtime::kExitOk : runtime::kExitBadConfig;
+  }
+  if (epochs > 0) opts.epochs = epochs;
+  if (no_progress) opts.progress = false;
+  runtime::init_logging("fdpe-sim", -1, log_level);
+  try {
+    std::unique_ptr<services::SimApp> app = std::make_unique<services::SimApp>(
+        config_path.empty() ? config::default_config() : config::load_config(config_path), opts);
+    runtime::StopSignals signals([&app](int) { app->stop(); });
+    return app->run();
+  } catch (const config::ConfigError& e) {
+    std::fprintf(stderr, "fdpe-sim: %s\n", e.what());
+    return runtime::kExitBadConfig;
+  } catch (const core::DivergenceError& e) {
+    std::fprintf(stderr, "fdpe-sim: %s\n", e.what());
+    return runtime::kExitDiverged;
+  } catch (const core::Error& e) {
+    std::fprintf(stderr, "fdpe-sim: %s: %s\n", config_path.empty() ? "default config" : config_path.c_str(), e.what());
+    return runtime::kExitBadConfig;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fdpe-sim: %s\n", e.what());
+    return runtime::kExitError;
+  }
+}

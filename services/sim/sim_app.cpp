@@ -1,0 +1,140 @@
+#include "sim_app.hpp"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+
+#include "fdpe/core/errors.hpp"
+#include "fdpe/report/report.hpp"
+#include "fdpe/runtime/exit_codes.hpp"
+#include "fdpe/runtime/log.hpp"
+#include "fdpe/sim/scenario.hpp"
+#include "fdpe/sim/simulator.hpp"
+
+namespace fdpe::services {
+
+namespace {
+
+/// Progress: a redrawn status line on a terminal, else a JSON log line every 5% of the epochs.
+class ProgressObserver final : public sim::Observer {
+ public:
+  explicit ProgressObserver(bool enabled) : tty_(enabled && isatty(STDERR_FILENO)), enabled_(enabled) {}
+  void on_run_start(const config::RunConfig& run, std::int64_t epochs) override {
+    epochs_ = epochs;
+    every_ = std::max<std::int64_t>(1, epochs / 20);
+    runtime::log_info("run_start", {{"algorithm", run.name}, {"epochs", epochs}});
+  }
+  void on_epoch(const config::RunConfig& run, const sim::EpochMetrics& m) override {
+    if (!enabled_) return;
+    const auto now = std::chrono::steady_clock::now();
+    if (tty_) {
+      if (m.epoch != epochs_ && now - last_ < std::chrono::milliseconds(100)) return;
+      last_ = now;
+      std::fprintf(stderr, "\r\033[K[%s] epoch %lld/%lld  sq_emp_error %.3e  sq_error %.3e  disagreement %.3e",
+                   run.name.c_str(), static_cast<long long>(m.epoch), static_cast<long long>(epochs_),
+                   m.sq_emp_error, m.sq_error, m.disagreement);
+      std::fflush(stderr);
+    } else if (m.epoch % every_ == 0 || m.epoch == epochs_) {
+      runtime::log_info("epoch", {{"algorithm", run.name},
+                                  {"epoch", m.epoch},
+                                  {"sq_emp_error", m.sq_emp_error},
+                                  {"sq_error", m.sq_error},
+                                  {"disagreement", m.disagreement}});
+    }
+  }
+  void on_run_end(const sim::RunResult& r) override {
+    if (tty_ && enabled_) std::fprintf(stderr, "\n");
+    nlohmann::json f = {{"algorithm", r.name},
+                        {"epochs", r.curve.empty() ? 0 : r.curve.back().epoch},
+                        {"seconds", r.seconds},
+                        {"diverged", r.diverged}};
+    if (!r.curve.empty()) f["sq_emp_error"] = r.curve.back().sq_emp_error;
+    if (r.diverged) {
+      f["error"] = r.error;
+      runtime::log_error("run_diverged", f);
+    } else {
+      runtime::log_info("run_end", f);
+    }
+  }
+
+ private:
+  bool tty_, enabled_;
+  std::int64_t epochs_ = 0, every_ = 1;
+  std::chrono::steady_clock::time_point last_{};
+};
+
+}  // namespace
+
+SimApp::SimApp(config::Config cfg, SimOptions opts) : cfg_(std::move(cfg)), opts_(std::move(opts)) {
+  if (!opts_.out_dir.empty()) cfg_.output.dir = opts_.out_dir;
+  if (opts_.epochs) cfg_.algorithm.epochs = *opts_.epochs;
+  if (opts_.progress) cfg_.output.progress = *opts_.progress;
+  if (!opts_.only.empty()) {
+    std::vector<config::RunConfig> kept;
+    for (const auto& name : opts_.only) {
+      bool found = false;
+      for (const auto& r : cfg_.algorithm.runs)
+        if (r.name == name) {
+          kept.push_back(r);
+          found = true;
+        }
+      if (!found) throw config::ConfigError("--only: no run named '" + name + "' in " + cfg_.source);
+    }
+    cfg_.algorithm.runs = kept;
+  }
+}
+
+int SimApp::run() {
+  const auto t0 = std::chrono::steady_clock::now();
+  const sim::Scenario sc = sim::build_scenario(cfg_);
+  runtime::log_info("scenario", {{"config", cfg_.source},
+                                 {"agents", sc.K()},
+                                 {"edges", sc.net.graph.edges().size()},
+                                 {"samples", sc.agents.front().data->size()},
+                                 {"iterations_per_epoch", sc.J()},
+                                 {"theta_o", std::vector<double>(sc.theta_o.data(), sc.theta_o.data() + sc.theta_o.size())},
+                                 {"theta_emp", std::vector<double>(sc.empirical.theta.data(),
+                                                                   sc.empirical.theta.data() + sc.empirical.theta.size())}});
+  int collapsed = 0;
+  for (const auto& a : sc.agents) collapsed += a.importance.collapsed ? 1 : 0;
+  if (collapsed > 0)
+    runtime::log_warn("importance_collapse", {{"agents", collapsed},
+                                              {"ess_warn_fraction", cfg_.scenario.ess_warn_fraction},
+                                              {"hint", "exact importance weights are degenerate here; "
+                                                       "scenario.importance: on_policy is the documented default"}});
+  ProgressObserver progress(cfg_.output.progress);
+  std::vector<sim::RunResult> results;
+  bool diverged = false, stopped = false;
+  for (std::size_t i = 0; i < cfg_.algorithm.runs.size() && !stopped; ++i) {
+    results.push_back(sim::run_simulation(sc, cfg_, cfg_.algorithm.runs[i], static_cast<std::uint32_t>(i), &progress,
+                                          &stop_));
+    diverged = diverged || results.back().diverged;
+    stopped = stop_.load();
+  }
+  std::string plot_error;
+  const auto ctx = report::make_report_context(cfg_, sc);
+  const auto files = report::write_results(cfg_.output.dir, ctx, results, &plot_error);
+  if (!plot_error.empty()) runtime::log_warn("plot_failed", {{"error", plot_error}});
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+  std::printf("FDPE simulator: K=%d agents, N=%d samples, J=%d iterations/epoch, %zu edges (%s)\n", sc.K(),
+              sc.agents.front().data->size(), sc.J(), sc.net.graph.edges().size(), cfg_.source.c_str());
+  std::printf("  ||theta_emp - theta_o||^2 = %.3e\n", (sc.empirical.theta - sc.theta_o).squaredNorm());
+  std::printf("  %-16s %8s %14s %14s %14s %9s\n", "algorithm", "epochs", "sq_emp_error", "sq_error", "disagreement",
+              "seconds");
+  for (const auto& r : results) {
+    const auto& m = r.curve.back();
+    std::printf("  %-16s %8lld %14.4e %14.4e %14.4e %9.2f%s\n", r.name.c_str(), static_cast<long long>(m.epoch),
+                m.sq_emp_error, m.sq_error, m.disagreement, r.seconds, r.diverged ? "  DIVERGED" : "");
+    if (r.diverged) std::printf("    %s\n", r.error.c_str());
+  }
+  std::printf("Results in %s/ (%zu files: summary.json, final_theta.csv, curves/, %sdataset/) in %.1f s\n",
+              cfg_.output.dir.c_str(), files.size(), plot_error.empty() && cfg_.output.plot ? "figure1.png, " : "",
+              secs);
+  std::fflush(stdout);
+  if (stopped) return runtime::kExitStopped;
+  return diverged ? runtime::kExitDiverged : runtime::kExitOk;
+}
+
+}  // namespace fdpe::services

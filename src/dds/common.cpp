@@ -1,0 +1,108 @@
+#include <algorithm>
+#include <cmath>
+
+#include "detail.hpp"
+#include "fdpe/core/errors.hpp"
+#include "fdpe/runtime/log.hpp"
+
+namespace fdpe::dds::detail {
+
+Clock::time_point deadline_after(double seconds) {
+  if (!(seconds < 1e8)) return Clock::time_point::max();
+  if (seconds < 0) seconds = 0;
+  return Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
+}
+
+bool wait_logged(Signals& s, double timeout_s, double log_interval_s, const std::atomic<bool>* stop,
+                 const std::function<bool()>& ready, const std::function<void()>& on_log) {
+  const auto deadline = deadline_after(timeout_s);
+  const auto interval = std::chrono::duration_cast<Clock::duration>(
+      std::chrono::duration<double>(log_interval_s > 0 ? log_interval_s : 1e7));
+  auto next_log = log_interval_s > 0 ? Clock::now() + interval : Clock::time_point::max();
+  std::unique_lock<std::mutex> lk(s.mu);
+  for (;;) {
+    if (ready()) return true;
+    if (s.stopped || (stop != nullptr && stop->load())) return false;
+    const auto now = Clock::now();
+    if (now >= deadline) return false;
+    if (now >= next_log) {
+      lk.unlock();
+      on_log();
+      lk.lock();
+      next_log = now + interval;
+      continue;
+    }
+    auto until = std::min(deadline, next_log);
+    // An external flag cannot notify our condition variable: look at it at least every 100 ms.
+    if (stop != nullptr) until = std::min(until, now + std::chrono::milliseconds(100));
+    s.cv.wait_until(lk, until);
+  }
+}
+
+void check_bounded(const std::string& what, const std::string& value, std::size_t bound) {
+  core::ensure(value.size() <= bound, what + " must be at most " + std::to_string(bound) + " characters (got " +
+                                          std::to_string(value.size()) + ")");
+}
+
+void check_bounded(const std::string& what, std::size_t size, std::size_t bound) {
+  core::ensure(size <= bound,
+               what + " must have at most " + std::to_string(bound) + " entries (got " + std::to_string(size) + ")");
+}
+
+bool all_finite(const std::vector<double>& v) {
+  return std::all_of(v.begin(), v.end(), [](double x) { return std::isfinite(x); });
+}
+
+long long now_ns() {
+  return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+}  // namespace fdpe::dds::detail
+
+namespace fdpe::dds::detail {
+
+WriterEndpoint::WriterEndpoint(Participant::Impl& p, Endpoint e) : p_(p) {
+  publisher_ = ensure_created(p.participant->create_publisher(fdds::PUBLISHER_QOS_DEFAULT),
+                              std::string("cannot create DDS publisher for ") + topic_name(e));
+  writer_ = publisher_->create_datawriter(p.topic(e), p.writer_qos(publisher_, e), &listener_,
+                                          fdds::StatusMask::publication_matched());
+  if (writer_ == nullptr) {
+    p.participant->delete_publisher(publisher_);
+    throw std::runtime_error(std::string("cannot create DataWriter on ") + topic_name(e) + " (profile " +
+                             writer_profile(e) + "): inconsistent QoS");
+  }
+}
+
+WriterEndpoint::~WriterEndpoint() {
+  writer_->set_listener(nullptr);
+  publisher_->delete_datawriter(writer_);
+  p_.participant->delete_publisher(publisher_);
+}
+
+void WriterEndpoint::write(void* sample, const std::string& what) {
+  if (!writer_->write(sample)) throw std::runtime_error(what + " failed");
+}
+
+int WriterEndpoint::matched() const {
+  std::lock_guard<std::mutex> lk(sig_.mu);
+  return sig_.writer_matched;
+}
+
+bool WriterEndpoint::wait_acknowledged(double timeout_s, const std::atomic<bool>* stop, const std::string& what) {
+  const auto deadline = deadline_after(timeout_s);
+  const double interval = p_.cfg.log_interval_s > 0 ? p_.cfg.log_interval_s : 1e7;
+  auto next_log = deadline_after(interval);
+  for (;;) {
+    if (stop != nullptr && stop->load()) return false;
+    if (writer_->wait_for_acknowledgments(to_duration(0.1)) == ReturnCode_t::RETCODE_OK) return true;
+    const auto now = Clock::now();
+    if (now >= deadline) return false;
+    if (now >= next_log) {
+      runtime::log_info("waiting", {{"for", what}, {"readers_matched", matched()}});
+      next_log = deadline_after(interval);
+    }
+  }
+}
+
+}  // namespace fdpe::dds::detail

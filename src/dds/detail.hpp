@@ -1,0 +1,314 @@
+#pragma once
+// Internal to fdpe_dds, never included outside src/dds (and the DDS tests): the Fast DDS
+// entities behind the public pimpl classes, the QoS catalogue, and the listener -> queue
+// plumbing every topic shares.
+//
+// Threading model: Fast DDS calls listeners on its own threads. A listener only copies what it
+// got into a Mailbox under the Mailbox's mutex and notifies its condition variable; every check,
+// conversion and log line happens later on the owner's thread.
+#include <fastdds/dds/domain/DomainParticipant.hpp>
+#include <fastdds/dds/domain/DomainParticipantListener.hpp>
+#include <fastdds/dds/domain/qos/DomainParticipantQos.hpp>
+#include <fastdds/dds/publisher/DataWriter.hpp>
+#include <fastdds/dds/publisher/DataWriterListener.hpp>
+#include <fastdds/dds/publisher/Publisher.hpp>
+#include <fastdds/dds/publisher/qos/DataWriterQos.hpp>
+#include <fastdds/dds/subscriber/DataReader.hpp>
+#include <fastdds/dds/subscriber/DataReaderListener.hpp>
+#include <fastdds/dds/subscriber/SampleInfo.hpp>
+#include <fastdds/dds/subscriber/Subscriber.hpp>
+#include <fastdds/dds/subscriber/qos/DataReaderQos.hpp>
+#include <fastdds/dds/topic/Topic.hpp>
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <cstddef>
+#include <deque>
+#include <functional>
+#include <map>
+#include <stdexcept>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "fdpe/config/config.hpp"
+#include "fdpe/dds/participant.hpp"
+
+namespace fdpe::dds::detail {
+
+namespace fdds = eprosima::fastdds::dds;
+using ReturnCode_t = eprosima::fastrtps::types::ReturnCode_t;
+using Duration_t = eprosima::fastrtps::Duration_t;
+
+// Wire bounds: the IDL's sequence/string bounds. fastddsgen does not check them when a field is
+// set, so fdpe_dds checks them before every write.
+inline constexpr std::size_t kMaxRunId = 64;
+inline constexpr std::size_t kMaxState = 32;
+inline constexpr std::size_t kMaxVector = 1024;       // phi, theta, theta_o, theta_emp, omega_emp
+inline constexpr std::size_t kMaxBehaviour = 64;
+inline constexpr std::size_t kMaxTrajectory = 200000;  // states, actions, rewards, next_states
+
+/// The four kinds of endpoints, each with its topic, XML profiles and built-in QoS.
+enum class Endpoint { kCombine, kTrajectory, kStatus, kReference };
+
+const char* topic_name(Endpoint e);
+const char* writer_profile(Endpoint e);  ///< "fdpe_<topic>_writer"
+const char* reader_profile(Endpoint e);  ///< "fdpe_<topic>_reader"
+
+/// Built-in QoS, equivalent to config/dds/fdpe-profiles.xml (tests/integration/dds_profiles.cpp
+/// checks that the two agree).
+fdds::DomainParticipantQos builtin_participant_qos();
+fdds::DataWriterQos builtin_writer_qos(Endpoint e);
+fdds::DataReaderQos builtin_reader_qos(Endpoint e);
+
+/// Applies the DdsConfig values that override any profile: heartbeat_ms (every reliable writer)
+/// and liveliness_lease_s (combine writer and reader). A value <= 0 keeps the profile's.
+void apply_config(fdds::DataWriterQos& qos, Endpoint e, const config::DdsConfig& cfg);
+void apply_config(fdds::DataReaderQos& qos, Endpoint e, const config::DdsConfig& cfg);
+
+Duration_t to_duration(double seconds);
+double to_seconds(const Duration_t& d);
+
+/// A remote DataWriter as announced by discovery.
+struct RemoteWriter {
+  std::string topic;
+  std::vector<std::string> partitions;
+};
+
+/// Records every discovered DataWriter (topic and partitions), so that a publication handle in
+/// a matched or liveliness status can be traced back to the agent that owns the writer.
+class DiscoveryListener : public fdds::DomainParticipantListener {
+ public:
+  void on_publisher_discovery(fdds::DomainParticipant* participant,
+                              eprosima::fastrtps::rtps::WriterDiscoveryInfo&& info) override;
+  std::optional<RemoteWriter> find(const fdds::InstanceHandle_t& handle) const;
+
+ private:
+  mutable std::mutex mu_;
+  std::map<fdds::InstanceHandle_t, RemoteWriter> writers_;
+};
+
+}  // namespace fdpe::dds::detail
+
+namespace fdpe::dds {
+
+struct Participant::Impl {
+  config::DdsConfig cfg;
+  std::string name;
+  std::string qos_source;        ///< XML path, "$FASTRTPS_DEFAULT_PROFILES_FILE (...)" or "built-in"
+  bool profiles_loaded = false;  ///< endpoint QoS come from XML profiles when they exist there
+  detail::DiscoveryListener discovery;  // declared before `participant`: outlives it
+  eprosima::fastdds::dds::DomainParticipant* participant = nullptr;
+
+  std::mutex topics_mu;
+  std::map<detail::Endpoint, eprosima::fastdds::dds::Topic*> topics;
+  int filter_counter = 0;  ///< makes content-filtered topic names unique
+
+  /// The topic of `e`, created (and its type registered) on first use. Owned by the
+  /// participant; deleted by delete_contained_entities(). Throws std::runtime_error.
+  eprosima::fastdds::dds::Topic* topic(detail::Endpoint e);
+  /// A fresh name for a content-filtered topic.
+  std::string unique_filter_name(const std::string& base);
+
+  /// QoS for a writer/reader of `e`: the XML profile when profiles are loaded and define it,
+  /// else the built-in QoS; then the DdsConfig overrides.
+  eprosima::fastdds::dds::DataWriterQos writer_qos(eprosima::fastdds::dds::Publisher* pub, detail::Endpoint e);
+  eprosima::fastdds::dds::DataReaderQos reader_qos(eprosima::fastdds::dds::Subscriber* sub, detail::Endpoint e);
+};
+
+}  // namespace fdpe::dds
+
+namespace fdpe::dds::detail {
+
+/// Counts and events a component's listeners hand to its thread.
+struct ReaderEvent {
+  enum Kind { kMatched, kUnmatched, kAlive, kNotAlive } kind;
+  fdds::InstanceHandle_t writer;
+};
+
+struct Signals {
+  std::mutex mu;
+  std::condition_variable cv;
+  bool stopped = false;
+  int writer_matched = 0;  ///< PublicationMatchedStatus::current_count
+  int reader_matched = 0;  ///< SubscriptionMatchedStatus::current_count
+  std::deque<ReaderEvent> events;
+};
+
+template <class Wire>
+struct Received {
+  Wire data;
+  fdds::InstanceHandle_t writer;
+};
+
+template <class Wire>
+struct Mailbox : Signals {
+  std::deque<Received<Wire>> samples;
+};
+
+class WriterListener : public fdds::DataWriterListener {
+ public:
+  explicit WriterListener(Signals& s) : s_(s) {}
+  void on_publication_matched(fdds::DataWriter*, const fdds::PublicationMatchedStatus& st) override {
+    {
+      std::lock_guard<std::mutex> lk(s_.mu);
+      s_.writer_matched = st.current_count;
+    }
+    s_.cv.notify_all();
+  }
+
+ private:
+  Signals& s_;
+};
+
+template <class Wire>
+class ReaderListener : public fdds::DataReaderListener {
+ public:
+  explicit ReaderListener(Mailbox<Wire>& m) : m_(m) {}
+
+  void on_data_available(fdds::DataReader* reader) override {
+    std::vector<Received<Wire>> got;
+    for (;;) {
+      Received<Wire> r;
+      fdds::SampleInfo info;
+      if (reader->take_next_sample(&r.data, &info) != ReturnCode_t::RETCODE_OK) break;
+      if (!info.valid_data) continue;
+      r.writer = info.publication_handle;
+      got.push_back(std::move(r));
+    }
+    if (got.empty()) return;
+    {
+      std::lock_guard<std::mutex> lk(m_.mu);
+      for (auto& r : got) m_.samples.push_back(std::move(r));
+    }
+    m_.cv.notify_all();
+  }
+
+  void on_subscription_matched(fdds::DataReader*, const fdds::SubscriptionMatchedStatus& st) override {
+    {
+      std::lock_guard<std::mutex> lk(m_.mu);
+      m_.reader_matched = st.current_count;
+      if (st.current_count_change != 0)
+        m_.events.push_back({st.current_count_change > 0 ? ReaderEvent::kMatched : ReaderEvent::kUnmatched,
+                             st.last_publication_handle});
+    }
+    m_.cv.notify_all();
+  }
+
+  void on_liveliness_changed(fdds::DataReader*, const fdds::LivelinessChangedStatus& st) override {
+    {
+      std::lock_guard<std::mutex> lk(m_.mu);
+      if (st.not_alive_count_change > 0) m_.events.push_back({ReaderEvent::kNotAlive, st.last_publication_handle});
+      if (st.alive_count_change > 0) m_.events.push_back({ReaderEvent::kAlive, st.last_publication_handle});
+    }
+    m_.cv.notify_all();
+  }
+
+ private:
+  Mailbox<Wire>& m_;
+};
+
+using Clock = std::chrono::steady_clock;
+
+/// Deadline `seconds` from now; +inf or huge values saturate.
+Clock::time_point deadline_after(double seconds);
+
+/// Waits on `s` until ready() (called with s.mu held) is true. Every `log_interval_s` calls
+/// on_log() without the lock held. Returns true when ready, false on timeout, s.stopped, or
+/// *stop becoming true (an external flag is polled at least every 100 ms).
+bool wait_logged(Signals& s, double timeout_s, double log_interval_s, const std::atomic<bool>* stop,
+                 const std::function<bool()>& ready, const std::function<void()>& on_log);
+
+/// "fdpe-run" style checks for strings that go on the wire. Throws core::InvalidArgument.
+void check_bounded(const std::string& what, const std::string& value, std::size_t bound);
+void check_bounded(const std::string& what, std::size_t size, std::size_t bound);
+
+/// True when every value is finite.
+bool all_finite(const std::vector<double>& v);
+
+/// Nanoseconds since the Unix epoch (system clock).
+long long now_ns();
+
+/// Throws std::runtime_error("<what>: <detail>") when p is null; returns p.
+template <class T>
+T* ensure_created(T* p, const std::string& what) {
+  if (p == nullptr) throw std::runtime_error(what);
+  return p;
+}
+
+/// A publisher + writer of one endpoint kind, with its matched count (for the simple durable
+/// topics: status, reference).
+class WriterEndpoint {
+ public:
+  WriterEndpoint(Participant::Impl& p, Endpoint e);
+  ~WriterEndpoint();
+  WriterEndpoint(const WriterEndpoint&) = delete;
+  WriterEndpoint& operator=(const WriterEndpoint&) = delete;
+  /// Throws std::runtime_error("<what> failed") when the write fails.
+  void write(void* sample, const std::string& what);
+  int matched() const;
+  /// wait_for_acknowledgments in 100 ms slices; logs {"for": what} every log_interval_s.
+  bool wait_acknowledged(double timeout_s, const std::atomic<bool>* stop, const std::string& what);
+
+ private:
+  Participant::Impl& p_;
+  mutable Signals sig_;
+  WriterListener listener_{sig_};
+  fdds::Publisher* publisher_ = nullptr;
+  fdds::DataWriter* writer_ = nullptr;
+};
+
+/// A subscriber + reader of one endpoint kind feeding a Mailbox.
+template <class Wire>
+class ReaderEndpoint {
+ public:
+  ReaderEndpoint(Participant::Impl& p, Endpoint e) : p_(p) {
+    subscriber_ = ensure_created(p.participant->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT),
+                                 std::string("cannot create DDS subscriber for ") + topic_name(e));
+    fdds::StatusMask mask = fdds::StatusMask::data_available();
+    mask << fdds::StatusMask::subscription_matched();
+    reader_ = subscriber_->create_datareader(p.topic(e), p.reader_qos(subscriber_, e), &listener_, mask);
+    if (reader_ == nullptr) {
+      p.participant->delete_subscriber(subscriber_);
+      throw std::runtime_error(std::string("cannot create DataReader on ") + topic_name(e) + " (profile " +
+                               reader_profile(e) + "): inconsistent QoS");
+    }
+  }
+  ~ReaderEndpoint() {
+    reader_->set_listener(nullptr);
+    subscriber_->delete_datareader(reader_);
+    p_.participant->delete_subscriber(subscriber_);
+  }
+  ReaderEndpoint(const ReaderEndpoint&) = delete;
+  ReaderEndpoint& operator=(const ReaderEndpoint&) = delete;
+
+  /// Everything queued so far.
+  std::deque<Received<Wire>> take_all() {
+    std::deque<Received<Wire>> out;
+    std::lock_guard<std::mutex> lk(box_.mu);
+    out.swap(box_.samples);
+    box_.events.clear();
+    return out;
+  }
+  /// Blocks until a sample is queued or `until` (at most 100 ms when an external stop is polled).
+  void wait_sample(Clock::time_point until, const std::atomic<bool>* stop) {
+    if (stop != nullptr) until = std::min(until, Clock::now() + std::chrono::milliseconds(100));
+    std::unique_lock<std::mutex> lk(box_.mu);
+    box_.cv.wait_until(lk, until, [&] { return !box_.samples.empty(); });
+  }
+  int matched() const {
+    std::lock_guard<std::mutex> lk(box_.mu);
+    return box_.reader_matched;
+  }
+
+ private:
+  Participant::Impl& p_;
+  mutable Mailbox<Wire> box_;
+  ReaderListener<Wire> listener_{box_};
+  fdds::Subscriber* subscriber_ = nullptr;
+  fdds::DataReader* reader_ = nullptr;
+};
+
+}  // namespace fdpe::dds::detail

@@ -1,0 +1,199 @@
+#include "fdpe/dds/participant.hpp"
+
+#include <fastdds/dds/domain/DomainParticipantFactory.hpp>
+#include <fastdds/dds/log/Log.hpp>
+#include <fastdds/dds/topic/TypeSupport.hpp>
+#include <fastdds/rtps/builtin/data/WriterProxyData.h>
+
+#include <cstdlib>
+#include <memory>
+#include <set>
+#include <stdexcept>
+
+#include "detail.hpp"
+#include "fdpePubSubTypes.h"
+#include "fdpe/runtime/log.hpp"
+
+namespace fdpe::dds {
+
+namespace fdds = eprosima::fastdds::dds;
+using detail::Endpoint;
+using detail::ReturnCode_t;
+
+namespace {
+
+// Forwards Fast DDS's own log entries (warnings and errors) into FDPE's JSON log lines, so that
+// stdout/stderr stay machine-readable.
+class JsonLogBridge : public fdds::LogConsumer {
+ public:
+  void Consume(const fdds::Log::Entry& e) override {
+    const nlohmann::json f = {{"category", e.context.category ? e.context.category : ""}, {"message", e.message}};
+    switch (e.kind) {
+      case fdds::Log::Kind::Error: runtime::log_error("fastdds", f); break;
+      case fdds::Log::Kind::Warning: runtime::log_warn("fastdds", f); break;
+      default: runtime::log_debug("fastdds", f); break;
+    }
+  }
+};
+
+void install_log_bridge() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    fdds::Log::ClearConsumers();
+    fdds::Log::RegisterConsumer(std::make_unique<JsonLogBridge>());
+    fdds::Log::SetVerbosity(fdds::Log::Kind::Warning);
+  });
+}
+
+// Fast DDS keeps loaded profiles for the whole process and may refuse a second load of the same
+// names, so each file is loaded once per process.
+bool load_profiles_file_once(const std::string& path) {
+  static std::mutex mu;
+  static std::set<std::string> loaded;
+  std::lock_guard<std::mutex> lk(mu);
+  if (loaded.count(path)) return true;
+  if (fdds::DomainParticipantFactory::get_instance()->load_XML_profiles_file(path) != ReturnCode_t::RETCODE_OK)
+    return false;
+  loaded.insert(path);
+  return true;
+}
+
+}  // namespace
+
+namespace detail {
+
+void DiscoveryListener::on_publisher_discovery(fdds::DomainParticipant*,
+                                               eprosima::fastrtps::rtps::WriterDiscoveryInfo&& info) {
+  using Status = eprosima::fastrtps::rtps::WriterDiscoveryInfo::DISCOVERY_STATUS;
+  if (info.status == Status::REMOVED_WRITER) return;  // kept: late events still need the owner
+  RemoteWriter w{info.info.topicName().to_string(), info.info.m_qos.m_partition.names()};
+  const fdds::InstanceHandle_t handle(info.info.guid());
+  std::lock_guard<std::mutex> lk(mu_);
+  writers_[handle] = std::move(w);
+}
+
+std::optional<RemoteWriter> DiscoveryListener::find(const fdds::InstanceHandle_t& handle) const {
+  std::lock_guard<std::mutex> lk(mu_);
+  auto it = writers_.find(handle);
+  if (it == writers_.end()) return std::nullopt;
+  return it->second;
+}
+
+}  // namespace detail
+
+Participant::Participant(const config::DdsConfig& cfg, const std::string& name, int participant_id)
+    : impl_(std::make_unique<Impl>()) {
+  impl_->cfg = cfg;
+  impl_->name = name;
+  install_log_bridge();
+  if (cfg.domain < 0 || cfg.domain > 232)
+    throw std::runtime_error("dds.domain must be in 0..232 (got " + std::to_string(cfg.domain) + ")");
+
+  auto* factory = fdds::DomainParticipantFactory::get_instance();
+  fdds::DomainParticipantQos qos;
+  const char* env = std::getenv("FASTRTPS_DEFAULT_PROFILES_FILE");
+  if (!cfg.profiles_file.empty()) {
+    if (!load_profiles_file_once(cfg.profiles_file))
+      throw std::runtime_error("cannot load DDS profiles file " + cfg.profiles_file +
+                               " (missing or invalid XML; see the fastdds log line above)");
+    if (factory->get_participant_qos_from_profile(cfg.participant_profile, qos) != ReturnCode_t::RETCODE_OK)
+      throw std::runtime_error("DDS profiles file " + cfg.profiles_file + " has no participant profile '" +
+                               cfg.participant_profile + "'");
+    impl_->qos_source = cfg.profiles_file;
+    impl_->profiles_loaded = true;
+  } else if (env != nullptr && *env != '\0') {
+    if (factory->load_profiles() != ReturnCode_t::RETCODE_OK)
+      throw std::runtime_error(std::string("cannot load DDS profiles from $FASTRTPS_DEFAULT_PROFILES_FILE=") + env);
+    if (factory->get_participant_qos_from_profile(cfg.participant_profile, qos) != ReturnCode_t::RETCODE_OK) {
+      runtime::log_warn("dds_profile_missing", {{"profile", cfg.participant_profile},
+                                                {"file", env},
+                                                {"using", "the file's default participant profile"}});
+      qos = factory->get_default_participant_qos();
+    }
+    impl_->qos_source = std::string("$FASTRTPS_DEFAULT_PROFILES_FILE=") + env;
+    impl_->profiles_loaded = true;
+  } else {
+    qos = detail::builtin_participant_qos();
+    impl_->qos_source = "built-in";
+  }
+  qos.name(name);
+  if (participant_id >= 0) qos.wire_protocol().participant_id = participant_id;
+
+  impl_->participant = factory->create_participant(static_cast<fdds::DomainId_t>(cfg.domain), qos,
+                                                   &impl_->discovery, fdds::StatusMask::none());
+  if (impl_->participant == nullptr)
+    throw std::runtime_error("cannot create DDS participant '" + name + "' on domain " + std::to_string(cfg.domain) +
+                             " (QoS from " + impl_->qos_source +
+                             "): invalid QoS or no free participant id/ports; see the fastdds log line above");
+  runtime::log_info("dds_participant", {{"name", name},
+                                        {"domain", cfg.domain},
+                                        {"qos_source", impl_->qos_source},
+                                        {"participant_id", qos.wire_protocol().participant_id}});
+}
+
+Participant::~Participant() {
+  if (impl_ && impl_->participant != nullptr) {
+    impl_->participant->set_listener(nullptr);
+    impl_->participant->delete_contained_entities();
+    fdds::DomainParticipantFactory::get_instance()->delete_participant(impl_->participant);
+    impl_->participant = nullptr;
+  }
+}
+
+const std::string& Participant::name() const { return impl_->name; }
+int Participant::domain() const { return impl_->cfg.domain; }
+const std::string& Participant::qos_source() const { return impl_->qos_source; }
+const config::DdsConfig& Participant::config() const { return impl_->cfg; }
+
+fdds::Topic* Participant::Impl::topic(Endpoint e) {
+  std::lock_guard<std::mutex> lk(topics_mu);
+  auto it = topics.find(e);
+  if (it != topics.end()) return it->second;
+  fdds::TypeSupport type;
+  switch (e) {
+    case Endpoint::kCombine: type.reset(new fdpe::wire::CombineVectorPubSubType()); break;
+    case Endpoint::kTrajectory: type.reset(new fdpe::wire::TrajectoryPubSubType()); break;
+    case Endpoint::kStatus: type.reset(new fdpe::wire::AgentStatusPubSubType()); break;
+    case Endpoint::kReference: type.reset(new fdpe::wire::ReferencePubSubType()); break;
+  }
+  if (participant->find_type(type.get_type_name()).empty() &&
+      type.register_type(participant) != ReturnCode_t::RETCODE_OK)
+    throw std::runtime_error("cannot register DDS type " + type.get_type_name());
+  fdds::Topic* t = participant->create_topic(detail::topic_name(e), type.get_type_name(), fdds::TOPIC_QOS_DEFAULT);
+  if (t == nullptr) throw std::runtime_error(std::string("cannot create DDS topic ") + detail::topic_name(e));
+  topics[e] = t;
+  return t;
+}
+
+std::string Participant::Impl::unique_filter_name(const std::string& base) {
+  std::lock_guard<std::mutex> lk(topics_mu);
+  return base + "_filter_" + std::to_string(filter_counter++);
+}
+
+fdds::DataWriterQos Participant::Impl::writer_qos(fdds::Publisher* pub, Endpoint e) {
+  fdds::DataWriterQos q = detail::builtin_writer_qos(e);
+  if (profiles_loaded) {
+    fdds::DataWriterQos x;
+    if (pub->get_datawriter_qos_from_profile(detail::writer_profile(e), x) == ReturnCode_t::RETCODE_OK)
+      q = x;
+    else
+      runtime::log_debug("dds_profile_missing", {{"profile", detail::writer_profile(e)}, {"using", "built-in"}});
+  }
+  detail::apply_config(q, e, cfg);
+  return q;
+}
+
+fdds::DataReaderQos Participant::Impl::reader_qos(fdds::Subscriber* sub, Endpoint e) {
+  fdds::DataReaderQos q = detail::builtin_reader_qos(e);
+  if (profiles_loaded) {
+    fdds::DataReaderQos x;
+    if (sub->get_datareader_qos_from_profile(detail::reader_profile(e), x) == ReturnCode_t::RETCODE_OK)
+      q = x;
+    else
+      runtime::log_debug("dds_profile_missing", {{"profile", detail::reader_profile(e)}, {"using", "built-in"}});
+  }
+  detail::apply_config(q, e, cfg);
+  return q;
+}
+
+}  // namespace fdpe::dds

@@ -1,0 +1,165 @@
+// The QoS catalogue. Every value here has its twin in config/dds/fdpe-profiles.xml; the
+// reasons are in docs/dds.md.
+#include <cmath>
+#include <limits>
+
+#include "detail.hpp"
+
+namespace fdpe::dds::detail {
+
+namespace {
+
+constexpr int kCombineDepth = 32;         // a neighbour can be a few rounds ahead
+constexpr int kMaxInstances = 1024;       // agents per swarm on keyed topics
+constexpr int kHeartbeatMs = 20;          // reliable repair within tens of ms, not 3 s
+constexpr int kNackResponseMs = 1;
+constexpr double kLivelinessLeaseS = 5.0;
+constexpr double kDiscoveryLeaseS = 10.0;
+constexpr double kDiscoveryAnnounceS = 2.0;
+constexpr unsigned kMutationTries = 250;  // default 100 caps a host at ~100 participants
+
+void keep_last(fdds::HistoryQosPolicy& h, fdds::ResourceLimitsQosPolicy& r, int depth, int instances,
+               int allocated) {
+  h.kind = fdds::KEEP_LAST_HISTORY_QOS;
+  h.depth = depth;
+  r.max_instances = instances;
+  r.max_samples_per_instance = depth;
+  r.max_samples = instances * depth;
+  r.allocated_samples = allocated;
+  r.extra_samples = 1;
+}
+
+}  // namespace
+
+Duration_t to_duration(double seconds) {
+  if (!(seconds < 1e9)) return eprosima::fastrtps::c_TimeInfinite;
+  if (seconds < 0) seconds = 0;
+  const auto whole = static_cast<std::int32_t>(std::floor(seconds));
+  const auto nanos = static_cast<std::uint32_t>(std::llround((seconds - whole) * 1e9));
+  if (nanos >= 1000000000u) return Duration_t(whole + 1, 0u);
+  return Duration_t(whole, nanos);
+}
+
+double to_seconds(const Duration_t& d) {
+  if (d == eprosima::fastrtps::c_TimeInfinite) return std::numeric_limits<double>::infinity();
+  return d.seconds + d.nanosec * 1e-9;
+}
+
+const char* topic_name(Endpoint e) {
+  switch (e) {
+    case Endpoint::kCombine: return "fdpe_combine";
+    case Endpoint::kTrajectory: return "fdpe_trajectory";
+    case Endpoint::kStatus: return "fdpe_status";
+    case Endpoint::kReference: return "fdpe_reference";
+  }
+  return "fdpe_unknown";
+}
+
+const char* writer_profile(Endpoint e) {
+  switch (e) {
+    case Endpoint::kCombine: return "fdpe_combine_writer";
+    case Endpoint::kTrajectory: return "fdpe_trajectory_writer";
+    case Endpoint::kStatus: return "fdpe_status_writer";
+    case Endpoint::kReference: return "fdpe_reference_writer";
+  }
+  return "fdpe_unknown_writer";
+}
+
+const char* reader_profile(Endpoint e) {
+  switch (e) {
+    case Endpoint::kCombine: return "fdpe_combine_reader";
+    case Endpoint::kTrajectory: return "fdpe_trajectory_reader";
+    case Endpoint::kStatus: return "fdpe_status_reader";
+    case Endpoint::kReference: return "fdpe_reference_reader";
+  }
+  return "fdpe_unknown_reader";
+}
+
+fdds::DomainParticipantQos builtin_participant_qos() {
+  fdds::DomainParticipantQos q;
+  auto& b = q.wire_protocol().builtin;
+  b.discovery_config.leaseDuration = to_duration(kDiscoveryLeaseS);
+  b.discovery_config.leaseDuration_announcementperiod = to_duration(kDiscoveryAnnounceS);
+  b.discovery_config.initial_announcements.count = 5;
+  b.discovery_config.initial_announcements.period = to_duration(0.1);
+  b.mutation_tries = kMutationTries;
+  return q;
+}
+
+fdds::DataWriterQos builtin_writer_qos(Endpoint e) {
+  fdds::DataWriterQos q;
+  q.reliability().kind = fdds::RELIABLE_RELIABILITY_QOS;
+  q.reliability().max_blocking_time = to_duration(1.0);
+  q.reliable_writer_qos().times.heartbeatPeriod = to_duration(kHeartbeatMs * 1e-3);
+  q.reliable_writer_qos().times.nackResponseDelay = to_duration(kNackResponseMs * 1e-3);
+  q.publish_mode().kind = fdds::SYNCHRONOUS_PUBLISH_MODE;
+  q.data_sharing().off();
+  switch (e) {
+    case Endpoint::kCombine:
+      q.durability().kind = fdds::VOLATILE_DURABILITY_QOS;
+      keep_last(q.history(), q.resource_limits(), kCombineDepth, 1, kCombineDepth);
+      q.liveliness().kind = fdds::AUTOMATIC_LIVELINESS_QOS;
+      q.liveliness().lease_duration = to_duration(kLivelinessLeaseS);
+      q.liveliness().announcement_period = to_duration(kLivelinessLeaseS / 3);
+      q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
+      break;
+    case Endpoint::kTrajectory:
+      q.durability().kind = fdds::TRANSIENT_LOCAL_DURABILITY_QOS;
+      keep_last(q.history(), q.resource_limits(), 1, kMaxInstances, 4);
+      // Samples can reach 6.4 MB: allocate per sample instead of max-size preallocation.
+      q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::DYNAMIC_REUSABLE_MEMORY_MODE;
+      break;
+    case Endpoint::kStatus:
+    case Endpoint::kReference:
+      q.durability().kind = fdds::TRANSIENT_LOCAL_DURABILITY_QOS;
+      keep_last(q.history(), q.resource_limits(), 1, kMaxInstances, 16);
+      q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
+      break;
+  }
+  return q;
+}
+
+fdds::DataReaderQos builtin_reader_qos(Endpoint e) {
+  fdds::DataReaderQos q;
+  q.reliability().kind = fdds::RELIABLE_RELIABILITY_QOS;
+  q.data_sharing().off();
+  switch (e) {
+    case Endpoint::kCombine:
+      q.durability().kind = fdds::VOLATILE_DURABILITY_QOS;
+      keep_last(q.history(), q.resource_limits(), kCombineDepth, 1, kCombineDepth);
+      q.liveliness().kind = fdds::AUTOMATIC_LIVELINESS_QOS;
+      q.liveliness().lease_duration = to_duration(kLivelinessLeaseS);
+      q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
+      break;
+    case Endpoint::kTrajectory:
+      q.durability().kind = fdds::TRANSIENT_LOCAL_DURABILITY_QOS;
+      keep_last(q.history(), q.resource_limits(), 1, kMaxInstances, 4);
+      q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::DYNAMIC_REUSABLE_MEMORY_MODE;
+      break;
+    case Endpoint::kStatus:
+    case Endpoint::kReference:
+      q.durability().kind = fdds::TRANSIENT_LOCAL_DURABILITY_QOS;
+      keep_last(q.history(), q.resource_limits(), 1, kMaxInstances, 16);
+      q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
+      break;
+  }
+  return q;
+}
+
+void apply_config(fdds::DataWriterQos& qos, Endpoint e, const config::DdsConfig& cfg) {
+  if (cfg.heartbeat_ms > 0 && qos.reliability().kind == fdds::RELIABLE_RELIABILITY_QOS)
+    qos.reliable_writer_qos().times.heartbeatPeriod = to_duration(cfg.heartbeat_ms * 1e-3);
+  if (e == Endpoint::kCombine && cfg.liveliness_lease_s > 0) {
+    qos.liveliness().lease_duration = to_duration(cfg.liveliness_lease_s);
+    // The writer must assert well within its lease, or readers see it flap.
+    qos.liveliness().announcement_period = to_duration(cfg.liveliness_lease_s / 3);
+  }
+}
+
+void apply_config(fdds::DataReaderQos& qos, Endpoint e, const config::DdsConfig& cfg) {
+  // Requested lease >= offered lease, or the endpoints do not match.
+  if (e == Endpoint::kCombine && cfg.liveliness_lease_s > 0)
+    qos.liveliness().lease_duration = to_duration(cfg.liveliness_lease_s);
+}
+
+}  // namespace fdpe::dds::detail

@@ -1,0 +1,174 @@
+// fdpe-dds-pingpong: round-trip latency of the neighbour exchange. "ping" (agent 0) publishes a
+// CombineVector of `dim` doubles and collects the echo that "pong" (agent 1) publishes after
+// collecting it: the full path an FDPE agent uses (write, listener, queue, condition variable,
+// collect). Prints one JSON line with median and p99 round trip in microseconds.
+//
+//   fdpe-dds-pingpong [--samples N] [--warmup W] [--dim 6] [--mode process|thread]
+//                     [--domain D] [--profiles file.xml]
+// --mode process (default) spawns the pong as a second process (this binary, --role pong);
+// --mode thread runs it on a thread of this process (intraprocess delivery).
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <numeric>
+#include <signal.h>
+#include <spawn.h>
+#include <string>
+#include <sys/wait.h>
+#include <thread>
+#include <unistd.h>
+#include <vector>
+
+#include "fdpe/dds/exchange.hpp"
+#include "fdpe/dds/participant.hpp"
+#include "fdpe/runtime/log.hpp"
+
+extern char** environ;
+
+namespace {
+
+using fdpe::core::ExchangeStatus;
+using fdpe::core::IterationTag;
+
+struct Options {
+  fdpe::config::DdsConfig cfg;
+  int samples = 10000;
+  int warmup = 500;
+  int dim = 6;
+  std::string run_id;
+};
+
+IterationTag tag_of(int i) { return IterationTag{0, 0, i}; }
+
+int run_pong(const Options& o) {
+  fdpe::dds::Participant p(o.cfg, "fdpe-pong");
+  fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, o.run_id, 1, {0}, o.dim);
+  if (!ex.wait_matched(o.cfg.start_timeout_s)) return 3;
+  std::vector<const double*> got;
+  std::vector<double> echo(static_cast<std::size_t>(o.dim));
+  for (int i = 0; i < o.warmup + o.samples; ++i) {
+    if (ex.collect(tag_of(i), got) != ExchangeStatus::kOk) return 3;
+    std::copy(got[0], got[0] + o.dim, echo.begin());
+    ex.publish(tag_of(i), echo);
+  }
+  return ex.wait_acknowledged(o.cfg.end_timeout_s) ? 0 : 3;
+}
+
+/// Round trips in microseconds, or empty on failure.
+std::vector<double> run_ping(const Options& o) {
+  fdpe::dds::Participant p(o.cfg, "fdpe-ping");
+  fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, o.run_id, 0, {1}, o.dim);
+  if (!ex.wait_matched(o.cfg.start_timeout_s)) return {};
+  std::vector<double> phi(static_cast<std::size_t>(o.dim));
+  std::vector<double> rtt;
+  rtt.reserve(static_cast<std::size_t>(o.samples));
+  std::vector<const double*> got;
+  for (int i = 0; i < o.warmup + o.samples; ++i) {
+    for (int j = 0; j < o.dim; ++j) phi[static_cast<std::size_t>(j)] = i + 0.001 * j;
+    const auto t0 = std::chrono::steady_clock::now();
+    ex.publish(tag_of(i), phi);
+    if (ex.collect(tag_of(i), got) != ExchangeStatus::kOk) return {};
+    const auto t1 = std::chrono::steady_clock::now();
+    if (got[0][0] != phi[0]) return {};
+    if (i >= o.warmup) rtt.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
+  }
+  ex.wait_acknowledged(o.cfg.end_timeout_s);
+  return rtt;
+}
+
+double quantile(std::vector<double> v, double q) {
+  std::sort(v.begin(), v.end());
+  const double pos = q * static_cast<double>(v.size() - 1);
+  const auto lo = static_cast<std::size_t>(std::floor(pos));
+  const auto hi = std::min(lo + 1, v.size() - 1);
+  return v[lo] + (pos - static_cast<double>(lo)) * (v[hi] - v[lo]);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"FDPE DDS ping-pong round-trip benchmark"};
+  Options o;
+  o.cfg.domain = 100 + static_cast<int>(getpid() % 100);
+  o.cfg.start_timeout_s = 30;
+  o.cfg.iteration_timeout_s = 10;
+  o.cfg.end_timeout_s = 10;
+  std::string role = "ping", mode = "process", log_level = "warn";
+  app.add_option("--samples", o.samples)->check(CLI::PositiveNumber);
+  app.add_option("--warmup", o.warmup)->check(CLI::NonNegativeNumber);
+  app.add_option("--dim", o.dim)->check(CLI::Range(1, 1024));
+  app.add_option("--domain", o.cfg.domain)->check(CLI::Range(0, 232));
+  app.add_option("--profiles", o.cfg.profiles_file, "Fast DDS XML profiles (default: built-in QoS)");
+  app.add_option("--mode", mode, "process | thread")->check(CLI::IsMember({"process", "thread"}));
+  app.add_option("--role", role, "internal: ping | pong")->check(CLI::IsMember({"ping", "pong"}));
+  app.add_option("--run-id", o.run_id);
+  app.add_option("--log-level", log_level);
+  CLI11_PARSE(app, argc, argv);
+  if (o.run_id.empty()) o.run_id = "pingpong-" + std::to_string(getpid());
+  fdpe::runtime::init_logging("fdpe-dds-pingpong", role == "pong" ? 1 : 0, log_level);
+
+  try {
+    if (role == "pong") return run_pong(o);
+
+    pid_t child = -1;
+    std::thread pong_thread;
+    int pong_rc = 0;
+    if (mode == "process") {
+      std::vector<std::string> args = {argv[0],        "--role",   "pong",
+                                       "--samples",    std::to_string(o.samples),
+                                       "--warmup",     std::to_string(o.warmup),
+                                       "--dim",        std::to_string(o.dim),
+                                       "--domain",     std::to_string(o.cfg.domain),
+                                       "--run-id",     o.run_id,
+                                       "--log-level",  log_level};
+      if (!o.cfg.profiles_file.empty()) {
+        args.push_back("--profiles");
+        args.push_back(o.cfg.profiles_file);
+      }
+      std::vector<char*> cargs;
+      for (auto& a : args) cargs.push_back(a.data());
+      cargs.push_back(nullptr);
+      if (posix_spawn(&child, "/proc/self/exe", nullptr, nullptr, cargs.data(), environ) != 0) {
+        std::cerr << "fdpe-dds-pingpong: cannot spawn the pong process\n";
+        return 1;
+      }
+    } else {
+      pong_thread = std::thread([&] { pong_rc = run_pong(o); });
+    }
+    const std::vector<double> rtt = run_ping(o);
+    if (child > 0) {
+      int st = 0;
+      if (rtt.empty()) ::kill(child, SIGKILL);
+      waitpid(child, &st, 0);
+      pong_rc = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+    }
+    if (pong_thread.joinable()) pong_thread.join();
+    if (rtt.empty() || pong_rc != 0) {
+      std::cerr << "fdpe-dds-pingpong: exchange failed (pong exit " << pong_rc << ")\n";
+      return 3;
+    }
+    const double mean = std::accumulate(rtt.begin(), rtt.end(), 0.0) / static_cast<double>(rtt.size());
+    nlohmann::json out = {{"bench", "dds_pingpong"},
+                          {"mode", mode == "process" ? "cross_process" : "intraprocess"},
+                          {"qos", o.cfg.profiles_file.empty() ? "built-in" : o.cfg.profiles_file},
+                          {"samples", rtt.size()},
+                          {"dim", o.dim},
+                          {"payload_bytes", 8 * o.dim},
+                          {"median_us", quantile(rtt, 0.5)},
+                          {"p90_us", quantile(rtt, 0.9)},
+                          {"p99_us", quantile(rtt, 0.99)},
+                          {"mean_us", mean},
+                          {"min_us", *std::min_element(rtt.begin(), rtt.end())},
+                          {"max_us", *std::max_element(rtt.begin(), rtt.end())}};
+    std::cout << out.dump() << std::endl;
+    return 0;
+  } catch (const std::exception& e) {
+    std::cerr << "fdpe-dds-pingpong: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,165 @@
+// config/dds/fdpe-profiles.xml and the built-in QoS of src/dds/qos.cpp must describe the same
+// endpoints, so that a swarm behaves the same with or without the XML file. Also: loading
+// errors are one-line std::runtime_errors, and DdsConfig overrides the profile.
+#include <gtest/gtest.h>
+
+#include <fastdds/dds/domain/DomainParticipantFactory.hpp>
+#include <fastdds/dds/publisher/Publisher.hpp>
+#include <fastdds/dds/subscriber/Subscriber.hpp>
+
+#include <cstdlib>
+#include <stdexcept>
+#include <string>
+#include <unistd.h>
+
+#include "detail.hpp"  // src/dds: internal QoS catalogue and entities
+#include "fdpe/dds/participant.hpp"
+
+namespace {
+
+namespace fdds = eprosima::fastdds::dds;
+using fdpe::dds::detail::Endpoint;
+using fdpe::dds::detail::ReturnCode_t;
+
+const Endpoint kAll[] = {Endpoint::kCombine, Endpoint::kTrajectory, Endpoint::kStatus, Endpoint::kReference};
+
+fdpe::config::DdsConfig test_config() {
+  fdpe::config::DdsConfig cfg;
+  cfg.domain = 100 + static_cast<int>((static_cast<unsigned>(getpid()) * 11u) % 120u);
+  cfg.profiles_file = FDPE_DDS_PROFILES;
+  return cfg;
+}
+
+void expect_same(const fdds::ResourceLimitsQosPolicy& a, const fdds::ResourceLimitsQosPolicy& b) {
+  EXPECT_EQ(a.max_samples, b.max_samples);
+  EXPECT_EQ(a.max_instances, b.max_instances);
+  EXPECT_EQ(a.max_samples_per_instance, b.max_samples_per_instance);
+  EXPECT_EQ(a.allocated_samples, b.allocated_samples);
+  EXPECT_EQ(a.extra_samples, b.extra_samples);
+}
+
+void expect_same(const fdds::DataWriterQos& x, const fdds::DataWriterQos& b) {
+  EXPECT_EQ(x.reliability().kind, b.reliability().kind);
+  EXPECT_EQ(x.reliability().max_blocking_time, b.reliability().max_blocking_time);
+  EXPECT_EQ(x.durability().kind, b.durability().kind);
+  EXPECT_EQ(x.history().kind, b.history().kind);
+  EXPECT_EQ(x.history().depth, b.history().depth);
+  expect_same(x.resource_limits(), b.resource_limits());
+  EXPECT_EQ(x.liveliness().kind, b.liveliness().kind);
+  EXPECT_EQ(x.liveliness().lease_duration, b.liveliness().lease_duration);
+  EXPECT_EQ(x.liveliness().announcement_period, b.liveliness().announcement_period);
+  EXPECT_EQ(x.publish_mode().kind, b.publish_mode().kind);
+  EXPECT_EQ(x.data_sharing().kind(), b.data_sharing().kind());
+  EXPECT_EQ(x.reliable_writer_qos().times.heartbeatPeriod, b.reliable_writer_qos().times.heartbeatPeriod);
+  EXPECT_EQ(x.reliable_writer_qos().times.nackResponseDelay, b.reliable_writer_qos().times.nackResponseDelay);
+  EXPECT_EQ(x.endpoint().history_memory_policy, b.endpoint().history_memory_policy);
+}
+
+void expect_same(const fdds::DataReaderQos& x, const fdds::DataReaderQos& b) {
+  EXPECT_EQ(x.reliability().kind, b.reliability().kind);
+  EXPECT_EQ(x.durability().kind, b.durability().kind);
+  EXPECT_EQ(x.history().kind, b.history().kind);
+  EXPECT_EQ(x.history().depth, b.history().depth);
+  expect_same(x.resource_limits(), b.resource_limits());
+  EXPECT_EQ(x.liveliness().kind, b.liveliness().kind);
+  EXPECT_EQ(x.liveliness().lease_duration, b.liveliness().lease_duration);
+  EXPECT_EQ(x.data_sharing().kind(), b.data_sharing().kind());
+  EXPECT_EQ(x.endpoint().history_memory_policy, b.endpoint().history_memory_policy);
+}
+
+TEST(DdsProfiles, XmlMatchesBuiltInQos) {
+  auto cfg = test_config();
+  fdpe::dds::Participant p(cfg, "profiles-test");  // loads the XML
+  EXPECT_EQ(p.qos_source(), FDPE_DDS_PROFILES);
+
+  fdds::DomainParticipantQos xml;
+  ASSERT_EQ(fdds::DomainParticipantFactory::get_instance()->get_participant_qos_from_profile("fdpe_participant", xml),
+            ReturnCode_t::RETCODE_OK);
+  const auto built = fdpe::dds::detail::builtin_participant_qos();
+  const auto& xd = xml.wire_protocol().builtin.discovery_config;
+  const auto& bd = built.wire_protocol().builtin.discovery_config;
+  EXPECT_EQ(xd.leaseDuration, bd.leaseDuration);
+  EXPECT_EQ(xd.leaseDuration_announcementperiod, bd.leaseDuration_announcementperiod);
+  EXPECT_EQ(xd.initial_announcements.count, bd.initial_announcements.count);
+  EXPECT_EQ(xd.initial_announcements.period, bd.initial_announcements.period);
+  EXPECT_EQ(xml.wire_protocol().builtin.mutation_tries, built.wire_protocol().builtin.mutation_tries);
+
+  auto* dp = p.impl().participant;
+  auto* pub = dp->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
+  auto* sub = dp->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT);
+  for (Endpoint e : kAll) {
+    SCOPED_TRACE(fdpe::dds::detail::topic_name(e));
+    fdds::DataWriterQos wq;
+    ASSERT_EQ(pub->get_datawriter_qos_from_profile(fdpe::dds::detail::writer_profile(e), wq),
+              ReturnCode_t::RETCODE_OK);
+    expect_same(wq, fdpe::dds::detail::builtin_writer_qos(e));
+    fdds::DataReaderQos rq;
+    ASSERT_EQ(sub->get_datareader_qos_from_profile(fdpe::dds::detail::reader_profile(e), rq),
+              ReturnCode_t::RETCODE_OK);
+    expect_same(rq, fdpe::dds::detail::builtin_reader_qos(e));
+
+    // Both variants are consistent: Fast DDS creates the endpoints.
+    auto* topic = p.impl().topic(e);
+    for (const auto& q : {wq, fdpe::dds::detail::builtin_writer_qos(e)}) {
+      auto* w = pub->create_datawriter(topic, q);
+      ASSERT_NE(w, nullptr);
+      pub->delete_datawriter(w);
+    }
+    for (const auto& q : {rq, fdpe::dds::detail::builtin_reader_qos(e)}) {
+      auto* r = sub->create_datareader(topic, q);
+      ASSERT_NE(r, nullptr);
+      sub->delete_datareader(r);
+    }
+  }
+}
+
+TEST(DdsProfiles, ConfigOverridesProfile) {
+  auto cfg = test_config();
+  cfg.heartbeat_ms = 7;
+  cfg.liveliness_lease_s = 1.5;
+  fdpe::dds::Participant p(cfg, "override-test");
+  auto* pub = p.impl().participant->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
+  auto* sub = p.impl().participant->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT);
+  const auto wq = p.impl().writer_qos(pub, Endpoint::kCombine);
+  EXPECT_EQ(wq.reliable_writer_qos().times.heartbeatPeriod, fdpe::dds::detail::to_duration(0.007));
+  EXPECT_EQ(wq.liveliness().lease_duration, fdpe::dds::detail::to_duration(1.5));
+  EXPECT_EQ(wq.liveliness().announcement_period, fdpe::dds::detail::to_duration(0.5));
+  EXPECT_EQ(p.impl().reader_qos(sub, Endpoint::kCombine).liveliness().lease_duration,
+            fdpe::dds::detail::to_duration(1.5));
+  EXPECT_EQ(p.impl().writer_qos(pub, Endpoint::kStatus).reliable_writer_qos().times.heartbeatPeriod,
+            fdpe::dds::detail::to_duration(0.007));
+}
+
+TEST(DdsProfiles, BuiltInWithoutXml) {
+  auto cfg = test_config();
+  cfg.profiles_file.clear();
+  if (std::getenv("FASTRTPS_DEFAULT_PROFILES_FILE") != nullptr) GTEST_SKIP() << "FASTRTPS_DEFAULT_PROFILES_FILE is set";
+  fdpe::dds::Participant p(cfg, "builtin-test");
+  EXPECT_EQ(p.qos_source(), "built-in");
+}
+
+TEST(DdsProfiles, LoadErrorsAreOneLineRuntimeErrors) {
+  auto cfg = test_config();
+  cfg.profiles_file = "/nonexistent/fdpe-profiles.xml";
+  try {
+    fdpe::dds::Participant p(cfg, "bad");
+    FAIL() << "no exception";
+  } catch (const std::runtime_error& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("/nonexistent/fdpe-profiles.xml"), std::string::npos) << m;
+    EXPECT_EQ(m.find('\n'), std::string::npos) << m;
+  }
+  cfg = test_config();
+  cfg.participant_profile = "no_such_profile";
+  try {
+    fdpe::dds::Participant p(cfg, "bad");
+    FAIL() << "no exception";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("no_such_profile"), std::string::npos) << e.what();
+  }
+  cfg = test_config();
+  cfg.domain = 400;
+  EXPECT_THROW(fdpe::dds::Participant(cfg, "bad"), std::runtime_error);
+}
+
+}  // namespace

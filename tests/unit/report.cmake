@@ -1,0 +1,15 @@
+# Unit tests of fdpe_report: CSV/JSON round trips, the dataset export, Figure 1 and the
+# independent theta_emp check (scripts/check_theta_emp.py, run through python3).
+find_package(Python3 COMPONENTS Interpreter QUIET)
+if(Python3_Interpreter_FOUND)
+  set(FDPE_TEST_PYTHON3 ${Python3_EXECUTABLE})
+else()
+  set(FDPE_TEST_PYTHON3 python3)
+endif()
+
+add_executable(test_report unit/test_report.cpp)
+target_link_libraries(test_report PRIVATE fdpe_report GTest::gtest_main fdpe_flags)
+target_compile_definitions(test_report PRIVATE
+  FDPE_TEST_PYTHON3="${FDPE_TEST_PYTHON3}"
+  FDPE_CHECK_THETA_EMP_SCRIPT="${FDPE_SOURCE_DIR}/scripts/check_theta_emp.py")
+gtest_discover_tests(test_report PROPERTIES LABELS unit)
