@@ -125,6 +125,14 @@ void expect_default_runs(const std::vector<RunConfig>& runs) {
   expect_run(runs[2], "alg2", core::AlgorithmKind::kAlg2, 5e-7, 5e-7, 0.06);
 }
 
+// Small networks need a larger theta step (see config/small.yaml); the baselines keep the paper's.
+void expect_small_network_runs(const std::vector<RunConfig>& runs) {
+  ASSERT_EQ(runs.size(), 3u);
+  expect_run(runs[0], "fast_diffusion", core::AlgorithmKind::kFastDiffusion, 6e-7, 2e-7, 0.0);
+  expect_run(runs[1], "gtd2", core::AlgorithmKind::kGtd2, 3.75e-7, 5e-7, 0.06);
+  expect_run(runs[2], "alg2", core::AlgorithmKind::kAlg2, 5e-7, 5e-7, 0.06);
+}
+
 // ---- presets and the built-in default --------------------------------------------------------
 
 TEST(ConfigPresets, EveryPresetParses) {
@@ -178,10 +186,12 @@ TEST(ConfigPresets, Small) {
   EXPECT_EQ(c.swarm.agents, 10);
   EXPECT_EQ(c.swarm.run_id, "small");
   EXPECT_EQ(c.topology.radius, 0.5);
-  EXPECT_EQ(c.scenario.auv.samples, 20);
+  EXPECT_EQ(c.scenario.auv.samples, 60);
   EXPECT_EQ(c.algorithm.minibatch, 2);
-  EXPECT_EQ(c.algorithm.epochs, 400);
-  expect_default_runs(c.algorithm.runs);
+  EXPECT_EQ(c.algorithm.epochs, 1000);
+  ASSERT_TRUE(c.algorithm.q.has_value());
+  EXPECT_EQ(*c.algorithm.q, 0.015);
+  expect_small_network_runs(c.algorithm.runs);
   EXPECT_EQ(c.output.dir, "results/small");
   EXPECT_EQ(c.dds.profiles_file, normal(kConfigDir + "/dds/fdpe-profiles.xml"));
 }
@@ -194,7 +204,7 @@ TEST(ConfigPresets, ExplicitRing) {
   EXPECT_EQ(c.topology.edges, ring);
   EXPECT_TRUE(c.topology.weights.empty());
   EXPECT_EQ(c.topology.rule, core::CombinationRule::kMetropolis);
-  expect_default_runs(c.algorithm.runs);
+  expect_small_network_runs(c.algorithm.runs);
 }
 
 TEST(ConfigPresets, ExplicitRingWithWeights) {
