@@ -1,0 +1,58 @@
+// fdpe-agent: one agent of the swarm, as a daemon. See `fdpe-agent --help` and docs/operations.md.
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <memory>
+
+#include "agent_app.hpp"
+#include "fdpe/config/config.hpp"
+#include "fdpe/core/errors.hpp"
+#include "fdpe/runtime/exit_codes.hpp"
+#include "fdpe/runtime/log.hpp"
+#include "fdpe/runtime/signals.hpp"
+
+int main(int argc, char** argv) {
+  using namespace fdpe;
+  CLI::App cli{"fdpe-agent: one agent of an FDPE swarm over Fast DDS.\n"
+               "Exit codes: 0 done, 1 error, 2 bad config or id, 3 timeout or peer lost, 4 diverged, "
+               "5 stopped by SIGINT/SIGTERM."};
+  std::string config_path, log_level = "info";
+  services::AgentOptions opts;
+  cli.add_option("-c,--config", config_path, "swarm YAML config")->required();
+  cli.add_option("-i,--id", opts.id, "this agent's id, 0..K-1")->required();
+  cli.add_option("--participant-id", opts.participant_id, "fixed RTPS participant id (needed above ~100 per host)");
+  cli.add_option("--only", opts.only, "run only these runs (by name)")->delimiter(',');
+  cli.add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
+  cli.add_option("--log-level", log_level, "debug, info, warn or error")
+      ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
+  try {
+    cli.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int rc = cli.exit(e);
+    return rc == 0 ? runtime::kExitOk : runtime::kExitBadConfig;
+  }
+  runtime::init_logging("fdpe-agent", opts.id, log_level);
+  std::unique_ptr<services::AgentApp> app;
+  try {
+    app = std::make_unique<services::AgentApp>(config::load_config(config_path), opts);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fdpe-agent: %s\n", e.what());
+    return runtime::kExitBadConfig;
+  }
+  runtime::StopSignals signals([&app](int sig) {
+    runtime::log_warn("signal", {{"signal", sig}, {"action", "stopping"}});
+    app->stop();
+  });
+  try {
+    return app->run();
+  } catch (const core::DivergenceError& e) {
+    runtime::log_error("diverged", {{"error", e.what()}});
+    return runtime::kExitDiverged;
+  } catch (const core::Error& e) {
+    runtime::log_error("bad_input", {{"error", e.what()}});
+    std::fprintf(stderr, "fdpe-agent: %s\n", e.what());
+    return runtime::kExitBadConfig;
+  } catch (const std::exception& e) {
+    runtime::log_error("fatal", {{"error", e.what()}});
+    return runtime::kExitError;
+  }
+}

@@ -1,0 +1,73 @@
+#include "datagen_app.hpp"
+
+#include <filesystem>
+
+#include "fdpe/dds/participant.hpp"
+#include "fdpe/dds/reference.hpp"
+#include "fdpe/dds/status.hpp"
+#include "fdpe/dds/trajectory.hpp"
+#include "fdpe/report/report.hpp"
+#include "fdpe/runtime/exit_codes.hpp"
+#include "fdpe/runtime/log.hpp"
+#include "fdpe/sim/scenario.hpp"
+
+namespace fdpe::services {
+
+namespace {
+std::vector<double> to_vec(const Eigen::VectorXd& v) { return {v.data(), v.data() + v.size()}; }
+
+/// An agent has confirmed its data once its status is past "waiting_data".
+bool confirmed(const dds::AgentStatus& s) { return !s.state.empty() && s.state != "waiting_data"; }
+}  // namespace
+
+DatagenApp::DatagenApp(config::Config cfg, DatagenOptions opts) : cfg_(std::move(cfg)), opts_(std::move(opts)) {
+  if (!opts_.results_dir.empty()) cfg_.output.dir = opts_.results_dir;
+}
+
+int DatagenApp::run() {
+  const auto& dcfg = cfg_.dds;
+  const sim::Scenario sc = sim::build_scenario(cfg_);
+  const int K = sc.K();
+  runtime::log_info("scenario", {{"config", cfg_.source},
+                                 {"run_id", cfg_.swarm.run_id},
+                                 {"agents", K},
+                                 {"samples", sc.raw.front().size()},
+                                 {"theta_o", to_vec(sc.theta_o)},
+                                 {"theta_emp", to_vec(sc.empirical.theta)}});
+  if (cfg_.output.export_dataset) {
+    const auto files = report::export_dataset(cfg_.output.dir, cfg_, sc);
+    runtime::log_info("dataset_exported", {{"dir", (std::filesystem::path(cfg_.output.dir) / "dataset").string()},
+                                           {"files", files.size()}});
+  }
+
+  dds::Participant participant(dcfg, "fdpe-datagen", opts_.participant_id);
+  dds::TrajectoryPublisher trajectories(participant, dcfg);
+  dds::ReferencePublisher references(participant, dcfg);
+  dds::StatusSubscriber statuses(participant, dcfg, cfg_.swarm.run_id);
+  for (const auto& raw : sc.raw) trajectories.publish(raw, cfg_.swarm.run_id);
+  references.publish({cfg_.swarm.run_id, to_vec(sc.theta_o), to_vec(sc.empirical.theta), to_vec(sc.empirical.omega)});
+  runtime::log_info("published", {{"trajectories", K}, {"reference", true}});
+
+  auto all_confirmed = [K](const dds::StatusSubscriber::StatusMap& m) {
+    int n = 0;
+    for (const auto& [agent, s] : m) n += (agent >= 0 && agent < K && confirmed(s)) ? 1 : 0;
+    return n == K;
+  };
+  const double linger = opts_.linger_forever ? 1e12 : dcfg.datagen_linger_s;
+  const bool ok = statuses.wait_until(all_confirmed, linger, &stop_, "agent_confirmations");
+  if (ok && !opts_.linger_forever) {
+    runtime::log_info("all_confirmed", {{"agents", K}});
+    return runtime::kExitOk;
+  }
+  if (stop_.load()) return runtime::kExitStopped;
+  std::vector<int> missing;
+  const auto& m = statuses.latest();
+  for (int k = 0; k < K; ++k) {
+    const auto it = m.find(k);
+    if (it == m.end() || !confirmed(it->second)) missing.push_back(k);
+  }
+  runtime::log_error("timeout", {{"for", "agent_confirmations"}, {"waited_s", linger}, {"missing", missing}});
+  return runtime::kExitTimeout;
+}
+
+}  // namespace fdpe::services

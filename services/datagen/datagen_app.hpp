@@ -1,0 +1,32 @@
+#pragma once
+// fdpe-datagen's application object: generates every agent's trajectories from the seed with
+// the same core code as the simulator, publishes them (RELIABLE, TRANSIENT_LOCAL, keyed by agent)
+// with the references, writes the dataset export, and stays up until every agent confirmed.
+#include <atomic>
+#include <string>
+
+#include "fdpe/config/config.hpp"
+
+namespace fdpe::services {
+
+struct DatagenOptions {
+  int participant_id = -1;
+  std::string results_dir;  ///< overrides output.dir (the export goes to <dir>/dataset)
+  bool linger_forever = false;  ///< keep serving late joiners until stopped (daemon mode)
+};
+
+class DatagenApp {
+ public:
+  DatagenApp(config::Config cfg, DatagenOptions opts);
+  /// Returns 0 when every agent confirmed its data, 3 when datagen_linger_s passed first
+  /// (the log names the missing agents), 5 when stopped by a signal.
+  int run();
+  void stop() { stop_.store(true); }
+
+ private:
+  config::Config cfg_;
+  DatagenOptions opts_;
+  std::atomic<bool> stop_{false};
+};
+
+}  // namespace fdpe::services

@@ -1,0 +1,52 @@
+// fdpe-datagen: generates and serves every agent's LQR trajectories. See docs/operations.md.
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <memory>
+
+#include "datagen_app.hpp"
+#include "fdpe/config/config.hpp"
+#include "fdpe/core/errors.hpp"
+#include "fdpe/runtime/exit_codes.hpp"
+#include "fdpe/runtime/log.hpp"
+#include "fdpe/runtime/signals.hpp"
+
+int main(int argc, char** argv) {
+  using namespace fdpe;
+  CLI::App cli{"fdpe-datagen: generate each agent's trajectories from the seed and serve them over DDS.\n"
+               "Exit codes: 0 every agent confirmed, 1 error, 2 bad config, 3 confirmation timeout, 5 stopped."};
+  std::string config_path, log_level = "info";
+  services::DatagenOptions opts;
+  cli.add_option("-c,--config", config_path, "swarm YAML config")->required();
+  cli.add_option("--participant-id", opts.participant_id, "fixed RTPS participant id");
+  cli.add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
+  cli.add_flag("--serve", opts.linger_forever, "keep serving late joiners until SIGTERM");
+  cli.add_option("--log-level", log_level, "debug, info, warn or error")
+      ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
+  try {
+    cli.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int rc = cli.exit(e);
+    return rc == 0 ? runtime::kExitOk : runtime::kExitBadConfig;
+  }
+  runtime::init_logging("fdpe-datagen", -1, log_level);
+  std::unique_ptr<services::DatagenApp> app;
+  try {
+    app = std::make_unique<services::DatagenApp>(config::load_config(config_path), opts);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fdpe-datagen: %s\n", e.what());
+    return runtime::kExitBadConfig;
+  }
+  runtime::StopSignals signals([&app](int sig) {
+    runtime::log_warn("signal", {{"signal", sig}, {"action", "stopping"}});
+    app->stop();
+  });
+  try {
+    return app->run();
+  } catch (const core::Error& e) {
+    std::fprintf(stderr, "fdpe-datagen: %s: %s\n", config_path.c_str(), e.what());
+    return runtime::kExitBadConfig;
+  } catch (const std::exception& e) {
+    runtime::log_error("fatal", {{"error", e.what()}});
+    return runtime::kExitError;
+  }
+}
