@@ -50,14 +50,22 @@ struct RunRecord {
   std::int64_t iterations = 0;
 };
 
+/// Matched counts at the start barrier: by the end, neighbours that finished first have left.
+struct Matched {
+  int writer = -1, reader = -1;
+};
+
 void write_results_file(const fs::path& path, const config::Config& cfg, int id, int degree,
-                        const std::vector<RunRecord>& runs, const dds::DdsNeighbourExchange& ex) {
+                        const std::vector<RunRecord>& runs, const dds::DdsNeighbourExchange& ex,
+                        const Matched& at_start) {
   nlohmann::json j;
   j["agent"] = id;
   j["run_id"] = cfg.swarm.run_id;
   j["degree"] = degree;
-  j["writer_matched"] = ex.writer_matched();
-  j["reader_matched"] = ex.reader_matched();
+  j["writer_matched"] = at_start.writer;  // at the start barrier
+  j["reader_matched"] = at_start.reader;
+  j["writer_matched_at_end"] = ex.writer_matched();
+  j["reader_matched_at_end"] = ex.reader_matched();
   const auto c = ex.counters();
   j["counters"] = {{"published", c.published},
                    {"accepted", c.accepted},
@@ -184,8 +192,9 @@ int AgentApp::run() {
     say("failed");
     return runtime::kExitTimeout;
   }
-  runtime::log_info("matched", {{"writer_matched", exchange.writer_matched()},
-                                {"reader_matched", exchange.reader_matched()},
+  const Matched matched{exchange.writer_matched(), exchange.reader_matched()};
+  runtime::log_info("matched", {{"writer_matched", matched.writer},
+                                {"reader_matched", matched.reader},
                                 {"degree", degree}});
 
   // ---- the runs ------------------------------------------------------------------------------
@@ -280,7 +289,7 @@ int AgentApp::run() {
       exit_code = runtime::kExitTimeout;
     }
   }
-  write_results_file(results_path, cfg_, id, degree, records, exchange);
+  write_results_file(results_path, cfg_, id, degree, records, exchange, matched);
   const auto c = exchange.counters();
   say(exit_code == runtime::kExitOk ? "done" : exit_code == runtime::kExitStopped ? "stopped" : "failed");
   status.wait_acknowledged(2.0, nullptr);  // best effort: let monitors see the final state

@@ -1,0 +1,53 @@
+// fdpe-swarm: local launcher for a whole swarm on this host. See `fdpe-swarm up --help`.
+#include <CLI/CLI.hpp>
+#include <cstdio>
+
+#include "fdpe/config/config.hpp"
+#include "fdpe/core/errors.hpp"
+#include "fdpe/runtime/exit_codes.hpp"
+#include "fdpe/runtime/log.hpp"
+#include "swarm_app.hpp"
+
+int main(int argc, char** argv) {
+  using namespace fdpe;
+  CLI::App cli{"fdpe-swarm: run an FDPE swarm of real processes on this host.\n"
+               "Exit codes: 0 ok (and bit-identical to fdpe-sim), 1 error or mismatch, 2 bad config, "
+               "6 a launched process failed."};
+  cli.require_subcommand(1);
+  auto* up = cli.add_subcommand("up", "start fdpe-datagen and K fdpe-agent processes, wait, gather results");
+  services::SwarmOptions opts;
+  bool no_compare = false, no_progress = false;
+  std::string log_level = "info";
+  up->add_option("config", opts.config_path, "swarm YAML config")->required();
+  up->add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
+  up->add_option("--agent-bin", opts.agent_bin, "fdpe-agent executable");
+  up->add_option("--datagen-bin", opts.datagen_bin, "fdpe-datagen executable");
+  up->add_option("--participant-id-base", opts.participant_id_base,
+                 "fixed RTPS participant ids from this base (automatic above 90 agents)");
+  up->add_flag("--no-compare", no_compare, "skip the bit-for-bit check against the in-process simulator");
+  up->add_flag("--no-progress", no_progress, "no live progress lines");
+  cli.add_option("--log-level", log_level, "debug, info, warn or error")
+      ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
+  try {
+    cli.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int rc = cli.exit(e);
+    return rc == 0 ? runtime::kExitOk : runtime::kExitBadConfig;
+  }
+  opts.compare_with_simulator = !no_compare;
+  opts.progress = !no_progress;
+  runtime::init_logging("fdpe-swarm", -1, log_level);
+  try {
+    services::SwarmApp app(config::load_config(opts.config_path), opts);
+    return app.run();
+  } catch (const config::ConfigError& e) {
+    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
+    return runtime::kExitBadConfig;
+  } catch (const core::Error& e) {
+    std::fprintf(stderr, "fdpe-swarm: %s: %s\n", opts.config_path.c_str(), e.what());
+    return runtime::kExitBadConfig;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
+    return runtime::kExitError;
+  }
+}

@@ -1,0 +1,235 @@
+// The DDS swarm as real processes over Fast DDS on loopback: bit identity with the simulator,
+// edge-only matching, both start orders, bad input and timeouts. Each test owns a DDS domain
+// derived from its PID and waits on process exits or log lines, never on fixed sleeps.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <regex>
+
+#include "../support/process.hpp"
+#include "fdpe/config/config.hpp"
+#include "fdpe/report/report.hpp"
+#include "fdpe/sim/scenario.hpp"
+#include "fdpe/sim/simulator.hpp"
+
+using namespace fdpe;
+namespace fs = std::filesystem;
+
+namespace {
+
+const std::string kConfigDir = FDPE_CONFIG_DIR;
+
+struct Swarm {
+  fs::path dir;
+  fs::path yaml;
+  config::Config cfg;
+};
+
+/// A private copy of config/small.yaml with K agents, E epochs and this test's domain.
+Swarm make_swarm(const std::string& name, int K, int epochs, int domain_salt, const std::string& extra_dds = "") {
+  Swarm s;
+  s.dir = fs::temp_directory_path() / ("fdpe-" + name + "-" + std::to_string(getpid()));
+  fs::remove_all(s.dir);
+  fs::create_directories(s.dir);
+  std::string text = test::Process::slurp(kConfigDir + "/small.yaml");
+  auto set = [&](const std::string& key_regex, const std::string& value) {
+    const std::regex re("(\n *" + key_regex + ": *)[^ #\n]+");
+    ASSERT_TRUE(std::regex_search(text, re)) << key_regex;
+    text = std::regex_replace(text, re, "$01" + value, std::regex_constants::format_first_only);
+  };
+  set("agents", std::to_string(K));
+  set("epochs", std::to_string(epochs));
+  set("run_id", name);
+  set("dir", (s.dir / "results").string());
+  set("domain", std::to_string(test::unique_domain(domain_salt)));
+  set("profiles", kConfigDir + "/dds/fdpe-profiles.xml");
+  text += extra_dds;
+  s.yaml = s.dir / "swarm.yaml";
+  std::ofstream(s.yaml) << text;
+  s.cfg = config::load_config(s.yaml.string());
+  return s;
+}
+
+nlohmann::json agent_results(const Swarm& s, int k) {
+  std::ifstream f(s.dir / "results" / "agents" / ("agent-" + std::to_string(k) + ".json"));
+  return nlohmann::json::parse(f);
+}
+
+/// Every agent's final theta from the process run equals the simulator's, compared as hex.
+void expect_bit_identical_to_simulator(const Swarm& s) {
+  const auto sc = sim::build_scenario(s.cfg);
+  for (std::size_t r = 0; r < s.cfg.algorithm.runs.size(); ++r) {
+    const auto ref = sim::run_simulation(sc, s.cfg, s.cfg.algorithm.runs[r], static_cast<std::uint32_t>(r));
+    ASSERT_FALSE(ref.diverged);
+    for (int k = 0; k < sc.K(); ++k) {
+      const auto j = agent_results(s, k);
+      ASSERT_GT(j["runs"].size(), r);
+      const auto& jr = j["runs"][r];
+      ASSERT_EQ(jr["name"], s.cfg.algorithm.runs[r].name);
+      for (int m = 0; m < 3; ++m)
+        EXPECT_EQ(jr["final_theta_hex"][static_cast<std::size_t>(m)].get<std::string>(),
+                  report::double_hex(ref.final_theta[static_cast<std::size_t>(k)](m)))
+            << jr["name"] << " agent " << k << " theta_" << m;
+    }
+  }
+}
+
+void expect_matched_exactly_degree(const Swarm& s) {
+  const auto net = sim::build_network(s.cfg);
+  for (int k = 0; k < s.cfg.swarm.agents; ++k) {
+    const auto j = agent_results(s, k);
+    EXPECT_EQ(j["degree"].get<int>(), net.graph.degree(k));
+    EXPECT_EQ(j["writer_matched"].get<int>(), net.graph.degree(k)) << "agent " << k;
+    EXPECT_EQ(j["reader_matched"].get<int>(), net.graph.degree(k)) << "agent " << k;
+  }
+}
+
+std::vector<std::string> agent_argv(const Swarm& s, int k) {
+  return {FDPE_AGENT_BIN, "--config", s.yaml.string(), "--id", std::to_string(k)};
+}
+
+std::string log_of(const Swarm& s, const std::string& name) { return (s.dir / (name + ".log")).string(); }
+
+bool log_has(const std::string& path, const std::string& needle) {
+  return test::Process::slurp(path).find(needle) != std::string::npos;
+}
+
+}  // namespace
+
+class SwarmBitIdentity : public ::testing::TestWithParam<int> {};
+
+TEST_P(SwarmBitIdentity, EveryAgentEqualsTheSimulatorForEveryAlgorithm) {
+  const int K = GetParam();
+  const Swarm s = make_swarm("bits" + std::to_string(K), K, 6, K);
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
+                      log_of(s, "swarm.err"));
+  ASSERT_EQ(swarm.wait(600), 0) << swarm.out() << swarm.err();
+  expect_bit_identical_to_simulator(s);
+  expect_matched_exactly_degree(s);
+  // The launcher's own check and outputs agree.
+  std::ifstream f(s.dir / "results" / "summary.json");
+  const auto summary = nlohmann::json::parse(f);
+  for (const auto& r : s.cfg.algorithm.runs)
+    EXPECT_TRUE(summary["extra"]["bit_identical_to_simulator"][r.name].get<bool>()) << r.name;
+  EXPECT_TRUE(fs::exists(s.dir / "results" / "figure1.png"));
+  EXPECT_TRUE(fs::exists(s.dir / "results" / "dataset" / "features.csv"));
+  // One JSON log line per epoch and run from every agent, each a parseable object.
+  const std::string log = test::Process::slurp((s.dir / "results" / "logs" / "agent-0.log").string());
+  std::istringstream lines(log);
+  std::string line;
+  int epochs = 0;
+  while (std::getline(lines, line)) {
+    const auto j = nlohmann::json::parse(line);  // throws on a non-JSON line
+    if (j["event"] == "epoch") {
+      ++epochs;
+      EXPECT_EQ(j["theta"].size(), 3u);
+      EXPECT_TRUE(j.contains("iterations_per_s"));
+    }
+  }
+  EXPECT_EQ(epochs, 6 * static_cast<int>(s.cfg.algorithm.runs.size()));
+  fs::remove_all(s.dir);
+}
+
+INSTANTIATE_TEST_SUITE_P(K, SwarmBitIdentity, ::testing::Values(5, 10));
+
+TEST(SwarmStartOrder, AgentsBeforeDatagenAndDatagenBeforeAgentsGiveTheSameBits) {
+  for (const bool agents_first : {true, false}) {
+    SCOPED_TRACE(agents_first ? "agents first" : "datagen first");
+    const Swarm s = make_swarm(agents_first ? "order-a" : "order-d", 5, 3, agents_first ? 21 : 22);
+    std::vector<std::unique_ptr<test::Process>> agents;
+    std::unique_ptr<test::Process> datagen;
+    auto start_agents = [&] {
+      for (int k = 0; k < 5; ++k)
+        agents.push_back(std::make_unique<test::Process>(agent_argv(s, k), log_of(s, "a" + std::to_string(k) + ".out"),
+                                                         log_of(s, "a" + std::to_string(k) + ".err")));
+    };
+    auto start_datagen = [&] {
+      datagen = std::make_unique<test::Process>(std::vector<std::string>{FDPE_DATAGEN_BIN, "--config", s.yaml.string()},
+                                                log_of(s, "dg.out"), log_of(s, "dg.err"));
+    };
+    if (agents_first) {
+      start_agents();
+      // Every agent is up and waiting for its data before the generator exists.
+      for (int k = 0; k < 5; ++k)
+        ASSERT_TRUE(test::wait_until([&] { return log_has(log_of(s, "a" + std::to_string(k) + ".err"), "agent_start"); }, 60));
+      start_datagen();
+    } else {
+      start_datagen();
+      ASSERT_TRUE(test::wait_until([&] { return log_has(log_of(s, "dg.err"), "\"event\":\"published\""); }, 60));
+      start_agents();
+    }
+    for (int k = 0; k < 5; ++k) EXPECT_EQ(agents[static_cast<std::size_t>(k)]->wait(300), 0) << agents[static_cast<std::size_t>(k)]->err();
+    EXPECT_EQ(datagen->wait(120), 0) << datagen->err();
+    expect_bit_identical_to_simulator(s);
+    fs::remove_all(s.dir);
+  }
+}
+
+TEST(SwarmBadInput, BadYamlIsAOneLineErrorWithExitCode2ForEveryService) {
+  const fs::path dir = fs::temp_directory_path() / ("fdpe-badyaml-" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  const fs::path bad = dir / "bad.yaml";
+  std::ofstream(bad) << "swarm:\n  agents: 4\nalgorithm:\n  epochs: -1\n";
+  for (const std::vector<std::string>& argv :
+       {std::vector<std::string>{FDPE_AGENT_BIN, "--config", bad.string(), "--id", "0"},
+        std::vector<std::string>{FDPE_DATAGEN_BIN, "--config", bad.string()},
+        std::vector<std::string>{FDPE_SWARM_BIN, "up", bad.string()}}) {
+    test::Process p(argv, (dir / "out").string(), (dir / "err").string());
+    EXPECT_EQ(p.wait(60), 2) << argv[0];
+    const std::string err = p.err();
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << argv[0] << ": " << err;
+    EXPECT_NE(err.find("bad.yaml:4: algorithm.epochs"), std::string::npos) << argv[0] << ": " << err;
+  }
+  fs::remove_all(dir);
+}
+
+TEST(SwarmBadInput, UnknownAgentIdIsRejectedWithExitCode2) {
+  const Swarm s = make_swarm("badid", 4, 1, 31);
+  test::Process p({FDPE_AGENT_BIN, "--config", s.yaml.string(), "--id", "4"}, log_of(s, "o"), log_of(s, "e"));
+  EXPECT_EQ(p.wait(60), 2);
+  EXPECT_NE(p.err().find("--id 4 is not an agent of this swarm (0..3"), std::string::npos) << p.err();
+  fs::remove_all(s.dir);
+}
+
+TEST(SwarmBadInput, AgentWithoutDataGeneratorLogsWhatItWaitsForThenTimesOut) {
+  const Swarm s = make_swarm("nodatagen", 3, 1, 41, "\n");
+  // Short waits for this test only (the file's dds section is extended in place).
+  std::string text = test::Process::slurp(s.yaml.string());
+  text = std::regex_replace(text, std::regex("\ndds:[^\n]*\n"), "\ndds:\n  start_timeout_s: 3\n  log_interval_s: 0.5\n");
+  std::ofstream(s.yaml) << text;
+  test::Process p(agent_argv(s, 0), log_of(s, "o"), log_of(s, "e"));
+  EXPECT_EQ(p.wait(60), 3);
+  const std::string err = p.err();
+  EXPECT_NE(err.find("\"event\":\"waiting\""), std::string::npos) << err;
+  EXPECT_NE(err.find("\"for\":\"trajectory\""), std::string::npos) << err;
+  EXPECT_NE(err.find("\"event\":\"timeout\""), std::string::npos) << err;
+  fs::remove_all(s.dir);
+}
+
+TEST(SwarmSignals, SigtermStopsAnAgentCleanlyWithTheStoppedCode) {
+  const Swarm s = make_swarm("sigterm", 3, 1, 51);
+  test::Process p(agent_argv(s, 1), log_of(s, "o"), log_of(s, "e"));
+  ASSERT_TRUE(test::wait_until([&] { return log_has(log_of(s, "e"), "agent_start"); }, 60));
+  p.signal(SIGTERM);
+  EXPECT_EQ(p.wait(60), 5) << p.err();
+  EXPECT_NE(p.err().find("\"event\":\"signal\""), std::string::npos);
+  fs::remove_all(s.dir);
+}
+
+TEST(SwarmScale, HundredAgentProcessesFinishAShortRun) {
+  // K=100 real processes on this host (explicit participant ids above 90 agents). Label: long.
+  Swarm s = make_swarm("scale100", 100, 20, 61);
+  std::string text = test::Process::slurp(s.yaml.string());
+  text = std::regex_replace(text, std::regex("radius: 0.5"), "radius: 0.2");
+  std::ofstream(s.yaml) << text;
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
+                      log_of(s, "swarm.err"));
+  ASSERT_EQ(swarm.wait(3000), 0) << swarm.out() << swarm.err();
+  s.cfg = config::load_config(s.yaml.string());
+  expect_matched_exactly_degree(s);
+  expect_bit_identical_to_simulator(s);
+  std::printf("%s", swarm.out().c_str());
+  fs::remove_all(s.dir);
+}
