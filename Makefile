@@ -15,13 +15,16 @@ configure: deps
 build: configure
 	@cmake --build $(BUILD_DIR) -j $(JOBS)
 
-# The main job: the multi-process DDS swarm on loopback, from the embedded default config.
+# The main job: a real multi-process DDS swarm on loopback (10 agents + data generator), then
+# Figure 1, the summary and a bit-for-bit check against the in-process simulator.
+DEMO_CONFIG ?= config/swarm-demo.yaml
 demo: build
-	@$(BUILD_DIR)/services/swarm/fdpe-swarm up $(CONFIG)
+	@$(BUILD_DIR)/services/swarm/fdpe-swarm up $(if $(CONFIG),$(CONFIG),$(DEMO_CONFIG))
 
-# The in-process simulator that reproduces the paper's Figure 1 (K=100, 2000 epochs).
+# The in-process simulator on the embedded default (the paper's K=100 scenario, 2000 epochs):
+# reproduces Figure 1 in a few seconds.
 sim-demo: build
-	@$(BUILD_DIR)/services/sim/fdpe-sim $(if $(CONFIG),--config $(CONFIG),--config config/auv-default.yaml)
+	@$(BUILD_DIR)/services/sim/fdpe-sim $(if $(CONFIG),--config $(CONFIG),)
 
 test: build
 	@cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS) -LE long $(CTEST_ARGS)

@@ -173,7 +173,7 @@ int AgentApp::run() {
                                    {"waited_s", dcfg.start_timeout_s},
                                    {"hint", "is fdpe-datagen running on DDS domain " + std::to_string(dcfg.domain) +
                                                 " with run_id " + cfg_.swarm.run_id + "?"}});
-    say("failed");
+    say("no_data");
     return runtime::kExitTimeout;
   }
   const sim::AgentData data = sim::build_agent_data(cfg_, lqr, *raw);

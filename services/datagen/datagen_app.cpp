@@ -16,8 +16,11 @@ namespace fdpe::services {
 namespace {
 std::vector<double> to_vec(const Eigen::VectorXd& v) { return {v.data(), v.data() + v.size()}; }
 
-/// An agent has confirmed its data once its status is past "waiting_data".
-bool confirmed(const dds::AgentStatus& s) { return !s.state.empty() && s.state != "waiting_data"; }
+/// An agent has confirmed its data once its status is past "waiting_data" (an agent that gave
+/// up waiting says "no_data").
+bool confirmed(const dds::AgentStatus& s) {
+  return !s.state.empty() && s.state != "waiting_data" && s.state != "no_data";
+}
 }  // namespace
 
 DatagenApp::DatagenApp(config::Config cfg, DatagenOptions opts) : cfg_(std::move(cfg)), opts_(std::move(opts)) {
@@ -53,12 +56,16 @@ int DatagenApp::run() {
     for (const auto& [agent, s] : m) n += (agent >= 0 && agent < K && confirmed(s)) ? 1 : 0;
     return n == K;
   };
-  const double linger = opts_.linger_forever ? 1e12 : dcfg.datagen_linger_s;
-  const bool ok = statuses.wait_until(all_confirmed, linger, &stop_, "agent_confirmations");
-  if (ok && !opts_.linger_forever) {
-    runtime::log_info("all_confirmed", {{"agents", K}});
+  const bool ok = statuses.wait_until(all_confirmed, dcfg.datagen_linger_s, &stop_, "agent_confirmations");
+  if (ok) runtime::log_info("all_confirmed", {{"agents", K}});
+  if (opts_.linger_forever && !stop_.load()) {
+    // Daemon mode: keep the TRANSIENT_LOCAL samples available to restarted agents until stopped.
+    runtime::log_info("serving", {{"until", "SIGTERM"}, {"confirmed", ok}});
+    std::unique_lock<std::mutex> lk(mu_);
+    cv_.wait(lk, [this] { return stop_.load(); });
     return runtime::kExitOk;
   }
+  if (ok) return runtime::kExitOk;
   if (stop_.load()) return runtime::kExitStopped;
   std::vector<int> missing;
   const auto& m = statuses.latest();
@@ -66,7 +73,7 @@ int DatagenApp::run() {
     const auto it = m.find(k);
     if (it == m.end() || !confirmed(it->second)) missing.push_back(k);
   }
-  runtime::log_error("timeout", {{"for", "agent_confirmations"}, {"waited_s", linger}, {"missing", missing}});
+  runtime::log_error("timeout", {{"for", "agent_confirmations"}, {"waited_s", dcfg.datagen_linger_s}, {"missing", missing}});
   return runtime::kExitTimeout;
 }
 

@@ -3,6 +3,8 @@
 // the same core code as the simulator, publishes them (RELIABLE, TRANSIENT_LOCAL, keyed by agent)
 // with the references, writes the dataset export, and stays up until every agent confirmed.
 #include <atomic>
+#include <condition_variable>
+#include <mutex>
 #include <string>
 
 #include "fdpe/config/config.hpp"
@@ -19,14 +21,23 @@ class DatagenApp {
  public:
   DatagenApp(config::Config cfg, DatagenOptions opts);
   /// Returns 0 when every agent confirmed its data, 3 when datagen_linger_s passed first
-  /// (the log names the missing agents), 5 when stopped by a signal.
+  /// (the log names the missing agents), 5 when stopped by a signal. With --serve it keeps
+  /// serving after the confirmations and returns 0 when stopped.
   int run();
-  void stop() { stop_.store(true); }
+  void stop() {
+    {
+      std::lock_guard<std::mutex> lk(mu_);
+      stop_.store(true);
+    }
+    cv_.notify_all();
+  }
 
  private:
   config::Config cfg_;
   DatagenOptions opts_;
   std::atomic<bool> stop_{false};
+  std::mutex mu_;
+  std::condition_variable cv_;
 };
 
 }  // namespace fdpe::services
