@@ -1,5 +1,7 @@
 #include "agent_app.hpp"
 
+#include <sys/resource.h>
+
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -293,7 +295,10 @@ int AgentApp::run() {
   const auto c = exchange.counters();
   say(exit_code == runtime::kExitOk ? "done" : exit_code == runtime::kExitStopped ? "stopped" : "failed");
   status.wait_acknowledged(2.0, nullptr);  // best effort: let monitors see the final state
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
   runtime::log_info("agent_end", {{"exit_code", exit_code},
+                                  {"max_rss_kb", ru.ru_maxrss},
                                   {"results", results_path.string()},
                                   {"published", c.published},
                                   {"stale", c.stale},

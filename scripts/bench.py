@@ -1,0 +1,114 @@
+#!/usr/bin/env python3
+"""FDPE benchmarks: prints the figures recorded in docs/benchmarks.md.
+
+  python3 scripts/bench.py [BUILD_DIR] [--k100]
+
+1. Simulator throughput (Google Benchmark, single thread, the paper's K=100 scenario).
+2. K=2 swarm iteration time against a raw Fast DDS ping-pong of the same message, same run.
+3. Swarm throughput (iterations/s per agent) for K=10 (and K=100 with --k100).
+4. Peak RSS per agent process (from the agents' agent_end log lines).
+Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
+"""
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+args = [a for a in sys.argv[1:] if not a.startswith("--")]
+BUILD = os.path.abspath(args[0] if args else os.path.join(ROOT, "build"))
+K100 = "--k100" in sys.argv
+PROFILES = os.path.join(ROOT, "config", "dds", "fdpe-profiles.xml")
+
+
+def run(cmd, **kw):
+    return subprocess.run(cmd, check=True, capture_output=True, text=True, **kw)
+
+
+def small_yaml(tmp, name, agents, epochs, domain, edges=None, only_fd=True, radius=None, q=None, base="small.yaml"):
+    text = open(os.path.join(ROOT, "config", base)).read()
+
+    def setkey(key, value):
+        nonlocal text
+        text, n = re.subn(r"(\n *%s: *)[^ #\n]+" % key, lambda m: m.group(1) + str(value), text, count=1)
+        assert n == 1, key
+
+    setkey("agents", agents)
+    setkey("epochs", epochs)
+    setkey("run_id", name)
+    setkey("dir", os.path.join(tmp, name))
+    setkey("domain", domain)
+    setkey("profiles", PROFILES)
+    if radius is not None:
+        setkey("radius", radius)
+    if q is not None:
+        setkey("q", q)
+    if edges is not None:
+        text = re.sub(r"\ntopology:\n(  .*\n)+", "\ntopology:\n  kind: explicit\n  edges: %s\n" % json.dumps(edges), text)
+    if only_fd:
+        text = re.sub(r"\n  runs:.*?(\n\S)", "\n  runs:\n    - {name: fast_diffusion, algorithm: fast_diffusion, mu_theta: 6.0e-7, mu_omega: 2.0e-7}\\1",
+                      text, flags=re.S)
+    path = os.path.join(tmp, name + ".yaml")
+    open(path, "w").write(text)
+    return path
+
+
+def swarm(yaml_path, out_dir):
+    t0 = time.time()
+    run([os.path.join(BUILD, "services", "swarm", "fdpe-swarm"), "up", yaml_path, "--no-progress", "--no-compare"])
+    wall = time.time() - t0
+    summary = json.load(open(os.path.join(out_dir, "summary.json")))
+    rss = []
+    logs = os.path.join(out_dir, "logs")
+    for f in os.listdir(logs):
+        if f.startswith("agent-"):
+            for line in open(os.path.join(logs, f)):
+                j = json.loads(line)
+                if j.get("event") == "agent_end":
+                    rss.append(j["max_rss_kb"])
+    return summary, rss, wall
+
+
+def main():
+    results = {}
+    # 1. simulator
+    out = run([os.path.join(BUILD, "tests", "bench", "bench_sim"), "--benchmark_filter=Simulator",
+               "--benchmark_repetitions=5", "--benchmark_report_aggregates_only=true",
+               "--benchmark_format=json"]).stdout
+    for b in json.loads(out)["benchmarks"]:
+        if b.get("aggregate_name") == "median":
+            results["sim_" + b["run_name"].split("/")[-1] + "_agent_iterations_per_s"] = b["agent_iterations_per_s"]
+    # 2. ping-pong and K=2 swarm, same run
+    pp = json.loads(run([os.path.join(BUILD, "tests", "fdpe-dds-pingpong"), "--mode", "process", "--samples", "5000",
+                         "--warmup", "500", "--profiles", PROFILES, "--domain", str(200)]).stdout.strip().splitlines()[-1])
+    results["pingpong_rtt_median_us"] = pp["median_us"]
+    results["pingpong_rtt_p99_us"] = pp.get("p99_us")
+    with tempfile.TemporaryDirectory() as tmp:
+        y = small_yaml(tmp, "bench-k2", 2, 300, 201, edges=[[0, 1]], q=0.005)  # two agents need a smaller q
+        summary, rss, _ = swarm(y, os.path.join(tmp, "bench-k2"))
+        rate = summary["extra"]["iterations_per_s"]["fast_diffusion"]
+        results["k2_iterations_per_s"] = rate
+        results["k2_iteration_us"] = 1e6 / rate
+        results["k2_ratio_to_half_rtt"] = (1e6 / rate) / (pp["median_us"] / 2)
+        results["k2_rss_kb_max"] = max(rss)
+        y = small_yaml(tmp, "bench-k10", 10, 100, 202)
+        summary, rss, wall = swarm(y, os.path.join(tmp, "bench-k10"))
+        results["k10_iterations_per_s_per_agent"] = summary["extra"]["iterations_per_s"]["fast_diffusion"]
+        results["k10_rss_kb_mean"] = sum(rss) / len(rss)
+        results["k10_wall_s"] = wall
+        if K100:
+            y = small_yaml(tmp, "bench-k100", 100, 10, 3, radius=0.2, q=0.01)
+            summary, rss, wall = swarm(y, os.path.join(tmp, "bench-k100"))
+            results["k100_iterations_per_s_per_agent"] = summary["extra"]["iterations_per_s"]["fast_diffusion"]
+            results["k100_rss_kb_mean"] = sum(rss) / len(rss)
+            results["k100_wall_s"] = wall
+    for k, v in results.items():
+        print("%-40s %s" % (k, ("%.4g" % v) if isinstance(v, float) else v))
+    print(json.dumps(results))
+
+
+if __name__ == "__main__":
+    main()
