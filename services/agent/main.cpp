@@ -1,11 +1,11 @@
 // fdpe-agent: one agent of the swarm, as a daemon. See `fdpe-agent --help` and docs/operations.md.
-#include <CLI/CLI.hpp>
 #include <cstdio>
 #include <memory>
 
 #include "agent_app.hpp"
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/errors.hpp"
+#include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/signals.hpp"
@@ -22,14 +22,8 @@ int main(int argc, char** argv) {
   cli.add_option("--participant-id", opts.participant_id, "fixed RTPS participant id (needed above ~100 per host)");
   cli.add_option("--only", opts.only, "run only these runs (by name)")->delimiter(',');
   cli.add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
-  cli.add_option("--log-level", log_level, "debug, info, warn or error")
-      ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
-  try {
-    cli.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    const int rc = cli.exit(e);
-    return rc == 0 ? runtime::kExitOk : runtime::kExitBadConfig;
-  }
+  runtime::add_log_level_option(cli, log_level);
+  if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   runtime::init_logging("fdpe-agent", opts.id, log_level);
   std::unique_ptr<services::AgentApp> app;
   try {

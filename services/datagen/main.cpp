@@ -1,11 +1,11 @@
 // fdpe-datagen: generates and serves every agent's LQR trajectories. See docs/operations.md.
-#include <CLI/CLI.hpp>
 #include <cstdio>
 #include <memory>
 
 #include "datagen_app.hpp"
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/errors.hpp"
+#include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/signals.hpp"
@@ -20,14 +20,8 @@ int main(int argc, char** argv) {
   cli.add_option("--participant-id", opts.participant_id, "fixed RTPS participant id");
   cli.add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
   cli.add_flag("--serve", opts.linger_forever, "keep serving late joiners until SIGTERM");
-  cli.add_option("--log-level", log_level, "debug, info, warn or error")
-      ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
-  try {
-    cli.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    const int rc = cli.exit(e);
-    return rc == 0 ? runtime::kExitOk : runtime::kExitBadConfig;
-  }
+  runtime::add_log_level_option(cli, log_level);
+  if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   runtime::init_logging("fdpe-datagen", -1, log_level);
   std::unique_ptr<services::DatagenApp> app;
   try {

@@ -1,10 +1,10 @@
 // fdpe-sim: the in-process network simulator. See `fdpe-sim --help` and docs/operations.md.
-#include <CLI/CLI.hpp>
 #include <cstdio>
 #include <memory>
 
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/errors.hpp"
+#include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/signals.hpp"
@@ -23,14 +23,8 @@ int main(int argc, char** argv) {
   cli.add_option("-e,--epochs", epochs, "number of epochs (overrides algorithm.epochs)")->check(CLI::PositiveNumber);
   cli.add_option("--only", opts.only, "run only these runs (by name)")->delimiter(',');
   cli.add_flag("--no-progress", no_progress, "no terminal progress display");
-  cli.add_option("--log-level", log_level, "debug, info, warn or error")
-      ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
-  try {
-    cli.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    const int rc = cli.exit(e);
-    return rc == 0 ? runtime::kExitOk : runtime::kExitBadConfig;
-  }
+  runtime::add_log_level_option(cli, log_level);
+  if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   if (epochs > 0) opts.epochs = epochs;
   if (no_progress) opts.progress = false;
   runtime::init_logging("fdpe-sim", -1, log_level);

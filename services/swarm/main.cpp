@@ -1,9 +1,9 @@
 // fdpe-swarm: local launcher for a whole swarm on this host. See `fdpe-swarm up --help`.
-#include <CLI/CLI.hpp>
 #include <cstdio>
 
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/errors.hpp"
+#include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "swarm_app.hpp"
@@ -26,14 +26,8 @@ int main(int argc, char** argv) {
                  "fixed RTPS participant ids from this base (automatic above 90 agents)");
   up->add_flag("--no-compare", no_compare, "skip the bit-for-bit check against the in-process simulator");
   up->add_flag("--no-progress", no_progress, "no live progress lines");
-  cli.add_option("--log-level", log_level, "debug, info, warn or error")
-      ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
-  try {
-    cli.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    const int rc = cli.exit(e);
-    return rc == 0 ? runtime::kExitOk : runtime::kExitBadConfig;
-  }
+  runtime::add_log_level_option(cli, log_level);
+  if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   opts.compare_with_simulator = !no_compare;
   opts.progress = !no_progress;
   runtime::init_logging("fdpe-swarm", -1, log_level);

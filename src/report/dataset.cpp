@@ -10,11 +10,6 @@ namespace {
 
 using nlohmann::json;
 
-json numbers(const Eigen::VectorXd& v) {
-  json a = json::array();
-  for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(v(i));
-  return a;
-}
 
 json texts(const Eigen::VectorXd& v) {
   json a = json::array();
@@ -22,27 +17,13 @@ json texts(const Eigen::VectorXd& v) {
   return a;
 }
 
-json hexes(const Eigen::VectorXd& v) {
-  json a = json::array();
-  for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(double_hex(v(i)));
-  return a;
-}
 
-json matrix(const Eigen::MatrixXd& m) {
-  json rows = json::array();
-  for (Eigen::Index i = 0; i < m.rows(); ++i) {
-    json row = json::array();
-    for (Eigen::Index j = 0; j < m.cols(); ++j) row.push_back(m(i, j));
-    rows.push_back(std::move(row));
-  }
-  return rows;
-}
 
 // A reference vector as numbers (shortest round-trip form), %.17g text and IEEE-754 hex.
 void put_vector(json& j, const std::string& key, const Eigen::VectorXd& v) {
-  j[key] = numbers(v);
+  j[key] = detail::json_numbers(v);
   j[key + "_text"] = texts(v);
-  j[key + "_hex"] = hexes(v);
+  j[key + "_hex"] = detail::json_hexes(v);
 }
 
 void append_row(std::string& out, const double* v, int n) {
@@ -212,10 +193,10 @@ std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& d
   put_vector(meta, "theta_emp", sc.empirical.theta);
   put_vector(meta, "omega_emp", sc.empirical.omega);
   put_vector(meta, "theta_o", sc.theta_o);
-  meta["estimates"] = {{"A", matrix(sc.estimates.A)},
-                       {"b", numbers(sc.estimates.b)},
-                       {"C", matrix(sc.estimates.C)},
-                       {"U", matrix(sc.estimates.U)},
+  meta["estimates"] = {{"A", detail::json_matrix(sc.estimates.A)},
+                       {"b", detail::json_numbers(sc.estimates.b)},
+                       {"C", detail::json_matrix(sc.estimates.C)},
+                       {"U", detail::json_matrix(sc.estimates.U)},
                        {"weight", sc.estimates.weight}};
   meta["lqr"] = {{"p_star", sc.lqr.p}, {"d_star", sc.lqr.d}};
   meta["topology"] = {{"kind", cfg.topology.kind},

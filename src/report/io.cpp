@@ -39,6 +39,28 @@ void append_double(std::string& out, double v) {
   out.append(buf, static_cast<std::size_t>(n));
 }
 
+nlohmann::json json_numbers(const Eigen::VectorXd& v) {
+  nlohmann::json a = nlohmann::json::array();
+  for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(v(i));
+  return a;
+}
+
+nlohmann::json json_hexes(const Eigen::VectorXd& v) {
+  nlohmann::json a = nlohmann::json::array();
+  for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(double_hex(v(i)));
+  return a;
+}
+
+nlohmann::json json_matrix(const Eigen::MatrixXd& m) {
+  nlohmann::json rows = nlohmann::json::array();
+  for (Eigen::Index i = 0; i < m.rows(); ++i) {
+    nlohmann::json row = nlohmann::json::array();
+    for (Eigen::Index j = 0; j < m.cols(); ++j) row.push_back(m(i, j));
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
 }  // namespace detail
 
 std::string format_double(double v) {

@@ -1,6 +1,8 @@
 #pragma once
 // Internal helpers of fdpe_report: formatting and checked file writes.
+#include <Eigen/Dense>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <string>
 
 namespace fdpe::report::detail {
@@ -14,5 +16,10 @@ void write_file(const std::filesystem::path& path, const std::string& content);
 
 /// Appends v printed with %.17g to out.
 void append_double(std::string& out, double v);
+
+/// JSON arrays of a vector's values, of their IEEE-754 hex, and of a matrix's rows.
+nlohmann::json json_numbers(const Eigen::VectorXd& v);
+nlohmann::json json_hexes(const Eigen::VectorXd& v);
+nlohmann::json json_matrix(const Eigen::MatrixXd& m);
 
 }  // namespace fdpe::report::detail

@@ -14,27 +14,8 @@ namespace {
 
 using nlohmann::json;
 
-json vector_json(const Eigen::VectorXd& v) {
-  json a = json::array();
-  for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(v(i));
-  return a;
-}
 
-json hex_json(const Eigen::VectorXd& v) {
-  json a = json::array();
-  for (Eigen::Index i = 0; i < v.size(); ++i) a.push_back(double_hex(v(i)));
-  return a;
-}
 
-json matrix_json(const Eigen::MatrixXd& m) {
-  json rows = json::array();
-  for (Eigen::Index i = 0; i < m.rows(); ++i) {
-    json row = json::array();
-    for (Eigen::Index j = 0; j < m.cols(); ++j) row.push_back(m(i, j));
-    rows.push_back(std::move(row));
-  }
-  return rows;
-}
 
 // A number, or null when non-finite (JSON has no NaN or infinity).
 json number_or_null(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
@@ -58,9 +39,9 @@ json lqr_json(const core::LqrSolution& l) {
                                  {"abs", std::abs(l.closed_loop_eigenvalue)}};
   j["dare_residual"] = l.dare_residual;
   j["lyapunov_residual"] = l.lyapunov_residual;
-  j["P"] = matrix_json(l.P);
-  j["W"] = matrix_json(l.W);
-  j["theta_o"] = vector_json(l.theta_o);
+  j["P"] = detail::json_matrix(l.P);
+  j["W"] = detail::json_matrix(l.W);
+  j["theta_o"] = detail::json_numbers(l.theta_o);
   return j;
 }
 
@@ -266,11 +247,11 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<sim::Run
   j["U"] = regulariser_name(cfg.algorithm.U);
   j["q"] = cfg.q();
   j["topology"] = topology_json(cfg, ctx.graph);
-  j["theta_o"] = vector_json(ctx.theta_o);
-  j["theta_emp"] = vector_json(ctx.theta_emp);
-  j["omega_emp"] = vector_json(ctx.omega_emp);
-  j["theta_o_hex"] = hex_json(ctx.theta_o);
-  j["theta_emp_hex"] = hex_json(ctx.theta_emp);
+  j["theta_o"] = detail::json_numbers(ctx.theta_o);
+  j["theta_emp"] = detail::json_numbers(ctx.theta_emp);
+  j["omega_emp"] = detail::json_numbers(ctx.omega_emp);
+  j["theta_o_hex"] = detail::json_hexes(ctx.theta_o);
+  j["theta_emp_hex"] = detail::json_hexes(ctx.theta_emp);
   if (ctx.theta_o.size() > 0 && ctx.theta_o.size() == ctx.theta_emp.size())
     j["emp_gap_sq"] = number_or_null((ctx.theta_emp - ctx.theta_o).squaredNorm());
   else

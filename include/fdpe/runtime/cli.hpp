@@ -1,0 +1,28 @@
+#pragma once
+// Command-line plumbing shared by the service mains (CLI11).
+#include <CLI/CLI.hpp>
+#include <optional>
+#include <string>
+
+#include "fdpe/runtime/exit_codes.hpp"
+
+namespace fdpe::runtime {
+
+/// Adds --log-level (debug, info, warn, error) bound to `level`.
+inline void add_log_level_option(CLI::App& app, std::string& level) {
+  app.add_option("--log-level", level, "debug, info, warn or error")
+      ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
+}
+
+/// Parses argv. Returns nothing to go on, or the exit code to return now: 0 after --help,
+/// kExitBadConfig after a usage error (CLI11 has printed its message).
+inline std::optional<int> parse_cli(CLI::App& app, int argc, char** argv) {
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? kExitOk : kExitBadConfig;
+  }
+  return std::nullopt;
+}
+
+}  // namespace fdpe::runtime
