@@ -16,19 +16,57 @@
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
 
-    <!-- UDPv4 + shared memory (the built-in transports). Discovery: participants announce every
-         2 s and are dropped after 10 s of silence (a crashed agent's writers unmatch then; the
-         combine liveliness lease reports it sooner). Port allocation: with automatic
-         participant ids every participant on a host probes ports upwards from id 0, and the
-         default 100 mutation tries cap a host at about 100 participants per domain; 250 tries
-         let a K=100 swarm plus the data generator and monitors start on one host. Beyond ~120
-         participants per domain the ports spill into the next domain's range: see docs/dds.md. -->
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>fdpe_udp</transport_id>
+        <type>UDPv4</type>
+      </transport_descriptor>
+    </transport_descriptors>
+
+    <!-- The default: UDPv4 only (on one host: loopback, multicast discovery). Shared memory is
+         not used: with 100+ agent processes on 2 cores its inter-process locks time out under
+         CPU starvation ("Interprocess mutex timeout", then an abort inside Fast DDS), while UDP
+         showed the same ping-pong latency for these small messages and ran K=100 swarms
+         cleanly. It also works in containers that do not share /dev/shm.
+         Discovery: participants announce every 5 s; the lease is 3600 s on purpose. This Fast
+         DDS build keeps its assertions, and a remote participant's lease timer (firing once
+         per lease) that races with that participant's removal aborts the process in
+         PDP::check_remote_participant_liveliness. With a 60 s lease that hit about one agent
+         per K=100 run as the agents left; with a 10 s lease, starving processes also dropped
+         live participants. A dead agent is reported within the combine liveliness lease (5 s).
+         Port allocation: with automatic participant ids every participant on a host probes
+         ports upwards from id 0, and the default 100 mutation tries cap a host at about 100
+         participants per domain; 250 tries let a K=100 swarm plus the data generator and
+         monitors start. Beyond ~120 participants per domain the ports spill into the next
+         domain's port range (domainIDGain 250): leave the next domain id unused, or give
+         participants explicit ids; see docs/dds.md. -->
     <participant profile_name="fdpe_participant">
+      <rtps>
+        <userTransports><transport_id>fdpe_udp</transport_id></userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <discovery_config>
+            <leaseDuration><sec>3600</sec></leaseDuration>
+            <leaseAnnouncement><sec>5</sec></leaseAnnouncement>
+            <initialAnnouncements>
+              <count>5</count>
+              <period><nanosec>100000000</nanosec></period>
+            </initialAnnouncements>
+          </discovery_config>
+          <mutation_tries>250</mutation_tries>
+        </builtin>
+      </rtps>
+    </participant>
+
+    <!-- Same discovery settings with Fast DDS's built-in transports (UDPv4 + shared memory):
+         dds.participant_profile: fdpe_participant_shm. Fine for small swarms on one host; the
+         data then bypasses the network stack. -->
+    <participant profile_name="fdpe_participant_shm">
       <rtps>
         <builtin>
           <discovery_config>
-            <leaseDuration><sec>10</sec></leaseDuration>
-            <leaseAnnouncement><sec>2</sec></leaseAnnouncement>
+            <leaseDuration><sec>3600</sec></leaseDuration>
+            <leaseAnnouncement><sec>5</sec></leaseAnnouncement>
             <initialAnnouncements>
               <count>5</count>
               <period><nanosec>100000000</nanosec></period>
@@ -43,8 +81,12 @@
          (partitions set in code). RELIABLE + VOLATILE: the start barrier waits for matching
          before the first sample. KEEP_LAST 32: a neighbour is at most a round or two ahead.
          Heartbeat 20 ms, NACK response 1 ms: a lost fragment is repaired within tens of ms
-         instead of the 3 s default. AUTOMATIC liveliness, 5 s lease: a dead neighbour is
-         reported as peer_lost. -->
+         instead of the 3 s default. Liveliness 5 s lease: a dead neighbour is reported as
+         peer_lost. The writer offers MANUAL_BY_TOPIC and fdpe_dds asserts it every
+         announcement_period from a small thread: Fast DDS 2.9 tracks AUTOMATIC liveliness per
+         kind instead of per writer (eProsima/Fast-DDS#4373), so one live neighbour would keep
+         a dead one "alive" until the participant lease ends. Readers request MANUAL_BY_TOPIC
+         too: with AUTOMATIC requested, 2.9 does not track the writers one by one either. -->
     <data_writer profile_name="fdpe_combine_writer">
       <topic>
         <historyQos><kind>KEEP_LAST</kind><depth>32</depth></historyQos>
@@ -63,7 +105,7 @@
         </reliability>
         <durability><kind>VOLATILE</kind></durability>
         <liveliness>
-          <kind>AUTOMATIC</kind>
+          <kind>MANUAL_BY_TOPIC</kind>
           <lease_duration><sec>5</sec></lease_duration>
           <announcement_period><sec>1</sec><nanosec>666666667</nanosec></announcement_period>
         </liveliness>
@@ -92,7 +134,7 @@
         <reliability><kind>RELIABLE</kind></reliability>
         <durability><kind>VOLATILE</kind></durability>
         <liveliness>
-          <kind>AUTOMATIC</kind>
+          <kind>MANUAL_BY_TOPIC</kind>
           <lease_duration><sec>5</sec></lease_duration>
         </liveliness>
         <data_sharing><kind>OFF</kind></data_sharing>

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <type_traits>
+#include <utility>
 
 #include "fdpe/core/errors.hpp"
 #include "kernels.hpp"
@@ -35,6 +37,45 @@ std::string to_string(AlgorithmKind k) {
 
 bool uses_exact_diffusion(AlgorithmKind k) { return k == AlgorithmKind::kFastDiffusion; }
 
+namespace {
+
+/// M fixed at compile time for the hot path (the AUV's features); any other M runs the FM = 0
+/// instantiation of the same code.
+constexpr int kFixedM = 3;
+template <int FM>
+using Dim = std::integral_constant<int, FM>;
+template <Regulariser U>
+using Reg = std::integral_constant<Regulariser, U>;
+
+// The error paths stay out of line so that the checks in the hot path are a compare and a
+// not-taken branch.
+[[noreturn, gnu::cold, gnu::noinline]] void throw_call_order(int agent, const char* what) {
+  throw InvalidArgument("agent " + std::to_string(agent) + ": " + what);
+}
+[[noreturn, gnu::cold, gnu::noinline]] void throw_neighbour_count(int agent, std::size_t got, std::size_t want) {
+  throw InvalidArgument("agent " + std::to_string(agent) + ": combine got " + std::to_string(got) +
+                        " vectors for " + std::to_string(want) + " neighbours");
+}
+
+using detail::f64x2;
+using detail::for_each_index;
+using detail::load_pair;
+using detail::splat;
+using detail::store_pair;
+
+/// Heap scratch (FM = 0) seen as pairs; operator new aligns it for them.
+f64x2* as_pairs(std::vector<double>& v) { return reinterpret_cast<f64x2*>(v.data()); }
+
+/// to = from - steps .* grad, the gradient step of every algorithm, on M pairs of entries.
+template <int FM>
+inline void gradient_step(int M, const double* steps, const double* from, const f64x2* grad, double* to) {
+  for_each_index<FM>(M, [&](int p) {
+    store_pair(to + 2 * p, load_pair(from + 2 * p) - load_pair(steps + 2 * p) * grad[p]);
+  });
+}
+
+}  // namespace
+
 AgentAlgorithm::AgentAlgorithm(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec,
                                AlgorithmParams params, CombineWeights weights, std::uint64_t seed)
     : agent_(agent),
@@ -47,18 +88,26 @@ AgentAlgorithm::AgentAlgorithm(int agent, std::shared_ptr<const LocalDataset> da
       params_(params),
       weights_(std::move(weights)),
       perm_rng_(Rng::stream(seed, agent, StreamPurpose::kPermutation)) {
-  const std::string who = "agent " + std::to_string(agent) + ": ";
-  ensure(data_ != nullptr && M_ > 0 && N_ > 0, who + "empty dataset");
-  ensure(data_->packed.size() == static_cast<std::size_t>(N_) * static_cast<std::size_t>(data_->stride()), who + "dataset not finalized");
-  ensure(B_ > 0 && N_ % B_ == 0, who + "minibatch size B=" + std::to_string(B_) + " does not divide N=" +
-                                     std::to_string(N_));
-  ensure(spec_.theta_prior.size() == M_, who + "theta_prior has " + std::to_string(spec_.theta_prior.size()) +
-                                             " entries, expected " + std::to_string(M_));
-  ensure(params_.q > 0.0 && std::isfinite(params_.q), who + "q must be > 0");
-  ensure(weights_.self == agent && weights_.ids.size() == weights_.weights.size() &&
-             std::is_sorted(weights_.ids.begin(), weights_.ids.end()) &&
-             std::count(weights_.ids.begin(), weights_.ids.end(), agent) == 1,
-         who + "combine weights must list ascending ids including the agent itself once");
+  // The messages are built only on failure: the simulator constructs K agents per run.
+  auto require = [agent](bool cond, auto message) {
+    if (!cond) throw InvalidArgument("agent " + std::to_string(agent) + ": " + message());
+  };
+  require(data_ != nullptr && M_ > 0 && N_ > 0, [] { return std::string("empty dataset"); });
+  const auto stride = static_cast<std::size_t>(data_->stride()), N = static_cast<std::size_t>(N_);
+  require(data_->packed.size() == N * stride && data_->paired.size() == 2 * N * stride,
+          [] { return std::string("dataset not finalized"); });
+  require(B_ > 0 && N_ % B_ == 0, [&] {
+    return "minibatch size B=" + std::to_string(B_) + " does not divide N=" + std::to_string(N_);
+  });
+  require(spec_.theta_prior.size() == M_, [&] {
+    return "theta_prior has " + std::to_string(spec_.theta_prior.size()) + " entries, expected " +
+           std::to_string(M_);
+  });
+  require(params_.q > 0.0 && std::isfinite(params_.q), [] { return std::string("q must be > 0"); });
+  require(weights_.self == agent && weights_.ids.size() == weights_.weights.size() &&
+              std::is_sorted(weights_.ids.begin(), weights_.ids.end()) &&
+              std::count(weights_.ids.begin(), weights_.ids.end(), agent) == 1,
+          [] { return std::string("combine weights must list ascending ids including the agent itself once"); });
   J_ = N_ / B_;
   inv_B_ = 1.0 / B_;
   inv_N_ = 1.0 / N_;
@@ -67,86 +116,87 @@ AgentAlgorithm::AgentAlgorithm(int agent, std::shared_ptr<const LocalDataset> da
   const std::size_t n2 = static_cast<std::size_t>(2 * M_);
   psi_.assign(n2, 0.0);
   out_.assign(n2, 0.0);
-  tmp_.assign(n2, 0.0);
+  if (M_ != kFixedM) {  // scratch of the run-time-M path; the fixed one keeps it on the stack
+    tmp_.assign(n2, 0.0);
+    work_.assign(5 * n2, 0.0);  // 5M pairs, see detail::minibatch_sums
+  }
+  steps_.assign(n2, 0.0);
   if (params_.init == InitialPoint::kRandom) {
     Rng init = Rng::stream(seed, agent, StreamPurpose::kInitialPoint);
     for (double& p : psi_) p = init.normal(0.0, params_.init_scale);
   }
 }
 
-template <int FM>
-void AgentAlgorithm::minibatch_gradient_t(int j, const double* at, double* out) const {
-  const int n2 = 2 * (FM > 0 ? FM : M_);
-  for (int i = 0; i < n2; ++i) out[i] = 0.0;
-  for (int l = j * B_; l < (j + 1) * B_; ++l) detail::add_beta<FM>(*data_, l, spec_, at, out);
-  const double invB = inv_B_;
-  for (int i = 0; i < n2; ++i) out[i] *= invB;
-}
-
-void AgentAlgorithm::minibatch_gradient(int j, const double* at, double* out) const {
-  if (M_ == 3)
-    minibatch_gradient_t<3>(j, at, out);
-  else
-    minibatch_gradient_t<0>(j, at, out);
-}
-
-template <int FM>
-void AgentAlgorithm::weighted_sum_t(const double* own, const std::vector<const double*>& nbr, double* out) const {
-  // Ascending agent id, the agent's own vector at its place: the order is part of the contract
-  // (simulator and DDS swarm agree bit for bit because they both sum exactly like this).
-  const int n2 = 2 * (FM > 0 ? FM : M_);
-  const std::size_t count = weights_.ids.size();
-  const double* w = weights_.weights.data();
-  auto vec = [&](std::size_t i) { return i < self_pos_ ? nbr[i] : (i == self_pos_ ? own : nbr[i - 1]); };
-  // Accumulate in a local array so that the fixed-size case stays in registers.
-  constexpr int kLocal = FM > 0 ? 2 * FM : 1;
-  double local[kLocal];
-  double* acc = FM > 0 ? local : out;
-  const double* v0 = vec(0);
-  for (int m = 0; m < n2; ++m) acc[m] = w[0] * v0[m];
-  for (std::size_t i = 1; i < count; ++i) {
-    const double* v = vec(i);
-    const double wi = w[i];
-    for (int m = 0; m < n2; ++m) acc[m] += wi * v[m];
+template <typename Pick>
+void AgentAlgorithm::select_parts(Pick pick) {
+  auto set = [this](auto parts) {
+    local_part_ = static_cast<LocalPart>(parts.first);
+    combine_part_ = static_cast<CombinePart>(parts.second);
+  };
+  const bool identity = spec_.U == Regulariser::kIdentity;
+  if (M_ == kFixedM) {
+    if (identity)
+      set(pick(Dim<kFixedM>{}, Reg<Regulariser::kIdentity>{}));
+    else
+      set(pick(Dim<kFixedM>{}, Reg<Regulariser::kC>{}));
+  } else {
+    if (identity)
+      set(pick(Dim<0>{}, Reg<Regulariser::kIdentity>{}));
+    else
+      set(pick(Dim<0>{}, Reg<Regulariser::kC>{}));
   }
-  if (FM > 0)
-    for (int m = 0; m < n2; ++m) out[m] = acc[m];
 }
 
-void AgentAlgorithm::weighted_sum(const double* own, const std::vector<const double*>& nbr, double* out) const {
-  if (M_ == 3)
-    weighted_sum_t<3>(own, nbr, out);
-  else
-    weighted_sum_t<0>(own, nbr, out);
+inline void AgentAlgorithm::begin_local() {
+  if (mid_) throw_call_order(agent_, "local_step called twice without combine");
+  mid_ = true;
+  if (iteration_ == 0) {
+    perm_rng_.permutation(static_cast<std::size_t>(J_), perm_);
+    refresh_steps();
+  }
+}
+
+inline void AgentAlgorithm::begin_combine(const std::vector<const double*>& nbr) const {
+  if (!mid_) throw_call_order(agent_, "combine called before local_step");
+  if (nbr.size() != neighbours_.size()) throw_neighbour_count(agent_, nbr.size(), neighbours_.size());
+}
+
+template <int FM>
+inline void AgentAlgorithm::weighted_sum(const double* own, const std::vector<const double*>& nbr, double* out) {
+  // Ascending agent id, the agent's own vector at its place: the order is part of the contract
+  // (simulator and DDS swarm agree bit for bit because they both sum exactly like this). Term i
+  // is ids[i]'s vector: nbr[i] before the agent's own place, own at it, nbr[i - 1] after it;
+  // the loops below walk those three ranges without a per-term branch. Each lane of a pair
+  // does the scalar acc[m] += w_i * vec_i[m].
+  const std::size_t count = weights_.ids.size(), self = self_pos_;
+  const double* w = weights_.weights.data();
+  const double* const* nb = nbr.data();
+  f64x2 acc_local[FM > 0 ? FM : 1];
+  f64x2* acc = FM > 0 ? acc_local : as_pairs(work_);
+  auto add = [&](double wi, const double* v) {
+    const f64x2 wp = splat(wi);
+    for_each_index<FM>(M_, [&](int p) { acc[p] += wp * load_pair(v + 2 * p); });
+  };
+  const double* v0 = self == 0 ? own : nb[0];
+  for_each_index<FM>(M_, [&](int p) { acc[p] = splat(w[0]) * load_pair(v0 + 2 * p); });
+  for (std::size_t i = 1; i < self; ++i) add(w[i], nb[i]);
+  if (self > 0) add(w[self], own);
+  for (std::size_t i = self + 1; i < count; ++i) add(w[i], nb[i - 1]);
+  for_each_index<FM>(M_, [&](int p) { store_pair(out + 2 * p, acc[p]); });
 }
 
 void AgentAlgorithm::refresh_steps() {
-  step_epoch_ = epoch_;
-  step_theta_ = params_.q * params_.steps.theta_at(epoch_);
-  step_omega_ = params_.q * params_.steps.omega_at(epoch_);
+  const double st = params_.q * params_.steps.theta_at(epoch_);
+  const double so = params_.q * params_.steps.omega_at(epoch_);
+  for (int m = 0; m < 2 * M_; ++m) steps_[static_cast<std::size_t>(m)] = m < M_ ? st : so;
 }
 
-void AgentAlgorithm::enter_local() {
-  if (mid_)
-    throw InvalidArgument("agent " + std::to_string(agent_) + ": local_step called twice without combine");
-  mid_ = true;
-  if (iteration_ == 0) perm_rng_.permutation(static_cast<std::size_t>(J_), perm_);
-}
-
-void AgentAlgorithm::enter_combine(const std::vector<const double*>& nbr) {
-  if (!mid_) throw InvalidArgument("agent " + std::to_string(agent_) + ": combine called before local_step");
-  if (nbr.size() != neighbours_.size())
-    throw InvalidArgument("agent " + std::to_string(agent_) + ": combine got " + std::to_string(nbr.size()) +
-                          " vectors for " + std::to_string(neighbours_.size()) + " neighbours");
-}
-
-bool AgentAlgorithm::advance() {
+inline void AgentAlgorithm::advance() {
   mid_ = false;
-  if (++iteration_ < J_) return false;
+  if (++iteration_ < J_) return;
   iteration_ = 0;
   ++epoch_;
   check_divergence();
-  return true;
 }
 
 void AgentAlgorithm::check_divergence() const {
@@ -170,74 +220,72 @@ FastDiffusion::FastDiffusion(int agent, std::shared_ptr<const LocalDataset> data
   snapshot_.assign(n2, 0.0);
   g_.assign(n2, 0.0);
   g_next_.assign(n2, 0.0);
-  v_.assign(n2, 0.0);
-  delta_.assign(n2, 0.0);
+  if (M_ != kFixedM) {
+    v_.assign(n2, 0.0);
+    delta_.assign(n2, 0.0);
+  }
+  select_parts([](auto fm, auto u) {
+    constexpr int FM = decltype(fm)::value;
+    constexpr Regulariser U = decltype(u)::value;
+    return std::make_pair(&FastDiffusion::local_t<FM, U>, &FastDiffusion::combine_t<FM, U>);
+  });
 }
 
 std::vector<std::vector<double>*> FastDiffusion::extra_state() {
   return {&psi_adapt_prev_, &snapshot_, &g_, &g_next_};
 }
 
-const std::vector<double>& FastDiffusion::local_step() {
-  enter_local();
-  if (M_ == 3)
-    local_step_t<3>();
-  else
-    local_step_t<0>();
+const std::vector<double>& FastDiffusion::local_step() { return (this->*local_part_)(); }
+void FastDiffusion::combine(const std::vector<const double*>& nbr) { (this->*combine_part_)(nbr); }
+
+template <int FM, Regulariser U>
+const std::vector<double>& FastDiffusion::local_t() {
+  begin_local();
+  const int M = FM > 0 ? FM : M_;
+  const double* psi = psi_.data();
+  double* snap = snapshot_.data();
+  double* gn = g_next_.data();
+  if (iteration_ == 0) for_each_index<FM>(M, [&](int p) {
+      store_pair(snap + 2 * p, load_pair(psi + 2 * p));
+      store_pair(gn + 2 * p, splat(0.0));
+    });
+  // Everything runs on pairs of entries; with M fixed the scratch is local, i.e. registers.
+  constexpr int kLocal = FM > 0 ? FM : 1;
+  f64x2 full_local[kLocal], v_local[kLocal], dl_local[kLocal];
+  f64x2* full = FM > 0 ? full_local : as_pairs(tmp_);
+  f64x2* v = FM > 0 ? v_local : as_pairs(v_);
+  f64x2* dl = FM > 0 ? dl_local : as_pairs(delta_);
+  // full = sum_l beta_l(psi_i); from epoch 1 on also v = sum_l G_l (psi_i - psi_0^e), which is
+  // sum_l [beta_l(psi_i) - beta_l(psi_0^e)]; then v = g^e + v / B (epoch 0: full / B).
+  const f64x2 invB = splat(inv_B_), invN = splat(inv_N_);
+  if (epoch_ > 0) {
+    const double* g = g_.data();
+    for_each_index<FM>(M, [&](int p) { dl[p] = load_pair(psi + 2 * p) - load_pair(snap + 2 * p); });
+    detail::minibatch_sums<FM, U, true>(*data_, first_sample(), B_, spec_, psi, dl, full, v, as_pairs(work_));
+    for_each_index<FM>(M, [&](int p) { v[p] = load_pair(g + 2 * p) + v[p] * invB; });
+  } else {
+    detail::minibatch_sums<FM, U, false>(*data_, first_sample(), B_, spec_, psi, nullptr, full, nullptr,
+                                         as_pairs(work_));
+    for_each_index<FM>(M, [&](int p) { v[p] = full[p] * invB; });
+  }
+  // g^{e+1} += full / N; adapt; correct.
+  const double* steps = steps_.data();
+  double* prev = psi_adapt_prev_.data();
+  double* out = out_.data();
+  for_each_index<FM>(M, [&](int p) {
+    store_pair(gn + 2 * p, load_pair(gn + 2 * p) + full[p] * invN);
+    const f64x2 x = load_pair(psi + 2 * p);
+    const f64x2 adapt = x - load_pair(steps + 2 * p) * v[p];
+    store_pair(out + 2 * p, adapt + (x - load_pair(prev + 2 * p)));  // phi = adapt + (psi - adapt_prev)
+    store_pair(prev + 2 * p, adapt);
+  });
   return out_;
 }
 
-template <int FM>
-void FastDiffusion::local_step_t() {
-  const int M = FM > 0 ? FM : M_, n2 = 2 * M;
-  double* psi = psi_.data();
-  double* prev = psi_adapt_prev_.data();
-  double* snap = snapshot_.data();
-  double* g = g_.data();
-  double* gn = g_next_.data();
-  // Scratch lives on the stack when M is fixed, so the compiler can keep it in registers.
-  constexpr int kLocal = FM > 0 ? 2 * FM : 1;
-  double v_local[kLocal], full_local[kLocal], dl_local[kLocal];
-  double* v = FM > 0 ? v_local : v_.data();
-  double* full = FM > 0 ? full_local : tmp_.data();
-  double* dl = FM > 0 ? dl_local : delta_.data();
-  double* out = out_.data();
-  if (iteration_ == 0) {
-    for (int m = 0; m < n2; ++m) {
-      snap[m] = psi[m];
-      gn[m] = 0.0;
-    }
-  }
-  const int j = static_cast<int>(perm_[static_cast<std::size_t>(iteration_)]);
-  // full = sum_l beta_l(psi_i); v = sum_l G_l (psi_i - psi_0^e) (= beta_l(psi_i) - beta_l(psi_0^e)).
-  for (int m = 0; m < n2; ++m) {
-    full[m] = 0.0;
-    v[m] = 0.0;
-    dl[m] = psi[m] - snap[m];
-  }
-  if (epoch_ > 0) {
-    for (int l = j * B_; l < (j + 1) * B_; ++l) detail::add_beta_and_linear<FM>(*data_, l, spec_, psi, dl, full, v);
-  } else {
-    for (int l = j * B_; l < (j + 1) * B_; ++l) detail::add_beta<FM>(*data_, l, spec_, psi, full);
-  }
-  const double invB = inv_B_, invN = inv_N_;
-  if (epoch_ == 0) {
-    for (int m = 0; m < n2; ++m) v[m] = full[m] * invB;
-  } else {
-    for (int m = 0; m < n2; ++m) v[m] = g[m] + v[m] * invB;
-  }
-  for (int m = 0; m < n2; ++m) gn[m] += full[m] * invN;
-  const double st = step_theta(), so = step_omega();
-  for (int m = 0; m < n2; ++m) {
-    const double adapt = psi[m] - (m < M ? st : so) * v[m];
-    out[m] = adapt + (psi[m] - prev[m]);  // correct: phi = adapt + (psi - adapt_prev)
-    prev[m] = adapt;
-  }
-}
-
-void FastDiffusion::combine(const std::vector<const double*>& nbr) {
-  enter_combine(nbr);
-  weighted_sum(out_.data(), nbr, psi_.data());
+template <int FM, Regulariser>
+void FastDiffusion::combine_t(const std::vector<const double*>& nbr) {
+  begin_combine(nbr);
+  weighted_sum<FM>(out_.data(), nbr, psi_.data());
   if (iteration_ + 1 == J_) g_.swap(g_next_);  // the epoch's amortized gradient becomes g^{e+1}
   advance();
 }
@@ -246,21 +294,31 @@ void FastDiffusion::combine(const std::vector<const double*>& nbr) {
 
 DiffusionGtd2::DiffusionGtd2(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec,
                              AlgorithmParams params, CombineWeights weights, std::uint64_t seed)
-    : AgentAlgorithm(agent, std::move(data), std::move(spec), params, std::move(weights), seed) {}
+    : AgentAlgorithm(agent, std::move(data), std::move(spec), params, std::move(weights), seed) {
+  select_parts([](auto fm, auto u) {
+    constexpr int FM = decltype(fm)::value;
+    constexpr Regulariser U = decltype(u)::value;
+    return std::make_pair(&DiffusionGtd2::local_t<FM, U>, &DiffusionGtd2::combine_t<FM, U>);
+  });
+}
 
-const std::vector<double>& DiffusionGtd2::local_step() {
-  enter_local();
-  const int j = static_cast<int>(perm_[static_cast<std::size_t>(iteration_)]);
-  minibatch_gradient(j, psi_.data(), tmp_.data());
-  const double st = step_theta(), so = step_omega();
-  const std::size_t M = static_cast<std::size_t>(M_), n2 = 2 * M;
-  for (std::size_t m = 0; m < n2; ++m) out_[m] = psi_[m] - (m < M ? st : so) * tmp_[m];
+const std::vector<double>& DiffusionGtd2::local_step() { return (this->*local_part_)(); }
+void DiffusionGtd2::combine(const std::vector<const double*>& nbr) { (this->*combine_part_)(nbr); }
+
+template <int FM, Regulariser U>
+const std::vector<double>& DiffusionGtd2::local_t() {
+  begin_local();
+  f64x2 grad_local[FM > 0 ? FM : 1];
+  f64x2* grad = FM > 0 ? grad_local : as_pairs(tmp_);
+  detail::minibatch_gradient<FM, U>(*data_, first_sample(), B_, inv_B_, spec_, psi_.data(), grad, as_pairs(work_));
+  gradient_step<FM>(M_, steps_.data(), psi_.data(), grad, out_.data());
   return out_;
 }
 
-void DiffusionGtd2::combine(const std::vector<const double*>& nbr) {
-  enter_combine(nbr);
-  weighted_sum(out_.data(), nbr, psi_.data());
+template <int FM, Regulariser>
+void DiffusionGtd2::combine_t(const std::vector<const double*>& nbr) {
+  begin_combine(nbr);
+  weighted_sum<FM>(out_.data(), nbr, psi_.data());
   advance();
 }
 
@@ -268,22 +326,35 @@ void DiffusionGtd2::combine(const std::vector<const double*>& nbr) {
 
 Alg2::Alg2(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec, AlgorithmParams params,
            CombineWeights weights, std::uint64_t seed)
-    : AgentAlgorithm(agent, std::move(data), std::move(spec), params, std::move(weights), seed) {}
+    : AgentAlgorithm(agent, std::move(data), std::move(spec), params, std::move(weights), seed) {
+  select_parts([](auto fm, auto u) {
+    constexpr int FM = decltype(fm)::value;
+    constexpr Regulariser U = decltype(u)::value;
+    return std::make_pair(&Alg2::local_t<FM, U>, &Alg2::combine_t<FM, U>);
+  });
+}
 
-const std::vector<double>& Alg2::local_step() {
-  enter_local();
-  out_ = psi_;
+const std::vector<double>& Alg2::local_step() { return (this->*local_part_)(); }
+void Alg2::combine(const std::vector<const double*>& nbr) { (this->*combine_part_)(nbr); }
+
+template <int FM, Regulariser>
+const std::vector<double>& Alg2::local_t() {
+  begin_local();
+  for_each_index<FM>(M_, [&](int p) { store_pair(out_.data() + 2 * p, load_pair(psi_.data() + 2 * p)); });
   return out_;
 }
 
-void Alg2::combine(const std::vector<const double*>& nbr) {
-  enter_combine(nbr);
-  weighted_sum(out_.data(), nbr, psi_.data());
-  const int j = static_cast<int>(perm_[static_cast<std::size_t>(iteration_)]);
-  minibatch_gradient(j, psi_.data(), tmp_.data());
-  const double st = step_theta(), so = step_omega();
-  const std::size_t M = static_cast<std::size_t>(M_), n2 = 2 * M;
-  for (std::size_t m = 0; m < n2; ++m) psi_[m] -= (m < M ? st : so) * tmp_[m];
+template <int FM, Regulariser U>
+void Alg2::combine_t(const std::vector<const double*>& nbr) {
+  begin_combine(nbr);
+  // Consensus into psi, then the gradient step there in place. out_ stays untouched: neighbours
+  // that combine after this agent still read it.
+  f64x2 grad_local[FM > 0 ? FM : 1];
+  f64x2* grad = FM > 0 ? grad_local : as_pairs(tmp_);
+  double* psi = psi_.data();
+  weighted_sum<FM>(out_.data(), nbr, psi);
+  detail::minibatch_gradient<FM, U>(*data_, first_sample(), B_, inv_B_, spec_, psi, grad, as_pairs(work_));
+  gradient_step<FM>(M_, steps_.data(), psi, grad, psi);
   advance();
 }
 
@@ -388,6 +459,7 @@ void AgentAlgorithm::restore_state(const std::vector<std::uint8_t>& bytes) {
   perm_ = std::move(perm);
   for (std::size_t i = 0; i < vecs.size(); ++i) *vecs[i] = std::move(vals[i]);
   mid_ = false;
+  refresh_steps();
 }
 
 }  // namespace fdpe::core

@@ -53,6 +53,16 @@ void LocalDataset::finalize() {
     packed[n * st + 2 * m] = xi[n];
     packed[n * st + 2 * m + 1] = r[n];
   }
+  // xi_n r_n is the product the gradient forms anyway (same operands, same bits); its partner is
+  // +0 because the other lane computes a - 0 = a (see kernels.hpp).
+  paired.resize(2 * N * st);
+  for (std::size_t n = 0; n < N; ++n) {
+    const double* src = &packed[n * st];
+    double* dst = &paired[2 * n * st];
+    for (std::size_t i = 0; i < 2 * m + 1; ++i) dst[2 * i] = dst[2 * i + 1] = src[i];
+    dst[2 * (2 * m + 1)] = xi[n] * r[n];
+    dst[2 * (2 * m + 1) + 1] = 0.0;
+  }
 }
 
 Regulariser parse_regulariser(const std::string& s) {
@@ -151,11 +161,11 @@ double saddle_function(const LocalDataset& data, int n, const ProblemSpec& spec,
 namespace kernels {
 
 void add_beta(const LocalDataset& data, int n, const ProblemSpec& spec, const double* psi, double* out) {
-  detail::add_beta<0>(data, n, spec, psi, out);
+  detail::add_beta(data, n, spec, psi, out);
 }
 
 void add_beta_linear(const LocalDataset& data, int n, const ProblemSpec& spec, const double* delta, double* out) {
-  detail::add_beta_linear<0>(data, n, spec, delta, out);
+  detail::add_beta_linear(data, n, spec, delta, out);
 }
 
 }  // namespace kernels

@@ -4,6 +4,7 @@
 #include <atomic>
 #include <map>
 #include <stdexcept>
+#include <thread>
 
 #include "detail.hpp"
 #include "fdpe/core/errors.hpp"
@@ -85,9 +86,16 @@ struct DdsNeighbourExchange::Impl {
   std::map<fdds::InstanceHandle_t, RemoteState> remotes;
   std::vector<bool> ever_matched;  // per neighbour position
   std::vector<bool> lost_logged;   // per neighbour position
+  Clock::time_point start_deadline;  // creation + start_timeout_s: the swarm may still be starting
 
   std::atomic<std::uint64_t> published{0}, accepted{0}, stale{0}, duplicates{0}, rejected{0};
   Wire out;  // reused by publish()
+
+  // Liveliness keeper (MANUAL_BY_TOPIC writers only, see create_entities()).
+  std::thread keeper;
+  std::mutex keeper_mu;
+  std::condition_variable keeper_cv;
+  bool keeper_stop = false;
 
   Impl(Participant::Impl& pi, const config::DdsConfig& c, std::string rid, int a, std::vector<int> nb, int d)
       : p(pi), cfg(c), run_id(std::move(rid)), agent(a), neighbours(std::move(nb)), dim(d) {}
@@ -95,6 +103,8 @@ struct DdsNeighbourExchange::Impl {
   int degree() const { return static_cast<int>(neighbours.size()); }
 
   void create_entities();
+  void start_keeper(double period_s);
+  void stop_keeper();
   void destroy_entities();
   void drain();
   void on_event(const detail::ReaderEvent& ev);
@@ -123,6 +133,17 @@ void DdsNeighbourExchange::Impl::create_entities() {
   detail::ensure_created(writer, std::string("cannot create DataWriter on ") + detail::topic_name(Endpoint::kCombine) +
                                      " (profile " + detail::writer_profile(Endpoint::kCombine) +
                                      "): inconsistent QoS, e.g. history depth > resource limits");
+  // Fast DDS 2.9 asserts AUTOMATIC liveliness per kind rather than per participant (fixed
+  // upstream in 2.10+, eProsima/Fast-DDS#4373): one live neighbour keeps a dead one "alive" until
+  // the participant lease ends. MANUAL_BY_TOPIC liveliness is tracked per writer, so the
+  // built-in QoS use it and this thread asserts it, which makes it automatic in effect.
+  const auto& lv = writer->get_qos().liveliness();
+  if (lv.kind == fdds::MANUAL_BY_TOPIC_LIVELINESS_QOS && lv.lease_duration != eprosima::fastrtps::c_TimeInfinite) {
+    double period = detail::to_seconds(lv.announcement_period);
+    const double lease = detail::to_seconds(lv.lease_duration);
+    if (!(period > 0 && period < lease)) period = lease / 3;
+    start_keeper(period);
+  }
   if (neighbours.empty()) return;
 
   fdds::SubscriberQos sq = fdds::SUBSCRIBER_QOS_DEFAULT;
@@ -146,7 +167,25 @@ void DdsNeighbourExchange::Impl::create_entities() {
                                      "): inconsistent QoS, e.g. history depth > resource limits");
 }
 
+void DdsNeighbourExchange::Impl::start_keeper(double period_s) {
+  const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(period_s));
+  keeper = std::thread([this, period] {
+    std::unique_lock<std::mutex> lk(keeper_mu);
+    while (!keeper_cv.wait_for(lk, period, [&] { return keeper_stop; })) writer->assert_liveliness();
+  });
+}
+
+void DdsNeighbourExchange::Impl::stop_keeper() {
+  {
+    std::lock_guard<std::mutex> lk(keeper_mu);
+    keeper_stop = true;
+  }
+  keeper_cv.notify_all();
+  if (keeper.joinable()) keeper.join();
+}
+
 void DdsNeighbourExchange::Impl::destroy_entities() {
+  stop_keeper();
   if (reader != nullptr) {
     reader->set_listener(nullptr);
     subscriber->delete_datareader(reader);
@@ -228,7 +267,10 @@ void DdsNeighbourExchange::Impl::update_lost() {
     const std::string reason = lost_reason(i);
     if (!reason.empty() && !lost_logged[i]) {
       lost_logged[i] = true;
-      runtime::log_warn("peer_lost", {{"neighbour", neighbours[i]}, {"reason", reason}});
+      // A writer that unmatches has usually been deleted by an agent that finished; a writer
+      // that stops asserting liveliness belongs to a process that died or hangs.
+      runtime::log(reason == "unmatched" ? runtime::Level::kInfo : runtime::Level::kWarn, "peer_lost",
+                   {{"neighbour", neighbours[i]}, {"reason", reason}});
     } else if (reason.empty() && lost_logged[i]) {
       lost_logged[i] = false;
       runtime::log_info("peer_recovered", {{"neighbour", neighbours[i]}});
@@ -309,6 +351,7 @@ DdsNeighbourExchange::DdsNeighbourExchange(Participant& participant, const confi
   for (std::size_t i = 0; i < impl_->neighbours.size(); ++i) impl_->index[impl_->neighbours[i]] = i;
   impl_->ever_matched.assign(impl_->neighbours.size(), false);
   impl_->lost_logged.assign(impl_->neighbours.size(), false);
+  impl_->start_deadline = detail::deadline_after(cfg.start_timeout_s);
   try {
     impl_->create_entities();
   } catch (...) {
@@ -361,7 +404,10 @@ core::ExchangeStatus DdsNeighbourExchange::collect(const core::IterationTag& tag
   }
 
   const auto start = Clock::now();
-  const auto deadline = detail::deadline_after(m.cfg.iteration_timeout_s);
+  // A neighbour publishes its first rounds only once its own start barrier (and that of its
+  // neighbours, hop by hop) has passed, so while the swarm is starting a round may wait until
+  // the start deadline; after that, iteration_timeout_s applies.
+  const auto deadline = std::max(detail::deadline_after(m.cfg.iteration_timeout_s), m.start_deadline);
   const double interval = m.cfg.log_interval_s > 0 ? m.cfg.log_interval_s : 1e7;
   auto next_log = detail::deadline_after(interval);
   for (;;) {

@@ -28,20 +28,41 @@ class JsonLogBridge : public fdds::LogConsumer {
  public:
   void Consume(const fdds::Log::Entry& e) override {
     const nlohmann::json f = {{"category", e.context.category ? e.context.category : ""}, {"message", e.message}};
+    if (e.kind == fdds::Log::Kind::Warning && expected(e.message)) {
+      runtime::log_debug("fastdds", f);
+      return;
+    }
     switch (e.kind) {
       case fdds::Log::Kind::Error: runtime::log_error("fastdds", f); break;
       case fdds::Log::Kind::Warning: runtime::log_warn("fastdds", f); break;
       default: runtime::log_debug("fastdds", f); break;
     }
   }
+
+ private:
+  // Warnings that FDPE's design produces on every run, logged at debug so that real warnings
+  // stand out: partitions keep non-neighbours apart by design (Fast DDS reports each such pair
+  // as "INCOMPATIBLE QOS ... Different Partitions", O(K^2) lines per swarm); deleting matched
+  // endpoints at shutdown; and the one SHM buffer recycled when two participants connect
+  // (Fast DDS issue #6206, seen with any segment size; the message is repaired by reliability).
+  static bool expected(const std::string& m) {
+    return m.find("Different Partitions") != std::string::npos ||
+           m.find("Automatically unmatching on ~WriterProxy") != std::string::npos ||
+           m.find("Buffer is being invalidated, segment_size may be insufficient") != std::string::npos;
+  }
 };
 
 void install_log_bridge() {
   static std::once_flag once;
   std::call_once(once, [] {
+    // Construct FDPE's log state first, then register the atexit handler: handlers run before
+    // the destructors of statics constructed earlier, so Fast DDS (whose log thread outlives
+    // main) never calls the bridge once FDPE's logger is gone.
+    runtime::log_debug("fastdds_log_bridge");
     fdds::Log::ClearConsumers();
     fdds::Log::RegisterConsumer(std::make_unique<JsonLogBridge>());
     fdds::Log::SetVerbosity(fdds::Log::Kind::Warning);
+    std::atexit([] { fdds::Log::ClearConsumers(); });
   });
 }
 

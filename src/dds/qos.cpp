@@ -1,6 +1,9 @@
 // The QoS catalogue. Every value here has its twin in config/dds/fdpe-profiles.xml; the
 // reasons are in docs/dds.md.
+#include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
+
 #include <cmath>
+#include <memory>
 #include <limits>
 
 #include "detail.hpp"
@@ -14,8 +17,8 @@ constexpr int kMaxInstances = 1024;       // agents per swarm on keyed topics
 constexpr int kHeartbeatMs = 20;          // reliable repair within tens of ms, not 3 s
 constexpr int kNackResponseMs = 1;
 constexpr double kLivelinessLeaseS = 5.0;
-constexpr double kDiscoveryLeaseS = 10.0;
-constexpr double kDiscoveryAnnounceS = 2.0;
+constexpr double kDiscoveryLeaseS = 3600.0;  // see docs/dds.md: a short lease crashes 2.9 at scale
+constexpr double kDiscoveryAnnounceS = 5.0;  // announcements for tens of seconds
 constexpr unsigned kMutationTries = 250;  // default 100 caps a host at ~100 participants
 
 void keep_last(fdds::HistoryQosPolicy& h, fdds::ResourceLimitsQosPolicy& r, int depth, int instances,
@@ -83,6 +86,9 @@ fdds::DomainParticipantQos builtin_participant_qos() {
   b.discovery_config.initial_announcements.count = 5;
   b.discovery_config.initial_announcements.period = to_duration(0.1);
   b.mutation_tries = kMutationTries;
+  // UDPv4 only: shared memory breaks down with 100+ processes on 2 cores (docs/dds.md).
+  q.transport().use_builtin_transports = false;
+  q.transport().user_transports.push_back(std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>());
   return q;
 }
 
@@ -98,7 +104,8 @@ fdds::DataWriterQos builtin_writer_qos(Endpoint e) {
     case Endpoint::kCombine:
       q.durability().kind = fdds::VOLATILE_DURABILITY_QOS;
       keep_last(q.history(), q.resource_limits(), kCombineDepth, 1, kCombineDepth);
-      q.liveliness().kind = fdds::AUTOMATIC_LIVELINESS_QOS;
+      // Per-writer liveliness, asserted every announcement_period by the exchange (exchange.cpp).
+      q.liveliness().kind = fdds::MANUAL_BY_TOPIC_LIVELINESS_QOS;
       q.liveliness().lease_duration = to_duration(kLivelinessLeaseS);
       q.liveliness().announcement_period = to_duration(kLivelinessLeaseS / 3);
       q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
@@ -127,7 +134,8 @@ fdds::DataReaderQos builtin_reader_qos(Endpoint e) {
     case Endpoint::kCombine:
       q.durability().kind = fdds::VOLATILE_DURABILITY_QOS;
       keep_last(q.history(), q.resource_limits(), kCombineDepth, 1, kCombineDepth);
-      q.liveliness().kind = fdds::AUTOMATIC_LIVELINESS_QOS;
+      // Requesting MANUAL_BY_TOPIC makes 2.9 track each writer's liveliness on its own.
+      q.liveliness().kind = fdds::MANUAL_BY_TOPIC_LIVELINESS_QOS;
       q.liveliness().lease_duration = to_duration(kLivelinessLeaseS);
       q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
       break;

@@ -1,6 +1,8 @@
 # Fast DDS tests and the ping-pong benchmark. Included from tests/CMakeLists.txt when
-# FDPE_BUILD_DDS is ON. Every DDS test picks its domain from its PID, so parallel ctest runs do
-# not see each other; none of them sleeps to synchronise.
+# FDPE_BUILD_DDS is ON. Every DDS test locks a domain of its own (integration/dds_domain.cpp), so
+# parallel ctest runs never see each other; none of them sleeps to synchronise. Tests are registered with
+# gtest_add_tests (source scan at configure time): gtest_discover_tests in CMake 3.25 writes a
+# multi-label LABELS property unquoted, so only the first label would stick.
 find_package(Threads REQUIRED)
 set(FDPE_DDS_PROFILES_XML ${FDPE_SOURCE_DIR}/config/dds/fdpe-profiles.xml)
 
@@ -9,30 +11,33 @@ add_executable(dds_exchange_peer integration/dds_exchange_peer.cpp)
 target_link_libraries(dds_exchange_peer PRIVATE fdpe_dds CLI11::CLI11 nlohmann_json::nlohmann_json fdpe_flags)
 
 # Spawns 3 peers (and failure scenarios) and checks what each received.
-add_executable(test_dds_exchange integration/dds_exchange.cpp)
+add_executable(test_dds_exchange integration/dds_exchange.cpp integration/dds_domain.cpp)
 target_link_libraries(test_dds_exchange PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json Threads::Threads
                       fdpe_flags)
 target_compile_definitions(test_dds_exchange PRIVATE
   FDPE_DDS_PEER="$<TARGET_FILE:dds_exchange_peer>"
   FDPE_DDS_PROFILES="${FDPE_DDS_PROFILES_XML}")
 add_dependencies(test_dds_exchange dds_exchange_peer)
-gtest_discover_tests(test_dds_exchange PROPERTIES LABELS "integration;dds" TIMEOUT 300)
+gtest_add_tests(TARGET test_dds_exchange TEST_LIST dds_exchange_tests)
+set_tests_properties(${dds_exchange_tests} PROPERTIES LABELS "integration;dds" TIMEOUT 300)
 
 # In-process tests of the topics and of the exchange's sample checks. They reach into src/dds
 # (internal QoS catalogue) and write malformed samples with the generated types, hence fdpe_idl.
-add_executable(test_dds_topics integration/dds_topics.cpp)
+add_executable(test_dds_topics integration/dds_topics.cpp integration/dds_domain.cpp)
 target_include_directories(test_dds_topics PRIVATE ${FDPE_SOURCE_DIR}/src/dds)
 target_link_libraries(test_dds_topics PRIVATE fdpe_dds fdpe_idl fastrtps fastcdr GTest::gtest_main Threads::Threads
                       fdpe_flags)
 target_compile_definitions(test_dds_topics PRIVATE FDPE_DDS_PROFILES="${FDPE_DDS_PROFILES_XML}")
-gtest_discover_tests(test_dds_topics PROPERTIES LABELS "integration;dds" TIMEOUT 180)
+gtest_add_tests(TARGET test_dds_topics TEST_LIST dds_topics_tests)
+set_tests_properties(${dds_topics_tests} PROPERTIES LABELS "integration;dds" TIMEOUT 180)
 
 # config/dds/fdpe-profiles.xml == built-in QoS; profile loading errors.
-add_executable(test_dds_profiles integration/dds_profiles.cpp)
+add_executable(test_dds_profiles integration/dds_profiles.cpp integration/dds_domain.cpp)
 target_include_directories(test_dds_profiles PRIVATE ${FDPE_SOURCE_DIR}/src/dds)
 target_link_libraries(test_dds_profiles PRIVATE fdpe_dds fdpe_idl fastrtps fastcdr GTest::gtest_main fdpe_flags)
 target_compile_definitions(test_dds_profiles PRIVATE FDPE_DDS_PROFILES="${FDPE_DDS_PROFILES_XML}")
-gtest_discover_tests(test_dds_profiles PROPERTIES LABELS "integration;dds" TIMEOUT 120)
+gtest_add_tests(TARGET test_dds_profiles TEST_LIST dds_profiles_tests)
+set_tests_properties(${dds_profiles_tests} PROPERTIES LABELS "integration;dds" TIMEOUT 120)
 
 # Round-trip benchmark of the exchange (scripts/bench-pingpong.sh runs it). Built with the
 # tests; it does not depend on Google Benchmark.

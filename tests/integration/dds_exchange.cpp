@@ -23,15 +23,14 @@
 #include <vector>
 
 extern char** environ;
+int fdpe_test_domain();
 
 namespace {
 
 namespace fs = std::filesystem;
 
-int test_domain(int offset) {
-  // Distinct per test process (ctest runs each test case in its own process) and per case.
-  return 100 + static_cast<int>((static_cast<unsigned>(getpid()) * 5u + static_cast<unsigned>(offset)) % 120u);
-}
+/// A domain no other DDS test process on this host uses (dds_domain.cpp); one per test case.
+int test_domain() { return fdpe_test_domain(); }
 
 struct Proc {
   pid_t pid = -1;
@@ -159,8 +158,8 @@ struct Graph {
   std::vector<std::vector<int>> neighbours;  // per agent, ascending
 };
 
-void run_swarm(const Graph& g, int domain_offset) {
-  const int domain = test_domain(domain_offset);
+void run_swarm(const Graph& g) {
+  const int domain = test_domain();
   const std::string run_id = "exchange-test-" + std::to_string(getpid());
   const int runs = 2, epochs = 2, iterations = 60;
   ProcessGroup group(g.name);
@@ -206,14 +205,14 @@ void run_swarm(const Graph& g, int domain_offset) {
 
 TEST(DdsExchange, ThreePeersOnAPathReceiveExactlyTheirNeighboursVectors) {
   // 0 - 1 - 2: agent 0 must never see agent 2's vectors (partitions follow the edges).
-  run_swarm({"path", {{1}, {0, 2}, {1}}}, 0);
+  run_swarm({"path", {{1}, {0, 2}, {1}}});
 }
 
-TEST(DdsExchange, ThreePeersOnATriangle) { run_swarm({"triangle", {{1, 2}, {0, 2}, {0, 1}}}, 1); }
+TEST(DdsExchange, ThreePeersOnATriangle) { run_swarm({"triangle", {{1, 2}, {0, 2}, {0, 1}}}); }
 
 TEST(DdsExchange, AbsentNeighbourTimesOutAtMatchingAndSaysWhatItWaitsFor) {
   ProcessGroup group("absent");
-  Proc& p = group.spawn("lonely", {"--domain", std::to_string(test_domain(2)), "--agent", "0", "--neighbours", "1",
+  Proc& p = group.spawn("lonely", {"--domain", std::to_string(test_domain()), "--agent", "0", "--neighbours", "1",
                                    "--start-timeout", "3", "--log-interval", "0.5"});
   ASSERT_TRUE(group.wait_all(std::chrono::seconds(60)));
   EXPECT_EQ(exit_code(p), 3) << read_text(p.log);
@@ -228,8 +227,9 @@ TEST(DdsExchange, AbsentNeighbourTimesOutAtMatchingAndSaysWhatItWaitsFor) {
 
 TEST(DdsExchange, MissingVectorTimesOutNamingTheMissingNeighbour) {
   ProcessGroup group("missing");
-  Proc& p = group.spawn("lonely", {"--domain", std::to_string(test_domain(3)), "--agent", "2", "--neighbours", "0,5",
-                                   "--skip-match", "--iteration-timeout", "2", "--log-interval", "0.5"});
+  Proc& p = group.spawn("lonely", {"--domain", std::to_string(test_domain()), "--agent", "2", "--neighbours", "0,5",
+                                   "--skip-match", "--iteration-timeout", "2", "--start-timeout", "1",
+                                   "--log-interval", "0.5"});
   ASSERT_TRUE(group.wait_all(std::chrono::seconds(60)));
   EXPECT_EQ(exit_code(p), 3) << read_text(p.log);
   EXPECT_EQ(read_json(p.out)["status"], "timeout");
@@ -243,25 +243,38 @@ TEST(DdsExchange, MissingVectorTimesOutNamingTheMissingNeighbour) {
   EXPECT_EQ(timeouts.front()["missing"], nlohmann::json::array({0, 5}));
 }
 
-TEST(DdsExchange, KilledNeighbourIsReportedAsPeerLost) {
-  const int domain = test_domain(4);
+TEST(DdsExchange, KilledNeighbourIsReportedAsPeerLostByBothSurvivors) {
+  // A triangle: each survivor has another live neighbour, which under Fast DDS 2.9's AUTOMATIC
+  // liveliness would keep the dead one "alive" until the 60 s participant lease. The iteration
+  // timeout (45 s) is below that lease, so only per-writer liveliness can pass this test.
+  const int domain = test_domain();
   ProcessGroup group("lost");
   const std::vector<std::string> common = {"--domain", std::to_string(domain), "--epochs", "1", "--iterations",
-                                           "100000", "--liveliness-lease", "1.5", "--iteration-timeout", "60",
-                                           "--log-interval", "0.5"};
+                                           "100000", "--liveliness-lease", "1.5", "--iteration-timeout", "45",
+                                           "--log-interval", "0.5", "--profiles", FDPE_DDS_PROFILES};
   auto with = [&](std::vector<std::string> extra) {
     extra.insert(extra.end(), common.begin(), common.end());
     return extra;
   };
-  Proc& survivor = group.spawn("survivor", with({"--agent", "0", "--neighbours", "1"}));
-  Proc& victim = group.spawn("victim", with({"--agent", "1", "--neighbours", "0", "--die-after", "50"}));
-  ASSERT_TRUE(group.wait_all(std::chrono::seconds(90))) << read_text(survivor.log);
+  Proc& s0 = group.spawn("survivor0", with({"--agent", "0", "--neighbours", "1,2"}));
+  Proc& victim = group.spawn("victim", with({"--agent", "1", "--neighbours", "0,2", "--die-after", "50"}));
+  Proc& s2 = group.spawn("survivor2", with({"--agent", "2", "--neighbours", "0,1"}));
+  ASSERT_TRUE(group.wait_all(std::chrono::seconds(120))) << read_text(s0.log);
   EXPECT_EQ(exit_code(victim), 128 + SIGKILL);
-  EXPECT_EQ(exit_code(survivor), 3) << read_text(survivor.log);
-  EXPECT_EQ(read_json(survivor.out)["status"], "peer_lost");
-  const auto lost = log_events(survivor.log, "peer_lost");
-  ASSERT_FALSE(lost.empty()) << read_text(survivor.log);
-  EXPECT_EQ(lost.front()["neighbour"], 1);
+  for (Proc* s : {&s0, &s2}) {
+    SCOPED_TRACE(s->name);
+    EXPECT_EQ(exit_code(*s), 3) << read_text(s->log);
+    EXPECT_EQ(read_json(s->out)["status"], "peer_lost");
+    const auto failed = log_events(s->log, "exchange_failed");
+    ASSERT_EQ(failed.size(), 1u) << read_text(s->log);
+    EXPECT_EQ(failed.front()["peer_lost"], 1);
+    EXPECT_EQ(failed.front()["reason"], "liveliness_lost");
+    // The other survivor may exit first and be logged as lost ("unmatched") too.
+    bool victim_logged = false;
+    for (const auto& l : log_events(s->log, "peer_lost"))
+      victim_logged |= l["neighbour"] == 1 && l["reason"] == "liveliness_lost";
+    EXPECT_TRUE(victim_logged) << read_text(s->log);
+  }
 }
 
 }  // namespace

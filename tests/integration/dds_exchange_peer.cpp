@@ -79,7 +79,7 @@ std::vector<int> parse_ids(const std::string& s) {
 int main(int argc, char** argv) {
   CLI::App app{"FDPE DDS exchange test peer"};
   fdpe::config::DdsConfig cfg;
-  int agent = 0, runs = 1, epochs = 1, iterations = 10, dim = 6, die_after = -1;
+  int agent = 0, runs = 1, epochs = 1, iterations = 10, dim = 6, die_after = -1, participant_id = -1;
   std::string neighbours_arg, run_id = "peer-test", out_path;
   bool skip_match = false;
   app.add_option("--domain", cfg.domain)->required();
@@ -92,6 +92,8 @@ int main(int argc, char** argv) {
   app.add_option("--run-id", run_id);
   app.add_option("--out", out_path)->required();
   app.add_option("--profiles", cfg.profiles_file);
+  app.add_option("--participant-profile", cfg.participant_profile);
+  app.add_option("--participant-id", participant_id, "fixed RTPS participant id (default: automatic)");
   app.add_option("--start-timeout", cfg.start_timeout_s);
   app.add_option("--iteration-timeout", cfg.iteration_timeout_s);
   app.add_option("--end-timeout", cfg.end_timeout_s);
@@ -115,7 +117,7 @@ int main(int argc, char** argv) {
   int code = 5;
   try {
     const std::vector<int> neighbours = parse_ids(neighbours_arg);
-    fdpe::dds::Participant participant(cfg, "fdpe-peer-" + std::to_string(agent));
+    fdpe::dds::Participant participant(cfg, "fdpe-peer-" + std::to_string(agent), participant_id);
     fdpe::dds::DdsNeighbourExchange ex(participant, cfg, run_id, agent, neighbours, dim);
     result["degree"] = ex.degree();
     if (!skip_match && !ex.wait_matched(cfg.start_timeout_s)) {

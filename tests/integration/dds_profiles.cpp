@@ -6,6 +6,7 @@
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
+#include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
 
 #include <cstdlib>
 #include <stdexcept>
@@ -14,6 +15,8 @@
 
 #include "detail.hpp"  // src/dds: internal QoS catalogue and entities
 #include "fdpe/dds/participant.hpp"
+
+int fdpe_test_domain();
 
 namespace {
 
@@ -25,7 +28,7 @@ const Endpoint kAll[] = {Endpoint::kCombine, Endpoint::kTrajectory, Endpoint::kS
 
 fdpe::config::DdsConfig test_config() {
   fdpe::config::DdsConfig cfg;
-  cfg.domain = 100 + static_cast<int>((static_cast<unsigned>(getpid()) * 11u) % 120u);
+  cfg.domain = fdpe_test_domain();
   cfg.profiles_file = FDPE_DDS_PROFILES;
   return cfg;
 }
@@ -83,6 +86,20 @@ TEST(DdsProfiles, XmlMatchesBuiltInQos) {
   EXPECT_EQ(xd.initial_announcements.count, bd.initial_announcements.count);
   EXPECT_EQ(xd.initial_announcements.period, bd.initial_announcements.period);
   EXPECT_EQ(xml.wire_protocol().builtin.mutation_tries, built.wire_protocol().builtin.mutation_tries);
+  EXPECT_EQ(xml.transport().use_builtin_transports, built.transport().use_builtin_transports);
+  ASSERT_EQ(xml.transport().user_transports.size(), built.transport().user_transports.size());
+  for (std::size_t i = 0; i < xml.transport().user_transports.size(); ++i) {
+    using Udp = eprosima::fastdds::rtps::UDPv4TransportDescriptor;
+    EXPECT_NE(dynamic_cast<const Udp*>(xml.transport().user_transports[i].get()), nullptr);
+    EXPECT_NE(dynamic_cast<const Udp*>(built.transport().user_transports[i].get()), nullptr);
+  }
+  // The shared-memory variant differs only in its transports.
+  fdds::DomainParticipantQos shm;
+  ASSERT_EQ(fdds::DomainParticipantFactory::get_instance()->get_participant_qos_from_profile("fdpe_participant_shm", shm),
+            ReturnCode_t::RETCODE_OK);
+  EXPECT_TRUE(shm.transport().use_builtin_transports);
+  EXPECT_EQ(shm.wire_protocol().builtin.discovery_config.leaseDuration, bd.leaseDuration);
+  EXPECT_EQ(shm.wire_protocol().builtin.mutation_tries, built.wire_protocol().builtin.mutation_tries);
 
   auto* dp = p.impl().participant;
   auto* pub = dp->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);

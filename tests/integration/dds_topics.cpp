@@ -26,6 +26,8 @@
 #include "fdpe/dds/trajectory.hpp"
 #include "fdpePubSubTypes.h"
 
+int fdpe_test_domain();
+
 namespace {
 
 namespace fdds = eprosima::fastdds::dds;
@@ -33,9 +35,10 @@ using fdpe::core::ExchangeStatus;
 using fdpe::core::IterationTag;
 using fdpe::dds::detail::Endpoint;
 
-fdpe::config::DdsConfig test_config(int offset) {
+/// A fresh domain (dds_domain.cpp) for each test: no other test process can match our endpoints.
+fdpe::config::DdsConfig test_config() {
   fdpe::config::DdsConfig cfg;
-  cfg.domain = 100 + static_cast<int>((static_cast<unsigned>(getpid()) * 7u + static_cast<unsigned>(offset)) % 120u);
+  cfg.domain = fdpe_test_domain();
   cfg.iteration_timeout_s = 20;
   cfg.log_interval_s = 0.5;
   cfg.profiles_file = FDPE_DDS_PROFILES;
@@ -59,14 +62,28 @@ class FakeNeighbour {
     pq.partition().push_back(("agent." + std::to_string(as_agent)).c_str());
     pub_ = p_.participant->create_publisher(pq);
     writer_ = pub_->create_datawriter(p_.topic(Endpoint::kCombine),
-                                      fdpe::dds::detail::builtin_writer_qos(Endpoint::kCombine));
+                                      fdpe::dds::detail::builtin_writer_qos(Endpoint::kCombine), &listener_,
+                                      fdds::StatusMask::publication_matched());
     fdds::SubscriberQos sq;
     sq.partition().push_back(("agent." + std::to_string(listen_to)).c_str());
     sub_ = p_.participant->create_subscriber(sq);
     reader_ = sub_->create_datareader(p_.topic(Endpoint::kCombine),
                                       fdpe::dds::detail::builtin_reader_qos(Endpoint::kCombine));
   }
+  ~FakeNeighbour() {
+    if (writer_ != nullptr) drop_writer();
+    if (reader_ != nullptr) sub_->delete_datareader(reader_);
+    p_.participant->delete_subscriber(sub_);
+    p_.participant->delete_publisher(pub_);
+  }
+  FakeNeighbour(const FakeNeighbour&) = delete;
+  FakeNeighbour& operator=(const FakeNeighbour&) = delete;
   bool ok() const { return writer_ != nullptr && reader_ != nullptr; }
+  /// A VOLATILE writer drops what it writes before it has matched a reader: wait for that.
+  bool wait_writer_matched(double timeout_s) {
+    return fdpe::dds::detail::wait_logged(
+        signals_, timeout_s, 0, nullptr, [&] { return signals_.writer_matched >= 1; }, [] {});
+  }
   void send(int agent, const std::string& run_id, const IterationTag& t, const std::vector<double>& phi) {
     fdpe::wire::CombineVector s;
     s.agent(agent);
@@ -78,12 +95,15 @@ class FakeNeighbour {
     ASSERT_TRUE(writer_->write(&s));
   }
   void drop_writer() {
+    writer_->set_listener(nullptr);
     pub_->delete_datawriter(writer_);
     writer_ = nullptr;
   }
 
  private:
   fdpe::dds::Participant::Impl& p_;
+  fdpe::dds::detail::Signals signals_;
+  fdpe::dds::detail::WriterListener listener_{signals_};
   fdds::Publisher* pub_ = nullptr;
   fdds::DataWriter* writer_ = nullptr;
   fdds::Subscriber* sub_ = nullptr;
@@ -93,13 +113,14 @@ class FakeNeighbour {
 std::vector<double> vec(double base) { return {base, base + 1, base + 2, -0.0, 1e-310, base * 1e300}; }
 
 TEST(DdsExchangeChecks, RejectsStaleDuplicatesAndKeepsEarlyRounds) {
-  auto cfg = test_config(0);
+  auto cfg = test_config();
   fdpe::dds::Participant pa(cfg, "agent-under-test");
   fdpe::dds::Participant pb(cfg, "fake-neighbour");
   fdpe::dds::DdsNeighbourExchange ex(pa, cfg, "run-a", 0, {1}, 6);
   FakeNeighbour fake(pb, 1, 0);
   ASSERT_TRUE(fake.ok());
   ASSERT_TRUE(ex.wait_matched(20));
+  ASSERT_TRUE(fake.wait_writer_matched(20));
   EXPECT_EQ(ex.writer_matched(), 1);
   EXPECT_EQ(ex.reader_matched(), 1);
 
@@ -139,6 +160,7 @@ TEST(DdsExchangeChecks, RejectsStaleDuplicatesAndKeepsEarlyRounds) {
   // Nobody sends round t3+1: timeout.
   auto short_cfg = cfg;
   short_cfg.iteration_timeout_s = 0.5;
+  short_cfg.start_timeout_s = 0;  // no start window: the iteration timeout applies at once
   fdpe::dds::DdsNeighbourExchange ex2(pa, short_cfg, "run-a", 2, {1}, 6);
   const auto start = std::chrono::steady_clock::now();
   EXPECT_EQ(ex2.collect({0, 7, 0}, out), ExchangeStatus::kTimeout);
@@ -150,7 +172,7 @@ TEST(DdsExchangeChecks, RejectsStaleDuplicatesAndKeepsEarlyRounds) {
 }
 
 TEST(DdsExchangeChecks, StopWakesCollect) {
-  auto cfg = test_config(1);
+  auto cfg = test_config();
   cfg.iteration_timeout_s = 60;
   fdpe::dds::Participant pa(cfg, "agent-under-test");
   fdpe::dds::DdsNeighbourExchange ex(pa, cfg, "run-a", 0, {1}, 6);
@@ -166,7 +188,7 @@ TEST(DdsExchangeChecks, StopWakesCollect) {
 }
 
 TEST(DdsExchangeChecks, ValidatesArguments) {
-  auto cfg = test_config(2);
+  auto cfg = test_config();
   fdpe::dds::Participant pa(cfg, "args");
   EXPECT_THROW(fdpe::dds::DdsNeighbourExchange(pa, cfg, "r", 0, {2, 1}, 6), fdpe::core::InvalidArgument);
   EXPECT_THROW(fdpe::dds::DdsNeighbourExchange(pa, cfg, "r", 0, {0, 1}, 6), fdpe::core::InvalidArgument);
@@ -211,7 +233,7 @@ void expect_same(const fdpe::core::RawDataset& a, const fdpe::core::RawDataset& 
 }
 
 TEST(DdsTrajectory, LateJoinerGetsItsOwnValidTrajectoryOnly) {
-  auto cfg = test_config(3);
+  auto cfg = test_config();
   fdpe::dds::Participant gen(cfg, "datagen");
   fdpe::dds::TrajectoryPublisher pub(gen, cfg);
   for (int k = 0; k < 3; ++k) pub.publish(dataset(k, 60), "run-t");
@@ -242,7 +264,7 @@ TEST(DdsTrajectory, LateJoinerGetsItsOwnValidTrajectoryOnly) {
 }
 
 TEST(DdsTrajectory, MalformedSamplesAreRejectedWithoutCrashing) {
-  auto cfg = test_config(4);
+  auto cfg = test_config();
   fdpe::dds::Participant gen(cfg, "raw-datagen");
   auto& gi = gen.impl();
   auto* rawpub = gi.participant->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
@@ -280,7 +302,7 @@ TEST(DdsTrajectory, MalformedSamplesAreRejectedWithoutCrashing) {
 }
 
 TEST(DdsStatus, LatestPerAgentAndWaitUntil) {
-  auto cfg = test_config(5);
+  auto cfg = test_config();
   fdpe::dds::Participant pa(cfg, "agents");
   fdpe::dds::StatusPublisher pub(pa, cfg);
   fdpe::dds::Participant mon(cfg, "monitor");
@@ -325,7 +347,7 @@ TEST(DdsStatus, LatestPerAgentAndWaitUntil) {
 }
 
 TEST(DdsReference, LatestAndLateJoiner) {
-  auto cfg = test_config(6);
+  auto cfg = test_config();
   fdpe::dds::Participant gen(cfg, "datagen");
   fdpe::dds::ReferencePublisher pub(gen, cfg);
   fdpe::dds::Reference r{"run-r", {-7.09530, -1.36152, -4.45261}, {-7.1, -1.3, -4.4}, {1e-3, -2e-3, 3e-3}};

@@ -91,33 +91,32 @@ class AgentAlgorithm {
 
   /// Named state vectors beyond psi, for serialisation (each 2M doubles).
   virtual std::vector<std::vector<double>*> extra_state() = 0;
-  /// Sum of beta_l(at) over the minibatch j, scaled by 1/B, into out (overwritten).
-  void minibatch_gradient(int j, const double* at, double* out) const;
+
+  // The hot path is templated on the feature dimension FM (kernels.hpp: FM = 3 fixes M at
+  // compile time, FM = 0 reads it at run time; same bits either way) and on U. Each algorithm
+  // has a local part local_t<FM, U>() and a combine part combine_t<FM, U>(nbr), each a complete
+  // local_step() / combine() for one (FM, U); its constructor selects the instantiation for this
+  // agent's (M, U) once with select_parts, and local_step() and combine() just call it.
+  using LocalPart = const std::vector<double>& (AgentAlgorithm::*)();
+  using CombinePart = void (AgentAlgorithm::*)(const std::vector<const double*>&);
+  /// pick(Dim<FM>, Reg<U>) returns the derived class's (local_t, combine_t) pair for (FM, U).
+  template <typename Pick>
+  void select_parts(Pick pick);
+  /// The state machine around the parts: every local part starts with begin_local (call order;
+  /// the epoch's permutation and steps at iteration 0), every combine part with begin_combine
+  /// (call order, neighbour count) and ends with advance.
+  void begin_local();
+  void begin_combine(const std::vector<const double*>& nbr) const;
+  /// The first sample of this iteration's minibatch, sigma(i) * B.
+  int first_sample() const { return static_cast<int>(perm_[static_cast<std::size_t>(iteration_)]) * B_; }
   /// out = sum_i w_i * vec_i over ids in ascending order; own vector is `own`.
-  void weighted_sum(const double* own, const std::vector<const double*>& nbr, double* out) const;
-  // Implementations; FM = M when fixed at compile time (the AUV's 3), else 0. Same bits either way.
   template <int FM>
-  void minibatch_gradient_t(int j, const double* at, double* out) const;
-  template <int FM>
-  void weighted_sum_t(const double* own, const std::vector<const double*>& nbr, double* out) const;
-  /// Draws the epoch's permutation when iteration 0 starts.
-  void begin_epoch_if_needed();
+  void weighted_sum(const double* own, const std::vector<const double*>& nbr, double* out);
   /// iteration += 1, epoch rolls over after J; runs the divergence check at the roll-over.
-  /// Returns true when an epoch ended.
-  bool advance();
+  void advance();
   void check_divergence() const;
-  /// q_k * mu(epoch) for each block, recomputed once per epoch (the divisions are not free).
-  double step_theta() {
-    if (step_epoch_ != epoch_) refresh_steps();
-    return step_theta_;
-  }
-  double step_omega() {
-    if (step_epoch_ != epoch_) refresh_steps();
-    return step_omega_;
-  }
+  /// steps_ for the current epoch, once per epoch (the divisions are not free).
   void refresh_steps();
-  void enter_local();
-  void enter_combine(const std::vector<const double*>& nbr) ;
 
   int agent_;
   int M_;
@@ -131,8 +130,6 @@ class AgentAlgorithm {
   std::vector<int> neighbours_;
   std::size_t self_pos_ = 0;  ///< index of the agent itself in weights_.ids
   double inv_B_ = 0.0, inv_N_ = 0.0;
-  std::int64_t step_epoch_ = -1;
-  double step_theta_ = 0.0, step_omega_ = 0.0;
   Rng perm_rng_;
   std::vector<std::uint32_t> perm_;
   std::int64_t epoch_ = 0;
@@ -140,7 +137,11 @@ class AgentAlgorithm {
   bool mid_ = false;
   std::vector<double> psi_;
   std::vector<double> out_;  ///< the vector returned by local_step
-  std::vector<double> tmp_;  ///< scratch, 2M
+  std::vector<double> steps_;  ///< q_k mu(epoch) for each entry of psi, see refresh_steps
+  std::vector<double> tmp_;    ///< scratch, 2M (FM = 0 only)
+  std::vector<double> work_;   ///< kernel scratch, 10M (FM = 0 only)
+  LocalPart local_part_ = nullptr;
+  CombinePart combine_part_ = nullptr;
 };
 
 /// Fast Diffusion for Policy Evaluation (Algorithm 1): exact diffusion over (I+L)/2 with AVRG.
@@ -154,9 +155,12 @@ class FastDiffusion final : public AgentAlgorithm {
 
  private:
   std::vector<std::vector<double>*> extra_state() override;
-  template <int FM>
-  void local_step_t();
-  std::vector<double> psi_adapt_prev_, snapshot_, g_, g_next_, v_, delta_;
+  template <int FM, Regulariser U>
+  const std::vector<double>& local_t();
+  template <int FM, Regulariser U>
+  void combine_t(const std::vector<const double*>& nbr);
+  std::vector<double> psi_adapt_prev_, snapshot_, g_, g_next_;
+  std::vector<double> v_, delta_;  ///< scratch, 2M each (FM = 0 only)
 };
 
 /// Diffusion GTD2 (Macua et al. 2015): adapt-then-combine on both theta and omega, with L.
@@ -169,6 +173,10 @@ class DiffusionGtd2 final : public AgentAlgorithm {
 
  private:
   std::vector<std::vector<double>*> extra_state() override { return {}; }
+  template <int FM, Regulariser U>
+  const std::vector<double>& local_t();
+  template <int FM, Regulariser U>
+  void combine_t(const std::vector<const double*>& nbr);
 };
 
 /// ALG2 (Stankovic & Stankovic 2016): consensus with L, then a local gradient step.
@@ -181,6 +189,10 @@ class Alg2 final : public AgentAlgorithm {
 
  private:
   std::vector<std::vector<double>*> extra_state() override { return {}; }
+  template <int FM, Regulariser U>
+  const std::vector<double>& local_t();
+  template <int FM, Regulariser U>
+  void combine_t(const std::vector<const double*>& nbr);
 };
 
 /// True when the kind combines with (I+L)/2 (exact diffusion) rather than with L.

@@ -42,9 +42,13 @@ struct LocalDataset {
   std::vector<double> xi;     ///< N importance weights
   /// N x M, d_n = x_n - gamma x'_n (precomputed by finalize()).
   std::vector<double> d;
-  /// Hot-path layout built by finalize(): per sample [x_n (M), d_n (M), xi_n, r_n], stride 2M+2
-  /// (one 64-byte cache line per sample for M = 3).
+  /// Per-sample layout built by finalize(): per sample [x_n (M), d_n (M), xi_n, r_n], stride 2M+2
+  /// (one 64-byte cache line per sample for M = 3); the per-sample kernels read it.
   std::vector<double> packed;
+  /// The algorithms' hot-path layout, also built by finalize(): per sample the pairs
+  /// (x_n,i, x_n,i) for each i, (d_n,i, d_n,i) for each i, (xi_n, xi_n), (xi_n r_n, 0), so that
+  /// each pair loads straight into both lanes of a 16-byte register; stride 2 * stride().
+  std::vector<double> paired;
   int stride() const { return 2 * M + 2; }
   int size() const { return static_cast<int>(r.size()); }
   /// Recomputes d and checks sizes and finiteness; throws InvalidArgument.

@@ -52,7 +52,10 @@ class DdsNeighbourExchange final : public core::NeighbourExchange {
   void publish(const core::IterationTag& tag, const std::vector<double>& phi) override;
 
   /// Waits up to DdsConfig::iteration_timeout_s for every neighbour's vector for exactly `tag`
-  /// and points out[i] at neighbours()[i]'s (valid until the next collect()). Every
+  /// and points out[i] at neighbours()[i]'s (valid until the next collect()). While the swarm
+  /// may still be starting, i.e. until start_timeout_s after this exchange was created, the
+  /// wait may last until that start deadline instead: a neighbour's first rounds wait for its
+  /// own start barrier, and that of its neighbours, hop by hop. Every
   /// log_interval_s it logs {"event":"waiting","for":"neighbour_vectors","tag":...,"missing":[ids]}.
   /// Samples are checked here: wrong run_id, a sender not among the neighbours, a length other
   /// than dim, or a non-finite value -> "sample_rejected" log and the rejected counter; a round
@@ -73,7 +76,9 @@ class DdsNeighbourExchange final : public core::NeighbourExchange {
   /// Returns false on timeout or stop().
   bool wait_acknowledged(double timeout_s);
 
-  /// Wakes every wait; later waits return at once (collect -> kStopped). Thread-safe, idempotent.
+  /// Wakes every wait; later waits return at once (collect -> kStopped). Thread-safe and
+  /// idempotent, but not async-signal-safe (it locks a mutex): call it from a thread, e.g. one
+  /// that waits in sigwait(), not from a signal handler.
   void stop();
 
   int agent() const;

@@ -5,9 +5,9 @@
 #include <atomic>
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
-#include "fdpe/core/exchange.hpp"
 #include "fdpe/sim/scenario.hpp"
 
 namespace fdpe::sim {
@@ -45,27 +45,37 @@ class Observer {
   virtual void on_run_end(const RunResult& /*r*/) {}
 };
 
-/// In-memory exchange for K agents in one process. Agent k's endpoint publishes into slot k;
-/// collect() reads the neighbours' slots. Zero-copy and valid for lockstep driving: all
-/// publishes of a round happen before any collect of that round, and a published vector stays
-/// untouched until every neighbour has collected it (local_step's result lives until the next
-/// local_step, which comes after the round's combines).
+/// In-memory exchange for K agents driven in lockstep in one process. Zero-copy: collect(k)
+/// hands agent k pointers to its neighbours' published vectors themselves. That is valid for
+/// lockstep driving: all publishes of a round happen before any collect of that round, and a
+/// published vector stays untouched until every neighbour has combined it (local_step's result
+/// lives until the next local_step, which comes after the round's combines).
+///
+/// local_step returns the same buffer every round, so each agent's pointer list is built once,
+/// when its neighbours first publish, and a round costs one pointer compare per agent: no
+/// per-round lookup, copy or virtual call. A vector published at a new address is re-pointed.
 class InMemoryExchange {
  public:
-  InMemoryExchange(const Network& net, int dim);
-  core::NeighbourExchange& endpoint(int k);
-  ~InMemoryExchange();
+  explicit InMemoryExchange(const Network& net);
+  /// Agent k's vector of this round.
+  void publish(int k, const std::vector<double>& phi) {
+    if (phi.data() != slots_[static_cast<std::size_t>(k)]) repoint(k, phi.data());
+  }
+  /// The vectors of agent k's neighbours (ascending id) for this round.
+  const std::vector<const double*>& collect(int k) const { return lists_[static_cast<std::size_t>(k)]; }
 
  private:
-  class Endpoint;
-  std::vector<const double*> slots_;
-  std::vector<core::IterationTag> tags_;
-  std::vector<std::unique_ptr<Endpoint>> endpoints_;
+  void repoint(int k, const double* phi);
+  std::vector<const double*> slots_;                ///< agent k's published vector
+  std::vector<std::vector<const double*>> lists_;   ///< agent k's neighbours' vectors
+  /// readers_[k]: the (agent, index) pairs where agent k's vector sits in lists_.
+  std::vector<std::vector<std::pair<std::size_t, std::size_t>>> readers_;
 };
 
 /// Runs one algorithm for cfg.algorithm.epochs epochs over all K agents. Divergence ends the
 /// run early with diverged=true (the curve holds what happened before). `stop` (optional)
-/// aborts between epochs. run_index becomes IterationTag::run.
+/// aborts between epochs. run_index numbers the run within a session (IterationTag::run on the
+/// DDS swarm); the lockstep in-memory exchange needs no tags, so results do not depend on it.
 RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run,
                          std::uint32_t run_index, Observer* observer = nullptr,
                          const std::atomic<bool>* stop = nullptr);
