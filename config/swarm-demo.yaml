@@ -23,7 +23,7 @@ scenario:
   importance: on_policy   # xi = 1 (the exact likelihood ratio is degenerate for this plant)
 
 algorithm:
-  epochs: 800             # passes over the data; Fast Diffusion crosses 1e-10 near epoch 750
+  epochs: 900             # passes over the data; Fast Diffusion ends near 4e-12 (below 1e-10 from epoch 850)
   minibatch: 2            # B: transitions per iteration; J = N / B = 10 iterations per epoch
   eta: 1.0e-4             # regularisation weight; > 0
   U: identity             # regulariser metric: identity or C
