@@ -1,14 +1,12 @@
 // fdpe-agent: one agent of the swarm, as a daemon. See `fdpe-agent --help` and docs/operations.md.
-#include <cstdio>
 #include <memory>
 
 #include "agent_app.hpp"
 #include "fdpe/config/config.hpp"
-#include "fdpe/core/errors.hpp"
 #include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
-#include "fdpe/runtime/signals.hpp"
+#include "fdpe/runtime/service.hpp"
 
 int main(int argc, char** argv) {
   using namespace fdpe;
@@ -25,28 +23,7 @@ int main(int argc, char** argv) {
   runtime::add_log_level_option(cli, log_level);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   runtime::init_logging("fdpe-agent", opts.id, log_level);
-  std::unique_ptr<services::AgentApp> app;
-  try {
-    app = std::make_unique<services::AgentApp>(config::load_config(config_path), opts);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fdpe-agent: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  }
-  runtime::StopSignals signals([&app](int sig) {
-    runtime::log_warn("signal", {{"signal", sig}, {"action", "stopping"}});
-    app->stop();
+  return runtime::run_service("fdpe-agent", [&] {
+    return std::make_unique<services::AgentApp>(config::load_config(config_path), opts);
   });
-  try {
-    return app->run();
-  } catch (const core::DivergenceError& e) {
-    runtime::log_error("diverged", {{"error", e.what()}});
-    return runtime::kExitDiverged;
-  } catch (const core::Error& e) {
-    runtime::log_error("bad_input", {{"error", e.what()}});
-    std::fprintf(stderr, "fdpe-agent: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  } catch (const std::exception& e) {
-    runtime::log_error("fatal", {{"error", e.what()}});
-    return runtime::kExitError;
-  }
 }

@@ -1,14 +1,12 @@
 // fdpe-datagen: generates and serves every agent's LQR trajectories. See docs/operations.md.
-#include <cstdio>
 #include <memory>
 
 #include "datagen_app.hpp"
 #include "fdpe/config/config.hpp"
-#include "fdpe/core/errors.hpp"
 #include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
-#include "fdpe/runtime/signals.hpp"
+#include "fdpe/runtime/service.hpp"
 
 int main(int argc, char** argv) {
   using namespace fdpe;
@@ -23,24 +21,7 @@ int main(int argc, char** argv) {
   runtime::add_log_level_option(cli, log_level);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   runtime::init_logging("fdpe-datagen", -1, log_level);
-  std::unique_ptr<services::DatagenApp> app;
-  try {
-    app = std::make_unique<services::DatagenApp>(config::load_config(config_path), opts);
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fdpe-datagen: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  }
-  runtime::StopSignals signals([&app](int sig) {
-    runtime::log_warn("signal", {{"signal", sig}, {"action", "stopping"}});
-    app->stop();
+  return runtime::run_service("fdpe-datagen", [&] {
+    return std::make_unique<services::DatagenApp>(config::load_config(config_path), opts);
   });
-  try {
-    return app->run();
-  } catch (const core::Error& e) {
-    std::fprintf(stderr, "fdpe-datagen: %s: %s\n", config_path.c_str(), e.what());
-    return runtime::kExitBadConfig;
-  } catch (const std::exception& e) {
-    runtime::log_error("fatal", {{"error", e.what()}});
-    return runtime::kExitError;
-  }
 }

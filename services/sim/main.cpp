@@ -1,13 +1,11 @@
 // fdpe-sim: the in-process network simulator. See `fdpe-sim --help` and docs/operations.md.
-#include <cstdio>
 #include <memory>
 
 #include "fdpe/config/config.hpp"
-#include "fdpe/core/errors.hpp"
 #include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
-#include "fdpe/runtime/signals.hpp"
+#include "fdpe/runtime/service.hpp"
 #include "sim_app.hpp"
 
 int main(int argc, char** argv) {
@@ -28,22 +26,8 @@ int main(int argc, char** argv) {
   if (epochs > 0) opts.epochs = epochs;
   if (no_progress) opts.progress = false;
   runtime::init_logging("fdpe-sim", -1, log_level);
-  try {
-    std::unique_ptr<services::SimApp> app = std::make_unique<services::SimApp>(
+  return runtime::run_service("fdpe-sim", [&] {
+    return std::make_unique<services::SimApp>(
         config_path.empty() ? config::default_config() : config::load_config(config_path), opts);
-    runtime::StopSignals signals([&app](int) { app->stop(); });
-    return app->run();
-  } catch (const config::ConfigError& e) {
-    std::fprintf(stderr, "fdpe-sim: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  } catch (const core::DivergenceError& e) {
-    std::fprintf(stderr, "fdpe-sim: %s\n", e.what());
-    return runtime::kExitDiverged;
-  } catch (const core::Error& e) {
-    std::fprintf(stderr, "fdpe-sim: %s: %s\n", config_path.empty() ? "default config" : config_path.c_str(), e.what());
-    return runtime::kExitBadConfig;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fdpe-sim: %s\n", e.what());
-    return runtime::kExitError;
-  }
+  });
 }
