@@ -5,7 +5,7 @@
   load_XML_profiles_file), or FASTRTPS_DEFAULT_PROFILES_FILE (load_profiles()). Without either,
   fdpe_dds uses built-in QoS equal to these (src/dds/qos.cpp; the test dds_profiles checks that
   the two agree). dds.heartbeat_ms and dds.liveliness_lease_s in the YAML config override the
-  heartbeat period and the combine liveliness lease given here.
+  combine writer's heartbeat period and the combine liveliness lease given here.
 
   Profile names are fixed: fdpe_participant (dds.participant_profile may name another one),
   fdpe_{combine,trajectory,status,reference}_{writer,reader}. A missing endpoint profile falls
@@ -16,10 +16,15 @@
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
 
+    <!-- UDPv4 with 4 MB socket buffers (capped by net.core.rmem_max / wmem_max). With the
+         default ~200 KB, a K=100 swarm on 2 cores dropped about 2 million datagrams per run at
+         full receive buffers; 4 MB cut that by 3-4x (each drop waits for a heartbeat). -->
     <transport_descriptors>
       <transport_descriptor>
         <transport_id>fdpe_udp</transport_id>
         <type>UDPv4</type>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
       </transport_descriptor>
     </transport_descriptors>
 
@@ -145,7 +150,11 @@
     <!-- Trajectories: one sample per agent (keyed), kept for late joiners: RELIABLE +
          TRANSIENT_LOCAL, KEEP_LAST 1 per instance, up to 1024 agents. Samples can reach 6.4 MB
          (the IDL bounds), so memory is allocated per sample (DYNAMIC_REUSABLE) instead of
-         preallocating max-size buffers. -->
+         preallocating max-size buffers. Heartbeat 500 ms on these durable topics: latency does
+         not matter here, and the data generator's writers have 100+ readers each; a 20 ms
+         heartbeat towards all of them saturated a 2-core host during start-up. Each agent's
+         reader filters on its agent id, and the writer applies the filter on its side, so
+         each agent receives only its own trajectory. -->
     <data_writer profile_name="fdpe_trajectory_writer">
       <topic>
         <historyQos><kind>KEEP_LAST</kind><depth>1</depth></historyQos>
@@ -167,7 +176,7 @@
         <data_sharing><kind>OFF</kind></data_sharing>
       </qos>
       <times>
-        <heartbeatPeriod><nanosec>20000000</nanosec></heartbeatPeriod>
+        <heartbeatPeriod><nanosec>500000000</nanosec></heartbeatPeriod>
         <nackResponseDelay><nanosec>1000000</nanosec></nackResponseDelay>
       </times>
       <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
@@ -215,7 +224,7 @@
         <data_sharing><kind>OFF</kind></data_sharing>
       </qos>
       <times>
-        <heartbeatPeriod><nanosec>20000000</nanosec></heartbeatPeriod>
+        <heartbeatPeriod><nanosec>500000000</nanosec></heartbeatPeriod>
         <nackResponseDelay><nanosec>1000000</nanosec></nackResponseDelay>
       </times>
       <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
@@ -261,7 +270,7 @@
         <data_sharing><kind>OFF</kind></data_sharing>
       </qos>
       <times>
-        <heartbeatPeriod><nanosec>20000000</nanosec></heartbeatPeriod>
+        <heartbeatPeriod><nanosec>500000000</nanosec></heartbeatPeriod>
         <nackResponseDelay><nanosec>1000000</nanosec></nackResponseDelay>
       </times>
       <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>

@@ -245,10 +245,12 @@ const std::vector<double>& FastDiffusion::local_t() {
   const double* psi = psi_.data();
   double* snap = snapshot_.data();
   double* gn = g_next_.data();
-  if (iteration_ == 0) for_each_index<FM>(M, [&](int p) {
+  if (iteration_ == 0) {  // epoch start: psi_0^e = psi, g^{e+1} = 0
+    for_each_index<FM>(M, [&](int p) {
       store_pair(snap + 2 * p, load_pair(psi + 2 * p));
       store_pair(gn + 2 * p, splat(0.0));
     });
+  }
   // Everything runs on pairs of entries; with M fixed the scratch is local, i.e. registers.
   constexpr int kLocal = FM > 0 ? FM : 1;
   f64x2 full_local[kLocal], v_local[kLocal], dl_local[kLocal];

@@ -18,6 +18,7 @@
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/dds/subscriber/qos/DataReaderQos.hpp>
+#include <fastdds/dds/topic/IContentFilterFactory.hpp>
 #include <fastdds/dds/topic/Topic.hpp>
 
 #include <atomic>
@@ -27,6 +28,7 @@
 #include <deque>
 #include <functional>
 #include <map>
+#include <memory>
 #include <stdexcept>
 #include <mutex>
 #include <optional>
@@ -63,13 +65,25 @@ fdds::DomainParticipantQos builtin_participant_qos();
 fdds::DataWriterQos builtin_writer_qos(Endpoint e);
 fdds::DataReaderQos builtin_reader_qos(Endpoint e);
 
-/// Applies the DdsConfig values that override any profile: heartbeat_ms (every reliable writer)
-/// and liveliness_lease_s (combine writer and reader). A value <= 0 keeps the profile's.
+/// Applies the DdsConfig values that override any profile: heartbeat_ms (combine writer) and
+/// liveliness_lease_s (combine writer and reader). A value <= 0 keeps the profile's.
 void apply_config(fdds::DataWriterQos& qos, Endpoint e, const config::DdsConfig& cfg);
 void apply_config(fdds::DataReaderQos& qos, Endpoint e, const config::DdsConfig& cfg);
 
 Duration_t to_duration(double seconds);
 double to_seconds(const Duration_t& d);
+
+/// Content filter factory for the trajectory topic: "agent = %0" on the serialized sample
+/// (trajectory.cpp). Registered under kAgentFilterClass in every participant.
+class AgentFilterFactory final : public fdds::IContentFilterFactory {
+ public:
+  ReturnCode_t create_content_filter(const char* filter_class_name, const char* type_name,
+                                     const fdds::TopicDataType* data_type, const char* filter_expression,
+                                     const ParameterSeq& filter_parameters,
+                                     fdds::IContentFilter*& filter_instance) override;
+  ReturnCode_t delete_content_filter(const char* filter_class_name, fdds::IContentFilter* filter_instance) override;
+};
+inline constexpr const char* kAgentFilterClass = "FDPE_AGENT_FILTER";
 
 /// A remote DataWriter as announced by discovery.
 struct RemoteWriter {
@@ -105,6 +119,12 @@ struct Participant::Impl {
   std::mutex topics_mu;
   std::map<detail::Endpoint, eprosima::fastdds::dds::Topic*> topics;
   int filter_counter = 0;  ///< makes content-filtered topic names unique
+  /// The trajectory "agent = %0" filter factory (trajectory.cpp), registered on first use under
+  /// one class name in every participant, so that the data generator's writer can filter on
+  /// its side and send each agent only its own trajectory.
+  std::unique_ptr<detail::AgentFilterFactory> agent_filter;
+  /// Registers agent_filter if needed and returns its class name. Throws std::runtime_error.
+  const char* agent_filter_class();
 
   /// The topic of `e`, created (and its type registered) on first use. Owned by the
   /// participant; deleted by delete_contained_entities(). Throws std::runtime_error.

@@ -186,6 +186,17 @@ fdds::Topic* Participant::Impl::topic(Endpoint e) {
   return t;
 }
 
+const char* Participant::Impl::agent_filter_class() {
+  std::lock_guard<std::mutex> lk(topics_mu);
+  if (!agent_filter) {
+    auto f = std::make_unique<detail::AgentFilterFactory>();
+    if (participant->register_content_filter_factory(detail::kAgentFilterClass, f.get()) != ReturnCode_t::RETCODE_OK)
+      throw std::runtime_error("cannot register the trajectory content filter");
+    agent_filter = std::move(f);
+  }
+  return detail::kAgentFilterClass;
+}
+
 std::string Participant::Impl::unique_filter_name(const std::string& base) {
   std::lock_guard<std::mutex> lk(topics_mu);
   return base + "_filter_" + std::to_string(filter_counter++);

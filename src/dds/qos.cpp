@@ -3,6 +3,7 @@
 #include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
 
 #include <cmath>
+#include <cstdint>
 #include <memory>
 #include <limits>
 
@@ -14,11 +15,14 @@ namespace {
 
 constexpr int kCombineDepth = 32;         // a neighbour can be a few rounds ahead
 constexpr int kMaxInstances = 1024;       // agents per swarm on keyed topics
-constexpr int kHeartbeatMs = 20;          // reliable repair within tens of ms, not 3 s
+constexpr int kHeartbeatMs = 20;          // combine: reliable repair within tens of ms, not 3 s
+constexpr int kDurableHeartbeatMs = 500;  // trajectory/status/reference: latency does not matter,
+                                          // and a hub writer with 100 readers must not flood
 constexpr int kNackResponseMs = 1;
 constexpr double kLivelinessLeaseS = 5.0;
 constexpr double kDiscoveryLeaseS = 3600.0;  // see docs/dds.md: a short lease crashes 2.9 at scale
 constexpr double kDiscoveryAnnounceS = 5.0;  // announcements for tens of seconds
+constexpr std::uint32_t kSocketBufferBytes = 4u << 20;
 constexpr unsigned kMutationTries = 250;  // default 100 caps a host at ~100 participants
 
 void keep_last(fdds::HistoryQosPolicy& h, fdds::ResourceLimitsQosPolicy& r, int depth, int instances,
@@ -88,7 +92,11 @@ fdds::DomainParticipantQos builtin_participant_qos() {
   b.mutation_tries = kMutationTries;
   // UDPv4 only: shared memory breaks down with 100+ processes on 2 cores (docs/dds.md).
   q.transport().use_builtin_transports = false;
-  q.transport().user_transports.push_back(std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>());
+  auto udp = std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>();
+  // 4 MB socket buffers: default-sized ones overflow by the million in a K=100 swarm on 2 cores.
+  udp->sendBufferSize = kSocketBufferBytes;
+  udp->receiveBufferSize = kSocketBufferBytes;
+  q.transport().user_transports.push_back(udp);
   return q;
 }
 
@@ -96,7 +104,8 @@ fdds::DataWriterQos builtin_writer_qos(Endpoint e) {
   fdds::DataWriterQos q;
   q.reliability().kind = fdds::RELIABLE_RELIABILITY_QOS;
   q.reliability().max_blocking_time = to_duration(1.0);
-  q.reliable_writer_qos().times.heartbeatPeriod = to_duration(kHeartbeatMs * 1e-3);
+  q.reliable_writer_qos().times.heartbeatPeriod =
+      to_duration((e == Endpoint::kCombine ? kHeartbeatMs : kDurableHeartbeatMs) * 1e-3);
   q.reliable_writer_qos().times.nackResponseDelay = to_duration(kNackResponseMs * 1e-3);
   q.publish_mode().kind = fdds::SYNCHRONOUS_PUBLISH_MODE;
   q.data_sharing().off();
@@ -155,7 +164,9 @@ fdds::DataReaderQos builtin_reader_qos(Endpoint e) {
 }
 
 void apply_config(fdds::DataWriterQos& qos, Endpoint e, const config::DdsConfig& cfg) {
-  if (cfg.heartbeat_ms > 0 && qos.reliability().kind == fdds::RELIABLE_RELIABILITY_QOS)
+  // Only the latency-critical combine writer: the durable topics' writers (the data generator's
+  // have 100+ readers each) keep their slower profile heartbeat.
+  if (e == Endpoint::kCombine && cfg.heartbeat_ms > 0)
     qos.reliable_writer_qos().times.heartbeatPeriod = to_duration(cfg.heartbeat_ms * 1e-3);
   if (e == Endpoint::kCombine && cfg.liveliness_lease_s > 0) {
     qos.liveliness().lease_duration = to_duration(cfg.liveliness_lease_s);

@@ -70,28 +70,26 @@ class AgentFilter final : public fdds::IContentFilter {
   std::int32_t agent_;
 };
 
-class AgentFilterFactory : public fdds::IContentFilterFactory {
- public:
-  ReturnCode_t create_content_filter(const char*, const char*, const fdds::TopicDataType*, const char*,
-                                     const ParameterSeq& params, fdds::IContentFilter*& instance) override {
-    if (params.length() != 1 || params[0] == nullptr) return ReturnCode_t::RETCODE_BAD_PARAMETER;
-    char* end = nullptr;
-    const long v = std::strtol(params[0], &end, 10);
-    if (end == params[0] || *end != '\0') return ReturnCode_t::RETCODE_BAD_PARAMETER;
-    if (instance != nullptr) {
-      static_cast<AgentFilter*>(instance)->set(static_cast<std::int32_t>(v));
-    } else {
-      instance = new AgentFilter(static_cast<std::int32_t>(v));
-    }
-    return ReturnCode_t::RETCODE_OK;
+ReturnCode_t AgentFilterFactory::create_content_filter(const char*, const char*, const fdds::TopicDataType*,
+                                                       const char*, const ParameterSeq& params,
+                                                       fdds::IContentFilter*& instance) {
+  if (params.length() != 1 || params[0] == nullptr) return ReturnCode_t::RETCODE_BAD_PARAMETER;
+  char* end = nullptr;
+  const long v = std::strtol(params[0], &end, 10);
+  if (end == params[0] || *end != '\0') return ReturnCode_t::RETCODE_BAD_PARAMETER;
+  if (instance != nullptr) {
+    static_cast<AgentFilter*>(instance)->set(static_cast<std::int32_t>(v));
+  } else {
+    instance = new AgentFilter(static_cast<std::int32_t>(v));
   }
-  ReturnCode_t delete_content_filter(const char*, fdds::IContentFilter* instance) override {
-    delete static_cast<AgentFilter*>(instance);
-    return ReturnCode_t::RETCODE_OK;
-  }
-};
+  return ReturnCode_t::RETCODE_OK;
+}
 
-constexpr const char* kAgentFilterClass = "FDPE_AGENT_FILTER";
+ReturnCode_t AgentFilterFactory::delete_content_filter(const char*, fdds::IContentFilter* instance) {
+  delete static_cast<AgentFilter*>(instance);
+  return ReturnCode_t::RETCODE_OK;
+}
+
 
 }  // namespace detail
 
@@ -119,10 +117,15 @@ struct TrajectoryPublisher::Impl {
 TrajectoryPublisher::TrajectoryPublisher(Participant& participant, const config::DdsConfig& cfg)
     : impl_(std::make_unique<Impl>(participant.impl(), cfg)) {
   auto& m = *impl_;
+  m.p.agent_filter_class();  // lets this writer evaluate the agents' filters on its side
   m.publisher = detail::ensure_created(m.p.participant->create_publisher(fdds::PUBLISHER_QOS_DEFAULT),
                                        "cannot create DDS publisher for trajectories");
-  m.writer = m.publisher->create_datawriter(m.p.topic(Endpoint::kTrajectory),
-                                            m.p.writer_qos(m.publisher, Endpoint::kTrajectory), &m.listener,
+  fdds::DataWriterQos wq = m.p.writer_qos(m.publisher, Endpoint::kTrajectory);
+  // Writer-side filtering is applied to at most reader_filters_allocation.maximum readers (32 by
+  // default, not settable in 2.9's XML): make room for one filtered reader per agent.
+  auto& rfa = wq.writer_resource_limits().reader_filters_allocation;
+  if (rfa.maximum < 1024u) rfa.maximum = 1024u;
+  m.writer = m.publisher->create_datawriter(m.p.topic(Endpoint::kTrajectory), wq, &m.listener,
                                             fdds::StatusMask::publication_matched());
   detail::ensure_created(m.writer, std::string("cannot create DataWriter on ") +
                                        detail::topic_name(Endpoint::kTrajectory) + " (profile " +
@@ -189,9 +192,6 @@ struct TrajectorySubscriber::Impl {
   int only_agent;
   detail::Mailbox<Wire> box;
   detail::ReaderListener<Wire> listener{box};
-  detail::AgentFilterFactory filter_factory;  // outlives the filtered topic (deleted below)
-  std::string filter_class;                   // unique per subscriber
-  bool factory_registered = false;
   fdds::ContentFilteredTopic* filtered = nullptr;
   fdds::Subscriber* subscriber = nullptr;
   fdds::DataReader* reader = nullptr;
@@ -207,7 +207,6 @@ struct TrajectorySubscriber::Impl {
     }
     if (subscriber != nullptr) p.participant->delete_subscriber(subscriber);
     if (filtered != nullptr) p.participant->delete_contentfilteredtopic(filtered);
-    if (factory_registered) p.participant->unregister_content_filter_factory(filter_class.c_str());
   }
 
   void drain() {
@@ -252,15 +251,9 @@ TrajectorySubscriber::TrajectorySubscriber(Participant& participant, const confi
   fdds::Topic* topic = m.p.topic(Endpoint::kTrajectory);
   fdds::TopicDescription* description = topic;
   if (only_agent >= 0) {
-    // One factory per subscriber under a unique class name: registrations stay independent.
-    m.filter_class = m.p.unique_filter_name(detail::kAgentFilterClass);
-    if (m.p.participant->register_content_filter_factory(m.filter_class.c_str(), &m.filter_factory) !=
-        ReturnCode_t::RETCODE_OK)
-      throw std::runtime_error("cannot register the trajectory content filter");
-    m.factory_registered = true;
     m.filtered = m.p.participant->create_contentfilteredtopic(
         m.p.unique_filter_name("fdpe_trajectory_agent_" + std::to_string(only_agent)), topic, "agent = %0",
-        {std::to_string(only_agent)}, m.filter_class.c_str());
+        {std::to_string(only_agent)}, m.p.agent_filter_class());
     detail::ensure_created(m.filtered, "cannot create the content-filtered trajectory topic");
     description = m.filtered;
   }

@@ -90,8 +90,12 @@ TEST(DdsProfiles, XmlMatchesBuiltInQos) {
   ASSERT_EQ(xml.transport().user_transports.size(), built.transport().user_transports.size());
   for (std::size_t i = 0; i < xml.transport().user_transports.size(); ++i) {
     using Udp = eprosima::fastdds::rtps::UDPv4TransportDescriptor;
-    EXPECT_NE(dynamic_cast<const Udp*>(xml.transport().user_transports[i].get()), nullptr);
-    EXPECT_NE(dynamic_cast<const Udp*>(built.transport().user_transports[i].get()), nullptr);
+    const auto* x = dynamic_cast<const Udp*>(xml.transport().user_transports[i].get());
+    const auto* b = dynamic_cast<const Udp*>(built.transport().user_transports[i].get());
+    ASSERT_NE(x, nullptr);
+    ASSERT_NE(b, nullptr);
+    EXPECT_EQ(x->sendBufferSize, b->sendBufferSize);
+    EXPECT_EQ(x->receiveBufferSize, b->receiveBufferSize);
   }
   // The shared-memory variant differs only in its transports.
   fdds::DomainParticipantQos shm;
@@ -143,8 +147,9 @@ TEST(DdsProfiles, ConfigOverridesProfile) {
   EXPECT_EQ(wq.liveliness().announcement_period, fdpe::dds::detail::to_duration(0.5));
   EXPECT_EQ(p.impl().reader_qos(sub, Endpoint::kCombine).liveliness().lease_duration,
             fdpe::dds::detail::to_duration(1.5));
+  // The durable topics keep their own, slower heartbeat.
   EXPECT_EQ(p.impl().writer_qos(pub, Endpoint::kStatus).reliable_writer_qos().times.heartbeatPeriod,
-            fdpe::dds::detail::to_duration(0.007));
+            fdpe::dds::detail::to_duration(0.5));
 }
 
 TEST(DdsProfiles, BuiltInWithoutXml) {

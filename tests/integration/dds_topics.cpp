@@ -187,6 +187,23 @@ TEST(DdsExchangeChecks, StopWakesCollect) {
   EXPECT_FALSE(ex.wait_acknowledged(60));
 }
 
+TEST(DdsExchangeChecks, WhileStartingARoundMayWaitUntilTheStartDeadline) {
+  auto cfg = test_config();
+  cfg.start_timeout_s = 1.5;      // neighbours may still be in their start barrier until then
+  cfg.iteration_timeout_s = 0.2;  // afterwards a round gets this long
+  fdpe::dds::Participant pa(cfg, "starting");
+  fdpe::dds::DdsNeighbourExchange ex(pa, cfg, "run-a", 0, {1}, 6);
+  std::vector<const double*> out;
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(ex.collect({0, 0, 0}, out), ExchangeStatus::kTimeout);
+  const auto t1 = std::chrono::steady_clock::now();
+  EXPECT_GE(t1 - t0, std::chrono::milliseconds(1300));  // the start window, not 0.2 s
+  EXPECT_EQ(ex.collect({0, 0, 1}, out), ExchangeStatus::kTimeout);
+  const auto t2 = std::chrono::steady_clock::now();
+  EXPECT_GE(t2 - t1, std::chrono::milliseconds(190));
+  EXPECT_LT(t2 - t1, std::chrono::milliseconds(1000));  // the window has passed
+}
+
 TEST(DdsExchangeChecks, ValidatesArguments) {
   auto cfg = test_config();
   fdpe::dds::Participant pa(cfg, "args");
