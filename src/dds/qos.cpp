@@ -100,23 +100,18 @@ fdds::DomainParticipantQos builtin_participant_qos() {
   return q;
 }
 
-fdds::DataWriterQos builtin_writer_qos(Endpoint e) {
-  fdds::DataWriterQos q;
-  q.reliability().kind = fdds::RELIABLE_RELIABILITY_QOS;
-  q.reliability().max_blocking_time = to_duration(1.0);
-  q.reliable_writer_qos().times.heartbeatPeriod =
-      to_duration((e == Endpoint::kCombine ? kHeartbeatMs : kDurableHeartbeatMs) * 1e-3);
-  q.reliable_writer_qos().times.nackResponseDelay = to_duration(kNackResponseMs * 1e-3);
-  q.publish_mode().kind = fdds::SYNCHRONOUS_PUBLISH_MODE;
-  q.data_sharing().off();
+// Durability, history, limits, liveliness and memory policy: the same for both ends of a topic
+// (the writer adds its liveliness announcement period).
+template <typename Qos>
+void apply_endpoint_qos(Qos& q, Endpoint e) {
   switch (e) {
     case Endpoint::kCombine:
       q.durability().kind = fdds::VOLATILE_DURABILITY_QOS;
       keep_last(q.history(), q.resource_limits(), kCombineDepth, 1, kCombineDepth);
-      // Per-writer liveliness, asserted every announcement_period by the exchange (exchange.cpp).
+      // Per-writer liveliness (asserted by the exchange, exchange.cpp); requesting MANUAL_BY_TOPIC
+      // on the reader too makes 2.9 track each writer's liveliness on its own.
       q.liveliness().kind = fdds::MANUAL_BY_TOPIC_LIVELINESS_QOS;
       q.liveliness().lease_duration = to_duration(kLivelinessLeaseS);
-      q.liveliness().announcement_period = to_duration(kLivelinessLeaseS / 3);
       q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
       break;
     case Endpoint::kTrajectory:
@@ -132,6 +127,19 @@ fdds::DataWriterQos builtin_writer_qos(Endpoint e) {
       q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
       break;
   }
+}
+
+fdds::DataWriterQos builtin_writer_qos(Endpoint e) {
+  fdds::DataWriterQos q;
+  q.reliability().kind = fdds::RELIABLE_RELIABILITY_QOS;
+  q.reliability().max_blocking_time = to_duration(1.0);
+  q.reliable_writer_qos().times.heartbeatPeriod =
+      to_duration((e == Endpoint::kCombine ? kHeartbeatMs : kDurableHeartbeatMs) * 1e-3);
+  q.reliable_writer_qos().times.nackResponseDelay = to_duration(kNackResponseMs * 1e-3);
+  q.publish_mode().kind = fdds::SYNCHRONOUS_PUBLISH_MODE;
+  q.data_sharing().off();
+  apply_endpoint_qos(q, e);
+  if (e == Endpoint::kCombine) q.liveliness().announcement_period = to_duration(kLivelinessLeaseS / 3);
   return q;
 }
 
@@ -139,27 +147,7 @@ fdds::DataReaderQos builtin_reader_qos(Endpoint e) {
   fdds::DataReaderQos q;
   q.reliability().kind = fdds::RELIABLE_RELIABILITY_QOS;
   q.data_sharing().off();
-  switch (e) {
-    case Endpoint::kCombine:
-      q.durability().kind = fdds::VOLATILE_DURABILITY_QOS;
-      keep_last(q.history(), q.resource_limits(), kCombineDepth, 1, kCombineDepth);
-      // Requesting MANUAL_BY_TOPIC makes 2.9 track each writer's liveliness on its own.
-      q.liveliness().kind = fdds::MANUAL_BY_TOPIC_LIVELINESS_QOS;
-      q.liveliness().lease_duration = to_duration(kLivelinessLeaseS);
-      q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
-      break;
-    case Endpoint::kTrajectory:
-      q.durability().kind = fdds::TRANSIENT_LOCAL_DURABILITY_QOS;
-      keep_last(q.history(), q.resource_limits(), 1, kMaxInstances, 4);
-      q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::DYNAMIC_REUSABLE_MEMORY_MODE;
-      break;
-    case Endpoint::kStatus:
-    case Endpoint::kReference:
-      q.durability().kind = fdds::TRANSIENT_LOCAL_DURABILITY_QOS;
-      keep_last(q.history(), q.resource_limits(), 1, kMaxInstances, 16);
-      q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
-      break;
-  }
+  apply_endpoint_qos(q, e);
   return q;
 }
 
