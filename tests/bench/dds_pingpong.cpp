@@ -1,12 +1,19 @@
-// fdpe-dds-pingpong: round-trip latency of the neighbour exchange. "ping" (agent 0) publishes a
-// CombineVector of `dim` doubles and collects the echo that "pong" (agent 1) publishes after
-// collecting it: the full path an FDPE agent uses (write, listener, queue, condition variable,
-// collect). Prints one JSON line with median and p99 round trip in microseconds.
+// fdpe-dds-pingpong: latency of one CombineVector of `dim` doubles between two DDS participants.
 //
-//   fdpe-dds-pingpong [--samples N] [--warmup W] [--dim 6] [--mode process|thread]
-//                     [--domain D] [--profiles file.xml]
+//   fdpe-dds-pingpong [--path exchange|raw|symmetric] [--samples N] [--warmup W] [--dim 6]
+//                     [--mode process|thread] [--domain D] [--profiles file.xml]
+//
+// --path exchange (default): "ping" (agent 0) publishes and collects the echo that "pong"
+//   (agent 1) publishes after collecting it, through DdsNeighbourExchange: the full path of an
+//   FDPE agent (write, listener, queue, condition variable, collect). Reports round trips.
+// --path raw: the same round trip on bare Fast DDS (DataWriter, DataReader, WaitSet), same wire
+//   type and same combine QoS profiles (dds_raw_pingpong.cpp). Reports round trips.
+// --path symmetric: the K=2 swarm pattern through the exchange: both sides publish round i,
+//   then collect the other's round i. Reports the time per round (what an iteration of a K=2
+//   swarm costs without the algorithm and the epoch-end work).
 // --mode process (default) spawns the pong as a second process (this binary, --role pong);
 // --mode thread runs it on a thread of this process (intraprocess delivery).
+// Prints one JSON line: median, p90, p99, mean, min, max in microseconds.
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
@@ -27,6 +34,8 @@
 #include "fdpe/dds/exchange.hpp"
 #include "fdpe/dds/participant.hpp"
 #include "fdpe/runtime/log.hpp"
+#include "../support/process.hpp"
+#include "dds_raw_pingpong.hpp"
 
 extern char** environ;
 
@@ -41,11 +50,50 @@ struct Options {
   int warmup = 500;
   int dim = 6;
   std::string run_id;
+  std::string path = "exchange";
 };
 
 IterationTag tag_of(int i) { return IterationTag{0, 0, i}; }
 
+fdpe::bench::RawOptions raw_options(const Options& o) {
+  fdpe::bench::RawOptions r;
+  r.domain = o.cfg.domain;
+  r.profiles = o.cfg.profiles_file;
+  r.run_id = o.run_id;
+  r.samples = o.samples;
+  r.warmup = o.warmup;
+  r.dim = o.dim;
+  r.timeout_s = o.cfg.start_timeout_s;
+  return r;
+}
+
+/// The K=2 pattern: publish round i, collect the other side's round i. Returns the duration of
+/// each round after the warmup (collect-to-collect), or empty on failure.
+std::vector<double> run_symmetric(const Options& o, int me) {
+  fdpe::dds::Participant p(o.cfg, me == 0 ? "fdpe-sym-0" : "fdpe-sym-1");
+  fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, o.run_id, me, {1 - me}, o.dim);
+  if (!ex.wait_matched(o.cfg.start_timeout_s)) return {};
+  std::vector<double> phi(static_cast<std::size_t>(o.dim));
+  std::vector<double> rounds;
+  rounds.reserve(static_cast<std::size_t>(o.samples));
+  std::vector<const double*> got;
+  auto last = std::chrono::steady_clock::now();
+  for (int i = 0; i < o.warmup + o.samples; ++i) {
+    for (int j = 0; j < o.dim; ++j) phi[static_cast<std::size_t>(j)] = i + 0.001 * j + me;
+    ex.publish(tag_of(i), phi);
+    if (ex.collect(tag_of(i), got) != ExchangeStatus::kOk) return {};
+    if (got[0][0] != i + (1 - me)) return {};
+    const auto now = std::chrono::steady_clock::now();
+    if (i >= o.warmup) rounds.push_back(std::chrono::duration<double, std::micro>(now - last).count());
+    last = now;
+  }
+  if (!ex.wait_acknowledged(o.cfg.end_timeout_s)) return {};
+  return rounds;
+}
+
 int run_pong(const Options& o) {
+  if (o.path == "raw") return fdpe::bench::raw_pong(raw_options(o));
+  if (o.path == "symmetric") return run_symmetric(o, 1).empty() ? 3 : 0;
   fdpe::dds::Participant p(o.cfg, "fdpe-pong");
   fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, o.run_id, 1, {0}, o.dim);
   if (!ex.wait_matched(o.cfg.start_timeout_s)) return 3;
@@ -61,6 +109,8 @@ int run_pong(const Options& o) {
 
 /// Round trips in microseconds, or empty on failure.
 std::vector<double> run_ping(const Options& o) {
+  if (o.path == "raw") return fdpe::bench::raw_ping(raw_options(o));
+  if (o.path == "symmetric") return run_symmetric(o, 0);
   fdpe::dds::Participant p(o.cfg, "fdpe-ping");
   fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, o.run_id, 0, {1}, o.dim);
   if (!ex.wait_matched(o.cfg.start_timeout_s)) return {};
@@ -94,22 +144,27 @@ double quantile(std::vector<double> v, double q) {
 int main(int argc, char** argv) {
   CLI::App app{"FDPE DDS ping-pong round-trip benchmark"};
   Options o;
-  o.cfg.domain = 100 + static_cast<int>(getpid() % 100);
+  o.cfg.domain = -1;  // default: a domain no other test process holds (unique_domain)
   o.cfg.start_timeout_s = 30;
   o.cfg.iteration_timeout_s = 10;
   o.cfg.end_timeout_s = 10;
   std::string role = "ping", mode = "process", log_level = "warn";
+  app.add_option("--path", o.path, "exchange | raw | symmetric")->check(CLI::IsMember({"exchange", "raw", "symmetric"}));
   app.add_option("--samples", o.samples)->check(CLI::PositiveNumber);
   app.add_option("--warmup", o.warmup)->check(CLI::NonNegativeNumber);
   app.add_option("--dim", o.dim)->check(CLI::Range(1, 1024));
-  app.add_option("--domain", o.cfg.domain)->check(CLI::Range(0, 232));
-  app.add_option("--profiles", o.cfg.profiles_file, "Fast DDS XML profiles (default: built-in QoS)");
+  app.add_option("--domain", o.cfg.domain, "DDS domain (default: a free one, locked like the tests' domains)")
+      ->check(CLI::Range(0, 232));
+  app.add_option("--profiles", o.cfg.profiles_file,
+                 "Fast DDS XML profiles (default: built-in QoS; --path raw: the source tree's config/dds/fdpe-profiles.xml)");
   app.add_option("--mode", mode, "process | thread")->check(CLI::IsMember({"process", "thread"}));
   app.add_option("--role", role, "internal: ping | pong")->check(CLI::IsMember({"ping", "pong"}));
   app.add_option("--run-id", o.run_id);
   app.add_option("--log-level", log_level);
   CLI11_PARSE(app, argc, argv);
+  if (o.cfg.domain < 0) o.cfg.domain = fdpe::test::unique_domain();
   if (o.run_id.empty()) o.run_id = "pingpong-" + std::to_string(getpid());
+  if (o.path == "raw" && o.cfg.profiles_file.empty()) o.cfg.profiles_file = FDPE_DDS_PROFILES;
   fdpe::runtime::init_logging("fdpe-dds-pingpong", role == "pong" ? 1 : 0, log_level);
 
   try {
@@ -119,7 +174,7 @@ int main(int argc, char** argv) {
     std::thread pong_thread;
     int pong_rc = 0;
     if (mode == "process") {
-      std::vector<std::string> args = {argv[0],        "--role",   "pong",
+      std::vector<std::string> args = {argv[0],        "--role",   "pong",      "--path", o.path,
                                        "--samples",    std::to_string(o.samples),
                                        "--warmup",     std::to_string(o.warmup),
                                        "--dim",        std::to_string(o.dim),
@@ -149,11 +204,13 @@ int main(int argc, char** argv) {
     }
     if (pong_thread.joinable()) pong_thread.join();
     if (rtt.empty() || pong_rc != 0) {
-      std::cerr << "fdpe-dds-pingpong: exchange failed (pong exit " << pong_rc << ")\n";
+      std::cerr << "fdpe-dds-pingpong: " << o.path << " ping-pong failed (pong exit " << pong_rc << ")\n";
       return 3;
     }
     const double mean = std::accumulate(rtt.begin(), rtt.end(), 0.0) / static_cast<double>(rtt.size());
     nlohmann::json out = {{"bench", "dds_pingpong"},
+                          {"path", o.path},
+                          {"measures", o.path == "symmetric" ? "round" : "round_trip"},
                           {"mode", mode == "process" ? "cross_process" : "intraprocess"},
                           {"qos", o.cfg.profiles_file.empty() ? "built-in" : o.cfg.profiles_file},
                           {"samples", rtt.size()},

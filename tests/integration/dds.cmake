@@ -39,8 +39,19 @@ target_compile_definitions(test_dds_profiles PRIVATE FDPE_DDS_PROFILES="${FDPE_D
 gtest_add_tests(TARGET test_dds_profiles TEST_LIST dds_profiles_tests)
 set_tests_properties(${dds_profiles_tests} PROPERTIES LABELS "integration;dds" TIMEOUT 120)
 
-# Round-trip benchmark of the exchange (scripts/bench-pingpong.sh runs it). Built with the
-# tests; it does not depend on Google Benchmark.
-add_executable(fdpe-dds-pingpong bench/dds_pingpong.cpp)
-target_link_libraries(fdpe-dds-pingpong PRIVATE fdpe_dds CLI11::CLI11 nlohmann_json::nlohmann_json Threads::Threads
-                      fdpe_flags)
+# Latency benchmark: the exchange's round trip, a bare Fast DDS round trip of the same message,
+# and the K=2 round pattern (scripts/bench.py and scripts/bench-pingpong.sh run it). Built with
+# the tests; it does not depend on Google Benchmark. The raw path uses the generated type
+# directly, hence fdpe_idl.
+add_executable(fdpe-dds-pingpong bench/dds_pingpong.cpp bench/dds_raw_pingpong.cpp)
+target_link_libraries(fdpe-dds-pingpong PRIVATE fdpe_dds fdpe_idl fastrtps fastcdr CLI11::CLI11
+                      nlohmann_json::nlohmann_json Threads::Threads fdpe_flags)
+target_compile_definitions(fdpe-dds-pingpong PRIVATE FDPE_DDS_PROFILES="${FDPE_DDS_PROFILES_XML}")
+# Each path once, briefly, cross-process: the benchmark itself must keep working (no timing is
+# asserted; the figures come from scripts/bench.py).
+foreach(path exchange raw symmetric)
+  add_test(NAME DdsPingPong.${path}
+           COMMAND fdpe-dds-pingpong --path ${path} --samples 200 --warmup 20)
+  set_tests_properties(DdsPingPong.${path} PROPERTIES LABELS "integration;dds;bench" TIMEOUT 120
+                       PASS_REGULAR_EXPRESSION "\"path\":\"${path}\".*\"samples\":200")
+endforeach()

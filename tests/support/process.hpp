@@ -5,6 +5,7 @@
 #include <fcntl.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/file.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -122,7 +123,22 @@ bool wait_until(F cond, double timeout_s) {
   return true;
 }
 
-/// A DDS domain id unique to this test process, so parallel ctest runs never share a domain.
-inline int unique_domain(int salt = 0) { return 1 + static_cast<int>((getpid() * 7 + salt) % 230); }
+/// A DDS domain id that no other test process on this host holds: an exclusive flock on
+/// /tmp/fdpe-dds-domain-<d>.lock, kept until this process exits (the fd is never closed), so
+/// parallel ctest runs never share a domain. The search starts at a PID-derived domain (plus
+/// `salt`); each call takes a further domain. Domains 100..219 keep every port below 65535.
+inline int unique_domain(int salt = 0) {
+  constexpr int kFirst = 100, kCount = 120;
+  const int start = static_cast<int>((static_cast<unsigned>(getpid()) + static_cast<unsigned>(salt)) % kCount);
+  for (int i = 0; i < kCount; ++i) {
+    const int d = kFirst + (start + i) % kCount;
+    const std::string path = "/tmp/fdpe-dds-domain-" + std::to_string(d) + ".lock";
+    const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0666);
+    if (fd < 0) continue;
+    if (::flock(fd, LOCK_EX | LOCK_NB) == 0) return d;  // the lock lives as long as this process
+    ::close(fd);
+  }
+  throw std::runtime_error("no free DDS test domain in 100..219 (all locked by other test processes)");
+}
 
 }  // namespace fdpe::test
