@@ -26,7 +26,7 @@ scenario:
 
 algorithm:
   epochs: 1000            # passes over the data; integer >= 1
-  minibatch: 2            # B: transitions per iteration; J = N / B = 10 iterations per epoch
+  minibatch: 2            # B: transitions per iteration; J = N / B = 30 iterations per epoch
   eta: 1.0e-4             # regularisation weight; > 0
   U: identity             # regulariser metric: identity or C
   q: 0.015               # per-agent step scaling q_k (auto = 1/K = 0.1 would diverge: with only

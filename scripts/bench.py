@@ -4,7 +4,8 @@
   python3 scripts/bench.py [BUILD_DIR] [--k100]
 
 1. Simulator throughput (Google Benchmark, single thread, the paper's K=100 scenario).
-2. K=2 swarm iteration time against a raw Fast DDS ping-pong of the same message, same run.
+2. K=2 swarm iteration time against a raw Fast DDS ping-pong of the same message, same run,
+   with the exchange's own round trip and its K=2 round pattern (also pinned one process per CPU).
 3. Swarm throughput (iterations/s per agent) for K=10 (and K=100 with --k100).
 4. Peak RSS per agent process (from the agents' agent_end log lines).
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
@@ -81,20 +82,32 @@ def main():
     for b in json.loads(out)["benchmarks"]:
         if b.get("aggregate_name") == "median":
             results["sim_" + b["run_name"].split("/")[-1] + "_agent_iterations_per_s"] = b["agent_iterations_per_s"]
-    # 2. ping-pong and K=2 swarm, same run
-    pp = json.loads(run([os.path.join(BUILD, "tests", "fdpe-dds-pingpong"), "--mode", "process", "--samples", "5000",
-                         "--warmup", "500", "--profiles", PROFILES, "--domain", str(200)]).stdout.strip().splitlines()[-1])
-    results["pingpong_rtt_median_us"] = pp["median_us"]
-    results["pingpong_rtt_p99_us"] = pp.get("p99_us")
+    # 2. K=2 iteration time against a raw Fast DDS ping-pong of the same message, same run.
+    #    Domains 220..223 stay clear of the tests' locked domains (100..219).
+    def pingpong(path, pin=False):
+        cmd = [os.path.join(BUILD, "tests", "fdpe-dds-pingpong"), "--path", path, "--mode", "process",
+               "--samples", "5000", "--warmup", "500", "--profiles", PROFILES, "--domain", "223"]
+        return json.loads(run(cmd + (["--pin"] if pin else [])).stdout.strip().splitlines()[-1])["median_us"]
+
+    raw = pingpong("raw")
+    results["raw_pingpong_rtt_median_us"] = raw
+    results["exchange_pingpong_rtt_median_us"] = pingpong("exchange")
+    results["exchange_k2_round_median_us"] = pingpong("symmetric")
+    results["raw_k2_round_median_us"] = pingpong("raw-symmetric")
+    results["raw_pingpong_rtt_median_us_pinned"] = pingpong("raw", pin=True)
+    results["exchange_k2_round_median_us_pinned"] = pingpong("symmetric", pin=True)
+    results["raw_k2_round_median_us_pinned"] = pingpong("raw-symmetric", pin=True)
     with tempfile.TemporaryDirectory() as tmp:
-        y = small_yaml(tmp, "bench-k2", 2, 300, 201, edges=[[0, 1]], q=0.005)  # two agents need a smaller q
+        y = small_yaml(tmp, "bench-k2", 2, 300, 220, edges=[[0, 1]], q=0.005)  # two agents need a smaller q
         summary, rss, _ = swarm(y, os.path.join(tmp, "bench-k2"))
         rate = summary["extra"]["iterations_per_s"]["fast_diffusion"]
         results["k2_iterations_per_s"] = rate
         results["k2_iteration_us"] = 1e6 / rate
-        results["k2_ratio_to_half_rtt"] = (1e6 / rate) / (pp["median_us"] / 2)
+        results["k2_ratio_to_half_raw_rtt"] = (1e6 / rate) / (raw / 2)
+        # The floor of that ratio on this host: the same round pattern on bare Fast DDS.
+        results["raw_k2_round_ratio_to_half_raw_rtt"] = results["raw_k2_round_median_us"] / (raw / 2)
         results["k2_rss_kb_max"] = max(rss)
-        y = small_yaml(tmp, "bench-k10", 10, 100, 202)
+        y = small_yaml(tmp, "bench-k10", 10, 100, 221)
         summary, rss, wall = swarm(y, os.path.join(tmp, "bench-k10"))
         results["k10_iterations_per_s_per_agent"] = summary["extra"]["iterations_per_s"]["fast_diffusion"]
         results["k10_rss_kb_mean"] = sum(rss) / len(rss)

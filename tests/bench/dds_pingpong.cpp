@@ -1,6 +1,6 @@
 // fdpe-dds-pingpong: latency of one CombineVector of `dim` doubles between two DDS participants.
 //
-//   fdpe-dds-pingpong [--path exchange|raw|symmetric] [--samples N] [--warmup W] [--dim 6]
+//   fdpe-dds-pingpong [--path exchange|raw|symmetric|raw-symmetric] [--samples N] [--warmup W] [--dim 6]
 //                     [--mode process|thread] [--domain D] [--profiles file.xml]
 //
 // --path exchange (default): "ping" (agent 0) publishes and collects the echo that "pong"
@@ -11,6 +11,7 @@
 // --path symmetric: the K=2 swarm pattern through the exchange: both sides publish round i,
 //   then collect the other's round i. Reports the time per round (what an iteration of a K=2
 //   swarm costs without the algorithm and the epoch-end work).
+// --path raw-symmetric: the same K=2 round pattern on bare Fast DDS.
 // --mode process (default) spawns the pong as a second process (this binary, --role pong);
 // --mode thread runs it on a thread of this process (intraprocess delivery).
 // Prints one JSON line: median, p90, p99, mean, min, max in microseconds.
@@ -23,6 +24,7 @@
 #include <cstdio>
 #include <iostream>
 #include <numeric>
+#include <sched.h>
 #include <signal.h>
 #include <spawn.h>
 #include <string>
@@ -93,6 +95,7 @@ std::vector<double> run_symmetric(const Options& o, int me) {
 
 int run_pong(const Options& o) {
   if (o.path == "raw") return fdpe::bench::raw_pong(raw_options(o));
+  if (o.path == "raw-symmetric") return fdpe::bench::raw_symmetric(raw_options(o), 1).empty() ? 3 : 0;
   if (o.path == "symmetric") return run_symmetric(o, 1).empty() ? 3 : 0;
   fdpe::dds::Participant p(o.cfg, "fdpe-pong");
   fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, o.run_id, 1, {0}, o.dim);
@@ -110,6 +113,7 @@ int run_pong(const Options& o) {
 /// Round trips in microseconds, or empty on failure.
 std::vector<double> run_ping(const Options& o) {
   if (o.path == "raw") return fdpe::bench::raw_ping(raw_options(o));
+  if (o.path == "raw-symmetric") return fdpe::bench::raw_symmetric(raw_options(o), 0);
   if (o.path == "symmetric") return run_symmetric(o, 0);
   fdpe::dds::Participant p(o.cfg, "fdpe-ping");
   fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, o.run_id, 0, {1}, o.dim);
@@ -131,6 +135,15 @@ std::vector<double> run_ping(const Options& o) {
   return rtt;
 }
 
+/// Pins this process (threads created later inherit it) to `cpu` modulo the CPUs available.
+void pin_to_cpu(int cpu) {
+  const long n = sysconf(_SC_NPROCESSORS_ONLN);
+  cpu_set_t set;
+  CPU_ZERO(&set);
+  CPU_SET(static_cast<int>(cpu % std::max(1L, n)), &set);
+  if (sched_setaffinity(0, sizeof(set), &set) != 0) std::perror("fdpe-dds-pingpong: sched_setaffinity");
+}
+
 double quantile(std::vector<double> v, double q) {
   std::sort(v.begin(), v.end());
   const double pos = q * static_cast<double>(v.size() - 1);
@@ -149,7 +162,8 @@ int main(int argc, char** argv) {
   o.cfg.iteration_timeout_s = 10;
   o.cfg.end_timeout_s = 10;
   std::string role = "ping", mode = "process", log_level = "warn";
-  app.add_option("--path", o.path, "exchange | raw | symmetric")->check(CLI::IsMember({"exchange", "raw", "symmetric"}));
+  app.add_option("--path", o.path, "exchange | raw | symmetric | raw-symmetric")
+      ->check(CLI::IsMember({"exchange", "raw", "symmetric", "raw-symmetric"}));
   app.add_option("--samples", o.samples)->check(CLI::PositiveNumber);
   app.add_option("--warmup", o.warmup)->check(CLI::NonNegativeNumber);
   app.add_option("--dim", o.dim)->check(CLI::Range(1, 1024));
@@ -161,13 +175,16 @@ int main(int argc, char** argv) {
   app.add_option("--role", role, "internal: ping | pong")->check(CLI::IsMember({"ping", "pong"}));
   app.add_option("--run-id", o.run_id);
   app.add_option("--log-level", log_level);
+  bool pin = false;
+  app.add_flag("--pin", pin, "pin ping (and all its threads) to CPU 0 and pong to CPU 1 (--mode process)");
   CLI11_PARSE(app, argc, argv);
   if (o.cfg.domain < 0) o.cfg.domain = fdpe::test::unique_domain();
   if (o.run_id.empty()) o.run_id = "pingpong-" + std::to_string(getpid());
-  if (o.path == "raw" && o.cfg.profiles_file.empty()) o.cfg.profiles_file = FDPE_DDS_PROFILES;
+  if ((o.path == "raw" || o.path == "raw-symmetric") && o.cfg.profiles_file.empty()) o.cfg.profiles_file = FDPE_DDS_PROFILES;
   fdpe::runtime::init_logging("fdpe-dds-pingpong", role == "pong" ? 1 : 0, log_level);
 
   try {
+    if (pin) pin_to_cpu(role == "pong" ? 1 : 0);
     if (role == "pong") return run_pong(o);
 
     pid_t child = -1;
@@ -181,6 +198,7 @@ int main(int argc, char** argv) {
                                        "--domain",     std::to_string(o.cfg.domain),
                                        "--run-id",     o.run_id,
                                        "--log-level",  log_level};
+      if (pin) args.push_back("--pin");
       if (!o.cfg.profiles_file.empty()) {
         args.push_back("--profiles");
         args.push_back(o.cfg.profiles_file);
@@ -210,7 +228,7 @@ int main(int argc, char** argv) {
     const double mean = std::accumulate(rtt.begin(), rtt.end(), 0.0) / static_cast<double>(rtt.size());
     nlohmann::json out = {{"bench", "dds_pingpong"},
                           {"path", o.path},
-                          {"measures", o.path == "symmetric" ? "round" : "round_trip"},
+                          {"measures", o.path == "symmetric" || o.path == "raw-symmetric" ? "round" : "round_trip"},
                           {"mode", mode == "process" ? "cross_process" : "intraprocess"},
                           {"qos", o.cfg.profiles_file.empty() ? "built-in" : o.cfg.profiles_file},
                           {"samples", rtt.size()},

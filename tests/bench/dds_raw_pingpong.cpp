@@ -20,6 +20,7 @@
 #include <fastdds/rtps/common/Time_t.h>
 
 #include <chrono>
+#include <mutex>
 #include <stdexcept>
 #include <string>
 
@@ -48,6 +49,9 @@ eprosima::fastrtps::Duration_t to_dds(double s) {
 class Side {
  public:
   Side(const RawOptions& o, const std::string& out_topic, const std::string& in_topic) : o_(o) {
+    // --mode thread builds both sides in one process: load the profiles once at a time.
+    static std::mutex load_mu;
+    std::lock_guard<std::mutex> lk(load_mu);
     auto* factory = fdds::DomainParticipantFactory::get_instance();
     if (factory->load_XML_profiles_file(o.profiles) != ReturnCode_t::RETCODE_OK)
       throw std::runtime_error("raw ping-pong: cannot load XML profiles " + o.profiles);
@@ -183,6 +187,31 @@ std::vector<double> raw_ping(const RawOptions& o) {
   }
   side.wait_acknowledged();
   return rtt;
+}
+
+std::vector<double> raw_symmetric(const RawOptions& o, int me) {
+  Side side(o, me == 0 ? kPing : kPong, me == 0 ? kPong : kPing);
+  if (!side.wait_matched()) return {};
+  wire::CombineVector out, in;
+  out.agent(me);
+  out.run_id(o.run_id);
+  out.phi().assign(static_cast<std::size_t>(o.dim), 0.0);
+  std::vector<double> rounds;
+  rounds.reserve(static_cast<std::size_t>(o.samples));
+  auto last = Clock::now();
+  for (int i = 0; i < o.warmup + o.samples; ++i) {
+    out.iteration(i);
+    for (int j = 0; j < o.dim; ++j) out.phi()[static_cast<std::size_t>(j)] = i + 0.001 * j + me;
+    side.write(out);
+    // KEEP_LAST history and reliable in-order delivery: the other side's round i is the next
+    // sample, never an older one; a later one cannot come before it was given ours.
+    if (!side.take(in) || in.iteration() != i) return {};
+    const auto now = Clock::now();
+    if (i >= o.warmup) rounds.push_back(std::chrono::duration<double, std::micro>(now - last).count());
+    last = now;
+  }
+  if (!side.wait_acknowledged()) return {};
+  return rounds;
 }
 
 }  // namespace fdpe::bench

@@ -21,4 +21,8 @@ int raw_pong(const RawOptions& o);
 /// Round trips in microseconds of the last `samples` of warmup + samples pings; empty on failure.
 std::vector<double> raw_ping(const RawOptions& o);
 
+/// The K=2 round pattern on bare Fast DDS: side `me` (0 or 1) writes round i, then takes the
+/// other side's round i. Durations of the rounds after the warmup in microseconds; empty on failure.
+std::vector<double> raw_symmetric(const RawOptions& o, int me);
+
 }  // namespace fdpe::bench

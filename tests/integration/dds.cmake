@@ -49,7 +49,7 @@ target_link_libraries(fdpe-dds-pingpong PRIVATE fdpe_dds fdpe_idl fastrtps fastc
 target_compile_definitions(fdpe-dds-pingpong PRIVATE FDPE_DDS_PROFILES="${FDPE_DDS_PROFILES_XML}")
 # Each path once, briefly, cross-process: the benchmark itself must keep working (no timing is
 # asserted; the figures come from scripts/bench.py).
-foreach(path exchange raw symmetric)
+foreach(path exchange raw symmetric raw-symmetric)
   add_test(NAME DdsPingPong.${path}
            COMMAND fdpe-dds-pingpong --path ${path} --samples 200 --warmup 20)
   set_tests_properties(DdsPingPong.${path} PROPERTIES LABELS "integration;dds;bench" TIMEOUT 120
