@@ -397,8 +397,10 @@ void parse_swarm(const Reader& r, const Field& f, SwarmConfig& s) {
 }
 
 void parse_topology(const Reader& r, const Field& f, int agents, TopologyConfig& t, Locations& loc) {
-  const Section m(r, f, {"kind", "radius", "max_attempts", "rule", "edges", "weights"});
+  const Section m(r, f, {"kind", "seed", "radius", "max_attempts", "rule", "edges", "weights"});
   if (auto g = m.get("kind")) t.kind = r.choice(*g, {"random_geometric", "explicit"});
+  const auto seed = m.get("seed");
+  if (seed) t.seed = r.uint64(*seed);
   m.read("radius", t.radius, Bound::kPositive);
   m.read("max_attempts", t.max_attempts, 1);
   if (auto g = m.get("rule")) {
@@ -409,6 +411,8 @@ void parse_topology(const Reader& r, const Field& f, int agents, TopologyConfig&
   const bool is_explicit = t.kind == "explicit";
   const auto edges = m.get("edges");
   const auto weights = m.get("weights");
+  if (is_explicit && seed)
+    r.fail(seed->key_line, seed->path, "is only allowed when topology.kind is random_geometric", t.kind);
   if (!is_explicit) {
     if (edges) r.fail(edges->key_line, edges->path, "is only allowed when topology.kind is explicit", t.kind);
     if (weights) r.fail(weights->key_line, weights->path, "is only allowed when topology.kind is explicit", t.kind);

@@ -20,7 +20,7 @@ Network build_network(const config::Config& cfg) {
     net.L = t.weights.empty() ? core::combination_matrix(net.graph, t.rule)
                               : core::combination_matrix_from_weights(net.graph, t.edges, t.weights);
   } else if (t.kind == "random_geometric") {
-    net.graph = core::random_geometric_graph(cfg.swarm.agents, t.radius, cfg.swarm.seed, t.max_attempts);
+    net.graph = core::random_geometric_graph(cfg.swarm.agents, t.radius, t.seed.value_or(cfg.swarm.seed), t.max_attempts);
     net.L = core::combination_matrix(net.graph, t.rule);
   } else {
     throw core::TopologyError("unknown topology kind '" + t.kind + "'");

@@ -54,6 +54,7 @@ void expect_same(const Config& a, const Config& b) {
   EXPECT_EQ(a.topology.rule, b.topology.rule);
   EXPECT_EQ(a.topology.edges, b.topology.edges);
   EXPECT_EQ(a.topology.weights, b.topology.weights);
+  EXPECT_EQ(a.topology.seed, b.topology.seed);
 
   EXPECT_EQ(a.scenario.kind, b.scenario.kind);
   EXPECT_EQ(a.scenario.importance, b.scenario.importance);
@@ -371,6 +372,9 @@ TEST(ConfigErrors, InMemory) {
   EXPECT_EQ(parse_error("output: {dir: ''}\n"), "mem.yaml:1: output.dir must not be empty (got '')");
   EXPECT_EQ(parse_error("swarm: {run_id: ''}\n"), "mem.yaml:1: swarm.run_id must not be empty (got '')");
   EXPECT_EQ(parse_error("topology: {max_attempts: 0}\n"), "mem.yaml:1: topology.max_attempts must be >= 1 (got 0)");
+  EXPECT_EQ(parse_error("topology: {kind: explicit, seed: 3, edges: [[0, 1]]}\nswarm: {agents: 2}\n"),
+            "mem.yaml:1: topology.seed is only allowed when topology.kind is random_geometric (got explicit)");
+  EXPECT_EQ(parse_error("topology: {seed: -1}\n"), "mem.yaml:1: topology.seed must be >= 0 (got -1)");
   EXPECT_EQ(parse_error("topology: {kind: ring}\n"),
             "mem.yaml:1: topology.kind must be one of random_geometric, explicit (got 'ring')");
 }

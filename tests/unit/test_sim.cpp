@@ -76,6 +76,23 @@ TEST(Simulator, SameSeedSameBitsDifferentSeedDifferentBits) {
   }
 }
 
+TEST(Simulator, TopologySeedChoosesTheGraphAloneAndDefaultsToTheSwarmSeed) {
+  auto cfg = config::load_config(kConfigDir + "/small.yaml");
+  const auto base = sim::build_network(cfg);
+  cfg.topology.seed = cfg.swarm.seed;  // explicit default: the same graph
+  EXPECT_EQ(sim::build_network(cfg).graph.neighbours, base.graph.neighbours);
+  EXPECT_EQ(sim::build_network(cfg).graph.positions, base.graph.positions);
+  cfg.topology.seed = cfg.swarm.seed + 1;  // another graph ...
+  EXPECT_NE(sim::build_network(cfg).graph.positions, base.graph.positions);
+  // ... while swarm.seed alone still decides the data: same transitions with either graph.
+  cfg.algorithm.epochs = 1;
+  const auto a = sim::build_scenario(cfg);
+  cfg.topology.seed.reset();
+  const auto b = sim::build_scenario(cfg);
+  ASSERT_EQ(a.raw.size(), b.raw.size());
+  for (std::size_t k = 0; k < a.raw.size(); ++k) EXPECT_EQ(a.raw[k].rewards, b.raw[k].rewards) << "agent " << k;
+}
+
 TEST(Simulator, TopologyErrorsAreOneLine) {
   auto cfg = config::load_config(kConfigDir + "/small.yaml");
   cfg.topology.radius = 0.01;

@@ -32,6 +32,7 @@ struct TopologyConfig {
   std::string kind = "random_geometric";  ///< random_geometric | explicit
   double radius = 0.2;                    ///< random_geometric: connection radius, > 0
   int max_attempts = 10000;               ///< random_geometric: redraws before giving up, >= 1
+  std::optional<std::uint64_t> seed;      ///< random_geometric: graph seed; absent = swarm.seed
   core::CombinationRule rule = core::CombinationRule::kMetropolis;  ///< used unless weights are given
   std::vector<std::pair<int, int>> edges; ///< explicit: undirected edges [a, b]
   std::vector<double> weights;            ///< explicit, optional: one weight per edge (else `rule`)
