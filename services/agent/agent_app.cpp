@@ -2,6 +2,7 @@
 
 #include <sys/resource.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -113,20 +114,25 @@ AgentApp::AgentApp(config::Config cfg, AgentOptions opts) : cfg_(std::move(cfg))
                               std::to_string(cfg_.swarm.agents - 1) + " for swarm.agents " +
                               std::to_string(cfg_.swarm.agents) + ")");
   if (!opts_.results_dir.empty()) cfg_.output.dir = opts_.results_dir;
+  config::check_dds_files(cfg_);
   if (!opts_.only.empty()) {
+    // Config order, each run once: the runs' numbers in DDS messages must agree between agents.
+    for (const auto& name : opts_.only) {
+      bool known = false;
+      for (const auto& r : cfg_.algorithm.runs) known = known || r.name == name;
+      if (!known) throw config::ConfigError(cfg_.source + ": --only " + name + " is not a run of algorithm.runs");
+    }
     std::vector<config::RunConfig> kept;
     for (const auto& r : cfg_.algorithm.runs)
-      for (const auto& name : opts_.only)
-        if (r.name == name) kept.push_back(r);
-    if (kept.size() != opts_.only.size())
-      throw config::ConfigError(cfg_.source + ": --only names a run that is not in algorithm.runs");
+      if (std::find(opts_.only.begin(), opts_.only.end(), r.name) != opts_.only.end()) kept.push_back(r);
     cfg_.algorithm.runs = kept;
   }
 }
 
 void AgentApp::stop() {
   stop_.store(true);
-  if (auto* ex = static_cast<dds::DdsNeighbourExchange*>(exchange_.load())) ex->stop();
+  std::lock_guard<std::mutex> lk(exchange_mu_);  // run() cannot destroy the exchange meanwhile
+  if (auto* ex = static_cast<dds::DdsNeighbourExchange*>(exchange_)) ex->stop();
 }
 
 int AgentApp::run() {
@@ -149,11 +155,18 @@ int AgentApp::run() {
   dds::TrajectorySubscriber trajectories(participant, dcfg, cfg_.swarm.run_id, id);
   dds::ReferenceSubscriber references(participant, dcfg, cfg_.swarm.run_id);
   dds::DdsNeighbourExchange exchange(participant, dcfg, cfg_.swarm.run_id, id, neighbours, 6);
-  exchange_.store(&exchange);
+  {
+    std::lock_guard<std::mutex> lk(exchange_mu_);
+    exchange_ = &exchange;
+  }
   struct Detach {  // stop() must never touch the exchange after it is gone
-    std::atomic<void*>& p;
-    ~Detach() { p.store(nullptr); }
-  } detach{exchange_};
+    std::mutex& mu;
+    void*& p;
+    ~Detach() {
+      std::lock_guard<std::mutex> lk(mu);
+      p = nullptr;
+    }
+  } detach{exchange_mu_, exchange_};
   if (stop_.load()) exchange.stop();
 
   dds::AgentStatus st;
@@ -228,7 +241,13 @@ int AgentApp::run() {
       for (std::int64_t e = 0; e < cfg_.algorithm.epochs && exit_code == runtime::kExitOk; ++e) {
         for (int i = 0; i < alg->iterations_per_epoch(); ++i) {
           const core::IterationTag tag{static_cast<std::uint32_t>(r), e, i};
-          exchange.publish(tag, alg->local_step());
+          const std::vector<double>& phi = alg->local_step();
+          // A non-finite vector cannot go on the wire (the exchange refuses it). The simulator
+          // carries it to the epoch end and reports the divergence there; report it now, for
+          // the same epoch, with the same exit code.
+          for (double v : phi)
+            if (!std::isfinite(v)) throw core::DivergenceError(id, e, INFINITY, core::to_string(run.kind));
+          exchange.publish(tag, phi);
           const core::ExchangeStatus s = exchange.collect(tag, nbr);
           if (s != core::ExchangeStatus::kOk) {
             exit_code = s == core::ExchangeStatus::kStopped ? runtime::kExitStopped : runtime::kExitTimeout;

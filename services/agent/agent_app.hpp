@@ -3,6 +3,7 @@
 // DDS, receives its trajectories from fdpe-datagen, builds features with the core, and drives
 // the same per-agent algorithm objects as the simulator through the DDS exchange.
 #include <atomic>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -31,7 +32,8 @@ class AgentApp {
   config::Config cfg_;
   AgentOptions opts_;
   std::atomic<bool> stop_{false};
-  std::atomic<void*> exchange_{nullptr};  ///< the live DdsNeighbourExchange, for stop()
+  std::mutex exchange_mu_;                ///< held by stop() while it uses exchange_, and when run() drops it
+  void* exchange_ = nullptr;              ///< the live DdsNeighbourExchange, for stop()
 };
 
 }  // namespace fdpe::services

@@ -25,6 +25,7 @@ bool confirmed(const dds::AgentStatus& s) {
 
 DatagenApp::DatagenApp(config::Config cfg, DatagenOptions opts) : cfg_(std::move(cfg)), opts_(std::move(opts)) {
   if (!opts_.results_dir.empty()) cfg_.output.dir = opts_.results_dir;
+  config::check_dds_files(cfg_);
 }
 
 int DatagenApp::run() {
@@ -57,7 +58,14 @@ int DatagenApp::run() {
     return n == K;
   };
   const bool ok = statuses.wait_until(all_confirmed, dcfg.datagen_linger_s, &stop_, "agent_confirmations");
-  if (ok) runtime::log_info("all_confirmed", {{"agents", K}});
+  if (ok) {
+    runtime::log_info("all_confirmed", {{"agents", K}});
+    // Agents confirm their trajectory; the reference (monitoring only) travels on its own
+    // writer. Let every matched reader acknowledge it before this writer goes away.
+    if (!references.wait_acknowledged(dcfg.end_timeout_s, &stop_) && !stop_.load())
+      runtime::log_warn("reference_not_acknowledged",
+                        {{"matched_readers", references.matched_readers()}, {"waited_s", dcfg.end_timeout_s}});
+  }
   if (opts_.linger_forever && !stop_.load()) {
     // Daemon mode: keep the TRANSIENT_LOCAL samples available to restarted agents until stopped.
     runtime::log_info("serving", {{"until", "SIGTERM"}, {"confirmed", ok}});

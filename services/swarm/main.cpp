@@ -12,8 +12,9 @@ int main(int argc, char** argv) {
   using namespace fdpe;
   CLI::App cli{"fdpe-swarm: run an FDPE swarm of real processes on this host.\n"
                "Exit codes: 0 ok (and bit-identical to fdpe-sim), 1 error or mismatch, 2 bad config, "
-               "6 a launched process failed."};
+               "5 stopped by SIGINT/SIGTERM, 6 a launched process failed."};
   cli.require_subcommand(1);
+  cli.fallthrough();  // options of the launcher itself (--log-level) may follow "up CONFIG" too
   auto* up = cli.add_subcommand("up", "start fdpe-datagen and K fdpe-agent processes, wait, gather results");
   services::SwarmOptions opts;
   bool no_compare = false, no_progress = false;

@@ -4,11 +4,14 @@
 #include <signal.h>
 #include <spawn.h>
 #include <sys/wait.h>
+#include <time.h>
 #include <unistd.h>
 
 #include <chrono>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <limits>
@@ -48,7 +51,11 @@ fs::path self_dir() {
 
 /// The sibling executable: next to fdpe-swarm (installed layout) or in ../<subdir>/ (build tree).
 std::string find_binary(const std::string& given, const std::string& name, const std::string& subdir) {
-  if (!given.empty()) return given;
+  if (!given.empty()) {
+    if (::access(given.c_str(), X_OK) != 0)
+      throw config::ConfigError("--" + subdir + "-bin " + given + ": not an executable file (" + std::strerror(errno) + ")");
+    return given;
+  }
   const fs::path dir = self_dir();
   for (const fs::path& p : {dir / name, dir / ".." / subdir / name})
     if (fs::exists(p)) return fs::weakly_canonical(p).string();
@@ -141,6 +148,7 @@ bool same_bits(const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
 
 SwarmApp::SwarmApp(config::Config cfg, SwarmOptions opts) : cfg_(std::move(cfg)), opts_(std::move(opts)) {
   if (!opts_.results_dir.empty()) cfg_.output.dir = opts_.results_dir;
+  config::check_dds_files(cfg_);
 }
 
 int SwarmApp::run() {
@@ -163,6 +171,34 @@ int SwarmApp::run() {
   const int pid_base = opts_.participant_id_base >= 0 ? opts_.participant_id_base : (K + 2 > 90 ? 0 : -1);
 
   std::vector<Child> children;
+  // If start-up fails half-way (a spawn or the monitor participant throws), the processes already
+  // started must not be left behind: stop them, wait for them, then report the error.
+  struct StartGuard {
+    std::vector<Child>& children;
+    bool armed = true;
+    ~StartGuard() {
+      if (!armed) return;
+      for (auto& c : children)
+        if (c.running) ::kill(c.pid, SIGTERM);
+      const auto deadline = Clock::now() + std::chrono::seconds(10);
+      for (auto& c : children) {
+        while (c.running) {
+          int st = 0;
+          const pid_t p = ::waitpid(c.pid, &st, WNOHANG);
+          if (p == c.pid || p < 0) {
+            c.running = false;
+          } else if (Clock::now() > deadline) {
+            ::kill(c.pid, SIGKILL);
+            ::waitpid(c.pid, &st, 0);
+            c.running = false;
+          } else {
+            timespec ts{0, 10000000};  // poll backoff while the child shuts down
+            nanosleep(&ts, nullptr);
+          }
+        }
+      }
+    }
+  } start_guard{children};
   auto launch = [&](Child c, std::vector<std::string> argv) {
     c.pid = spawn(argv, c.log);
     c.running = true;
@@ -195,6 +231,7 @@ int SwarmApp::run() {
 
   dds::Participant monitor(cfg_.dds, "fdpe-swarm-monitor", pid_base >= 0 ? pid_base + 1 : -1);
   dds::StatusSubscriber statuses(monitor, cfg_.dds, cfg_.swarm.run_id);
+  start_guard.armed = false;
 
   const bool tty = opts_.progress && isatty(STDOUT_FILENO);
   auto last_print = Clock::now();
@@ -209,6 +246,9 @@ int SwarmApp::run() {
     for (auto& c : children)
       if (c.running) ::kill(c.pid, sig);
   };
+  const auto log_interval = std::chrono::duration_cast<Clock::duration>(
+      std::chrono::duration<double>(cfg_.dds.log_interval_s > 0 ? std::max(cfg_.dds.log_interval_s, 1.0) : 10.0));
+  auto next_waiting_log = Clock::now() + log_interval;
   while (running_count() > 0) {
     timespec ts{0, 250000000};
     siginfo_t info;
@@ -226,7 +266,9 @@ int SwarmApp::run() {
         if (c.pid == p && c.running) {
           c.running = false;
           c.code = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-          if (c.code != 0) {
+          if (c.code == runtime::kExitStopped && (signals_seen > 0 || failed)) {
+            runtime::log_info("process_stopped", {{"process", c.name}, {"exit_code", c.code}});
+          } else if (c.code != 0) {
             runtime::log_error("process_failed", {{"process", c.name}, {"exit_code", c.code}, {"log", c.log.string()}});
             if (!failed && signals_seen == 0) {
               // Fail fast: the rest would only wait for the missing peer until their timeouts.
@@ -237,6 +279,13 @@ int SwarmApp::run() {
         }
     }
     const auto now = Clock::now();
+    if (now >= next_waiting_log) {  // what the launcher waits for, also without --progress
+      next_waiting_log = now + log_interval;
+      std::vector<std::string> names;
+      for (const auto& c : children)
+        if (c.running && names.size() < 20) names.push_back(c.name);
+      runtime::log_info("waiting", {{"for", "processes"}, {"running", running_count()}, {"first_running", names}});
+    }
     if (opts_.progress && now - last_print > std::chrono::milliseconds(tty ? 250 : 2000)) {
       last_print = now;
       const auto& m = statuses.latest();
@@ -278,9 +327,12 @@ int SwarmApp::run() {
 
   // ---- gather -------------------------------------------------------------------------------
   bool all_ok = true;
+  bool child_failed = false;  // a failure of its own, not a stop the launcher asked for
   for (const auto& c : children)
     if (c.code != 0) {
       all_ok = false;
+      if (c.code == runtime::kExitStopped && signals_seen > 0) continue;  // stopped on request
+      child_failed = true;
       std::printf("  %s exited %d; last log line: %s\n", c.name.c_str(), c.code, last_line(c.log).c_str());
     }
   std::vector<AgentResult> agents;
@@ -372,6 +424,8 @@ int SwarmApp::run() {
   std::printf("Results in %s/ (summary.json, final_theta.csv, curves/, %sdataset/, agents/, logs/)\n", out.c_str(),
               plot_error.empty() && cfg_.output.plot ? "figure1.png, " : "");
   std::fflush(stdout);
+  if (child_failed) return runtime::kExitChildFailed;
+  if (signals_seen > 0) return runtime::kExitStopped;
   if (!all_ok) return runtime::kExitChildFailed;
   return identical ? runtime::kExitOk : runtime::kExitError;
 }

@@ -2,6 +2,7 @@
 // "<source>:<line>: <field.path> <problem> (got <value>)"; lines are 1-based.
 #include "fdpe/config/config.hpp"
 
+#include <unistd.h>
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
@@ -716,6 +717,13 @@ Eigen::VectorXd Config::theta_prior(int M) const {
 
 Config parse_config(const std::string& yaml_text, const std::string& source) {
   return parse_impl(yaml_text, source, std::nullopt);
+}
+
+void check_dds_files(const Config& cfg) {
+  const std::string& p = cfg.dds.profiles_file;
+  std::error_code ec;
+  if (!p.empty() && (!std::filesystem::is_regular_file(p, ec) || ::access(p.c_str(), R_OK) != 0))
+    throw ConfigError(cfg.source + ": dds.profiles " + p + " is not a readable file");
 }
 
 Config load_config(const std::string& path) {

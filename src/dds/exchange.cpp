@@ -268,7 +268,7 @@ void DdsNeighbourExchange::Impl::update_lost() {
     if (!reason.empty() && !lost_logged[i]) {
       lost_logged[i] = true;
       // A writer that unmatches has usually been deleted by an agent that finished; a writer
-      // that stops asserting liveliness belongs to a process that died or hangs.
+      // that stops asserting liveliness belongs to a process that died or is frozen as a whole.
       runtime::log(reason == "unmatched" ? runtime::Level::kInfo : runtime::Level::kWarn, "peer_lost",
                    {{"neighbour", neighbours[i]}, {"reason", reason}});
     } else if (reason.empty() && lost_logged[i]) {

@@ -114,9 +114,11 @@ Participant::Participant(const config::DdsConfig& cfg, const std::string& name, 
   fdds::DomainParticipantQos qos;
   const char* env = std::getenv("FASTRTPS_DEFAULT_PROFILES_FILE");
   if (!cfg.profiles_file.empty()) {
-    if (!load_profiles_file_once(cfg.profiles_file))
+    if (!load_profiles_file_once(cfg.profiles_file)) {
+      fdds::Log::Flush();  // Fast DDS's reason first, then ours
       throw std::runtime_error("cannot load DDS profiles file " + cfg.profiles_file +
-                               " (missing or invalid XML; see the fastdds log line above)");
+                               " (missing or invalid XML; Fast DDS logs the reason as a fastdds line)");
+    }
     if (factory->get_participant_qos_from_profile(cfg.participant_profile, qos) != ReturnCode_t::RETCODE_OK)
       throw std::runtime_error("DDS profiles file " + cfg.profiles_file + " has no participant profile '" +
                                cfg.participant_profile + "'");
@@ -142,10 +144,12 @@ Participant::Participant(const config::DdsConfig& cfg, const std::string& name, 
 
   impl_->participant = factory->create_participant(static_cast<fdds::DomainId_t>(cfg.domain), qos,
                                                    &impl_->discovery, fdds::StatusMask::none());
-  if (impl_->participant == nullptr)
+  if (impl_->participant == nullptr) {
+    fdds::Log::Flush();
     throw std::runtime_error("cannot create DDS participant '" + name + "' on domain " + std::to_string(cfg.domain) +
                              " (QoS from " + impl_->qos_source +
-                             "): invalid QoS or no free participant id/ports; see the fastdds log line above");
+                             "): invalid QoS or no free participant id/ports; Fast DDS logs the reason as a fastdds line");
+  }
   runtime::log_info("dds_participant", {{"name", name},
                                         {"domain", cfg.domain},
                                         {"qos_source", impl_->qos_source},

@@ -3,10 +3,12 @@
 #include <spawn.h>
 #include <sys/wait.h>
 #include <fcntl.h>
+#include <signal.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cerrno>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <exception>
@@ -14,6 +16,7 @@
 #include <map>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "fdpe/report/report.hpp"
@@ -115,9 +118,23 @@ std::string run_gnuplot(const std::string& exe, const fs::path& dir, const fs::p
     if (rc == ENOENT) return "gnuplot not found ('" + exe + "' is not on PATH; install gnuplot-nox)";
     return "cannot start '" + exe + "': " + std::strerror(rc);
   }
+  // A figure takes about a second; a gnuplot that hangs (e.g. a broken terminal driver) must not
+  // hold the run's results hostage: give it kGnuplotTimeout, then kill it and report that.
+  constexpr auto kGnuplotTimeout = std::chrono::seconds(120);
+  const auto deadline = std::chrono::steady_clock::now() + kGnuplotTimeout;
+  auto backoff = std::chrono::milliseconds(5);
   int status = 0;
-  while (waitpid(pid, &status, 0) < 0) {
-    if (errno != EINTR) return std::string("waitpid on gnuplot failed: ") + std::strerror(errno);
+  for (;;) {
+    const pid_t r = waitpid(pid, &status, WNOHANG);
+    if (r == pid) break;
+    if (r < 0 && errno != EINTR) return std::string("waitpid on gnuplot failed: ") + std::strerror(errno);
+    if (std::chrono::steady_clock::now() > deadline) {
+      kill(pid, SIGKILL);
+      waitpid(pid, &status, 0);
+      return "gnuplot did not finish within 120 s and was killed (see " + log.string() + ")";
+    }
+    std::this_thread::sleep_for(backoff);  // poll backoff while gnuplot draws
+    backoff = std::min(backoff * 2, std::chrono::milliseconds(100));
   }
   if (WIFEXITED(status) && WEXITSTATUS(status) == 0) return {};
   std::string what = WIFEXITED(status) ? "exited with status " + std::to_string(WEXITSTATUS(status))

@@ -218,6 +218,58 @@ TEST(SwarmSignals, SigtermStopsAnAgentCleanlyWithTheStoppedCode) {
   fs::remove_all(s.dir);
 }
 
+TEST(SwarmSignals, SigintStopsTheWholeSwarmWithTheStoppedCode) {
+  const Swarm s = make_swarm("sigint", 3, 1000000, 71);  // would run for hours
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
+                      log_of(s, "swarm.err"));
+  const std::string agent_log = (s.dir / "results" / "logs" / "agent-2.log").string();
+  ASSERT_TRUE(test::wait_until([&] { return log_has(agent_log, "\"event\":\"run_start\""); }, 120)) << swarm.err();
+  swarm.signal(SIGINT);
+  EXPECT_EQ(swarm.wait(120), 5) << swarm.err();  // returns only once every child was reaped
+  const std::string err = swarm.err();
+  EXPECT_NE(err.find("\"event\":\"process_stopped\""), std::string::npos) << err;
+  EXPECT_EQ(err.find("\"event\":\"process_failed\""), std::string::npos) << err;
+  fs::remove_all(s.dir);
+}
+
+TEST(SwarmBadInput, MissingAgentBinaryIsExit2BeforeAnythingStarts) {
+  const Swarm s = make_swarm("nobin", 3, 1, 81);
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--agent-bin", (s.dir / "no-such-agent").string()},
+                      log_of(s, "o"), log_of(s, "e"));
+  EXPECT_EQ(swarm.wait(60), 2) << swarm.err();
+  EXPECT_NE(swarm.err().find("--agent-bin " + (s.dir / "no-such-agent").string() + ": not an executable file"),
+            std::string::npos)
+      << swarm.err();
+  EXPECT_FALSE(fs::exists(s.dir / "results" / "logs" / "datagen.log"));  // the data generator never started
+  fs::remove_all(s.dir);
+}
+
+TEST(SwarmDivergence, AnAgentWhoseVectorOverflowsReportsDivergenceWithItsExitCode) {
+  Swarm s = make_swarm("diverge", 3, 5, 91);
+  std::string text = test::Process::slurp(s.yaml.string());
+  text = std::regex_replace(text, std::regex("\n  runs:[^\n]*(\n    [^\n]*)+"),
+                            "\n  runs:\n    - {name: fd, algorithm: fast_diffusion, mu_theta: 1.0e+150, mu_omega: 1.0e+150}");
+  std::ofstream(s.yaml) << text;
+  s.cfg = config::load_config(s.yaml.string());
+  ASSERT_EQ(s.cfg.algorithm.runs.size(), 1u);
+  ASSERT_TRUE(sim::run_simulation(sim::build_scenario(s.cfg), s.cfg, s.cfg.algorithm.runs[0], 0).diverged);
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
+                      log_of(s, "swarm.err"));
+  EXPECT_EQ(swarm.wait(300), 6) << swarm.err();
+  int diverged = 0;
+  for (int k = 0; k < 3; ++k) {
+    const auto log = test::Process::slurp((s.dir / "results" / "logs" / ("agent-" + std::to_string(k) + ".log")).string());
+    EXPECT_EQ(log.find("\"event\":\"bad_input\""), std::string::npos) << log;
+    if (log.find("\"event\":\"diverged\"") == std::string::npos) continue;
+    ++diverged;
+    EXPECT_NE(log.find("\"exit_code\":4"), std::string::npos) << log;
+    EXPECT_TRUE(agent_results(s, k)["runs"][0]["diverged"].get<bool>());
+  }
+  EXPECT_GE(diverged, 1);
+  EXPECT_NE(swarm.out().find("DIVERGED"), std::string::npos) << swarm.out();
+  fs::remove_all(s.dir);
+}
+
 TEST(SwarmScale, HundredAgentProcessesFinishAShortRun) {
   // K=100 real processes on this host (explicit participant ids above 90 agents). Label: long.
   Swarm s = make_swarm("scale100", 100, 20, 61);

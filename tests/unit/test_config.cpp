@@ -470,6 +470,20 @@ std::string bad_file_name(const ::testing::TestParamInfo<BadFile>& info) {
 
 INSTANTIATE_TEST_SUITE_P(ConfigBadFiles, ConfigBadFile, ::testing::ValuesIn(kBadFiles), bad_file_name);
 
+TEST(ConfigFiles, DdsServicesRefuseAMissingProfilesFileButLoadingDoesNot) {
+  const auto dir = std::filesystem::temp_directory_path() / ("fdpe-cfg-profiles-" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const auto yaml = (dir / "swarm.yaml").string();
+  std::ofstream(yaml) << "swarm: {agents: 2}\ndds:\n  profiles: no-such.xml\n";
+  const Config c = load_config(yaml);  // a config may name a file of another host or container
+  EXPECT_EQ(error_of([&] { check_dds_files(c); }),
+            yaml + ": dds.profiles " + (dir / "no-such.xml").string() + " is not a readable file");
+  std::ofstream((dir / "no-such.xml").string()) << "<dds/>\n";
+  EXPECT_NO_THROW(check_dds_files(c));
+  EXPECT_NO_THROW(check_dds_files(parse_config("swarm: {agents: 2}\n", "mem.yaml")));  // no profiles: built-in QoS
+  std::filesystem::remove_all(dir);
+}
+
 TEST(ConfigBadFilesCoverage, EveryBadFileIsChecked) {
   // Every tests/data/config/*.yaml except good-* must appear in kBadFiles.
   std::vector<std::string> listed;

@@ -103,6 +103,10 @@ struct Config {
 Config parse_config(const std::string& yaml_text, const std::string& source);
 /// Reads and parses a file. Throws ConfigError ("<path>: cannot read ...") when unreadable.
 Config load_config(const std::string& path);
+/// For the DDS services, before they start: the files the config refers to exist here
+/// (dds.profiles). Loading does not check them, so that a config can be written for another
+/// host or container. Throws ConfigError "<source>: dds.profiles <path> is not a readable file".
+void check_dds_files(const Config& cfg);
 /// The built-in default (config/auv-default.yaml as embedded at build time).
 Config default_config();
 /// The embedded text of the default config.
