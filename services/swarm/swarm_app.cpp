@@ -178,8 +178,12 @@ int SwarmApp::run() {
     bool armed = true;
     ~StartGuard() {
       if (!armed) return;
+      std::vector<std::string> names;
       for (auto& c : children)
-        if (c.running) ::kill(c.pid, SIGTERM);
+        if (c.running) {
+          ::kill(c.pid, SIGTERM);
+          names.push_back(c.name);
+        }
       const auto deadline = Clock::now() + std::chrono::seconds(10);
       for (auto& c : children) {
         while (c.running) {
@@ -197,6 +201,7 @@ int SwarmApp::run() {
           }
         }
       }
+      runtime::log_warn("start_failed", {{"stopped", names}});  // every one of them has been reaped
     }
   } start_guard{children};
   auto launch = [&](Child c, std::vector<std::string> argv) {

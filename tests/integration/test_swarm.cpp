@@ -244,6 +244,21 @@ TEST(SwarmBadInput, MissingAgentBinaryIsExit2BeforeAnythingStarts) {
   fs::remove_all(s.dir);
 }
 
+TEST(SwarmBadInput, AStartUpFailureStopsTheProcessesAlreadyStarted) {
+  const Swarm s = make_swarm("badexec", 3, 1, 85);
+  const fs::path bad = s.dir / "not-a-program";
+  std::ofstream(bad) << "this is not an executable format\n";
+  fs::permissions(bad, fs::perms::owner_all);
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--agent-bin", bad.string()}, log_of(s, "o"),
+                      log_of(s, "e"));
+  EXPECT_EQ(swarm.wait(120), 1) << swarm.err();  // the data generator was already running
+  const std::string err = swarm.err();
+  EXPECT_NE(err.find("cannot start " + bad.string()), std::string::npos) << err;
+  EXPECT_NE(err.find("\"event\":\"start_failed\""), std::string::npos) << err;
+  EXPECT_NE(err.find("\"stopped\":[\"fdpe-datagen\"]"), std::string::npos) << err;
+  fs::remove_all(s.dir);
+}
+
 TEST(SwarmDivergence, AnAgentWhoseVectorOverflowsReportsDivergenceWithItsExitCode) {
   Swarm s = make_swarm("diverge", 3, 5, 91);
   std::string text = test::Process::slurp(s.yaml.string());
