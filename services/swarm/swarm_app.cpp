@@ -49,9 +49,18 @@ fs::path self_dir() {
   return ec ? fs::current_path() : exe.parent_path();
 }
 
+/// A child that ended because the launcher stopped it: its own "stopped" code, or killed by the
+/// SIGTERM/SIGKILL the launcher sent (before its handler was installed, or on a second signal).
+bool stopped_by_launcher(int code) {
+  return code == runtime::kExitStopped || code == 128 + SIGTERM || code == 128 + SIGKILL;
+}
+
 /// The sibling executable: next to fdpe-swarm (installed layout) or in ../<subdir>/ (build tree).
 std::string find_binary(const std::string& given, const std::string& name, const std::string& subdir) {
   if (!given.empty()) {
+    std::error_code ec;
+    if (!fs::is_regular_file(given, ec))
+      throw config::ConfigError("--" + subdir + "-bin " + given + ": not an executable file (not a regular file)");
     if (::access(given.c_str(), X_OK) != 0)
       throw config::ConfigError("--" + subdir + "-bin " + given + ": not an executable file (" + std::strerror(errno) + ")");
     return given;
@@ -164,10 +173,10 @@ int SwarmApp::run() {
   const sim::Scenario sc = sim::build_scenario(cfg_);  // validates the config before anything starts
   const fs::path out = cfg_.output.dir;
   const fs::path logs = out / "logs";
+  const std::string agent_bin = find_binary(opts_.agent_bin, "fdpe-agent", "agent");  // before touching `out`
+  const std::string datagen_bin = find_binary(opts_.datagen_bin, "fdpe-datagen", "datagen");
   fs::create_directories(logs);
   fs::remove_all(out / "agents");
-  const std::string agent_bin = find_binary(opts_.agent_bin, "fdpe-agent", "agent");
-  const std::string datagen_bin = find_binary(opts_.datagen_bin, "fdpe-datagen", "datagen");
   const int pid_base = opts_.participant_id_base >= 0 ? opts_.participant_id_base : (K + 2 > 90 ? 0 : -1);
 
   std::vector<Child> children;
@@ -201,7 +210,10 @@ int SwarmApp::run() {
           }
         }
       }
-      runtime::log_warn("start_failed", {{"stopped", names}});  // every one of them has been reaped
+      try {
+        runtime::log_warn("start_failed", {{"stopped", names}});  // every one of them has been reaped
+      } catch (...) {  // a destructor during unwinding must not throw
+      }
     }
   } start_guard{children};
   auto launch = [&](Child c, std::vector<std::string> argv) {
@@ -236,7 +248,6 @@ int SwarmApp::run() {
 
   dds::Participant monitor(cfg_.dds, "fdpe-swarm-monitor", pid_base >= 0 ? pid_base + 1 : -1);
   dds::StatusSubscriber statuses(monitor, cfg_.dds, cfg_.swarm.run_id);
-  start_guard.armed = false;
 
   const bool tty = opts_.progress && isatty(STDOUT_FILENO);
   auto last_print = Clock::now();
@@ -271,7 +282,7 @@ int SwarmApp::run() {
         if (c.pid == p && c.running) {
           c.running = false;
           c.code = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-          if (c.code == runtime::kExitStopped && (signals_seen > 0 || failed)) {
+          if (stopped_by_launcher(c.code) && (signals_seen > 0 || failed)) {
             runtime::log_info("process_stopped", {{"process", c.name}, {"exit_code", c.code}});
           } else if (c.code != 0) {
             runtime::log_error("process_failed", {{"process", c.name}, {"exit_code", c.code}, {"log", c.log.string()}});
@@ -328,6 +339,7 @@ int SwarmApp::run() {
       std::fflush(stdout);
     }
   }
+  start_guard.armed = false;  // every child has been reaped
   if (tty) std::printf("\n");
 
   // ---- gather -------------------------------------------------------------------------------
@@ -336,7 +348,7 @@ int SwarmApp::run() {
   for (const auto& c : children)
     if (c.code != 0) {
       all_ok = false;
-      if (c.code == runtime::kExitStopped && signals_seen > 0) continue;  // stopped on request
+      if (stopped_by_launcher(c.code) && signals_seen > 0) continue;  // stopped on request
       child_failed = true;
       std::printf("  %s exited %d; last log line: %s\n", c.name.c_str(), c.code, last_line(c.log).c_str());
     }
@@ -430,7 +442,7 @@ int SwarmApp::run() {
               plot_error.empty() && cfg_.output.plot ? "figure1.png, " : "");
   std::fflush(stdout);
   if (child_failed) return runtime::kExitChildFailed;
-  if (signals_seen > 0) return runtime::kExitStopped;
+  if (signals_seen > 0 && !all_ok) return runtime::kExitStopped;
   if (!all_ok) return runtime::kExitChildFailed;
   return identical ? runtime::kExitOk : runtime::kExitError;
 }

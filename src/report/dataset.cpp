@@ -166,6 +166,7 @@ std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& d
   meta["format"] = "fdpe-dataset/1";
   meta["run_id"] = cfg.swarm.run_id;
   meta["seed"] = cfg.swarm.seed;
+  if (cfg.topology.kind == "random_geometric") meta["topology_seed"] = cfg.topology.seed.value_or(cfg.swarm.seed);
   meta["scenario"] = cfg.scenario.kind;
   meta["K"] = K;
   meta["N"] = d0.size();

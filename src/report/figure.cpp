@@ -205,6 +205,7 @@ std::string build_and_write(const fs::path& dir, const ReportContext& ctx, const
     title += " — " + cfg->swarm.run_id + ": K = " + std::to_string(cfg->swarm.agents) +
              ", N = " + std::to_string(cfg->scenario.auv.samples) + ", B = " + std::to_string(cfg->algorithm.minibatch) +
              ", seed " + std::to_string(cfg->swarm.seed);
+    if (cfg->topology.seed) title += " (graph seed " + std::to_string(*cfg->topology.seed) + ")";
   }
   // Explicit margins in screen coordinates: the plot areas line up whatever the tick labels need,
   // and one legend for both curve panels sits in the strip below them.

@@ -78,7 +78,10 @@ json topology_json(const config::Config& cfg, const std::optional<core::Graph>& 
   json j;
   j["kind"] = cfg.topology.kind;
   j["rule"] = cfg.topology.weights.empty() ? core::to_string(cfg.topology.rule) : std::string("explicit_weights");
-  if (cfg.topology.kind == "random_geometric") j["radius"] = cfg.topology.radius;
+  if (cfg.topology.kind == "random_geometric") {
+    j["radius"] = cfg.topology.radius;
+    j["seed"] = cfg.topology.seed.value_or(cfg.swarm.seed);  // the graph's seed (topology.seed or swarm.seed)
+  }
   if (g) {
     const auto edges = g->edges();
     j["edges"] = edges.size();

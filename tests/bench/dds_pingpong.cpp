@@ -213,7 +213,17 @@ int main(int argc, char** argv) {
     } else {
       pong_thread = std::thread([&] { pong_rc = run_pong(o); });
     }
-    const std::vector<double> rtt = run_ping(o);
+    std::vector<double> rtt;
+    try {
+      rtt = run_ping(o);
+    } catch (...) {  // never leave the pong behind: kill and reap it (process), or let it time out (thread)
+      if (child > 0) {
+        ::kill(child, SIGKILL);
+        waitpid(child, nullptr, 0);
+      }
+      if (pong_thread.joinable()) pong_thread.join();
+      throw;
+    }
     if (child > 0) {
       int st = 0;
       if (rtt.empty()) ::kill(child, SIGKILL);

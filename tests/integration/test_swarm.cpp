@@ -232,6 +232,21 @@ TEST(SwarmSignals, SigintStopsTheWholeSwarmWithTheStoppedCode) {
   fs::remove_all(s.dir);
 }
 
+TEST(SwarmSignals, ASecondSignalKillsTheChildrenAndStillGivesTheStoppedCode) {
+  const Swarm s = make_swarm("sigint2", 3, 1000000, 75);
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
+                      log_of(s, "swarm.err"));
+  const std::string agent_log = (s.dir / "results" / "logs" / "agent-0.log").string();
+  ASSERT_TRUE(test::wait_until([&] { return log_has(agent_log, "\"event\":\"run_start\""); }, 120)) << swarm.err();
+  swarm.signal(SIGINT);
+  // Two signals sent at once may merge into one: send the second once the first was handled.
+  ASSERT_TRUE(test::wait_until([&] { return log_has(log_of(s, "swarm.err"), "forwarding SIGTERM"); }, 60));
+  swarm.signal(SIGINT);  // impatient user: SIGKILL for every child still running
+  EXPECT_EQ(swarm.wait(120), 5) << swarm.err();
+  EXPECT_EQ(swarm.err().find("\"event\":\"process_failed\""), std::string::npos) << swarm.err();
+  fs::remove_all(s.dir);
+}
+
 TEST(SwarmBadInput, MissingAgentBinaryIsExit2BeforeAnythingStarts) {
   const Swarm s = make_swarm("nobin", 3, 1, 81);
   test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--agent-bin", (s.dir / "no-such-agent").string()},
@@ -267,7 +282,8 @@ TEST(SwarmDivergence, AnAgentWhoseVectorOverflowsReportsDivergenceWithItsExitCod
   std::ofstream(s.yaml) << text;
   s.cfg = config::load_config(s.yaml.string());
   ASSERT_EQ(s.cfg.algorithm.runs.size(), 1u);
-  ASSERT_TRUE(sim::run_simulation(sim::build_scenario(s.cfg), s.cfg, s.cfg.algorithm.runs[0], 0).diverged);
+  const auto ref = sim::run_simulation(sim::build_scenario(s.cfg), s.cfg, s.cfg.algorithm.runs[0], 0);
+  ASSERT_TRUE(ref.diverged);
   test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
                       log_of(s, "swarm.err"));
   EXPECT_EQ(swarm.wait(300), 6) << swarm.err();
@@ -279,6 +295,8 @@ TEST(SwarmDivergence, AnAgentWhoseVectorOverflowsReportsDivergenceWithItsExitCod
     ++diverged;
     EXPECT_NE(log.find("\"exit_code\":4"), std::string::npos) << log;
     EXPECT_TRUE(agent_results(s, k)["runs"][0]["diverged"].get<bool>());
+    // The same epoch as the simulator names (it checks at epoch ends, the agent before sending).
+    EXPECT_NE(log.find("\"epoch\":" + std::to_string(ref.diverged_epoch) + ",\"error\""), std::string::npos) << log;
   }
   EXPECT_GE(diverged, 1);
   EXPECT_NE(swarm.out().find("DIVERGED"), std::string::npos) << swarm.out();

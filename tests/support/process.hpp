@@ -133,7 +133,7 @@ inline int unique_domain(int salt = 0) {
   for (int i = 0; i < kCount; ++i) {
     const int d = kFirst + (start + i) % kCount;
     const std::string path = "/tmp/fdpe-dds-domain-" + std::to_string(d) + ".lock";
-    const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0666);
+    const int fd = ::open(path.c_str(), O_RDONLY | O_CREAT | O_CLOEXEC, 0666);  // flock needs no write access
     if (fd < 0) continue;
     if (::flock(fd, LOCK_EX | LOCK_NB) == 0) return d;  // the lock lives as long as this process
     ::close(fd);
