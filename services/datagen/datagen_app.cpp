@@ -1,5 +1,7 @@
 #include "datagen_app.hpp"
 
+#include <algorithm>
+#include <chrono>
 #include <filesystem>
 
 #include "fdpe/dds/participant.hpp"
@@ -68,10 +70,25 @@ int DatagenApp::run() {
   }
   if (opts_.linger_forever && !stop_.load()) {
     // Daemon mode: keep the TRANSIENT_LOCAL samples available to restarted agents until stopped.
-    runtime::log_info("serving", {{"until", "SIGTERM"}, {"confirmed", ok}});
+    // A daemon heartbeat for log-based monitoring: every 10 x dds.log_interval_s (at least 1 s).
+    const auto beat = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+        std::chrono::duration<double>(std::max(1.0, 10 * dcfg.log_interval_s)));
+    auto serving = [&] {
+      int confirmed_now = 0;
+      for (const auto& [agent, s] : statuses.latest()) confirmed_now += (agent >= 0 && agent < K && confirmed(s)) ? 1 : 0;
+      runtime::log_info("serving", {{"until", "SIGTERM"},
+                                    {"trajectory_readers", trajectories.matched_readers()},
+                                    {"confirmed", confirmed_now},
+                                    {"agents", K}});
+    };
+    serving();
     std::unique_lock<std::mutex> lk(mu_);
-    cv_.wait(lk, [this] { return stop_.load(); });
-    return runtime::kExitOk;
+    while (!cv_.wait_for(lk, beat, [this] { return stop_.load(); })) {
+      lk.unlock();
+      serving();
+      lk.lock();
+    }
+    return runtime::kExitOk;  // SIGTERM is how a serving data generator is meant to end
   }
   if (ok) return runtime::kExitOk;
   if (stop_.load()) return runtime::kExitStopped;

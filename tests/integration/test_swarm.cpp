@@ -303,6 +303,26 @@ TEST(SwarmDivergence, AnAgentWhoseVectorOverflowsReportsDivergenceWithItsExitCod
   fs::remove_all(s.dir);
 }
 
+TEST(SwarmDatagen, ServeModeLogsAHeartbeatUntilSigtermThenExits0) {
+  const Swarm s = make_swarm("serve", 2, 1, 95);
+  std::string text = test::Process::slurp(s.yaml.string());
+  text = std::regex_replace(text, std::regex("\ndds:[^\n]*\n"), "\ndds:\n  datagen_linger_s: 0.5\n  log_interval_s: 0.1\n");
+  std::ofstream(s.yaml) << text;
+  test::Process datagen({FDPE_DATAGEN_BIN, "--config", s.yaml.string(), "--serve"}, log_of(s, "o"), log_of(s, "e"));
+  auto beats = [&] {
+    const std::string e = test::Process::slurp(log_of(s, "e"));
+    std::size_t n = 0;
+    for (auto p = e.find("\"event\":\"serving\""); p != std::string::npos; p = e.find("\"event\":\"serving\"", p + 1)) ++n;
+    return n;
+  };
+  // No agent ever confirms: the wait for confirmations ends, then the heartbeat (every 1 s here).
+  ASSERT_TRUE(test::wait_until([&] { return beats() >= 2; }, 60)) << datagen.err();
+  EXPECT_NE(datagen.err().find("\"trajectory_readers\":0"), std::string::npos) << datagen.err();
+  datagen.signal(SIGTERM);
+  EXPECT_EQ(datagen.wait(60), 0) << datagen.err();
+  fs::remove_all(s.dir);
+}
+
 TEST(SwarmScale, HundredAgentProcessesFinishAShortRun) {
   // K=100 real processes on this host (explicit participant ids above 90 agents). Label: long.
   Swarm s = make_swarm("scale100", 100, 20, 61);
