@@ -262,8 +262,10 @@ int SwarmApp::run() {
     for (auto& c : children)
       if (c.running) ::kill(c.pid, sig);
   };
+  // What the launcher waits for, every 10 x dds.log_interval_s (at least 10 s): the progress line
+  // shows the details; this line is for logs and for runs with --no-progress.
   const auto log_interval = std::chrono::duration_cast<Clock::duration>(
-      std::chrono::duration<double>(cfg_.dds.log_interval_s > 0 ? std::max(cfg_.dds.log_interval_s, 1.0) : 10.0));
+      std::chrono::duration<double>(std::max(10 * cfg_.dds.log_interval_s, 10.0)));
   auto next_waiting_log = Clock::now() + log_interval;
   while (running_count() > 0) {
     timespec ts{0, 250000000};
@@ -295,7 +297,7 @@ int SwarmApp::run() {
         }
     }
     const auto now = Clock::now();
-    if (now >= next_waiting_log) {  // what the launcher waits for, also without --progress
+    if (now >= next_waiting_log) {
       next_waiting_log = now + log_interval;
       std::vector<std::string> names;
       for (const auto& c : children)
