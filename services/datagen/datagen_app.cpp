@@ -54,11 +54,12 @@ int DatagenApp::run() {
   references.publish({cfg_.swarm.run_id, to_vec(sc.theta_o), to_vec(sc.empirical.theta), to_vec(sc.empirical.omega)});
   runtime::log_info("published", {{"trajectories", K}, {"reference", true}});
 
-  auto all_confirmed = [K](const dds::StatusSubscriber::StatusMap& m) {
+  auto count_confirmed = [K](const dds::StatusSubscriber::StatusMap& m) {
     int n = 0;
     for (const auto& [agent, s] : m) n += (agent >= 0 && agent < K && confirmed(s)) ? 1 : 0;
-    return n == K;
+    return n;
   };
+  auto all_confirmed = [&](const dds::StatusSubscriber::StatusMap& m) { return count_confirmed(m) == K; };
   const bool ok = statuses.wait_until(all_confirmed, dcfg.datagen_linger_s, &stop_, "agent_confirmations");
   if (ok) {
     runtime::log_info("all_confirmed", {{"agents", K}});
@@ -74,11 +75,9 @@ int DatagenApp::run() {
     const auto beat = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
         std::chrono::duration<double>(std::max(1.0, 10 * dcfg.log_interval_s)));
     auto serving = [&] {
-      int confirmed_now = 0;
-      for (const auto& [agent, s] : statuses.latest()) confirmed_now += (agent >= 0 && agent < K && confirmed(s)) ? 1 : 0;
       runtime::log_info("serving", {{"until", "SIGTERM"},
                                     {"trajectory_readers", trajectories.matched_readers()},
-                                    {"confirmed", confirmed_now},
+                                    {"confirmed", count_confirmed(statuses.latest())},
                                     {"agents", K}});
     };
     serving();

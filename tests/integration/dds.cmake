@@ -1,6 +1,6 @@
 # Fast DDS tests and the ping-pong benchmark. Included from tests/CMakeLists.txt when
-# FDPE_BUILD_DDS is ON. Every DDS test locks a domain of its own (integration/dds_domain.cpp), so
-# parallel ctest runs never see each other; none of them sleeps to synchronise. Tests are registered with
+# FDPE_BUILD_DDS is ON. Every DDS test locks a domain of its own (fdpe::test::unique_domain in
+# support/process.hpp), so parallel ctest runs never see each other; none of them sleeps to synchronise. Tests are registered with
 # gtest_add_tests (source scan at configure time): gtest_discover_tests in CMake 3.25 writes a
 # multi-label LABELS property unquoted, so only the first label would stick.
 find_package(Threads REQUIRED)
@@ -11,7 +11,7 @@ add_executable(dds_exchange_peer integration/dds_exchange_peer.cpp)
 target_link_libraries(dds_exchange_peer PRIVATE fdpe_dds CLI11::CLI11 nlohmann_json::nlohmann_json fdpe_flags)
 
 # Spawns 3 peers (and failure scenarios) and checks what each received.
-add_executable(test_dds_exchange integration/dds_exchange.cpp integration/dds_domain.cpp)
+add_executable(test_dds_exchange integration/dds_exchange.cpp)
 target_link_libraries(test_dds_exchange PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json Threads::Threads
                       fdpe_flags)
 target_compile_definitions(test_dds_exchange PRIVATE
@@ -23,7 +23,7 @@ set_tests_properties(${dds_exchange_tests} PROPERTIES LABELS "integration;dds" T
 
 # In-process tests of the topics and of the exchange's sample checks. They reach into src/dds
 # (internal QoS catalogue) and write malformed samples with the generated types, hence fdpe_idl.
-add_executable(test_dds_topics integration/dds_topics.cpp integration/dds_domain.cpp)
+add_executable(test_dds_topics integration/dds_topics.cpp)
 target_include_directories(test_dds_topics PRIVATE ${FDPE_SOURCE_DIR}/src/dds)
 target_link_libraries(test_dds_topics PRIVATE fdpe_dds fdpe_idl fastrtps fastcdr GTest::gtest_main Threads::Threads
                       fdpe_flags)
@@ -32,7 +32,7 @@ gtest_add_tests(TARGET test_dds_topics TEST_LIST dds_topics_tests)
 set_tests_properties(${dds_topics_tests} PROPERTIES LABELS "integration;dds" TIMEOUT 180)
 
 # config/dds/fdpe-profiles.xml == built-in QoS; profile loading errors.
-add_executable(test_dds_profiles integration/dds_profiles.cpp integration/dds_domain.cpp)
+add_executable(test_dds_profiles integration/dds_profiles.cpp)
 target_include_directories(test_dds_profiles PRIVATE ${FDPE_SOURCE_DIR}/src/dds)
 target_link_libraries(test_dds_profiles PRIVATE fdpe_dds fdpe_idl fastrtps fastcdr GTest::gtest_main fdpe_flags)
 target_compile_definitions(test_dds_profiles PRIVATE FDPE_DDS_PROFILES="${FDPE_DDS_PROFILES_XML}")

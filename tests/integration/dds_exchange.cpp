@@ -23,14 +23,14 @@
 #include <vector>
 
 extern char** environ;
-int fdpe_test_domain();
+#include "../support/process.hpp"  // fdpe::test::unique_domain: a host-wide locked DDS domain
 
 namespace {
 
 namespace fs = std::filesystem;
 
-/// A domain no other DDS test process on this host uses (dds_domain.cpp); one per test case.
-int test_domain() { return fdpe_test_domain(); }
+/// A domain no other DDS test process on this host uses (unique_domain); one per test case.
+int test_domain() { return fdpe::test::unique_domain(); }
 
 struct Proc {
   pid_t pid = -1;

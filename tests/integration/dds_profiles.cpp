@@ -16,7 +16,7 @@
 #include "detail.hpp"  // src/dds: internal QoS catalogue and entities
 #include "fdpe/dds/participant.hpp"
 
-int fdpe_test_domain();
+#include "../support/process.hpp"  // fdpe::test::unique_domain: a host-wide locked DDS domain
 
 namespace {
 
@@ -28,7 +28,7 @@ const Endpoint kAll[] = {Endpoint::kCombine, Endpoint::kTrajectory, Endpoint::kS
 
 fdpe::config::DdsConfig test_config() {
   fdpe::config::DdsConfig cfg;
-  cfg.domain = fdpe_test_domain();
+  cfg.domain = fdpe::test::unique_domain();
   cfg.profiles_file = FDPE_DDS_PROFILES;
   return cfg;
 }

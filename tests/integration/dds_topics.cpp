@@ -26,7 +26,7 @@
 #include "fdpe/dds/trajectory.hpp"
 #include "fdpePubSubTypes.h"
 
-int fdpe_test_domain();
+#include "../support/process.hpp"  // fdpe::test::unique_domain: a host-wide locked DDS domain
 
 namespace {
 
@@ -35,10 +35,10 @@ using fdpe::core::ExchangeStatus;
 using fdpe::core::IterationTag;
 using fdpe::dds::detail::Endpoint;
 
-/// A fresh domain (dds_domain.cpp) for each test: no other test process can match our endpoints.
+/// A fresh domain (unique_domain) for each test: no other test process can match our endpoints.
 fdpe::config::DdsConfig test_config() {
   fdpe::config::DdsConfig cfg;
-  cfg.domain = fdpe_test_domain();
+  cfg.domain = fdpe::test::unique_domain();
   cfg.iteration_timeout_s = 20;
   cfg.log_interval_s = 0.5;
   cfg.profiles_file = FDPE_DDS_PROFILES;
