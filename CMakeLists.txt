@@ -26,6 +26,7 @@ find_package(yaml-cpp REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(OpenSSL REQUIRED)
 
 set(FDPE_SOURCE_DIR ${CMAKE_CURRENT_SOURCE_DIR})
 

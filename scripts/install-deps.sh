@@ -10,6 +10,7 @@ PACKAGES=(
   libfastrtps-dev libfastcdr-dev fastddsgen fastdds-tools
   libyaml-cpp-dev libspdlog-dev libfmt-dev
   libcli11-dev nlohmann-json3-dev
+  libssl-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   gnuplot-nox
   python3

@@ -1,28 +1,21 @@
 // Figure 1 through gnuplot: data files and a script are written next to the PNG, then gnuplot
 // runs as a child process with its output captured in figure1.log.
-#include <spawn.h>
-#include <sys/wait.h>
-#include <fcntl.h>
 #include <signal.h>
-#include <unistd.h>
 
 #include <algorithm>
-#include <cerrno>
-#include <chrono>
 #include <cmath>
-#include <cstring>
 #include <exception>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <sstream>
 #include <string>
-#include <thread>
+#include <system_error>
 #include <vector>
 
 #include "fdpe/report/report.hpp"
+#include "fdpe/runtime/subprocess.hpp"
 #include "io.hpp"
-
-extern char** environ;
 
 namespace fdpe::report {
 
@@ -103,44 +96,34 @@ std::string read_head(const fs::path& file, std::size_t max_chars) {
 // Runs `exe script` with stdin from /dev/null and stdout+stderr into log. Returns an empty
 // string on success, else what went wrong.
 std::string run_gnuplot(const std::string& exe, const fs::path& dir, const fs::path& script, const fs::path& log) {
-  posix_spawn_file_actions_t fa;
-  if (posix_spawn_file_actions_init(&fa) != 0) return "posix_spawn_file_actions_init failed";
-  posix_spawn_file_actions_addopen(&fa, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
-  posix_spawn_file_actions_addopen(&fa, STDOUT_FILENO, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_adddup2(&fa, STDOUT_FILENO, STDERR_FILENO);
+  runtime::SpawnOptions so;
   // The script names its files relative to the results folder, so the folder stays relocatable.
-  std::string a0 = exe, a1 = "-e", a2 = "cd " + gp_quote(dir), a3 = script.string();
-  char* argv[] = {a0.data(), a1.data(), a2.data(), a3.data(), nullptr};
-  pid_t pid = 0;
-  const int rc = posix_spawnp(&pid, exe.c_str(), &fa, nullptr, argv, environ);
-  posix_spawn_file_actions_destroy(&fa);
-  if (rc != 0) {
-    if (rc == ENOENT) return "gnuplot not found ('" + exe + "' is not on PATH; install gnuplot-nox)";
-    return "cannot start '" + exe + "': " + std::strerror(rc);
+  so.argv = {exe, "-e", "cd " + gp_quote(dir), script.string()};
+  so.search_path = true;
+  so.stdout_path = log.string();
+  so.stderr_to_stdout = true;
+  std::optional<runtime::Subprocess> child;
+  try {
+    child.emplace(runtime::Subprocess::spawn(so));
+  } catch (const std::system_error& e) {
+    if (e.code() == std::errc::no_such_file_or_directory)
+      return "gnuplot not found ('" + exe + "' is not on PATH; install gnuplot-nox)";
+    return e.what();
   }
   // A figure takes about a second; a gnuplot that hangs (e.g. a broken terminal driver) must not
-  // hold the run's results hostage: give it kGnuplotTimeout, then kill it and report that.
-  constexpr auto kGnuplotTimeout = std::chrono::seconds(120);
-  const auto deadline = std::chrono::steady_clock::now() + kGnuplotTimeout;
-  auto backoff = std::chrono::milliseconds(5);
-  int status = 0;
-  for (;;) {
-    const pid_t r = waitpid(pid, &status, WNOHANG);
-    if (r == pid) break;
-    if (r < 0 && errno != EINTR) return std::string("waitpid on gnuplot failed: ") + std::strerror(errno);
-    if (std::chrono::steady_clock::now() > deadline) {
-      kill(pid, SIGKILL);
-      waitpid(pid, &status, 0);
-      return "gnuplot did not finish within 120 s and was killed (see " + log.string() + ")";
-    }
-    std::this_thread::sleep_for(backoff);  // poll backoff while gnuplot draws
-    backoff = std::min(backoff * 2, std::chrono::milliseconds(100));
+  // hold the run's results hostage: give it kGnuplotTimeoutS, then kill it and report that.
+  constexpr double kGnuplotTimeoutS = 120;
+  const std::optional<int> code = child->wait_for(kGnuplotTimeoutS);
+  if (!code) {
+    child->signal(SIGKILL);
+    child->wait();
+    return "gnuplot did not finish within 120 s and was killed (see " + log.string() + ")";
   }
-  if (WIFEXITED(status) && WEXITSTATUS(status) == 0) return {};
-  std::string what = WIFEXITED(status) ? "exited with status " + std::to_string(WEXITSTATUS(status))
-                                       : "was killed by signal " + std::to_string(WTERMSIG(status));
+  if (*code == 0) return {};
+  std::string what = child->signalled() ? "was killed by signal " + std::to_string(*code - 128)
+                                        : "exited with status " + std::to_string(*code);
   // posix_spawnp may report a missing executable through the child's exit status 127.
-  if (WIFEXITED(status) && WEXITSTATUS(status) == 127) what += " (is '" + exe + "' installed?)";
+  if (*code == 127 && !child->signalled()) what += " (is '" + exe + "' installed?)";
   const std::string tail = read_head(log, 400);
   return "gnuplot " + what + (tail.empty() ? std::string() : ": " + tail) + " (see " + log.string() + ")";
 }

@@ -1,6 +1,6 @@
 # Whole-swarm tests: fdpe-swarm, fdpe-agent and fdpe-datagen as real processes over Fast DDS.
 add_executable(test_swarm integration/test_swarm.cpp)
-target_link_libraries(test_swarm PRIVATE fdpe_sim fdpe_report GTest::gtest_main nlohmann_json::nlohmann_json fdpe_flags)
+target_link_libraries(test_swarm PRIVATE fdpe_sim fdpe_report fdpe_runtime GTest::gtest_main nlohmann_json::nlohmann_json fdpe_flags)
 target_compile_definitions(test_swarm PRIVATE
   FDPE_CONFIG_DIR="${FDPE_SOURCE_DIR}/config"
   FDPE_AGENT_BIN="$<TARGET_FILE:fdpe-agent>"

@@ -1,14 +1,13 @@
 #pragma once
-// Child processes for integration tests: spawn with stdout/stderr to files, wait with a deadline
-// (polling waitpid with a short backoff; the wait is on the child's exit, not a fixed sleep),
-// and kill on destruction so a failing test never leaves processes behind.
+// Child processes for integration tests: fdpe::runtime::Subprocess with stdout/stderr to files,
+// a wait with a deadline (on the child's pidfd, not a fixed sleep), and a kill on destruction so
+// a failing test never leaves processes behind.
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/file.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <fstream>
 #include <sstream>
@@ -17,82 +16,35 @@
 #include <thread>
 #include <vector>
 
-extern char** environ;
+#include "fdpe/runtime/subprocess.hpp"
 
 namespace fdpe::test {
 
 class Process {
  public:
+  /// Starts argv (argv[0] a path) with stdin from /dev/null, stdout into out_path and stderr into
+  /// err_path (both truncated), and extra_env ("KEY=VALUE", overriding the parent's KEY).
+  /// Throws std::runtime_error ("cannot start <argv0>: <reason>").
   Process(const std::vector<std::string>& argv, const std::string& out_path, const std::string& err_path,
           const std::vector<std::string>& extra_env = {})
-      : out_(out_path), err_(err_path) {
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_addopen(&fa, STDOUT_FILENO, out_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_addopen(&fa, STDERR_FILENO, err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_addopen(&fa, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
-    std::vector<char*> args;
-    for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-    args.push_back(nullptr);
-    std::vector<std::string> env_store;
-    for (char** e = environ; *e; ++e) env_store.emplace_back(*e);
-    for (const auto& e : extra_env) env_store.push_back(e);
-    std::vector<char*> envp;
-    for (auto& e : env_store) envp.push_back(e.data());
-    envp.push_back(nullptr);
-    const int rc = posix_spawn(&pid_, argv.at(0).c_str(), &fa, nullptr, args.data(), envp.data());
-    posix_spawn_file_actions_destroy(&fa);
-    if (rc != 0) throw std::runtime_error("cannot spawn " + argv[0]);
-  }
-  ~Process() {
-    if (pid_ > 0 && !exited_) {
-      ::kill(pid_, SIGKILL);
-      int st;
-      ::waitpid(pid_, &st, 0);
-    }
-  }
-  Process(const Process&) = delete;
-  Process& operator=(const Process&) = delete;
+      : child_(runtime::Subprocess::spawn(options(argv, out_path, err_path, extra_env))),
+        out_(out_path),
+        err_(err_path) {}
 
-  pid_t pid() const { return pid_; }
-  void signal(int sig) { ::kill(pid_, sig); }
+  pid_t pid() const { return child_.pid(); }
+  void signal(int sig) { child_.signal(sig); }
 
   /// Waits until the child exits or the deadline passes. Returns the exit code, 128+signal for a
-  /// signalled child, or -1 on timeout (the child is then killed).
+  /// signalled child, or -1 on timeout (the child is then killed; later calls return -1 too).
   int wait(double timeout_s) {
-    if (exited_) return code_;
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-    auto backoff = std::chrono::milliseconds(1);
-    for (;;) {
-      int st = 0;
-      const pid_t r = ::waitpid(pid_, &st, WNOHANG);
-      if (r == pid_) {
-        exited_ = true;
-        code_ = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-        return code_;
-      }
-      if (std::chrono::steady_clock::now() > deadline) {
-        ::kill(pid_, SIGKILL);
-        ::waitpid(pid_, &st, 0);
-        exited_ = true;
-        code_ = -1;
-        return code_;
-      }
-      std::this_thread::sleep_for(backoff);  // poll backoff while waiting for the child's exit
-      backoff = std::min(backoff * 2, std::chrono::milliseconds(50));
-    }
+    if (timed_out_) return -1;
+    if (const auto code = child_.wait_for(timeout_s)) return *code;
+    child_.signal(SIGKILL);
+    child_.wait();
+    timed_out_ = true;
+    return -1;
   }
-  bool running() {
-    if (exited_) return false;
-    int st = 0;
-    const pid_t r = ::waitpid(pid_, &st, WNOHANG);
-    if (r == pid_) {
-      exited_ = true;
-      code_ = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-      return false;
-    }
-    return true;
-  }
+  bool running() { return child_.running(); }
   std::string out() const { return slurp(out_); }
   std::string err() const { return slurp(err_); }
 
@@ -104,9 +56,18 @@ class Process {
   }
 
  private:
-  pid_t pid_ = -1;
-  bool exited_ = false;
-  int code_ = -1;
+  static runtime::SpawnOptions options(const std::vector<std::string>& argv, const std::string& out_path,
+                                       const std::string& err_path, const std::vector<std::string>& extra_env) {
+    runtime::SpawnOptions o;
+    o.argv = argv;
+    o.env = extra_env;
+    o.stdout_path = out_path;
+    o.stderr_path = err_path;
+    return o;
+  }
+
+  runtime::Subprocess child_;  // kill_on_destroy: SIGKILLed and reaped if still running
+  bool timed_out_ = false;
   std::string out_, err_;
 };
 

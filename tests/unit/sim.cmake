@@ -1,5 +1,5 @@
 add_executable(test_sim unit/test_sim.cpp)
-target_link_libraries(test_sim PRIVATE fdpe_sim GTest::gtest_main fdpe_flags)
+target_link_libraries(test_sim PRIVATE fdpe_sim fdpe_runtime GTest::gtest_main fdpe_flags)
 target_compile_definitions(test_sim PRIVATE FDPE_CONFIG_DIR="${FDPE_SOURCE_DIR}/config"
                                             FDPE_SIM_BIN="$<TARGET_FILE:fdpe-sim>")
 add_dependencies(test_sim fdpe-sim)
