@@ -82,24 +82,31 @@
       </rtps>
     </participant>
 
-    <!-- Combine vectors: one small sample per agent and iteration, along graph edges only
-         (partitions set in code). RELIABLE + VOLATILE: the start barrier waits for matching
-         before the first sample. KEEP_LAST 32: a neighbour is at most a round or two ahead.
-         Heartbeat 20 ms, NACK response 1 ms: a lost fragment is repaired within tens of ms
+    <!-- Combine messages (vectors, and the rejoin protocol's hellos and re-requests): one small
+         sample per agent and iteration, along graph edges only (partitions set in code).
+         RELIABLE + TRANSIENT_LOCAL, KEEP_LAST 8: with VOLATILE, a writer that already holds
+         samples positions every newly matched reader with a GAP, and a GAP that races the
+         reader's own discovery desynchronises the pair in Fast DDS 2.9 (eProsima/Fast-DDS#6456):
+         each later sample then carries a GAP over the whole history so far, and a 10-agent swarm
+         fell from 900 to 15 rounds/s. Hellos precede matching and restarted agents match late,
+         so FDPE must avoid it; a late reader now gets the last 8 samples, which the protocol
+         drops as stale or duplicates. Older losses are re-requested by the protocol itself.
+         Heartbeat 20 ms, NACK response 1 ms: a lost sample is repaired within tens of ms
          instead of the 3 s default. Liveliness 5 s lease: a dead neighbour is reported as
-         peer_lost. The writer offers MANUAL_BY_TOPIC and fdpe_dds asserts it every
-         announcement_period from a small thread: Fast DDS 2.9 tracks AUTOMATIC liveliness per
-         kind instead of per writer (eProsima/Fast-DDS#4373), so one live neighbour would keep
-         a dead one "alive" until the participant lease ends. Readers request MANUAL_BY_TOPIC
-         too: with AUTOMATIC requested, 2.9 does not track the writers one by one either. -->
+         lost and awaited for dds.rejoin_timeout_s. The writer offers MANUAL_BY_TOPIC and
+         fdpe_dds asserts it every announcement_period from a small thread: Fast DDS 2.9 tracks
+         AUTOMATIC liveliness per kind instead of per writer (eProsima/Fast-DDS#4373), so one
+         live neighbour would keep a dead one "alive" until the participant lease ends. Readers
+         request MANUAL_BY_TOPIC too: with AUTOMATIC requested, 2.9 does not track the writers
+         one by one either. -->
     <data_writer profile_name="fdpe_combine_writer">
       <topic>
-        <historyQos><kind>KEEP_LAST</kind><depth>32</depth></historyQos>
+        <historyQos><kind>KEEP_LAST</kind><depth>8</depth></historyQos>
         <resourceLimitsQos>
-          <max_samples>32</max_samples>
+          <max_samples>8</max_samples>
           <max_instances>1</max_instances>
-          <max_samples_per_instance>32</max_samples_per_instance>
-          <allocated_samples>32</allocated_samples>
+          <max_samples_per_instance>8</max_samples_per_instance>
+          <allocated_samples>8</allocated_samples>
           <extra_samples>1</extra_samples>
         </resourceLimitsQos>
       </topic>
@@ -108,7 +115,7 @@
           <kind>RELIABLE</kind>
           <max_blocking_time><sec>1</sec></max_blocking_time>
         </reliability>
-        <durability><kind>VOLATILE</kind></durability>
+        <durability><kind>TRANSIENT_LOCAL</kind></durability>
         <liveliness>
           <kind>MANUAL_BY_TOPIC</kind>
           <lease_duration><sec>5</sec></lease_duration>
@@ -126,18 +133,18 @@
 
     <data_reader profile_name="fdpe_combine_reader">
       <topic>
-        <historyQos><kind>KEEP_LAST</kind><depth>32</depth></historyQos>
+        <historyQos><kind>KEEP_LAST</kind><depth>8</depth></historyQos>
         <resourceLimitsQos>
-          <max_samples>32</max_samples>
+          <max_samples>8</max_samples>
           <max_instances>1</max_instances>
-          <max_samples_per_instance>32</max_samples_per_instance>
-          <allocated_samples>32</allocated_samples>
+          <max_samples_per_instance>8</max_samples_per_instance>
+          <allocated_samples>8</allocated_samples>
           <extra_samples>1</extra_samples>
         </resourceLimitsQos>
       </topic>
       <qos>
         <reliability><kind>RELIABLE</kind></reliability>
-        <durability><kind>VOLATILE</kind></durability>
+        <durability><kind>TRANSIENT_LOCAL</kind></durability>
         <liveliness>
           <kind>MANUAL_BY_TOPIC</kind>
           <lease_duration><sec>5</sec></lease_duration>

@@ -3,108 +3,75 @@
 #include <sys/resource.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
-#include <optional>
+#include <random>
 
+#include "fdpe/agent/observers.hpp"
 #include "fdpe/core/errors.hpp"
+#include "fdpe/core/runner.hpp"
 #include "fdpe/dds/exchange.hpp"
 #include "fdpe/dds/participant.hpp"
 #include "fdpe/dds/reference.hpp"
 #include "fdpe/dds/status.hpp"
 #include "fdpe/dds/trajectory.hpp"
-#include "fdpe/report/report.hpp"
+#include "fdpe/report/agent_results.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/sim/scenario.hpp"
+#include "fdpe/sim/simulator.hpp"
 
 namespace fdpe::services {
 
 namespace {
 
-using Clock = std::chrono::steady_clock;
 namespace fs = std::filesystem;
 
-std::vector<double> to_vec(const Eigen::Ref<const Eigen::VectorXd>& v) { return {v.data(), v.data() + v.size()}; }
-
-std::vector<std::string> to_hex(const std::vector<double>& v) {
-  std::vector<std::string> h;
-  for (double d : v) h.push_back(report::double_hex(d));
-  return h;
+nlohmann::json tag_json(const core::IterationTag& t) {
+  return {{"run", t.run}, {"epoch", t.epoch}, {"iteration", t.iteration}};
 }
 
-double sq_dist(const std::vector<double>& a, const std::vector<double>& b) {
-  if (a.size() != b.size() || a.empty()) return std::nan("");
-  double s = 0.0;
-  for (std::size_t i = 0; i < a.size(); ++i) s += (a[i] - b[i]) * (a[i] - b[i]);
-  return s;
+nlohmann::json counters_json(const net::ProtocolCounters& c, std::uint64_t transport_rejected) {
+  return {{"published", c.published},
+          {"accepted", c.accepted},
+          {"duplicates", c.duplicates},
+          {"stale", c.stale},
+          {"outside_window", c.outside_window},
+          {"rejected", c.rejected + transport_rejected},
+          {"replay_mismatches", c.replay_mismatches},
+          {"resend_requests", c.resend_requests},
+          {"replayed", c.replayed},
+          {"hellos", c.hellos},
+          {"rejoins", c.rejoins}};
 }
 
-/// What one algorithm run of this agent produced; written to the results file.
-struct RunRecord {
-  std::string name;
-  core::AlgorithmKind kind{};
-  std::vector<std::vector<double>> theta_per_epoch;  ///< epoch 0 (initial) .. last completed
-  bool diverged = false;
-  std::string error;
-  double seconds = 0.0;
-  std::int64_t iterations = 0;
-};
+int exit_code_of(core::RunnerOutcome o, net::PeerProtocol::Failure f) {
+  switch (o) {
+    case core::RunnerOutcome::kCompleted: return runtime::kExitOk;
+    case core::RunnerOutcome::kDiverged: return runtime::kExitDiverged;
+    case core::RunnerOutcome::kStopped: return runtime::kExitStopped;
+    case core::RunnerOutcome::kTimeout:
+    case core::RunnerOutcome::kPeerLost: return runtime::kExitTimeout;
+    case core::RunnerOutcome::kFailed:
+      return f == net::PeerProtocol::Failure::kReplayMismatch ? runtime::kExitIntegrity : runtime::kExitBadConfig;
+    case core::RunnerOutcome::kRunning: break;
+  }
+  return runtime::kExitError;
+}
 
-/// Matched counts at the start barrier: by the end, neighbours that finished first have left.
-struct Matched {
+/// The DDS matched counts when the start barrier passes (the results file records them).
+class MatchedAtStart final : public core::RunnerObserver {
+ public:
+  explicit MatchedAtStart(const dds::DdsNeighbourExchange& ex) : ex_(ex) {}
+  void on_start(const core::AgentRunner&) override {
+    writer = ex_.writer_matched();
+    reader = ex_.reader_matched();
+  }
   int writer = -1, reader = -1;
-};
 
-void write_results_file(const fs::path& path, const config::Config& cfg, int id, int degree,
-                        const std::vector<RunRecord>& runs, const dds::DdsNeighbourExchange& ex,
-                        const Matched& at_start) {
-  nlohmann::json j;
-  j["agent"] = id;
-  j["run_id"] = cfg.swarm.run_id;
-  j["degree"] = degree;
-  j["writer_matched"] = at_start.writer;  // at the start barrier
-  j["reader_matched"] = at_start.reader;
-  j["writer_matched_at_end"] = ex.writer_matched();
-  j["reader_matched_at_end"] = ex.reader_matched();
-  const auto c = ex.counters();
-  j["counters"] = {{"published", c.published},
-                   {"accepted", c.accepted},
-                   {"stale", c.stale},
-                   {"duplicates", c.duplicates},
-                   {"rejected", c.rejected}};
-  j["runs"] = nlohmann::json::array();
-  for (const auto& r : runs) {
-    nlohmann::json jr;
-    jr["name"] = r.name;
-    jr["algorithm"] = core::to_string(r.kind);
-    jr["epochs_completed"] = r.theta_per_epoch.empty() ? 0 : static_cast<std::int64_t>(r.theta_per_epoch.size()) - 1;
-    jr["diverged"] = r.diverged;
-    jr["error"] = r.error;
-    jr["seconds"] = r.seconds;
-    jr["iterations"] = r.iterations;
-    jr["iterations_per_s"] = r.seconds > 0 ? static_cast<double>(r.iterations) / r.seconds : 0.0;
-    if (!r.theta_per_epoch.empty()) {
-      jr["final_theta"] = r.theta_per_epoch.back();
-      jr["final_theta_hex"] = to_hex(r.theta_per_epoch.back());
-    }
-    nlohmann::json per = nlohmann::json::array();
-    for (const auto& th : r.theta_per_epoch) per.push_back(to_hex(th));
-    jr["theta_hex_per_epoch"] = std::move(per);
-    j["runs"].push_back(std::move(jr));
-  }
-  fs::create_directories(path.parent_path());
-  const fs::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream f(tmp);
-    if (!f) throw std::runtime_error(tmp.string() + ": cannot write agent results");
-    f << j.dump() << "\n";
-    if (!f) throw std::runtime_error(tmp.string() + ": cannot write agent results");
-  }
-  fs::rename(tmp, path);  // readers never see a half-written file
-}
+ private:
+  const dds::DdsNeighbourExchange& ex_;
+};
 
 }  // namespace
 
@@ -114,6 +81,7 @@ AgentApp::AgentApp(config::Config cfg, AgentOptions opts) : cfg_(std::move(cfg))
                               std::to_string(cfg_.swarm.agents - 1) + " for swarm.agents " +
                               std::to_string(cfg_.swarm.agents) + ")");
   if (!opts_.results_dir.empty()) cfg_.output.dir = opts_.results_dir;
+  if (!opts_.state_dir.empty()) cfg_.agent.state_dir = opts_.state_dir;
   config::check_dds_files(cfg_);
   if (!opts_.only.empty()) {
     // Config order, each run once: the runs' numbers in DDS messages must agree between agents.
@@ -127,202 +95,235 @@ AgentApp::AgentApp(config::Config cfg, AgentOptions opts) : cfg_(std::move(cfg))
       if (std::find(opts_.only.begin(), opts_.only.end(), r.name) != opts_.only.end()) kept.push_back(r);
     cfg_.algorithm.runs = kept;
   }
+  fingerprint_ = agent::fingerprint_of(config::canonical_text(cfg_));
+
+  // ---- the state directory: lock, count this start, load the newest usable checkpoint ----------
+  const fs::path dir = config::state_dir_of(cfg_, opts_.id);
+  state_ = std::make_unique<agent::AgentState>(dir);
+  starts_before_ = state_->count_start();
+  if (opts_.fresh) {
+    state_->discard();
+    runtime::log_info("state_discarded", {{"state_dir", dir.string()}, {"reason", "--fresh"}});
+  }
+  auto loaded = state_->load_checkpoint();
+  for (const auto& r : loaded.rejected)
+    runtime::log_error("checkpoint_corrupt", {{"file", r.path.string()}, {"reason", r.reason}, {"detail", r.detail},
+                                              {"action", loaded.checkpoint ? "falling back to an older checkpoint"
+                                                                           : "no older checkpoint"}});
+  if (!loaded.checkpoint && !loaded.rejected.empty())
+    throw std::runtime_error("no usable checkpoint in " + (dir / "checkpoints").string() + " (newest: " +
+                             loaded.rejected.front().reason + ", " + loaded.rejected.front().detail +
+                             "); --fresh discards them and starts over");
+  if (loaded.checkpoint) {
+    const auto& c = *loaded.checkpoint;
+    if (c.agent != opts_.id || c.run_id != cfg_.swarm.run_id || c.fingerprint != fingerprint_)
+      throw config::ConfigError(
+          dir.string() + " holds a checkpoint of another run (agent " + std::to_string(c.agent) + ", run_id " + c.run_id +
+          ", config fingerprint " + std::to_string(c.fingerprint) + "; this is agent " + std::to_string(opts_.id) +
+          ", run_id " + cfg_.swarm.run_id + ", fingerprint " + std::to_string(fingerprint_) +
+          "): refusing to resume; --fresh discards it");
+    checkpoint_ = std::move(loaded.checkpoint);
+    checkpoint_generation_ = loaded.generation;
+  }
 }
 
-void AgentApp::stop() {
-  stop_.store(true);
-  std::lock_guard<std::mutex> lk(exchange_mu_);  // run() cannot destroy the exchange meanwhile
-  if (auto* ex = static_cast<dds::DdsNeighbourExchange*>(exchange_)) ex->stop();
-}
+AgentApp::~AgentApp() = default;
 
 int AgentApp::run() {
   const int id = opts_.id;
   const auto& dcfg = cfg_.dds;
+  const auto& runs = cfg_.algorithm.runs;
   // Everything but the data is derived from the config, exactly as the simulator does.
   const sim::Network net = sim::build_network(cfg_);
   const core::LqrSolution lqr = core::solve_auv_lqr(cfg_.scenario.auv);
   const std::vector<int>& neighbours = net.graph.neighbours[static_cast<std::size_t>(id)];
   const int degree = static_cast<int>(neighbours.size());
-  runtime::log_info("agent_start", {{"config", cfg_.source},
-                                    {"run_id", cfg_.swarm.run_id},
-                                    {"agents", cfg_.swarm.agents},
-                                    {"neighbours", neighbours},
-                                    {"domain", dcfg.domain},
-                                    {"runs", cfg_.algorithm.runs.size()}});
+  const int J = cfg_.scenario.auv.samples / cfg_.algorithm.minibatch;
+  const core::RoundSchedule schedule{static_cast<std::uint32_t>(runs.size()), cfg_.algorithm.epochs, J};
+  // A restart replays from its newest checkpoint, or the one before if the newest is damaged:
+  // neighbours keep two checkpoint intervals of rounds, plus the round in flight either way.
+  const std::int64_t retention = 2 * cfg_.agent.checkpoint_every_epochs * J + 2;
+  std::random_device entropy;
+  const std::uint64_t incarnation = net::make_incarnation(starts_before_, static_cast<std::uint32_t>(entropy()));
+  const fs::path results_path = fs::path(cfg_.output.dir) / "agents" / ("agent-" + std::to_string(id) + ".json");
 
+  nlohmann::json start = {{"config", cfg_.source},
+                          {"run_id", cfg_.swarm.run_id},
+                          {"agents", cfg_.swarm.agents},
+                          {"neighbours", neighbours},
+                          {"domain", dcfg.domain},
+                          {"runs", runs.size()},
+                          {"incarnation", incarnation},
+                          {"start", starts_before_ + 1},
+                          {"state_dir", state_->dir().string()}};
+  if (checkpoint_) {
+    const core::IterationTag at = checkpoint_->position.run >= schedule.runs
+                                      ? core::IterationTag{checkpoint_->position.run, 0, 0}
+                                      : core::IterationTag{checkpoint_->position.run,
+                                                           checkpoint_->runs.at(checkpoint_->position.run).epochs_completed(), 0};
+    start["resumed_from"] = {{"checkpoint", checkpoint_generation_}, {"complete", checkpoint_->complete}, {"at", tag_json(at)}};
+  }
+  runtime::log_info("agent_start", start);
+
+  report::AgentResults results;
+  results.agent = id;
+  results.run_id = cfg_.swarm.run_id;
+  results.degree = degree;
+  results.starts = starts_before_ + 1;
+
+  if (checkpoint_ && checkpoint_->complete) {
+    // Nothing is left to do: the results are in the checkpoint.
+    results.runs = checkpoint_->runs;
+    results.exit_code = runtime::kExitOk;
+    report::write_agent_results(results_path, results);
+    runtime::log_info("already_complete", {{"checkpoint", checkpoint_generation_}, {"results", results_path.string()}});
+    return runtime::kExitOk;
+  }
+
+  // ---- DDS ------------------------------------------------------------------------------------
   dds::Participant participant(dcfg, "fdpe-agent-" + std::to_string(id), opts_.participant_id);
   dds::StatusPublisher status(participant, dcfg);
-  dds::TrajectorySubscriber trajectories(participant, dcfg, cfg_.swarm.run_id, id);
   dds::ReferenceSubscriber references(participant, dcfg, cfg_.swarm.run_id);
-  dds::DdsNeighbourExchange exchange(participant, dcfg, cfg_.swarm.run_id, id, neighbours, 6);
-  {
-    std::lock_guard<std::mutex> lk(exchange_mu_);
-    exchange_ = &exchange;
-  }
-  struct Detach {  // stop() must never touch the exchange after it is gone
-    std::mutex& mu;
-    void*& p;
-    ~Detach() {
-      std::lock_guard<std::mutex> lk(mu);
-      p = nullptr;
-    }
-  } detach{exchange_mu_, exchange_};
-  if (stop_.load()) exchange.stop();
+  dds::ExchangeSession session;
+  session.agent = id;
+  session.neighbours = neighbours;
+  session.dim = 2 * lqr.theta_o.size();
+  session.run_id = cfg_.swarm.run_id;
+  session.incarnation = incarnation;
+  session.fingerprint = fingerprint_;
+  session.schedule = schedule;
+  session.retention = retention;
+  dds::DdsNeighbourExchange exchange(participant, dcfg, session, stop_.token());
 
   dds::AgentStatus st;
   st.agent = id;
   st.run_id = cfg_.swarm.run_id;
   st.sq_error = st.sq_emp_error = std::nan("");
-  auto say = [&](const std::string& state) {
+  auto say = [&](const std::string& state, const core::AgentRunner* r) {
     st.state = state;
+    if (r != nullptr) {
+      st.run = r->tag().run;
+      st.epoch = r->tag().epoch;
+      st.iteration = r->tag().iteration;
+      if (r->algorithm() != nullptr) {
+        const auto t = r->algorithm()->theta();
+        st.theta.assign(t.data(), t.data() + t.size());
+      }
+    }
     st.timestamp_ns = 0;
     status.publish(st);
   };
-  say("waiting_data");
 
-  // ---- start barrier: own data, then every neighbour matched --------------------------------
-  const auto raw = trajectories.wait_for(id, dcfg.start_timeout_s, &stop_);
+  // ---- data: its own copy, else from the data generator (then kept) ----------------------------
+  std::string problem;
+  std::optional<core::RawDataset> raw;
+  if (auto copy = state_->load_data(&problem)) {
+    if (copy->fingerprint == fingerprint_ && copy->run_id == cfg_.swarm.run_id && copy->data.agent == id) {
+      raw = std::move(copy->data);
+      runtime::log_info("data_loaded", {{"source", "state_dir"}, {"samples", raw->size()}});
+    } else {
+      problem = "the dataset copy belongs to another run or configuration";
+    }
+  }
+  if (!problem.empty()) runtime::log_warn("data_copy_unusable", {{"detail", problem}, {"action", "waiting for fdpe-datagen"}});
   if (!raw) {
-    if (stop_.load()) return runtime::kExitStopped;
-    runtime::log_error("timeout", {{"for", "trajectory"},
-                                   {"waited_s", dcfg.start_timeout_s},
-                                   {"hint", "is fdpe-datagen running on DDS domain " + std::to_string(dcfg.domain) +
-                                                " with run_id " + cfg_.swarm.run_id + "?"}});
-    say("no_data");
-    return runtime::kExitTimeout;
+    say("waiting_data", nullptr);
+    dds::TrajectorySubscriber trajectories(participant, dcfg, cfg_.swarm.run_id, id);
+    raw = trajectories.wait_for(id, dcfg.start_timeout_s, stop_.token());
+    if (!raw) {
+      if (stop_.stop_requested()) return runtime::kExitStopped;
+      runtime::log_error("timeout", {{"for", "trajectory"},
+                                     {"waited_s", dcfg.start_timeout_s},
+                                     {"hint", "is fdpe-datagen running on DDS domain " + std::to_string(dcfg.domain) +
+                                                  " with run_id " + cfg_.swarm.run_id + "?"}});
+      say("no_data", nullptr);
+      return runtime::kExitTimeout;
+    }
+    state_->save_data(agent::DataCopy{fingerprint_, cfg_.swarm.run_id, *raw});  // before confirming
+    runtime::log_info("data_received", {{"samples", raw->size()}, {"behaviour", raw->behaviour}, {"kept_in", state_->dir().string()}});
   }
   const sim::AgentData data = sim::build_agent_data(cfg_, lqr, *raw);
   if (data.importance.collapsed)
     runtime::log_warn("importance_collapse", {{"effective_sample_size", data.importance.effective_sample_size},
                                               {"samples", data.data->size()}});
-  say("data_received");
-  runtime::log_info("data_received", {{"samples", data.data->size()}, {"behaviour", raw->behaviour}});
-  if (!exchange.wait_matched(dcfg.start_timeout_s)) {
-    if (stop_.load()) return runtime::kExitStopped;
-    runtime::log_error("timeout", {{"for", "neighbour_matching"},
-                                   {"writer_matched", exchange.writer_matched()},
-                                   {"reader_matched", exchange.reader_matched()},
-                                   {"degree", degree},
-                                   {"waited_s", dcfg.start_timeout_s}});
-    say("failed");
-    return runtime::kExitTimeout;
-  }
-  const Matched matched{exchange.writer_matched(), exchange.reader_matched()};
-  runtime::log_info("matched", {{"writer_matched", matched.writer},
-                                {"reader_matched", matched.reader},
-                                {"degree", degree}});
+  say("data_received", nullptr);
 
-  // ---- the runs ------------------------------------------------------------------------------
+  // ---- the runner and its observers -----------------------------------------------------------
   const core::ProblemSpec spec = sim::problem_spec(cfg_, data.data->M);
-  std::optional<dds::Reference> ref;
-  std::vector<RunRecord> records;
-  const fs::path results_path = fs::path(cfg_.output.dir) / "agents" / ("agent-" + std::to_string(id) + ".json");
-  int exit_code = runtime::kExitOk;
-  std::vector<const double*> nbr;
+  core::AgentRunner::Options ro;
+  ro.checkpoint_every_epochs = cfg_.agent.checkpoint_every_epochs;
+  ro.refuse_non_finite = true;  // a non-finite vector cannot go on the wire: report the divergence now
+  core::AgentRunner runner(id, schedule, sim::algorithm_factory(cfg_, runs, id, data.data, spec, net), exchange, ro);
 
-  for (std::size_t r = 0; r < cfg_.algorithm.runs.size() && exit_code == runtime::kExitOk; ++r) {
-    const auto& run = cfg_.algorithm.runs[r];
-    auto alg = core::make_agent_algorithm(id, data.data, spec, sim::algorithm_params(cfg_, run), net.graph, net.L,
-                                          cfg_.swarm.seed);
-    RunRecord rec;
-    rec.name = run.name;
-    rec.kind = run.kind;
-    rec.theta_per_epoch.push_back(to_vec(alg->theta()));
-    st.run = static_cast<std::uint32_t>(r);
-    st.epoch = 0;
-    st.iteration = 0;
-    st.theta = rec.theta_per_epoch.back();
-    say("running");
-    runtime::log_info("run_start", {{"run", run.name}, {"algorithm", core::to_string(run.kind)},
-                                    {"epochs", cfg_.algorithm.epochs}});
-    const auto t0 = Clock::now();
-    auto last_epoch_t = t0;
-    try {
-      for (std::int64_t e = 0; e < cfg_.algorithm.epochs && exit_code == runtime::kExitOk; ++e) {
-        for (int i = 0; i < alg->iterations_per_epoch(); ++i) {
-          const core::IterationTag tag{static_cast<std::uint32_t>(r), e, i};
-          const std::vector<double>& phi = alg->local_step();
-          // A non-finite vector cannot go on the wire (the exchange refuses it). The simulator
-          // carries it to the epoch end and reports the divergence there; report it now, for
-          // the same epoch, with the same exit code.
-          for (double v : phi)
-            if (!std::isfinite(v)) throw core::DivergenceError(id, e, INFINITY, core::to_string(run.kind));
-          exchange.publish(tag, phi);
-          const core::ExchangeStatus s = exchange.collect(tag, nbr);
-          if (s != core::ExchangeStatus::kOk) {
-            exit_code = s == core::ExchangeStatus::kStopped ? runtime::kExitStopped : runtime::kExitTimeout;
-            runtime::log_error(s == core::ExchangeStatus::kStopped ? "stopped" : "exchange_failed",
-                               {{"run", run.name},
-                                {"tag", tag.str()},
-                                {"status", s == core::ExchangeStatus::kPeerLost  ? "peer_lost"
-                                           : s == core::ExchangeStatus::kTimeout ? "timeout"
-                                                                                 : "stopped"}});
-            break;
-          }
-          alg->combine(nbr);
-          ++rec.iterations;
-        }
-        if (exit_code != runtime::kExitOk) break;
-        // Epoch boundary: record, report, log.
-        rec.theta_per_epoch.push_back(to_vec(alg->theta()));
-        if (!ref) ref = references.latest();
-        const auto now = Clock::now();
-        const double dt = std::chrono::duration<double>(now - last_epoch_t).count();
-        last_epoch_t = now;
-        st.epoch = e + 1;
-        st.theta = rec.theta_per_epoch.back();
-        nlohmann::json line = {{"run", run.name},
-                               {"epoch", e + 1},
-                               {"theta", st.theta},
-                               {"iterations_per_s", dt > 0 ? alg->iterations_per_epoch() / dt : 0.0}};
-        if (ref) {
-          st.sq_error = sq_dist(st.theta, ref->theta_o);
-          st.sq_emp_error = sq_dist(st.theta, ref->theta_emp);
-          line["sq_error"] = st.sq_error;
-          line["sq_emp_error"] = st.sq_emp_error;
-        }
-        runtime::log_info("epoch", line);
-        say("running");
-      }
-    } catch (const core::DivergenceError& d) {
-      rec.diverged = true;
-      rec.error = d.what();
-      rec.theta_per_epoch.push_back(to_vec(alg->theta()));
-      runtime::log_error("diverged", {{"run", run.name}, {"epoch", d.epoch()}, {"error", d.what()}});
-      exit_code = runtime::kExitDiverged;
-    }
-    rec.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
-    runtime::log_info("run_end", {{"run", run.name},
-                                  {"epochs", static_cast<std::int64_t>(rec.theta_per_epoch.size()) - 1},
-                                  {"seconds", rec.seconds},
-                                  {"iterations_per_s", rec.seconds > 0 ? rec.iterations / rec.seconds : 0.0},
-                                  {"final_theta", rec.theta_per_epoch.back()},
-                                  {"final_theta_hex", to_hex(rec.theta_per_epoch.back())}});
-    records.push_back(std::move(rec));
+  agent::ResultsRecorder recorder(runs);
+  agent::EpochLogger logger(runs, [&]() -> std::optional<agent::References> {
+    if (auto r = references.latest()) return agent::References{r->theta_o, r->theta_emp};
+    return std::nullopt;
+  });
+  agent::StatusReporter reporter([&](const std::string& state, const core::AgentRunner* r) {
+    st.sq_error = logger.sq_error();
+    st.sq_emp_error = logger.sq_emp_error();
+    say(state, r);
+  });
+  agent::Checkpointer checkpointer(*state_, [&](const core::AgentRunner& r) {
+    agent::AgentCheckpoint c;
+    c.fingerprint = fingerprint_;
+    c.run_id = cfg_.swarm.run_id;
+    c.agent = id;
+    c.position = r.position();
+    c.exchange = exchange.save();
+    c.runs = recorder.snapshot();
+    return c;
+  });
+  MatchedAtStart matched(exchange);
+  for (core::RunnerObserver* o : std::initializer_list<core::RunnerObserver*>{&recorder, &logger, &reporter, &checkpointer, &matched})
+    runner.add_observer(*o);
+  if (checkpoint_) {
+    recorder.restore(checkpoint_->runs);
+    exchange.restore(checkpoint_->exchange);
+    runner.resume(checkpoint_->position);
   }
 
-  // ---- end barrier: neighbours hold our last vector before we leave ------------------------------
-  if (exit_code == runtime::kExitOk && !exchange.wait_acknowledged(dcfg.end_timeout_s)) {
-    if (stop_.load()) {
-      exit_code = runtime::kExitStopped;
-    } else {
-      runtime::log_error("timeout", {{"for", "acknowledgments"}, {"waited_s", dcfg.end_timeout_s}});
-      exit_code = runtime::kExitTimeout;
-    }
+  const core::RunnerOutcome outcome = runner.run(stop_.token());
+
+  // ---- the end ----------------------------------------------------------------------------------
+  const int exit_code = exit_code_of(outcome, exchange.protocol().failure());
+  if (outcome == core::RunnerOutcome::kCompleted) {
+    agent::AgentCheckpoint done;
+    done.fingerprint = fingerprint_;
+    done.run_id = cfg_.swarm.run_id;
+    done.agent = id;
+    done.complete = true;
+    done.position = runner.position();
+    done.runs = recorder.snapshot();
+    state_->save_checkpoint(done);
+  } else if (outcome != core::RunnerOutcome::kStopped && outcome != core::RunnerOutcome::kDiverged) {
+    const int lost = exchange.protocol().lost_agent();
+    runtime::log_error("session_failed", {{"outcome", core::to_string(outcome)},
+                                          {"status", core::to_string(runner.exchange_status())},
+                                          {"neighbour", lost},
+                                          {"tag", tag_json(runner.tag())}});
   }
-  write_results_file(results_path, cfg_, id, degree, records, exchange, matched);
-  const auto c = exchange.counters();
-  say(exit_code == runtime::kExitOk ? "done" : exit_code == runtime::kExitStopped ? "stopped" : "failed");
-  status.wait_acknowledged(2.0, nullptr);  // best effort: let monitors see the final state
+  results.writer_matched = matched.writer;
+  results.reader_matched = matched.reader;
+  results.writer_matched_at_end = exchange.writer_matched();
+  results.reader_matched_at_end = exchange.reader_matched();
+  results.counters = counters_json(exchange.protocol().counters(), exchange.transport_rejected());
+  results.counters["checkpoints"] = checkpointer.written();
+  results.counters["checkpoint_seconds"] = checkpointer.seconds();
+  results.runs = recorder.snapshot();
+  results.exit_code = exit_code;
+  report::write_agent_results(results_path, results);
+  say(exit_code == runtime::kExitOk ? "done" : exit_code == runtime::kExitStopped ? "stopped" : "failed", &runner);
   rusage ru{};
   getrusage(RUSAGE_SELF, &ru);
-  runtime::log_info("agent_end", {{"exit_code", exit_code},
-                                  {"max_rss_kb", ru.ru_maxrss},
-                                  {"results", results_path.string()},
-                                  {"published", c.published},
-                                  {"stale", c.stale},
-                                  {"duplicates", c.duplicates},
-                                  {"rejected", c.rejected}});
+  nlohmann::json end = counters_json(exchange.protocol().counters(), exchange.transport_rejected());
+  end["exit_code"] = exit_code;
+  end["outcome"] = core::to_string(outcome);
+  end["max_rss_kb"] = ru.ru_maxrss;
+  end["results"] = results_path.string();
+  end["checkpoints"] = checkpointer.written();
+  runtime::log_info("agent_end", end);
   return exit_code;
 }
 

@@ -1,13 +1,17 @@
 #pragma once
-// fdpe-agent's application object: one agent of the swarm. It discovers its neighbours over
-// DDS, receives its trajectories from fdpe-datagen, builds features with the core, and drives
-// the same per-agent algorithm objects as the simulator through the DDS exchange.
-#include <atomic>
-#include <mutex>
+// fdpe-agent's application object: one agent of the swarm. It wires together the state
+// directory (checkpoints, its own dataset copy), the DDS participant and topics, the exchange,
+// the shared core::AgentRunner and the observers that log, report status and checkpoint. The
+// iteration loop is the runner's; nothing here steps rounds.
+#include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "fdpe/agent/checkpoint.hpp"
+#include "fdpe/agent/state.hpp"
 #include "fdpe/config/config.hpp"
+#include "fdpe/core/stop.hpp"
 
 namespace fdpe::services {
 
@@ -16,24 +20,35 @@ struct AgentOptions {
   int participant_id = -1;        ///< RTPS participant id (-1: Fast DDS picks one)
   std::vector<std::string> only;  ///< run only these runs (by name); empty = all
   std::string results_dir;        ///< overrides output.dir
+  std::string state_dir;          ///< overrides agent.state_dir
+  bool fresh = false;             ///< discard any checkpoint and dataset copy first
 };
 
 class AgentApp {
  public:
-  /// Validates the id against the config; throws config::ConfigError with a one-line message.
+  /// Validates the id against the config, locks the state directory and loads its checkpoint.
+  /// Throws (one-line message, exit 2) for a bad id or config, a state directory in use, a
+  /// checkpoint of another run or configuration (without --fresh), or checkpoints that are all
+  /// damaged.
   AgentApp(config::Config cfg, AgentOptions opts);
-  /// Runs the agent to completion. Returns an ExitCode: 0 done, 3 timeout/peer lost,
-  /// 4 diverged, 5 stopped by signal. Throws std::runtime_error for DDS set-up failures.
+  ~AgentApp();
+  /// Runs the agent to completion. Returns an ExitCode: 0 done, 2 the neighbours run another
+  /// configuration or are out of reach, 3 timeout or peer lost, 4 diverged, 5 stopped by
+  /// signal, 7 a neighbour's replayed vector differed. Throws std::runtime_error for DDS set-up
+  /// failures.
   int run();
   /// Thread-safe: wakes every wait; run() returns kExitStopped soon after.
-  void stop();
+  void stop() { stop_.request_stop(); }
 
  private:
   config::Config cfg_;
   AgentOptions opts_;
-  std::atomic<bool> stop_{false};
-  std::mutex exchange_mu_;                ///< held by stop() while it uses exchange_, and when run() drops it
-  void* exchange_ = nullptr;              ///< the live DdsNeighbourExchange, for stop()
+  core::StopSource stop_;
+  std::uint64_t fingerprint_ = 0;
+  std::uint32_t starts_before_ = 0;
+  std::unique_ptr<agent::AgentState> state_;
+  std::optional<agent::AgentCheckpoint> checkpoint_;
+  std::uint64_t checkpoint_generation_ = 0;
 };
 
 }  // namespace fdpe::services

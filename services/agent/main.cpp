@@ -11,8 +11,10 @@
 int main(int argc, char** argv) {
   using namespace fdpe;
   CLI::App cli{"fdpe-agent: one agent of an FDPE swarm over Fast DDS.\n"
-               "Exit codes: 0 done, 1 error, 2 bad config or id, 3 timeout or peer lost, 4 diverged, "
-               "5 stopped by SIGINT/SIGTERM."};
+               "Exit codes: 0 done, 1 error, 2 bad config, id or state (a checkpoint of another run, a state\n"
+               "directory in use, neighbours with another configuration), 3 timeout or peer lost for good,\n"
+               "4 diverged, 5 stopped by SIGINT/SIGTERM, 7 a neighbour's replayed vector differed.\n"
+               "Killed and restarted with the same command line, it resumes from its last checkpoint."};
   std::string config_path, log_level = "info";
   services::AgentOptions opts;
   cli.add_option("-c,--config", config_path, "swarm YAML config")->required();
@@ -20,6 +22,8 @@ int main(int argc, char** argv) {
   cli.add_option("--participant-id", opts.participant_id, "fixed RTPS participant id (needed above ~100 per host)");
   cli.add_option("--only", opts.only, "run only these runs (by name)")->delimiter(',');
   cli.add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
+  cli.add_option("--state-dir", opts.state_dir, "checkpoints and dataset copy (overrides agent.state_dir)");
+  cli.add_flag("--fresh", opts.fresh, "discard this agent's checkpoints and dataset copy, start at round 0");
   runtime::add_log_level_option(cli, log_level);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   runtime::init_logging("fdpe-agent", opts.id, log_level);

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <condition_variable>
+#include <mutex>
 #include <filesystem>
 
 #include "fdpe/dds/participant.hpp"
@@ -60,16 +62,16 @@ int DatagenApp::run() {
     return n;
   };
   auto all_confirmed = [&](const dds::StatusSubscriber::StatusMap& m) { return count_confirmed(m) == K; };
-  const bool ok = statuses.wait_until(all_confirmed, dcfg.datagen_linger_s, &stop_, "agent_confirmations");
+  const bool ok = statuses.wait_until(all_confirmed, dcfg.datagen_linger_s, stop_.token(), "agent_confirmations");
   if (ok) {
     runtime::log_info("all_confirmed", {{"agents", K}});
     // Agents confirm their trajectory; the reference (monitoring only) travels on its own
     // writer. Let every matched reader acknowledge it before this writer goes away.
-    if (!references.wait_acknowledged(dcfg.end_timeout_s, &stop_) && !stop_.load())
+    if (!references.wait_acknowledged(dcfg.end_timeout_s, stop_.token()) && !stop_.stop_requested())
       runtime::log_warn("reference_not_acknowledged",
                         {{"matched_readers", references.matched_readers()}, {"waited_s", dcfg.end_timeout_s}});
   }
-  if (opts_.linger_forever && !stop_.load()) {
+  if (opts_.linger_forever && !stop_.stop_requested()) {
     // Daemon mode: keep the TRANSIENT_LOCAL samples available to restarted agents until stopped.
     // A daemon heartbeat for log-based monitoring: every 10 x dds.log_interval_s (at least 1 s).
     const auto beat = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
@@ -81,8 +83,14 @@ int DatagenApp::run() {
                                     {"agents", K}});
     };
     serving();
-    std::unique_lock<std::mutex> lk(mu_);
-    while (!cv_.wait_for(lk, beat, [this] { return stop_.load(); })) {
+    std::mutex mu;
+    std::condition_variable cv;
+    const core::StopCallback wake(stop_.token(), [&] {
+      { std::lock_guard<std::mutex> lk(mu); }
+      cv.notify_all();
+    });
+    std::unique_lock<std::mutex> lk(mu);
+    while (!cv.wait_for(lk, beat, [this] { return stop_.stop_requested(); })) {
       lk.unlock();
       serving();
       lk.lock();
@@ -90,7 +98,7 @@ int DatagenApp::run() {
     return runtime::kExitOk;  // SIGTERM is how a serving data generator is meant to end
   }
   if (ok) return runtime::kExitOk;
-  if (stop_.load()) return runtime::kExitStopped;
+  if (stop_.stop_requested()) return runtime::kExitStopped;
   std::vector<int> missing;
   const auto& m = statuses.latest();
   for (int k = 0; k < K; ++k) {

@@ -2,12 +2,10 @@
 // fdpe-datagen's application object: generates every agent's trajectories from the seed with
 // the same core code as the simulator, publishes them (RELIABLE, TRANSIENT_LOCAL, keyed by agent)
 // with the references, writes the dataset export, and stays up until every agent confirmed.
-#include <atomic>
-#include <condition_variable>
-#include <mutex>
 #include <string>
 
 #include "fdpe/config/config.hpp"
+#include "fdpe/core/stop.hpp"
 
 namespace fdpe::services {
 
@@ -24,20 +22,13 @@ class DatagenApp {
   /// (the log names the missing agents), 5 when stopped by a signal. With --serve it keeps
   /// serving after the confirmations and returns 0 when stopped.
   int run();
-  void stop() {
-    {
-      std::lock_guard<std::mutex> lk(mu_);
-      stop_.store(true);
-    }
-    cv_.notify_all();
-  }
+  /// Thread-safe: wakes every wait.
+  void stop() { stop_.request_stop(); }
 
  private:
   config::Config cfg_;
   DatagenOptions opts_;
-  std::atomic<bool> stop_{false};
-  std::mutex mu_;
-  std::condition_variable cv_;
+  core::StopSource stop_;
 };
 
 }  // namespace fdpe::services

@@ -108,9 +108,9 @@ int SimApp::run() {
   bool diverged = false, stopped = false;
   for (std::size_t i = 0; i < cfg_.algorithm.runs.size() && !stopped; ++i) {
     results.push_back(sim::run_simulation(sc, cfg_, cfg_.algorithm.runs[i], static_cast<std::uint32_t>(i), &progress,
-                                          &stop_));
+                                          stop_.token()));
     diverged = diverged || results.back().diverged;
-    stopped = stop_.load();
+    stopped = stop_.stop_requested();
   }
   std::string plot_error;
   const auto ctx = report::make_report_context(cfg_, sc);

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "fdpe/config/config.hpp"
+#include "fdpe/core/stop.hpp"
 
 namespace fdpe::services {
 
@@ -24,12 +25,12 @@ class SimApp {
   /// and on invalid scenarios (core::Error), which main maps to exit codes.
   int run();
   /// Thread-safe: ends the current run at the next epoch boundary.
-  void stop() { stop_.store(true); }
+  void stop() { stop_.request_stop(); }
 
  private:
   config::Config cfg_;
   SimOptions opts_;
-  std::atomic<bool> stop_{false};
+  core::StopSource stop_;
 };
 
 }  // namespace fdpe::services

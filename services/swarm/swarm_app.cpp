@@ -1,14 +1,13 @@
 #include "swarm_app.hpp"
 
-#include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
-#include <spawn.h>
-#include <sys/wait.h>
-#include <time.h>
+#include <sys/signalfd.h>
 #include <unistd.h>
 
-#include <chrono>
+#include <algorithm>
 #include <cerrno>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -16,16 +15,19 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <optional>
 
+#include "fdpe/agent/state.hpp"
+#include "fdpe/core/rng.hpp"
 #include "fdpe/dds/participant.hpp"
 #include "fdpe/dds/status.hpp"
+#include "fdpe/report/agent_results.hpp"
 #include "fdpe/report/report.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
+#include "fdpe/runtime/subprocess.hpp"
 #include "fdpe/sim/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
-
-extern char** environ;
 
 namespace fdpe::services {
 
@@ -34,25 +36,12 @@ namespace {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-struct Child {
-  std::string name;
-  int agent = -1;  ///< -1 for the data generator
-  pid_t pid = -1;
-  bool running = false;
-  int code = -1;
-  fs::path log;
-};
+double seconds_between(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
 
 fs::path self_dir() {
   std::error_code ec;
   const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
   return ec ? fs::current_path() : exe.parent_path();
-}
-
-/// A child that ended because the launcher stopped it: its own "stopped" code, or killed by the
-/// SIGTERM/SIGKILL the launcher sent (before its handler was installed, or on a second signal).
-bool stopped_by_launcher(int code) {
-  return code == runtime::kExitStopped || code == 128 + SIGTERM || code == 128 + SIGKILL;
 }
 
 /// The sibling executable: next to fdpe-swarm (installed layout) or in ../<subdir>/ (build tree).
@@ -72,34 +61,6 @@ std::string find_binary(const std::string& given, const std::string& name, const
                            "-bin");
 }
 
-pid_t spawn(const std::vector<std::string>& argv, const fs::path& log) {
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
-  posix_spawn_file_actions_addopen(&fa, STDOUT_FILENO, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_adddup2(&fa, STDOUT_FILENO, STDERR_FILENO);
-  posix_spawnattr_t attr;
-  posix_spawnattr_init(&attr);
-  sigset_t none, dflt;
-  sigemptyset(&none);
-  sigemptyset(&dflt);
-  sigaddset(&dflt, SIGINT);
-  sigaddset(&dflt, SIGTERM);
-  sigaddset(&dflt, SIGCHLD);
-  posix_spawnattr_setsigmask(&attr, &none);  // the launcher blocks these; its children must not
-  posix_spawnattr_setsigdefault(&attr, &dflt);
-  posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
-  std::vector<char*> args;
-  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-  args.push_back(nullptr);
-  pid_t pid = -1;
-  const int rc = posix_spawn(&pid, argv[0].c_str(), &fa, &attr, args.data(), environ);
-  posix_spawn_file_actions_destroy(&fa);
-  posix_spawnattr_destroy(&attr);
-  if (rc != 0) throw std::runtime_error("cannot start " + argv[0] + ": " + std::strerror(rc));
-  return pid;
-}
-
 std::string last_line(const fs::path& p) {
   std::ifstream f(p);
   std::string line, last;
@@ -108,49 +69,91 @@ std::string last_line(const fs::path& p) {
   return last;
 }
 
-/// Agent k's results file, decoded.
-struct AgentResult {
-  struct Run {
-    std::string name;
-    std::vector<Eigen::VectorXd> theta_per_epoch;
-    bool diverged = false;
-    std::string error;
-    double iterations_per_s = 0.0;
-  };
-  std::vector<Run> runs;
-  int writer_matched = -1, reader_matched = -1, degree = -1;
-};
-
-AgentResult read_agent_result(const fs::path& p) {
-  std::ifstream f(p);
-  if (!f) throw std::runtime_error(p.string() + ": missing (the agent did not finish)");
-  const auto j = nlohmann::json::parse(f);
-  AgentResult a;
-  a.writer_matched = j.at("writer_matched").get<int>();
-  a.reader_matched = j.at("reader_matched").get<int>();
-  a.degree = j.at("degree").get<int>();
-  for (const auto& jr : j.at("runs")) {
-    AgentResult::Run r;
-    r.name = jr.at("name").get<std::string>();
-    r.diverged = jr.at("diverged").get<bool>();
-    r.error = jr.at("error").get<std::string>();
-    r.iterations_per_s = jr.at("iterations_per_s").get<double>();
-    for (const auto& th : jr.at("theta_hex_per_epoch")) {
-      Eigen::VectorXd v(static_cast<Eigen::Index>(th.size()));
-      for (std::size_t m = 0; m < th.size(); ++m)
-        v(static_cast<Eigen::Index>(m)) = report::double_from_hex(th[m].get<std::string>());
-      r.theta_per_epoch.push_back(std::move(v));
-    }
-    a.runs.push_back(std::move(r));
-  }
-  return a;
+bool same_bits(const Eigen::VectorXd& a, const std::vector<double>& b) {
+  if (static_cast<std::size_t>(a.size()) != b.size()) return false;
+  for (Eigen::Index i = 0; i < a.size(); ++i)
+    if (report::double_hex(a(i)) != report::double_hex(b[static_cast<std::size_t>(i)])) return false;
+  return true;
 }
 
-bool same_bits(const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
-  if (a.size() != b.size()) return false;
-  for (Eigen::Index i = 0; i < a.size(); ++i)
-    if (report::double_hex(a(i)) != report::double_hex(b(i))) return false;
-  return true;
+/// Exit codes after which a restart cannot help: a bad config, a divergence, an integrity error
+/// (and 5, a clean stop on request).
+bool permanent(int code) {
+  return code == runtime::kExitBadConfig || code == runtime::kExitDiverged || code == runtime::kExitIntegrity ||
+         code == runtime::kExitStopped;
+}
+
+/// One process the launcher runs, restarts and reaps.
+struct Child {
+  std::string name;
+  int agent = -1;  ///< -1 for the data generator
+  std::vector<std::string> argv;
+  fs::path log;
+  std::optional<runtime::Subprocess> proc;
+  bool running = false;
+  int code = -1;
+  int restarts = 0;
+  // Recovery of the last restart: from the death to the first status past the progress at death.
+  std::optional<Clock::time_point> died_at;
+  std::int64_t progress_at_death = -1;
+  double lost_s = 0.0;
+  std::vector<double> recoveries_s;
+};
+
+/// Blocks SIGINT/SIGTERM for the whole process and reads them from a signalfd, so that the
+/// launcher's single thread waits on signals and child exits (pidfds) in one poll().
+class SignalFd {
+ public:
+  SignalFd() {
+    sigemptyset(&set_);
+    sigaddset(&set_, SIGINT);
+    sigaddset(&set_, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &set_, nullptr);
+    fd_ = ::signalfd(-1, &set_, SFD_CLOEXEC | SFD_NONBLOCK);
+    if (fd_ < 0) throw std::runtime_error(std::string("signalfd: ") + std::strerror(errno));
+  }
+  ~SignalFd() { ::close(fd_); }
+  SignalFd(const SignalFd&) = delete;
+  SignalFd& operator=(const SignalFd&) = delete;
+  int fd() const { return fd_; }
+  /// The next pending signal, or 0.
+  int take() {
+    signalfd_siginfo si{};
+    return ::read(fd_, &si, sizeof si) == static_cast<ssize_t>(sizeof si) ? static_cast<int>(si.ssi_signo) : 0;
+  }
+
+ private:
+  sigset_t set_{};
+  int fd_ = -1;
+};
+
+/// The kill plan of --chaos-kills: who, and at what progress (run * epochs + epoch) of the
+/// victim, drawn from the seed; the moment within the epoch is drawn when the point is reached.
+struct ChaosPlan {
+  struct Kill {
+    int agent;
+    std::int64_t at_progress;
+    double delay_fraction;  ///< of the victim's last epoch duration, after it reached at_progress
+  };
+  std::vector<Kill> kills;
+};
+
+ChaosPlan make_chaos_plan(const SwarmOptions& o, int K, std::int64_t total_progress) {
+  ChaosPlan plan;
+  core::Rng rng(o.chaos_seed);
+  std::vector<int> pool = o.chaos_agents;
+  if (pool.empty())
+    for (int k = 0; k < K; ++k) pool.push_back(k);
+  for (int i = 0; i < o.chaos_kills; ++i) {
+    ChaosPlan::Kill k;
+    k.agent = pool[static_cast<std::size_t>(rng.below(pool.size()))];
+    // Spread over the session, away from its very start and end.
+    k.at_progress = static_cast<std::int64_t>(std::floor((0.1 + 0.75 * rng.uniform01()) * static_cast<double>(total_progress)));
+    k.delay_fraction = rng.uniform01();
+    plan.kills.push_back(k);
+  }
+  std::sort(plan.kills.begin(), plan.kills.end(), [](const auto& a, const auto& b) { return a.at_progress < b.at_progress; });
+  return plan;
 }
 
 }  // namespace
@@ -158,17 +161,19 @@ bool same_bits(const Eigen::VectorXd& a, const Eigen::VectorXd& b) {
 SwarmApp::SwarmApp(config::Config cfg, SwarmOptions opts) : cfg_(std::move(cfg)), opts_(std::move(opts)) {
   if (!opts_.results_dir.empty()) cfg_.output.dir = opts_.results_dir;
   config::check_dds_files(cfg_);
+  if (opts_.chaos_kills < 0) throw config::ConfigError("--chaos-kills must be >= 0 (got " + std::to_string(opts_.chaos_kills) + ")");
+  if (opts_.chaos_kills > 0 && !opts_.restart_on_failure)
+    throw config::ConfigError("--chaos-kills needs --restart on-failure (a killed agent must be restarted)");
+  if (opts_.max_restarts < 0) throw config::ConfigError("--max-restarts must be >= 0 (got " + std::to_string(opts_.max_restarts) + ")");
+  if (!(opts_.stop_timeout_s > 0)) throw config::ConfigError("--stop-timeout must be > 0");
+  for (int a : opts_.chaos_agents)
+    if (a < 0 || a >= cfg_.swarm.agents)
+      throw config::ConfigError("--chaos-agents: " + std::to_string(a) + " is not an agent of this swarm (0.." +
+                                std::to_string(cfg_.swarm.agents - 1) + ")");
 }
 
 int SwarmApp::run() {
-  // Signals are handled synchronously in the wait loop below; block them before any thread exists.
-  sigset_t set;
-  sigemptyset(&set);
-  sigaddset(&set, SIGINT);
-  sigaddset(&set, SIGTERM);
-  sigaddset(&set, SIGCHLD);
-  pthread_sigmask(SIG_BLOCK, &set, nullptr);
-
+  SignalFd signals;  // before any thread exists
   const int K = cfg_.swarm.agents;
   const sim::Scenario sc = sim::build_scenario(cfg_);  // validates the config before anything starts
   const fs::path out = cfg_.output.dir;
@@ -177,71 +182,71 @@ int SwarmApp::run() {
   const std::string datagen_bin = find_binary(opts_.datagen_bin, "fdpe-datagen", "datagen");
   fs::create_directories(logs);
   fs::remove_all(out / "agents");
+  if (!opts_.resume) {
+    // A new session: no agent may resume a checkpoint of an earlier one (each state directory is
+    // locked while it is cleared, so a stray agent still running there is an error).
+    for (int k = 0; k < K; ++k) agent::AgentState(config::state_dir_of(cfg_, k)).discard();
+  }
   const int pid_base = opts_.participant_id_base >= 0 ? opts_.participant_id_base : (K + 2 > 90 ? 0 : -1);
+  const std::int64_t E = cfg_.algorithm.epochs;
+  const std::int64_t total_progress = static_cast<std::int64_t>(cfg_.algorithm.runs.size()) * E;
 
   std::vector<Child> children;
-  // If start-up fails half-way (a spawn or the monitor participant throws), the processes already
-  // started must not be left behind: stop them, wait for them, then report the error.
-  struct StartGuard {
-    std::vector<Child>& children;
-    bool armed = true;
-    ~StartGuard() {
-      if (!armed) return;
-      std::vector<std::string> names;
-      for (auto& c : children)
-        if (c.running) {
-          ::kill(c.pid, SIGTERM);
-          names.push_back(c.name);
-        }
-      const auto deadline = Clock::now() + std::chrono::seconds(10);
-      for (auto& c : children) {
-        while (c.running) {
-          int st = 0;
-          const pid_t p = ::waitpid(c.pid, &st, WNOHANG);
-          if (p == c.pid || p < 0) {
-            c.running = false;
-          } else if (Clock::now() > deadline) {
-            ::kill(c.pid, SIGKILL);
-            ::waitpid(c.pid, &st, 0);
-            c.running = false;
-          } else {
-            timespec ts{0, 10000000};  // poll backoff while the child shuts down
-            nanosleep(&ts, nullptr);
-          }
-        }
-      }
-      try {
-        runtime::log_warn("start_failed", {{"stopped", names}});  // every one of them has been reaped
-      } catch (...) {  // a destructor during unwinding must not throw
-      }
-    }
-  } start_guard{children};
-  auto launch = [&](Child c, std::vector<std::string> argv) {
-    c.pid = spawn(argv, c.log);
-    c.running = true;
-    children.push_back(std::move(c));
-  };
   std::vector<std::string> common = {"--config", opts_.config_path, "--out", out.string()};
   {
     Child c;
     c.name = "fdpe-datagen";
     c.log = logs / "datagen.log";
-    std::vector<std::string> argv = {datagen_bin};
-    argv.insert(argv.end(), common.begin(), common.end());
-    if (pid_base >= 0) argv.insert(argv.end(), {"--participant-id", std::to_string(pid_base)});
-    launch(c, argv);
+    c.argv = {datagen_bin};
+    c.argv.insert(c.argv.end(), common.begin(), common.end());
+    if (pid_base >= 0) c.argv.insert(c.argv.end(), {"--participant-id", std::to_string(pid_base)});
+    children.push_back(std::move(c));
   }
   for (int k = 0; k < K; ++k) {
     Child c;
     c.name = "fdpe-agent " + std::to_string(k);
     c.agent = k;
     c.log = logs / ("agent-" + std::to_string(k) + ".log");
-    std::vector<std::string> argv = {agent_bin, "--id", std::to_string(k)};
-    argv.insert(argv.end(), common.begin(), common.end());
-    if (pid_base >= 0) argv.insert(argv.end(), {"--participant-id", std::to_string(pid_base + 2 + k)});
-    launch(c, argv);
+    c.argv = {agent_bin, "--id", std::to_string(k)};
+    c.argv.insert(c.argv.end(), common.begin(), common.end());
+    if (pid_base >= 0) c.argv.insert(c.argv.end(), {"--participant-id", std::to_string(pid_base + 2 + k)});
+    children.push_back(std::move(c));
   }
-  runtime::log_info("swarm_started", {{"agents", K}, {"logs", logs.string()}, {"domain", cfg_.dds.domain}});
+  // A restart appends to the process's log, so that one file tells its whole story.
+  auto launch = [&](Child& c, bool append) {
+    runtime::SpawnOptions so;
+    so.argv = c.argv;
+    so.stdout_path = c.log.string();
+    so.stderr_to_stdout = true;
+    so.append = append;
+    c.proc.emplace(runtime::Subprocess::spawn(so));
+    c.running = true;
+    c.code = -1;
+  };
+  // Stops every running child: SIGTERM, then SIGKILL for those still there after the grace.
+  auto terminate_all = [&](int sig) {
+    for (auto& c : children)
+      if (c.running) c.proc->signal(sig);
+  };
+  try {
+    for (auto& c : children) launch(c, false);
+  } catch (...) {
+    // Start-up failed half-way: stop and reap what runs, then report the error.
+    std::vector<std::string> names;
+    for (auto& c : children)
+      if (c.running) {
+        c.proc->stop(opts_.stop_timeout_s);
+        c.running = false;
+        names.push_back(c.name);
+      }
+    runtime::log_warn("start_failed", {{"stopped", names}});
+    throw;
+  }
+  runtime::log_info("swarm_started", {{"agents", K},
+                                      {"logs", logs.string()},
+                                      {"domain", cfg_.dds.domain},
+                                      {"restart", opts_.restart_on_failure ? "on-failure" : "no"},
+                                      {"chaos_kills", opts_.chaos_kills}});
   std::printf("fdpe-swarm: started fdpe-datagen and %d agents on DDS domain %d (logs in %s/)\n", K, cfg_.dds.domain,
               logs.c_str());
   std::fflush(stdout);
@@ -249,54 +254,160 @@ int SwarmApp::run() {
   dds::Participant monitor(cfg_.dds, "fdpe-swarm-monitor", pid_base >= 0 ? pid_base + 1 : -1);
   dds::StatusSubscriber statuses(monitor, cfg_.dds, cfg_.swarm.run_id);
 
+  ChaosPlan plan = make_chaos_plan(opts_, K, total_progress);
+  std::size_t next_kill = 0;
+  constexpr auto kNever = Clock::time_point::max();
+  Clock::time_point kill_at = kNever;  // when the next chaos kill falls due
+  int waiting_recovery = -1;  // the last victim, until it has recovered
+  std::map<int, std::pair<std::int64_t, Clock::time_point>> last_progress;  // agent -> (progress, when it changed)
+  std::map<int, double> epoch_s;                                              // agent -> last epoch's duration
+
   const bool tty = opts_.progress && isatty(STDOUT_FILENO);
   auto last_print = Clock::now();
   int signals_seen = 0;
-  bool failed = false;
+  bool failed = false;  // a process failed for good: the rest are being stopped
+  Clock::time_point escalate_at = kNever;  // when a stop turns into SIGKILL
   auto running_count = [&] {
     int n = 0;
     for (const auto& c : children) n += c.running ? 1 : 0;
     return n;
   };
-  auto signal_all = [&](int sig) {
-    for (auto& c : children)
-      if (c.running) ::kill(c.pid, sig);
+  auto begin_stop = [&](const char* why) {
+    if (escalate_at != kNever) return;
+    terminate_all(SIGTERM);
+    escalate_at = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(opts_.stop_timeout_s));
+    runtime::log_info("stopping", {{"reason", why}, {"running", running_count()}, {"sigkill_after_s", opts_.stop_timeout_s}});
   };
   // What the launcher waits for, every 10 x dds.log_interval_s (at least 10 s): the progress line
   // shows the details; this line is for logs and for runs with --no-progress.
   const auto log_interval = std::chrono::duration_cast<Clock::duration>(
       std::chrono::duration<double>(std::max(10 * cfg_.dds.log_interval_s, 10.0)));
   auto next_waiting_log = Clock::now() + log_interval;
+
   while (running_count() > 0) {
-    timespec ts{0, 250000000};
-    siginfo_t info;
-    const int sig = sigtimedwait(&set, &info, &ts);
-    if (sig == SIGINT || sig == SIGTERM) {
+    // ---- wait: a signal, a child's exit, or the next timer ----------------------------------
+    std::vector<pollfd> fds{{signals.fd(), POLLIN, 0}};
+    std::vector<Child*> owners{nullptr};
+    for (auto& c : children)
+      if (c.running && c.proc->pidfd() >= 0) {
+        fds.push_back({c.proc->pidfd(), POLLIN, 0});
+        owners.push_back(&c);
+      }
+    auto until = Clock::now() + std::chrono::milliseconds(250);  // progress and status refresh
+    until = std::min({until, kill_at, escalate_at});
+    const auto wait_ms = std::max<long long>(
+        0, std::chrono::duration_cast<std::chrono::milliseconds>(until - Clock::now()).count());
+    if (::poll(fds.data(), fds.size(), static_cast<int>(wait_ms)) < 0 && errno != EINTR)
+      throw std::runtime_error(std::string("poll: ") + std::strerror(errno));
+
+    // ---- signals: the first stops everything (SIGKILL after the grace), a second kills at once --
+    for (int sig = signals.take(); sig != 0; sig = signals.take()) {
       ++signals_seen;
       runtime::log_warn("signal", {{"signal", sig}, {"action", signals_seen == 1 ? "forwarding SIGTERM" : "SIGKILL"}});
-      signal_all(signals_seen == 1 ? SIGTERM : SIGKILL);
-    }
-    for (;;) {  // reap every child that exited
-      int st = 0;
-      const pid_t p = ::waitpid(-1, &st, WNOHANG);
-      if (p <= 0) break;
-      for (auto& c : children)
-        if (c.pid == p && c.running) {
-          c.running = false;
-          c.code = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-          if (stopped_by_launcher(c.code) && (signals_seen > 0 || failed)) {
-            runtime::log_info("process_stopped", {{"process", c.name}, {"exit_code", c.code}});
-          } else if (c.code != 0) {
-            runtime::log_error("process_failed", {{"process", c.name}, {"exit_code", c.code}, {"log", c.log.string()}});
-            if (!failed && signals_seen == 0) {
-              // Fail fast: the rest would only wait for the missing peer until their timeouts.
-              failed = true;
-              signal_all(SIGTERM);
-            }
-          }
-        }
+      if (signals_seen == 1) {
+        begin_stop("signal");
+      } else {
+        terminate_all(SIGKILL);
+      }
     }
     const auto now = Clock::now();
+    if (now >= escalate_at && running_count() > 0) {
+      std::vector<std::string> names;
+      for (auto& c : children)
+        if (c.running) names.push_back(c.name);
+      runtime::log_warn("escalating", {{"to", "SIGKILL"}, {"still_running", names}, {"after_s", opts_.stop_timeout_s}});
+      terminate_all(SIGKILL);
+      escalate_at = kNever - std::chrono::hours(1);  // once (and no second stop)
+    }
+
+    // ---- reap, and restart or fail ----------------------------------------------------------
+    for (auto& c : children) {
+      if (!c.running) continue;
+      const auto code = c.proc->poll();
+      if (!code) continue;
+      c.running = false;
+      c.code = *code;
+      const bool stopping = signals_seen > 0 || failed;
+      if (c.code == 0) {
+        runtime::log_info("process_done", {{"process", c.name}});
+        continue;
+      }
+      if (stopping) {
+        runtime::log_info("process_stopped", {{"process", c.name}, {"exit_code", c.code}});
+        continue;
+      }
+      const bool restartable = opts_.restart_on_failure && !permanent(c.code) && c.restarts < opts_.max_restarts;
+      if (restartable) {
+        ++c.restarts;
+        runtime::log_warn("process_restarted", {{"process", c.name},
+                                                {"exit_code", c.code},
+                                                {"restart", c.restarts},
+                                                {"max_restarts", opts_.max_restarts},
+                                                {"log", c.log.string()}});
+        if (c.agent >= 0) {
+          c.died_at = c.died_at.value_or(now);
+          const auto it = last_progress.find(c.agent);
+          if (c.progress_at_death < 0) c.progress_at_death = it == last_progress.end() ? -1 : it->second.first;
+        }
+        launch(c, true);
+        continue;
+      }
+      runtime::log_error("process_failed", {{"process", c.name},
+                                            {"exit_code", c.code},
+                                            {"restarts", c.restarts},
+                                            {"log", c.log.string()},
+                                            {"last_line", last_line(c.log)}});
+      // Fail fast: the rest would only wait for the missing peer until their timeouts.
+      failed = true;
+      begin_stop("process_failed");
+    }
+
+    // ---- progress from the status topic: recoveries, chaos, the progress line -----------------
+    const auto& m = statuses.latest();
+    for (const auto& [k, s] : m) {
+      if (k < 0 || k >= K) continue;
+      const std::int64_t p = (s.state == "done" || s.state == "finished") ? total_progress
+                                                                         : static_cast<std::int64_t>(s.run) * E + s.epoch;
+      auto it = last_progress.find(k);
+      if (it == last_progress.end() || it->second.first != p) {
+        if (it != last_progress.end() && p == it->second.first + 1) epoch_s[k] = seconds_between(it->second.second, now);
+        last_progress[k] = {p, now};
+      }
+      Child& c = children[static_cast<std::size_t>(k) + 1];
+      if (c.died_at && c.running && p > c.progress_at_death && s.state != "waiting_data") {
+        const double down = seconds_between(*c.died_at, now);
+        c.lost_s += down;
+        c.recoveries_s.push_back(down);
+        runtime::log_info("recovered", {{"process", c.name}, {"down_s", down}, {"progress", p}});
+        c.died_at.reset();
+        c.progress_at_death = -1;
+        if (waiting_recovery == k) waiting_recovery = -1;
+      }
+    }
+    if (escalate_at == kNever && next_kill < plan.kills.size() && waiting_recovery < 0) {
+      const auto& kill = plan.kills[next_kill];
+      Child& victim = children[static_cast<std::size_t>(kill.agent) + 1];
+      const auto it = last_progress.find(kill.agent);
+      if (kill_at == kNever && victim.running && it != last_progress.end() && it->second.first >= kill.at_progress &&
+          it->second.first < total_progress) {
+        const double epoch = epoch_s.count(kill.agent) ? epoch_s[kill.agent] : 0.05;
+        kill_at = now + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(kill.delay_fraction * epoch));
+      }
+      if (kill_at != kNever && now >= kill_at) {
+        kill_at = kNever;
+        ++next_kill;
+        if (victim.running) {
+          runtime::log_warn("chaos_kill", {{"process", victim.name},
+                                           {"kill", next_kill},
+                                           {"of", plan.kills.size()},
+                                           {"progress", it == last_progress.end() ? -1 : it->second.first}});
+          victim.died_at = now;
+          victim.progress_at_death = it == last_progress.end() ? -1 : it->second.first;
+          victim.proc->signal(SIGKILL);
+          waiting_recovery = kill.agent;
+        }
+      }
+    }
     if (now >= next_waiting_log) {
       next_waiting_log = now + log_interval;
       std::vector<std::string> names;
@@ -306,11 +417,9 @@ int SwarmApp::run() {
     }
     if (opts_.progress && now - last_print > std::chrono::milliseconds(tty ? 250 : 2000)) {
       last_print = now;
-      const auto& m = statuses.latest();
       std::int64_t slow_run = std::numeric_limits<std::int64_t>::max(), slow_epoch = 0;
-      int slow_agent = -1, reporting = 0;
+      int slow_agent = -1, reporting = 0, err_n = 0;
       double err = 0.0;
-      int err_n = 0;
       for (const auto& [k, s] : m) {
         ++reporting;
         const std::int64_t key = static_cast<std::int64_t>(s.run) * (1LL << 40) + s.epoch;
@@ -329,11 +438,14 @@ int SwarmApp::run() {
         const auto r = m.at(slow_agent).run;
         if (r < cfg_.algorithm.runs.size()) run_name = cfg_.algorithm.runs[r].name;
       }
-      char line[256];
-      std::snprintf(line, sizeof line, "[%s] slowest agent %d at epoch %lld/%lld, mean sq_emp_error %.3e, %d/%d agents reporting, %d processes running",
-                    run_name.c_str(), slow_agent, static_cast<long long>(slow_epoch),
-                    static_cast<long long>(cfg_.algorithm.epochs), err_n ? err / err_n : std::nan(""), reporting, K,
-                    running_count());
+      int restarts = 0;
+      for (const auto& c : children) restarts += c.restarts;
+      char line[320];
+      std::snprintf(line, sizeof line,
+                    "[%s] slowest agent %d at epoch %lld/%lld, mean sq_emp_error %.3e, %d/%d agents reporting, %d "
+                    "processes running, %d restarts",
+                    run_name.c_str(), slow_agent, static_cast<long long>(slow_epoch), static_cast<long long>(E),
+                    err_n ? err / err_n : std::nan(""), reporting, K, running_count(), restarts);
       if (tty)
         std::printf("\r\033[K%s", line);
       else
@@ -341,7 +453,6 @@ int SwarmApp::run() {
       std::fflush(stdout);
     }
   }
-  start_guard.armed = false;  // every child has been reaped
   if (tty) std::printf("\n");
 
   // ---- gather -------------------------------------------------------------------------------
@@ -350,30 +461,35 @@ int SwarmApp::run() {
   for (const auto& c : children)
     if (c.code != 0) {
       all_ok = false;
-      if (stopped_by_launcher(c.code) && signals_seen > 0) continue;  // stopped on request
+      const bool stopped = signals_seen > 0 && (c.code == runtime::kExitStopped || c.code == 128 + SIGTERM ||
+                                                c.code == 128 + SIGKILL);
+      if (stopped) continue;
       child_failed = true;
       std::printf("  %s exited %d; last log line: %s\n", c.name.c_str(), c.code, last_line(c.log).c_str());
     }
-  std::vector<AgentResult> agents;
+  std::vector<std::optional<report::AgentResults>> agents(static_cast<std::size_t>(K));
   for (int k = 0; k < K; ++k) {
     try {
-      agents.push_back(read_agent_result(out / "agents" / ("agent-" + std::to_string(k) + ".json")));
+      agents[static_cast<std::size_t>(k)] = report::read_agent_results(out / "agents" / ("agent-" + std::to_string(k) + ".json"));
     } catch (const std::exception& e) {
       std::printf("  agent %d: %s\n", k, e.what());
       all_ok = false;
-      agents.emplace_back();
     }
   }
   std::vector<sim::RunResult> results;
   nlohmann::json extra;
   extra["launcher"] = "fdpe-swarm";
   extra["exit_codes"] = nlohmann::json::object();
-  for (const auto& c : children) extra["exit_codes"][c.name] = c.code;
-  int matched_ok = 0;
-  for (int k = 0; k < K; ++k) {
-    const auto& a = agents[static_cast<std::size_t>(k)];
-    matched_ok += (a.degree >= 0 && a.writer_matched == a.degree && a.reader_matched == a.degree) ? 1 : 0;
+  extra["restarts"] = nlohmann::json::object();
+  extra["seconds_lost"] = nlohmann::json::object();
+  for (const auto& c : children) {
+    extra["exit_codes"][c.name] = c.code;
+    extra["restarts"][c.name] = c.restarts;
+    if (c.agent >= 0) extra["seconds_lost"][c.name] = c.lost_s;
   }
+  int matched_ok = 0;
+  for (const auto& a : agents)
+    matched_ok += (a && a->degree >= 0 && a->writer_matched == a->degree && a->reader_matched == a->degree) ? 1 : 0;
   extra["agents_matched_exactly_their_degree"] = matched_ok;
   for (std::size_t r = 0; r < cfg_.algorithm.runs.size(); ++r) {
     sim::RunResult rr;
@@ -382,22 +498,27 @@ int SwarmApp::run() {
     std::size_t epochs = std::numeric_limits<std::size_t>::max();
     double rate = 0.0;
     for (const auto& a : agents) {
-      if (a.runs.size() <= r) {
+      if (!a || a->runs.size() <= r) {
         epochs = 0;
         continue;
       }
-      epochs = std::min(epochs, a.runs[r].theta_per_epoch.size());
-      rr.diverged = rr.diverged || a.runs[r].diverged;
-      if (a.runs[r].diverged && rr.error.empty()) rr.error = a.runs[r].error;
-      rate += a.runs[r].iterations_per_s / K;
+      const auto& ar = a->runs[r];
+      epochs = std::min(epochs, ar.theta_per_epoch.size());
+      rr.diverged = rr.diverged || ar.diverged;
+      if (ar.diverged && rr.error.empty()) rr.error = ar.error;
+      rate += ar.iterations_per_s() / K;
     }
     if (epochs == 0 || epochs == std::numeric_limits<std::size_t>::max()) continue;
     for (std::size_t e = 0; e < epochs; ++e) {
       std::vector<Eigen::VectorXd> th;
-      for (const auto& a : agents) th.push_back(a.runs[r].theta_per_epoch[e]);
+      for (const auto& a : agents) th.push_back(Eigen::Map<const Eigen::VectorXd>(a->runs[r].theta_per_epoch[e].data(),
+                                                                                  static_cast<Eigen::Index>(a->runs[r].theta_per_epoch[e].size())));
       rr.curve.push_back(sim::epoch_metrics(static_cast<std::int64_t>(e), th, sc.theta_o, sc.empirical.theta));
     }
-    for (const auto& a : agents) rr.final_theta.push_back(a.runs[r].theta_per_epoch[epochs - 1]);
+    for (const auto& a : agents) {
+      const auto& th = a->runs[r].theta_per_epoch[epochs - 1];
+      rr.final_theta.push_back(Eigen::Map<const Eigen::VectorXd>(th.data(), static_cast<Eigen::Index>(th.size())));
+    }
     extra["iterations_per_s"][rr.name] = rate;
     results.push_back(std::move(rr));
   }
@@ -410,7 +531,7 @@ int SwarmApp::run() {
       int mismatched = 0;
       for (int k = 0; k < K; ++k)
         mismatched += same_bits(ref.final_theta[static_cast<std::size_t>(k)],
-                                results[r].final_theta[static_cast<std::size_t>(k)])
+                                agents[static_cast<std::size_t>(k)]->runs[r].theta_per_epoch.back())
                           ? 0
                           : 1;
       extra["bit_identical_to_simulator"][results[r].name] = mismatched == 0;
@@ -433,13 +554,29 @@ int SwarmApp::run() {
   std::printf("  %-16s %8s %14s %14s %14s %12s %s\n", "algorithm", "epochs", "sq_emp_error", "sq_error", "disagreement",
               "iter/s/agent", opts_.compare_with_simulator ? "same bits as fdpe-sim" : "");
   for (const auto& r : results) {
-    const auto& m = r.curve.back();
+    const auto& mm = r.curve.back();
     const bool same = extra.contains("bit_identical_to_simulator") && extra["bit_identical_to_simulator"].value(r.name, false);
-    std::printf("  %-16s %8lld %14.4e %14.4e %14.4e %12.0f %s%s\n", r.name.c_str(), static_cast<long long>(m.epoch),
-                m.sq_emp_error, m.sq_error, m.disagreement, extra["iterations_per_s"].value(r.name, 0.0),
+    std::printf("  %-16s %8lld %14.4e %14.4e %14.4e %12.0f %s%s\n", r.name.c_str(), static_cast<long long>(mm.epoch),
+                mm.sq_emp_error, mm.sq_error, mm.disagreement, extra["iterations_per_s"].value(r.name, 0.0),
                 !opts_.compare_with_simulator || !all_ok ? "" : same ? "yes" : "NO",
                 r.diverged ? "  DIVERGED" : "");
   }
+  int total_restarts = 0;
+  double total_lost = 0.0;
+  std::string detail;
+  for (const auto& c : children) {
+    total_restarts += c.restarts;
+    total_lost += c.lost_s;
+    if (c.restarts == 0) continue;
+    char buf[160];
+    if (c.agent >= 0)
+      std::snprintf(buf, sizeof buf, "%s%s: %d (%.1f s lost)", detail.empty() ? "" : ", ", c.name.c_str(), c.restarts, c.lost_s);
+    else
+      std::snprintf(buf, sizeof buf, "%s%s: %d", detail.empty() ? "" : ", ", c.name.c_str(), c.restarts);
+    detail += buf;
+  }
+  std::printf("  restarts: %d%s%s (%.1f s lost in all)\n", total_restarts, detail.empty() ? "" : " -- ", detail.c_str(),
+              total_lost);
   std::printf("Results in %s/ (summary.json, final_theta.csv, curves/, %sdataset/, agents/, logs/)\n", out.c_str(),
               plot_error.empty() && cfg_.output.plot ? "figure1.png, " : "");
   std::fflush(stdout);

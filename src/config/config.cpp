@@ -375,7 +375,7 @@ class Section {
   std::map<std::string, Field> fields_;
 };
 
-const std::vector<std::string> kTopLevelKeys = {"swarm", "topology", "scenario", "algorithm", "output", "dds"};
+const std::vector<std::string> kTopLevelKeys = {"swarm", "topology", "scenario", "algorithm", "output", "agent", "dds"};
 
 /// Locations kept for the checks that span sections.
 struct Locations {
@@ -619,10 +619,18 @@ void parse_output(const Reader& r, const Field& f, OutputConfig& o) {
   m.read("progress", o.progress);
 }
 
+void parse_agent(const Reader& r, const Field& f, AgentConfig& a) {
+  const Section m(r, f, {"state_dir", "checkpoint_every_epochs"});
+  if (auto g = m.get("state_dir")) a.state_dir = r.nonempty_string(*g);
+  if (auto g = m.get("checkpoint_every_epochs"))
+    a.checkpoint_every_epochs = r.integer(*g, 1, std::numeric_limits<std::int64_t>::max());
+}
+
 void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optional<std::filesystem::path>& base_dir) {
   const Section m(r, f,
                   {"domain", "profiles", "participant_profile", "start_timeout_s", "iteration_timeout_s",
-                   "end_timeout_s", "log_interval_s", "liveliness_lease_s", "heartbeat_ms", "datagen_linger_s"});
+                   "end_timeout_s", "rejoin_timeout_s", "hello_interval_s", "resend_after_s", "log_interval_s",
+                   "liveliness_lease_s", "heartbeat_ms", "datagen_linger_s"});
   m.read("domain", d.domain, 0, 232);
   if (auto g = m.get("profiles")) {
     d.profiles_file = r.string(*g);
@@ -634,6 +642,9 @@ void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optiona
   m.read("start_timeout_s", d.start_timeout_s, Bound::kPositive);
   m.read("iteration_timeout_s", d.iteration_timeout_s, Bound::kPositive);
   m.read("end_timeout_s", d.end_timeout_s, Bound::kPositive);
+  m.read("rejoin_timeout_s", d.rejoin_timeout_s, Bound::kPositive);
+  m.read("hello_interval_s", d.hello_interval_s, Bound::kPositive);
+  m.read("resend_after_s", d.resend_after_s, Bound::kPositive);
   m.read("log_interval_s", d.log_interval_s, Bound::kPositive);
   m.read("liveliness_lease_s", d.liveliness_lease_s, Bound::kPositive);
   m.read("heartbeat_ms", d.heartbeat_ms, 1);
@@ -694,7 +705,16 @@ Config parse_impl(const std::string& text, const std::string& source,
     no_algorithm.path = "algorithm";
     parse_algorithm(r, m.get("algorithm").value_or(no_algorithm), cfg.algorithm, loc);
     if (auto f = m.get("output")) parse_output(r, *f, cfg.output);
-    if (auto f = m.get("dds")) parse_dds(r, *f, cfg.dds, base_dir);
+    if (auto f = m.get("agent")) parse_agent(r, *f, cfg.agent);
+    if (auto f = m.get("dds")) {
+      parse_dds(r, *f, cfg.dds, base_dir);
+      // Neighbours waiting for us send keepalives every hello_interval_s; the silence timeout must
+      // leave room for several of them.
+      if (!(cfg.dds.iteration_timeout_s >= 4 * cfg.dds.hello_interval_s))
+        r.fail(f->line, "dds.iteration_timeout_s", "must be at least 4 x dds.hello_interval_s",
+               format_double(cfg.dds.iteration_timeout_s) + " with hello_interval_s " +
+                   format_double(cfg.dds.hello_interval_s));
+    }
     cross_check(r, cfg, loc);
   } catch (const YAML::Exception& e) {
     // Not expected (the reader never indexes missing nodes), but keep the one-line contract.
@@ -705,6 +725,72 @@ Config parse_impl(const std::string& text, const std::string& source,
 }
 
 }  // namespace
+
+namespace {
+std::string hexf(double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%a", v);
+  return buf;
+}
+}  // namespace
+
+std::string canonical_text(const Config& c) {
+  std::string t;
+  auto line = [&t](const std::string& key, const std::string& value) { t += key + "=" + value + "\n"; };
+  auto num = [](auto v) { return std::to_string(v); };
+  line("format", "fdpe-canonical-1");
+  line("swarm.agents", num(c.swarm.agents));
+  line("swarm.seed", num(c.swarm.seed));
+  line("swarm.run_id", c.swarm.run_id);
+  const auto& tp = c.topology;
+  line("topology.kind", tp.kind);
+  line("topology.radius", hexf(tp.radius));
+  line("topology.max_attempts", num(tp.max_attempts));
+  line("topology.seed", tp.seed ? num(*tp.seed) : std::string("swarm"));
+  line("topology.rule", num(static_cast<int>(tp.rule)));
+  for (std::size_t i = 0; i < tp.edges.size(); ++i)
+    line("topology.edges[" + num(i) + "]", num(tp.edges[i].first) + "," + num(tp.edges[i].second));
+  for (std::size_t i = 0; i < tp.weights.size(); ++i) line("topology.weights[" + num(i) + "]", hexf(tp.weights[i]));
+  const auto& sc = c.scenario;
+  const auto& a = sc.auv;
+  line("scenario.kind", sc.kind);
+  for (const auto& [k, v] : std::vector<std::pair<const char*, double>>{
+           {"T", a.T}, {"N_r", a.N_r}, {"I_z", a.I_z}, {"N_rdot", a.N_rdot}, {"q_heading", a.q_heading},
+           {"r_action", a.r_action}, {"gamma", a.gamma}, {"y_d", a.y_d}, {"gain_sigma", a.gain_sigma},
+           {"noise_sigma", a.noise_sigma}, {"heading_range_deg", a.heading_range_deg}})
+    line(std::string("scenario.auv.") + k, hexf(v));
+  line("scenario.samples", num(a.samples));
+  line("scenario.importance", num(static_cast<int>(sc.importance)));
+  const auto& al = c.algorithm;
+  line("algorithm.epochs", num(al.epochs));
+  line("algorithm.minibatch", num(al.minibatch));
+  line("algorithm.eta", hexf(al.eta));
+  line("algorithm.U", num(static_cast<int>(al.U)));
+  for (std::size_t i = 0; i < al.theta_prior.size(); ++i) line("algorithm.theta_prior[" + num(i) + "]", hexf(al.theta_prior[i]));
+  line("algorithm.q", hexf(c.q()));
+  line("algorithm.init", num(static_cast<int>(al.init)));
+  line("algorithm.init_scale", hexf(al.init_scale));
+  line("algorithm.divergence_norm", hexf(al.divergence_norm));
+  for (std::size_t i = 0; i < al.runs.size(); ++i) {
+    const auto& r = al.runs[i];
+    const std::string p = "algorithm.runs[" + num(i) + "].";
+    line(p + "name", r.name);
+    line(p + "algorithm", core::to_string(r.kind));
+    line(p + "mu_theta", hexf(r.steps.mu_theta));
+    line(p + "mu_omega", hexf(r.steps.mu_omega));
+    line(p + "decay", hexf(r.steps.decay));
+  }
+  line("agent.checkpoint_every_epochs", num(c.agent.checkpoint_every_epochs));
+  return t;
+}
+
+std::string state_dir_of(const Config& cfg, int id) {
+  std::string d = cfg.agent.state_dir.empty() ? (std::filesystem::path(cfg.output.dir) / "state" / "agent-{id}").string()
+                                              : cfg.agent.state_dir;
+  const std::string key = "{id}";
+  for (auto pos = d.find(key); pos != std::string::npos; pos = d.find(key, pos)) d.replace(pos, key.size(), std::to_string(id));
+  return d;
+}
 
 Eigen::VectorXd Config::theta_prior(int M) const {
   core::ensure(M > 0, "Config::theta_prior: feature dimension must be > 0 (got " + std::to_string(M) + ")");

@@ -5,6 +5,8 @@ add_library(fdpe_core STATIC
   problem.cpp
   auv_lqr.cpp
   algorithm.cpp
+  stop.cpp
+  runner.cpp
 )
 add_library(fdpe::core ALIAS fdpe_core)
 target_include_directories(fdpe_core PUBLIC

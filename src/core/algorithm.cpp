@@ -235,8 +235,6 @@ std::vector<std::vector<double>*> FastDiffusion::extra_state() {
   return {&psi_adapt_prev_, &snapshot_, &g_, &g_next_};
 }
 
-const std::vector<double>& FastDiffusion::local_step() { return (this->*local_part_)(); }
-void FastDiffusion::combine(const std::vector<const double*>& nbr) { (this->*combine_part_)(nbr); }
 
 template <int FM, Regulariser U>
 const std::vector<double>& FastDiffusion::local_t() {
@@ -304,8 +302,6 @@ DiffusionGtd2::DiffusionGtd2(int agent, std::shared_ptr<const LocalDataset> data
   });
 }
 
-const std::vector<double>& DiffusionGtd2::local_step() { return (this->*local_part_)(); }
-void DiffusionGtd2::combine(const std::vector<const double*>& nbr) { (this->*combine_part_)(nbr); }
 
 template <int FM, Regulariser U>
 const std::vector<double>& DiffusionGtd2::local_t() {
@@ -336,8 +332,6 @@ Alg2::Alg2(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec
   });
 }
 
-const std::vector<double>& Alg2::local_step() { return (this->*local_part_)(); }
-void Alg2::combine(const std::vector<const double*>& nbr) { (this->*combine_part_)(nbr); }
 
 template <int FM, Regulariser>
 const std::vector<double>& Alg2::local_t() {

@@ -15,7 +15,7 @@ target_include_directories(fdpe_dds PUBLIC
   $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:include>)
 target_link_libraries(fdpe_dds
-  PUBLIC fdpe_core fdpe_runtime
+  PUBLIC fdpe_core fdpe_net fdpe_runtime
   PRIVATE fdpe_idl fastrtps fastcdr fdpe_flags)
 # DdsConfig is a plain struct in fdpe/config/config.hpp; link the loader library when the tree
 # has it (src/config is added before src/dds).

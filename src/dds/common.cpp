@@ -13,16 +13,17 @@ Clock::time_point deadline_after(double seconds) {
   return Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
 }
 
-bool wait_logged(Signals& s, double timeout_s, double log_interval_s, const std::atomic<bool>* stop,
+bool wait_logged(Signals& s, double timeout_s, double log_interval_s, const core::StopToken& stop,
                  const std::function<bool()>& ready, const std::function<void()>& on_log) {
   const auto deadline = deadline_after(timeout_s);
   const auto interval = std::chrono::duration_cast<Clock::duration>(
       std::chrono::duration<double>(log_interval_s > 0 ? log_interval_s : 1e7));
   auto next_log = log_interval_s > 0 ? Clock::now() + interval : Clock::time_point::max();
+  const core::StopCallback wake(stop, [&s] { notify_under_lock(s.mu, s.cv); });
   std::unique_lock<std::mutex> lk(s.mu);
   for (;;) {
     if (ready()) return true;
-    if (s.stopped || (stop != nullptr && stop->load())) return false;
+    if (s.stopped || stop.stop_requested()) return false;
     const auto now = Clock::now();
     if (now >= deadline) return false;
     if (now >= next_log) {
@@ -32,10 +33,7 @@ bool wait_logged(Signals& s, double timeout_s, double log_interval_s, const std:
       next_log = now + interval;
       continue;
     }
-    auto until = std::min(deadline, next_log);
-    // An external flag cannot notify our condition variable: look at it at least every 100 ms.
-    if (stop != nullptr) until = std::min(until, now + std::chrono::milliseconds(100));
-    s.cv.wait_until(lk, until);
+    s.cv.wait_until(lk, std::min(deadline, next_log));
   }
 }
 
@@ -89,12 +87,14 @@ int WriterEndpoint::matched() const {
   return sig_.writer_matched;
 }
 
-bool WriterEndpoint::wait_acknowledged(double timeout_s, const std::atomic<bool>* stop, const std::string& what) {
+bool WriterEndpoint::wait_acknowledged(double timeout_s, const core::StopToken& stop, const std::string& what) {
   const auto deadline = deadline_after(timeout_s);
   const double interval = p_.cfg.log_interval_s > 0 ? p_.cfg.log_interval_s : 1e7;
   auto next_log = deadline_after(interval);
   for (;;) {
-    if (stop != nullptr && stop->load()) return false;
+    if (stop.stop_requested()) return false;
+    // Fast DDS cannot interrupt wait_for_acknowledgments: wait in 100 ms slices, so that a stop is
+    // seen within one slice.
     if (writer_->wait_for_acknowledgments(to_duration(0.1)) == ReturnCode_t::RETCODE_OK) return true;
     const auto now = Clock::now();
     if (now >= deadline) return false;

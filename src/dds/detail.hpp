@@ -36,6 +36,7 @@
 #include <vector>
 
 #include "fdpe/config/config.hpp"
+#include "fdpe/core/stop.hpp"
 #include "fdpe/dds/participant.hpp"
 
 namespace fdpe::dds::detail {
@@ -232,13 +233,20 @@ class ReaderListener : public fdds::DataReaderListener {
 
 using Clock = std::chrono::steady_clock;
 
+/// Notifies `cv` after taking and releasing `mu`: a waiter that checked its condition under `mu`
+/// is then either already waiting (and wakes) or will see the new state. For stop callbacks.
+inline void notify_under_lock(std::mutex& mu, std::condition_variable& cv) {
+  { std::lock_guard<std::mutex> lk(mu); }
+  cv.notify_all();
+}
+
 /// Deadline `seconds` from now; +inf or huge values saturate.
 Clock::time_point deadline_after(double seconds);
 
 /// Waits on `s` until ready() (called with s.mu held) is true. Every `log_interval_s` calls
-/// on_log() without the lock held. Returns true when ready, false on timeout, s.stopped, or
-/// *stop becoming true (an external flag is polled at least every 100 ms).
-bool wait_logged(Signals& s, double timeout_s, double log_interval_s, const std::atomic<bool>* stop,
+/// on_log() without the lock held. Returns true when ready, false on timeout, s.stopped, or a
+/// stop of `stop` (which wakes the wait at once).
+bool wait_logged(Signals& s, double timeout_s, double log_interval_s, const core::StopToken& stop,
                  const std::function<bool()>& ready, const std::function<void()>& on_log);
 
 /// "fdpe-run" style checks for strings that go on the wire. Throws core::InvalidArgument.
@@ -270,7 +278,7 @@ class WriterEndpoint {
   void write(void* sample, const std::string& what);
   int matched() const;
   /// wait_for_acknowledgments in 100 ms slices; logs {"for": what} every log_interval_s.
-  bool wait_acknowledged(double timeout_s, const std::atomic<bool>* stop, const std::string& what);
+  bool wait_acknowledged(double timeout_s, const core::StopToken& stop, const std::string& what);
 
  private:
   Participant::Impl& p_;
@@ -312,11 +320,11 @@ class ReaderEndpoint {
     box_.events.clear();
     return out;
   }
-  /// Blocks until a sample is queued or `until` (at most 100 ms when an external stop is polled).
-  void wait_sample(Clock::time_point until, const std::atomic<bool>* stop) {
-    if (stop != nullptr) until = std::min(until, Clock::now() + std::chrono::milliseconds(100));
+  /// Blocks until a sample is queued, `until`, or a stop.
+  void wait_sample(Clock::time_point until, const core::StopToken& stop) {
+    const core::StopCallback wake(stop, [this] { notify_under_lock(box_.mu, box_.cv); });
     std::unique_lock<std::mutex> lk(box_.mu);
-    box_.cv.wait_until(lk, until, [&] { return !box_.samples.empty(); });
+    box_.cv.wait_until(lk, until, [&] { return !box_.samples.empty() || stop.stop_requested(); });
   }
   int matched() const {
     std::lock_guard<std::mutex> lk(box_.mu);

@@ -1,7 +1,6 @@
 #include "fdpe/dds/exchange.hpp"
 
 #include <algorithm>
-#include <atomic>
 #include <map>
 #include <stdexcept>
 #include <thread>
@@ -16,17 +15,9 @@ namespace fdpe::dds {
 namespace fdds = eprosima::fastdds::dds;
 using detail::Clock;
 using detail::Endpoint;
-using detail::ReturnCode_t;
-using Wire = fdpe::wire::CombineVector;
+using Wire = fdpe::wire::CombineMessage;
 
 namespace {
-
-constexpr std::size_t kMaxBuffered = 1 << 16;  // early vectors kept before further ones are refused
-constexpr std::uint64_t kRejectLogBurst = 20;  // log every rejection up to this many, then 1 in 1000
-
-nlohmann::json tag_json(const core::IterationTag& t) {
-  return {{"run", t.run}, {"epoch", t.epoch}, {"iteration", t.iteration}};
-}
 
 std::string partition_of(int agent) { return "agent." + std::to_string(agent); }
 
@@ -42,16 +33,64 @@ int agent_of_partition(const std::string& p) {
   return v;
 }
 
+wire::MessageKind to_wire(net::MessageKind k) {
+  switch (k) {
+    case net::MessageKind::kVector: return wire::VECTOR;
+    case net::MessageKind::kHello: return wire::HELLO;
+    case net::MessageKind::kResend: return wire::RESEND;
+  }
+  return wire::VECTOR;
+}
+
+wire::PeerPhase to_wire(net::PeerPhase p) {
+  switch (p) {
+    case net::PeerPhase::kStarting: return wire::STARTING;
+    case net::PeerPhase::kRunning: return wire::RUNNING;
+    case net::PeerPhase::kFinished: return wire::FINISHED;
+    case net::PeerPhase::kFailed: return wire::FAILED;
+  }
+  return wire::STARTING;
+}
+
+/// False for an enumerator this build does not know (a newer or hostile sender).
+bool from_wire(wire::MessageKind k, net::MessageKind& out) {
+  switch (k) {
+    case wire::VECTOR: out = net::MessageKind::kVector; return true;
+    case wire::HELLO: out = net::MessageKind::kHello; return true;
+    case wire::RESEND: out = net::MessageKind::kResend; return true;
+  }
+  return false;
+}
+
+bool from_wire(wire::PeerPhase p, net::PeerPhase& out) {
+  switch (p) {
+    case wire::STARTING: out = net::PeerPhase::kStarting; return true;
+    case wire::RUNNING: out = net::PeerPhase::kRunning; return true;
+    case wire::FINISHED: out = net::PeerPhase::kFinished; return true;
+    case wire::FAILED: out = net::PeerPhase::kFailed; return true;
+  }
+  return false;
+}
+
 }  // namespace
 
-struct DdsNeighbourExchange::Impl {
+net::ProtocolOptions protocol_options(const config::DdsConfig& cfg, std::int64_t retention) {
+  net::ProtocolOptions o;
+  o.start_timeout_s = cfg.start_timeout_s;
+  o.silence_timeout_s = cfg.iteration_timeout_s;
+  o.rejoin_timeout_s = cfg.rejoin_timeout_s;
+  o.end_timeout_s = cfg.end_timeout_s;
+  o.log_interval_s = cfg.log_interval_s;
+  o.hello_interval_s = cfg.hello_interval_s;
+  o.resend_after_s = cfg.resend_after_s;
+  o.retention = retention;
+  return o;
+}
+
+struct DdsNeighbourExchange::Impl final : net::PeerTransport {
   Participant::Impl& p;
   config::DdsConfig cfg;
-  std::string run_id;
-  int agent;
-  std::vector<int> neighbours;
-  int dim;
-  std::map<int, std::size_t> index;  // neighbour id -> position in `neighbours`
+  ExchangeSession session;
 
   // Shared with the listeners (Fast DDS threads); declared before the entities that use them.
   detail::Mailbox<Wire> box;
@@ -64,32 +103,15 @@ struct DdsNeighbourExchange::Impl {
   fdds::DataReader* reader = nullptr;
 
   // Agent-thread state.
-  struct Key {
-    core::IterationTag tag;
-    int sender;
-    bool operator<(const Key& o) const {
-      if (tag != o.tag) return tag < o.tag;
-      return sender < o.sender;
-    }
+  net::PeerProtocol protocol;
+  struct Remote {
+    int agent = -1;                 ///< from the writer's partition (discovery), else its first sample
+    std::uint64_t incarnation = 0;  ///< from its first sample
   };
-  std::map<Key, std::vector<double>> buffer;
-  std::vector<std::vector<double>> current;  // the vectors handed out by the last collect()
-  bool have_floor = false;
-  bool floor_done = false;
-  core::IterationTag floor;  // the round being (or last) collected; older rounds are stale
-
-  struct RemoteState {
-    bool matched = false;
-    bool alive = true;
-    int agent = -1;  // -1 until resolved from discovery or from its first valid sample
-  };
-  std::map<fdds::InstanceHandle_t, RemoteState> remotes;
-  std::vector<bool> ever_matched;  // per neighbour position
-  std::vector<bool> lost_logged;   // per neighbour position
-  Clock::time_point start_deadline;  // creation + start_timeout_s: the swarm may still be starting
-
-  std::atomic<std::uint64_t> published{0}, accepted{0}, stale{0}, duplicates{0}, rejected{0};
-  Wire out;  // reused by publish()
+  std::map<fdds::InstanceHandle_t, Remote> remotes;
+  std::uint64_t transport_rejected = 0;
+  Wire out;        // reused by send()
+  net::PeerMessage in;  // reused by drain()
 
   // Liveliness keeper (MANUAL_BY_TOPIC writers only, see create_entities()).
   std::thread keeper;
@@ -97,11 +119,17 @@ struct DdsNeighbourExchange::Impl {
   std::condition_variable keeper_cv;
   bool keeper_stop = false;
 
-  Impl(Participant::Impl& pi, const config::DdsConfig& c, std::string rid, int a, std::vector<int> nb, int d)
-      : p(pi), cfg(c), run_id(std::move(rid)), agent(a), neighbours(std::move(nb)), dim(d) {}
+  core::StopToken stop_token;
+  std::unique_ptr<core::StopCallback> on_stop;
 
-  int degree() const { return static_cast<int>(neighbours.size()); }
+  Impl(Participant::Impl& pi, const config::DdsConfig& c, ExchangeSession s)
+      : p(pi),
+        cfg(c),
+        session(std::move(s)),
+        protocol(net::PeerIdentity{session.agent, session.run_id, session.incarnation, session.fingerprint},
+                 session.neighbours, session.dim, session.schedule, protocol_options(c, session.retention), *this) {}
 
+  void send(const net::PeerMessage& m) override;
   void create_entities();
   void start_keeper(double period_s);
   void stop_keeper();
@@ -109,20 +137,18 @@ struct DdsNeighbourExchange::Impl {
   void drain();
   void on_event(const detail::ReaderEvent& ev);
   void on_sample(detail::Received<Wire>& r);
-  void reject(const char* reason, const Wire& s, nlohmann::json extra = nlohmann::json::object());
-  void resolve(const fdds::InstanceHandle_t& h, RemoteState& st);
-  void update_lost();
-  /// "liveliness_lost", "unmatched", or "" when neighbour position i has a live writer (or never had one).
-  std::string lost_reason(std::size_t i) const;
-  std::vector<int> missing(const core::IterationTag& tag) const;
-  bool is_stopped() {
-    std::lock_guard<std::mutex> lk(box.mu);
-    return box.stopped;
+  int partition_agent(const fdds::InstanceHandle_t& h);
+  /// Runs `poll(now)` until it is not kPending, waiting between calls.
+  template <typename Poll>
+  core::ExchangeStatus wait(Poll poll);
+  std::int64_t index(const core::IterationTag& t) const {
+    return t.run >= session.schedule.runs ? session.schedule.rounds() : session.schedule.index(t);
   }
 };
 
 void DdsNeighbourExchange::Impl::create_entities() {
   auto* participant = p.participant;
+  const int agent = session.agent;
   fdds::PublisherQos pq = fdds::PUBLISHER_QOS_DEFAULT;
   pq.partition().push_back(partition_of(agent).c_str());
   publisher = detail::ensure_created(participant->create_publisher(pq),
@@ -144,20 +170,22 @@ void DdsNeighbourExchange::Impl::create_entities() {
     if (!(period > 0 && period < lease)) period = lease / 3;
     start_keeper(period);
   }
-  if (neighbours.empty()) return;
+  if (session.neighbours.empty()) return;
 
   fdds::SubscriberQos sq = fdds::SUBSCRIBER_QOS_DEFAULT;
-  for (int n : neighbours) sq.partition().push_back(partition_of(n).c_str());
+  for (int n : session.neighbours) sq.partition().push_back(partition_of(n).c_str());
   subscriber = detail::ensure_created(participant->create_subscriber(sq), "cannot create DDS subscriber");
   fdds::DataReaderQos rq = p.reader_qos(subscriber, Endpoint::kCombine);
-  // The reader's history is one instance shared by all neighbours (the topic has no key):
-  // make room for several rounds of every neighbour even if the listener lags.
-  const int want = 4 * degree();
+  // The reader's history is one instance shared by all neighbours (the topic has no key): make
+  // room for a replay batch of every neighbour at once (a restarted agent catching up) even if
+  // the listener lags.
+  const int want = static_cast<int>(session.neighbours.size()) * (16 + 4);
   if (rq.history().kind == fdds::KEEP_LAST_HISTORY_QOS && rq.history().depth < want) {
     rq.history().depth = want;
     auto& rl = rq.resource_limits();
     if (rl.max_samples_per_instance > 0 && rl.max_samples_per_instance < want) rl.max_samples_per_instance = want;
-    if (rl.max_samples > 0 && rl.max_samples < want * std::max(1, rl.max_instances)) rl.max_samples = want * std::max(1, rl.max_instances);
+    if (rl.max_samples > 0 && rl.max_samples < want * std::max(1, rl.max_instances))
+      rl.max_samples = want * std::max(1, rl.max_instances);
   }
   fdds::StatusMask mask = fdds::StatusMask::data_available();
   mask << fdds::StatusMask::subscription_matched() << fdds::StatusMask::liveliness_changed();
@@ -185,6 +213,7 @@ void DdsNeighbourExchange::Impl::stop_keeper() {
 }
 
 void DdsNeighbourExchange::Impl::destroy_entities() {
+  on_stop.reset();
   stop_keeper();
   if (reader != nullptr) {
     reader->set_listener(nullptr);
@@ -206,6 +235,98 @@ void DdsNeighbourExchange::Impl::destroy_entities() {
   }
 }
 
+void DdsNeighbourExchange::Impl::send(const net::PeerMessage& m) {
+  out.agent(m.agent);
+  out.run_id(m.run_id);
+  out.run(m.tag.run);
+  out.epoch(m.tag.epoch);
+  out.iteration(m.tag.iteration);
+  out.phi(m.phi);
+  out.kind(to_wire(m.kind));
+  out.incarnation(m.incarnation);
+  out.fingerprint(m.fingerprint);
+  out.phase(to_wire(m.phase));
+  out.target(m.target);
+  out.cause(m.cause);
+  auto& heard = out.heard();
+  heard.resize(m.heard.size());
+  for (std::size_t i = 0; i < m.heard.size(); ++i) {
+    heard[i].agent(m.heard[i].agent);
+    heard[i].incarnation(m.heard[i].incarnation);
+    heard[i].phase(to_wire(m.heard[i].phase));
+  }
+  if (!writer->write(&out))
+    throw std::runtime_error(std::string("DDS write of a ") + net::to_string(m.kind) + " message failed at " +
+                             m.tag.str());
+}
+
+int DdsNeighbourExchange::Impl::partition_agent(const fdds::InstanceHandle_t& h) {
+  auto w = p.discovery.find(h);
+  if (!w) return -1;
+  for (const auto& part : w->partitions) {
+    const int n = agent_of_partition(part);
+    if (n >= 0 && std::binary_search(session.neighbours.begin(), session.neighbours.end(), n)) return n;
+  }
+  return -1;
+}
+
+void DdsNeighbourExchange::Impl::on_event(const detail::ReaderEvent& ev) {
+  const auto it = remotes.find(ev.writer);
+  if (it == remotes.end() || it->second.incarnation == 0) return;  // a writer we never heard from
+  const auto now = Clock::now();
+  const Remote& r = it->second;
+  switch (ev.kind) {
+    case detail::ReaderEvent::kMatched: break;
+    case detail::ReaderEvent::kUnmatched: protocol.on_left(r.agent, r.incarnation, now); break;
+    case detail::ReaderEvent::kAlive: protocol.on_liveliness(r.agent, r.incarnation, true, now); break;
+    case detail::ReaderEvent::kNotAlive: protocol.on_liveliness(r.agent, r.incarnation, false, now); break;
+  }
+}
+
+void DdsNeighbourExchange::Impl::on_sample(detail::Received<Wire>& r) {
+  Wire& s = r.data;
+  Remote& remote = remotes[r.writer];
+  if (remote.agent < 0) remote.agent = partition_agent(r.writer);
+  // The writer's partition names the agent that may write there: a sample claiming another agent
+  // is refused before the protocol sees it.
+  if (remote.agent >= 0 && remote.agent != s.agent()) {
+    if (++transport_rejected <= 20 || transport_rejected % 1000 == 0)
+      runtime::log_warn("sample_rejected", {{"reason", "sender_mismatch"},
+                                            {"sender", s.agent()},
+                                            {"writer_partition_agent", remote.agent},
+                                            {"rejected_total", transport_rejected}});
+    return;
+  }
+  in.kind = net::MessageKind::kVector;
+  net::PeerPhase phase = net::PeerPhase::kStarting;
+  if (!from_wire(s.kind(), in.kind) || !from_wire(s.phase(), phase)) {
+    if (++transport_rejected <= 20 || transport_rejected % 1000 == 0)
+      runtime::log_warn("sample_rejected", {{"reason", "unknown_enum"}, {"sender", s.agent()}});
+    return;
+  }
+  in.agent = s.agent();
+  in.run_id = s.run_id().to_string();
+  in.incarnation = s.incarnation();
+  in.tag = core::IterationTag{s.run(), s.epoch(), s.iteration()};
+  in.phi = std::move(s.phi());
+  in.fingerprint = s.fingerprint();
+  in.phase = phase;
+  in.target = s.target();
+  in.cause = s.cause();
+  in.heard.clear();
+  for (const auto& h : s.heard()) {
+    net::PeerRef ref{h.agent(), h.incarnation(), net::PeerPhase::kStarting};
+    if (!from_wire(h.phase(), ref.phase)) continue;
+    in.heard.push_back(ref);
+  }
+  // One writer belongs to one process: remember its incarnation, so that its liveliness events
+  // can be told apart from those of a ghost (the endpoints of a killed incarnation).
+  if (remote.agent < 0 && std::binary_search(session.neighbours.begin(), session.neighbours.end(), in.agent))
+    remote.agent = in.agent;
+  if (remote.agent == in.agent && remote.incarnation == 0) remote.incarnation = in.incarnation;
+  protocol.on_message(in, Clock::now());
+}
+
 void DdsNeighbourExchange::Impl::drain() {
   std::deque<detail::Received<Wire>> samples;
   std::deque<detail::ReaderEvent> events;
@@ -214,315 +335,99 @@ void DdsNeighbourExchange::Impl::drain() {
     samples.swap(box.samples);
     events.swap(box.events);
   }
-  for (const auto& ev : events) on_event(ev);
+  // Samples first: a writer's first sample tells whose it is, which its events need.
   for (auto& r : samples) on_sample(r);
-  if (!events.empty()) update_lost();
+  for (const auto& ev : events) on_event(ev);
 }
 
-void DdsNeighbourExchange::Impl::resolve(const fdds::InstanceHandle_t& h, RemoteState& st) {
-  if (st.agent >= 0) return;
-  auto w = p.discovery.find(h);
-  if (!w) return;
-  for (const auto& part : w->partitions) {
-    const int n = agent_of_partition(part);
-    if (n >= 0 && index.count(n)) {
-      st.agent = n;
-      return;
-    }
-  }
-}
-
-void DdsNeighbourExchange::Impl::on_event(const detail::ReaderEvent& ev) {
-  auto& st = remotes[ev.writer];
-  switch (ev.kind) {
-    case detail::ReaderEvent::kMatched: st.matched = true; st.alive = true; break;
-    case detail::ReaderEvent::kUnmatched: st.matched = false; break;
-    case detail::ReaderEvent::kAlive: st.alive = true; break;
-    case detail::ReaderEvent::kNotAlive: st.alive = false; break;
-  }
-}
-
-std::string DdsNeighbourExchange::Impl::lost_reason(std::size_t i) const {
-  if (!ever_matched[i]) return "";
-  const int n = neighbours[i];
-  bool any_writer = false, any_matched = false;
-  for (const auto& [h, st] : remotes) {
-    if (st.agent != n) continue;
-    any_writer = true;
-    if (st.matched) {
-      any_matched = true;
-      if (st.alive) return "";
-    }
-  }
-  if (!any_writer) return "";
-  return any_matched ? "liveliness_lost" : "unmatched";
-}
-
-void DdsNeighbourExchange::Impl::update_lost() {
-  for (auto& [h, st] : remotes) {
-    resolve(h, st);
-    if (st.agent >= 0 && st.matched) ever_matched[index.at(st.agent)] = true;
-  }
-  for (std::size_t i = 0; i < neighbours.size(); ++i) {
-    const std::string reason = lost_reason(i);
-    if (!reason.empty() && !lost_logged[i]) {
-      lost_logged[i] = true;
-      // A writer that unmatches has usually been deleted by an agent that finished; a writer
-      // that stops asserting liveliness belongs to a process that died or is frozen as a whole.
-      runtime::log(reason == "unmatched" ? runtime::Level::kInfo : runtime::Level::kWarn, "peer_lost",
-                   {{"neighbour", neighbours[i]}, {"reason", reason}});
-    } else if (reason.empty() && lost_logged[i]) {
-      lost_logged[i] = false;
-      runtime::log_info("peer_recovered", {{"neighbour", neighbours[i]}});
-    }
-  }
-}
-
-void DdsNeighbourExchange::Impl::reject(const char* reason, const Wire& s, nlohmann::json extra) {
-  const std::uint64_t n = ++rejected;
-  if (n > kRejectLogBurst && n % 1000 != 0) return;
-  extra["reason"] = reason;
-  extra["sender"] = s.agent();
-  extra["tag"] = tag_json({s.run(), s.epoch(), s.iteration()});
-  extra["rejected_total"] = n;
-  runtime::log_warn("sample_rejected", extra);
-}
-
-void DdsNeighbourExchange::Impl::on_sample(detail::Received<Wire>& r) {
-  Wire& s = r.data;
-  if (s.run_id().to_string() != run_id) return reject("wrong_run_id", s, {{"run_id", s.run_id().to_string()}, {"expected", run_id}});
-  if (!index.count(s.agent())) return reject("not_a_neighbour", s, {{"neighbours", neighbours}});
-  auto& st = remotes[r.writer];
-  resolve(r.writer, st);
-  if (st.agent >= 0 && st.agent != s.agent())
-    return reject("sender_mismatch", s, {{"writer_partition_agent", st.agent}});
-  if (s.phi().size() != static_cast<std::size_t>(dim))
-    return reject("wrong_length", s, {{"length", s.phi().size()}, {"expected", dim}});
-  if (!detail::all_finite(s.phi())) return reject("non_finite", s);
-  if (st.agent < 0) {
-    st.agent = s.agent();
-    if (st.matched) ever_matched[index.at(st.agent)] = true;
-  }
-
-  const core::IterationTag tag{s.run(), s.epoch(), s.iteration()};
-  if (have_floor && (tag < floor || (tag == floor && floor_done))) {
-    if (tag == floor) {
-      ++duplicates;
+template <typename Poll>
+core::ExchangeStatus DdsNeighbourExchange::Impl::wait(Poll poll) {
+  for (;;) {
+    drain();
+    if (stop_token.stop_requested()) return core::ExchangeStatus::kStopped;
+    const core::ExchangeStatus s = poll(Clock::now());
+    if (s != core::ExchangeStatus::kPending) return s;
+    std::unique_lock<std::mutex> lk(box.mu);
+    const auto until = protocol.next_deadline();
+    auto ready = [&] { return box.stopped || !box.samples.empty() || !box.events.empty(); };
+    if (until == net::TimePoint::max()) {
+      box.cv.wait(lk, ready);
     } else {
-      ++stale;
+      box.cv.wait_until(lk, until, ready);
     }
-    runtime::log_debug("sample_dropped", {{"reason", tag == floor ? "duplicate" : "stale"},
-                                          {"sender", s.agent()},
-                                          {"tag", tag_json(tag)}});
-    return;
   }
-  Key key{tag, s.agent()};
-  if (buffer.count(key)) {
-    ++duplicates;
-    runtime::log_debug("sample_dropped", {{"reason", "duplicate"}, {"sender", s.agent()}, {"tag", tag_json(tag)}});
-    return;
-  }
-  if (buffer.size() >= kMaxBuffered) return reject("buffer_full", s, {{"buffered", buffer.size()}});
-  buffer.emplace(key, std::move(s.phi()));
-  ++accepted;
-}
-
-std::vector<int> DdsNeighbourExchange::Impl::missing(const core::IterationTag& tag) const {
-  std::vector<int> m;
-  for (int n : neighbours)
-    if (!buffer.count(Key{tag, n})) m.push_back(n);
-  return m;
 }
 
 DdsNeighbourExchange::DdsNeighbourExchange(Participant& participant, const config::DdsConfig& cfg,
-                                           std::string run_id, int agent, std::vector<int> neighbours, int dim) {
-  core::ensure(agent >= 0, "agent id must be >= 0 (got " + std::to_string(agent) + ")");
-  core::ensure(dim >= 1 && static_cast<std::size_t>(dim) <= detail::kMaxVector,
+                                           ExchangeSession session, core::StopToken stop) {
+  core::ensure(session.agent >= 0, "agent id must be >= 0 (got " + std::to_string(session.agent) + ")");
+  core::ensure(session.dim >= 1 && static_cast<std::size_t>(session.dim) <= detail::kMaxVector,
                "exchange dimension must be in 1.." + std::to_string(detail::kMaxVector) + " (got " +
-                   std::to_string(dim) + ")");
-  detail::check_bounded("run_id", run_id, detail::kMaxRunId);
-  for (std::size_t i = 0; i < neighbours.size(); ++i) {
-    core::ensure(neighbours[i] >= 0 && neighbours[i] != agent,
-                 "neighbour ids must be >= 0 and differ from the agent's own (got " + std::to_string(neighbours[i]) +
-                     ")");
-    core::ensure(i == 0 || neighbours[i - 1] < neighbours[i], "neighbours must be ascending and unique");
-  }
-  impl_ = std::make_unique<Impl>(participant.impl(), cfg, std::move(run_id), agent, std::move(neighbours), dim);
-  for (std::size_t i = 0; i < impl_->neighbours.size(); ++i) impl_->index[impl_->neighbours[i]] = i;
-  impl_->ever_matched.assign(impl_->neighbours.size(), false);
-  impl_->lost_logged.assign(impl_->neighbours.size(), false);
-  impl_->start_deadline = detail::deadline_after(cfg.start_timeout_s);
+                   std::to_string(session.dim) + ")");
+  core::ensure(session.neighbours.size() <= detail::kMaxVector, "at most 1024 neighbours");
+  detail::check_bounded("run_id", session.run_id, detail::kMaxRunId);
+  impl_ = std::make_unique<Impl>(participant.impl(), cfg, std::move(session));
+  auto& m = *impl_;
+  m.stop_token = stop;
+  m.on_stop = std::make_unique<core::StopCallback>(stop, [&m] {
+    {
+      std::lock_guard<std::mutex> lk(m.box.mu);
+      m.box.stopped = true;
+    }
+    m.box.cv.notify_all();
+  });
   try {
-    impl_->create_entities();
+    m.create_entities();
   } catch (...) {
-    impl_->destroy_entities();
+    m.destroy_entities();
     throw;
   }
-  runtime::log_info("exchange_created", {{"agent", agent},
-                                         {"partition", partition_of(agent)},
-                                         {"neighbours", impl_->neighbours},
-                                         {"dim", dim},
-                                         {"run_id", impl_->run_id}});
+  runtime::log_info("exchange_created", {{"agent", m.session.agent},
+                                         {"partition", partition_of(m.session.agent)},
+                                         {"neighbours", m.session.neighbours},
+                                         {"dim", m.session.dim},
+                                         {"run_id", m.session.run_id},
+                                         {"incarnation", m.session.incarnation},
+                                         {"retention_rounds", m.session.retention}});
 }
 
 DdsNeighbourExchange::~DdsNeighbourExchange() {
   if (impl_) impl_->destroy_entities();
 }
 
-const std::vector<int>& DdsNeighbourExchange::neighbours() const { return impl_->neighbours; }
+const std::vector<int>& DdsNeighbourExchange::neighbours() const { return impl_->session.neighbours; }
+
+core::ExchangeStatus DdsNeighbourExchange::start(const core::IterationTag& resume) {
+  auto& m = *impl_;
+  const std::int64_t r = m.index(resume);
+  return m.wait([&](net::TimePoint now) { return m.protocol.start(r, now); });
+}
 
 void DdsNeighbourExchange::publish(const core::IterationTag& tag, const std::vector<double>& phi) {
   auto& m = *impl_;
-  core::ensure(phi.size() == static_cast<std::size_t>(m.dim), "phi must have " + std::to_string(m.dim) +
-                                                                  " entries (got " + std::to_string(phi.size()) + ")");
-  core::ensure(detail::all_finite(phi), "phi has a non-finite entry at " + tag.str());
-  m.out.agent(m.agent);
-  m.out.run_id(m.run_id);
-  m.out.run(tag.run);
-  m.out.epoch(tag.epoch);
-  m.out.iteration(tag.iteration);
-  m.out.phi(phi);
-  if (!m.writer->write(&m.out))
-    throw std::runtime_error("DDS write of the combine vector failed at " + tag.str());
-  ++m.published;
+  m.protocol.publish(m.session.schedule.index(tag), phi, Clock::now());
 }
 
-core::ExchangeStatus DdsNeighbourExchange::collect(const core::IterationTag& tag, std::vector<const double*>& out) {
+core::ExchangeStatus DdsNeighbourExchange::collect(const core::IterationTag& tag, const std::vector<const double*>*& out) {
   auto& m = *impl_;
-  out.clear();
-  if (m.have_floor && tag == m.floor && m.floor_done) {  // asked again for the same round
-    for (const auto& v : m.current) out.push_back(v.data());
-    return core::ExchangeStatus::kOk;
-  }
-  m.current.clear();
-  m.have_floor = true;
-  m.floor_done = false;
-  m.floor = tag;
-  for (auto it = m.buffer.begin(); it != m.buffer.end() && it->first.tag < tag;) {
-    ++m.stale;
-    it = m.buffer.erase(it);
-  }
-
-  const auto start = Clock::now();
-  // A neighbour publishes its first rounds only once its own start barrier (and that of its
-  // neighbours, hop by hop) has passed, so while the swarm is starting a round may wait until
-  // the start deadline; after that, iteration_timeout_s applies.
-  const auto deadline = std::max(detail::deadline_after(m.cfg.iteration_timeout_s), m.start_deadline);
-  const double interval = m.cfg.log_interval_s > 0 ? m.cfg.log_interval_s : 1e7;
-  auto next_log = detail::deadline_after(interval);
-  for (;;) {
-    m.drain();
-    if (m.is_stopped()) return core::ExchangeStatus::kStopped;
-    const std::vector<int> miss = m.missing(tag);
-    if (miss.empty()) {
-      m.current.reserve(m.neighbours.size());
-      for (int n : m.neighbours) {
-        auto it = m.buffer.find(Impl::Key{tag, n});
-        m.current.push_back(std::move(it->second));
-        m.buffer.erase(it);
-      }
-      for (const auto& v : m.current) out.push_back(v.data());
-      m.floor_done = true;
-      return core::ExchangeStatus::kOk;
-    }
-    for (int n : miss) {
-      const std::string reason = m.lost_reason(m.index.at(n));
-      if (!reason.empty()) {
-        runtime::log_error("exchange_failed", {{"for", "neighbour_vectors"},
-                                               {"tag", tag_json(tag)},
-                                               {"peer_lost", n},
-                                               {"reason", reason},
-                                               {"missing", miss}});
-        return core::ExchangeStatus::kPeerLost;
-      }
-    }
-    const auto now = Clock::now();
-    const double waited = std::chrono::duration<double>(now - start).count();
-    if (now >= deadline) {
-      runtime::log_error("exchange_timeout", {{"for", "neighbour_vectors"},
-                                              {"tag", tag_json(tag)},
-                                              {"missing", miss},
-                                              {"waited_s", waited}});
-      return core::ExchangeStatus::kTimeout;
-    }
-    if (now >= next_log) {
-      runtime::log_info("waiting", {{"for", "neighbour_vectors"},
-                                     {"tag", tag_json(tag)},
-                                     {"missing", miss},
-                                     {"waited_s", waited},
-                                     {"reader_matched", reader_matched()}});
-      next_log = now + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(interval));
-    }
-    std::unique_lock<std::mutex> lk(m.box.mu);
-    m.box.cv.wait_until(lk, std::min(deadline, next_log),
-                        [&] { return m.box.stopped || !m.box.samples.empty() || !m.box.events.empty(); });
-  }
+  const std::int64_t r = m.session.schedule.index(tag);
+  return m.wait([&](net::TimePoint now) { return m.protocol.collect(r, now, out); });
 }
 
-bool DdsNeighbourExchange::wait_matched(double timeout_s) {
+core::ExchangeStatus DdsNeighbourExchange::finish() {
   auto& m = *impl_;
-  const int d = m.degree();
-  auto snapshot = [&] {
-    std::lock_guard<std::mutex> lk(m.box.mu);
-    return std::make_pair(m.box.writer_matched, m.box.reader_matched);
-  };
-  auto fields = [&](std::pair<int, int> c) {
-    return nlohmann::json{{"for", "neighbour_matching"},
-                          {"writer_matched", c.first},
-                          {"reader_matched", c.second},
-                          {"degree", d},
-                          {"neighbours", m.neighbours}};
-  };
-  const bool ok = detail::wait_logged(
-      m.box, timeout_s, m.cfg.log_interval_s, nullptr,
-      [&] { return m.box.writer_matched >= d && m.box.reader_matched >= d; },
-      [&] { runtime::log_info("waiting", fields(snapshot())); });
-  if (ok) {
-    runtime::log_info("neighbours_matched", fields(snapshot()));
-  } else if (!m.is_stopped()) {
-    auto f = fields(snapshot());
-    f["timeout_s"] = timeout_s;
-    runtime::log_error("matching_timeout", f);
-  }
-  return ok;
+  return m.wait([&](net::TimePoint now) { return m.protocol.finish(now); });
 }
 
-bool DdsNeighbourExchange::wait_acknowledged(double timeout_s) {
-  auto& m = *impl_;
-  const auto start = Clock::now();
-  const auto deadline = detail::deadline_after(timeout_s);
-  const double interval = m.cfg.log_interval_s > 0 ? m.cfg.log_interval_s : 1e7;
-  auto next_log = detail::deadline_after(interval);
-  for (;;) {
-    if (m.is_stopped()) return false;
-    // Short slices, so that stop() is honoured promptly.
-    if (m.writer->wait_for_acknowledgments(detail::to_duration(0.1)) == ReturnCode_t::RETCODE_OK) return true;
-    const auto now = Clock::now();
-    const double waited = std::chrono::duration<double>(now - start).count();
-    if (now >= deadline) {
-      runtime::log_error("ack_timeout", {{"for", "acknowledgments"},
-                                         {"writer_matched", writer_matched()},
-                                         {"waited_s", waited}});
-      return false;
-    }
-    if (now >= next_log) {
-      runtime::log_info("waiting", {{"for", "acknowledgments"}, {"writer_matched", writer_matched()}, {"waited_s", waited}});
-      next_log = now + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(interval));
-    }
-  }
-}
+void DdsNeighbourExchange::abandon() { impl_->protocol.abandon(-1, Clock::now()); }
 
-void DdsNeighbourExchange::stop() {
-  {
-    std::lock_guard<std::mutex> lk(impl_->box.mu);
-    impl_->box.stopped = true;
-  }
-  impl_->box.cv.notify_all();
-}
+net::PeerProtocol::State DdsNeighbourExchange::save() const { return impl_->protocol.save(); }
+void DdsNeighbourExchange::restore(net::PeerProtocol::State s) { impl_->protocol.restore(std::move(s)); }
+const net::PeerProtocol& DdsNeighbourExchange::protocol() const { return impl_->protocol; }
 
-int DdsNeighbourExchange::agent() const { return impl_->agent; }
-int DdsNeighbourExchange::dim() const { return impl_->dim; }
-int DdsNeighbourExchange::degree() const { return impl_->degree(); }
+int DdsNeighbourExchange::agent() const { return impl_->session.agent; }
+int DdsNeighbourExchange::dim() const { return impl_->session.dim; }
+int DdsNeighbourExchange::degree() const { return static_cast<int>(impl_->session.neighbours.size()); }
 
 int DdsNeighbourExchange::writer_matched() const {
   std::lock_guard<std::mutex> lk(impl_->box.mu);
@@ -534,14 +439,6 @@ int DdsNeighbourExchange::reader_matched() const {
   return impl_->box.reader_matched;
 }
 
-ExchangeCounters DdsNeighbourExchange::counters() const {
-  ExchangeCounters c;
-  c.published = impl_->published.load();
-  c.accepted = impl_->accepted.load();
-  c.stale = impl_->stale.load();
-  c.duplicates = impl_->duplicates.load();
-  c.rejected = impl_->rejected.load();
-  return c;
-}
+std::uint64_t DdsNeighbourExchange::transport_rejected() const { return impl_->transport_rejected; }
 
 }  // namespace fdpe::dds

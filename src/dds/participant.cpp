@@ -176,7 +176,7 @@ fdds::Topic* Participant::Impl::topic(Endpoint e) {
   if (it != topics.end()) return it->second;
   fdds::TypeSupport type;
   switch (e) {
-    case Endpoint::kCombine: type.reset(new fdpe::wire::CombineVectorPubSubType()); break;
+    case Endpoint::kCombine: type.reset(new fdpe::wire::CombineMessagePubSubType()); break;
     case Endpoint::kTrajectory: type.reset(new fdpe::wire::TrajectoryPubSubType()); break;
     case Endpoint::kStatus: type.reset(new fdpe::wire::AgentStatusPubSubType()); break;
     case Endpoint::kReference: type.reset(new fdpe::wire::ReferencePubSubType()); break;

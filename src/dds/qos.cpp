@@ -13,7 +13,7 @@ namespace fdpe::dds::detail {
 
 namespace {
 
-constexpr int kCombineDepth = 32;         // a neighbour can be a few rounds ahead
+constexpr int kCombineDepth = 8;          // rounds of DDS-level repair; the protocol re-requests older ones
 constexpr int kMaxInstances = 1024;       // agents per swarm on keyed topics
 constexpr int kHeartbeatMs = 20;          // combine: reliable repair within tens of ms, not 3 s
 constexpr int kDurableHeartbeatMs = 500;  // trajectory/status/reference: latency does not matter,
@@ -106,7 +106,15 @@ template <typename Qos>
 void apply_endpoint_qos(Qos& q, Endpoint e) {
   switch (e) {
     case Endpoint::kCombine:
-      q.durability().kind = fdds::VOLATILE_DURABILITY_QOS;
+      // TRANSIENT_LOCAL, not VOLATILE: a VOLATILE writer that already has samples positions a
+      // newly matched reader with a GAP, and when that GAP races the reader's own discovery of
+      // the writer, Fast DDS 2.9 desynchronises the pair: from then on every sample comes with a
+      // GAP over the whole history so far, which the reader walks one sequence number (and one
+      // gettid) at a time (eProsima/Fast-DDS#6456). Hellos are written before neighbours match,
+      // and a restarted neighbour always matches late, so FDPE hit it: 10 agents slowed from
+      // 900 to 15 rounds/s. A late reader now receives the last few samples instead, which the
+      // protocol drops as stale or duplicates.
+      q.durability().kind = fdds::TRANSIENT_LOCAL_DURABILITY_QOS;
       keep_last(q.history(), q.resource_limits(), kCombineDepth, 1, kCombineDepth);
       // Per-writer liveliness (asserted by the exchange, exchange.cpp); requesting MANUAL_BY_TOPIC
       // on the reader too makes 2.9 track each writer's liveliness on its own.

@@ -37,7 +37,7 @@ void ReferencePublisher::publish(const Reference& r) {
 
 int ReferencePublisher::matched_readers() const { return impl_->w.matched(); }
 
-bool ReferencePublisher::wait_acknowledged(double timeout_s, const std::atomic<bool>* stop) {
+bool ReferencePublisher::wait_acknowledged(double timeout_s, const core::StopToken& stop) {
   return impl_->w.wait_acknowledged(timeout_s, stop, "reference_acknowledgments");
 }
 
@@ -73,7 +73,7 @@ std::optional<Reference> ReferenceSubscriber::latest() {
   return impl_->last;
 }
 
-std::optional<Reference> ReferenceSubscriber::wait_for(double timeout_s, const std::atomic<bool>* stop) {
+std::optional<Reference> ReferenceSubscriber::wait_for(double timeout_s, const core::StopToken& stop) {
   auto& m = *impl_;
   const auto deadline = detail::deadline_after(timeout_s);
   const double interval = m.cfg.log_interval_s > 0 ? m.cfg.log_interval_s : 1e7;
@@ -81,7 +81,7 @@ std::optional<Reference> ReferenceSubscriber::wait_for(double timeout_s, const s
   for (;;) {
     m.drain();
     if (m.last) return m.last;
-    if (stop != nullptr && stop->load()) return std::nullopt;
+    if (stop.stop_requested()) return std::nullopt;
     const auto now = Clock::now();
     if (now >= deadline) return std::nullopt;
     if (now >= next_log) {

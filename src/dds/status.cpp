@@ -42,7 +42,7 @@ void StatusPublisher::publish(const AgentStatus& s) {
 
 int StatusPublisher::matched_readers() const { return impl_->w.matched(); }
 
-bool StatusPublisher::wait_acknowledged(double timeout_s, const std::atomic<bool>* stop) {
+bool StatusPublisher::wait_acknowledged(double timeout_s, const core::StopToken& stop) {
   return impl_->w.wait_acknowledged(timeout_s, stop, "status_acknowledgments");
 }
 
@@ -94,7 +94,7 @@ const StatusSubscriber::StatusMap& StatusSubscriber::latest() {
 }
 
 bool StatusSubscriber::wait_until(const std::function<bool(const StatusMap&)>& pred, double timeout_s,
-                                  const std::atomic<bool>* stop, const std::string& what) {
+                                  const core::StopToken& stop, const std::string& what) {
   auto& m = *impl_;
   const auto start = Clock::now();
   const auto deadline = detail::deadline_after(timeout_s);
@@ -106,7 +106,7 @@ bool StatusSubscriber::wait_until(const std::function<bool(const StatusMap&)>& p
       if (pred(m.map)) return true;
       first = false;
     }
-    if (stop != nullptr && stop->load()) return false;
+    if (stop.stop_requested()) return false;
     const auto now = Clock::now();
     if (now >= deadline) return false;
     if (now >= next_log) {

@@ -158,7 +158,7 @@ int TrajectoryPublisher::matched_readers() const {
   return impl_->sig.writer_matched;
 }
 
-bool TrajectoryPublisher::wait_for_readers(int count, double timeout_s, const std::atomic<bool>* stop) {
+bool TrajectoryPublisher::wait_for_readers(int count, double timeout_s, const core::StopToken& stop) {
   auto& m = *impl_;
   return detail::wait_logged(
       m.sig, timeout_s, m.cfg.log_interval_s, stop, [&] { return m.sig.writer_matched >= count; },
@@ -167,12 +167,13 @@ bool TrajectoryPublisher::wait_for_readers(int count, double timeout_s, const st
       });
 }
 
-bool TrajectoryPublisher::wait_acknowledged(double timeout_s, const std::atomic<bool>* stop) {
+bool TrajectoryPublisher::wait_acknowledged(double timeout_s, const core::StopToken& stop) {
   auto& m = *impl_;
   const auto deadline = detail::deadline_after(timeout_s);
   auto next_log = detail::deadline_after(m.cfg.log_interval_s > 0 ? m.cfg.log_interval_s : 1e7);
   for (;;) {
-    if (stop != nullptr && stop->load()) return false;
+    if (stop.stop_requested()) return false;
+    // Fast DDS cannot interrupt wait_for_acknowledgments: 100 ms slices, so a stop is seen in one.
     if (m.writer->wait_for_acknowledgments(detail::to_duration(0.1)) == ReturnCode_t::RETCODE_OK) return true;
     const auto now = Clock::now();
     if (now >= deadline) return false;
@@ -271,7 +272,7 @@ TrajectorySubscriber::TrajectorySubscriber(Participant& participant, const confi
 TrajectorySubscriber::~TrajectorySubscriber() = default;
 
 std::optional<core::RawDataset> TrajectorySubscriber::wait_for(int agent, double timeout_s,
-                                                               const std::atomic<bool>* stop) {
+                                                               const core::StopToken& stop) {
   auto& m = *impl_;
   core::ensure(m.only_agent < 0 || agent == m.only_agent,
                "this trajectory subscriber filters agent " + std::to_string(m.only_agent) + ", not " +
@@ -280,11 +281,12 @@ std::optional<core::RawDataset> TrajectorySubscriber::wait_for(int agent, double
   const auto deadline = detail::deadline_after(timeout_s);
   const double interval = m.cfg.log_interval_s > 0 ? m.cfg.log_interval_s : 1e7;
   auto next_log = detail::deadline_after(interval);
+  const core::StopCallback wake(stop, [&m] { detail::notify_under_lock(m.box.mu, m.box.cv); });
   for (;;) {
     m.drain();
     auto it = m.got.find(agent);
     if (it != m.got.end()) return it->second;
-    if (stop != nullptr && stop->load()) return std::nullopt;
+    if (stop.stop_requested()) return std::nullopt;
     const auto now = Clock::now();
     const double waited = std::chrono::duration<double>(now - start).count();
     if (now >= deadline) {
@@ -303,10 +305,9 @@ std::optional<core::RawDataset> TrajectorySubscriber::wait_for(int agent, double
                                     {"waited_s", waited}});
       next_log = detail::deadline_after(interval);
     }
-    auto until = std::min(deadline, next_log);
-    if (stop != nullptr) until = std::min(until, now + std::chrono::milliseconds(100));
     std::unique_lock<std::mutex> lk(m.box.mu);
-    m.box.cv.wait_until(lk, until, [&] { return !m.box.samples.empty(); });
+    m.box.cv.wait_until(lk, std::min(deadline, next_log),
+                        [&] { return !m.box.samples.empty() || stop.stop_requested(); });
   }
 }
 

@@ -26,8 +26,9 @@ EpochMetrics epoch_metrics(std::int64_t epoch, const std::vector<Eigen::VectorXd
   return m;
 }
 
-InMemoryExchange::InMemoryExchange(const Network& net) {
+LockstepNetwork::LockstepNetwork(const Network& net) {
   const auto K = static_cast<std::size_t>(net.graph.num_agents);
+  neighbours_ = net.graph.neighbours;
   slots_.assign(K, nullptr);
   lists_.resize(K);
   readers_.resize(K);
@@ -36,52 +37,73 @@ InMemoryExchange::InMemoryExchange(const Network& net) {
     lists_[k].assign(nbrs.size(), nullptr);
     for (std::size_t i = 0; i < nbrs.size(); ++i) readers_[static_cast<std::size_t>(nbrs[i])].emplace_back(k, i);
   }
+  endpoints_.reserve(K);
+  for (std::size_t k = 0; k < K; ++k) endpoints_.emplace_back(*this, static_cast<int>(k));
 }
 
-void InMemoryExchange::repoint(int k, const double* phi) {
-  slots_[static_cast<std::size_t>(k)] = phi;
-  for (const auto& [reader, index] : readers_[static_cast<std::size_t>(k)]) lists_[reader][index] = phi;
+void LockstepNetwork::repoint(std::size_t k, const double* phi) {
+  slots_[k] = phi;
+  for (const auto& [reader, index] : readers_[k]) lists_[reader][index] = phi;
+}
+
+core::AgentRunner::Factory algorithm_factory(const config::Config& cfg, std::vector<config::RunConfig> runs,
+                                             int agent, std::shared_ptr<const core::LocalDataset> data,
+                                             core::ProblemSpec spec, const Network& net) {
+  std::vector<core::AlgorithmParams> params;
+  for (const auto& r : runs) params.push_back(algorithm_params(cfg, r));
+  const std::uint64_t seed = cfg.swarm.seed;
+  return [params = std::move(params), agent, data = std::move(data), spec = std::move(spec), &net,
+          seed](std::uint32_t run) {
+    core::ensure(run < params.size(), "run " + std::to_string(run) + " is not a run of this session");
+    return core::make_agent_algorithm(agent, data, spec, params[run], net.graph, net.L, seed);
+  };
 }
 
 RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run,
-                         std::uint32_t /*run_index*/, Observer* observer, const std::atomic<bool>* stop) {
+                         std::uint32_t /*run_index*/, Observer* observer, const core::StopToken& stop) {
   const auto t0 = std::chrono::steady_clock::now();
   const int K = sc.K();
-  const core::AlgorithmParams params = algorithm_params(cfg, run);
-  std::vector<std::unique_ptr<core::AgentAlgorithm>> agents;
-  agents.reserve(static_cast<std::size_t>(K));
+  const core::RoundSchedule schedule{1, cfg.algorithm.epochs, sc.J()};
+  LockstepNetwork network(sc.net);
+  std::vector<std::unique_ptr<core::AgentRunner>> runners;
+  runners.reserve(static_cast<std::size_t>(K));
   for (int k = 0; k < K; ++k)
-    agents.push_back(core::make_agent_algorithm(k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, params,
-                                                sc.net.graph, sc.net.L, cfg.swarm.seed));
-  const int J = agents.front()->iterations_per_epoch();
-  InMemoryExchange exchange(sc.net);
+    runners.push_back(std::make_unique<core::AgentRunner>(
+        k, schedule, algorithm_factory(cfg, {run}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net),
+        network.endpoint(k)));
+  for (auto& r : runners) r->step();  // the start barrier: immediate on a perfect network
+  const int J = schedule.iterations;
 
   RunResult res;
   res.name = run.name;
   res.kind = run.kind;
   std::vector<Eigen::VectorXd> thetas(static_cast<std::size_t>(K));
   auto record = [&](std::int64_t epoch) {
-    for (int k = 0; k < K; ++k) thetas[static_cast<std::size_t>(k)] = agents[static_cast<std::size_t>(k)]->theta();
+    for (int k = 0; k < K; ++k) thetas[static_cast<std::size_t>(k)] = runners[static_cast<std::size_t>(k)]->algorithm()->theta();
     res.curve.push_back(epoch_metrics(epoch, thetas, sc.theta_o, sc.empirical.theta));
     if (observer) observer->on_epoch(run, res.curve.back());
   };
   if (observer) observer->on_run_start(run, cfg.algorithm.epochs);
   record(0);
-  try {
-    for (std::int64_t e = 0; e < cfg.algorithm.epochs; ++e) {
-      if (stop && stop->load()) break;
-      for (int i = 0; i < J; ++i) {
-        for (int k = 0; k < K; ++k) exchange.publish(k, agents[static_cast<std::size_t>(k)]->local_step());
-        for (int k = 0; k < K; ++k) agents[static_cast<std::size_t>(k)]->combine(exchange.collect(k));
+  for (std::int64_t e = 0; e < cfg.algorithm.epochs && !res.diverged; ++e) {
+    if (stop.stop_requested()) break;
+    for (int i = 0; i < J && !res.diverged; ++i) {
+      for (auto& r : runners) r->send();
+      for (auto& r : runners) {
+        if (r->receive() != core::RunnerOutcome::kDiverged) continue;
+        // Stop at the first agent in id order, as an exception in the round would: the later
+        // agents keep their pre-combine state in final_theta.
+        res.diverged = true;
+        res.diverged_epoch = r->divergence()->epoch();
+        res.error = r->divergence()->what();
+        break;
       }
-      record(e + 1);
     }
-  } catch (const core::DivergenceError& d) {
-    res.diverged = true;
-    res.diverged_epoch = d.epoch();
-    res.error = d.what();
+    if (!res.diverged) record(e + 1);
   }
-  for (const auto& a : agents) res.final_theta.emplace_back(a->theta());
+  if (!res.diverged && !stop.stop_requested())
+    for (auto& r : runners) r->step();  // the end barrier: immediate too
+  for (const auto& r : runners) res.final_theta.emplace_back(r->algorithm()->theta());
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (observer) observer->on_run_end(res);
   return res;

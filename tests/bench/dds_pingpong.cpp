@@ -1,4 +1,4 @@
-// fdpe-dds-pingpong: latency of one CombineVector of `dim` doubles between two DDS participants.
+// fdpe-dds-pingpong: latency of one CombineMessage of `dim` doubles between two DDS participants.
 //
 //   fdpe-dds-pingpong [--path exchange|raw|symmetric|raw-symmetric] [--samples N] [--warmup W] [--dim 6]
 //                     [--mode process|thread] [--domain D] [--profiles file.xml]
@@ -24,11 +24,10 @@
 #include <cstdio>
 #include <iostream>
 #include <numeric>
+#include <optional>
 #include <sched.h>
 #include <signal.h>
-#include <spawn.h>
 #include <string>
-#include <sys/wait.h>
 #include <thread>
 #include <unistd.h>
 #include <vector>
@@ -36,10 +35,9 @@
 #include "fdpe/dds/exchange.hpp"
 #include "fdpe/dds/participant.hpp"
 #include "fdpe/runtime/log.hpp"
+#include "fdpe/runtime/subprocess.hpp"
 #include "../support/process.hpp"
 #include "dds_raw_pingpong.hpp"
-
-extern char** environ;
 
 namespace {
 
@@ -57,6 +55,19 @@ struct Options {
 
 IterationTag tag_of(int i) { return IterationTag{0, 0, i}; }
 
+/// One session of warmup + samples rounds between agents `me` and `1 - me`.
+fdpe::dds::ExchangeSession session_of(const Options& o, int me) {
+  fdpe::dds::ExchangeSession s;
+  s.agent = me;
+  s.neighbours = {1 - me};
+  s.dim = o.dim;
+  s.run_id = o.run_id;
+  s.incarnation = fdpe::net::make_incarnation(0, static_cast<std::uint32_t>(getpid()));
+  s.fingerprint = 1;
+  s.schedule = fdpe::core::RoundSchedule{1, 1, o.warmup + o.samples};
+  return s;
+}
+
 fdpe::bench::RawOptions raw_options(const Options& o) {
   fdpe::bench::RawOptions r;
   r.domain = o.cfg.domain;
@@ -73,23 +84,23 @@ fdpe::bench::RawOptions raw_options(const Options& o) {
 /// each round after the warmup (collect-to-collect), or empty on failure.
 std::vector<double> run_symmetric(const Options& o, int me) {
   fdpe::dds::Participant p(o.cfg, me == 0 ? "fdpe-sym-0" : "fdpe-sym-1");
-  fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, o.run_id, me, {1 - me}, o.dim);
-  if (!ex.wait_matched(o.cfg.start_timeout_s)) return {};
+  fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, session_of(o, me));
+  if (ex.start(tag_of(0)) != ExchangeStatus::kOk) return {};
   std::vector<double> phi(static_cast<std::size_t>(o.dim));
   std::vector<double> rounds;
   rounds.reserve(static_cast<std::size_t>(o.samples));
-  std::vector<const double*> got;
+  const std::vector<const double*>* got = nullptr;
   auto last = std::chrono::steady_clock::now();
   for (int i = 0; i < o.warmup + o.samples; ++i) {
     for (int j = 0; j < o.dim; ++j) phi[static_cast<std::size_t>(j)] = i + 0.001 * j + me;
     ex.publish(tag_of(i), phi);
     if (ex.collect(tag_of(i), got) != ExchangeStatus::kOk) return {};
-    if (got[0][0] != i + (1 - me)) return {};
+    if ((*got)[0][0] != i + (1 - me)) return {};
     const auto now = std::chrono::steady_clock::now();
     if (i >= o.warmup) rounds.push_back(std::chrono::duration<double, std::micro>(now - last).count());
     last = now;
   }
-  if (!ex.wait_acknowledged(o.cfg.end_timeout_s)) return {};
+  if (ex.finish() != ExchangeStatus::kOk) return {};
   return rounds;
 }
 
@@ -98,16 +109,16 @@ int run_pong(const Options& o) {
   if (o.path == "raw-symmetric") return fdpe::bench::raw_symmetric(raw_options(o), 1).empty() ? 3 : 0;
   if (o.path == "symmetric") return run_symmetric(o, 1).empty() ? 3 : 0;
   fdpe::dds::Participant p(o.cfg, "fdpe-pong");
-  fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, o.run_id, 1, {0}, o.dim);
-  if (!ex.wait_matched(o.cfg.start_timeout_s)) return 3;
-  std::vector<const double*> got;
+  fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, session_of(o, 1));
+  if (ex.start(tag_of(0)) != ExchangeStatus::kOk) return 3;
+  const std::vector<const double*>* got = nullptr;
   std::vector<double> echo(static_cast<std::size_t>(o.dim));
   for (int i = 0; i < o.warmup + o.samples; ++i) {
     if (ex.collect(tag_of(i), got) != ExchangeStatus::kOk) return 3;
-    std::copy(got[0], got[0] + o.dim, echo.begin());
+    std::copy((*got)[0], (*got)[0] + o.dim, echo.begin());
     ex.publish(tag_of(i), echo);
   }
-  return ex.wait_acknowledged(o.cfg.end_timeout_s) ? 0 : 3;
+  return ex.finish() == ExchangeStatus::kOk ? 0 : 3;
 }
 
 /// Round trips in microseconds, or empty on failure.
@@ -116,22 +127,22 @@ std::vector<double> run_ping(const Options& o) {
   if (o.path == "raw-symmetric") return fdpe::bench::raw_symmetric(raw_options(o), 0);
   if (o.path == "symmetric") return run_symmetric(o, 0);
   fdpe::dds::Participant p(o.cfg, "fdpe-ping");
-  fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, o.run_id, 0, {1}, o.dim);
-  if (!ex.wait_matched(o.cfg.start_timeout_s)) return {};
+  fdpe::dds::DdsNeighbourExchange ex(p, o.cfg, session_of(o, 0));
+  if (ex.start(tag_of(0)) != ExchangeStatus::kOk) return {};
   std::vector<double> phi(static_cast<std::size_t>(o.dim));
   std::vector<double> rtt;
   rtt.reserve(static_cast<std::size_t>(o.samples));
-  std::vector<const double*> got;
+  const std::vector<const double*>* got = nullptr;
   for (int i = 0; i < o.warmup + o.samples; ++i) {
     for (int j = 0; j < o.dim; ++j) phi[static_cast<std::size_t>(j)] = i + 0.001 * j;
     const auto t0 = std::chrono::steady_clock::now();
     ex.publish(tag_of(i), phi);
     if (ex.collect(tag_of(i), got) != ExchangeStatus::kOk) return {};
     const auto t1 = std::chrono::steady_clock::now();
-    if (got[0][0] != phi[0]) return {};
+    if ((*got)[0][0] != phi[0]) return {};
     if (i >= o.warmup) rtt.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
   }
-  ex.wait_acknowledged(o.cfg.end_timeout_s);
+  ex.finish();
   return rtt;
 }
 
@@ -187,7 +198,7 @@ int main(int argc, char** argv) {
     if (pin) pin_to_cpu(role == "pong" ? 1 : 0);
     if (role == "pong") return run_pong(o);
 
-    pid_t child = -1;
+    std::optional<fdpe::runtime::Subprocess> child;
     std::thread pong_thread;
     int pong_rc = 0;
     if (mode == "process") {
@@ -203,11 +214,14 @@ int main(int argc, char** argv) {
         args.push_back("--profiles");
         args.push_back(o.cfg.profiles_file);
       }
-      std::vector<char*> cargs;
-      for (auto& a : args) cargs.push_back(a.data());
-      cargs.push_back(nullptr);
-      if (posix_spawn(&child, "/proc/self/exe", nullptr, nullptr, cargs.data(), environ) != 0) {
-        std::cerr << "fdpe-dds-pingpong: cannot spawn the pong process\n";
+      args[0] = "/proc/self/exe";
+      fdpe::runtime::SpawnOptions so;
+      so.argv = args;
+      so.stdin_path.clear();  // inherit stdout/stderr too: the pong's errors show in the same terminal
+      try {
+        child.emplace(fdpe::runtime::Subprocess::spawn(so));
+      } catch (const std::exception& e) {
+        std::cerr << "fdpe-dds-pingpong: " << e.what() << "\n";
         return 1;
       }
     } else {
@@ -216,19 +230,13 @@ int main(int argc, char** argv) {
     std::vector<double> rtt;
     try {
       rtt = run_ping(o);
-    } catch (...) {  // never leave the pong behind: kill and reap it (process), or let it time out (thread)
-      if (child > 0) {
-        ::kill(child, SIGKILL);
-        waitpid(child, nullptr, 0);
-      }
+    } catch (...) {  // never leave the pong behind: the Subprocess kills and reaps it (process), or let it time out (thread)
       if (pong_thread.joinable()) pong_thread.join();
       throw;
     }
-    if (child > 0) {
-      int st = 0;
-      if (rtt.empty()) ::kill(child, SIGKILL);
-      waitpid(child, &st, 0);
-      pong_rc = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+    if (child) {
+      if (rtt.empty()) child->signal(SIGKILL);
+      pong_rc = child->wait();
     }
     if (pong_thread.joinable()) pong_thread.join();
     if (rtt.empty() || pong_rc != 0) {

@@ -1,5 +1,5 @@
 // The raw Fast DDS half of fdpe-dds-pingpong: a bare DomainParticipant, DataWriter and
-// DataReader per side, the CombineVector wire type, and the combine writer/reader QoS of the XML
+// DataReader per side, the CombineMessage wire type, and the combine writer/reader QoS of the XML
 // profiles, so that the only difference from the exchange path is the exchange itself. Each side's
 // own thread blocks in a WaitSet on the reader's DATA_AVAILABLE status condition, takes the
 // sample and (pong) writes it back, which is how an application thread that does the maths would
@@ -113,12 +113,12 @@ class Side {
     return ok;
   }
 
-  void write(wire::CombineVector& v) {
+  void write(wire::CombineMessage& v) {
     if (!writer_->write(&v)) throw std::runtime_error("raw ping-pong: write failed");
   }
 
   /// Blocks until a sample is taken into `v`; false on timeout.
-  bool take(wire::CombineVector& v) {
+  bool take(wire::CombineMessage& v) {
     const auto deadline = Clock::now() + std::chrono::duration<double>(o_.timeout_s);
     for (;;) {
       fdds::SampleInfo info;
@@ -138,7 +138,7 @@ class Side {
  private:
   const RawOptions& o_;
   fdds::DomainParticipant* participant_ = nullptr;
-  fdds::TypeSupport type_{new wire::CombineVectorPubSubType()};
+  fdds::TypeSupport type_{new wire::CombineMessagePubSubType()};
   fdds::Topic* out_ = nullptr;
   fdds::Topic* in_ = nullptr;
   fdds::Publisher* publisher_ = nullptr;
@@ -157,7 +157,7 @@ const char* kPong = "fdpe_pingpong_pong";
 int raw_pong(const RawOptions& o) {
   Side side(o, kPong, kPing);
   if (!side.wait_matched()) return 3;
-  wire::CombineVector v;
+  wire::CombineMessage v;
   for (int i = 0; i < o.warmup + o.samples; ++i) {
     if (!side.take(v)) return 3;
     v.agent(1);
@@ -169,7 +169,7 @@ int raw_pong(const RawOptions& o) {
 std::vector<double> raw_ping(const RawOptions& o) {
   Side side(o, kPing, kPong);
   if (!side.wait_matched()) return {};
-  wire::CombineVector out, in;
+  wire::CombineMessage out, in;
   out.agent(0);
   out.run_id(o.run_id);
   out.phi().assign(static_cast<std::size_t>(o.dim), 0.0);
@@ -192,7 +192,7 @@ std::vector<double> raw_ping(const RawOptions& o) {
 std::vector<double> raw_symmetric(const RawOptions& o, int me) {
   Side side(o, me == 0 ? kPing : kPong, me == 0 ? kPong : kPing);
   if (!side.wait_matched()) return {};
-  wire::CombineVector out, in;
+  wire::CombineMessage out, in;
   out.agent(me);
   out.run_id(o.run_id);
   out.phi().assign(static_cast<std::size_t>(o.dim), 0.0);

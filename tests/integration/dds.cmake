@@ -6,22 +6,7 @@
 find_package(Threads REQUIRED)
 set(FDPE_DDS_PROFILES_XML ${FDPE_SOURCE_DIR}/config/dds/fdpe-profiles.xml)
 
-# One agent process of the multi-process exchange test.
-add_executable(dds_exchange_peer integration/dds_exchange_peer.cpp)
-target_link_libraries(dds_exchange_peer PRIVATE fdpe_dds CLI11::CLI11 nlohmann_json::nlohmann_json fdpe_flags)
-
-# Spawns 3 peers (and failure scenarios) and checks what each received.
-add_executable(test_dds_exchange integration/dds_exchange.cpp)
-target_link_libraries(test_dds_exchange PRIVATE GTest::gtest_main nlohmann_json::nlohmann_json Threads::Threads
-                      fdpe_flags)
-target_compile_definitions(test_dds_exchange PRIVATE
-  FDPE_DDS_PEER="$<TARGET_FILE:dds_exchange_peer>"
-  FDPE_DDS_PROFILES="${FDPE_DDS_PROFILES_XML}")
-add_dependencies(test_dds_exchange dds_exchange_peer)
-gtest_add_tests(TARGET test_dds_exchange TEST_LIST dds_exchange_tests)
-set_tests_properties(${dds_exchange_tests} PROPERTIES LABELS "integration;dds" TIMEOUT 300)
-
-# In-process tests of the topics and of the exchange's sample checks. They reach into src/dds
+# In-process tests of the topics, of the exchange over the wire and of the wire type. They reach into src/dds
 # (internal QoS catalogue) and write malformed samples with the generated types, hence fdpe_idl.
 add_executable(test_dds_topics integration/dds_topics.cpp)
 target_include_directories(test_dds_topics PRIVATE ${FDPE_SOURCE_DIR}/src/dds)

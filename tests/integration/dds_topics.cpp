@@ -1,7 +1,8 @@
 // In-process tests of fdpe_dds over real Fast DDS participants (two per test, one domain per
-// test process): the exchange's checks on incoming samples (rejections, stale, duplicates,
-// early rounds, timeout, stop, peer loss), and the trajectory, status and reference topics
-// including late joiners and malformed samples. Malformed samples are written with raw Fast DDS
+// test process): the exchange over the wire (handshake, checks on incoming messages written by a
+// raw foreign writer, replay mismatch, configuration mismatch, stop, timeout), the CDR round trip
+// of the wire type, and the trajectory, status and reference topics including late joiners and
+// malformed samples. Malformed samples are written with raw Fast DDS
 // writers of the generated types, which is why this test links fdpe_idl.
 #include <gtest/gtest.h>
 
@@ -53,8 +54,9 @@ bool same_bits(const std::vector<double>& a, const double* b) {
   return std::memcmp(a.data(), b, a.size() * sizeof(double)) == 0;
 }
 
-/// A raw CombineVector writer in partition "agent.<as_agent>", plus a raw reader in
-/// "agent.<listen_to>" so that the exchange under test sees its neighbour's reader.
+/// A raw writer of CombineMessage in partition "agent.<as_agent>" (plus a raw reader in
+/// "agent.<listen_to>"): a foreign implementation speaking FDPE's wire protocol by hand, to
+/// check what the exchange accepts and refuses.
 class FakeNeighbour {
  public:
   FakeNeighbour(fdpe::dds::Participant& p, int as_agent, int listen_to) : p_(p.impl()) {
@@ -79,20 +81,44 @@ class FakeNeighbour {
   FakeNeighbour(const FakeNeighbour&) = delete;
   FakeNeighbour& operator=(const FakeNeighbour&) = delete;
   bool ok() const { return writer_ != nullptr && reader_ != nullptr; }
-  /// A VOLATILE writer drops what it writes before it has matched a reader: wait for that.
   bool wait_writer_matched(double timeout_s) {
     return fdpe::dds::detail::wait_logged(
-        signals_, timeout_s, 0, nullptr, [&] { return signals_.writer_matched >= 1; }, [] {});
+        signals_, timeout_s, 0, {}, [&] { return signals_.writer_matched >= 1; }, [] {});
   }
-  void send(int agent, const std::string& run_id, const IterationTag& t, const std::vector<double>& phi) {
-    fdpe::wire::CombineVector s;
-    s.agent(agent);
-    s.run_id(run_id);
-    s.run(t.run);
-    s.epoch(t.epoch);
-    s.iteration(t.iteration);
-    s.phi(phi);
-    ASSERT_TRUE(writer_->write(&s));
+  static fdpe::wire::CombineMessage message(int agent, const std::string& run_id, std::uint64_t incarnation,
+                                            const IterationTag& t) {
+    fdpe::wire::CombineMessage m;
+    m.agent(agent);
+    m.run_id(run_id);
+    m.run(t.run);
+    m.epoch(t.epoch);
+    m.iteration(t.iteration);
+    m.kind(fdpe::wire::VECTOR);
+    m.incarnation(incarnation);
+    m.target(-1);
+    m.cause(-1);
+    return m;
+  }
+  void write(fdpe::wire::CombineMessage& m) { ASSERT_TRUE(writer_->write(&m)); }
+  void vector(int agent, const std::string& run_id, std::uint64_t incarnation, const IterationTag& t,
+              const std::vector<double>& phi) {
+    auto m = message(agent, run_id, incarnation, t);
+    m.phi(phi);
+    write(m);
+  }
+  /// A hello that says it has heard `heard` (an agent and its incarnation).
+  void hello(int agent, const std::string& run_id, std::uint64_t incarnation, std::uint64_t fingerprint,
+             int heard_agent, std::uint64_t heard_incarnation) {
+    auto m = message(agent, run_id, incarnation, {0, 0, 0});
+    m.kind(fdpe::wire::HELLO);
+    m.fingerprint(fingerprint);
+    m.phase(fdpe::wire::RUNNING);
+    fdpe::wire::PeerRef r;
+    r.agent(heard_agent);
+    r.incarnation(heard_incarnation);
+    r.phase(fdpe::wire::STARTING);
+    m.heard().push_back(r);
+    write(m);
   }
   void drop_writer() {
     writer_->set_listener(nullptr);
@@ -112,113 +138,204 @@ class FakeNeighbour {
 
 std::vector<double> vec(double base) { return {base, base + 1, base + 2, -0.0, 1e-310, base * 1e300}; }
 
-TEST(DdsExchangeChecks, RejectsStaleDuplicatesAndKeepsEarlyRounds) {
+fdpe::dds::ExchangeSession session(int agent, std::vector<int> neighbours, std::int32_t rounds = 100,
+                                   std::uint64_t fingerprint = 42) {
+  fdpe::dds::ExchangeSession s;
+  s.agent = agent;
+  s.neighbours = std::move(neighbours);
+  s.dim = 6;
+  s.run_id = "run-a";
+  s.incarnation = fdpe::net::make_incarnation(0, static_cast<std::uint32_t>(agent + 100));
+  s.fingerprint = fingerprint;
+  s.schedule = fdpe::core::RoundSchedule{1, 1, rounds};
+  return s;
+}
+
+TEST(DdsExchange, ForeignMessagesAreCheckedAndOnlyTheNeighboursVectorsCount) {
   auto cfg = test_config();
   fdpe::dds::Participant pa(cfg, "agent-under-test");
   fdpe::dds::Participant pb(cfg, "fake-neighbour");
-  fdpe::dds::DdsNeighbourExchange ex(pa, cfg, "run-a", 0, {1}, 6);
+  const auto me = session(0, {1}, 1000);
+  fdpe::dds::DdsNeighbourExchange ex(pa, cfg, me);
   FakeNeighbour fake(pb, 1, 0);
   ASSERT_TRUE(fake.ok());
-  ASSERT_TRUE(ex.wait_matched(20));
   ASSERT_TRUE(fake.wait_writer_matched(20));
-  EXPECT_EQ(ex.writer_matched(), 1);
-  EXPECT_EQ(ex.reader_matched(), 1);
+  const std::uint64_t inc = fdpe::net::make_incarnation(0, 7);
+  // The handshake by hand: the fake has heard agent 0's incarnation.
+  fake.hello(1, "run-a", inc, me.fingerprint, 0, me.incarnation);
+  ASSERT_EQ(ex.start({0, 0, 0}), ExchangeStatus::kOk);
 
-  const IterationTag t0{0, 0, 0}, t1{0, 0, 1}, t2{0, 0, 2}, t3{0, 1, 0};
-  fake.send(1, "run-a", t0, vec(1));
-  fake.send(1, "run-b", t0, vec(100));                                   // wrong run_id
-  fake.send(5, "run-a", t0, vec(200));                                   // not a neighbour
-  fake.send(1, "run-a", t0, {1, 2, 3, 4, 5});                            // wrong length
-  fake.send(1, "run-a", t0, {1, 2, std::nan(""), 4, 5, 6});              // non-finite
-  fake.send(1, "run-a", t0, {1, 2, 3, 4, 5, std::numeric_limits<double>::infinity()});
-  fake.send(1, "run-a", t0, vec(300));                                   // duplicate of t0
-  fake.send(1, "run-a", t2, vec(2));                                     // early
-  std::vector<const double*> out;
+  const IterationTag t0{0, 0, 0}, t1{0, 0, 1}, t2{0, 0, 2};
+  fake.vector(1, "run-a", inc, t0, vec(1));
+  fake.vector(1, "run-b", inc, t0, vec(100));                                    // wrong run_id
+  fake.vector(5, "run-a", inc, t0, vec(200));                                    // another agent's id in agent 1's partition
+  fake.vector(1, "run-a", inc, t0, {1, 2, 3, 4, 5});                             // wrong length
+  fake.vector(1, "run-a", inc, t0, {1, 2, std::nan(""), 4, 5, 6});               // non-finite
+  fake.vector(1, "run-a", inc, t0, {1, 2, 3, 4, 5, std::numeric_limits<double>::infinity()});
+  fake.vector(1, "run-a", inc, {0, 0, 500}, vec(9));                             // far future: outside the window
+  fake.vector(1, "run-a", inc, {0, 3, 0}, vec(9));                               // not a round of the schedule
+  fake.vector(1, "run-a", inc, t0, vec(1));                                      // duplicate, same bits
+  fake.vector(1, "run-a", inc - 1, t1, vec(50));                                 // an older incarnation
+  fake.vector(1, "run-a", inc, t1, vec(2));                                      // early: kept for its round
+  const std::vector<const double*>* out = nullptr;
   ex.publish(t0, vec(-1));
   ASSERT_EQ(ex.collect(t0, out), ExchangeStatus::kOk);
-  ASSERT_EQ(out.size(), 1u);
-  EXPECT_TRUE(same_bits(vec(1), out[0]));  // the first valid one, not the duplicate
-
-  fake.send(1, "run-a", t1, vec(3));
+  ASSERT_EQ(out->size(), 1u);
+  EXPECT_TRUE(same_bits(vec(1), (*out)[0]));
+  ex.publish(t1, vec(-2));
   ASSERT_EQ(ex.collect(t1, out), ExchangeStatus::kOk);
-  EXPECT_TRUE(same_bits(vec(3), out[0]));
-  auto c = ex.counters();  // t1 was sent last: everything before it has been processed
-  EXPECT_EQ(c.rejected, 5u);
-  EXPECT_EQ(c.duplicates, 1u);
+  EXPECT_TRUE(same_bits(vec(2), (*out)[0]));  // -0.0, a subnormal and 1e300 arrive bit for bit
+
+  fake.vector(1, "run-a", inc, t0, vec(1));  // a replay of round 0, checked against what was received
+  fake.vector(1, "run-a", inc, t2, vec(3));
+  ex.publish(t2, vec(-3));
+  ASSERT_EQ(ex.collect(t2, out), ExchangeStatus::kOk);
+  const auto& c = ex.protocol().counters();  // t2 came last: everything before it was processed
+  EXPECT_EQ(c.rejected + ex.transport_rejected(), 7u) << "run_id, agent 5, length, NaN, inf, bad tag, old incarnation";
+  EXPECT_EQ(c.outside_window, 1u);
+  EXPECT_EQ(c.duplicates, 2u);
   EXPECT_EQ(c.accepted, 3u);
+  EXPECT_EQ(c.replay_mismatches, 0u);
+  EXPECT_EQ(c.published, 3u);
 
-  fake.send(1, "run-a", t0, vec(4));  // stale
-  fake.send(1, "run-a", t3, vec(5));
-  ASSERT_EQ(ex.collect(t2, out), ExchangeStatus::kOk);  // kept from earlier
-  EXPECT_TRUE(same_bits(vec(2), out[0]));
-  ASSERT_EQ(ex.collect(t3, out), ExchangeStatus::kOk);
-  EXPECT_TRUE(same_bits(vec(5), out[0]));
-  c = ex.counters();
-  EXPECT_EQ(c.stale, 1u);
-  EXPECT_EQ(c.published, 1u);
-
-  // Nobody sends round t3+1: timeout.
-  auto short_cfg = cfg;
-  short_cfg.iteration_timeout_s = 0.5;
-  short_cfg.start_timeout_s = 0;  // no start window: the iteration timeout applies at once
-  fdpe::dds::DdsNeighbourExchange ex2(pa, short_cfg, "run-a", 2, {1}, 6);
-  const auto start = std::chrono::steady_clock::now();
-  EXPECT_EQ(ex2.collect({0, 7, 0}, out), ExchangeStatus::kTimeout);
-  EXPECT_GE(std::chrono::steady_clock::now() - start, std::chrono::milliseconds(450));
-
-  // The neighbour's writer goes away: peer lost, not a 20 s timeout.
-  fake.drop_writer();
-  EXPECT_EQ(ex.collect({0, 2, 0}, out), ExchangeStatus::kPeerLost);
+  // A replay with other bits is an integrity error: the next collect fails with kFailed.
+  fake.vector(1, "run-a", inc, t1, vec(2.5));
+  const IterationTag t3{0, 0, 3};
+  fake.vector(1, "run-a", inc, t3, vec(4));
+  ex.publish(t3, vec(-4));
+  EXPECT_EQ(ex.collect(t3, out), ExchangeStatus::kFailed);
+  EXPECT_EQ(ex.protocol().failure(), fdpe::net::PeerProtocol::Failure::kReplayMismatch);
+  EXPECT_EQ(ex.protocol().counters().replay_mismatches, 1u);
 }
 
-TEST(DdsExchangeChecks, StopWakesCollect) {
+TEST(DdsExchange, TwoExchangesHandshakeExchangeAndFinish) {
   auto cfg = test_config();
-  cfg.iteration_timeout_s = 60;
+  fdpe::dds::Participant pa(cfg, "a");
+  fdpe::dds::Participant pb(cfg, "b");
+  constexpr int kRounds = 50;
+  fdpe::dds::DdsNeighbourExchange a(pa, cfg, session(0, {1}, kRounds));
+  fdpe::dds::DdsNeighbourExchange b(pb, cfg, session(1, {0}, kRounds));
+  auto drive = [](fdpe::dds::DdsNeighbourExchange& ex, int me, int& mismatches) {
+    if (ex.start({0, 0, 0}) != ExchangeStatus::kOk) return ExchangeStatus::kTimeout;
+    const std::vector<const double*>* out = nullptr;
+    for (int i = 0; i < kRounds; ++i) {
+      ex.publish({0, 0, i}, vec(i * 10 + me));
+      const auto st = ex.collect({0, 0, i}, out);
+      if (st != ExchangeStatus::kOk) return st;
+      if (!same_bits(vec(i * 10 + (1 - me)), (*out)[0])) ++mismatches;
+    }
+    return ex.finish();
+  };
+  int ma = 0, mb = 0;
+  ExchangeStatus sb = ExchangeStatus::kPending;
+  std::thread tb([&] { sb = drive(b, 1, mb); });
+  const ExchangeStatus sa = drive(a, 0, ma);
+  tb.join();
+  EXPECT_EQ(sa, ExchangeStatus::kOk);
+  EXPECT_EQ(sb, ExchangeStatus::kOk);
+  EXPECT_EQ(ma + mb, 0);
+  EXPECT_EQ(a.protocol().counters().replay_mismatches + b.protocol().counters().replay_mismatches, 0u);
+}
+
+TEST(DdsExchange, AnotherConfigurationIsRefusedAtTheHandshake) {
+  auto cfg = test_config();
+  cfg.start_timeout_s = 30;
+  fdpe::dds::Participant pa(cfg, "a");
+  fdpe::dds::Participant pb(cfg, "b");
+  fdpe::dds::DdsNeighbourExchange a(pa, cfg, session(0, {1}, 10, 42));
+  fdpe::dds::DdsNeighbourExchange b(pb, cfg, session(1, {0}, 10, 43));
+  ExchangeStatus sb = ExchangeStatus::kPending;
+  std::thread tb([&] { sb = b.start({0, 0, 0}); });
+  const ExchangeStatus sa = a.start({0, 0, 0});
+  tb.join();
+  EXPECT_EQ(sa, ExchangeStatus::kFailed);
+  EXPECT_EQ(sb, ExchangeStatus::kFailed);
+  EXPECT_EQ(a.protocol().failure(), fdpe::net::PeerProtocol::Failure::kConfigMismatch);
+}
+
+TEST(DdsExchange, AStopWakesTheHandshakeAndCollectAtOnce) {
+  auto cfg = test_config();
+  cfg.start_timeout_s = 600;
+  cfg.iteration_timeout_s = 600;
   fdpe::dds::Participant pa(cfg, "agent-under-test");
-  fdpe::dds::DdsNeighbourExchange ex(pa, cfg, "run-a", 0, {1}, 6);
-  std::vector<const double*> out;
-  const auto start = std::chrono::steady_clock::now();
-  std::thread stopper([&] { ex.stop(); });
-  const auto st = ex.collect({0, 0, 0}, out);
+  fdpe::core::StopSource stop;
+  fdpe::dds::DdsNeighbourExchange ex(pa, cfg, session(0, {1}), stop.token());
+  std::thread stopper([&] { stop.request_stop(); });
+  EXPECT_EQ(ex.start({0, 0, 0}), ExchangeStatus::kStopped);  // nobody to meet: only the stop ends it
   stopper.join();
-  EXPECT_EQ(st, ExchangeStatus::kStopped);
-  EXPECT_LT(std::chrono::steady_clock::now() - start, std::chrono::seconds(10));
-  EXPECT_FALSE(ex.wait_matched(60));
-  EXPECT_FALSE(ex.wait_acknowledged(60));
+  const std::vector<const double*>* out = nullptr;
+  ex.publish({0, 0, 0}, vec(1));
+  EXPECT_EQ(ex.collect({0, 0, 0}, out), ExchangeStatus::kStopped);
+  EXPECT_EQ(ex.finish(), ExchangeStatus::kStopped);
 }
 
-TEST(DdsExchangeChecks, WhileStartingARoundMayWaitUntilTheStartDeadline) {
+TEST(DdsExchange, AHandshakeWithNobodyTimesOutNamingTheNeighbour) {
   auto cfg = test_config();
-  cfg.start_timeout_s = 1.5;      // neighbours may still be in their start barrier until then
-  cfg.iteration_timeout_s = 0.2;  // afterwards a round gets this long
-  fdpe::dds::Participant pa(cfg, "starting");
-  fdpe::dds::DdsNeighbourExchange ex(pa, cfg, "run-a", 0, {1}, 6);
-  std::vector<const double*> out;
-  const auto t0 = std::chrono::steady_clock::now();
-  EXPECT_EQ(ex.collect({0, 0, 0}, out), ExchangeStatus::kTimeout);
-  const auto t1 = std::chrono::steady_clock::now();
-  EXPECT_GE(t1 - t0, std::chrono::milliseconds(1300));  // the start window, not 0.2 s
-  EXPECT_EQ(ex.collect({0, 0, 1}, out), ExchangeStatus::kTimeout);
-  const auto t2 = std::chrono::steady_clock::now();
-  EXPECT_GE(t2 - t1, std::chrono::milliseconds(190));
-  EXPECT_LT(t2 - t1, std::chrono::milliseconds(1000));  // the window has passed
+  cfg.start_timeout_s = 0.5;
+  fdpe::dds::Participant pa(cfg, "alone");
+  fdpe::dds::DdsNeighbourExchange ex(pa, cfg, session(0, {1, 3}));
+  EXPECT_EQ(ex.start({0, 0, 0}), ExchangeStatus::kTimeout);
+  EXPECT_EQ(ex.protocol().lost_agent(), 1);
 }
 
-TEST(DdsExchangeChecks, ValidatesArguments) {
+TEST(DdsExchange, ValidatesArguments) {
   auto cfg = test_config();
   fdpe::dds::Participant pa(cfg, "args");
-  EXPECT_THROW(fdpe::dds::DdsNeighbourExchange(pa, cfg, "r", 0, {2, 1}, 6), fdpe::core::InvalidArgument);
-  EXPECT_THROW(fdpe::dds::DdsNeighbourExchange(pa, cfg, "r", 0, {0, 1}, 6), fdpe::core::InvalidArgument);
-  EXPECT_THROW(fdpe::dds::DdsNeighbourExchange(pa, cfg, "r", 0, {1}, 0), fdpe::core::InvalidArgument);
-  EXPECT_THROW(fdpe::dds::DdsNeighbourExchange(pa, cfg, std::string(65, 'x'), 0, {1}, 6),
-               fdpe::core::InvalidArgument);
-  fdpe::dds::DdsNeighbourExchange ex(pa, cfg, "r", 0, {}, 6);  // isolated agent
-  EXPECT_TRUE(ex.wait_matched(1));
-  std::vector<const double*> out;
-  EXPECT_EQ(ex.collect({0, 0, 0}, out), ExchangeStatus::kOk);
-  EXPECT_TRUE(out.empty());
+  auto bad = session(0, {2, 1});
+  EXPECT_THROW(fdpe::dds::DdsNeighbourExchange(pa, cfg, bad), fdpe::core::InvalidArgument);
+  bad = session(0, {0, 1});
+  EXPECT_THROW(fdpe::dds::DdsNeighbourExchange(pa, cfg, bad), fdpe::core::InvalidArgument);
+  bad = session(0, {1});
+  bad.dim = 0;
+  EXPECT_THROW(fdpe::dds::DdsNeighbourExchange(pa, cfg, bad), fdpe::core::InvalidArgument);
+  bad = session(0, {1});
+  bad.run_id = std::string(65, 'x');
+  EXPECT_THROW(fdpe::dds::DdsNeighbourExchange(pa, cfg, bad), fdpe::core::InvalidArgument);
+  fdpe::dds::DdsNeighbourExchange ex(pa, cfg, session(0, {}));  // an isolated agent
+  EXPECT_EQ(ex.start({0, 0, 0}), ExchangeStatus::kOk);
+  const std::vector<const double*>* out = nullptr;
   EXPECT_THROW(ex.publish({0, 0, 0}, {1, 2}), fdpe::core::InvalidArgument);
-  EXPECT_THROW(ex.publish({0, 0, 0}, {1, 2, 3, 4, 5, std::nan("")}), fdpe::core::InvalidArgument);
+  ex.publish({0, 0, 0}, vec(1));
+  EXPECT_EQ(ex.collect({0, 0, 0}, out), ExchangeStatus::kOk);
+  EXPECT_TRUE(out->empty());
+  EXPECT_EQ(ex.finish(), ExchangeStatus::kOk);
+}
+
+TEST(DdsWire, CdrRoundTripKeepsEveryBitOfEveryField) {
+  // What the transport does to a message, without the network: serialize and deserialize with
+  // the generated type support. Special doubles must come back bit for bit.
+  fdpe::wire::CombineMessagePubSubType type;
+  auto m = FakeNeighbour::message(3, "run-x", 0x123456789abcdefULL, {2, 7, 29});
+  m.phi({-0.0, 4.9406564584124654e-324, 1e-310, std::numeric_limits<double>::max(), -1e300, 0.1});
+  m.kind(fdpe::wire::HELLO);
+  m.phase(fdpe::wire::FINISHED);
+  m.fingerprint(0xfedcba9876543210ULL);
+  m.target(5);
+  m.cause(8);
+  fdpe::wire::PeerRef r;
+  r.agent(4);
+  r.incarnation(77);
+  r.phase(fdpe::wire::FAILED);
+  m.heard().push_back(r);
+  eprosima::fastrtps::rtps::SerializedPayload_t payload(type.getSerializedSizeProvider(&m)());
+  ASSERT_TRUE(type.serialize(&m, &payload));
+  fdpe::wire::CombineMessage back;
+  ASSERT_TRUE(type.deserialize(&payload, &back));
+  EXPECT_TRUE(same_bits(m.phi(), back.phi()));
+  EXPECT_EQ(back.agent(), 3);
+  EXPECT_EQ(back.run_id().to_string(), "run-x");
+  EXPECT_EQ(back.run(), 2u);
+  EXPECT_EQ(back.epoch(), 7);
+  EXPECT_EQ(back.iteration(), 29);
+  EXPECT_EQ(back.incarnation(), 0x123456789abcdefULL);
+  EXPECT_EQ(back.fingerprint(), 0xfedcba9876543210ULL);
+  EXPECT_EQ(back.kind(), fdpe::wire::HELLO);
+  EXPECT_EQ(back.phase(), fdpe::wire::FINISHED);
+  EXPECT_EQ(back.target(), 5);
+  EXPECT_EQ(back.cause(), 8);
+  ASSERT_EQ(back.heard().size(), 1u);
+  EXPECT_EQ(back.heard()[0].incarnation(), 77u);
+  EXPECT_EQ(back.heard()[0].phase(), fdpe::wire::FAILED);
 }
 
 fdpe::core::RawDataset dataset(int agent, int n) {
@@ -348,7 +465,7 @@ TEST(DdsStatus, LatestPerAgentAndWaitUntil) {
         for (const auto& [k, s] : m) done += s.state == "done";
         return done == 3;
       },
-      30, nullptr, "agents_done");
+      30, {}, "agents_done");
   ASSERT_TRUE(ok);
   const auto& m = sub.latest();
   EXPECT_EQ(m.size(), 3u);
@@ -359,8 +476,9 @@ TEST(DdsStatus, LatestPerAgentAndWaitUntil) {
   fdpe::dds::AgentStatus bad;
   bad.state = std::string(33, 's');
   EXPECT_THROW(pub.publish(bad), fdpe::core::InvalidArgument);
-  std::atomic<bool> stop{true};
-  EXPECT_FALSE(sub.wait_until([](const auto&) { return false; }, 30, &stop));
+  fdpe::core::StopSource stop;
+  stop.request_stop();
+  EXPECT_FALSE(sub.wait_until([](const auto&) { return false; }, 30, stop.token()));
 }
 
 TEST(DdsReference, LatestAndLateJoiner) {

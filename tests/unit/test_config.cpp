@@ -340,7 +340,7 @@ TEST(ConfigErrors, UnreadableFile) {
 TEST(ConfigErrors, InMemory) {
   EXPECT_EQ(parse_error(""),
             "mem.yaml:1: config is empty (expected a mapping with the sections swarm, topology, "
-            "scenario, algorithm, output, dds)");
+            "scenario, algorithm, output, agent, dds)");
   EXPECT_EQ(parse_error("swarm: {agents: 0}\n"), "mem.yaml:1: swarm.agents must be >= 1 (got 0)");
   EXPECT_EQ(parse_error("swarm:\n  agents: 99999999999\n"),
             "mem.yaml:2: swarm.agents must be <= 2147483647 (got 99999999999)");
@@ -399,7 +399,7 @@ TEST_P(ConfigBadFile, FailsWithExactMessage) {
 const BadFile kBadFiles[] = {
     {"syntax-error.yaml", "7: YAML syntax error: end of sequence flow not found"},
     {"unknown-section.yaml",
-     "4: algoritm is not a known key (allowed: swarm, topology, scenario, algorithm, output, dds)"},
+     "4: algoritm is not a known key (allowed: swarm, topology, scenario, algorithm, output, agent, dds)"},
     {"unknown-run-key.yaml",
      "6: algorithm.runs[0].mu_thta is not a known key (allowed: name, algorithm, mu_theta, mu_omega, decay)"},
     {"negative-step.yaml", "14: algorithm.runs[0].mu_theta must be > 0 (got -1e-07)"},
@@ -454,9 +454,9 @@ const BadFile kBadFiles[] = {
      "2: topology.rule must be one of metropolis, laplacian, max_degree, averaging (got 'uniform')"},
     {"bad-bool.yaml", "3: output.plot must be true or false (got 'maybe')"},
     {"top-level-list.yaml",
-     "1: config must be a mapping with the sections swarm, topology, scenario, algorithm, output, dds (got a list)"},
+     "1: config must be a mapping with the sections swarm, topology, scenario, algorithm, output, agent, dds (got a list)"},
     {"empty.yaml",
-     "1: config is empty (expected a mapping with the sections swarm, topology, scenario, algorithm, output, dds)"},
+     "1: config is empty (expected a mapping with the sections swarm, topology, scenario, algorithm, output, agent, dds)"},
     {"multi-document.yaml", "4: config must be a single YAML document (got 2 documents)"},
 };
 

@@ -71,13 +71,24 @@ struct OutputConfig {
   bool progress = true;                   ///< terminal progress display
 };
 
+struct AgentConfig {
+  /// Where fdpe-agent keeps its checkpoints and its own copy of its dataset (one folder per
+  /// agent: "{id}" in the path is replaced by the agent id). Empty = <output.dir>/state/agent-{id}.
+  /// systemd's StateDirectory= points here.
+  std::string state_dir;
+  std::int64_t checkpoint_every_epochs = 1;  ///< >= 1: a checkpoint every this many epochs (and at every run end)
+};
+
 struct DdsConfig {
   int domain = 0;                          ///< DDS domain id, 0..232
   std::string profiles_file;               ///< XML profiles; empty = $FASTRTPS_DEFAULT_PROFILES_FILE or built-in
   std::string participant_profile = "fdpe_participant";
   double start_timeout_s = 120.0;          ///< start barrier: neighbours matched + data received
-  double iteration_timeout_s = 30.0;       ///< max wait for one iteration's neighbour vectors
-  double end_timeout_s = 30.0;             ///< end barrier: acknowledgment of the last vector
+  double iteration_timeout_s = 30.0;       ///< a live neighbour we wait for, silent (no vector, no keepalive) this long
+  double end_timeout_s = 30.0;             ///< end barrier: a finished neighbour confirms our finish
+  double rejoin_timeout_s = 60.0;          ///< a lost neighbour (liveliness lapsed, or exited unfinished) may come back this long
+  double hello_interval_s = 0.5;           ///< handshake re-announcements; keepalives while waiting
+  double resend_after_s = 1.0;             ///< a missing neighbour vector is re-requested after this long (doubling)
   double log_interval_s = 2.0;             ///< how often a waiting agent logs what it waits for
   double liveliness_lease_s = 5.0;         ///< a neighbour silent this long is reported lost
   int heartbeat_ms = 20;                   ///< reliable writer heartbeat period
@@ -91,6 +102,7 @@ struct Config {
   ScenarioConfig scenario;
   AlgorithmConfig algorithm;
   OutputConfig output;
+  AgentConfig agent;
   DdsConfig dds;
 
   /// q_k for every agent: algorithm.q or 1/K.
@@ -107,6 +119,13 @@ Config load_config(const std::string& path);
 /// (dds.profiles). Loading does not check them, so that a config can be written for another
 /// host or container. Throws ConfigError "<source>: dds.profiles <path> is not a readable file".
 void check_dds_files(const Config& cfg);
+/// The fields that determine the bits an agent computes and exchanges (swarm, topology,
+/// scenario, algorithm, agent.checkpoint_every_epochs), as canonical text: one "path=value" line
+/// each, doubles in hexadecimal floating point. Two agents cooperate only when these agree; a
+/// checkpoint resumes only under the same. Output folders, DDS settings and timeouts are left out.
+std::string canonical_text(const Config& cfg);
+/// agent.state_dir for agent `id`, with "{id}" replaced and the default applied.
+std::string state_dir_of(const Config& cfg, int id);
 /// The built-in default (config/auv-default.yaml as embedded at build time).
 Config default_config();
 /// The embedded text of the default config.

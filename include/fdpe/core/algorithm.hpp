@@ -55,13 +55,13 @@ class AgentAlgorithm {
   /// Local part of iteration (epoch(), iteration()). Returns the 2M vector to send; the reference
   /// stays valid until the next call of local_step. Throws InvalidArgument if called twice
   /// without combine in between.
-  virtual const std::vector<double>& local_step() = 0;
+  const std::vector<double>& local_step() { return (this->*local_part_)(); }
 
   /// Completes the iteration with the neighbours' vectors for the same (epoch, iteration):
   /// nbr[i] points to the 2M doubles of neighbours()[i]. The weighted sum runs in ascending
   /// agent id with the agent's own vector at its place. Advances iteration/epoch. Throws
   /// DivergenceError at an epoch end when psi is non-finite or above divergence_norm.
-  virtual void combine(const std::vector<const double*>& nbr) = 0;
+  void combine(const std::vector<const double*>& nbr) { (this->*combine_part_)(nbr); }
 
   int agent() const { return agent_; }
   AlgorithmKind kind() const { return params_.kind; }
@@ -150,8 +150,6 @@ class FastDiffusion final : public AgentAlgorithm {
  public:
   FastDiffusion(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec, AlgorithmParams params,
                 CombineWeights weights, std::uint64_t seed);
-  const std::vector<double>& local_step() override;
-  void combine(const std::vector<const double*>& nbr) override;
 
  private:
   std::vector<std::vector<double>*> extra_state() override;
@@ -168,8 +166,6 @@ class DiffusionGtd2 final : public AgentAlgorithm {
  public:
   DiffusionGtd2(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec, AlgorithmParams params,
                 CombineWeights weights, std::uint64_t seed);
-  const std::vector<double>& local_step() override;
-  void combine(const std::vector<const double*>& nbr) override;
 
  private:
   std::vector<std::vector<double>*> extra_state() override { return {}; }
@@ -184,8 +180,6 @@ class Alg2 final : public AgentAlgorithm {
  public:
   Alg2(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec, AlgorithmParams params,
        CombineWeights weights, std::uint64_t seed);
-  const std::vector<double>& local_step() override;
-  void combine(const std::vector<const double*>& nbr) override;
 
  private:
   std::vector<std::vector<double>*> extra_state() override { return {}; }

@@ -1,7 +1,8 @@
 #pragma once
 // The transport seam. An agent publishes its vector for one (run, epoch, iteration) and then
-// collects its neighbours' vectors for the same tag. The simulator implements this in memory;
-// fdpe_dds implements it over Fast DDS. Pure interface: no I/O here.
+// collects its neighbours' vectors for the same tag. sim::LockstepNetwork implements it in
+// memory for the simulator, net::MemoryNetwork in memory with injected faults for tests, and
+// dds::DdsNeighbourExchange over Fast DDS. Pure interface: no I/O here.
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -29,25 +30,77 @@ struct IterationTag {
   }
 };
 
-enum class ExchangeStatus {
-  kOk,        ///< every neighbour's vector for the tag is in
-  kTimeout,   ///< the wait exceeded its limit
-  kStopped,   ///< stop() was requested
-  kPeerLost,  ///< a neighbour lost liveliness and cannot deliver
+/// The rounds of one session: `runs` algorithm runs of `epochs` epochs of `iterations` rounds
+/// each. Rounds are numbered 0..rounds()-1 in tag order, so that windows and retention are plain
+/// integer ranges. Every agent of a swarm has the same schedule (the config fixes it).
+struct RoundSchedule {
+  std::uint32_t runs = 1;
+  std::int64_t epochs = 1;
+  std::int32_t iterations = 1;  ///< J
+
+  std::int64_t rounds() const { return static_cast<std::int64_t>(runs) * epochs * iterations; }
+  std::int64_t rounds_per_run() const { return epochs * iterations; }
+  /// True when t names a round of this schedule.
+  bool contains(const IterationTag& t) const {
+    return t.run < runs && t.epoch >= 0 && t.epoch < epochs && t.iteration >= 0 && t.iteration < iterations;
+  }
+  /// The round number of t. REQUIRES contains(t).
+  std::int64_t index(const IterationTag& t) const {
+    return (static_cast<std::int64_t>(t.run) * epochs + t.epoch) * iterations + t.iteration;
+  }
+  /// The tag of round `index`. REQUIRES 0 <= index <= rounds() (rounds() gives the tag one past
+  /// the end: run == runs, epoch 0, iteration 0).
+  IterationTag tag(std::int64_t index) const {
+    IterationTag t;
+    const std::int64_t per_run = rounds_per_run();
+    t.run = static_cast<std::uint32_t>(index / per_run);
+    const std::int64_t in_run = index % per_run;
+    t.epoch = in_run / iterations;
+    t.iteration = static_cast<std::int32_t>(in_run % iterations);
+    return t;
+  }
 };
 
+enum class ExchangeStatus {
+  kOk,        ///< every neighbour's vector for the tag is in (or the barrier is passed)
+  kPending,   ///< not yet, and this exchange does not block: call again later (in-memory exchanges)
+  kTimeout,   ///< the wait exceeded its limit
+  kStopped,   ///< a stop was requested
+  kPeerLost,  ///< a neighbour is gone for good (lost for longer than the rejoin timeout, or failed)
+  kFailed,    ///< the exchange refuses to go on: a replayed vector differs from the one received
+              ///< before (integrity), or a neighbour runs another configuration
+};
+
+const char* to_string(ExchangeStatus s);
+
 /// One agent's endpoint of the exchange. Not thread-safe: one agent thread drives it.
+///
+/// A session is: start(resume) once, then for every round publish(tag, phi) and collect(tag),
+/// in round order, then finish(). Blocking exchanges (DDS) wait inside these calls and never
+/// return kPending; non-blocking ones (in memory, driven by one thread) return kPending and are
+/// called again with the same arguments.
 class NeighbourExchange {
  public:
   virtual ~NeighbourExchange() = default;
   /// The neighbours whose vectors collect() returns, ascending.
   virtual const std::vector<int>& neighbours() const = 0;
-  /// Sends this agent's vector for `tag` to every neighbour.
+  /// Start barrier: the session begins (or resumes after a restart) at round `resume` (a tag of
+  /// the schedule, or the one-past-the-end tag when every round is done). Returns kOk once the
+  /// neighbours are known to be there. The default is a perfect network: always kOk.
+  virtual ExchangeStatus start(const IterationTag& /*resume*/) { return ExchangeStatus::kOk; }
+  /// Sends this agent's vector for `tag` to every neighbour. phi has the exchange's dimension.
   virtual void publish(const IterationTag& tag, const std::vector<double>& phi) = 0;
-  /// Waits until the vector of every neighbour for exactly `tag` is in, then sets out[i] to
-  /// neighbours()[i]'s vector. Pointers stay valid until the next collect(). Vectors of later
-  /// tags that arrive early are kept for their own round; older and duplicate ones are dropped.
-  virtual ExchangeStatus collect(const IterationTag& tag, std::vector<const double*>& out) = 0;
+  /// Waits until the vector of every neighbour for exactly `tag` is in, then points `out` at a
+  /// list holding neighbours()[i]'s vector at position i. The list and the vectors stay valid
+  /// until the next call on this exchange. Vectors of later rounds that arrive early are kept
+  /// for their round; older and duplicate ones are dropped.
+  virtual ExchangeStatus collect(const IterationTag& tag, const std::vector<const double*>*& out) = 0;
+  /// End barrier: this agent has computed every round. Returns kOk once no neighbour can need
+  /// anything more from it. The default is a perfect network: always kOk.
+  virtual ExchangeStatus finish() { return ExchangeStatus::kOk; }
+  /// This agent stops for good for a reason of its own (it diverged): tells the neighbours not to
+  /// wait for it. Failures the exchange itself reported are announced already.
+  virtual void abandon() {}
 };
 
 }  // namespace fdpe::core

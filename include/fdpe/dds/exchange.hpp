@@ -1,12 +1,13 @@
 #pragma once
-// core::NeighbourExchange over Fast DDS: each agent sends its vector phi_i to its graph
-// neighbours and collects theirs, for one (run, epoch, iteration) at a time.
+// core::NeighbourExchange over Fast DDS: net::PeerProtocol (handshake, vectors, re-requests,
+// rejoin, replay checks, finish) carried on one topic along the graph's edges.
 //
 // Traffic follows the graph's edges only. Agent k writes topic "fdpe_combine" in partition
-// "agent.<k>"; its reader subscribes to the partitions "agent.<n>" of its neighbours n. So on a
-// symmetric graph k's writer matches exactly deg(k) readers and its reader deg(k) writers.
-// Doubles travel as CDR doubles: what collect() returns is bit-identical to what the
-// neighbour published.
+// "agent.<k>"; its reader subscribes to the partitions "agent.<n>" of its neighbours n. Doubles
+// travel as CDR doubles: what collect() returns is bit-identical to what the neighbour
+// published. Neighbours are identified by agent id and incarnation through the protocol's
+// handshake, never by DDS GUID or matched counts: a SIGKILLed agent's endpoints stay matched
+// (a ghost) until the participant lease ends, and a monitor or any foreign reader may match too.
 #include <cstdint>
 #include <memory>
 #include <string>
@@ -14,80 +15,73 @@
 
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/exchange.hpp"
+#include "fdpe/core/stop.hpp"
 #include "fdpe/dds/participant.hpp"
+#include "fdpe/net/protocol.hpp"
 
 namespace fdpe::dds {
 
-/// Sample counters of one exchange (cumulative).
-struct ExchangeCounters {
-  std::uint64_t published = 0;   ///< samples written by publish()
-  std::uint64_t accepted = 0;    ///< valid neighbour samples buffered for their round
-  std::uint64_t stale = 0;       ///< dropped: round older than the one being collected
-  std::uint64_t duplicates = 0;  ///< dropped: a vector for that (round, sender) was already in
-  std::uint64_t rejected = 0;    ///< dropped: wrong run_id, not a neighbour, wrong length, non-finite
+/// Who the agent is and what its session looks like (the protocol's side of the exchange).
+struct ExchangeSession {
+  int agent = -1;
+  std::vector<int> neighbours;        ///< ascending, unique, without `agent`
+  int dim = 0;                        ///< 1..1024
+  std::string run_id;                 ///< at most 64 characters
+  std::uint64_t incarnation = 0;      ///< net::make_incarnation
+  std::uint64_t fingerprint = 0;      ///< of the configuration that determines the bits
+  core::RoundSchedule schedule;
+  std::int64_t retention = 62;        ///< rounds kept for replays (2 x checkpoint interval + 2)
 };
+
+/// The protocol's timeouts as the configuration sets them.
+net::ProtocolOptions protocol_options(const config::DdsConfig& cfg, std::int64_t retention);
 
 /// One agent's endpoint of the neighbour exchange.
 ///
-/// Thread safety: one agent thread drives publish/collect/wait_*; stop() and the getters
-/// (writer_matched, reader_matched, counters) may be called from any thread. Fast DDS listener
-/// callbacks only copy samples and statuses into a queue; every check runs in collect().
+/// Thread safety: one agent thread calls every member except writer_matched() and
+/// reader_matched(), which any thread may call. The stop token may be triggered from any thread:
+/// it wakes the waits at once. Fast DDS listener callbacks only copy samples and statuses into
+/// a queue; every check runs on the agent thread.
 class DdsNeighbourExchange final : public core::NeighbourExchange {
  public:
-  /// Creates the publisher (partition "agent.<agent>"), the writer, and, when `neighbours` is
-  /// not empty, the subscriber (partitions "agent.<n>") and the reader.
-  /// Requires: neighbours ascending, unique, not containing `agent`; 1 <= dim <= 1024;
-  /// run_id at most 64 characters. Throws core::InvalidArgument for those, std::runtime_error
-  /// when Fast DDS refuses an entity (e.g. inconsistent QoS in the profile).
-  DdsNeighbourExchange(Participant& participant, const config::DdsConfig& cfg, std::string run_id, int agent,
-                       std::vector<int> neighbours, int dim);
+  /// Creates the publisher (partition "agent.<agent>"), the writer, and, when there are
+  /// neighbours, the subscriber (partitions "agent.<n>") and the reader. Throws
+  /// core::InvalidArgument for a bad session, std::runtime_error when Fast DDS refuses an entity
+  /// (e.g. inconsistent QoS in the profile).
+  DdsNeighbourExchange(Participant& participant, const config::DdsConfig& cfg, ExchangeSession session,
+                       core::StopToken stop = {});
   ~DdsNeighbourExchange() override;
   DdsNeighbourExchange(const DdsNeighbourExchange&) = delete;
   DdsNeighbourExchange& operator=(const DdsNeighbourExchange&) = delete;
 
   const std::vector<int>& neighbours() const override;
 
-  /// Writes one CombineVector for `tag`. phi.size() must equal dim (throws core::InvalidArgument);
-  /// throws std::runtime_error when the write fails.
+  /// Blocking versions of net::PeerProtocol's start, collect and finish (which document the
+  /// statuses). They wait on a condition variable that new samples, liveliness events, the
+  /// protocol's next deadline and the stop token all wake; they never return kPending.
+  /// While waiting they log {"event":"waiting","for":...} every dds.log_interval_s.
+  core::ExchangeStatus start(const core::IterationTag& resume) override;
+  /// Writes the vector for `tag`. phi.size() must equal dim (throws core::InvalidArgument);
+  /// throws std::runtime_error when the DDS write fails.
   void publish(const core::IterationTag& tag, const std::vector<double>& phi) override;
+  core::ExchangeStatus collect(const core::IterationTag& tag, const std::vector<const double*>*& out) override;
+  core::ExchangeStatus finish() override;
+  void abandon() override;
 
-  /// Waits up to DdsConfig::iteration_timeout_s for every neighbour's vector for exactly `tag`
-  /// and points out[i] at neighbours()[i]'s (valid until the next collect()). While the swarm
-  /// may still be starting, i.e. until start_timeout_s after this exchange was created, the
-  /// wait may last until that start deadline instead: a neighbour's first rounds wait for its
-  /// own start barrier, and that of its neighbours, hop by hop. Every
-  /// log_interval_s it logs {"event":"waiting","for":"neighbour_vectors","tag":...,"missing":[ids]}.
-  /// Samples are checked here: wrong run_id, a sender not among the neighbours, a length other
-  /// than dim, or a non-finite value -> "sample_rejected" log and the rejected counter; a round
-  /// older than `tag` -> stale; a second vector for the same (round, sender) -> duplicate. Vectors
-  /// of later rounds are kept for their round.
-  /// Returns kOk; kStopped after stop(); kPeerLost when a neighbour whose vector is missing has
-  /// lost liveliness or unmatched (logged as "peer_lost" with its id); kTimeout otherwise.
-  core::ExchangeStatus collect(const core::IterationTag& tag, std::vector<const double*>& out) override;
+  /// The exchange part of a checkpoint. save(): between rounds; restore(): before start().
+  net::PeerProtocol::State save() const;
+  void restore(net::PeerProtocol::State s);
 
-  /// Start barrier: waits until the writer matches >= deg readers and the reader >= deg writers
-  /// (== on a closed swarm; a monitor tapping the partitions adds to the writer's count). Logs
-  /// {"event":"waiting","for":"neighbour_matching","writer_matched":x,"reader_matched":y,
-  /// "degree":d} every log_interval_s. Returns false on timeout or stop().
-  bool wait_matched(double timeout_s);
-
-  /// End barrier: waits until every matched neighbour reader acknowledged every sample written
-  /// (DataWriter::wait_for_acknowledgments), logging {"for":"acknowledgments"} while waiting.
-  /// Returns false on timeout or stop().
-  bool wait_acknowledged(double timeout_s);
-
-  /// Wakes every wait; later waits return at once (collect -> kStopped). Thread-safe and
-  /// idempotent, but not async-signal-safe (it locks a mutex): call it from a thread, e.g. one
-  /// that waits in sigwait(), not from a signal handler.
-  void stop();
-
+  const net::PeerProtocol& protocol() const;
   int agent() const;
   int dim() const;
   int degree() const;
-  /// Current PublicationMatchedStatus / SubscriptionMatchedStatus counts.
+  /// Current PublicationMatchedStatus / SubscriptionMatchedStatus counts (informational: ghosts
+  /// and foreign readers count too). Any thread.
   int writer_matched() const;
   int reader_matched() const;
-  ExchangeCounters counters() const;
+  /// Samples dropped before the protocol saw them (their writer's partition names another agent).
+  std::uint64_t transport_rejected() const;
 
  private:
   struct Impl;

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "fdpe/config/config.hpp"
+#include "fdpe/core/stop.hpp"
 #include "fdpe/dds/participant.hpp"
 
 namespace fdpe::dds {
@@ -33,7 +34,7 @@ class ReferencePublisher {
   /// when a field exceeds its wire bound, std::runtime_error when the write fails.
   void publish(const Reference& r);
   int matched_readers() const;
-  bool wait_acknowledged(double timeout_s, const std::atomic<bool>* stop = nullptr);
+  bool wait_acknowledged(double timeout_s, const core::StopToken& stop = {});
 
  private:
   struct Impl;
@@ -53,7 +54,7 @@ class ReferenceSubscriber {
   std::optional<Reference> latest();
   /// Waits up to timeout_s for a reference (logs {"for":"reference"} every log_interval_s).
   /// nullopt on timeout or when *stop becomes true.
-  std::optional<Reference> wait_for(double timeout_s, const std::atomic<bool>* stop = nullptr);
+  std::optional<Reference> wait_for(double timeout_s, const core::StopToken& stop = {});
 
  private:
   struct Impl;

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "fdpe/config/config.hpp"
+#include "fdpe/core/stop.hpp"
 #include "fdpe/dds/participant.hpp"
 
 namespace fdpe::dds {
@@ -44,7 +45,7 @@ class StatusPublisher {
   void publish(const AgentStatus& s);
   int matched_readers() const;
   /// Waits until every matched reader acknowledged the last status. False on timeout or *stop.
-  bool wait_acknowledged(double timeout_s, const std::atomic<bool>* stop = nullptr);
+  bool wait_acknowledged(double timeout_s, const core::StopToken& stop = {});
 
  private:
   struct Impl;
@@ -68,7 +69,7 @@ class StatusSubscriber {
   /// statuses arrive. Logs {"event":"waiting","for":what,"agents_reporting":n} every
   /// log_interval_s. Returns false on timeout or when *stop becomes true.
   bool wait_until(const std::function<bool(const StatusMap&)>& pred, double timeout_s,
-                  const std::atomic<bool>* stop = nullptr, const std::string& what = "agent_status");
+                  const core::StopToken& stop = {}, const std::string& what = "agent_status");
   int matched_writers() const;
 
  private:

@@ -10,6 +10,7 @@
 #include <string>
 
 #include "fdpe/config/config.hpp"
+#include "fdpe/core/stop.hpp"
 #include "fdpe/core/problem.hpp"
 #include "fdpe/dds/participant.hpp"
 
@@ -33,9 +34,9 @@ class TrajectoryPublisher {
   int matched_readers() const;
   /// Waits until at least `count` readers are matched. Logs {"for":"trajectory_readers"} every
   /// log_interval_s. False on timeout or *stop.
-  bool wait_for_readers(int count, double timeout_s, const std::atomic<bool>* stop = nullptr);
+  bool wait_for_readers(int count, double timeout_s, const core::StopToken& stop = {});
   /// Waits until every matched reader acknowledged every trajectory. False on timeout or *stop.
-  bool wait_acknowledged(double timeout_s, const std::atomic<bool>* stop = nullptr);
+  bool wait_acknowledged(double timeout_s, const core::StopToken& stop = {});
 
  private:
   struct Impl;
@@ -59,7 +60,7 @@ class TrajectorySubscriber {
   /// are rejected with a "sample_rejected" log line; a later valid sample still counts. Logs
   /// {"event":"waiting","for":"trajectory","agent":...} every log_interval_s. Returns nullopt on
   /// timeout or when *stop becomes true. Requires agent == only_agent when only_agent >= 0.
-  std::optional<core::RawDataset> wait_for(int agent, double timeout_s, const std::atomic<bool>* stop = nullptr);
+  std::optional<core::RawDataset> wait_for(int agent, double timeout_s, const core::StopToken& stop = {});
 
   /// The valid trajectories received so far, by agent (non-blocking).
   std::map<int, core::RawDataset> received();

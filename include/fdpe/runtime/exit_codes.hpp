@@ -9,5 +9,6 @@ enum ExitCode : int {
   kExitDiverged = 4,     ///< an iterate diverged (message names the epoch and suggests smaller steps)
   kExitStopped = 5,      ///< stopped by SIGINT/SIGTERM before completion; state is consistent
   kExitChildFailed = 6,  ///< fdpe-swarm: one or more launched processes failed
+  kExitIntegrity = 7,    ///< fdpe-agent: a neighbour's re-sent vector differs from the one received before
 };
 }  // namespace fdpe::runtime

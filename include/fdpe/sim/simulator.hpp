@@ -2,12 +2,14 @@
 // fdpe-sim's engine: K per-agent algorithm objects in one process, a perfect synchronous
 // exchange, and observers for metrics. The DDS agent drives the same objects one per process.
 #include <Eigen/Dense>
-#include <atomic>
 #include <cstdint>
 #include <string>
 #include <utility>
 #include <vector>
 
+#include "fdpe/core/exchange.hpp"
+#include "fdpe/core/runner.hpp"
+#include "fdpe/core/stop.hpp"
 #include "fdpe/sim/scenario.hpp"
 
 namespace fdpe::sim {
@@ -45,39 +47,67 @@ class Observer {
   virtual void on_run_end(const RunResult& /*r*/) {}
 };
 
-/// In-memory exchange for K agents driven in lockstep in one process. Zero-copy: collect(k)
-/// hands agent k pointers to its neighbours' published vectors themselves. That is valid for
-/// lockstep driving: all publishes of a round happen before any collect of that round, and a
-/// published vector stays untouched until every neighbour has combined it (local_step's result
-/// lives until the next local_step, which comes after the round's combines).
+/// The perfect network of the simulator: K agents driven in lockstep in one process, each
+/// through its own core::NeighbourExchange endpoint. Zero-copy: collect(k) hands agent k
+/// pointers to its neighbours' published vectors themselves. That is valid for lockstep
+/// driving: all publishes of a round happen before any collect of that round, and a published
+/// vector stays untouched until every neighbour has combined it (local_step's result lives
+/// until the next local_step, which comes after the round's combines). Tags are not checked:
+/// the lockstep driver cannot mix rounds.
 ///
 /// local_step returns the same buffer every round, so each agent's pointer list is built once,
 /// when its neighbours first publish, and a round costs one pointer compare per agent: no
-/// per-round lookup, copy or virtual call. A vector published at a new address is re-pointed.
-class InMemoryExchange {
+/// per-round lookup or copy.
+class LockstepNetwork {
  public:
-  explicit InMemoryExchange(const Network& net);
-  /// Agent k's vector of this round.
-  void publish(int k, const std::vector<double>& phi) {
-    if (phi.data() != slots_[static_cast<std::size_t>(k)]) repoint(k, phi.data());
-  }
-  /// The vectors of agent k's neighbours (ascending id) for this round.
-  const std::vector<const double*>& collect(int k) const { return lists_[static_cast<std::size_t>(k)]; }
+  explicit LockstepNetwork(const Network& net);
+  LockstepNetwork(const LockstepNetwork&) = delete;
+  LockstepNetwork& operator=(const LockstepNetwork&) = delete;
+  /// Agent k's endpoint; valid as long as the network.
+  core::NeighbourExchange& endpoint(int k) { return endpoints_[static_cast<std::size_t>(k)]; }
 
  private:
-  void repoint(int k, const double* phi);
+  class alignas(64) Endpoint final : public core::NeighbourExchange {  // one cache line each
+   public:
+    Endpoint(LockstepNetwork& net, int k)
+        : net_(&net), k_(static_cast<std::size_t>(k)), slot_(&net.slots_[k_]), list_(&net.lists_[k_]) {}
+    const std::vector<int>& neighbours() const override { return net_->neighbours_[k_]; }
+    void publish(const core::IterationTag&, const std::vector<double>& phi) override {
+      if (phi.data() != *slot_) net_->repoint(k_, phi.data());
+    }
+    core::ExchangeStatus collect(const core::IterationTag&, const std::vector<const double*>*& out) override {
+      out = list_;
+      return core::ExchangeStatus::kOk;
+    }
+
+   private:
+    LockstepNetwork* net_;
+    std::size_t k_;
+    const double* const* slot_;                 ///< &net.slots_[k]: the vectors never move
+    const std::vector<const double*>* list_;    ///< &net.lists_[k]
+  };
+  void repoint(std::size_t k, const double* phi);
+  std::vector<std::vector<int>> neighbours_;
   std::vector<const double*> slots_;                ///< agent k's published vector
   std::vector<std::vector<const double*>> lists_;   ///< agent k's neighbours' vectors
   /// readers_[k]: the (agent, index) pairs where agent k's vector sits in lists_.
   std::vector<std::vector<std::pair<std::size_t, std::size_t>>> readers_;
+  std::vector<Endpoint> endpoints_;
 };
 
-/// Runs one algorithm for cfg.algorithm.epochs epochs over all K agents. Divergence ends the
-/// run early with diverged=true (the curve holds what happened before). `stop` (optional)
-/// aborts between epochs. run_index numbers the run within a session (IterationTag::run on the
-/// DDS swarm); the lockstep in-memory exchange needs no tags, so results do not depend on it.
+/// Agent `agent`'s algorithm factory for AgentRunner: run i of the session is runs[i]. Shared
+/// by the simulator and fdpe-agent, so that both build exactly the same objects. `net` must
+/// outlive the factory.
+core::AgentRunner::Factory algorithm_factory(const config::Config& cfg, std::vector<config::RunConfig> runs,
+                                             int agent, std::shared_ptr<const core::LocalDataset> data,
+                                             core::ProblemSpec spec, const Network& net);
+
+/// Runs one algorithm for cfg.algorithm.epochs epochs over all K agents: K core::AgentRunners
+/// stepped round by round (all sends, then all receives) against a LockstepNetwork. Divergence
+/// ends the run early with diverged=true (the curve holds what happened before). `stop` aborts
+/// between epochs. run_index numbers the run within a session (IterationTag::run on the DDS
+/// swarm); the lockstep network needs no tags, so results do not depend on it.
 RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run,
-                         std::uint32_t run_index, Observer* observer = nullptr,
-                         const std::atomic<bool>* stop = nullptr);
+                         std::uint32_t run_index, Observer* observer = nullptr, const core::StopToken& stop = {});
 
 }  // namespace fdpe::sim

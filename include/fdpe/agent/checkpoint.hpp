@@ -1,0 +1,44 @@
+#pragma once
+// What fdpe-agent persists in its state directory, and how it is encoded. The files themselves
+// (format version, SHA-256, atomic durable writes, fallback to the previous generation) are
+// runtime::CheckpointStore's; this is the payload inside (CBOR, docs/outputs.md).
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "fdpe/core/problem.hpp"
+#include "fdpe/core/runner.hpp"
+#include "fdpe/net/protocol.hpp"
+#include "fdpe/report/agent_results.hpp"
+
+namespace fdpe::agent {
+
+/// The complete state of one agent between rounds: enough to resume with the same bits.
+struct AgentCheckpoint {
+  std::uint64_t fingerprint = 0;  ///< of the configuration (config::canonical_text)
+  std::string run_id;
+  int agent = -1;
+  bool complete = false;          ///< the end barrier passed: nothing is left to do
+  core::RunnerPosition position;  ///< run and algorithm state (RNG streams, epoch, iteration, iterates)
+  net::PeerProtocol::State exchange;  ///< own and received vectors of the retention window
+  std::vector<report::AgentRunResult> runs;  ///< results so far, the current run's included
+};
+
+/// CBOR with a schema number. decode throws core::StateError with a one-line reason.
+std::vector<std::uint8_t> encode(const AgentCheckpoint& c);
+AgentCheckpoint decode_checkpoint(const std::vector<std::uint8_t>& bytes);
+
+/// The agent's own copy of its dataset (a robot keeps its data): CBOR, same file format.
+struct DataCopy {
+  std::uint64_t fingerprint = 0;
+  std::string run_id;
+  core::RawDataset data;
+};
+std::vector<std::uint8_t> encode(const DataCopy& d);
+DataCopy decode_data_copy(const std::vector<std::uint8_t>& bytes);
+
+/// The configuration fingerprint: the first 8 bytes of the SHA-256 of config::canonical_text.
+std::uint64_t fingerprint_of(const std::string& canonical_text);
+
+}  // namespace fdpe::agent

@@ -1,0 +1,98 @@
+#pragma once
+// The observers fdpe-agent connects to its AgentRunner: results, JSON epoch logs, DDS status and
+// checkpoints. Each does the I/O of one concern, so that the runner's loop does none. They run
+// on the agent thread, between rounds.
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "fdpe/agent/checkpoint.hpp"
+#include "fdpe/agent/state.hpp"
+#include "fdpe/config/config.hpp"
+#include "fdpe/core/runner.hpp"
+#include "fdpe/report/agent_results.hpp"
+
+namespace fdpe::agent {
+
+/// The references an agent compares its theta with (from the data generator), when known.
+struct References {
+  std::vector<double> theta_o;
+  std::vector<double> theta_emp;
+};
+
+/// Records every run's theta per epoch, divergence, time and rounds.
+class ResultsRecorder final : public core::RunnerObserver {
+ public:
+  explicit ResultsRecorder(const std::vector<config::RunConfig>& runs);
+  /// Continues from a checkpoint's records.
+  void restore(std::vector<report::AgentRunResult> runs);
+  void on_run_start(const core::AgentRunner& r) override;
+  void on_epoch_end(const core::AgentRunner& r) override;
+  void on_run_end(const core::AgentRunner& r) override;
+  /// The records so far; the running run's seconds include the time until now.
+  std::vector<report::AgentRunResult> snapshot() const;
+
+ private:
+  std::vector<report::AgentRunResult> runs_;
+  std::optional<std::chrono::steady_clock::time_point> since_;  ///< the running run's clock
+  std::uint32_t current_ = 0;
+};
+
+/// Logs run_start, one "epoch" line per epoch (theta, iterations/s, errors once the references
+/// are known), run_end and diverged, as JSON lines (docs/operations.md).
+class EpochLogger final : public core::RunnerObserver {
+ public:
+  /// `references` is asked at every epoch end until it returns a value.
+  EpochLogger(const std::vector<config::RunConfig>& runs, std::function<std::optional<References>()> references);
+  void on_run_start(const core::AgentRunner& r) override;
+  void on_epoch_end(const core::AgentRunner& r) override;
+  void on_run_end(const core::AgentRunner& r) override;
+  /// Squared distances of the last logged theta to the references (NaN until they are known).
+  double sq_error() const { return sq_error_; }
+  double sq_emp_error() const { return sq_emp_error_; }
+
+ private:
+  std::vector<config::RunConfig> runs_;
+  std::function<std::optional<References>()> source_;
+  std::optional<References> refs_;
+  std::chrono::steady_clock::time_point last_;
+  double sq_error_, sq_emp_error_;
+};
+
+/// Publishes the agent's status at every state change and epoch end.
+class StatusReporter final : public core::RunnerObserver {
+ public:
+  /// `publish(state, runner)` sends one status; runner is null outside a run.
+  using Publish = std::function<void(const std::string& state, const core::AgentRunner* runner)>;
+  explicit StatusReporter(Publish publish) : publish_(std::move(publish)) {}
+  void on_start(const core::AgentRunner& r) override { publish_("running", &r); }
+  void on_run_start(const core::AgentRunner& r) override { publish_("running", &r); }
+  void on_epoch_end(const core::AgentRunner& r) override { publish_("running", &r); }
+  void on_finish(const core::AgentRunner& r) override { publish_("finished", &r); }
+
+ private:
+  Publish publish_;
+};
+
+/// Writes a checkpoint whenever the runner says one is due.
+class Checkpointer final : public core::RunnerObserver {
+ public:
+  /// `build(runner)` assembles the checkpoint (position, exchange state, results).
+  Checkpointer(AgentState& state, std::function<AgentCheckpoint(const core::AgentRunner&)> build)
+      : state_(state), build_(std::move(build)) {}
+  void on_checkpoint_due(const core::AgentRunner& r) override;
+  std::uint64_t last_generation() const { return generation_; }
+  std::uint64_t written() const { return written_; }
+  double seconds() const { return seconds_; }  ///< total time spent writing
+
+ private:
+  AgentState& state_;
+  std::function<AgentCheckpoint(const core::AgentRunner&)> build_;
+  std::uint64_t generation_ = 0, written_ = 0;
+  double seconds_ = 0.0;
+};
+
+}  // namespace fdpe::agent

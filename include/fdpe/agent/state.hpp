@@ -1,0 +1,65 @@
+#pragma once
+// One agent's state directory (agent.state_dir, systemd's StateDirectory=):
+//
+//   lock                         flock held while the agent runs (two processes never share it)
+//   starts                       how many times the agent started (its incarnations count up)
+//   checkpoints/checkpoint-*.bin the last two checkpoints (runtime::CheckpointStore)
+//   data/checkpoint-*.bin        the agent's own copy of its dataset, kept on first receipt
+//
+// Thread safety: none; the agent thread uses it.
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include "fdpe/agent/checkpoint.hpp"
+#include "fdpe/runtime/checkpoint_store.hpp"
+#include "fdpe/runtime/state_dir.hpp"
+
+namespace fdpe::agent {
+
+class AgentState {
+ public:
+  /// Creates and locks `dir`. Throws std::runtime_error (one line) when another process holds
+  /// it or it cannot be created.
+  explicit AgentState(std::filesystem::path dir);
+
+  const std::filesystem::path& dir() const { return dir_; }
+
+  /// Counts this start durably and returns how many starts came before it (0 on the first).
+  /// The count survives --fresh, so that incarnations only grow.
+  std::uint32_t count_start();
+
+  /// The newest checkpoint that is intact and decodes, with every file rejected on the way (a
+  /// file that is intact but does not decode is reported with reason "undecodable").
+  struct Loaded {
+    std::optional<AgentCheckpoint> checkpoint;
+    std::uint64_t generation = 0;
+    struct Rejected {
+      std::filesystem::path path;
+      std::string reason;
+      std::string detail;
+    };
+    std::vector<Rejected> rejected;
+  };
+  Loaded load_checkpoint();
+  /// Returns the generation written.
+  std::uint64_t save_checkpoint(const AgentCheckpoint& c);
+
+  /// The dataset copy, if one is stored and intact (a damaged copy is reported in *problem and
+  /// ignored: the data generator can send it again).
+  std::optional<DataCopy> load_data(std::string* problem);
+  void save_data(const DataCopy& d);
+
+  /// --fresh: removes the checkpoints and the dataset copy (not the start count).
+  void discard();
+
+ private:
+  std::filesystem::path dir_;
+  runtime::StateDirLock lock_;
+  std::unique_ptr<runtime::CheckpointStore> checkpoints_;
+  std::unique_ptr<runtime::CheckpointStore> data_;
+};
+
+}  // namespace fdpe::agent

@@ -1,0 +1,211 @@
+#pragma once
+// The one per-agent driver. An AgentRunner advances one agent through the runs, epochs and
+// iterations of a session against a NeighbourExchange:
+//
+//     start barrier -> for each run: for each round: local_step, publish, collect, combine
+//                   -> end barrier
+//
+// The simulator steps K runners round by round against an in-memory exchange; fdpe-agent runs
+// one runner against the DDS exchange; the fault-injection tests step runners against
+// net::MemoryNetwork. It is the same object in all three, which is why they agree bit for bit.
+// Logging, status, results and checkpoints observe it (RunnerObserver); the loop does no I/O.
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include "fdpe/core/algorithm.hpp"
+#include "fdpe/core/errors.hpp"
+#include "fdpe/core/exchange.hpp"
+#include "fdpe/core/stop.hpp"
+
+namespace fdpe::core {
+
+/// Where a session stands between rounds: what a checkpoint records of the driver.
+struct RunnerPosition {
+  std::uint32_t run = 0;                ///< the current run; == schedule.runs once every run is done
+  std::vector<std::uint8_t> algorithm;  ///< the run's AgentAlgorithm::save_state(); empty = not started
+};
+
+enum class RunnerPhase {
+  kStarting,   ///< before the start barrier
+  kSend,       ///< next: local_step + publish
+  kReceive,    ///< next: collect + combine
+  kFinishing,  ///< every round done; next: the end barrier
+  kDone,       ///< the session is over (see outcome())
+};
+
+enum class RunnerOutcome {
+  kRunning,    ///< the session goes on
+  kCompleted,  ///< every run done and the end barrier passed
+  kDiverged,   ///< a run diverged (divergence() says where)
+  kStopped,    ///< a stop was requested
+  kTimeout,    ///< the exchange timed out (it logged what it waited for)
+  kPeerLost,   ///< a neighbour is gone for good
+  kFailed,     ///< the exchange refused to go on (integrity or configuration mismatch)
+};
+
+const char* to_string(RunnerOutcome o);
+
+class AgentRunner;
+
+/// Watches a runner (ceres' IterationCallback). Called on the runner's thread, between rounds;
+/// may read the runner (algorithm(), position(), tag()) but must not step it.
+class RunnerObserver {
+ public:
+  virtual ~RunnerObserver() = default;
+  /// The start barrier passed.
+  virtual void on_start(const AgentRunner&) {}
+  /// A run's algorithm exists: fresh at epoch 0, or restored from a position (runner.resumed()).
+  virtual void on_run_start(const AgentRunner&) {}
+  /// After the last combine of an epoch (algorithm()->epoch() is the number of epochs done).
+  virtual void on_epoch_end(const AgentRunner&) {}
+  /// The run ended: every epoch done, or diverged (runner.divergence() is set).
+  virtual void on_run_end(const AgentRunner&) {}
+  /// A consistent point to persist position(): every Options::checkpoint_every_epochs epochs,
+  /// and after every completed run (position().run is then the next run).
+  virtual void on_checkpoint_due(const AgentRunner&) {}
+  /// The end barrier passed: the session is complete.
+  virtual void on_finish(const AgentRunner&) {}
+};
+
+class alignas(64) AgentRunner {  // hot fields first, in one cache line
+ public:
+  /// Builds the algorithm of run `run` (0-based), at epoch 0.
+  using Factory = std::function<std::unique_ptr<AgentAlgorithm>(std::uint32_t run)>;
+
+  struct Options {
+    /// on_checkpoint_due every this many epochs (and at every run end); 0 = at run ends only.
+    std::int64_t checkpoint_every_epochs = 0;
+    /// A vector to send with a non-finite entry is reported as a divergence of that epoch at
+    /// once (a transport must not carry it). Off, the algorithm's own epoch-end check reports it.
+    bool refuse_non_finite = false;
+  };
+
+  /// REQUIRES: schedule.runs >= 1, every factory product has schedule.iterations iterations per
+  /// epoch; `exchange` outlives the runner. Throws InvalidArgument for an empty schedule.
+  AgentRunner(int agent, RoundSchedule schedule, Factory factory, NeighbourExchange& exchange, Options options);
+  AgentRunner(int agent, RoundSchedule schedule, Factory factory, NeighbourExchange& exchange)
+      : AgentRunner(agent, schedule, std::move(factory), exchange, Options{}) {}
+  AgentRunner(const AgentRunner&) = delete;
+  AgentRunner& operator=(const AgentRunner&) = delete;
+
+  /// Observers are called in the order added; they must outlive the runner's stepping.
+  void add_observer(RunnerObserver& observer) { observers_.push_back(&observer); }
+
+  /// Continues from `p` instead of round 0. Only before the first step. Builds the run's algorithm
+  /// and restores its state at once (so tag() is the saved round); a bad state throws StateError.
+  void resume(RunnerPosition p);
+
+  /// Drives the session to its end on the calling thread. REQUIRES a blocking exchange (one that
+  /// never returns kPending). `stop` is checked between rounds; the exchange, which holds the same
+  /// token, wakes its own waits.
+  RunnerOutcome run(const StopToken& stop = {});
+
+  /// Does the next thing the phase calls for (one barrier attempt, one send, or one receive).
+  /// Returns kRunning while the session goes on; pending() then says whether the exchange had to
+  /// defer. For drivers that interleave several runners on one thread.
+  RunnerOutcome step();
+
+  /// The two halves of a round, for lockstep drivers (all sends of a round, then all receives).
+  /// send() REQUIRES phase() == kSend; receive() REQUIRES phase() == kReceive.
+  RunnerOutcome send();
+  RunnerOutcome receive();
+
+  RunnerPhase phase() const { return phase_; }
+  RunnerOutcome outcome() const { return outcome_; }
+  bool pending() const { return pending_; }
+  int agent() const { return agent_; }
+  const RoundSchedule& schedule() const { return schedule_; }
+  /// The round in progress (kSend/kReceive) or the next one; the one-past-the-end tag when done.
+  const IterationTag& tag() const { return tag_; }
+  std::uint32_t run_index() const { return tag_.run; }
+  /// The current run's algorithm, or the last run's once every run is done; null before the
+  /// first run starts.
+  const AgentAlgorithm* algorithm() const { return alg_.get(); }
+  /// True when the current run was restored from a position rather than started at epoch 0.
+  bool resumed() const { return resumed_run_; }
+  /// Where the session stands. REQUIRES phase() != kReceive (between rounds).
+  RunnerPosition position() const;
+  /// What the exchange returned when it ended the session (kOk otherwise).
+  ExchangeStatus exchange_status() const { return exchange_status_; }
+  /// The divergence that ended the session, if any.
+  const std::optional<DivergenceError>& divergence() const { return divergence_; }
+  /// Rounds this runner completed since it started (rounds before a resume position not counted).
+  std::int64_t rounds_done() const;
+
+ private:
+  // The rare paths of send() and receive(), out of line so that the inline hot path is a few
+  // compares and the algorithm's and exchange's calls.
+  [[noreturn, gnu::cold, gnu::noinline]] void out_of_turn(const char* what) const;
+  [[gnu::cold, gnu::noinline]] RunnerOutcome refuse_non_finite();
+  [[gnu::noinline]] RunnerOutcome not_collected(ExchangeStatus s);
+  [[gnu::cold, gnu::noinline]] RunnerOutcome combine_diverged(const DivergenceError& e);
+  RunnerOutcome start_barrier();
+  RunnerOutcome finish_barrier();
+  void build_run(std::uint32_t run, const std::vector<std::uint8_t>& state);
+  void begin_run();
+  RunnerOutcome end_epoch();
+  RunnerOutcome end_run();
+  RunnerOutcome fail(ExchangeStatus s);
+  RunnerOutcome diverged(const DivergenceError& e);
+  template <typename F>
+  void notify(F f) {
+    for (RunnerObserver* o : observers_) f(*o);
+  }
+
+  // Touched every round: kept together at the front (one cache line), since the simulator
+  // steps a hundred runners per round and each one's state must stay in L1 beside its agent's.
+  AgentAlgorithm* algp_ = nullptr;  ///< alg_.get()
+  NeighbourExchange& exchange_;
+  RunnerPhase phase_ = RunnerPhase::kStarting;
+  bool pending_ = false;
+  bool refuse_non_finite_ = false;
+  std::int32_t iterations_ = 1;     ///< schedule_.iterations
+  IterationTag tag_;
+
+  int agent_;
+  RoundSchedule schedule_;
+  Factory factory_;
+  Options options_;
+  std::vector<RunnerObserver*> observers_;
+  std::unique_ptr<AgentAlgorithm> alg_;
+  RunnerPosition resume_;
+  RunnerOutcome outcome_ = RunnerOutcome::kRunning;
+  ExchangeStatus exchange_status_ = ExchangeStatus::kOk;
+  std::optional<DivergenceError> divergence_;
+  bool resumed_run_ = false;
+  bool between_runs_ = false;
+  std::int64_t first_round_ = -1;  ///< the round the session started computing at
+  bool prebuilt_ = false;          ///< resume() built and restored the first run's algorithm
+};
+
+inline RunnerOutcome AgentRunner::send() {
+  if (phase_ != RunnerPhase::kSend) out_of_turn("send()");
+  const std::vector<double>& phi = algp_->local_step();
+  if (refuse_non_finite_) {
+    for (double v : phi)
+      if (!(v - v == 0.0)) return refuse_non_finite();  // NaN or infinite
+  }
+  exchange_.publish(tag_, phi);
+  phase_ = RunnerPhase::kReceive;
+  return RunnerOutcome::kRunning;
+}
+
+inline RunnerOutcome AgentRunner::receive() {
+  if (phase_ != RunnerPhase::kReceive) out_of_turn("receive()");
+  const std::vector<const double*>* nbr = nullptr;
+  const ExchangeStatus s = exchange_.collect(tag_, nbr);
+  if (s != ExchangeStatus::kOk) return not_collected(s);
+  try {
+    algp_->combine(*nbr);
+  } catch (const DivergenceError& e) {
+    return combine_diverged(e);
+  }
+  phase_ = RunnerPhase::kSend;
+  if (++tag_.iteration < iterations_) return RunnerOutcome::kRunning;
+  return end_epoch();
+}
+
+}  // namespace fdpe::core

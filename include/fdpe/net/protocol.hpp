@@ -1,0 +1,261 @@
+#pragma once
+// The agent-to-agent protocol, independent of the transport: handshake (start barrier), the
+// exchange of combine vectors with re-requests, rejoin of a restarted or frozen neighbour,
+// replay checks, failure propagation and the end barrier. docs/dds.md ("Rejoin protocol")
+// describes it with its bounds. fdpe_dds carries it over Fast DDS; net::MemoryNetwork carries it
+// in memory with injected faults and an injected clock, so that every timeout and restart path
+// is tested deterministically in one process.
+//
+// It is sans-I/O: inputs are the messages and liveliness events the transport delivers, and the
+// time, passed in; outputs are the messages it hands to PeerTransport::send and the statuses it
+// returns. It never blocks and never reads a clock. It logs through fdpe::runtime (one JSON
+// object per line).
+//
+// Thread safety: none. One thread (the agent's) calls every member.
+#include <chrono>
+#include <cstdint>
+#include <deque>
+#include <string>
+#include <vector>
+
+#include "fdpe/core/exchange.hpp"
+#include "fdpe/net/round_buffer.hpp"
+
+namespace fdpe::net {
+
+using Clock = std::chrono::steady_clock;
+using TimePoint = Clock::time_point;
+
+enum class MessageKind : std::uint8_t {
+  kVector = 0,  ///< a combine vector phi for one round
+  kHello = 1,   ///< a state announcement: identity, phase, position, what the sender knows of us
+  kResend = 2,  ///< "re-send your vectors from this round on" to one neighbour
+};
+
+enum class PeerPhase : std::uint8_t {
+  kStarting = 0,  ///< in its start barrier (handshake)
+  kRunning = 1,   ///< computing rounds
+  kFinished = 2,  ///< every round computed; waiting in its end barrier
+  kFailed = 3,    ///< stopped for good (a neighbour lost, divergence, ...): do not wait for it
+};
+
+const char* to_string(MessageKind k);
+const char* to_string(PeerPhase p);
+
+/// What a hello says about one of the sender's neighbours.
+struct PeerRef {
+  int agent = -1;
+  std::uint64_t incarnation = 0;
+  PeerPhase phase = PeerPhase::kStarting;
+};
+
+/// One protocol message, as the transport carries it (the IDL type fdpe::wire::CombineMessage).
+struct PeerMessage {
+  MessageKind kind = MessageKind::kVector;
+  int agent = -1;                 ///< the sender
+  std::string run_id;             ///< the swarm's run_id; other runs are rejected
+  std::uint64_t incarnation = 0;  ///< the sender process: a restart has a larger one
+  core::IterationTag tag;         ///< vector: its round; hello: the sender's position; resend: the first round wanted
+  std::vector<double> phi;        ///< vector: 2M entries
+  std::uint64_t fingerprint = 0;  ///< hello: the sender's configuration fingerprint
+  PeerPhase phase = PeerPhase::kStarting;  ///< hello
+  int target = -1;                ///< resend: the neighbour asked (-1: every neighbour)
+  int cause = -1;                 ///< hello with kFailed: the agent whose loss made the sender fail
+  std::vector<PeerRef> heard;     ///< hello: the sender's neighbours as it knows them
+};
+
+/// Where the protocol's messages go: every neighbour of the agent (the transport's graph edges).
+/// Delivery may lose, duplicate, delay or reorder messages; the protocol copes.
+class PeerTransport {
+ public:
+  virtual ~PeerTransport() = default;
+  virtual void send(const PeerMessage& m) = 0;
+};
+
+/// Who this agent is.
+struct PeerIdentity {
+  int agent = -1;
+  std::string run_id;
+  std::uint64_t incarnation = 0;  ///< larger on every restart of the same agent (see make_incarnation)
+  std::uint64_t fingerprint = 0;  ///< of the configuration that determines the bits
+};
+
+/// An incarnation number: the restart count in the high 32 bits (so that a restart always
+/// compares greater), random bits below (so that two processes never share one).
+std::uint64_t make_incarnation(std::uint32_t restart_count, std::uint32_t random_bits);
+
+/// Timeouts and sizes. Defaults are those of DdsConfig (docs/config.md).
+struct ProtocolOptions {
+  double start_timeout_s = 120.0;   ///< start barrier: every neighbour heard us and we heard it
+  double silence_timeout_s = 30.0;  ///< a live neighbour whose vector we wait for, silent this long
+  double rejoin_timeout_s = 60.0;   ///< a neighbour whose liveliness lapsed (or that left unfinished) may come back this long
+  double end_timeout_s = 30.0;      ///< a finished neighbour that does not confirm our finish this long
+  double log_interval_s = 2.0;      ///< "waiting" lines while waiting
+  double hello_interval_s = 0.5;    ///< re-announcements while a handshake or barrier is incomplete, keepalives while waiting
+  double resend_after_s = 1.0;      ///< first re-request of a missing vector; then doubling, at most 8x
+  std::int64_t retention = 62;      ///< rounds of own and received vectors kept for replays (2 x checkpoint interval + 2)
+  std::int64_t replay_batch = 16;   ///< rounds re-sent per request
+};
+
+/// Cumulative counters (docs/dds.md lists them).
+struct ProtocolCounters {
+  std::uint64_t published = 0;       ///< own vectors sent (first sends)
+  std::uint64_t accepted = 0;        ///< neighbour vectors buffered for their round
+  std::uint64_t duplicates = 0;      ///< dropped: received before with the same bits
+  std::uint64_t stale = 0;           ///< dropped: older than the retention
+  std::uint64_t outside_window = 0;  ///< dropped: further ahead than the sender can be
+  std::uint64_t rejected = 0;        ///< dropped: malformed, not a neighbour, other run, old incarnation
+  std::uint64_t replay_mismatches = 0;  ///< a re-sent vector differed from the one received before
+  std::uint64_t resend_requests = 0;    ///< re-requests this agent sent
+  std::uint64_t replayed = 0;           ///< own vectors re-sent on request or to a rejoining neighbour
+  std::uint64_t hellos = 0;             ///< hellos sent
+  std::uint64_t rejoins = 0;            ///< neighbours seen coming back with a new incarnation
+};
+
+/// One agent's protocol endpoint.
+class PeerProtocol {
+ public:
+  /// REQUIRES: neighbours ascending and unique, not containing self.agent; dim >= 1; a
+  /// non-empty schedule. Throws core::InvalidArgument otherwise.
+  PeerProtocol(PeerIdentity self, std::vector<int> neighbours, int dim, core::RoundSchedule schedule,
+               ProtocolOptions options, PeerTransport& transport);
+
+  // ---- Inputs from the transport -------------------------------------------------------------
+  /// A message from a neighbour (any kind). Checks it (run_id, sender, incarnation, length,
+  /// finiteness, tag, window, replay) and updates the state; may send replies.
+  void on_message(const PeerMessage& m, TimePoint now);
+  /// The liveliness of a neighbour's process (incarnation) lapsed or came back.
+  void on_liveliness(int agent, std::uint64_t incarnation, bool alive, TimePoint now);
+  /// A neighbour's process (incarnation) removed its endpoints: it exited.
+  void on_left(int agent, std::uint64_t incarnation, TimePoint now);
+
+  // ---- The agent's session, as core::NeighbourExchange (never kPending for "blocking") ---------
+  /// Start barrier at round `resume` (0..rounds; rounds = every round done). kOk once every
+  /// neighbour's current incarnation heard ours and we heard it (at once when resume == rounds:
+  /// the end barrier does the rest); kPending before; kTimeout after start_timeout_s; kPeerLost
+  /// when a neighbour failed; kFailed on a configuration mismatch, or when a neighbour is further
+  /// ahead than it can replay to us (failure() says which). Call again (same resume) while kPending.
+  core::ExchangeStatus start(std::int64_t resume, TimePoint now);
+  /// Sends this agent's vector for `round` (the next round after the last one published).
+  void publish(std::int64_t round, const std::vector<double>& phi, TimePoint now);
+  /// The neighbours' vectors for `round` (rounds are collected in order). kOk: `out` points at
+  /// them (valid until the next call). kPending: not yet. kTimeout: a live neighbour stayed
+  /// silent for silence_timeout_s. kPeerLost: a neighbour failed, or was lost longer than
+  /// rejoin_timeout_s. kFailed: a replay mismatch or configuration mismatch was seen.
+  core::ExchangeStatus collect(std::int64_t round, TimePoint now, const std::vector<const double*>*& out);
+  /// End barrier: kOk once every neighbour finished and confirmed our finish (or left after
+  /// finishing); kPending before; kPeerLost / kTimeout as for collect().
+  core::ExchangeStatus finish(TimePoint now);
+  /// This agent stops for good (diverged, or failed because of `cause`, -1 for itself): tells the
+  /// neighbours, so that they stop waiting for it.
+  void abandon(int cause, TimePoint now);
+
+  /// The latest time at which the agent should call again if nothing arrives (a timeout, a
+  /// re-announcement or a re-request falls due). TimePoint::max() when nothing is scheduled.
+  TimePoint next_deadline() const { return next_deadline_; }
+
+  // ---- Checkpoints ---------------------------------------------------------------------------
+  /// What a restart needs of this endpoint: own vectors (to serve neighbours' replays) and
+  /// received ones (to check theirs), for the retention window before the current round.
+  struct State {
+    std::int64_t sent_first = 0;                 ///< round of sent[0]
+    std::vector<std::vector<double>> sent;       ///< own vectors, contiguous rounds
+    struct Lane {
+      int agent = -1;
+      std::int64_t first = 0;                    ///< round of rounds[0]
+      std::vector<std::vector<double>> rounds;   ///< empty entries = not kept
+    };
+    std::vector<Lane> received;
+  };
+  /// REQUIRES: between rounds (after a collect, before the next publish).
+  State save() const;
+  /// Restores a saved state. REQUIRES: before the first start(); the state of this agent.
+  void restore(State s);
+
+  // ---- Observation ---------------------------------------------------------------------------
+  const ProtocolCounters& counters() const { return counters_; }
+  /// The agent named by the last kPeerLost / kTimeout / kFailed (the lost neighbour, the one a
+  /// failed neighbour blamed, or the one whose messages were refused), -1 if none.
+  int lost_agent() const { return lost_agent_; }
+  /// Why the last kFailed.
+  enum class Failure { kNone, kReplayMismatch, kConfigMismatch, kOutOfReach };
+  Failure failure() const { return failure_; }
+  const PeerIdentity& identity() const { return self_; }
+  const std::vector<int>& neighbours() const { return neighbours_; }
+  PeerPhase phase() const { return phase_; }
+
+ private:
+  struct Peer {
+    int agent = -1;
+    std::uint64_t incarnation = 0;  ///< 0 = never heard
+    PeerPhase phase = PeerPhase::kStarting;
+    int cause = -1;
+    bool heard_us = false;        ///< its latest hello lists our incarnation
+    bool saw_our_finish = false;  ///< ... as finished
+    bool alive = true;            ///< its process's liveliness
+    bool left = false;            ///< its process removed its endpoints
+    std::int64_t position = -1;   ///< the round it is at (from its hello)
+    std::int64_t latest = -1;     ///< the latest round of its vectors we received
+    TimePoint last_heard{};       ///< any message from the current incarnation
+    TimePoint lost_since{};       ///< when alive/left went bad
+    TimePoint rejoined_at{};
+    std::int64_t req_round = -1;  ///< the round whose re-request timer runs
+    bool req_sent = false;
+    TimePoint next_request{};
+    double backoff_s = 0.0;
+    std::int64_t pushed_from = -1;  ///< we pushed our retained vectors from this round to this incarnation
+    std::int64_t last_served = -1;
+    TimePoint last_served_at{};
+  };
+
+  Peer* peer(int agent);
+  void adopt(Peer& p, std::uint64_t incarnation, TimePoint now);
+  void on_vector(Peer& p, const PeerMessage& m, TimePoint now);
+  void on_hello(Peer& p, const PeerMessage& m, TimePoint now);
+  void on_resend(Peer& p, const PeerMessage& m, TimePoint now);
+  void reject(const char* reason, const PeerMessage& m, const char* detail = nullptr);
+  void send_hello(TimePoint now);
+  /// Sends a hello if one is owed, or if `periodic` and hello_interval_s passed since the last.
+  void flush_hello(TimePoint now, bool periodic);
+  void replay(Peer& p, std::int64_t from, TimePoint now);
+  /// kPeerLost if a neighbour in `who` failed or was lost beyond the rejoin timeout (logs it).
+  core::ExchangeStatus check_lost(const std::vector<int>& who, TimePoint now, const char* waiting_for);
+  core::ExchangeStatus give_up(core::ExchangeStatus s, int agent, int cause, TimePoint now);
+  void schedule(TimePoint t) {
+    if (t < next_deadline_) next_deadline_ = t;
+  }
+  void maybe_log_waiting(const char* what, const std::vector<int>& missing, TimePoint now);
+  std::int64_t sent_end() const { return sent_first_ + static_cast<std::int64_t>(sent_.size()); }
+  core::IterationTag tag_of(std::int64_t round) const;
+
+  PeerIdentity self_;
+  std::vector<int> neighbours_;
+  int dim_;
+  core::RoundSchedule schedule_;
+  ProtocolOptions opt_;
+  PeerTransport& transport_;
+  std::vector<Peer> peers_;
+  RoundBuffer buffer_;
+
+  PeerPhase phase_ = PeerPhase::kStarting;
+  bool started_ = false;
+  Failure failure_ = Failure::kNone;  ///< an integrity or configuration error was seen
+  int failed_agent_ = -1;
+  std::int64_t resume_ = 0;
+  std::int64_t floor_ = -1;      ///< the round being collected
+  TimePoint started_at_{};
+  TimePoint wait_since_{};       ///< when the current wait (barrier or round) began
+  TimePoint next_log_{};
+  TimePoint last_hello_{};
+  bool hello_owed_ = false;
+  bool any_hello_sent_ = false;
+  TimePoint next_deadline_ = TimePoint::max();
+  std::deque<std::vector<double>> sent_;  ///< own vectors of rounds [sent_first_, sent_end())
+  std::int64_t sent_first_ = 0;
+  State restored_;
+  bool have_restored_ = false;
+  int lost_agent_ = -1;
+  ProtocolCounters counters_;
+};
+
+}  // namespace fdpe::net

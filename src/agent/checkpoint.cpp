@@ -1,0 +1,174 @@
+#include "fdpe/agent/checkpoint.hpp"
+
+#include <openssl/evp.h>
+
+#include <cstring>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+
+#include "fdpe/core/errors.hpp"
+
+namespace fdpe::agent {
+
+namespace {
+
+using json = nlohmann::json;
+constexpr int kCheckpointSchema = 1;
+constexpr int kDataSchema = 1;
+
+// Doubles travel as their bytes (little-endian IEEE-754), never through text or a float32
+// shortcut: what is restored is exactly what was saved.
+json pack(const std::vector<double>& v) {
+  std::vector<std::uint8_t> b(v.size() * sizeof(double));
+  if (!v.empty()) std::memcpy(b.data(), v.data(), b.size());
+  return json::binary(std::move(b));
+}
+
+std::vector<double> unpack(const json& j, const char* what) {
+  if (!j.is_binary()) throw core::StateError(std::string("checkpoint field ") + what + " is not a byte string");
+  const auto& b = j.get_binary();
+  if (b.size() % sizeof(double) != 0)
+    throw core::StateError(std::string("checkpoint field ") + what + " has a length that is not a multiple of 8");
+  std::vector<double> v(b.size() / sizeof(double));
+  if (!v.empty()) std::memcpy(v.data(), b.data(), b.size());
+  return v;
+}
+
+json pack_all(const std::vector<std::vector<double>>& vs) {
+  json a = json::array();
+  for (const auto& v : vs) a.push_back(pack(v));
+  return a;
+}
+
+std::vector<std::vector<double>> unpack_all(const json& j, const char* what) {
+  std::vector<std::vector<double>> out;
+  for (const auto& e : j) out.push_back(unpack(e, what));
+  return out;
+}
+
+template <typename F>
+auto guarded(const char* what, F f) {
+  try {
+    return f();
+  } catch (const core::StateError&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw core::StateError(std::string(what) + " cannot be decoded: " + e.what());
+  }
+}
+
+}  // namespace
+
+std::vector<std::uint8_t> encode(const AgentCheckpoint& c) {
+  json j;
+  j["schema"] = kCheckpointSchema;
+  j["fingerprint"] = c.fingerprint;
+  j["run_id"] = c.run_id;
+  j["agent"] = c.agent;
+  j["complete"] = c.complete;
+  j["position"] = {{"run", c.position.run}, {"algorithm", json::binary(c.position.algorithm)}};
+  json lanes = json::array();
+  for (const auto& l : c.exchange.received)
+    lanes.push_back({{"agent", l.agent}, {"first", l.first}, {"rounds", pack_all(l.rounds)}});
+  j["exchange"] = {{"sent_first", c.exchange.sent_first}, {"sent", pack_all(c.exchange.sent)}, {"received", lanes}};
+  json runs = json::array();
+  for (const auto& r : c.runs) {
+    runs.push_back({{"name", r.name},
+                    {"algorithm", core::to_string(r.kind)},
+                    {"theta_per_epoch", pack_all(r.theta_per_epoch)},
+                    {"diverged", r.diverged},
+                    {"error", r.error},
+                    {"seconds", r.seconds},
+                    {"iterations", r.iterations}});
+  }
+  j["runs"] = runs;
+  return json::to_cbor(j);
+}
+
+AgentCheckpoint decode_checkpoint(const std::vector<std::uint8_t>& bytes) {
+  return guarded("agent checkpoint", [&] {
+    const json j = json::from_cbor(bytes);
+    const int schema = j.at("schema").get<int>();
+    if (schema != kCheckpointSchema)
+      throw core::StateError("agent checkpoint schema " + std::to_string(schema) + " is not supported (this build reads " +
+                             std::to_string(kCheckpointSchema) + ")");
+    AgentCheckpoint c;
+    c.fingerprint = j.at("fingerprint").get<std::uint64_t>();
+    c.run_id = j.at("run_id").get<std::string>();
+    c.agent = j.at("agent").get<int>();
+    c.complete = j.at("complete").get<bool>();
+    c.position.run = j.at("position").at("run").get<std::uint32_t>();
+    c.position.algorithm = j.at("position").at("algorithm").get_binary();
+    const auto& ex = j.at("exchange");
+    c.exchange.sent_first = ex.at("sent_first").get<std::int64_t>();
+    c.exchange.sent = unpack_all(ex.at("sent"), "exchange.sent");
+    for (const auto& l : ex.at("received")) {
+      net::PeerProtocol::State::Lane lane;
+      lane.agent = l.at("agent").get<int>();
+      lane.first = l.at("first").get<std::int64_t>();
+      lane.rounds = unpack_all(l.at("rounds"), "exchange.received");
+      c.exchange.received.push_back(std::move(lane));
+    }
+    for (const auto& r : j.at("runs")) {
+      report::AgentRunResult rr;
+      rr.name = r.at("name").get<std::string>();
+      rr.kind = core::parse_algorithm_kind(r.at("algorithm").get<std::string>());
+      rr.theta_per_epoch = unpack_all(r.at("theta_per_epoch"), "runs.theta_per_epoch");
+      rr.diverged = r.at("diverged").get<bool>();
+      rr.error = r.at("error").get<std::string>();
+      rr.seconds = r.at("seconds").get<double>();
+      rr.iterations = r.at("iterations").get<std::int64_t>();
+      c.runs.push_back(std::move(rr));
+    }
+    return c;
+  });
+}
+
+std::vector<std::uint8_t> encode(const DataCopy& d) {
+  json j;
+  j["schema"] = kDataSchema;
+  j["fingerprint"] = d.fingerprint;
+  j["run_id"] = d.run_id;
+  j["agent"] = d.data.agent;
+  j["state_dim"] = d.data.state_dim;
+  j["action_dim"] = d.data.action_dim;
+  j["behaviour"] = pack(d.data.behaviour);
+  j["states"] = pack(d.data.states);
+  j["actions"] = pack(d.data.actions);
+  j["rewards"] = pack(d.data.rewards);
+  j["next_states"] = pack(d.data.next_states);
+  return json::to_cbor(j);
+}
+
+DataCopy decode_data_copy(const std::vector<std::uint8_t>& bytes) {
+  return guarded("dataset copy", [&] {
+    const json j = json::from_cbor(bytes);
+    const int schema = j.at("schema").get<int>();
+    if (schema != kDataSchema) throw core::StateError("dataset copy schema " + std::to_string(schema) + " is not supported");
+    DataCopy d;
+    d.fingerprint = j.at("fingerprint").get<std::uint64_t>();
+    d.run_id = j.at("run_id").get<std::string>();
+    d.data.agent = j.at("agent").get<int>();
+    d.data.state_dim = j.at("state_dim").get<int>();
+    d.data.action_dim = j.at("action_dim").get<int>();
+    d.data.behaviour = unpack(j.at("behaviour"), "behaviour");
+    d.data.states = unpack(j.at("states"), "states");
+    d.data.actions = unpack(j.at("actions"), "actions");
+    d.data.rewards = unpack(j.at("rewards"), "rewards");
+    d.data.next_states = unpack(j.at("next_states"), "next_states");
+    d.data.validate();
+    return d;
+  });
+}
+
+std::uint64_t fingerprint_of(const std::string& canonical_text) {
+  unsigned char md[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  if (EVP_Digest(canonical_text.data(), canonical_text.size(), md, &len, EVP_sha256(), nullptr) != 1 || len < 8)
+    throw std::runtime_error("SHA-256 of the configuration failed (OpenSSL)");
+  std::uint64_t f = 0;
+  for (int i = 0; i < 8; ++i) f = (f << 8) | md[i];
+  return f;
+}
+
+}  // namespace fdpe::agent

@@ -1,0 +1,146 @@
+#include "fdpe/agent/observers.hpp"
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "fdpe/report/report.hpp"
+#include "fdpe/runtime/log.hpp"
+
+namespace fdpe::agent {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+std::vector<double> theta_of(const core::AgentRunner& r) {
+  const auto t = r.algorithm()->theta();
+  return {t.data(), t.data() + t.size()};
+}
+
+double sq_dist(const std::vector<double>& a, const std::vector<double>& b) {
+  if (a.size() != b.size() || a.empty()) return std::nan("");
+  double s = 0.0;
+  for (std::size_t i = 0; i < a.size(); ++i) s += (a[i] - b[i]) * (a[i] - b[i]);
+  return s;
+}
+
+nlohmann::json hexes(const std::vector<double>& v) {
+  nlohmann::json a = nlohmann::json::array();
+  for (double d : v) a.push_back(report::double_hex(d));
+  return a;
+}
+
+}  // namespace
+
+// ---- ResultsRecorder ------------------------------------------------------------------------
+
+ResultsRecorder::ResultsRecorder(const std::vector<config::RunConfig>& runs) {
+  for (const auto& r : runs) {
+    report::AgentRunResult rr;
+    rr.name = r.name;
+    rr.kind = r.kind;
+    runs_.push_back(std::move(rr));
+  }
+}
+
+void ResultsRecorder::restore(std::vector<report::AgentRunResult> runs) {
+  for (std::size_t i = 0; i < runs.size() && i < runs_.size(); ++i) runs_[i] = std::move(runs[i]);
+}
+
+void ResultsRecorder::on_run_start(const core::AgentRunner& r) {
+  current_ = r.run_index();
+  auto& rec = runs_.at(current_);
+  if (!r.resumed()) {
+    rec.theta_per_epoch = {theta_of(r)};
+    rec.diverged = false;
+    rec.error.clear();
+    rec.seconds = 0.0;
+    rec.iterations = 0;
+  }
+  since_ = Clock::now();
+}
+
+void ResultsRecorder::on_epoch_end(const core::AgentRunner& r) {
+  auto& rec = runs_.at(r.run_index());
+  rec.theta_per_epoch.push_back(theta_of(r));
+  rec.iterations += r.schedule().iterations;
+}
+
+void ResultsRecorder::on_run_end(const core::AgentRunner& r) {
+  auto& rec = runs_.at(r.run_index());
+  if (r.divergence()) {
+    rec.diverged = true;
+    rec.error = r.divergence()->what();
+    rec.theta_per_epoch.push_back(theta_of(r));
+  }
+  if (since_) rec.seconds += std::chrono::duration<double>(Clock::now() - *since_).count();
+  since_.reset();
+}
+
+std::vector<report::AgentRunResult> ResultsRecorder::snapshot() const {
+  auto out = runs_;
+  if (since_) out.at(current_).seconds += std::chrono::duration<double>(Clock::now() - *since_).count();
+  return out;
+}
+
+// ---- EpochLogger ----------------------------------------------------------------------------
+
+EpochLogger::EpochLogger(const std::vector<config::RunConfig>& runs, std::function<std::optional<References>()> references)
+    : runs_(runs), source_(std::move(references)), sq_error_(std::nan("")), sq_emp_error_(std::nan("")) {}
+
+void EpochLogger::on_run_start(const core::AgentRunner& r) {
+  const auto& run = runs_.at(r.run_index());
+  nlohmann::json f = {{"run", run.name}, {"algorithm", core::to_string(run.kind)}, {"epochs", r.schedule().epochs}};
+  if (r.resumed()) f["resumed_at"] = {{"epoch", r.tag().epoch}, {"iteration", r.tag().iteration}};
+  runtime::log_info("run_start", f);
+  last_ = Clock::now();
+}
+
+void EpochLogger::on_epoch_end(const core::AgentRunner& r) {
+  if (!refs_ && source_) refs_ = source_();
+  const auto now = Clock::now();
+  const double dt = std::chrono::duration<double>(now - last_).count();
+  last_ = now;
+  const std::vector<double> theta = theta_of(r);
+  nlohmann::json line = {{"run", runs_.at(r.run_index()).name},
+                         {"epoch", r.tag().run == r.run_index() ? r.tag().epoch : r.schedule().epochs},
+                         {"theta", theta},
+                         {"iterations_per_s", dt > 0 ? r.schedule().iterations / dt : 0.0}};
+  if (refs_) {
+    sq_error_ = sq_dist(theta, refs_->theta_o);
+    sq_emp_error_ = sq_dist(theta, refs_->theta_emp);
+    line["sq_error"] = sq_error_;
+    line["sq_emp_error"] = sq_emp_error_;
+  }
+  runtime::log_info("epoch", line);
+}
+
+void EpochLogger::on_run_end(const core::AgentRunner& r) {
+  const auto& run = runs_.at(r.run_index());
+  const std::vector<double> theta = theta_of(r);
+  if (r.divergence()) {
+    runtime::log_error("diverged", {{"run", run.name}, {"epoch", r.divergence()->epoch()}, {"error", r.divergence()->what()}});
+    return;
+  }
+  runtime::log_info("run_end", {{"run", run.name},
+                                {"epochs", r.schedule().epochs},
+                                {"final_theta", theta},
+                                {"final_theta_hex", hexes(theta)}});
+}
+
+// ---- Checkpointer ---------------------------------------------------------------------------
+
+void Checkpointer::on_checkpoint_due(const core::AgentRunner& r) {
+  const auto t0 = Clock::now();
+  const AgentCheckpoint c = build_(r);
+  generation_ = state_.save_checkpoint(c);
+  ++written_;
+  const double dt = std::chrono::duration<double>(Clock::now() - t0).count();
+  seconds_ += dt;
+  runtime::log_debug("checkpoint", {{"generation", generation_},
+                                    {"run", c.position.run},
+                                    {"state_bytes", c.position.algorithm.size()},
+                                    {"ms", dt * 1e3}});
+}
+
+}  // namespace fdpe::agent

@@ -1,0 +1,91 @@
+#include "fdpe/agent/state.hpp"
+
+#include <fstream>
+#include <stdexcept>
+#include <string>
+
+#include "fdpe/core/errors.hpp"
+#include "fdpe/runtime/durable_file.hpp"
+
+namespace fdpe::agent {
+
+namespace fs = std::filesystem;
+
+namespace {
+fs::path make_dir(const fs::path& d) {
+  std::error_code ec;
+  fs::create_directories(d, ec);
+  if (ec) throw std::runtime_error("cannot create state directory " + d.string() + ": " + ec.message());
+  return d;
+}
+}  // namespace
+
+AgentState::AgentState(fs::path dir) : dir_(std::move(dir)), lock_(dir_) {
+  checkpoints_ = std::make_unique<runtime::CheckpointStore>(make_dir(dir_ / "checkpoints"), 2);
+  data_ = std::make_unique<runtime::CheckpointStore>(make_dir(dir_ / "data"), 1);
+}
+
+std::uint32_t AgentState::count_start() {
+  const fs::path p = dir_ / "starts";
+  std::uint32_t before = 0;
+  std::error_code ec;
+  if (fs::exists(p, ec)) {
+    std::ifstream f(p);
+    long long v = -1;
+    if (!(f >> v) || v < 0 || v > 0xFFFFFFFFLL)
+      throw std::runtime_error(p.string() + ": not a start count (expected one non-negative integer)");
+    before = static_cast<std::uint32_t>(v);
+  }
+  runtime::write_file_durably(p, std::to_string(before + 1) + "\n");
+  return before;
+}
+
+AgentState::Loaded AgentState::load_checkpoint() {
+  Loaded out;
+  // A file can be intact (checksum) and still not decode (a payload schema this build does not
+  // read): fall back past it too, one generation at a time.
+  for (;;) {
+    runtime::LoadResult r = checkpoints_->load_latest();
+    for (const auto& rej : r.rejected) out.rejected.push_back({rej.path, runtime::to_string(rej.reason), rej.detail});
+    if (!r.checkpoint) return out;
+    try {
+      out.checkpoint = decode_checkpoint(r.checkpoint->payload);
+      out.generation = r.checkpoint->generation;
+      return out;
+    } catch (const core::StateError& e) {
+      out.rejected.push_back({r.checkpoint->path, "undecodable", e.what()});
+      // Set it aside so that load_latest() looks further back, and keep it for inspection.
+      std::error_code ec;
+      fs::rename(r.checkpoint->path, r.checkpoint->path.string() + ".undecodable", ec);
+      if (ec) return out;
+    }
+  }
+}
+
+std::uint64_t AgentState::save_checkpoint(const AgentCheckpoint& c) { return checkpoints_->save(encode(c)); }
+
+std::optional<DataCopy> AgentState::load_data(std::string* problem) {
+  runtime::LoadResult r = data_->load_latest();
+  if (!r.rejected.empty() && problem != nullptr)
+    *problem = r.rejected.front().path.string() + ": " + runtime::to_string(r.rejected.front().reason) + " (" +
+               r.rejected.front().detail + ")";
+  if (!r.checkpoint) return std::nullopt;
+  try {
+    return decode_data_copy(r.checkpoint->payload);
+  } catch (const core::StateError& e) {
+    if (problem != nullptr) *problem = r.checkpoint->path.string() + ": " + e.what();
+    return std::nullopt;
+  }
+}
+
+void AgentState::save_data(const DataCopy& d) { data_->save(encode(d)); }
+
+void AgentState::discard() {
+  checkpoints_->discard_all();
+  data_->discard_all();
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir_ / "checkpoints", ec))
+    if (e.path().extension() == ".undecodable") fs::remove(e.path(), ec);
+}
+
+}  // namespace fdpe::agent

@@ -1,0 +1,213 @@
+#include "fdpe/core/runner.hpp"
+
+#include <cmath>
+#include <utility>
+
+namespace fdpe::core {
+
+
+const char* to_string(ExchangeStatus s) {
+  switch (s) {
+    case ExchangeStatus::kOk: return "ok";
+    case ExchangeStatus::kPending: return "pending";
+    case ExchangeStatus::kTimeout: return "timeout";
+    case ExchangeStatus::kStopped: return "stopped";
+    case ExchangeStatus::kPeerLost: return "peer_lost";
+    case ExchangeStatus::kFailed: return "failed";
+  }
+  return "?";
+}
+
+const char* to_string(RunnerOutcome o) {
+  switch (o) {
+    case RunnerOutcome::kRunning: return "running";
+    case RunnerOutcome::kCompleted: return "completed";
+    case RunnerOutcome::kDiverged: return "diverged";
+    case RunnerOutcome::kStopped: return "stopped";
+    case RunnerOutcome::kTimeout: return "timeout";
+    case RunnerOutcome::kPeerLost: return "peer_lost";
+    case RunnerOutcome::kFailed: return "failed";
+  }
+  return "?";
+}
+
+AgentRunner::AgentRunner(int agent, RoundSchedule schedule, Factory factory, NeighbourExchange& exchange,
+                         Options options)
+    : exchange_(exchange),
+      refuse_non_finite_(options.refuse_non_finite),
+      iterations_(schedule.iterations),
+      agent_(agent),
+      schedule_(schedule),
+      factory_(std::move(factory)),
+      options_(options) {
+  ensure(schedule_.runs >= 1 && schedule_.epochs >= 1 && schedule_.iterations >= 1,
+         "agent " + std::to_string(agent) + ": a session needs at least one run, epoch and iteration");
+  ensure(options_.checkpoint_every_epochs >= 0, "checkpoint_every_epochs must be >= 0");
+  ensure(static_cast<bool>(factory_), "agent " + std::to_string(agent) + ": no algorithm factory");
+}
+
+void AgentRunner::resume(RunnerPosition p) {
+  ensure(phase_ == RunnerPhase::kStarting, "agent " + std::to_string(agent_) + ": resume() after the first step");
+  if (p.run > schedule_.runs || (p.run == schedule_.runs && !p.algorithm.empty()))
+    throw StateError("agent " + std::to_string(agent_) + ": saved position names run " + std::to_string(p.run) +
+                     " of a session with " + std::to_string(schedule_.runs) + " runs");
+  resume_ = std::move(p);
+  tag_ = IterationTag{resume_.run, 0, 0};
+  if (!resume_.algorithm.empty()) {
+    // Restore now, so that tag() (which the start barrier announces) is the saved round.
+    build_run(resume_.run, resume_.algorithm);
+    resume_.algorithm.clear();
+    prebuilt_ = true;
+  }
+}
+
+void AgentRunner::build_run(std::uint32_t run, const std::vector<std::uint8_t>& state) {
+  alg_ = factory_(run);
+  algp_ = alg_.get();
+  ensure(alg_ != nullptr && alg_->iterations_per_epoch() == schedule_.iterations,
+         "agent " + std::to_string(agent_) + ": the algorithm of run " + std::to_string(run) +
+             " does not have the schedule's " + std::to_string(schedule_.iterations) + " iterations per epoch");
+  resumed_run_ = !state.empty();
+  if (resumed_run_) alg_->restore_state(state);
+  if (alg_->epoch() >= schedule_.epochs)
+    throw StateError("agent " + std::to_string(agent_) + ": restored state is past the end of run " + std::to_string(run));
+  tag_ = IterationTag{run, alg_->epoch(), alg_->iteration()};
+}
+
+RunnerPosition AgentRunner::position() const {
+  ensure(phase_ != RunnerPhase::kReceive, "agent " + std::to_string(agent_) + ": position() in the middle of a round");
+  if (phase_ == RunnerPhase::kStarting) return resume_;
+  RunnerPosition p;
+  p.run = tag_.run;
+  if (between_runs_ || phase_ == RunnerPhase::kFinishing || phase_ == RunnerPhase::kDone || alg_ == nullptr) return p;
+  p.algorithm = alg_->save_state();
+  return p;
+}
+
+RunnerOutcome AgentRunner::run(const StopToken& stop) {
+  for (;;) {
+    if (stop.stop_requested() && phase_ != RunnerPhase::kDone) return fail(ExchangeStatus::kStopped);
+    const RunnerOutcome o = step();
+    if (o != RunnerOutcome::kRunning) return o;
+    if (pending_) throw InvalidArgument("agent " + std::to_string(agent_) + ": AgentRunner::run() needs a blocking exchange");
+  }
+}
+
+std::int64_t AgentRunner::rounds_done() const {
+  if (first_round_ < 0) return 0;
+  const std::int64_t now = tag_.run >= schedule_.runs ? schedule_.rounds() : schedule_.index(tag_);
+  return now - first_round_;
+}
+
+RunnerOutcome AgentRunner::step() {
+  pending_ = false;
+  switch (phase_) {
+    case RunnerPhase::kStarting: return start_barrier();
+    case RunnerPhase::kSend: return send();
+    case RunnerPhase::kReceive: return receive();
+    case RunnerPhase::kFinishing: return finish_barrier();
+    case RunnerPhase::kDone: break;
+  }
+  return outcome_;
+}
+
+RunnerOutcome AgentRunner::start_barrier() {
+  const ExchangeStatus s = exchange_.start(tag_);
+  pending_ = s == ExchangeStatus::kPending;
+  if (pending_) return RunnerOutcome::kRunning;
+  if (s != ExchangeStatus::kOk) return fail(s);
+  notify([this](RunnerObserver& o) { o.on_start(*this); });
+  if (resume_.run == schedule_.runs) {
+    first_round_ = schedule_.rounds();
+    phase_ = RunnerPhase::kFinishing;
+  } else {
+    begin_run();
+  }
+  resume_ = RunnerPosition{};
+  return outcome_;
+}
+
+void AgentRunner::begin_run() {
+  if (!prebuilt_) build_run(tag_.run, {});
+  prebuilt_ = false;
+  if (first_round_ < 0) first_round_ = schedule_.index(tag_);
+  phase_ = RunnerPhase::kSend;
+  notify([this](RunnerObserver& o) { o.on_run_start(*this); });
+}
+
+void AgentRunner::out_of_turn(const char* what) const {
+  throw InvalidArgument("agent " + std::to_string(agent_) + ": " + what + " out of turn");
+}
+
+RunnerOutcome AgentRunner::refuse_non_finite() {
+  return diverged(DivergenceError(agent_, tag_.epoch, INFINITY, to_string(alg_->kind())));
+}
+
+RunnerOutcome AgentRunner::not_collected(ExchangeStatus s) {
+  pending_ = s == ExchangeStatus::kPending;
+  return pending_ ? RunnerOutcome::kRunning : fail(s);
+}
+
+RunnerOutcome AgentRunner::combine_diverged(const DivergenceError& e) { return diverged(e); }
+
+RunnerOutcome AgentRunner::end_epoch() {
+  tag_.iteration = 0;
+  ++tag_.epoch;
+  notify([this](RunnerObserver& o) { o.on_epoch_end(*this); });
+  if (tag_.epoch == schedule_.epochs) return end_run();
+  if (options_.checkpoint_every_epochs > 0 && tag_.epoch % options_.checkpoint_every_epochs == 0)
+    notify([this](RunnerObserver& o) { o.on_checkpoint_due(*this); });
+  return RunnerOutcome::kRunning;
+}
+
+RunnerOutcome AgentRunner::end_run() {
+  notify([this](RunnerObserver& o) { o.on_run_end(*this); });
+  tag_ = IterationTag{tag_.run + 1, 0, 0};
+  resumed_run_ = false;
+  // A run boundary: position() is "run r+1, not started" while the observers persist it; the
+  // finished run's algorithm stays readable until the next one is built.
+  between_runs_ = true;
+  notify([this](RunnerObserver& o) { o.on_checkpoint_due(*this); });
+  between_runs_ = false;
+  if (tag_.run == schedule_.runs) {
+    phase_ = RunnerPhase::kFinishing;  // the last algorithm stays readable
+  } else {
+    begin_run();
+  }
+  return RunnerOutcome::kRunning;
+}
+
+RunnerOutcome AgentRunner::finish_barrier() {
+  const ExchangeStatus s = exchange_.finish();
+  pending_ = s == ExchangeStatus::kPending;
+  if (pending_) return RunnerOutcome::kRunning;
+  if (s != ExchangeStatus::kOk) return fail(s);
+  phase_ = RunnerPhase::kDone;
+  outcome_ = RunnerOutcome::kCompleted;
+  notify([this](RunnerObserver& o) { o.on_finish(*this); });
+  return outcome_;
+}
+
+RunnerOutcome AgentRunner::fail(ExchangeStatus s) {
+  pending_ = false;
+  exchange_status_ = s;
+  phase_ = RunnerPhase::kDone;
+  switch (s) {
+    case ExchangeStatus::kStopped: outcome_ = RunnerOutcome::kStopped; break;
+    case ExchangeStatus::kTimeout: outcome_ = RunnerOutcome::kTimeout; break;
+    case ExchangeStatus::kPeerLost: outcome_ = RunnerOutcome::kPeerLost; break;
+    default: outcome_ = RunnerOutcome::kFailed; break;
+  }
+  return outcome_;
+}
+
+RunnerOutcome AgentRunner::diverged(const DivergenceError& e) {
+  divergence_ = e;
+  exchange_.abandon();
+  phase_ = RunnerPhase::kDone;
+  outcome_ = RunnerOutcome::kDiverged;
+  notify([this](RunnerObserver& o) { o.on_run_end(*this); });
+  return outcome_;
+}
+
+}  // namespace fdpe::core
