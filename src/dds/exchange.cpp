@@ -107,8 +107,16 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
   struct Remote {
     int agent = -1;                 ///< from the writer's partition (discovery), else its first sample
     std::uint64_t incarnation = 0;  ///< from its first sample
+    bool matched = true;
+    bool alive = true;
   };
   std::map<fdds::InstanceHandle_t, Remote> remotes;
+  /// What the protocol was last told about each (agent, incarnation): all of its writers together.
+  struct Presence {
+    bool alive = true;
+    bool left = false;
+  };
+  std::map<std::pair<int, std::uint64_t>, Presence> presence;
   std::uint64_t transport_rejected = 0;
   Wire out;        // reused by send()
   net::PeerMessage in;  // reused by drain()
@@ -136,6 +144,8 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
   void destroy_entities();
   void drain();
   void on_event(const detail::ReaderEvent& ev);
+  /// Tells the protocol when every writer of (agent, incarnation) has lost liveliness or gone.
+  void update_presence(int agent, std::uint64_t incarnation);
   void on_sample(detail::Received<Wire>& r);
   int partition_agent(const fdds::InstanceHandle_t& h);
   /// Runs `poll(now)` until it is not kPending, waiting between calls.
@@ -273,13 +283,35 @@ int DdsNeighbourExchange::Impl::partition_agent(const fdds::InstanceHandle_t& h)
 void DdsNeighbourExchange::Impl::on_event(const detail::ReaderEvent& ev) {
   const auto it = remotes.find(ev.writer);
   if (it == remotes.end() || it->second.incarnation == 0) return;  // a writer we never heard from
-  const auto now = Clock::now();
-  const Remote& r = it->second;
+  Remote& r = it->second;
   switch (ev.kind) {
-    case detail::ReaderEvent::kMatched: break;
-    case detail::ReaderEvent::kUnmatched: protocol.on_left(r.agent, r.incarnation, now); break;
-    case detail::ReaderEvent::kAlive: protocol.on_liveliness(r.agent, r.incarnation, true, now); break;
-    case detail::ReaderEvent::kNotAlive: protocol.on_liveliness(r.agent, r.incarnation, false, now); break;
+    case detail::ReaderEvent::kMatched: r.matched = true; r.alive = true; break;
+    case detail::ReaderEvent::kUnmatched: r.matched = false; break;
+    case detail::ReaderEvent::kAlive: r.alive = true; break;
+    case detail::ReaderEvent::kNotAlive: r.alive = false; break;
+  }
+  update_presence(r.agent, r.incarnation);
+}
+
+void DdsNeighbourExchange::Impl::update_presence(int agent, std::uint64_t incarnation) {
+  // A real agent has one writer per incarnation; another writer in its partition with its
+  // incarnation (an impostor, or a tool) must not make it look gone when that writer goes.
+  bool any_matched = false, any_alive = false;
+  for (const auto& [h, r] : remotes) {
+    if (r.agent != agent || r.incarnation != incarnation || !r.matched) continue;
+    any_matched = true;
+    any_alive = any_alive || r.alive;
+  }
+  Presence& pr = presence[{agent, incarnation}];
+  const auto now = Clock::now();
+  if (!any_matched && !pr.left) {
+    pr.left = true;
+    protocol.on_left(agent, incarnation, now);
+    return;
+  }
+  if (any_matched && any_alive != pr.alive) {
+    pr.alive = any_alive;
+    protocol.on_liveliness(agent, incarnation, any_alive, now);
   }
 }
 

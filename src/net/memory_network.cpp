@@ -59,6 +59,7 @@ MemoryNetwork::MemoryNetwork(const core::Graph& graph, int dim, core::RoundSched
     : graph_(graph), dim_(dim), schedule_(schedule), options_(std::move(options)) {
   const auto K = static_cast<std::size_t>(graph_.num_agents);
   endpoints_.resize(K);
+  latest_.assign(K, nullptr);
   restarts_.assign(K, 0);
   frozen_until_.assign(K, TimePoint::min());
   inbox_.resize(K);
@@ -73,6 +74,7 @@ core::NeighbourExchange& MemoryNetwork::connect(int k, const PeerProtocol::State
   const std::uint64_t incarnation = make_incarnation(restarts_[i]++, static_cast<std::uint32_t>(k + 1));
   inbox_[i].clear();
   endpoints_[i] = std::make_unique<Endpoint>(*this, k, incarnation, restored);
+  latest_[i] = endpoints_[i].get();
   return *endpoints_[i];
 }
 
@@ -119,8 +121,14 @@ void MemoryNetwork::leave(int k) {
 }
 
 PeerProtocol& MemoryNetwork::protocol(int k) {
+  Endpoint* ep = latest_.at(static_cast<std::size_t>(k));
+  core::ensure(ep != nullptr, "memory network: agent " + std::to_string(k) + " never started");
+  return ep->protocol();
+}
+
+void MemoryNetwork::hang(int k) {
   core::ensure(connected(k), "memory network: agent " + std::to_string(k) + " is not running");
-  return endpoints_[static_cast<std::size_t>(k)]->protocol();
+  frozen_until_[static_cast<std::size_t>(k)] = TimePoint::max();
 }
 
 bool MemoryNetwork::connected(int k) const { return endpoints_[static_cast<std::size_t>(k)] != nullptr; }
@@ -215,7 +223,7 @@ TimePoint MemoryNetwork::next_event() const {
   for (std::size_t k = 0; k < endpoints_.size(); ++k) {
     if (!endpoints_[k]) continue;
     if (now < frozen_until_[k]) {
-      consider(frozen_until_[k]);
+      if (frozen_until_[k] != TimePoint::max()) consider(frozen_until_[k]);
     } else {
       consider(endpoints_[k]->protocol().next_deadline());
     }

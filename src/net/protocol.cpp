@@ -108,12 +108,13 @@ void PeerProtocol::on_message(const PeerMessage& m, TimePoint now) {
   if (pp == nullptr) return reject("not_a_neighbour", m);
   Peer& p = *pp;
   if (m.incarnation == 0) return reject("no_incarnation", m);
-  if (m.incarnation < p.incarnation) {
-    ++counters_.rejected;
-    runtime::log_debug("sample_dropped", {{"reason", "old_incarnation"}, {"sender", m.agent}, {"kind", to_string(m.kind)}});
-    return;
+  if (m.incarnation < p.incarnation) return reject("old_incarnation", m);
+  if (m.incarnation > p.incarnation) {
+    // A new incarnation introduces itself with a hello (it writes one before anything else, on
+    // the same writer); anything else from an incarnation we have not met is not taken.
+    if (m.kind != MessageKind::kHello) return reject("unknown_incarnation", m);
+    adopt(p, m.incarnation, now);
   }
-  if (m.incarnation > p.incarnation) adopt(p, m.incarnation, now);
   p.last_heard = now;
   switch (m.kind) {
     case MessageKind::kVector: return on_vector(p, m, now);
@@ -215,9 +216,12 @@ void PeerProtocol::on_hello(Peer& p, const PeerMessage& m, TimePoint now) {
   if (!listed) hello_owed_ = true;
   if (m.phase == PeerPhase::kFailed && before != PeerPhase::kFailed)
     runtime::log_error("peer_failed", {{"neighbour", p.agent}, {"cause", m.cause}});
-  // A neighbour behind us (it restarted from a checkpoint) needs our vectors from its position:
-  // push them once it has heard us, which proves that our writer reaches its reader.
-  if (listed && p.phase == PeerPhase::kStarting && p.position >= 0 && p.position < sent_end() &&
+  // Our picture of it changed: tell it (its end barrier waits until we have seen its finish).
+  if (m.phase != before) hello_owed_ = true;
+  // A neighbour that resumed behind us (it restarted from a checkpoint) needs our vectors from its
+  // position: push them once it has heard us, which proves that our writer reaches its reader.
+  // (At a fresh start, position 0, it gets round 0 the normal way.)
+  if (listed && p.phase == PeerPhase::kStarting && p.position > 0 && p.position < sent_end() &&
       p.pushed_from != p.position) {
     p.pushed_from = p.position;
     replay(p, p.position, now);
@@ -602,6 +606,8 @@ core::ExchangeStatus PeerProtocol::finish(TimePoint now) {
     waiting.push_back(p.agent);
   }
   if (waiting.empty()) {
+    // The last news we have (e.g. that a neighbour finished) goes out before we leave.
+    if (hello_owed_) send_hello(now);
     next_deadline_ = TimePoint::max();
     return core::ExchangeStatus::kOk;
   }

@@ -15,3 +15,20 @@ set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_LIST_D
 # The K=100 run is long on 2 cores: label it so CI (ctest -LE long) skips it; `make test-long` runs it.
 add_test(NAME SwarmScale.HundredAgentProcesses COMMAND test_swarm --gtest_filter=SwarmScale.*)
 set_tests_properties(SwarmScale.HundredAgentProcesses PROPERTIES LABELS "long;swarm" TIMEOUT 3600)
+
+# Durable agents: kills, restarts, freezes, damaged checkpoints, and a foreign participant.
+add_executable(fdpe-test-foreign integration/foreign_peer.cpp)
+target_include_directories(fdpe-test-foreign PRIVATE ${FDPE_SOURCE_DIR}/src/dds)
+target_link_libraries(fdpe-test-foreign PRIVATE fdpe_dds fdpe_idl fastrtps fastcdr fdpe_runtime CLI11::CLI11 fdpe_flags)
+add_executable(test_durable integration/test_durable.cpp)
+target_link_libraries(test_durable PRIVATE fdpe_sim fdpe_report fdpe_runtime GTest::gtest_main nlohmann_json::nlohmann_json
+                      fdpe_flags)
+target_compile_definitions(test_durable PRIVATE
+  FDPE_CONFIG_DIR="${FDPE_SOURCE_DIR}/config"
+  FDPE_AGENT_BIN="$<TARGET_FILE:fdpe-agent>"
+  FDPE_DATAGEN_BIN="$<TARGET_FILE:fdpe-datagen>"
+  FDPE_SWARM_BIN="$<TARGET_FILE:fdpe-swarm>"
+  FDPE_FOREIGN_BIN="$<TARGET_FILE:fdpe-test-foreign>")
+add_dependencies(test_durable fdpe-agent fdpe-datagen fdpe-swarm fdpe-test-foreign)
+gtest_add_tests(TARGET test_durable TEST_LIST durable_tests)
+set_tests_properties(${durable_tests} PROPERTIES LABELS "integration;swarm;durable" TIMEOUT 900)

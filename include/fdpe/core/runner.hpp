@@ -122,7 +122,7 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   const IterationTag& tag() const { return tag_; }
   std::uint32_t run_index() const { return tag_.run; }
   /// The current run's algorithm, or the last run's once every run is done; null before the
-  /// first run starts.
+  /// first run starts, and when the session resumed with every run already done.
   const AgentAlgorithm* algorithm() const { return alg_.get(); }
   /// True when the current run was restored from a position rather than started at epoch 0.
   bool resumed() const { return resumed_run_; }

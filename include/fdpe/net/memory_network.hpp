@@ -82,10 +82,14 @@ class MemoryNetwork {
   void freeze(int k, double seconds);
   /// A clean exit of agent k (its endpoints removed): neighbours see it leave at once.
   void leave(int k);
+  /// Agent k's thread hangs while its process lives: the test does not step it, nothing comes
+  /// from it, and its liveliness never lapses (only the neighbours' silence timeout can tell).
+  void hang(int k);
   void add_fault(const Fault& f) { faults_.push_back(f); }
 
   ManualClock& clock() { return clock_; }
-  /// Agent k's current endpoint's protocol. REQUIRES connected(k).
+  /// The protocol of agent k's latest endpoint: the running one, or the one killed or departed
+  /// last (for inspection after the fact). REQUIRES connect(k) was called.
   PeerProtocol& protocol(int k);
   bool connected(int k) const;
   /// True when agent k is frozen now.
@@ -126,6 +130,7 @@ class MemoryNetwork {
   ManualClock clock_;
   std::vector<std::unique_ptr<Endpoint>> endpoints_;  ///< current endpoint per agent (null = not running)
   std::vector<std::unique_ptr<Endpoint>> graveyard_;  ///< killed or departed endpoints (runners may still refer to them)
+  std::vector<Endpoint*> latest_;                     ///< agent k's latest endpoint, running or not
   std::vector<std::uint32_t> restarts_;
   std::vector<TimePoint> frozen_until_;
   std::vector<std::deque<PeerMessage>> inbox_;

@@ -1,0 +1,434 @@
+// The rejoin protocol under injected faults, in one process and in injected time: K real agents
+// (AgentRunner + the config's algorithms) over net::MemoryNetwork, stepped on one thread. The
+// clock moves only when nobody can, to the next deadline, so every timeout is exact and every
+// run deterministic. Each completed run is compared bit for bit with the lockstep simulator.
+#include <gtest/gtest.h>
+
+#include <cstring>
+#include <functional>
+#include <memory>
+#include <optional>
+
+#include "fdpe/config/config.hpp"
+#include "fdpe/core/rng.hpp"
+#include "fdpe/core/runner.hpp"
+#include "fdpe/net/memory_network.hpp"
+#include "fdpe/runtime/log.hpp"
+#include "fdpe/sim/scenario.hpp"
+#include "fdpe/sim/simulator.hpp"
+
+using namespace fdpe;
+
+namespace {
+
+const std::string kConfigDir = FDPE_CONFIG_DIR;
+constexpr double kLease = 2.0;
+constexpr double kRejoin = 10.0;
+constexpr double kSilence = 5.0;
+
+config::Config small_config(int epochs, bool all_runs = false) {
+  auto cfg = config::load_config(kConfigDir + "/small.yaml");
+  cfg.algorithm.epochs = epochs;
+  if (!all_runs) cfg.algorithm.runs.resize(1);  // fast_diffusion
+  return cfg;
+}
+
+/// What a checkpoint of one agent holds in memory: the runner's position and the exchange state.
+struct Saved {
+  core::RunnerPosition position;
+  net::PeerProtocol::State exchange;
+  bool valid = false;
+  Eigen::VectorXd final_theta;  ///< at the last run's end (what the agent's results file keeps)
+};
+
+/// K agents of a config over a MemoryNetwork, with their latest checkpoints.
+class Swarm {
+ public:
+  explicit Swarm(config::Config cfg) : cfg_(std::move(cfg)), sc_(sim::build_scenario(cfg_)), net_(make_network()) {
+    const int K = sc_.K();
+    runners_.resize(static_cast<std::size_t>(K));
+    savers_.resize(static_cast<std::size_t>(K));
+    saved_.resize(static_cast<std::size_t>(K));
+    alive_.assign(static_cast<std::size_t>(K), true);
+    left_.assign(static_cast<std::size_t>(K), false);
+    for (int k = 0; k < K; ++k) start(k, nullptr);
+  }
+
+  int K() const { return sc_.K(); }
+  /// false: finished agents stay (their endpoints do not leave), so barriers rely on hellos alone.
+  void set_leave_when_done(bool v) { leave_when_done_ = v; }
+  net::MemoryNetwork& net() { return net_; }
+  core::AgentRunner& runner(int k) { return *runners_[static_cast<std::size_t>(k)]; }
+  const Saved& saved(int k) const { return saved_[static_cast<std::size_t>(k)]; }
+  core::RoundSchedule schedule() const {
+    return {static_cast<std::uint32_t>(cfg_.algorithm.runs.size()), cfg_.algorithm.epochs, sc_.J()};
+  }
+  std::int64_t round_of(int k) {
+    const auto& t = runner(k).tag();
+    return t.run >= schedule().runs ? schedule().rounds() : schedule().index(t);
+  }
+
+  /// SIGKILL of agent k: its runner is gone, its neighbours see it lost after the lease.
+  void kill(int k) {
+    net_.kill(k);
+    alive_[static_cast<std::size_t>(k)] = false;
+  }
+  /// The same agent started again, from its last checkpoint (or from round 0 without one).
+  void restart(int k, bool from_checkpoint = true) {
+    const Saved& s = saved_[static_cast<std::size_t>(k)];
+    start(k, from_checkpoint && s.valid ? &s : nullptr);
+    alive_[static_cast<std::size_t>(k)] = true;
+  }
+
+  /// Steps every live, unfrozen agent until all are done or `stop_when()` holds (checked after
+  /// each pass). When nobody can move, the clock jumps to the next event. Returns false when
+  /// nothing is left to happen although agents are not done (a hang).
+  bool drive(const std::function<bool()>& stop_when = nullptr, int max_passes = 10000000) {
+    for (int pass = 0; pass < max_passes; ++pass) {
+      bool progress = false, running = false;
+      for (int k = 0; k < K(); ++k) {
+        const auto i = static_cast<std::size_t>(k);
+        if (!alive_[i] || left_[i] || net_.frozen(k)) {
+          running = running || (alive_[i] && !left_[i]);
+          continue;
+        }
+        auto& r = *runners_[i];
+        if (r.phase() == core::RunnerPhase::kDone) {
+          // The process exits: with everything done, or having failed (unless the test keeps the
+          // processes around, to check that the barriers need no departures).
+          if (!leave_when_done_) continue;
+          net_.leave(k);
+          left_[i] = true;
+          progress = true;
+          continue;
+        }
+        running = true;
+        r.step();
+        progress = progress || !r.pending();
+      }
+      if (!running) return true;
+      if (!leave_when_done_) {
+        bool all_done = true;
+        for (const auto& r : runners_) all_done = all_done && r->phase() == core::RunnerPhase::kDone;
+        if (all_done) return true;
+      }
+      if (stop_when && stop_when()) return true;
+      if (!progress) {
+        const auto t = net_.next_event();
+        if (t == net::TimePoint::max()) return false;
+        net_.clock().advance_to(t);
+      }
+    }
+    return false;
+  }
+
+  /// Final theta of every agent equals the lockstep simulator's, bit for bit, for every run.
+  void expect_bit_identical_to_simulator() {
+    // The simulator runs one run at a time; the swarm ran them in sequence: compare the last run.
+    const auto& last = cfg_.algorithm.runs.back();
+    const auto ref = sim::run_simulation(sc_, cfg_, last, static_cast<std::uint32_t>(cfg_.algorithm.runs.size() - 1));
+    ASSERT_FALSE(ref.diverged);
+    for (int k = 0; k < K(); ++k) {
+      ASSERT_EQ(runner(k).outcome(), core::RunnerOutcome::kCompleted) << "agent " << k;
+      // An agent restarted with every round done has no algorithm: its result is the saved one.
+      const Eigen::VectorXd th = runner(k).algorithm() ? Eigen::VectorXd(runner(k).algorithm()->theta())
+                                                       : saved_[static_cast<std::size_t>(k)].final_theta;
+      const Eigen::VectorXd& want = ref.final_theta[static_cast<std::size_t>(k)];
+      ASSERT_EQ(th.size(), want.size());
+      for (Eigen::Index m = 0; m < th.size(); ++m)
+        EXPECT_EQ(std::memcmp(&th(m), &want(m), sizeof(double)), 0) << "agent " << k << " theta_" << m;
+    }
+  }
+
+  /// A counter summed over every agent's latest endpoint.
+  std::uint64_t total(std::uint64_t net::ProtocolCounters::*field) {
+    std::uint64_t n = 0;
+    for (int k = 0; k < K(); ++k) n += net_.protocol(k).counters().*field;
+    return n;
+  }
+
+ private:
+  class Saver final : public core::RunnerObserver {
+   public:
+    Saver(Swarm& s, int k) : s_(s), k_(k) {}
+    void on_checkpoint_due(const core::AgentRunner& r) override {
+      Saved& out = s_.saved_[static_cast<std::size_t>(k_)];
+      out.position = r.position();
+      out.exchange = s_.net_.protocol(k_).save();
+      out.valid = true;
+    }
+    void on_run_end(const core::AgentRunner& r) override {
+      if (r.run_index() + 1 == r.schedule().runs) s_.saved_[static_cast<std::size_t>(k_)].final_theta = r.algorithm()->theta();
+    }
+
+   private:
+    Swarm& s_;
+    int k_;
+  };
+
+  net::MemoryNetwork make_network() {
+    net::MemoryNetwork::Options o;
+    o.protocol.start_timeout_s = 20;
+    o.protocol.silence_timeout_s = kSilence;
+    o.protocol.rejoin_timeout_s = kRejoin;
+    o.protocol.end_timeout_s = 10;
+    o.protocol.log_interval_s = 1e6;  // keep the test output small
+    o.protocol.hello_interval_s = 0.25;
+    o.protocol.resend_after_s = 0.5;
+    o.protocol.retention = 2 * sc_.J() + 2;
+    o.liveliness_lease_s = kLease;
+    o.run_id = "faults";
+    o.fingerprint = 7;
+    return net::MemoryNetwork(sc_.net.graph, 2 * sc_.problem.theta_prior.size(), schedule(), o);
+  }
+
+  void start(int k, const Saved* from) {
+    const auto i = static_cast<std::size_t>(k);
+    core::NeighbourExchange& ex = net_.connect(k, from ? &from->exchange : nullptr);
+    core::AgentRunner::Options ro;
+    ro.checkpoint_every_epochs = 1;
+    ro.refuse_non_finite = true;
+    runners_[i] = std::make_unique<core::AgentRunner>(
+        k, schedule(), sim::algorithm_factory(cfg_, cfg_.algorithm.runs, k, sc_.agents[i].data, sc_.problem, sc_.net),
+        ex, ro);
+    savers_[i] = std::make_unique<Saver>(*this, k);
+    runners_[i]->add_observer(*savers_[i]);
+    if (from) runners_[i]->resume(from->position);
+    left_[i] = false;
+  }
+
+  config::Config cfg_;
+  sim::Scenario sc_;
+  net::MemoryNetwork net_;
+  std::vector<std::unique_ptr<core::AgentRunner>> runners_;
+  std::vector<std::unique_ptr<Saver>> savers_;
+  std::vector<Saved> saved_;
+  std::vector<bool> alive_, left_;
+  bool leave_when_done_ = true;
+};
+
+class Faults : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() { runtime::init_logging("test_faults", -1, "error"); }
+};
+
+}  // namespace
+
+TEST_F(Faults, APerfectNetworkNeedsNoRepairAndGivesTheSimulatorsBits) {
+  Swarm s(small_config(6, true));
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+  EXPECT_EQ(s.total(&net::ProtocolCounters::resend_requests), 0u);
+  EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
+}
+
+TEST_F(Faults, TheEndBarrierCompletesOnHellosAloneWhenNobodyLeaves) {
+  Swarm s(small_config(3));
+  s.set_leave_when_done(false);
+  // Also lose some of the finish announcements: re-announcements must make up for them.
+  s.net().add_fault({net::Fault::Action::kDrop, -1, -1, net::MessageKind::kHello, -1, 15});
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+}
+
+TEST_F(Faults, RandomKillsAtRandomMomentsAlwaysEndWithTheSimulatorsBits) {
+  for (std::uint64_t seed = 1; seed <= 12; ++seed) {
+    SCOPED_TRACE(seed);
+    core::Rng rng(seed);
+    Swarm s(small_config(5, seed % 3 == 0));
+    const std::int64_t total = s.schedule().rounds();
+    for (int kill = 0; kill < 3; ++kill) {
+      const int victim = static_cast<int>(rng.below(static_cast<std::uint64_t>(s.K())));
+      const std::int64_t at = static_cast<std::int64_t>(rng.below(static_cast<std::uint64_t>(total)));
+      const bool mid_round = rng.below(2) == 1;
+      const double down_s = 0.1 + 6.0 * rng.uniform01();  // before or after the lease lapses
+      ASSERT_TRUE(s.drive([&] {
+        return s.round_of(victim) >= at &&
+               (!mid_round || s.runner(victim).phase() == core::RunnerPhase::kReceive ||
+                s.runner(victim).phase() == core::RunnerPhase::kDone);
+      }));
+      if (s.runner(victim).phase() == core::RunnerPhase::kDone) continue;
+      s.kill(victim);
+      const auto t = s.net().clock().now() + std::chrono::duration_cast<net::Clock::duration>(std::chrono::duration<double>(down_s));
+      ASSERT_TRUE(s.drive([&] { return s.net().clock().now() >= t; }));
+      s.restart(victim);
+    }
+    ASSERT_TRUE(s.drive());
+    s.expect_bit_identical_to_simulator();
+    EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
+  }
+}
+
+TEST_F(Faults, DroppedVectorsAreReRequestedAndRepaired) {
+  Swarm s(small_config(6));
+  for (int r : {3, 31, 95, 96, 97}) s.net().add_fault({net::Fault::Action::kDrop, 1, -1, net::MessageKind::kVector, r});
+  s.net().add_fault({net::Fault::Action::kDrop, -1, 4, net::MessageKind::kVector, 50, 3});
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+  EXPECT_GE(s.net().stats().dropped, 6u);
+  EXPECT_GE(s.total(&net::ProtocolCounters::resend_requests), 6u);
+  EXPECT_GE(s.total(&net::ProtocolCounters::replayed), 6u);
+}
+
+TEST_F(Faults, DuplicatesAreDroppedAndCounted) {
+  Swarm s(small_config(4));
+  s.net().add_fault({net::Fault::Action::kDuplicate, -1, -1, net::MessageKind::kVector, -1, 200});
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+  EXPECT_EQ(s.net().stats().duplicated, 200u);
+  EXPECT_EQ(s.total(&net::ProtocolCounters::duplicates), 200u);
+}
+
+TEST_F(Faults, DelayedAndReorderedVectorsArriveLateAndAreCheckedAsReplays) {
+  Swarm s(small_config(4));
+  // Held until the receiver has collected two rounds later: the receiver re-requests the round,
+  // goes on, and the held copy then arrives late: a duplicate, checked bit for bit.
+  net::Fault f{net::Fault::Action::kHold, 2, -1, net::MessageKind::kVector, 40, 100};
+  f.release_after_round = 42;
+  s.net().add_fault(f);
+  net::Fault g{net::Fault::Action::kHold, 5, -1, net::MessageKind::kHello, -1, 3};
+  g.release_after_s = 3.0;  // the first hellos reordered behind later ones
+  s.net().add_fault(g);
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+  EXPECT_GE(s.net().stats().held, 2u);
+  EXPECT_GE(s.total(&net::ProtocolCounters::duplicates), 1u);
+  EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
+}
+
+TEST_F(Faults, AKilledAgentRestartedFromItsCheckpointRejoinsWithTheSameBits) {
+  Swarm s(small_config(8, true));
+  const std::int64_t J = s.schedule().iterations;
+  // Kill agent 3 in the middle of run 1's third epoch, between its send and its receive.
+  ASSERT_TRUE(s.drive([&] { return s.round_of(3) == s.schedule().rounds_per_run() + 2 * J + 17 &&
+                                   s.runner(3).phase() == core::RunnerPhase::kReceive; }));
+  ASSERT_TRUE(s.saved(3).valid);
+  s.kill(3);
+  // Its neighbours wait: nothing completes while it is down.
+  const auto killed_at = s.net().clock().now();
+  ASSERT_TRUE(s.drive([&] { return s.net().clock().now() > killed_at + std::chrono::seconds(4); }));
+  s.restart(3);
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+  EXPECT_GE(s.total(&net::ProtocolCounters::rejoins), 1u);
+  EXPECT_GE(s.total(&net::ProtocolCounters::duplicates), 1u) << "the replayed rounds reach the neighbours again";
+  EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
+}
+
+TEST_F(Faults, TwoNeighboursKilledTogetherBothRejoin) {
+  Swarm s(small_config(6));
+  ASSERT_TRUE(s.drive([&] { return s.round_of(0) >= 100; }));
+  const auto& neighbours = s.net().protocol(0).neighbours();
+  ASSERT_FALSE(neighbours.empty());
+  const int other = neighbours.front();
+  s.kill(0);
+  s.kill(other);
+  s.restart(other);
+  s.restart(0);
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+}
+
+TEST_F(Faults, AKillDuringTheEndBarrierRestartsAsFinished) {
+  Swarm s(small_config(3));
+  // Agent 6 has computed everything (its final checkpoint is written) and waits for its neighbours.
+  ASSERT_TRUE(s.drive([&] { return s.runner(6).phase() == core::RunnerPhase::kFinishing; }));
+  ASSERT_EQ(s.saved(6).position.run, s.schedule().runs);
+  s.kill(6);
+  s.restart(6);
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+}
+
+TEST_F(Faults, ANeighbourThatNeverComesBackFailsEveryAgentWithinTheRejoinTimeoutNamingIt) {
+  Swarm s(small_config(6));
+  ASSERT_TRUE(s.drive([&] { return s.round_of(2) >= 70; }));
+  s.kill(2);
+  const auto killed_at = s.net().clock().now();
+  ASSERT_TRUE(s.drive());
+  const double waited = std::chrono::duration<double>(s.net().clock().now() - killed_at).count();
+  EXPECT_LE(waited, kLease + kRejoin + 1.0);
+  EXPECT_GE(waited, kLease + kRejoin - 1e-6);  // not earlier than the rejoin timeout allows
+  for (int k = 0; k < s.K(); ++k) {
+    if (k == 2) continue;
+    EXPECT_EQ(s.runner(k).outcome(), core::RunnerOutcome::kPeerLost) << "agent " << k;
+    EXPECT_EQ(s.net().protocol(k).lost_agent(), 2) << "agent " << k << " names the lost agent";
+  }
+}
+
+TEST_F(Faults, AFreezeShorterThanTheLeaseIsNothingAndALongerOneIsARecoveredLoss) {
+  for (const double freeze : {1.0, 6.0}) {
+    SCOPED_TRACE(freeze);
+    Swarm s(small_config(4));
+    ASSERT_TRUE(s.drive([&] { return s.round_of(5) >= 45; }));
+    s.net().freeze(5, freeze);  // SIGSTOP, then SIGCONT
+    ASSERT_TRUE(s.drive());
+    s.expect_bit_identical_to_simulator();
+    EXPECT_EQ(s.total(&net::ProtocolCounters::rejoins), 0u);  // the same incarnation came back
+  }
+}
+
+TEST_F(Faults, AHungNeighbourIsReportedAfterTheSilenceTimeout) {
+  Swarm s(small_config(4));
+  ASSERT_TRUE(s.drive([&] { return s.round_of(7) >= 30; }));
+  // Agent 7's process lives (its liveliness never lapses) but its thread does nothing: its
+  // neighbours hear nothing from it, not even keepalives.
+  s.net().hang(7);
+  const auto at = s.net().clock().now();
+  s.drive([&] {
+    for (int n : s.net().protocol(7).neighbours())
+      if (s.runner(n).phase() != core::RunnerPhase::kDone) return false;
+    return true;
+  });
+  const double waited = std::chrono::duration<double>(s.net().clock().now() - at).count();
+  EXPECT_LE(waited, kSilence + 1.0);
+  for (int n : s.net().protocol(7).neighbours()) EXPECT_EQ(s.runner(n).outcome(), core::RunnerOutcome::kTimeout);
+}
+
+TEST_F(Faults, AReplayThatDiffersFromWhatWasReceivedIsAnIntegrityError) {
+  Swarm s(small_config(6));
+  ASSERT_TRUE(s.drive([&] { return s.round_of(1) >= 80 && s.runner(1).phase() == core::RunnerPhase::kReceive; }));
+  const std::int64_t checkpoint_round = 60;  // agent 1 resumes at the start of epoch 2
+  ASSERT_EQ(s.saved(1).position.run, 0u);
+  s.kill(1);
+  // Its first recomputed vector reaches its neighbours with one bit flipped.
+  s.net().add_fault({net::Fault::Action::kCorrupt, 1, -1, net::MessageKind::kVector, checkpoint_round + 3, 100});
+  s.restart(1);
+  s.drive();
+  int integrity = 0;
+  for (int n : s.net().protocol(1).neighbours()) {
+    if (s.runner(n).outcome() != core::RunnerOutcome::kFailed) continue;
+    EXPECT_EQ(s.net().protocol(n).failure(), net::PeerProtocol::Failure::kReplayMismatch);
+    EXPECT_EQ(s.net().protocol(n).lost_agent(), 1);
+    ++integrity;
+  }
+  EXPECT_EQ(integrity, static_cast<int>(s.net().protocol(1).neighbours().size()));
+}
+
+TEST_F(Faults, ADivergedAgentIsAbandonedAndItsNeighboursStopWaitingAtOnce) {
+  auto cfg = small_config(20);
+  cfg.algorithm.runs[0].steps.mu_theta = 1e150;
+  cfg.algorithm.runs[0].steps.mu_omega = 1e150;
+  Swarm s(cfg);
+  const auto t0 = s.net().clock().now();
+  ASSERT_TRUE(s.drive());
+  int diverged = 0, lost = 0;
+  for (int k = 0; k < s.K(); ++k) {
+    diverged += s.runner(k).outcome() == core::RunnerOutcome::kDiverged;
+    lost += s.runner(k).outcome() == core::RunnerOutcome::kPeerLost;
+  }
+  EXPECT_GE(diverged, 1);
+  EXPECT_EQ(diverged + lost, s.K());
+  // Failure spreads by announcement, long before any rejoin timeout.
+  EXPECT_LT(std::chrono::duration<double>(s.net().clock().now() - t0).count(), kLease);
+}
+
+TEST_F(Faults, AnAgentRestartedWithoutItsCheckpointFarBehindItsNeighboursIsRefused) {
+  Swarm s(small_config(10));
+  ASSERT_TRUE(s.drive([&] { return s.round_of(4) >= 200; }));
+  s.kill(4);
+  s.restart(4, /*from_checkpoint=*/false);  // e.g. a wiped state directory: round 0
+  s.drive([&] { return s.runner(4).phase() == core::RunnerPhase::kDone; });
+  EXPECT_EQ(s.runner(4).outcome(), core::RunnerOutcome::kFailed);
+  EXPECT_EQ(s.net().protocol(4).failure(), net::PeerProtocol::Failure::kOutOfReach);
+}
