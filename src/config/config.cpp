@@ -626,11 +626,13 @@ void parse_agent(const Reader& r, const Field& f, AgentConfig& a) {
     a.checkpoint_every_epochs = r.integer(*g, 1, std::numeric_limits<std::int64_t>::max());
 }
 
+const std::vector<std::string> kDdsKeys = {
+    "domain",           "profiles",         "participant_profile", "start_timeout_s", "iteration_timeout_s",
+    "end_timeout_s",    "rejoin_timeout_s", "hello_interval_s",    "resend_after_s",  "log_interval_s",
+    "liveliness_lease_s", "heartbeat_ms",   "datagen_linger_s"};
+
 void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optional<std::filesystem::path>& base_dir) {
-  const Section m(r, f,
-                  {"domain", "profiles", "participant_profile", "start_timeout_s", "iteration_timeout_s",
-                   "end_timeout_s", "rejoin_timeout_s", "hello_interval_s", "resend_after_s", "log_interval_s",
-                   "liveliness_lease_s", "heartbeat_ms", "datagen_linger_s"});
+  const Section m(r, f, kDdsKeys);
   m.read("domain", d.domain, 0, 232);
   if (auto g = m.get("profiles")) {
     d.profiles_file = r.string(*g);
@@ -710,10 +712,14 @@ Config parse_impl(const std::string& text, const std::string& source,
       parse_dds(r, *f, cfg.dds, base_dir);
       // Neighbours waiting for us send keepalives every hello_interval_s; the silence timeout must
       // leave room for several of them.
-      if (!(cfg.dds.iteration_timeout_s >= 4 * cfg.dds.hello_interval_s))
-        r.fail(f->line, "dds.iteration_timeout_s", "must be at least 4 x dds.hello_interval_s",
+      if (!(cfg.dds.iteration_timeout_s >= 4 * cfg.dds.hello_interval_s)) {
+        // At the line of a field the rule names: iteration_timeout_s if written, else hello_interval_s.
+        const Section d(r, *f, kDdsKeys);
+        const auto at = d.get("iteration_timeout_s") ? d.get("iteration_timeout_s") : d.get("hello_interval_s");
+        r.fail(at ? at->line : f->line, "dds.iteration_timeout_s", "must be at least 4 x dds.hello_interval_s",
                format_double(cfg.dds.iteration_timeout_s) + " with hello_interval_s " +
                    format_double(cfg.dds.hello_interval_s));
+      }
     }
     cross_check(r, cfg, loc);
   } catch (const YAML::Exception& e) {

@@ -47,7 +47,8 @@ AgentRunner::AgentRunner(int agent, RoundSchedule schedule, Factory factory, Nei
 }
 
 void AgentRunner::resume(RunnerPosition p) {
-  ensure(phase_ == RunnerPhase::kStarting, "agent " + std::to_string(agent_) + ": resume() after the first step");
+  ensure(phase_ == RunnerPhase::kStarting && !stepped_,
+         "agent " + std::to_string(agent_) + ": resume() after the first step");
   if (p.run > schedule_.runs || (p.run == schedule_.runs && !p.algorithm.empty()))
     throw StateError("agent " + std::to_string(agent_) + ": saved position names run " + std::to_string(p.run) +
                      " of a session with " + std::to_string(schedule_.runs) + " runs");
@@ -112,6 +113,7 @@ RunnerOutcome AgentRunner::step() {
 }
 
 RunnerOutcome AgentRunner::start_barrier() {
+  stepped_ = true;  // the exchange now knows the resume round: resume() may not change it
   const ExchangeStatus s = exchange_.start(tag_);
   pending_ = s == ExchangeStatus::kPending;
   if (pending_) return RunnerOutcome::kRunning;

@@ -108,6 +108,12 @@ void expect_same(const Config& a, const Config& b) {
   EXPECT_EQ(a.dds.liveliness_lease_s, b.dds.liveliness_lease_s);
   EXPECT_EQ(a.dds.heartbeat_ms, b.dds.heartbeat_ms);
   EXPECT_EQ(a.dds.datagen_linger_s, b.dds.datagen_linger_s);
+  EXPECT_EQ(a.dds.rejoin_timeout_s, b.dds.rejoin_timeout_s);
+  EXPECT_EQ(a.dds.hello_interval_s, b.dds.hello_interval_s);
+  EXPECT_EQ(a.dds.resend_after_s, b.dds.resend_after_s);
+
+  EXPECT_EQ(a.agent.state_dir, b.agent.state_dir);
+  EXPECT_EQ(a.agent.checkpoint_every_epochs, b.agent.checkpoint_every_epochs);
 }
 
 void expect_run(const RunConfig& r, const std::string& name, core::AlgorithmKind kind, double mu_theta, double mu_omega,
@@ -494,6 +500,211 @@ TEST(ConfigBadFilesCoverage, EveryBadFileIsChecked) {
     EXPECT_NE(std::find(listed.begin(), listed.end(), name), listed.end()) << name << " has no expected message";
   }
   EXPECT_GE(listed.size(), 12u);
+}
+
+
+// ---- agent: section, the new dds fields, canonical text ------------------------------------
+
+TEST(ConfigAgent, StateDirAndCheckpointIntervalParse) {
+  const Config d = parse_config("swarm: {agents: 2}\n", "mem.yaml");
+  EXPECT_EQ(d.agent.state_dir, "");
+  EXPECT_EQ(d.agent.checkpoint_every_epochs, 1);
+  const Config c = parse_config(
+      "swarm: {agents: 2}\n"
+      "agent:\n"
+      "  state_dir: /var/lib/fdpe/agent-{id}\n"
+      "  checkpoint_every_epochs: 25\n",
+      "mem.yaml");
+  EXPECT_EQ(c.agent.state_dir, "/var/lib/fdpe/agent-{id}");
+  EXPECT_EQ(c.agent.checkpoint_every_epochs, 25);
+  EXPECT_EQ(parse_config("agent: {checkpoint_every_epochs: 1e3}\n", "mem.yaml").agent.checkpoint_every_epochs, 1000);
+  EXPECT_EQ(parse_config("agent:\n", "mem.yaml").agent.checkpoint_every_epochs, 1);  // empty section: defaults
+}
+
+TEST(ConfigAgent, Errors) {
+  EXPECT_EQ(parse_error("swarm: {agents: 2}\nagent:\n  state_dir: /tmp/s\n  checkpoint_every_epochs: 0\n"),
+            "mem.yaml:4: agent.checkpoint_every_epochs must be >= 1 (got 0)");
+  EXPECT_EQ(parse_error("agent: {checkpoint_every_epochs: -3}\n"),
+            "mem.yaml:1: agent.checkpoint_every_epochs must be >= 1 (got -3)");
+  EXPECT_EQ(parse_error("agent: {checkpoint_every_epochs: 2.5}\n"),
+            "mem.yaml:1: agent.checkpoint_every_epochs must be an integer (got 2.5)");
+  EXPECT_EQ(parse_error("agent: {checkpoint_every_epochs: often}\n"),
+            "mem.yaml:1: agent.checkpoint_every_epochs must be an integer (got 'often')");
+  EXPECT_EQ(parse_error("agent:\n  state_dir: ''\n"), "mem.yaml:2: agent.state_dir must not be empty (got '')");
+  EXPECT_EQ(parse_error("agent:\n  state_dir: [a]\n"), "mem.yaml:2: agent.state_dir must be a string (got a list)");
+  EXPECT_EQ(parse_error("swarm: {agents: 2}\nagent:\n  checkpoint_every: 5\n"),
+            "mem.yaml:3: agent.checkpoint_every is not a known key (allowed: state_dir, checkpoint_every_epochs)");
+  EXPECT_EQ(parse_error("agent: 5\n"), "mem.yaml:1: agent must be a mapping (got '5')");
+}
+
+TEST(ConfigDds, NewFieldsParseWithTheirDefaults) {
+  const Config d = parse_config("swarm: {agents: 2}\n", "mem.yaml");
+  EXPECT_EQ(d.dds.rejoin_timeout_s, 60.0);
+  EXPECT_EQ(d.dds.hello_interval_s, 0.5);
+  EXPECT_EQ(d.dds.resend_after_s, 1.0);
+  const Config c = parse_config(
+      "dds:\n"
+      "  rejoin_timeout_s: 12.5\n"
+      "  hello_interval_s: 0.25\n"
+      "  resend_after_s: 2\n",
+      "mem.yaml");
+  EXPECT_EQ(c.dds.rejoin_timeout_s, 12.5);
+  EXPECT_EQ(c.dds.hello_interval_s, 0.25);
+  EXPECT_EQ(c.dds.resend_after_s, 2.0);
+  EXPECT_EQ(c.dds.iteration_timeout_s, 30.0);  // untouched
+  EXPECT_EQ(parse_error("dds: {rejoin_timeout_s: 0}\n"), "mem.yaml:1: dds.rejoin_timeout_s must be > 0 (got 0)");
+  EXPECT_EQ(parse_error("dds:\n  hello_interval_s: -0.5\n"), "mem.yaml:2: dds.hello_interval_s must be > 0 (got -0.5)");
+  EXPECT_EQ(parse_error("dds: {resend_after_s: soon}\n"), "mem.yaml:1: dds.resend_after_s must be a number (got 'soon')");
+  EXPECT_EQ(parse_error("dds: {resend_after_s: .inf}\n"),
+            "mem.yaml:1: dds.resend_after_s must be a finite number (got .inf)");
+}
+
+TEST(ConfigDds, IterationTimeoutMustCoverFourHelloIntervals) {
+  EXPECT_EQ(parse_error("dds:\n  iteration_timeout_s: 1.5\n  hello_interval_s: 0.5\n"),
+            "mem.yaml:2: dds.iteration_timeout_s must be at least 4 x dds.hello_interval_s (got 1.5 with "
+            "hello_interval_s 0.5)");
+  EXPECT_EQ(parse_error("dds: {iteration_timeout_s: 1.9999999, hello_interval_s: 0.5}\n"),
+            "mem.yaml:1: dds.iteration_timeout_s must be at least 4 x dds.hello_interval_s (got 1.9999999 with "
+            "hello_interval_s 0.5)");
+  // Exactly 4x is fine; so are the defaults (30 and 0.5).
+  EXPECT_EQ(parse_config("dds: {iteration_timeout_s: 2, hello_interval_s: 0.5}\n", "m").dds.iteration_timeout_s, 2.0);
+  EXPECT_EQ(parse_config("dds: {domain: 1}\n", "m").dds.hello_interval_s, 0.5);
+  // The rule holds against the default of the field not written.
+  EXPECT_EQ(parse_config("dds: {hello_interval_s: 7.5}\n", "m").dds.hello_interval_s, 7.5);
+  EXPECT_EQ(parse_error("dds: {hello_interval_s: 7.6}\n"),
+            "mem.yaml:1: dds.iteration_timeout_s must be at least 4 x dds.hello_interval_s (got 30 with "
+            "hello_interval_s 7.6)");
+  EXPECT_EQ(parse_error("dds: {iteration_timeout_s: 1}\n"),
+            "mem.yaml:1: dds.iteration_timeout_s must be at least 4 x dds.hello_interval_s (got 1 with "
+            "hello_interval_s 0.5)");
+}
+
+TEST(ConfigDds, IterationTimeoutRuleNamesTheLineOfAGivenField) {
+  // Like every other error (e.g. scenario.auv.I_z, which points at N_rdot when only that is
+  // given), the line is that of a field the rule is about, not of whatever key comes first in
+  // the dds block.
+  EXPECT_EQ(parse_error("swarm: {agents: 2}\ndds:\n  domain: 3\n  heartbeat_ms: 20\n  iteration_timeout_s: 1.5\n"),
+            "mem.yaml:5: dds.iteration_timeout_s must be at least 4 x dds.hello_interval_s (got 1.5 with "
+            "hello_interval_s 0.5)");
+  EXPECT_EQ(parse_error("swarm: {agents: 2}\ndds:\n  domain: 3\n  hello_interval_s: 10\n"),
+            "mem.yaml:4: dds.iteration_timeout_s must be at least 4 x dds.hello_interval_s (got 30 with "
+            "hello_interval_s 10)");
+}
+
+TEST(ConfigAgent, StateDirOf) {
+  // Default: <output.dir>/state/agent-<id>.
+  EXPECT_EQ(state_dir_of(parse_config("swarm: {agents: 2}\n", "m"), 0), "results/state/agent-0");
+  const Config out = parse_config("output: {dir: runs/x}\n", "m");
+  EXPECT_EQ(state_dir_of(out, 3), "runs/x/state/agent-3");
+  EXPECT_EQ(state_dir_of(out, 12), "runs/x/state/agent-12");
+  // Every "{id}" is replaced.
+  const Config given = parse_config("agent: {state_dir: '/var/lib/fdpe/{id}/ckpt-{id}'}\n", "m");
+  EXPECT_EQ(state_dir_of(given, 7), "/var/lib/fdpe/7/ckpt-7");
+  EXPECT_EQ(state_dir_of(given, 123), "/var/lib/fdpe/123/ckpt-123");
+  EXPECT_EQ(given.agent.state_dir, "/var/lib/fdpe/{id}/ckpt-{id}");  // the config keeps the pattern
+  // Without "{id}" the path is used as written.
+  EXPECT_EQ(state_dir_of(parse_config("agent: {state_dir: /srv/fdpe}\n", "m"), 4), "/srv/fdpe");
+  // A state_dir overrides output.dir.
+  EXPECT_EQ(state_dir_of(parse_config("output: {dir: o}\nagent: {state_dir: 's-{id}'}\n", "m"), 2), "s-2");
+}
+
+const std::string kCanonicalBase =
+    "# a swarm for canonical_text\n"
+    "swarm: {agents: 4, seed: 11, run_id: canon}\n"
+    "topology: {radius: 0.6}\n"
+    "algorithm:\n"
+    "  epochs: 5\n"
+    "  runs:\n"
+    "    - {algorithm: fast_diffusion, mu_theta: 6.0e-7, mu_omega: 2.0e-7}\n"
+    "    - {algorithm: gtd2, mu_theta: 3.75e-7, mu_omega: 5.0e-7, decay: 0.06}\n"
+    "agent: {checkpoint_every_epochs: 2}\n"
+    "output: {dir: a}\n"
+    "dds: {domain: 1}\n";
+
+std::string replaced(std::string text, const std::string& from, const std::string& to) {
+  const auto pos = text.find(from);
+  EXPECT_NE(pos, std::string::npos) << from;
+  if (pos != std::string::npos) text.replace(pos, from.size(), to);
+  return text;
+}
+
+TEST(ConfigCanonical, IgnoresOutputDdsStateDirAndComments) {
+  const std::string base = canonical_text(parse_config(kCanonicalBase, "a.yaml"));
+  const std::string other =
+      "swarm:            # other comments, block style\n"
+      "  agents: 4\n"
+      "  seed: 11\n"
+      "  run_id: canon\n"
+      "topology:\n"
+      "  radius: 0.6     # the same radius\n"
+      "algorithm:\n"
+      "  epochs: 5\n"
+      "  runs:\n"
+      "    - {algorithm: fast_diffusion, mu_theta: 6.0e-7, mu_omega: 2.0e-7}\n"
+      "    - {algorithm: gtd2, mu_theta: 3.75e-7, mu_omega: 5.0e-7, decay: 0.06}\n"
+      "agent: {checkpoint_every_epochs: 2, state_dir: '/x/{id}'}\n"
+      "output: {dir: b, plot: false, export: false, progress: false}\n"
+      "dds:\n"
+      "  domain: 7\n"
+      "  profiles: p.xml\n"
+      "  start_timeout_s: 9\n"
+      "  iteration_timeout_s: 99\n"
+      "  end_timeout_s: 8\n"
+      "  rejoin_timeout_s: 5\n"
+      "  hello_interval_s: 1\n"
+      "  resend_after_s: 3\n"
+      "  log_interval_s: 4\n"
+      "  liveliness_lease_s: 2\n"
+      "  heartbeat_ms: 77\n"
+      "  datagen_linger_s: 1\n";
+  EXPECT_EQ(canonical_text(parse_config(other, "b.yaml")), base);
+  // Without output and dds at all, too.
+  EXPECT_EQ(canonical_text(parse_config(replaced(replaced(kCanonicalBase, "output: {dir: a}\n", ""), "dds: {domain: 1}\n", ""),
+                                        "c.yaml")),
+            base);
+  // Its form: "path=value" lines, doubles in hex floating point, no output or DDS settings.
+  EXPECT_EQ(base.back(), '\n');
+  EXPECT_NE(base.find("\nswarm.seed=11\n"), std::string::npos) << base;
+  EXPECT_NE(base.find("\ntopology.radius=0x1.3333333333333p-1\n"), std::string::npos) << base;
+  EXPECT_NE(base.find("\nagent.checkpoint_every_epochs=2\n"), std::string::npos) << base;
+  EXPECT_EQ(base.find("dds"), std::string::npos) << base;
+  EXPECT_EQ(base.find("output"), std::string::npos) << base;
+  EXPECT_EQ(base.find("state_dir"), std::string::npos) << base;
+}
+
+TEST(ConfigCanonical, ChangesWithEveryFieldThatDeterminesTheBits) {
+  const std::string base = canonical_text(parse_config(kCanonicalBase, "a.yaml"));
+  struct Change {
+    const char* what;
+    const char* from;
+    const char* to;
+  };
+  const Change changes[] = {
+      {"swarm.seed", "seed: 11", "seed: 12"},
+      {"topology.radius", "radius: 0.6", "radius: 0.61"},
+      // The next double after 6e-7: a change no decimal printing with fewer digits would show.
+      {"algorithm.runs[0].mu_theta", "mu_theta: 6.0e-7", "mu_theta: 6.000000000000001e-7"},
+      {"agent.checkpoint_every_epochs", "checkpoint_every_epochs: 2", "checkpoint_every_epochs: 3"},
+  };
+  for (const Change& c : changes) {
+    SCOPED_TRACE(c.what);
+    const Config changed = parse_config(replaced(kCanonicalBase, c.from, c.to), "a.yaml");
+    EXPECT_NE(canonical_text(changed), base);
+  }
+  // The mu_theta change really is one double further.
+  const Config a = parse_config(kCanonicalBase, "a.yaml");
+  const Config b = parse_config(replaced(kCanonicalBase, "mu_theta: 6.0e-7", "mu_theta: 6.000000000000001e-7"), "a.yaml");
+  EXPECT_NE(a.algorithm.runs[0].steps.mu_theta, b.algorithm.runs[0].steps.mu_theta);
+  // A struct changed in code (not read from a file) is covered as well.
+  Config s = a;
+  s.agent.checkpoint_every_epochs = 4;
+  EXPECT_NE(canonical_text(s), base);
+  s = a;
+  s.output.dir = "elsewhere";
+  s.dds.domain = 200;
+  s.agent.state_dir = "/y";
+  s.source = "z.yaml";
+  EXPECT_EQ(canonical_text(s), base);
 }
 
 }  // namespace

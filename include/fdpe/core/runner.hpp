@@ -179,6 +179,7 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   bool between_runs_ = false;
   std::int64_t first_round_ = -1;  ///< the round the session started computing at
   bool prebuilt_ = false;          ///< resume() built and restored the first run's algorithm
+  bool stepped_ = false;           ///< the start barrier was attempted (resume() is then refused)
 };
 
 inline RunnerOutcome AgentRunner::send() {
