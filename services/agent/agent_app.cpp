@@ -140,9 +140,10 @@ int AgentApp::run() {
   const int degree = static_cast<int>(neighbours.size());
   const int J = cfg_.scenario.auv.samples / cfg_.algorithm.minibatch;
   const core::RoundSchedule schedule{static_cast<std::uint32_t>(runs.size()), cfg_.algorithm.epochs, J};
-  // A restart replays from its newest checkpoint, or the one before if the newest is damaged:
-  // neighbours keep two checkpoint intervals of rounds, plus the round in flight either way.
-  const std::int64_t retention = 2 * cfg_.agent.checkpoint_every_epochs * J + 2;
+  // A restart replays from its newest durable checkpoint: at most two intervals old (one being
+  // written in the background, one before it), one more if the newest is damaged. Neighbours
+  // keep that many rounds, plus the rounds in flight.
+  const std::int64_t retention = 3 * cfg_.agent.checkpoint_every_epochs * J + 2;
   std::random_device entropy;
   const std::uint64_t incarnation = net::make_incarnation(starts_before_, static_cast<std::uint32_t>(entropy()));
   const fs::path results_path = fs::path(cfg_.output.dir) / "agents" / ("agent-" + std::to_string(id) + ".json");
@@ -265,7 +266,8 @@ int AgentApp::run() {
     st.sq_emp_error = logger.sq_emp_error();
     say(state, r);
   });
-  agent::Checkpointer checkpointer(*state_, [&](const core::AgentRunner& r) {
+  agent::CheckpointWriter writer(*state_);
+  agent::Checkpointer checkpointer(writer, [&](const core::AgentRunner& r) {
     agent::AgentCheckpoint c;
     c.fingerprint = fingerprint_;
     c.run_id = cfg_.swarm.run_id;
@@ -288,6 +290,7 @@ int AgentApp::run() {
 
   // ---- the end ----------------------------------------------------------------------------------
   const int exit_code = exit_code_of(outcome, exchange.protocol().failure());
+  writer.flush();  // the checkpoints submitted so far are durable (or this throws)
   if (outcome == core::RunnerOutcome::kCompleted) {
     agent::AgentCheckpoint done;
     done.fingerprint = fingerprint_;
@@ -296,7 +299,8 @@ int AgentApp::run() {
     done.complete = true;
     done.position = runner.position();
     done.runs = recorder.snapshot();
-    state_->save_checkpoint(done);
+    writer.submit(std::move(done));
+    writer.flush();
   } else if (outcome != core::RunnerOutcome::kStopped && outcome != core::RunnerOutcome::kDiverged) {
     const int lost = exchange.protocol().lost_agent();
     runtime::log_error("session_failed", {{"outcome", core::to_string(outcome)},
@@ -309,8 +313,9 @@ int AgentApp::run() {
   results.writer_matched_at_end = exchange.writer_matched();
   results.reader_matched_at_end = exchange.reader_matched();
   results.counters = counters_json(exchange.protocol().counters(), exchange.transport_rejected());
-  results.counters["checkpoints"] = checkpointer.written();
-  results.counters["checkpoint_seconds"] = checkpointer.seconds();
+  results.counters["checkpoints"] = writer.written();
+  results.counters["checkpoint_seconds"] = writer.seconds();
+  results.counters["checkpoint_wait_seconds"] = writer.wait_seconds();
   results.runs = recorder.snapshot();
   results.exit_code = exit_code;
   report::write_agent_results(results_path, results);
@@ -322,7 +327,8 @@ int AgentApp::run() {
   end["outcome"] = core::to_string(outcome);
   end["max_rss_kb"] = ru.ru_maxrss;
   end["results"] = results_path.string();
-  end["checkpoints"] = checkpointer.written();
+  end["checkpoints"] = writer.written();
+  end["checkpoint_wait_seconds"] = writer.wait_seconds();
   runtime::log_info("agent_end", end);
   return exit_code;
 }

@@ -34,15 +34,46 @@ std::vector<double> unpack(const json& j, const char* what) {
   return v;
 }
 
+// A list of vectors as two byte strings: their lengths (u32 each) and their doubles, one after
+// the other. One allocation and two memcpy per list, however long it is (the theta history of a
+// long run holds thousands of vectors, and a checkpoint is written at every epoch).
 json pack_all(const std::vector<std::vector<double>>& vs) {
-  json a = json::array();
-  for (const auto& v : vs) a.push_back(pack(v));
-  return a;
+  std::vector<std::uint8_t> lengths(vs.size() * sizeof(std::uint32_t));
+  std::size_t total = 0;
+  for (std::size_t i = 0; i < vs.size(); ++i) {
+    const auto n = static_cast<std::uint32_t>(vs[i].size());
+    std::memcpy(lengths.data() + i * sizeof n, &n, sizeof n);
+    total += vs[i].size();
+  }
+  std::vector<std::uint8_t> values(total * sizeof(double));
+  std::size_t at = 0;
+  for (const auto& v : vs) {
+    if (!v.empty()) std::memcpy(values.data() + at, v.data(), v.size() * sizeof(double));
+    at += v.size() * sizeof(double);
+  }
+  return {{"lengths", json::binary(std::move(lengths))}, {"values", json::binary(std::move(values))}};
 }
 
 std::vector<std::vector<double>> unpack_all(const json& j, const char* what) {
-  std::vector<std::vector<double>> out;
-  for (const auto& e : j) out.push_back(unpack(e, what));
+  if (!j.is_object() || !j.at("lengths").is_binary() || !j.at("values").is_binary())
+    throw core::StateError(std::string("checkpoint field ") + what + " is not a packed vector list");
+  const auto& lengths = j.at("lengths").get_binary();
+  const auto& values = j.at("values").get_binary();
+  if (lengths.size() % sizeof(std::uint32_t) != 0 || values.size() % sizeof(double) != 0)
+    throw core::StateError(std::string("checkpoint field ") + what + " has a malformed packing");
+  std::vector<std::vector<double>> out(lengths.size() / sizeof(std::uint32_t));
+  std::size_t at = 0;
+  for (std::size_t i = 0; i < out.size(); ++i) {
+    std::uint32_t n = 0;
+    std::memcpy(&n, lengths.data() + i * sizeof n, sizeof n);
+    if ((values.size() - at) / sizeof(double) < n)
+      throw core::StateError(std::string("checkpoint field ") + what + " is shorter than its lengths say");
+    out[i].resize(n);
+    if (n != 0) std::memcpy(out[i].data(), values.data() + at, n * sizeof(double));
+    at += n * sizeof(double);
+  }
+  if (at != values.size())
+    throw core::StateError(std::string("checkpoint field ") + what + " is longer than its lengths say");
   return out;
 }
 

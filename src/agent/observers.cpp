@@ -1,7 +1,11 @@
 #include "fdpe/agent/observers.hpp"
 
 #include <cmath>
+#include <condition_variable>
+#include <mutex>
 #include <nlohmann/json.hpp>
+#include <stdexcept>
+#include <thread>
 
 #include "fdpe/report/report.hpp"
 #include "fdpe/runtime/log.hpp"
@@ -128,19 +132,106 @@ void EpochLogger::on_run_end(const core::AgentRunner& r) {
                                 {"final_theta_hex", hexes(theta)}});
 }
 
-// ---- Checkpointer ---------------------------------------------------------------------------
+// ---- CheckpointWriter ---------------------------------------------------------------------
 
-void Checkpointer::on_checkpoint_due(const core::AgentRunner& r) {
-  const auto t0 = Clock::now();
-  const AgentCheckpoint c = build_(r);
-  generation_ = state_.save_checkpoint(c);
-  ++written_;
-  const double dt = std::chrono::duration<double>(Clock::now() - t0).count();
-  seconds_ += dt;
-  runtime::log_debug("checkpoint", {{"generation", generation_},
-                                    {"run", c.position.run},
-                                    {"state_bytes", c.position.algorithm.size()},
-                                    {"ms", dt * 1e3}});
+struct CheckpointWriter::Impl {
+  AgentState& state;
+  std::mutex mu;
+  std::condition_variable cv;
+  std::optional<AgentCheckpoint> next;  ///< handed over, not yet taken by the thread
+  bool busy = false;                    ///< the thread is writing
+  bool quit = false;
+  std::string error;                    ///< the last write's failure, until reported
+  std::uint64_t written = 0, generation = 0;
+  double seconds = 0.0, wait_seconds = 0.0;
+  std::thread thread;
+
+  explicit Impl(AgentState& s) : state(s) {
+    thread = std::thread([this] { loop(); });
+  }
+  void loop() {
+    std::unique_lock<std::mutex> lk(mu);
+    for (;;) {
+      cv.wait(lk, [&] { return quit || next.has_value(); });
+      if (!next) return;  // quit with nothing pending
+      AgentCheckpoint c = std::move(*next);
+      next.reset();
+      busy = true;
+      lk.unlock();
+      const auto t0 = Clock::now();
+      std::string failure;
+      std::uint64_t gen = 0;
+      try {
+        gen = state.save_checkpoint(c);
+      } catch (const std::exception& e) {
+        failure = e.what();
+      }
+      const double dt = std::chrono::duration<double>(Clock::now() - t0).count();
+      runtime::log_debug("checkpoint", {{"generation", gen}, {"run", c.position.run}, {"ms", dt * 1e3}});
+      lk.lock();
+      busy = false;
+      seconds += dt;
+      if (failure.empty()) {
+        ++written;
+        generation = gen;
+      } else {
+        error = failure;
+      }
+      cv.notify_all();
+    }
+  }
+  /// REQUIRES lk holds mu. Waits until nothing is pending or being written; rethrows a failure.
+  void drain(std::unique_lock<std::mutex>& lk) {
+    const auto t0 = Clock::now();
+    cv.wait(lk, [&] { return !busy && !next.has_value(); });
+    wait_seconds += std::chrono::duration<double>(Clock::now() - t0).count();
+    if (!error.empty()) {
+      const std::string e = error;
+      error.clear();
+      throw std::runtime_error("checkpoint write failed: " + e);
+    }
+  }
+};
+
+CheckpointWriter::CheckpointWriter(AgentState& state) : impl_(std::make_unique<Impl>(state)) {}
+
+CheckpointWriter::~CheckpointWriter() {
+  {
+    std::unique_lock<std::mutex> lk(impl_->mu);
+    impl_->cv.wait(lk, [&] { return !impl_->busy && !impl_->next.has_value(); });
+    impl_->quit = true;
+  }
+  impl_->cv.notify_all();
+  impl_->thread.join();
+}
+
+void CheckpointWriter::submit(AgentCheckpoint c) {
+  std::unique_lock<std::mutex> lk(impl_->mu);
+  impl_->drain(lk);
+  impl_->next = std::move(c);
+  impl_->cv.notify_all();
+}
+
+void CheckpointWriter::flush() {
+  std::unique_lock<std::mutex> lk(impl_->mu);
+  impl_->drain(lk);
+}
+
+std::uint64_t CheckpointWriter::written() const {
+  std::lock_guard<std::mutex> lk(impl_->mu);
+  return impl_->written;
+}
+std::uint64_t CheckpointWriter::last_generation() const {
+  std::lock_guard<std::mutex> lk(impl_->mu);
+  return impl_->generation;
+}
+double CheckpointWriter::seconds() const {
+  std::lock_guard<std::mutex> lk(impl_->mu);
+  return impl_->seconds;
+}
+double CheckpointWriter::wait_seconds() const {
+  std::lock_guard<std::mutex> lk(impl_->mu);
+  return impl_->wait_seconds;
 }
 
 }  // namespace fdpe::agent

@@ -263,7 +263,7 @@ TEST(Durable, TheDataGeneratorKilledDuringPublicationAndRestartedStillServesEver
   Procs p(s);
   for (int k = 0; k < 6; ++k) p.agent(k);
   p.datagen();
-  ASSERT_TRUE(test::wait_until([&] { return log_has(p.datagen_log(), "\"event\":\"scenario\""); }, 60));
+  ASSERT_TRUE(test::wait_until([&] { return log_has(p.datagen_log(), "\"event\":\"dds_participant\""); }, 60));
   p.datagen_proc().signal(SIGKILL);
   EXPECT_EQ(p.datagen_proc().wait(30), 128 + SIGKILL);
   p.datagen();
@@ -346,12 +346,14 @@ TEST(Durable, WhenNoCheckpointIsGoodTheAgentRefusesToStartWithExit2) {
   Procs p(s);
   p.datagen();
   for (int k = 0; k < 3; ++k) p.agent(k);
-  ASSERT_TRUE(reached_epochs(p.agent_log(1), 5));
+  ASSERT_TRUE(reached_epochs(p.agent_log(1), 5)) << p.agent_errs();
   p.agent_proc(1).signal(SIGKILL);
   ASSERT_EQ(p.agent_proc(1).wait(30), 128 + SIGKILL);
-  for (const auto& f : checkpoint_files(s, 1)) fs::resize_file(f, 40);  // both truncated
+  const auto files = checkpoint_files(s, 1);
+  ASSERT_FALSE(files.empty()) << p.agent_errs();
+  for (const auto& f : files) fs::resize_file(f, 40);  // every checkpoint truncated
   p.agent(1);
-  EXPECT_EQ(p.agent_proc(1).wait(60), 2);
+  EXPECT_EQ(p.agent_proc(1).wait(60), 2) << p.agent_errs();
   const std::string err = p.agent_proc(1).err();
   EXPECT_NE(err.find("no usable checkpoint in"), std::string::npos) << err;
   EXPECT_NE(err.find("--fresh"), std::string::npos) << err;

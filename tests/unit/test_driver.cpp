@@ -1736,12 +1736,19 @@ TEST(DriverCheckpoint, GarbageTruncatedAndOtherSchemasThrowStateError) {
   }
   j["schema"] = 1;
   ASSERT_EQ(state_error_of(nlohmann::json::to_cbor(j)), "");  // the edited copy is otherwise valid
-  // A vector field that is not a byte string, or not a whole number of doubles.
+  // A packed vector list that is not byte strings, not a whole number of doubles, or whose
+  // lengths disagree with its values.
   nlohmann::json bad = j;
-  bad["exchange"]["sent"][0] = "text";
+  bad["exchange"]["sent"]["values"] = "text";
   expect_one_line_state_error(nlohmann::json::to_cbor(bad));
   bad = j;
-  bad["exchange"]["sent"][0] = nlohmann::json::binary(std::vector<std::uint8_t>{1, 2, 3});
+  bad["exchange"]["sent"]["values"] = nlohmann::json::binary(std::vector<std::uint8_t>{1, 2, 3});
+  expect_one_line_state_error(nlohmann::json::to_cbor(bad));
+  bad = j;
+  bad["exchange"]["sent"]["lengths"] = nlohmann::json::binary(std::vector<std::uint8_t>{255, 255, 255, 255});
+  expect_one_line_state_error(nlohmann::json::to_cbor(bad));
+  bad = j;
+  bad["exchange"]["sent"] = nlohmann::json::array();
   expect_one_line_state_error(nlohmann::json::to_cbor(bad));
   bad = j;
   bad["runs"][0]["algorithm"] = "td0";

@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -77,22 +78,47 @@ class StatusReporter final : public core::RunnerObserver {
   Publish publish_;
 };
 
-/// Writes a checkpoint whenever the runner says one is due.
+/// Writes checkpoints on a thread of its own, so that the agent does not wait for the disk
+/// (fsync) at every epoch end while its neighbours wait for it. At most one write is in flight:
+/// submit() first waits for the previous one to be durable. So after a crash the newest durable
+/// checkpoint is at most two intervals old (one being written, one before it), which the
+/// neighbours' retention covers (dds.md, "Bounds").
+///
+/// Thread safety: submit(), flush() and the getters from one thread (the agent's); the writes
+/// run on the writer thread, which alone uses `state` between submit() and flush().
+class CheckpointWriter {
+ public:
+  explicit CheckpointWriter(AgentState& state);
+  /// Flushes (waits for the write in flight) and stops the thread; never throws.
+  ~CheckpointWriter();
+  CheckpointWriter(const CheckpointWriter&) = delete;
+  CheckpointWriter& operator=(const CheckpointWriter&) = delete;
+  /// Hands `c` to the writer thread, after the previous write completed. Rethrows (as
+  /// std::runtime_error) a failure of the previous write.
+  void submit(AgentCheckpoint c);
+  /// Waits until everything submitted is durable; rethrows a write failure.
+  void flush();
+  std::uint64_t written() const;
+  std::uint64_t last_generation() const;
+  double seconds() const;       ///< total time the writer spent writing
+  double wait_seconds() const;  ///< total time the agent waited for the writer
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// Submits a checkpoint whenever the runner says one is due.
 class Checkpointer final : public core::RunnerObserver {
  public:
   /// `build(runner)` assembles the checkpoint (position, exchange state, results).
-  Checkpointer(AgentState& state, std::function<AgentCheckpoint(const core::AgentRunner&)> build)
-      : state_(state), build_(std::move(build)) {}
-  void on_checkpoint_due(const core::AgentRunner& r) override;
-  std::uint64_t last_generation() const { return generation_; }
-  std::uint64_t written() const { return written_; }
-  double seconds() const { return seconds_; }  ///< total time spent writing
+  Checkpointer(CheckpointWriter& writer, std::function<AgentCheckpoint(const core::AgentRunner&)> build)
+      : writer_(writer), build_(std::move(build)) {}
+  void on_checkpoint_due(const core::AgentRunner& r) override { writer_.submit(build_(r)); }
 
  private:
-  AgentState& state_;
+  CheckpointWriter& writer_;
   std::function<AgentCheckpoint(const core::AgentRunner&)> build_;
-  std::uint64_t generation_ = 0, written_ = 0;
-  double seconds_ = 0.0;
 };
 
 }  // namespace fdpe::agent

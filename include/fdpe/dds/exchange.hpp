@@ -30,7 +30,7 @@ struct ExchangeSession {
   std::uint64_t incarnation = 0;      ///< net::make_incarnation
   std::uint64_t fingerprint = 0;      ///< of the configuration that determines the bits
   core::RoundSchedule schedule;
-  std::int64_t retention = 62;        ///< rounds kept for replays (2 x checkpoint interval + 2)
+  std::int64_t retention = 92;        ///< rounds kept for replays (3 x checkpoint interval + 2)
 };
 
 /// The protocol's timeouts as the configuration sets them.

@@ -93,7 +93,7 @@ struct ProtocolOptions {
   double log_interval_s = 2.0;      ///< "waiting" lines while waiting
   double hello_interval_s = 0.5;    ///< re-announcements while a handshake or barrier is incomplete, keepalives while waiting
   double resend_after_s = 1.0;      ///< first re-request of a missing vector; then doubling, at most 8x
-  std::int64_t retention = 62;      ///< rounds of own and received vectors kept for replays (2 x checkpoint interval + 2)
+  std::int64_t retention = 92;      ///< rounds of own and received vectors kept for replays (3 x checkpoint interval + 2)
   std::int64_t replay_batch = 16;   ///< rounds re-sent per request
 };
 
