@@ -8,6 +8,9 @@
    with the exchange's own round trip and its K=2 round pattern (also pinned one process per CPU).
 3. Swarm throughput (iterations/s per agent) for K=10 (and K=100 with --k100).
 4. Peak RSS per agent process (from the agents' agent_end log lines).
+5. Durable agents, K=10: iterations/s with a checkpoint every epoch and without periodic
+   checkpoints (alternating runs, medians), and the recovery time of SIGKILLed agents (from the
+   kill to the restarted agent computing past the epoch where it died, as fdpe-swarm measures it).
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
 """
 import json
@@ -29,7 +32,8 @@ def run(cmd, **kw):
     return subprocess.run(cmd, check=True, capture_output=True, text=True, **kw)
 
 
-def small_yaml(tmp, name, agents, epochs, domain, edges=None, only_fd=True, radius=None, q=None, base="small.yaml"):
+def small_yaml(tmp, name, agents, epochs, domain, edges=None, only_fd=True, radius=None, q=None, base="small.yaml",
+               checkpoint_every=None):
     text = open(os.path.join(ROOT, "config", base)).read()
 
     def setkey(key, value):
@@ -52,15 +56,22 @@ def small_yaml(tmp, name, agents, epochs, domain, edges=None, only_fd=True, radi
     if only_fd:
         text = re.sub(r"\n  runs:.*?(\n\S)", "\n  runs:\n    - {name: fast_diffusion, algorithm: fast_diffusion, mu_theta: 6.0e-7, mu_omega: 2.0e-7}\\1",
                       text, flags=re.S)
+    if checkpoint_every is not None:
+        text += "agent:\n  checkpoint_every_epochs: %d\n" % checkpoint_every
     path = os.path.join(tmp, name + ".yaml")
     open(path, "w").write(text)
     return path
 
 
-def swarm(yaml_path, out_dir):
+def swarm(yaml_path, out_dir, extra=(), events=None):
     t0 = time.time()
-    run([os.path.join(BUILD, "services", "swarm", "fdpe-swarm"), "up", yaml_path, "--no-progress", "--no-compare"])
+    p = run([os.path.join(BUILD, "services", "swarm", "fdpe-swarm"), "up", yaml_path, "--no-progress", "--no-compare"]
+            + list(extra))
     wall = time.time() - t0
+    if events is not None:
+        for line in p.stderr.splitlines():
+            if line.startswith("{"):
+                events.append(json.loads(line))
     summary = json.load(open(os.path.join(out_dir, "summary.json")))
     rss = []
     logs = os.path.join(out_dir, "logs")
@@ -118,6 +129,27 @@ def main():
             results["k100_iterations_per_s_per_agent"] = summary["extra"]["iterations_per_s"]["fast_diffusion"]
             results["k100_rss_kb_mean"] = sum(rss) / len(rss)
             results["k100_wall_s"] = wall
+        # 5. durable agents
+        with_ckpt, without = [], []
+        for i in range(3):
+            for every, into in ((1, with_ckpt), (100000, without)):
+                name = "bench-ckpt-%d-%d" % (every, i)
+                y = small_yaml(tmp, name, 10, 300, 222, checkpoint_every=every)
+                summary, _, _ = swarm(y, os.path.join(tmp, name))
+                into.append(summary["extra"]["iterations_per_s"]["fast_diffusion"])
+        med = lambda v: sorted(v)[len(v) // 2]
+        results["k10_iterations_per_s_checkpoint_every_epoch"] = med(with_ckpt)
+        results["k10_iterations_per_s_no_periodic_checkpoint"] = med(without)
+        results["k10_checkpoint_cost_fraction"] = 1 - med(with_ckpt) / med(without)
+        events = []
+        y = small_yaml(tmp, "bench-chaos", 10, 300, 222)
+        swarm(y, os.path.join(tmp, "bench-chaos"), ["--restart", "on-failure", "--chaos-kills", "5", "--chaos-seed", "7"],
+              events)
+        downs = sorted(e["down_s"] for e in events if e.get("event") == "recovered")
+        if downs:
+            results["k10_recovery_s_median"] = med(downs)
+            results["k10_recovery_s_max"] = downs[-1]
+            results["k10_recoveries"] = len(downs)
     for k, v in results.items():
         print("%-40s %s" % (k, ("%.4g" % v) if isinstance(v, float) else v))
     print(json.dumps(results))

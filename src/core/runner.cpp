@@ -33,9 +33,10 @@ const char* to_string(RunnerOutcome o) {
 
 AgentRunner::AgentRunner(int agent, RoundSchedule schedule, Factory factory, NeighbourExchange& exchange,
                          Options options)
-    : exchange_(exchange),
-      refuse_non_finite_(options.refuse_non_finite),
+    : lockstep_(exchange.lockstep()),
       iterations_(schedule.iterations),
+      refuse_non_finite_(options.refuse_non_finite),
+      exchange_(&exchange),
       agent_(agent),
       schedule_(schedule),
       factory_(std::move(factory)),
@@ -114,7 +115,7 @@ RunnerOutcome AgentRunner::step() {
 
 RunnerOutcome AgentRunner::start_barrier() {
   stepped_ = true;  // the exchange now knows the resume round: resume() may not change it
-  const ExchangeStatus s = exchange_.start(tag_);
+  const ExchangeStatus s = exchange_->start(tag_);
   pending_ = s == ExchangeStatus::kPending;
   if (pending_) return RunnerOutcome::kRunning;
   if (s != ExchangeStatus::kOk) return fail(s);
@@ -180,7 +181,7 @@ RunnerOutcome AgentRunner::end_run() {
 }
 
 RunnerOutcome AgentRunner::finish_barrier() {
-  const ExchangeStatus s = exchange_.finish();
+  const ExchangeStatus s = exchange_->finish();
   pending_ = s == ExchangeStatus::kPending;
   if (pending_) return RunnerOutcome::kRunning;
   if (s != ExchangeStatus::kOk) return fail(s);
@@ -205,7 +206,7 @@ RunnerOutcome AgentRunner::fail(ExchangeStatus s) {
 
 RunnerOutcome AgentRunner::diverged(const DivergenceError& e) {
   divergence_ = e;
-  exchange_.abandon();
+  exchange_->abandon();
   phase_ = RunnerPhase::kDone;
   outcome_ = RunnerOutcome::kDiverged;
   notify([this](RunnerObserver& o) { o.on_run_end(*this); });

@@ -65,13 +65,15 @@ RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const co
   const int K = sc.K();
   const core::RoundSchedule schedule{1, cfg.algorithm.epochs, sc.J()};
   LockstepNetwork network(sc.net);
-  std::vector<std::unique_ptr<core::AgentRunner>> runners;
+  // One contiguous array: each round walks the runners in order twice, and the hardware prefetches
+  // an array where it could not follow a hundred separate allocations.
+  std::vector<core::AgentRunner> runners;
   runners.reserve(static_cast<std::size_t>(K));
   for (int k = 0; k < K; ++k)
-    runners.push_back(std::make_unique<core::AgentRunner>(
-        k, schedule, algorithm_factory(cfg, {run}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net),
-        network.endpoint(k)));
-  for (auto& r : runners) r->step();  // the start barrier: immediate on a perfect network
+    runners.emplace_back(k, schedule,
+                         algorithm_factory(cfg, {run}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net),
+                         network.endpoint(k));
+  for (auto& r : runners) r.step();  // the start barrier: immediate on a perfect network
   const int J = schedule.iterations;
 
   RunResult res;
@@ -79,7 +81,7 @@ RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const co
   res.kind = run.kind;
   std::vector<Eigen::VectorXd> thetas(static_cast<std::size_t>(K));
   auto record = [&](std::int64_t epoch) {
-    for (int k = 0; k < K; ++k) thetas[static_cast<std::size_t>(k)] = runners[static_cast<std::size_t>(k)]->algorithm()->theta();
+    for (int k = 0; k < K; ++k) thetas[static_cast<std::size_t>(k)] = runners[static_cast<std::size_t>(k)].algorithm()->theta();
     res.curve.push_back(epoch_metrics(epoch, thetas, sc.theta_o, sc.empirical.theta));
     if (observer) observer->on_epoch(run, res.curve.back());
   };
@@ -88,22 +90,22 @@ RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const co
   for (std::int64_t e = 0; e < cfg.algorithm.epochs && !res.diverged; ++e) {
     if (stop.stop_requested()) break;
     for (int i = 0; i < J && !res.diverged; ++i) {
-      for (auto& r : runners) r->send();
+      for (auto& r : runners) r.send();
       for (auto& r : runners) {
-        if (r->receive() != core::RunnerOutcome::kDiverged) continue;
+        if (r.receive() != core::RunnerOutcome::kDiverged) continue;
         // Stop at the first agent in id order, as an exception in the round would: the later
         // agents keep their pre-combine state in final_theta.
         res.diverged = true;
-        res.diverged_epoch = r->divergence()->epoch();
-        res.error = r->divergence()->what();
+        res.diverged_epoch = r.divergence()->epoch();
+        res.error = r.divergence()->what();
         break;
       }
     }
     if (!res.diverged) record(e + 1);
   }
   if (!res.diverged && !stop.stop_requested())
-    for (auto& r : runners) r->step();  // the end barrier: immediate too
-  for (const auto& r : runners) res.final_theta.emplace_back(r->algorithm()->theta());
+    for (auto& r : runners) r.step();  // the end barrier: immediate too
+  for (const auto& r : runners) res.final_theta.emplace_back(r.algorithm()->theta());
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (observer) observer->on_run_end(res);
   return res;

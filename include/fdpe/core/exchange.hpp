@@ -101,6 +101,16 @@ class NeighbourExchange {
   /// This agent stops for good for a reason of its own (it diverged): tells the neighbours not to
   /// wait for it. Failures the exchange itself reported are announced already.
   virtual void abandon() {}
+
+  /// A zero-copy lockstep exchange (the simulator's) can let its driver skip the calls of a round:
+  /// publishing the buffer it published last time changes nothing, and collect() would return
+  /// `list` with kOk. `slot` holds the buffer last published (publish() must still be called when
+  /// the buffer changes). Null (the default) for every exchange that must see each call.
+  struct Lockstep {
+    const double* const* slot = nullptr;
+    const std::vector<const double*>* list = nullptr;
+  };
+  virtual Lockstep lockstep() const { return {}; }
 };
 
 }  // namespace fdpe::core

@@ -90,6 +90,9 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
       : AgentRunner(agent, schedule, std::move(factory), exchange, Options{}) {}
   AgentRunner(const AgentRunner&) = delete;
   AgentRunner& operator=(const AgentRunner&) = delete;
+  /// Movable, so that a simulator can keep its runners in one contiguous array (nothing may hold
+  /// a pointer to a runner that is moved).
+  AgentRunner(AgentRunner&&) = default;
 
   /// Observers are called in the order added; they must outlive the runner's stepping.
   void add_observer(RunnerObserver& observer) { observers_.push_back(&observer); }
@@ -123,7 +126,7 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   std::uint32_t run_index() const { return tag_.run; }
   /// The current run's algorithm, or the last run's once every run is done; null before the
   /// first run starts, and when the session resumed with every run already done.
-  const AgentAlgorithm* algorithm() const { return alg_.get(); }
+  const AgentAlgorithm* algorithm() const { return algp_; }
   /// True when the current run was restored from a position rather than started at epoch 0.
   bool resumed() const { return resumed_run_; }
   /// Where the session stands. REQUIRES phase() != kReceive (between rounds).
@@ -158,13 +161,14 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   // Touched every round: kept together at the front (one cache line), since the simulator
   // steps a hundred runners per round and each one's state must stay in L1 beside its agent's.
   AgentAlgorithm* algp_ = nullptr;  ///< alg_.get()
-  NeighbourExchange& exchange_;
+  NeighbourExchange::Lockstep lockstep_;  ///< the exchange's zero-copy view, if it has one
+  IterationTag tag_;
+  std::int32_t iterations_ = 1;  ///< schedule_.iterations
   RunnerPhase phase_ = RunnerPhase::kStarting;
   bool pending_ = false;
   bool refuse_non_finite_ = false;
-  std::int32_t iterations_ = 1;     ///< schedule_.iterations
-  IterationTag tag_;
 
+  NeighbourExchange* exchange_;
   int agent_;
   RoundSchedule schedule_;
   Factory factory_;
@@ -189,16 +193,19 @@ inline RunnerOutcome AgentRunner::send() {
     for (double v : phi)
       if (!(v - v == 0.0)) return refuse_non_finite();  // NaN or infinite
   }
-  exchange_.publish(tag_, phi);
+  // A lockstep exchange needs the call only when the buffer changed (in practice: once).
+  if (lockstep_.slot == nullptr || *lockstep_.slot != phi.data()) exchange_->publish(tag_, phi);
   phase_ = RunnerPhase::kReceive;
   return RunnerOutcome::kRunning;
 }
 
 inline RunnerOutcome AgentRunner::receive() {
   if (phase_ != RunnerPhase::kReceive) out_of_turn("receive()");
-  const std::vector<const double*>* nbr = nullptr;
-  const ExchangeStatus s = exchange_.collect(tag_, nbr);
-  if (s != ExchangeStatus::kOk) return not_collected(s);
+  const std::vector<const double*>* nbr = lockstep_.list;
+  if (nbr == nullptr) {
+    const ExchangeStatus s = exchange_->collect(tag_, nbr);
+    if (s != ExchangeStatus::kOk) return not_collected(s);
+  }
   try {
     algp_->combine(*nbr);
   } catch (const DivergenceError& e) {

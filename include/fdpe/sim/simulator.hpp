@@ -67,7 +67,7 @@ class LockstepNetwork {
   core::NeighbourExchange& endpoint(int k) { return endpoints_[static_cast<std::size_t>(k)]; }
 
  private:
-  class alignas(64) Endpoint final : public core::NeighbourExchange {  // one cache line each
+  class Endpoint final : public core::NeighbourExchange {
    public:
     Endpoint(LockstepNetwork& net, int k)
         : net_(&net), k_(static_cast<std::size_t>(k)), slot_(&net.slots_[k_]), list_(&net.lists_[k_]) {}
@@ -79,6 +79,7 @@ class LockstepNetwork {
       out = list_;
       return core::ExchangeStatus::kOk;
     }
+    Lockstep lockstep() const override { return {slot_, list_}; }
 
    private:
     LockstepNetwork* net_;
