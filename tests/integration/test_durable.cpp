@@ -18,6 +18,7 @@
 #include <regex>
 
 #include "../support/process.hpp"
+#include "../support/small_swarm.hpp"
 #include "fdpe/config/config.hpp"
 #include "fdpe/report/agent_results.hpp"
 #include "fdpe/report/report.hpp"
@@ -29,46 +30,17 @@ namespace fs = std::filesystem;
 
 namespace {
 
-const std::string kConfigDir = FDPE_CONFIG_DIR;
 constexpr double kLease = 2.0;   // dds.liveliness_lease_s in these tests
 constexpr double kRejoin = 8.0;  // dds.rejoin_timeout_s
 
 /// A private copy of config/small.yaml: K agents, E epochs, one or all runs, this test's domain,
 /// short timeouts.
-struct Swarm {
-  fs::path dir, yaml;
-  config::Config cfg;
-  fs::path log(const std::string& name) const { return dir / (name + ".log"); }
-  fs::path results() const { return dir / "results"; }
-};
-
+using Swarm = test::SmallSwarm;
 Swarm make_swarm(const std::string& name, int K, int epochs, bool all_runs, int salt, const std::string& dds_extra = "") {
-  Swarm s;
-  s.dir = fs::temp_directory_path() / ("fdpe-durable-" + name + "-" + std::to_string(getpid()));
-  fs::remove_all(s.dir);
-  fs::create_directories(s.dir);
-  std::string text = test::Process::slurp(kConfigDir + "/small.yaml");
-  auto set = [&](const std::string& key_regex, const std::string& value) {
-    const std::regex re("(\n *" + key_regex + ": *)[^ #\n]+");
-    ASSERT_TRUE(std::regex_search(text, re)) << key_regex;
-    text = std::regex_replace(text, re, "$01" + value, std::regex_constants::format_first_only);
-  };
-  set("agents", std::to_string(K));
-  set("epochs", std::to_string(epochs));
-  set("run_id", name);
-  set("dir", (s.dir / "results").string());
-  set("domain", std::to_string(test::unique_domain(salt)));
-  set("profiles", kConfigDir + "/dds/fdpe-profiles.xml");
-  if (!all_runs) {
-    const std::regex runs("\n    - name: gtd2[\\s\\S]*?(\noutput:)");
-    text = std::regex_replace(text, runs, "$1");
-  }
-  text += "  liveliness_lease_s: " + std::to_string(kLease) + "\n  rejoin_timeout_s: " + std::to_string(kRejoin) +
-          "\n  start_timeout_s: 60\n  iteration_timeout_s: 20\n  log_interval_s: 0.5\n" + dds_extra;
-  s.yaml = s.dir / "swarm.yaml";
-  std::ofstream(s.yaml) << text;
-  s.cfg = config::load_config(s.yaml.string());
-  return s;
+  return test::make_small_swarm(
+      "fdpe-durable", name, K, epochs, salt,
+      {!all_runs, "  liveliness_lease_s: " + std::to_string(kLease) + "\n  rejoin_timeout_s: " + std::to_string(kRejoin) +
+                      "\n  start_timeout_s: 60\n  iteration_timeout_s: 20\n  log_interval_s: 0.5\n" + dds_extra});
 }
 
 bool log_has(const fs::path& path, const std::string& needle) {
@@ -134,24 +106,7 @@ class Procs {
   std::map<std::string, fs::path> last_log_;
 };
 
-/// Every agent's results file holds, for every run, the simulator's final theta bit for bit.
-void expect_bit_identical_to_simulator(const Swarm& s) {
-  const auto sc = sim::build_scenario(s.cfg);
-  for (std::size_t r = 0; r < s.cfg.algorithm.runs.size(); ++r) {
-    const auto ref = sim::run_simulation(sc, s.cfg, s.cfg.algorithm.runs[r], static_cast<std::uint32_t>(r));
-    ASSERT_FALSE(ref.diverged);
-    for (int k = 0; k < sc.K(); ++k) {
-      const auto res = report::read_agent_results(s.results() / "agents" / ("agent-" + std::to_string(k) + ".json"));
-      ASSERT_GT(res.runs.size(), r);
-      const auto& th = res.runs[r].theta_per_epoch.back();
-      ASSERT_EQ(res.runs[r].epochs_completed(), s.cfg.algorithm.epochs) << "agent " << k;
-      for (int m = 0; m < 3; ++m)
-        EXPECT_EQ(report::double_hex(th[static_cast<std::size_t>(m)]),
-                  report::double_hex(ref.final_theta[static_cast<std::size_t>(k)](m)))
-            << res.runs[r].name << " agent " << k << " theta_" << m;
-    }
-  }
-}
+using test::expect_bit_identical_to_simulator;
 
 /// Waits until agent k's log shows `n` epoch lines (progress), or fails.
 ::testing::AssertionResult reached_epochs(const fs::path& log, int n, double timeout_s = 120) {

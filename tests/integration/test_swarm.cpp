@@ -9,6 +9,7 @@
 #include <regex>
 
 #include "../support/process.hpp"
+#include "../support/small_swarm.hpp"
 #include "fdpe/config/config.hpp"
 #include "fdpe/report/report.hpp"
 #include "fdpe/sim/scenario.hpp"
@@ -19,62 +20,19 @@ namespace fs = std::filesystem;
 
 namespace {
 
-const std::string kConfigDir = FDPE_CONFIG_DIR;
-
-struct Swarm {
-  fs::path dir;
-  fs::path yaml;
-  config::Config cfg;
-};
 
 /// A private copy of config/small.yaml with K agents, E epochs and this test's domain.
+using Swarm = test::SmallSwarm;
 Swarm make_swarm(const std::string& name, int K, int epochs, int domain_salt, const std::string& extra_dds = "") {
-  Swarm s;
-  s.dir = fs::temp_directory_path() / ("fdpe-" + name + "-" + std::to_string(getpid()));
-  fs::remove_all(s.dir);
-  fs::create_directories(s.dir);
-  std::string text = test::Process::slurp(kConfigDir + "/small.yaml");
-  auto set = [&](const std::string& key_regex, const std::string& value) {
-    const std::regex re("(\n *" + key_regex + ": *)[^ #\n]+");
-    ASSERT_TRUE(std::regex_search(text, re)) << key_regex;
-    text = std::regex_replace(text, re, "$01" + value, std::regex_constants::format_first_only);
-  };
-  set("agents", std::to_string(K));
-  set("epochs", std::to_string(epochs));
-  set("run_id", name);
-  set("dir", (s.dir / "results").string());
-  set("domain", std::to_string(test::unique_domain(domain_salt)));
-  set("profiles", kConfigDir + "/dds/fdpe-profiles.xml");
-  text += extra_dds;
-  s.yaml = s.dir / "swarm.yaml";
-  std::ofstream(s.yaml) << text;
-  s.cfg = config::load_config(s.yaml.string());
-  return s;
+  return test::make_small_swarm("fdpe", name, K, epochs, domain_salt, {false, extra_dds});
 }
 
 nlohmann::json agent_results(const Swarm& s, int k) {
-  std::ifstream f(s.dir / "results" / "agents" / ("agent-" + std::to_string(k) + ".json"));
+  std::ifstream f(s.agent_results(k));
   return nlohmann::json::parse(f);
 }
 
-/// Every agent's final theta from the process run equals the simulator's, compared as hex.
-void expect_bit_identical_to_simulator(const Swarm& s) {
-  const auto sc = sim::build_scenario(s.cfg);
-  for (std::size_t r = 0; r < s.cfg.algorithm.runs.size(); ++r) {
-    const auto ref = sim::run_simulation(sc, s.cfg, s.cfg.algorithm.runs[r], static_cast<std::uint32_t>(r));
-    ASSERT_FALSE(ref.diverged);
-    for (int k = 0; k < sc.K(); ++k) {
-      const auto j = agent_results(s, k);
-      ASSERT_GT(j["runs"].size(), r);
-      const auto& jr = j["runs"][r];
-      ASSERT_EQ(jr["name"], s.cfg.algorithm.runs[r].name);
-      for (int m = 0; m < 3; ++m)
-        EXPECT_EQ(jr["final_theta_hex"][static_cast<std::size_t>(m)].get<std::string>(),
-                  report::double_hex(ref.final_theta[static_cast<std::size_t>(k)](m)))
-            << jr["name"] << " agent " << k << " theta_" << m;
-    }
-  }
-}
+using test::expect_bit_identical_to_simulator;
 
 void expect_matched_exactly_degree(const Swarm& s) {
   const auto net = sim::build_network(s.cfg);

@@ -1,0 +1,59 @@
+#!/usr/bin/env python3
+"""Side-by-side simulator throughput of two bench_sim binaries, in one run.
+
+  python3 scripts/bench-sim-ab.py PREVIOUS_BENCH_SIM [CURRENT_BENCH_SIM] [--pairs N] [--filter NAME]
+
+Runs the two binaries alternately (previous, current, previous, ...) N times each (default 5) on
+one benchmark (default fast_diffusion) and prints every sample, both medians, both maxima and
+the ratio of the medians. Alternating spreads the host's noise over both binaries; the maxima
+show what each reaches in the quietest moments. Build the previous binary from a worktree:
+
+  git worktree add /tmp/prev <commit> && cmake -S /tmp/prev -B /tmp/prev/build -DCMAKE_BUILD_TYPE=Release \\
+    && cmake --build /tmp/prev/build -j2 --target bench_sim
+"""
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def sample(binary, name, min_time):
+    out = subprocess.run([binary, "--benchmark_filter=Simulator.*/" + name + "$", "--benchmark_format=json",
+                          "--benchmark_min_time=%g" % min_time], check=True, capture_output=True, text=True).stdout
+    benches = json.loads(out)["benchmarks"]
+    if not benches:
+        sys.exit("bench-sim-ab: %s has no benchmark BM_SimulatorEpochs/%s" % (binary, name))
+    return benches[0]["agent_iterations_per_s"]
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("previous")
+    p.add_argument("current", nargs="?", default=os.path.join(ROOT, "build", "tests", "bench", "bench_sim"))
+    p.add_argument("--pairs", type=int, default=5)
+    p.add_argument("--filter", default="fast_diffusion")
+    p.add_argument("--min-time", type=float, default=1.0, help="seconds per sample (default 1)")
+    a = p.parse_args()
+    for b in (a.previous, a.current):
+        if not os.access(b, os.X_OK):
+            sys.exit("bench-sim-ab: %s is not an executable" % b)
+    prev, cur = [], []
+    for i in range(a.pairs):
+        prev.append(sample(a.previous, a.filter, a.min_time))
+        cur.append(sample(a.current, a.filter, a.min_time))
+        print("pair %d: previous %.2f M  current %.2f M" % (i + 1, prev[-1] / 1e6, cur[-1] / 1e6), flush=True)
+    mp, mc = statistics.median(prev), statistics.median(cur)
+    load = open("/proc/loadavg").read().split()[0]
+    print("previous: median %.2f M, max %.2f M" % (mp / 1e6, max(prev) / 1e6))
+    print("current:  median %.2f M, max %.2f M" % (mc / 1e6, max(cur) / 1e6))
+    print("current / previous: median %.3f, max %.3f (load at the end %s)" % (mc / mp, max(cur) / max(prev), load))
+    print(json.dumps({"benchmark": a.filter, "previous": prev, "current": cur, "median_ratio": mc / mp,
+                      "max_ratio": max(cur) / max(prev), "load": float(load)}))
+
+
+if __name__ == "__main__":
+    main()
