@@ -21,3 +21,4 @@ output:
 dds:
   domain: 0
   profiles: /etc/fdpe/dds/fdpe-profiles.xml
+  participant_profile: fdpe_participant_lan  # containers talk over the bridge, not loopback

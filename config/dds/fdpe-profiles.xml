@@ -20,11 +20,25 @@
          default ~200 KB, a K=100 swarm on 2 cores dropped about 2 million datagrams per run at
          full receive buffers; 4 MB cut that by 3-4x (each drop waits for a heartbeat). -->
     <transport_descriptors>
+      <!-- Loopback only: nothing a default swarm sends leaves the host (no discovery multicast
+           on the host's other interfaces either). Multicast discovery works on lo. -->
       <transport_descriptor>
         <transport_id>fdpe_udp</transport_id>
         <type>UDPv4</type>
         <sendBufferSize>4194304</sendBufferSize>
         <receiveBufferSize>4194304</receiveBufferSize>
+        <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
+      </transport_descriptor>
+      <!-- Every interface: for swarms across hosts or containers (fdpe_participant_lan). -->
+      <transport_descriptor>
+        <transport_id>fdpe_udp_lan</transport_id>
+        <type>UDPv4</type>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>fdpe_shm</transport_id>
+        <type>SHM</type>
       </transport_descriptor>
     </transport_descriptors>
 
@@ -33,7 +47,8 @@
          CPU starvation ("Interprocess mutex timeout", then an abort inside Fast DDS), while UDP
          showed the same ping-pong latency for these small messages and ran K=100 swarms
          cleanly. It also works in containers that do not share /dev/shm.
-         Discovery: participants announce every 5 s; the lease is 3600 s on purpose. This Fast
+         Discovery: participants announce every 2 s (a restarted agent that its peers miss at first
+         is found at the next announcement); the lease is 3600 s on purpose. This Fast
          DDS build keeps its assertions, and a remote participant's lease timer (firing once
          per lease) that races with that participant's removal aborts the process in
          PDP::check_remote_participant_liveliness. With a 60 s lease that hit about one agent
@@ -52,7 +67,7 @@
         <builtin>
           <discovery_config>
             <leaseDuration><sec>3600</sec></leaseDuration>
-            <leaseAnnouncement><sec>5</sec></leaseAnnouncement>
+            <leaseAnnouncement><sec>2</sec></leaseAnnouncement>
             <initialAnnouncements>
               <count>5</count>
               <period><nanosec>100000000</nanosec></period>
@@ -63,15 +78,36 @@
       </rtps>
     </participant>
 
-    <!-- Same discovery settings with Fast DDS's built-in transports (UDPv4 + shared memory):
-         dds.participant_profile: fdpe_participant_shm. Fine for small swarms on one host; the
-         data then bypasses the network stack. -->
-    <participant profile_name="fdpe_participant_shm">
+    <!-- The same on every interface (dds.participant_profile: fdpe_participant_lan): for swarms
+         across hosts, containers (docker/) or network namespaces. -->
+    <participant profile_name="fdpe_participant_lan">
       <rtps>
+        <userTransports><transport_id>fdpe_udp_lan</transport_id></userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
           <discovery_config>
             <leaseDuration><sec>3600</sec></leaseDuration>
-            <leaseAnnouncement><sec>5</sec></leaseAnnouncement>
+            <leaseAnnouncement><sec>2</sec></leaseAnnouncement>
+            <initialAnnouncements>
+              <count>5</count>
+              <period><nanosec>100000000</nanosec></period>
+            </initialAnnouncements>
+          </discovery_config>
+          <mutation_tries>250</mutation_tries>
+        </builtin>
+      </rtps>
+    </participant>
+
+    <!-- Shared memory plus loopback UDP (dds.participant_profile: fdpe_participant_shm). Fine
+         for small swarms on one host; the data then bypasses the network stack. -->
+    <participant profile_name="fdpe_participant_shm">
+      <rtps>
+        <userTransports><transport_id>fdpe_shm</transport_id><transport_id>fdpe_udp</transport_id></userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <discovery_config>
+            <leaseDuration><sec>3600</sec></leaseDuration>
+            <leaseAnnouncement><sec>2</sec></leaseAnnouncement>
             <initialAnnouncements>
               <count>5</count>
               <period><nanosec>100000000</nanosec></period>

@@ -199,6 +199,7 @@ int AgentApp::run() {
   dds::AgentStatus st;
   st.agent = id;
   st.run_id = cfg_.swarm.run_id;
+  st.incarnation = incarnation;
   st.sq_error = st.sq_emp_error = std::nan("");
   auto say = [&](const std::string& state, const core::AgentRunner* r) {
     st.state = state;

@@ -93,9 +93,12 @@ struct Child {
   bool running = false;
   int code = -1;
   int restarts = 0;
-  // Recovery of the last restart: from the death to the first status past the progress at death.
+  // Recovery of the last restart: from the death to the first status of a new incarnation past
+  // the progress at death (a late sample of the dead process must not count).
   std::optional<Clock::time_point> died_at;
   std::int64_t progress_at_death = -1;
+  std::uint64_t incarnation = 0;       ///< of the last status seen from this agent
+  std::uint64_t dead_incarnation = 0;  ///< the incarnation that died
   double lost_s = 0.0;
   std::vector<double> recoveries_s;
 };
@@ -348,6 +351,7 @@ int SwarmApp::run() {
           c.died_at = c.died_at.value_or(now);
           const auto it = last_progress.find(c.agent);
           if (c.progress_at_death < 0) c.progress_at_death = it == last_progress.end() ? -1 : it->second.first;
+          c.dead_incarnation = c.incarnation;
         }
         launch(c, true);
         continue;
@@ -374,7 +378,9 @@ int SwarmApp::run() {
         last_progress[k] = {p, now};
       }
       Child& c = children[static_cast<std::size_t>(k) + 1];
-      if (c.died_at && c.running && p > c.progress_at_death && s.state != "waiting_data") {
+      c.incarnation = s.incarnation;
+      if (c.died_at && c.running && s.incarnation != c.dead_incarnation && p > c.progress_at_death &&
+          s.state != "waiting_data") {
         const double down = seconds_between(*c.died_at, now);
         c.lost_s += down;
         c.recoveries_s.push_back(down);

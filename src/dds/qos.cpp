@@ -21,8 +21,9 @@ constexpr int kDurableHeartbeatMs = 500;  // trajectory/status/reference: latenc
 constexpr int kNackResponseMs = 1;
 constexpr double kLivelinessLeaseS = 5.0;
 constexpr double kDiscoveryLeaseS = 3600.0;  // see docs/dds.md: a short lease crashes 2.9 at scale
-constexpr double kDiscoveryAnnounceS = 5.0;  // announcements for tens of seconds
+constexpr double kDiscoveryAnnounceS = 2.0;  // bounds a restarted agent's late discovery (docs/dds.md)
 constexpr std::uint32_t kSocketBufferBytes = 4u << 20;
+constexpr const char* kLoopbackOnly = "127.0.0.1";  // the interface white list of the default profile
 constexpr unsigned kMutationTries = 250;  // default 100 caps a host at ~100 participants
 
 void keep_last(fdds::HistoryQosPolicy& h, fdds::ResourceLimitsQosPolicy& r, int depth, int instances,
@@ -96,6 +97,8 @@ fdds::DomainParticipantQos builtin_participant_qos() {
   // 4 MB socket buffers: default-sized ones overflow by the million in a K=100 swarm on 2 cores.
   udp->sendBufferSize = kSocketBufferBytes;
   udp->receiveBufferSize = kSocketBufferBytes;
+  // Loopback only, as the XML profile fdpe_participant: nothing leaves the host by default.
+  udp->interfaceWhiteList.emplace_back(kLoopbackOnly);
   q.transport().user_transports.push_back(udp);
   return q;
 }

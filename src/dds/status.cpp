@@ -29,6 +29,7 @@ void StatusPublisher::publish(const AgentStatus& s) {
   auto& o = impl_->out;
   o.agent(s.agent);
   o.run_id(s.run_id);
+  o.incarnation(s.incarnation);
   o.run(s.run);
   o.epoch(s.epoch);
   o.iteration(s.iteration);
@@ -68,6 +69,7 @@ struct StatusSubscriber::Impl {
       AgentStatus s;
       s.agent = w.agent();
       s.run_id = w.run_id().to_string();
+      s.incarnation = w.incarnation();
       s.run = w.run();
       s.epoch = w.epoch();
       s.iteration = w.iteration();

@@ -7,6 +7,7 @@
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
+#include <fastdds/rtps/transport/shared_mem/SharedMemTransportDescriptor.h>
 
 #include <cstdlib>
 #include <stdexcept>
@@ -21,6 +22,7 @@
 namespace {
 
 namespace fdds = eprosima::fastdds::dds;
+constexpr std::uint32_t kXmlSocketBuffer = 4194304;  // <sendBufferSize>/<receiveBufferSize> in the XML
 using fdpe::dds::detail::Endpoint;
 using fdpe::dds::detail::ReturnCode_t;
 
@@ -96,14 +98,31 @@ TEST(DdsProfiles, XmlMatchesBuiltInQos) {
     ASSERT_NE(b, nullptr);
     EXPECT_EQ(x->sendBufferSize, b->sendBufferSize);
     EXPECT_EQ(x->receiveBufferSize, b->receiveBufferSize);
+    // Loopback only in both: a default swarm sends nothing off the host.
+    EXPECT_EQ(x->interfaceWhiteList, std::vector<std::string>{"127.0.0.1"});
+    EXPECT_EQ(b->interfaceWhiteList, std::vector<std::string>{"127.0.0.1"});
   }
-  // The shared-memory variant differs only in its transports.
-  fdds::DomainParticipantQos shm;
-  ASSERT_EQ(fdds::DomainParticipantFactory::get_instance()->get_participant_qos_from_profile("fdpe_participant_shm", shm),
-            ReturnCode_t::RETCODE_OK);
-  EXPECT_TRUE(shm.transport().use_builtin_transports);
-  EXPECT_EQ(shm.wire_protocol().builtin.discovery_config.leaseDuration, bd.leaseDuration);
-  EXPECT_EQ(shm.wire_protocol().builtin.mutation_tries, built.wire_protocol().builtin.mutation_tries);
+  // The LAN and shared-memory variants differ only in their transports: every interface, or
+  // shared memory plus loopback UDP.
+  fdds::DomainParticipantQos lan, shm;
+  auto* factory = fdds::DomainParticipantFactory::get_instance();
+  ASSERT_EQ(factory->get_participant_qos_from_profile("fdpe_participant_lan", lan), ReturnCode_t::RETCODE_OK);
+  ASSERT_EQ(factory->get_participant_qos_from_profile("fdpe_participant_shm", shm), ReturnCode_t::RETCODE_OK);
+  for (const auto* v : {&lan, &shm}) {
+    EXPECT_FALSE(v->transport().use_builtin_transports);
+    EXPECT_EQ(v->wire_protocol().builtin.discovery_config.leaseDuration, bd.leaseDuration);
+    EXPECT_EQ(v->wire_protocol().builtin.mutation_tries, built.wire_protocol().builtin.mutation_tries);
+  }
+  ASSERT_EQ(lan.transport().user_transports.size(), 1u);
+  const auto* lan_udp = dynamic_cast<const eprosima::fastdds::rtps::UDPv4TransportDescriptor*>(
+      lan.transport().user_transports[0].get());
+  ASSERT_NE(lan_udp, nullptr);
+  EXPECT_TRUE(lan_udp->interfaceWhiteList.empty());
+  EXPECT_EQ(lan_udp->receiveBufferSize, kXmlSocketBuffer);
+  ASSERT_EQ(shm.transport().user_transports.size(), 2u);
+  EXPECT_NE(dynamic_cast<const eprosima::fastdds::rtps::SharedMemTransportDescriptor*>(
+                shm.transport().user_transports[0].get()),
+            nullptr);
 
   auto* dp = p.impl().participant;
   auto* pub = dp->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);

@@ -445,6 +445,7 @@ TEST(DdsStatus, LatestPerAgentAndWaitUntil) {
     fdpe::dds::AgentStatus s;
     s.agent = k;
     s.run_id = "run-s";
+    s.incarnation = 0x100000000ULL + static_cast<std::uint64_t>(k);
     s.state = "running";
     pub.publish(s);
     s.state = "done";
@@ -470,6 +471,7 @@ TEST(DdsStatus, LatestPerAgentAndWaitUntil) {
   const auto& m = sub.latest();
   EXPECT_EQ(m.size(), 3u);
   EXPECT_EQ(m.at(2).epoch, 2000);
+  EXPECT_EQ(m.at(2).incarnation, 0x100000002ULL);
   EXPECT_TRUE(same_bits(m.at(2).theta, {-9.0953, -1.36152, -4.45261}));
   EXPECT_TRUE(std::isnan(m.at(1).sq_emp_error));
   EXPECT_GT(m.at(0).timestamp_ns, 0);

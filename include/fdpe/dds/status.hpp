@@ -21,6 +21,7 @@ namespace fdpe::dds {
 struct AgentStatus {
   int agent = 0;
   std::string run_id;
+  std::uint64_t incarnation = 0;  ///< the sending process's incarnation (new at every start)
   std::uint32_t run = 0;
   std::int64_t epoch = 0;
   std::int32_t iteration = 0;
