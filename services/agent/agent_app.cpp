@@ -124,6 +124,21 @@ AgentApp::AgentApp(config::Config cfg, AgentOptions opts) : cfg_(std::move(cfg))
           "): refusing to resume; --fresh discards it");
     checkpoint_ = std::move(loaded.checkpoint);
     checkpoint_generation_ = loaded.generation;
+    // The thetas the checkpoint names come back from the results journal; the records after
+    // them are cut, to be recomputed.
+    try {
+      state_->journal().replay(checkpoint_->journal_records, checkpoint_->journal_chain, checkpoint_->runs);
+    } catch (const core::StateError& e) {
+      throw core::StateError(std::string(e.what()) + "; --fresh discards the state and starts over");
+    }
+    for (std::size_t i = 0; i < checkpoint_->runs.size(); ++i)
+      if (checkpoint_->runs[i].theta_per_epoch.size() != checkpoint_->recorded.at(i))
+        throw core::StateError(state_->journal().path().string() + " holds " +
+                               std::to_string(checkpoint_->runs[i].theta_per_epoch.size()) + " thetas of run " +
+                               checkpoint_->runs[i].name + ", its checkpoint " + std::to_string(checkpoint_->recorded[i]) +
+                               "; --fresh discards the state and starts over");
+  } else {
+    state_->journal().reset();  // no checkpoint: the session starts from its beginning
   }
 }
 
@@ -275,12 +290,15 @@ int AgentApp::run() {
     c.agent = id;
     c.position = r.position();
     c.exchange = exchange.save();
-    c.runs = recorder.snapshot();
+    c.runs = recorder.summary(&c.recorded);
+    c.journal_records = state_->journal().records();
+    c.journal_chain = state_->journal().chain();
     return c;
   });
   MatchedAtStart matched(exchange);
   for (core::RunnerObserver* o : std::initializer_list<core::RunnerObserver*>{&recorder, &logger, &reporter, &checkpointer, &matched})
     runner.add_observer(*o);
+  recorder.set_journal(&state_->journal());
   if (checkpoint_) {
     recorder.restore(checkpoint_->runs);
     exchange.restore(checkpoint_->exchange);
@@ -299,7 +317,9 @@ int AgentApp::run() {
     done.agent = id;
     done.complete = true;
     done.position = runner.position();
-    done.runs = recorder.snapshot();
+    done.runs = recorder.summary(&done.recorded);
+    done.journal_records = state_->journal().records();
+    done.journal_chain = state_->journal().chain();
     writer.submit(std::move(done));
     writer.flush();
   } else if (outcome != core::RunnerOutcome::kStopped && outcome != core::RunnerOutcome::kDiverged) {

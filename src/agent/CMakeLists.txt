@@ -3,6 +3,7 @@
 # an AgentRunner's progress into results, JSON logs, DDS status and checkpoints.
 add_library(fdpe_agent STATIC
   checkpoint.cpp
+  journal.cpp
   state.cpp
   observers.cpp
 )

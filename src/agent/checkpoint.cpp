@@ -13,7 +13,7 @@ namespace fdpe::agent {
 namespace {
 
 using json = nlohmann::json;
-constexpr int kCheckpointSchema = 1;
+constexpr int kCheckpointSchema = 2;  // 2: thetas in the results journal
 constexpr int kDataSchema = 1;
 
 // Doubles travel as their bytes (little-endian IEEE-754), never through text or a float32
@@ -102,17 +102,22 @@ std::vector<std::uint8_t> encode(const AgentCheckpoint& c) {
   for (const auto& l : c.exchange.received)
     lanes.push_back({{"agent", l.agent}, {"first", l.first}, {"rounds", pack_all(l.rounds)}});
   j["exchange"] = {{"sent_first", c.exchange.sent_first}, {"sent", pack_all(c.exchange.sent)}, {"received", lanes}};
+  if (c.recorded.size() != c.runs.size())
+    throw std::logic_error("agent checkpoint: " + std::to_string(c.runs.size()) + " runs but " +
+                           std::to_string(c.recorded.size()) + " record counts");
   json runs = json::array();
-  for (const auto& r : c.runs) {
+  for (std::size_t i = 0; i < c.runs.size(); ++i) {
+    const auto& r = c.runs[i];
     runs.push_back({{"name", r.name},
                     {"algorithm", core::to_string(r.kind)},
-                    {"theta_per_epoch", pack_all(r.theta_per_epoch)},
+                    {"recorded", c.recorded[i]},
                     {"diverged", r.diverged},
                     {"error", r.error},
                     {"seconds", r.seconds},
                     {"iterations", r.iterations}});
   }
   j["runs"] = runs;
+  j["journal"] = {{"records", c.journal_records}, {"chain", c.journal_chain}};
   return json::to_cbor(j);
 }
 
@@ -144,13 +149,20 @@ AgentCheckpoint decode_checkpoint(const std::vector<std::uint8_t>& bytes) {
       report::AgentRunResult rr;
       rr.name = r.at("name").get<std::string>();
       rr.kind = core::parse_algorithm_kind(r.at("algorithm").get<std::string>());
-      rr.theta_per_epoch = unpack_all(r.at("theta_per_epoch"), "runs.theta_per_epoch");
+      c.recorded.push_back(r.at("recorded").get<std::uint64_t>());
       rr.diverged = r.at("diverged").get<bool>();
       rr.error = r.at("error").get<std::string>();
       rr.seconds = r.at("seconds").get<double>();
       rr.iterations = r.at("iterations").get<std::int64_t>();
       c.runs.push_back(std::move(rr));
     }
+    c.journal_records = j.at("journal").at("records").get<std::uint64_t>();
+    c.journal_chain = j.at("journal").at("chain").get<std::uint64_t>();
+    std::uint64_t sum = 0;
+    for (auto n : c.recorded) sum += n;
+    if (sum != c.journal_records)
+      throw core::StateError("agent checkpoint: its runs record " + std::to_string(sum) + " thetas, its journal count is " +
+                             std::to_string(c.journal_records));
     return c;
   });
 }

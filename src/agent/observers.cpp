@@ -55,7 +55,8 @@ void ResultsRecorder::on_run_start(const core::AgentRunner& r) {
   current_ = r.run_index();
   auto& rec = runs_.at(current_);
   if (!r.resumed()) {
-    rec.theta_per_epoch = {theta_of(r)};
+    rec.theta_per_epoch.clear();
+    record(current_, theta_of(r));
     rec.diverged = false;
     rec.error.clear();
     rec.seconds = 0.0;
@@ -66,8 +67,14 @@ void ResultsRecorder::on_run_start(const core::AgentRunner& r) {
 
 void ResultsRecorder::on_epoch_end(const core::AgentRunner& r) {
   auto& rec = runs_.at(r.run_index());
-  rec.theta_per_epoch.push_back(theta_of(r));
+  record(r.run_index(), theta_of(r));
   rec.iterations += r.schedule().iterations;
+}
+
+void ResultsRecorder::record(std::uint32_t run, std::vector<double> theta) {
+  auto& list = runs_.at(run).theta_per_epoch;
+  if (journal_ != nullptr) journal_->append(run, static_cast<std::uint32_t>(list.size()), theta);
+  list.push_back(std::move(theta));
 }
 
 void ResultsRecorder::on_run_end(const core::AgentRunner& r) {
@@ -75,7 +82,7 @@ void ResultsRecorder::on_run_end(const core::AgentRunner& r) {
   if (r.divergence()) {
     rec.diverged = true;
     rec.error = r.divergence()->what();
-    rec.theta_per_epoch.push_back(theta_of(r));
+    record(r.run_index(), theta_of(r));
   }
   if (since_) rec.seconds += std::chrono::duration<double>(Clock::now() - *since_).count();
   since_.reset();
@@ -83,6 +90,25 @@ void ResultsRecorder::on_run_end(const core::AgentRunner& r) {
 
 std::vector<report::AgentRunResult> ResultsRecorder::snapshot() const {
   auto out = runs_;
+  if (since_) out.at(current_).seconds += std::chrono::duration<double>(Clock::now() - *since_).count();
+  return out;
+}
+
+std::vector<report::AgentRunResult> ResultsRecorder::summary(std::vector<std::uint64_t>* recorded) const {
+  std::vector<report::AgentRunResult> out;
+  out.reserve(runs_.size());
+  recorded->clear();
+  for (const auto& r : runs_) {
+    report::AgentRunResult s;
+    s.name = r.name;
+    s.kind = r.kind;
+    s.diverged = r.diverged;
+    s.error = r.error;
+    s.seconds = r.seconds;
+    s.iterations = r.iterations;
+    out.push_back(std::move(s));
+    recorded->push_back(r.theta_per_epoch.size());
+  }
   if (since_) out.at(current_).seconds += std::chrono::duration<double>(Clock::now() - *since_).count();
   return out;
 }

@@ -23,6 +23,7 @@ fs::path make_dir(const fs::path& d) {
 AgentState::AgentState(fs::path dir) : dir_(std::move(dir)), lock_(dir_) {
   checkpoints_ = std::make_unique<runtime::CheckpointStore>(make_dir(dir_ / "checkpoints"), 2);
   data_ = std::make_unique<runtime::CheckpointStore>(make_dir(dir_ / "data"), 1);
+  journal_ = std::make_unique<ResultsJournal>(dir_ / "results.journal");
 }
 
 std::uint32_t AgentState::count_start() {
@@ -62,7 +63,11 @@ AgentState::Loaded AgentState::load_checkpoint() {
   }
 }
 
-std::uint64_t AgentState::save_checkpoint(const AgentCheckpoint& c) { return checkpoints_->save(encode(c)); }
+std::uint64_t AgentState::save_checkpoint(const AgentCheckpoint& c) {
+  // The journal records the checkpoint names are durable before the checkpoint is.
+  journal_->sync();
+  return checkpoints_->save(encode(c));
+}
 
 std::optional<DataCopy> AgentState::load_data(std::string* problem) {
   runtime::LoadResult r = data_->load_latest();
@@ -83,6 +88,7 @@ void AgentState::save_data(const DataCopy& d) { data_->save(encode(d)); }
 void AgentState::discard() {
   checkpoints_->discard_all();
   data_->discard_all();
+  journal_->reset();
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(dir_ / "checkpoints", ec))
     if (e.path().extension() == ".undecodable") fs::remove(e.path(), ec);

@@ -317,6 +317,35 @@ TEST(Durable, WhenNoCheckpointIsGoodTheAgentRefusesToStartWithExit2) {
   done(s);
 }
 
+TEST(Durable, ADamagedResultsJournalIsExit2NotASilentResume) {
+  // The thetas a checkpoint names live in results.journal: a flipped bit among them must stop
+  // the agent (exit 2, the file named, --fresh offered), never give it other results.
+  const Swarm s = make_swarm("journal", 3, 60, false, 14);
+  Procs p(s);
+  p.datagen();
+  for (int k = 0; k < 3; ++k) p.agent(k);
+  ASSERT_TRUE(reached_epochs(p.agent_log(1), 5)) << p.agent_errs();
+  p.agent_proc(1).signal(SIGKILL);
+  ASSERT_EQ(p.agent_proc(1).wait(30), 128 + SIGKILL);
+  const fs::path journal = s.results() / "state" / "agent-1" / "results.journal";
+  ASSERT_GT(fs::file_size(journal), 16u + 60u);
+  {
+    std::fstream f(journal, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekg(16 + 20);  // inside the first record's theta
+    const char c = static_cast<char>(f.get());
+    f.seekp(16 + 20);
+    f.put(static_cast<char>(c ^ 0x01));
+  }
+  p.agent(1);
+  EXPECT_EQ(p.agent_proc(1).wait(60), 2) << p.agent_errs();
+  const std::string err = p.agent_proc(1).err();
+  EXPECT_NE(err.find(journal.string() + ": record 0"), std::string::npos) << err;
+  EXPECT_NE(err.find("hash chain broken"), std::string::npos) << err;
+  EXPECT_NE(err.find("--fresh"), std::string::npos) << err;
+  for (int k : {0, 2}) p.agent_proc(k).signal(SIGTERM);
+  done(s);
+}
+
 TEST(Durable, ACheckpointOfAnotherRunIsRefusedAndFreshDiscardsIt) {
   Swarm s = make_swarm("otherrun", 1, 3, false, 10);
   Procs p(s);

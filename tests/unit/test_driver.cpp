@@ -26,6 +26,8 @@
 #include <vector>
 
 #include "fdpe/agent/checkpoint.hpp"
+#include "fdpe/agent/journal.hpp"
+#include "fdpe/agent/observers.hpp"
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/errors.hpp"
 #include "fdpe/core/exchange.hpp"
@@ -1604,7 +1606,6 @@ agent::AgentCheckpoint sample_checkpoint() {
   report::AgentRunResult r0;
   r0.name = "fast_diffusion";
   r0.kind = core::AlgorithmKind::kFastDiffusion;
-  r0.theta_per_epoch = {{0.0, 0.0, 0.0}, extremes(), {-0.0, kDenorm, -kMax}};
   r0.seconds = 1.25;
   r0.iterations = (1ll << 40) + 3;
   report::AgentRunResult r1;
@@ -1620,6 +1621,9 @@ agent::AgentCheckpoint sample_checkpoint() {
   r2.seconds = 1e-300;
   r2.iterations = 1;
   c.runs = {r0, r1, r2};
+  c.recorded = {3, 4000000000ull, 0};  // thetas live in the results journal
+  c.journal_records = 4000000003ull;
+  c.journal_chain = 0xF00DFACE12345678ull;
   return c;
 }
 
@@ -1653,10 +1657,11 @@ void expect_same_checkpoint(const agent::AgentCheckpoint& a, const agent::AgentC
     EXPECT_EQ(x.error, y.error);
     EXPECT_EQ(bits(x.seconds), bits(y.seconds));
     EXPECT_EQ(x.iterations, y.iterations);
-    ASSERT_EQ(x.theta_per_epoch.size(), y.theta_per_epoch.size());
-    for (std::size_t j = 0; j < x.theta_per_epoch.size(); ++j)
-      EXPECT_TRUE(same_bits(x.theta_per_epoch[j], y.theta_per_epoch[j])) << j;
+    EXPECT_TRUE(y.theta_per_epoch.empty());  // not in the checkpoint
   }
+  EXPECT_EQ(a.recorded, b.recorded);
+  EXPECT_EQ(a.journal_records, b.journal_records);
+  EXPECT_EQ(a.journal_chain, b.journal_chain);
 }
 
 std::string state_error_of(const std::vector<std::uint8_t>& bytes, bool data_copy = false) {
@@ -1728,13 +1733,13 @@ TEST(DriverCheckpoint, GarbageTruncatedAndOtherSchemasThrowStateError) {
   }
 
   nlohmann::json j = nlohmann::json::from_cbor(bytes);
-  for (int schema : {0, 2, 99}) {
+  for (int schema : {0, 1, 99}) {  // 1: thetas inside, before the results journal
     j["schema"] = schema;
     const std::string m = state_error_of(nlohmann::json::to_cbor(j));
     EXPECT_NE(m.find("schema " + std::to_string(schema)), std::string::npos) << m;
     EXPECT_EQ(m.find('\n'), std::string::npos) << m;
   }
-  j["schema"] = 1;
+  j["schema"] = 2;
   ASSERT_EQ(state_error_of(nlohmann::json::to_cbor(j)), "");  // the edited copy is otherwise valid
   // A packed vector list that is not byte strings, not a whole number of doubles, or whose
   // lengths disagree with its values.
@@ -1755,6 +1760,13 @@ TEST(DriverCheckpoint, GarbageTruncatedAndOtherSchemasThrowStateError) {
   expect_one_line_state_error(nlohmann::json::to_cbor(bad));
   bad = j;
   bad.erase("runs");
+  expect_one_line_state_error(nlohmann::json::to_cbor(bad));
+  // The journal's count must be the runs' counts summed.
+  bad = j;
+  bad["journal"]["records"] = 4000000002ull;
+  EXPECT_NE(state_error_of(nlohmann::json::to_cbor(bad)).find("journal count"), std::string::npos);
+  bad = j;
+  bad.erase("journal");
   expect_one_line_state_error(nlohmann::json::to_cbor(bad));
   // A dataset copy is not a checkpoint, and the other way round.
   expect_one_line_state_error(agent::encode(agent::DataCopy{}));
@@ -1960,6 +1972,203 @@ TEST(DriverAgentResults, ReadErrorsNameThePath) {
     EXPECT_NE(std::string(e.what()).find(blocker.string()), std::string::npos) << e.what();
   }
   fs::remove_all(dir);
+}
+
+// ---- the results journal ----------------------------------------------------------------------
+
+std::vector<report::AgentRunResult> empty_runs(std::size_t n) { return std::vector<report::AgentRunResult>(n); }
+
+std::vector<double> theta_for(std::uint32_t run, std::uint32_t index) {
+  return {static_cast<double>(run) + 0.25, -static_cast<double>(index), index % 2 == 0 ? kDenorm : -0.0};
+}
+
+/// A journal at `file` with `per_run[r]` records of run r; returns the chain after each record.
+std::vector<std::uint64_t> write_journal(const fs::path& file, const std::vector<std::uint32_t>& per_run) {
+  agent::ResultsJournal j(file);
+  j.reset();
+  std::vector<std::uint64_t> chains;
+  for (std::uint32_t r = 0; r < per_run.size(); ++r)
+    for (std::uint32_t i = 0; i < per_run[r]; ++i) {
+      j.append(r, i, theta_for(r, i));
+      chains.push_back(j.chain());
+    }
+  j.sync();
+  return chains;
+}
+
+std::string journal_error(const fs::path& file, std::uint64_t count, std::uint64_t chain, std::size_t runs = 2) {
+  agent::ResultsJournal j(file);
+  auto rs = empty_runs(runs);
+  try {
+    j.replay(count, chain, rs);
+  } catch (const core::StateError& e) {
+    return e.what();
+  } catch (const std::exception& e) {
+    return std::string("not a StateError: ") + e.what();
+  }
+  return "";
+}
+
+TEST(DriverJournal, ReplaysEveryRunsThetasBitForBitAndCutsWhatFollows) {
+  const fs::path dir = temp_dir("journal-replay");
+  fs::create_directories(dir);
+  const fs::path file = dir / "results.journal";
+  const auto chains = write_journal(file, {3, 2});
+  ASSERT_EQ(chains.size(), 5u);
+  {
+    agent::ResultsJournal j(file);
+    auto rs = empty_runs(2);
+    j.replay(5, chains[4], rs);
+    ASSERT_EQ(rs[0].theta_per_epoch.size(), 3u);
+    ASSERT_EQ(rs[1].theta_per_epoch.size(), 2u);
+    for (std::uint32_t r = 0; r < 2; ++r)
+      for (std::uint32_t i = 0; i < rs[r].theta_per_epoch.size(); ++i)
+        EXPECT_TRUE(same_bits(rs[r].theta_per_epoch[i], theta_for(r, i))) << r << "," << i;
+    EXPECT_EQ(j.records(), 5u);
+    EXPECT_EQ(j.chain(), chains[4]);
+  }
+  const auto full = fs::file_size(file);
+  {
+    // A checkpoint older than the journal's end: the records after it are cut, and the agent
+    // appends its recomputed ones from there.
+    agent::ResultsJournal j(file);
+    auto rs = empty_runs(2);
+    j.replay(2, chains[1], rs);
+    EXPECT_EQ(rs[0].theta_per_epoch.size(), 2u);
+    EXPECT_TRUE(rs[1].theta_per_epoch.empty());
+    EXPECT_LT(fs::file_size(file), full);
+    j.append(0, 2, theta_for(0, 2));
+    j.append(1, 0, theta_for(1, 0));
+    j.append(1, 1, theta_for(1, 1));
+    EXPECT_EQ(j.chain(), chains[4]);  // the same records give the same chain
+    j.sync();
+  }
+  EXPECT_EQ(fs::file_size(file), full);
+  EXPECT_EQ(journal_error(file, 5, chains[4]), "");
+  // Zero records of a fresh session: nothing to read, everything cut.
+  EXPECT_EQ(journal_error(file, 0, 0), "");
+  EXPECT_EQ(fs::file_size(file), 16u);
+  fs::remove_all(dir);
+}
+
+TEST(DriverJournal, DamageMissingRecordsAndForeignJournalsAreStateErrors) {
+  const fs::path dir = temp_dir("journal-damage");
+  fs::create_directories(dir);
+  const fs::path file = dir / "results.journal";
+  const auto chains = write_journal(file, {3, 2});
+  const auto size = fs::file_size(file);
+  auto read_all = [&] {
+    std::ifstream in(file, std::ios::binary);
+    return std::vector<char>((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  };
+  auto write_all = [&](const std::vector<char>& b) {
+    std::ofstream out(file, std::ios::binary | std::ios::trunc);
+    out.write(b.data(), static_cast<std::streamsize>(b.size()));
+  };
+  const std::vector<char> good = read_all();
+  ASSERT_EQ(good.size(), size);
+  // Every single flipped bit, anywhere in the file, is found (header or record).
+  for (std::size_t at = 0; at < good.size(); ++at) {
+    SCOPED_TRACE("byte " + std::to_string(at));
+    std::vector<char> bad = good;
+    bad[at] = static_cast<char>(bad[at] ^ 0x10);
+    write_all(bad);
+    const std::string m = journal_error(file, 5, chains[4]);
+    EXPECT_FALSE(m.empty());
+    EXPECT_EQ(m.rfind("not a StateError", 0), std::string::npos) << m;
+    EXPECT_NE(m.find(file.string()), std::string::npos) << m;
+    EXPECT_EQ(m.find('\n'), std::string::npos) << m;
+    if (::testing::Test::HasFailure()) break;
+  }
+  // Cut anywhere inside the checkpoint's records: missing.
+  for (std::size_t n : {std::size_t{0}, std::size_t{10}, std::size_t{16}, good.size() / 2, good.size() - 1}) {
+    write_all(std::vector<char>(good.begin(), good.begin() + static_cast<std::ptrdiff_t>(n)));
+    const std::string m = journal_error(file, 5, chains[4]);
+    EXPECT_FALSE(m.empty()) << n;
+    EXPECT_EQ(m.rfind("not a StateError", 0), std::string::npos) << m;
+  }
+  write_all(good);
+  // A checkpoint that names more records than there are, or another chain.
+  EXPECT_NE(journal_error(file, 6, chains[4]).find("missing"), std::string::npos);
+  EXPECT_NE(journal_error(file, 5, chains[3]).find("hash chain differs"), std::string::npos);
+  // Another agent's journal (other thetas): the same count, another chain.
+  {
+    agent::ResultsJournal j(dir / "other.journal");
+    j.reset();
+    for (std::uint32_t i = 0; i < 5; ++i) j.append(i < 3 ? 0 : 1, i < 3 ? i : i - 3, {1.0, 2.0, 3.0});
+  }
+  EXPECT_NE(journal_error(dir / "other.journal", 5, chains[4]).find("hash chain differs"), std::string::npos);
+  // Fewer runs configured than the journal holds: out of order, not an out-of-range access.
+  EXPECT_NE(journal_error(file, 5, chains[4], 1).find("out of order"), std::string::npos);
+  fs::remove_all(dir);
+}
+
+TEST(DriverJournal, AppendNeedsReplayOrResetAndResetRepairsABadHeader) {
+  const fs::path dir = temp_dir("journal-header");
+  fs::create_directories(dir);
+  const fs::path file = dir / "results.journal";
+  write_journal(file, {1});
+  {
+    agent::ResultsJournal j(file);  // an existing journal: its position is not known yet
+    EXPECT_THROW(j.append(0, 1, {1.0}), std::logic_error);
+  }
+  {
+    std::ofstream out(file, std::ios::binary | std::ios::trunc);
+    out << "not a journal at all";
+  }
+  EXPECT_NE(journal_error(file, 0, 0).find("bad header"), std::string::npos);
+  {
+    agent::ResultsJournal j(file);
+    j.reset();  // what --fresh does
+    j.append(0, 0, {1.0});
+    EXPECT_EQ(j.records(), 1u);
+  }
+  fs::remove_all(dir);
+}
+
+TEST(DriverJournal, CheckpointSizeDoesNotGrowWithEpochsAndTheJournalReplaysTheResults) {
+  // A real session: the recorder appends every epoch's theta to the journal; the checkpoint
+  // holds only counts. 4 and 40 epochs must give checkpoints of about the same size, and the
+  // journal must give back exactly what the recorder holds.
+  std::vector<std::size_t> sizes;
+  for (std::int64_t epochs : {4, 40}) {
+    SCOPED_TRACE(std::to_string(epochs) + " epochs");
+    const config::Config cfg = two_agent_config(epochs);
+    const Session s(cfg, {run_named(cfg, "fast_diffusion"), run_named(cfg, "gtd2")});
+    TestNetwork net(s.sc.net.graph, s.schedule);
+    auto rs = s.runners(net);
+    const fs::path dir = temp_dir("journal-size-" + std::to_string(epochs));
+    fs::create_directories(dir);
+    agent::ResultsJournal journal(dir / "results.journal");
+    journal.reset();
+    agent::ResultsRecorder recorder(s.runs);
+    recorder.set_journal(&journal);
+    rs[0]->add_observer(recorder);
+    ASSERT_TRUE(drive(rs));
+    agent::AgentCheckpoint c;
+    c.runs = recorder.summary(&c.recorded);
+    c.journal_records = journal.records();
+    c.journal_chain = journal.chain();
+    ASSERT_EQ(c.recorded, (std::vector<std::uint64_t>{static_cast<std::uint64_t>(epochs) + 1,
+                                                      static_cast<std::uint64_t>(epochs) + 1}));
+    sizes.push_back(agent::encode(c).size());
+    journal.sync();
+
+    const agent::AgentCheckpoint d = agent::decode_checkpoint(agent::encode(c));
+    agent::ResultsJournal reopened(dir / "results.journal");
+    auto runs = d.runs;
+    reopened.replay(d.journal_records, d.journal_chain, runs);
+    const auto expected = recorder.snapshot();
+    ASSERT_EQ(runs.size(), expected.size());
+    for (std::size_t r = 0; r < runs.size(); ++r) {
+      ASSERT_EQ(runs[r].theta_per_epoch.size(), expected[r].theta_per_epoch.size());
+      for (std::size_t e = 0; e < runs[r].theta_per_epoch.size(); ++e)
+        EXPECT_TRUE(same_bits(runs[r].theta_per_epoch[e], expected[r].theta_per_epoch[e])) << r << "," << e;
+    }
+    fs::remove_all(dir);
+  }
+  // CBOR integers grow by a byte or two; the thetas (36 more per run) do not enter.
+  EXPECT_LE(sizes[1], sizes[0] + 16) << sizes[0] << " vs " << sizes[1];
 }
 
 }  // namespace

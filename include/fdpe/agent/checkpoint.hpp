@@ -22,7 +22,14 @@ struct AgentCheckpoint {
   bool complete = false;          ///< the end barrier passed: nothing is left to do
   core::RunnerPosition position;  ///< run and algorithm state (RNG streams, epoch, iteration, iterates)
   net::PeerProtocol::State exchange;  ///< own and received vectors of the retention window
-  std::vector<report::AgentRunResult> runs;  ///< results so far, the current run's included
+  /// Results so far, the current run's included, without their thetas (encode ignores them;
+  /// decode returns them empty): those are the first `journal_records` records of the results
+  /// journal (agent/journal.hpp), `recorded[i]` of them run i's, and the journal's hash chain
+  /// after them is `journal_chain`. So the checkpoint's size does not grow with the epochs.
+  std::vector<report::AgentRunResult> runs;
+  std::vector<std::uint64_t> recorded;  ///< one per run: its records in the journal
+  std::uint64_t journal_records = 0;
+  std::uint64_t journal_chain = 0;
 };
 
 /// CBOR with a schema number. decode throws core::StateError with a one-line reason.

@@ -28,18 +28,25 @@ struct References {
 class ResultsRecorder final : public core::RunnerObserver {
  public:
   explicit ResultsRecorder(const std::vector<config::RunConfig>& runs);
-  /// Continues from a checkpoint's records.
+  /// Continues from a checkpoint's records (their thetas replayed from the journal).
   void restore(std::vector<report::AgentRunResult> runs);
+  /// Appends every theta recorded from now on to `journal` (null: none).
+  void set_journal(ResultsJournal* journal) { journal_ = journal; }
   void on_run_start(const core::AgentRunner& r) override;
   void on_epoch_end(const core::AgentRunner& r) override;
   void on_run_end(const core::AgentRunner& r) override;
   /// The records so far; the running run's seconds include the time until now.
   std::vector<report::AgentRunResult> snapshot() const;
+  /// What a checkpoint stores: snapshot() without the thetas (they are in the journal), and
+  /// each run's theta count in *recorded.
+  std::vector<report::AgentRunResult> summary(std::vector<std::uint64_t>* recorded) const;
 
  private:
+  void record(std::uint32_t run, std::vector<double> theta);
   std::vector<report::AgentRunResult> runs_;
   std::optional<std::chrono::steady_clock::time_point> since_;  ///< the running run's clock
   std::uint32_t current_ = 0;
+  ResultsJournal* journal_ = nullptr;
 };
 
 /// Logs run_start, one "epoch" line per epoch (theta, iterations/s, errors once the references

@@ -5,8 +5,10 @@
 //   starts                       how many times the agent started (its incarnations count up)
 //   checkpoints/checkpoint-*.bin the last two checkpoints (runtime::CheckpointStore)
 //   data/checkpoint-*.bin        the agent's own copy of its dataset, kept on first receipt
+//   results.journal              every recorded theta, appended (agent/journal.hpp)
 //
-// Thread safety: none; the agent thread uses it.
+// Thread safety: the agent thread uses it, except save_checkpoint(), which the checkpoint writer
+// thread calls (one at a time).
 #include <cstdint>
 #include <filesystem>
 #include <memory>
@@ -14,6 +16,7 @@
 #include <vector>
 
 #include "fdpe/agent/checkpoint.hpp"
+#include "fdpe/agent/journal.hpp"
 #include "fdpe/runtime/checkpoint_store.hpp"
 #include "fdpe/runtime/state_dir.hpp"
 
@@ -44,7 +47,8 @@ class AgentState {
     std::vector<Rejected> rejected;
   };
   Loaded load_checkpoint();
-  /// Returns the generation written.
+  /// Syncs the results journal, then writes `c`. Returns the generation written. Any thread (the
+  /// checkpoint writer's), while the agent thread appends to the journal.
   std::uint64_t save_checkpoint(const AgentCheckpoint& c);
 
   /// The dataset copy, if one is stored and intact (a damaged copy is reported in *problem and
@@ -52,14 +56,18 @@ class AgentState {
   std::optional<DataCopy> load_data(std::string* problem);
   void save_data(const DataCopy& d);
 
-  /// --fresh: removes the checkpoints and the dataset copy (not the start count).
+  /// --fresh: removes the checkpoints and the dataset copy and empties the results journal (not
+  /// the start count).
   void discard();
+  /// The results journal. Opened (not replayed) with the directory; see ResultsJournal.
+  ResultsJournal& journal() { return *journal_; }
 
  private:
   std::filesystem::path dir_;
   runtime::StateDirLock lock_;
   std::unique_ptr<runtime::CheckpointStore> checkpoints_;
   std::unique_ptr<runtime::CheckpointStore> data_;
+  std::unique_ptr<ResultsJournal> journal_;
 };
 
 }  // namespace fdpe::agent
