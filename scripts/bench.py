@@ -33,7 +33,7 @@ def run(cmd, **kw):
 
 
 def small_yaml(tmp, name, agents, epochs, domain, edges=None, only_fd=True, radius=None, q=None, base="small.yaml",
-               checkpoint_every=None):
+               checkpoint_every=None, dds_extra=""):
     text = open(os.path.join(ROOT, "config", base)).read()
 
     def setkey(key, value):
@@ -56,6 +56,7 @@ def small_yaml(tmp, name, agents, epochs, domain, edges=None, only_fd=True, radi
     if only_fd:
         text = re.sub(r"\n  runs:.*?(\n\S)", "\n  runs:\n    - {name: fast_diffusion, algorithm: fast_diffusion, mu_theta: 6.0e-7, mu_omega: 2.0e-7}\\1",
                       text, flags=re.S)
+    text += dds_extra  # small.yaml ends inside its dds: section
     if checkpoint_every is not None:
         text += "agent:\n  checkpoint_every_epochs: %d\n" % checkpoint_every
     path = os.path.join(tmp, name + ".yaml")
@@ -124,7 +125,9 @@ def main():
         results["k10_rss_kb_mean"] = sum(rss) / len(rss)
         results["k10_wall_s"] = wall
         if K100:
-            y = small_yaml(tmp, "bench-k100", 100, 10, 3, radius=0.2, q=0.01)
+            # Discovery of 101 participants on 2 vCPUs can take longer than the default 120 s.
+            y = small_yaml(tmp, "bench-k100", 100, 10, 3, radius=0.2, q=0.01,
+                           dds_extra="  start_timeout_s: 600\n  datagen_linger_s: 600\n")
             summary, rss, wall = swarm(y, os.path.join(tmp, "bench-k100"))
             results["k100_iterations_per_s_per_agent"] = summary["extra"]["iterations_per_s"]["fast_diffusion"]
             results["k100_rss_kb_mean"] = sum(rss) / len(rss)

@@ -72,9 +72,18 @@ ResultsJournal::ResultsJournal(std::filesystem::path file) : path_(std::move(fil
   fd_ = ::open(path_.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0640);
   if (fd_ < 0) throw std::runtime_error("cannot open results journal " + path_.string() + ": " + errno_text());
   struct stat st {};
-  if (::fstat(fd_, &st) != 0) throw std::runtime_error("cannot stat " + path_.string() + ": " + errno_text());
+  if (::fstat(fd_, &st) != 0) {
+    const std::string why = errno_text();
+    ::close(fd_);  // the destructor does not run for a constructor that throws
+    throw std::runtime_error("cannot stat " + path_.string() + ": " + why);
+  }
   if (st.st_size == 0) {
-    reset();
+    try {
+      reset();
+    } catch (...) {
+      ::close(fd_);
+      throw;
+    }
     return;
   }
   std::uint8_t head[kHeader] = {};

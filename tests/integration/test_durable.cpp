@@ -123,6 +123,29 @@ std::vector<fs::path> checkpoint_files(const Swarm& s, int k) {
   return files;
 }
 
+/// Starts the generator and agents 0..K-1, waits until `victim` has logged `epochs` epochs, then
+/// SIGKILLs it and reaps it.
+::testing::AssertionResult start_all_then_kill(Procs& p, int K, int victim, int epochs) {
+  p.datagen();
+  for (int k = 0; k < K; ++k) p.agent(k);
+  if (auto r = reached_epochs(p.agent_log(victim), epochs); !r) return r << "\n" << p.agent_errs();
+  p.agent_proc(victim).signal(SIGKILL);
+  const int code = p.agent_proc(victim).wait(30);
+  if (code != 128 + SIGKILL) return ::testing::AssertionFailure() << "agent " << victim << " exited " << code;
+  return ::testing::AssertionSuccess();
+}
+
+/// Flips the bits of `mask` in the byte at `offset` of `file`.
+void flip_bits(const fs::path& file, std::streamoff offset, char mask) {
+  std::fstream f(file, std::ios::in | std::ios::out | std::ios::binary);
+  f.seekg(offset);
+  char c = 0;
+  f.read(&c, 1);
+  f.seekp(offset);
+  f.put(static_cast<char>(c ^ mask));
+  ASSERT_TRUE(f.good()) << "cannot rewrite byte " << offset << " of " << file;
+}
+
 /// Removes the test's folder, or keeps it (and says where) when the test failed.
 void done(const Swarm& s) {
   if (::testing::Test::HasFailure()) {
@@ -269,22 +292,10 @@ TEST(Durable, ANeighbourThatNeverComesBackMakesEverySurvivorExit3NamingIt) {
 TEST(Durable, ADamagedNewestCheckpointIsDetectedAndThePreviousOneUsed) {
   const Swarm s = make_swarm("corrupt", 5, 60, false, 8);
   Procs p(s);
-  p.datagen();
-  for (int k = 0; k < 5; ++k) p.agent(k);
-  ASSERT_TRUE(reached_epochs(p.agent_log(0), 15));
-  p.agent_proc(0).signal(SIGKILL);
-  ASSERT_EQ(p.agent_proc(0).wait(30), 128 + SIGKILL);
+  ASSERT_TRUE(start_all_then_kill(p, 5, 0, 15));
   auto files = checkpoint_files(s, 0);
   ASSERT_EQ(files.size(), 2u);
-  {  // one flipped bit in the newest checkpoint's payload
-    std::fstream f(files.back(), std::ios::in | std::ios::out | std::ios::binary);
-    f.seekg(100);
-    char c = 0;
-    f.read(&c, 1);
-    c = static_cast<char>(c ^ 0x10);
-    f.seekp(100);
-    f.write(&c, 1);
-  }
+  flip_bits(files.back(), 100, 0x10);  // one flipped bit in the newest checkpoint's payload
   p.agent(0);
   const auto codes = p.wait_agents(300);
   for (const auto& [k, c] : codes) EXPECT_EQ(c, 0) << "agent " << k << "\n" << p.agent_errs();
@@ -299,11 +310,7 @@ TEST(Durable, ADamagedNewestCheckpointIsDetectedAndThePreviousOneUsed) {
 TEST(Durable, WhenNoCheckpointIsGoodTheAgentRefusesToStartWithExit2) {
   const Swarm s = make_swarm("allbad", 3, 60, false, 9);
   Procs p(s);
-  p.datagen();
-  for (int k = 0; k < 3; ++k) p.agent(k);
-  ASSERT_TRUE(reached_epochs(p.agent_log(1), 5)) << p.agent_errs();
-  p.agent_proc(1).signal(SIGKILL);
-  ASSERT_EQ(p.agent_proc(1).wait(30), 128 + SIGKILL);
+  ASSERT_TRUE(start_all_then_kill(p, 3, 1, 5));
   const auto files = checkpoint_files(s, 1);
   ASSERT_FALSE(files.empty()) << p.agent_errs();
   for (const auto& f : files) fs::resize_file(f, 40);  // every checkpoint truncated
@@ -322,20 +329,10 @@ TEST(Durable, ADamagedResultsJournalIsExit2NotASilentResume) {
   // the agent (exit 2, the file named, --fresh offered), never give it other results.
   const Swarm s = make_swarm("journal", 3, 60, false, 14);
   Procs p(s);
-  p.datagen();
-  for (int k = 0; k < 3; ++k) p.agent(k);
-  ASSERT_TRUE(reached_epochs(p.agent_log(1), 5)) << p.agent_errs();
-  p.agent_proc(1).signal(SIGKILL);
-  ASSERT_EQ(p.agent_proc(1).wait(30), 128 + SIGKILL);
+  ASSERT_TRUE(start_all_then_kill(p, 3, 1, 5));
   const fs::path journal = s.results() / "state" / "agent-1" / "results.journal";
   ASSERT_GT(fs::file_size(journal), 16u + 60u);
-  {
-    std::fstream f(journal, std::ios::in | std::ios::out | std::ios::binary);
-    f.seekg(16 + 20);  // inside the first record's theta
-    const char c = static_cast<char>(f.get());
-    f.seekp(16 + 20);
-    f.put(static_cast<char>(c ^ 0x01));
-  }
+  flip_bits(journal, 16 + 20, 0x01);  // inside the first record's theta
   p.agent(1);
   EXPECT_EQ(p.agent_proc(1).wait(60), 2) << p.agent_errs();
   const std::string err = p.agent_proc(1).err();

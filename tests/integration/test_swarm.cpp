@@ -283,7 +283,11 @@ TEST(SwarmDatagen, ServeModeLogsAHeartbeatUntilSigtermThenExits0) {
 
 TEST(SwarmScale, HundredAgentProcessesFinishAShortRun) {
   // K=100 real processes on this host (explicit participant ids above 90 agents). Label: long.
-  Swarm s = make_swarm("scale100", 100, 20, 61);
+  // Discovery of 101 participants on 2 vCPUs (load ~250) took 167 s on 2026-12-15, and the
+  // binary before issue 7 failed the same way: longer than the default 120 s that the agents
+  // wait for their data and the generator for their confirmations. These are the knobs a K=100
+  // deployment on such a host sets; every wait is logged (`waiting`) meanwhile.
+  Swarm s = make_swarm("scale100", 100, 20, 61, "  start_timeout_s: 600\n  datagen_linger_s: 600\n");
   std::string text = test::Process::slurp(s.yaml.string());
   text = std::regex_replace(text, std::regex("radius: 0.5"), "radius: 0.2");
   std::ofstream(s.yaml) << text;
