@@ -9,7 +9,8 @@ the ratio of the medians. Alternating spreads the host's noise over both binarie
 show what each reaches in the quietest moments. With --concurrent, each pair runs both binaries
 at the same time, each pinned to its own CPU (swapping CPUs from pair to pair), so that both
 see the same moments of a host whose speed changes in steps; it then also prints the median of
-the per-pair ratios. Build the previous binary from a worktree:
+the per-pair ratios and, per CPU, the ratio of the two binaries' medians on that CPU (the two
+vCPUs of a shared host can differ in speed by 40 %). Build the previous binary from a worktree:
 
   git worktree add /tmp/prev <commit> && cmake -S /tmp/prev -B /tmp/prev/build -DCMAKE_BUILD_TYPE=Release \\
     && cmake --build /tmp/prev/build -j2 --target bench_sim
@@ -67,6 +68,7 @@ def main():
             sys.exit("bench-sim-ab: %s is not an executable" % b)
     prev, cur = [], []
     cpus = sorted(os.sched_getaffinity(0))
+    on_cpu = {}  # --concurrent: cpu -> ([previous rates], [current rates])
     if a.concurrent and len(cpus) < 2:
         sys.exit("bench-sim-ab: --concurrent needs two CPUs")
     for i in range(a.pairs):
@@ -75,6 +77,8 @@ def main():
             rp, rc = concurrent_pair((a.previous, a.current), pinned, a.filter, a.min_time)
             prev.append(rp)
             cur.append(rc)
+            on_cpu.setdefault(pinned[0], ([], []))[0].append(rp)
+            on_cpu.setdefault(pinned[1], ([], []))[1].append(rc)
         else:
             prev.append(sample(a.previous, a.filter, a.min_time))
             cur.append(sample(a.current, a.filter, a.min_time))
@@ -87,8 +91,16 @@ def main():
     print("current:  median %.2f M, max %.2f M" % (mc / 1e6, max(cur) / 1e6))
     print("current / previous: median %.3f, max %.3f, median of the pairs' ratios %.3f (load at the end %s)" %
           (mc / mp, max(cur) / max(prev), pair_ratio, load))
+    # Two vCPUs of one host need not run at the same speed: compare each binary on the same CPU.
+    per_cpu = {}
+    for c, (p_rates, c_rates) in sorted(on_cpu.items()):
+        if p_rates and c_rates:
+            per_cpu[c] = statistics.median(c_rates) / statistics.median(p_rates)
+            print("cpu %d: previous median %.2f M, current median %.2f M, ratio %.3f" %
+                  (c, statistics.median(p_rates) / 1e6, statistics.median(c_rates) / 1e6, per_cpu[c]))
     print(json.dumps({"benchmark": a.filter, "concurrent": a.concurrent, "previous": prev, "current": cur,
                       "median_ratio": mc / mp, "max_ratio": max(cur) / max(prev), "pair_ratio_median": pair_ratio,
+                      "per_cpu_ratio": per_cpu,
                       "load": float(load)}))
 
 
