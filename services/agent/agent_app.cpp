@@ -131,6 +131,12 @@ AgentApp::AgentApp(config::Config cfg, AgentOptions opts) : cfg_(std::move(cfg))
     } catch (const core::StateError& e) {
       throw core::StateError(std::string(e.what()) + "; --fresh discards the state and starts over");
     }
+    // Runs the saved position has not started have no records (a run start appends its first).
+    const auto& pos = checkpoint_->position;
+    for (std::size_t i = 0; i < checkpoint_->recorded.size(); ++i)
+      if (checkpoint_->recorded[i] != 0 && (i > pos.run || (i == pos.run && pos.algorithm.empty())))
+        throw core::StateError(dir.string() + " holds a checkpoint whose run " + std::to_string(i) +
+                               " has records but was not started; --fresh discards the state and starts over");
     for (std::size_t i = 0; i < checkpoint_->runs.size(); ++i)
       if (checkpoint_->runs[i].theta_per_epoch.size() != checkpoint_->recorded.at(i))
         throw core::StateError(state_->journal().path().string() + " holds " +

@@ -124,37 +124,47 @@ void ResultsJournal::reset() {
 }
 
 void ResultsJournal::replay(std::uint64_t count, std::uint64_t chain, std::vector<report::AgentRunResult>& runs) {
-  if (!header_ok_) throw core::StateError(path_.string() + " is not an FDPE results journal (bad header)");
-  std::vector<std::uint8_t> data(static_cast<std::size_t>(bytes_));
-  std::size_t got = 0;
-  while (got < data.size()) {
-    const ssize_t n = ::pread(fd_, data.data() + got, data.size() - got, static_cast<off_t>(got));
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) throw std::runtime_error("cannot read " + path_.string() + ": " + errno_text());
-    got += static_cast<std::size_t>(n);
-  }
   const std::string where = "results journal " + path_.string();
+  if (!header_ok_) throw core::StateError(where + " is not an FDPE results journal (bad header)");
+  // Record by record, reading only what the checkpoint names: a damaged or hostile length can
+  // neither make it allocate more than one record nor read past the file.
+  auto read_at = [&](std::uint8_t* into, std::size_t size, std::uint64_t offset) {
+    std::size_t got = 0;
+    while (got < size) {
+      const ssize_t n = ::pread(fd_, into + got, size - got, static_cast<off_t>(offset + got));
+      if (n < 0 && errno == EINTR) continue;
+      if (n < 0) throw core::StateError("cannot read " + where + ": " + errno_text());
+      if (n == 0) return false;  // the file ends first
+      got += static_cast<std::size_t>(n);
+    }
+    return true;
+  };
   for (auto& r : runs) r.theta_per_epoch.clear();
-  std::size_t at = kHeader;
+  std::vector<std::uint8_t> rec;
+  std::uint64_t at = kHeader;
   std::uint64_t h = 0;
   std::uint32_t last_run = 0;
   for (std::uint64_t i = 0; i < count; ++i) {
-    const std::string rec = where + ": record " + std::to_string(i) + " of the checkpoint's " + std::to_string(count);
-    if (data.size() - at < kRecordHead) throw core::StateError(rec + " is missing (the file ends first)");
-    const std::uint32_t run = get_u32(&data[at]);
-    const std::uint32_t index = get_u32(&data[at + 4]);
-    const std::uint32_t length = get_u32(&data[at + 8]);
-    if (get_u32(&data[at + 12]) != 0 || length == 0 || length > kMaxLength)
-      throw core::StateError(rec + " is damaged (bad record header)");
+    const std::string what = where + ": record " + std::to_string(i) + " of the checkpoint's " + std::to_string(count);
+    rec.resize(kRecordHead);
+    if (at + kRecordHead > bytes_ || !read_at(rec.data(), kRecordHead, at))
+      throw core::StateError(what + " is missing (the file ends first)");
+    const std::uint32_t run = get_u32(&rec[0]);
+    const std::uint32_t index = get_u32(&rec[4]);
+    const std::uint32_t length = get_u32(&rec[8]);
+    if (get_u32(&rec[12]) != 0 || length == 0 || length > kMaxLength)
+      throw core::StateError(what + " is damaged (bad record header)");
     const std::size_t body = kRecordHead + 8u * length;
-    if (data.size() - at < body + 8) throw core::StateError(rec + " is missing (the file ends first)");
-    h = next_chain(h, &data[at], body);
-    if (get_u64(&data[at + body]) != h) throw core::StateError(rec + " is damaged (hash chain broken)");
+    rec.resize(body + 8);
+    if (at + body + 8 > bytes_ || !read_at(rec.data() + kRecordHead, body + 8 - kRecordHead, at + kRecordHead))
+      throw core::StateError(what + " is missing (the file ends first)");
+    h = next_chain(h, rec.data(), body);
+    if (get_u64(&rec[body]) != h) throw core::StateError(what + " is damaged (hash chain broken)");
     if (run >= runs.size() || run < last_run || index != runs[run].theta_per_epoch.size())
-      throw core::StateError(rec + " is out of order (run " + std::to_string(run) + ", index " + std::to_string(index) + ")");
+      throw core::StateError(what + " is out of order (run " + std::to_string(run) + ", index " + std::to_string(index) + ")");
     std::vector<double> theta(length);
     for (std::uint32_t m = 0; m < length; ++m) {
-      const std::uint64_t bits = get_u64(&data[at + kRecordHead + 8u * m]);
+      const std::uint64_t bits = get_u64(&rec[kRecordHead + 8u * m]);
       std::memcpy(&theta[m], &bits, sizeof bits);
     }
     runs[run].theta_per_epoch.push_back(std::move(theta));

@@ -135,6 +135,15 @@ std::vector<fs::path> checkpoint_files(const Swarm& s, int k) {
   return ::testing::AssertionSuccess();
 }
 
+/// SIGTERMs `agents` and reaps them (before the test removes the folder they write in).
+void stop_agents(Procs& p, std::initializer_list<int> agents) {
+  for (int k : agents) p.agent_proc(k).signal(SIGTERM);
+  for (int k : agents) {
+    const int code = p.agent_proc(k).wait(60);
+    EXPECT_TRUE(code == 5 || code == 3) << "agent " << k << " exited " << code;  // stopped, or its neighbour is gone
+  }
+}
+
 /// Flips the bits of `mask` in the byte at `offset` of `file`.
 void flip_bits(const fs::path& file, std::streamoff offset, char mask) {
   std::fstream f(file, std::ios::in | std::ios::out | std::ios::binary);
@@ -320,7 +329,7 @@ TEST(Durable, WhenNoCheckpointIsGoodTheAgentRefusesToStartWithExit2) {
   EXPECT_NE(err.find("no usable checkpoint in"), std::string::npos) << err;
   EXPECT_NE(err.find("--fresh"), std::string::npos) << err;
   EXPECT_NE(err.find("\"reason\":\"truncated\""), std::string::npos) << err;
-  for (int k : {0, 2}) p.agent_proc(k).signal(SIGTERM);
+  stop_agents(p, {0, 2});
   done(s);
 }
 
@@ -339,7 +348,7 @@ TEST(Durable, ADamagedResultsJournalIsExit2NotASilentResume) {
   EXPECT_NE(err.find(journal.string() + ": record 0"), std::string::npos) << err;
   EXPECT_NE(err.find("hash chain broken"), std::string::npos) << err;
   EXPECT_NE(err.find("--fresh"), std::string::npos) << err;
-  for (int k : {0, 2}) p.agent_proc(k).signal(SIGTERM);
+  stop_agents(p, {0, 2});
   done(s);
 }
 

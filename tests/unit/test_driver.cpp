@@ -1606,6 +1606,7 @@ agent::AgentCheckpoint sample_checkpoint() {
   report::AgentRunResult r0;
   r0.name = "fast_diffusion";
   r0.kind = core::AlgorithmKind::kFastDiffusion;
+  r0.theta_per_epoch = {{0.0, 0.0, 0.0}, extremes()};  // not encoded: the journal holds them
   r0.seconds = 1.25;
   r0.iterations = (1ll << 40) + 3;
   report::AgentRunResult r1;

@@ -7,11 +7,14 @@
 //
 // File: a 16-byte header ("FDPERJ01", then 8 zero bytes), then records
 //   u32 run, u32 index (0 = the run's initial theta), u32 length, u32 zero, length f64, u64 chain
-// little-endian, where chain_i = first 8 bytes of SHA-256(chain_{i-1} || record bytes) and
+// little-endian, where chain_i = the first 8 bytes of SHA-256(chain_{i-1} as 8 little-endian
+// bytes || the record's bytes before its chain), read as a little-endian u64, and
 // chain_0 = 0. The chain covers everything before it: a flipped bit, a lost record or another
-// agent's journal all show at the checkpoint's count.
+// agent's journal (other thetas) all show at the checkpoint's count. The chain is not seeded
+// with the agent's identity: a foreign journal with the very same thetas would pass, and would
+// give the very same results.
 //
-// Thread safety: append(), records(), chain() and replay() from one thread (the agent's);
+// Thread safety: append(), reset(), records(), chain() and replay() from one thread (the agent's);
 // sync() from any thread (the checkpoint writer calls it before each checkpoint it writes).
 #include <cstdint>
 #include <filesystem>
