@@ -113,6 +113,13 @@ std::vector<report::AgentRunResult> ResultsRecorder::summary(std::vector<std::ui
   return out;
 }
 
+// ---- Checkpointer ---------------------------------------------------------------------------
+
+void Checkpointer::on_checkpoint_due(const core::AgentRunner& r) {
+  writer_.submit(build_(r));
+  if (r.run_index() >= r.schedule().runs) writer_.flush();  // every run computed: before FINISHED
+}
+
 // ---- EpochLogger ----------------------------------------------------------------------------
 
 EpochLogger::EpochLogger(const std::vector<config::RunConfig>& runs, std::function<std::optional<References>()> references)

@@ -28,6 +28,7 @@
 #include "fdpe/agent/checkpoint.hpp"
 #include "fdpe/agent/journal.hpp"
 #include "fdpe/agent/observers.hpp"
+#include "fdpe/agent/state.hpp"
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/errors.hpp"
 #include "fdpe/core/exchange.hpp"
@@ -2170,6 +2171,47 @@ TEST(DriverJournal, CheckpointSizeDoesNotGrowWithEpochsAndTheJournalReplaysTheRe
   }
   // CBOR integers grow by a byte or two; the thetas (36 more per run) do not enter.
   EXPECT_LE(sizes[1], sizes[0] + 16) << sizes[0] << " vs " << sizes[1];
+}
+
+TEST(DriverJournal, TheSessionsLastCheckpointIsDurableBeforeTheEndBarrier) {
+  // Neighbours may leave as soon as this agent announces FINISHED; if it died then with its last
+  // checkpoint still in flight, its restart would need vectors nobody serves any more.
+  const config::Config cfg = two_agent_config(3);
+  const Session s(cfg, {run_named(cfg, "fast_diffusion"), run_named(cfg, "gtd2")});
+  core::AgentRunner::Options opt;
+  opt.checkpoint_every_epochs = 1;
+  TestNetwork net(s.sc.net.graph, s.schedule);
+  auto rs = s.runners(net, opt);
+  const fs::path dir = temp_dir("last-checkpoint");
+  {
+    agent::AgentState state(dir);
+    state.journal().reset();
+    agent::CheckpointWriter writer(state);
+    std::uint64_t submitted = 0;
+    agent::Checkpointer checkpointer(writer, [&](const core::AgentRunner& r) {
+      ++submitted;
+      agent::AgentCheckpoint c;
+      c.position = r.position();
+      return c;
+    });
+    struct AtTheEnd : core::RunnerObserver {
+      agent::CheckpointWriter* writer = nullptr;
+      const std::uint64_t* submitted = nullptr;
+      std::vector<std::pair<std::uint64_t, std::uint64_t>> seen;  // (written, submitted) at the last one
+      void on_checkpoint_due(const core::AgentRunner& r) override {
+        if (r.run_index() >= r.schedule().runs) seen.emplace_back(writer->written(), *submitted);
+      }
+    } at_end;
+    at_end.writer = &writer;
+    at_end.submitted = &submitted;
+    rs[0]->add_observer(checkpointer);
+    rs[0]->add_observer(at_end);
+    ASSERT_TRUE(drive(rs));
+    ASSERT_EQ(at_end.seen.size(), 1u);
+    EXPECT_EQ(at_end.seen[0].first, at_end.seen[0].second) << "written / submitted when the last checkpoint was due";
+    EXPECT_EQ(submitted, 2u * 3u);  // every epoch (a run's last epoch end is its run end)
+  }
+  fs::remove_all(dir);
 }
 
 }  // namespace

@@ -115,13 +115,16 @@ class CheckpointWriter {
   std::unique_ptr<Impl> impl_;
 };
 
-/// Submits a checkpoint whenever the runner says one is due.
+/// Submits a checkpoint whenever the runner says one is due. The session's last one (every run
+/// computed) it also waits for: it is durable before the end barrier announces FINISHED, since
+/// neighbours may leave on that announcement, and a restart from an older checkpoint would need
+/// their vectors.
 class Checkpointer final : public core::RunnerObserver {
  public:
   /// `build(runner)` assembles the checkpoint (position, exchange state, results).
   Checkpointer(CheckpointWriter& writer, std::function<AgentCheckpoint(const core::AgentRunner&)> build)
       : writer_(writer), build_(std::move(build)) {}
-  void on_checkpoint_due(const core::AgentRunner& r) override { writer_.submit(build_(r)); }
+  void on_checkpoint_due(const core::AgentRunner& r) override;
 
  private:
   CheckpointWriter& writer_;
