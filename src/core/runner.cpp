@@ -153,6 +153,64 @@ RunnerOutcome AgentRunner::not_collected(ExchangeStatus s) {
 
 RunnerOutcome AgentRunner::combine_diverged(const DivergenceError& e) { return diverged(e); }
 
+std::size_t AgentRunner::lockstep_epoch(AgentRunner* rs, std::size_t n) {
+  if (n == 0) return 0;
+  const IterationTag at = rs[0].tag_;
+  bool batch = true;
+  for (std::size_t k = 0; k < n && batch; ++k) {
+    const AgentRunner& r = rs[k];
+    batch = r.phase_ == RunnerPhase::kSend && r.lockstep_.list != nullptr && r.lockstep_.slot != nullptr &&
+            !r.refuse_non_finite_ && r.tag_.run == at.run && r.tag_.epoch == at.epoch &&
+            r.tag_.iteration == at.iteration && r.iterations_ == rs[0].iterations_;
+  }
+  if (!batch) {  // the general path: one by one, round by round
+    while (true) {
+      for (std::size_t k = 0; k < n; ++k) rs[k].send();
+      for (std::size_t k = 0; k < n; ++k)
+        if (rs[k].receive() == RunnerOutcome::kDiverged) return k;
+      if (rs[0].tag_.iteration == 0 || rs[0].phase_ != RunnerPhase::kSend) return n;
+    }
+  }
+  struct Hot {
+    AgentAlgorithm* alg;
+    const double* const* slot;
+    const std::vector<const double*>* list;
+  };
+  std::vector<Hot> hot(n);
+  for (std::size_t k = 0; k < n; ++k) hot[k] = {rs[k].algp_, rs[k].lockstep_.slot, rs[k].lockstep_.list};
+  const std::int32_t J = rs[0].iterations_;
+  for (std::int32_t i = at.iteration; i < J; ++i) {
+    for (std::size_t k = 0; k < n; ++k) {
+      const std::vector<double>& phi = hot[k].alg->local_step();
+      if (*hot[k].slot != phi.data()) {  // the buffer moved (in practice: never after the first round)
+        rs[k].tag_.iteration = i;
+        rs[k].exchange_->publish(rs[k].tag_, phi);
+      }
+    }
+    for (std::size_t k = 0; k < n; ++k) {
+      try {
+        hot[k].alg->combine(*hot[k].list);
+      } catch (const DivergenceError& e) {
+        // Where the one-by-one loop would leave them: before k, round i done; k diverged; after
+        // k, round i sent and not received.
+        for (std::size_t j = 0; j < n; ++j) {
+          rs[j].tag_.iteration = j < k ? i + 1 : i;
+          rs[j].phase_ = j < k ? RunnerPhase::kSend : RunnerPhase::kReceive;
+        }
+        if (i + 1 == J)  // the ones before k completed the epoch
+          for (std::size_t j = 0; j < k; ++j) rs[j].end_epoch();
+        rs[k].combine_diverged(e);
+        return k;
+      }
+    }
+  }
+  for (std::size_t k = 0; k < n; ++k) {
+    rs[k].tag_.iteration = J;
+    rs[k].end_epoch();
+  }
+  return n;
+}
+
 RunnerOutcome AgentRunner::end_epoch() {
   tag_.iteration = 0;
   ++tag_.epoch;

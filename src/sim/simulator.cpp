@@ -74,7 +74,6 @@ RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const co
                          algorithm_factory(cfg, {run}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net),
                          network.endpoint(k));
   for (auto& r : runners) r.step();  // the start barrier: immediate on a perfect network
-  const int J = schedule.iterations;
 
   RunResult res;
   res.name = run.name;
@@ -89,17 +88,15 @@ RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const co
   record(0);
   for (std::int64_t e = 0; e < cfg.algorithm.epochs && !res.diverged; ++e) {
     if (stop.stop_requested()) break;
-    for (int i = 0; i < J && !res.diverged; ++i) {
-      for (auto& r : runners) r.send();
-      for (auto& r : runners) {
-        if (r.receive() != core::RunnerOutcome::kDiverged) continue;
-        // Stop at the first agent in id order, as an exception in the round would: the later
-        // agents keep their pre-combine state in final_theta.
-        res.diverged = true;
-        res.diverged_epoch = r.divergence()->epoch();
-        res.error = r.divergence()->what();
-        break;
-      }
+    // One epoch of rounds, every agent in lockstep: all sends, then all receives, per round.
+    // Like an exception in the round, a divergence stops at the first agent in id order: the
+    // later agents keep their pre-combine state in final_theta.
+    const std::size_t d = core::AgentRunner::lockstep_epoch(runners.data(), runners.size());
+    if (d < runners.size()) {
+      const core::AgentRunner& r = runners[d];
+      res.diverged = true;
+      res.diverged_epoch = r.divergence()->epoch();
+      res.error = r.divergence()->what();
     }
     if (!res.diverged) record(e + 1);
   }

@@ -1531,6 +1531,56 @@ TEST(DriverSimulator, RunSimulationEqualsHandSteppedRunnersOverLockstepNetwork) 
   }
 }
 
+TEST(DriverSimulator, LockstepEpochIsSendsThenReceivesOneByOneAlsoWhenAnAgentDiverges) {
+  // AgentRunner::lockstep_epoch (the simulator's path) against the same runners stepped with
+  // send()/receive() one by one: the same bits, phases, tags and diverged agent, every epoch.
+  for (const bool diverging : {false, true}) {
+    SCOPED_TRACE(diverging ? "a run that diverges" : "a normal run");
+    config::Config cfg = config::load_config(kConfigDir + "/small.yaml");
+    cfg.algorithm.epochs = 6;
+    config::RunConfig run = cfg.algorithm.runs.at(0);
+    if (diverging) run.steps.mu_theta *= 1e7;  // blows up within a few epochs
+    const sim::Scenario sc = sim::build_scenario(cfg);
+    const int K = sc.K();
+    const core::RoundSchedule schedule{1, cfg.algorithm.epochs, sc.J()};
+    sim::LockstepNetwork net_a(sc.net), net_b(sc.net);
+    std::vector<core::AgentRunner> a, b;
+    a.reserve(K);
+    b.reserve(K);
+    for (int k = 0; k < K; ++k) {
+      const auto f = sim::algorithm_factory(cfg, {run}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net);
+      a.emplace_back(k, schedule, f, net_a.endpoint(k));
+      b.emplace_back(k, schedule, f, net_b.endpoint(k));
+    }
+    for (int k = 0; k < K; ++k) {
+      a[k].step();
+      b[k].step();
+    }
+    std::size_t diverged_a = a.size(), diverged_b = b.size();
+    for (std::int64_t e = 0; e < cfg.algorithm.epochs && diverged_a == a.size(); ++e) {
+      SCOPED_TRACE("epoch " + std::to_string(e));
+      diverged_a = core::AgentRunner::lockstep_epoch(a.data(), a.size());
+      for (int i = 0; i < sc.J() && diverged_b == b.size(); ++i) {
+        for (auto& r : b) r.send();
+        for (std::size_t k = 0; k < b.size(); ++k)
+          if (b[k].receive() == RunnerOutcome::kDiverged) {
+            diverged_b = k;
+            break;
+          }
+      }
+      ASSERT_EQ(diverged_a, diverged_b);
+      for (int k = 0; k < K; ++k) {
+        SCOPED_TRACE("agent " + std::to_string(k));
+        EXPECT_EQ(a[k].phase(), b[k].phase());
+        EXPECT_EQ(a[k].tag(), b[k].tag());
+        EXPECT_EQ(a[k].outcome(), b[k].outcome());
+        EXPECT_TRUE(same_bits(to_vector(a[k].algorithm()->theta()), to_vector(b[k].algorithm()->theta())));
+      }
+    }
+    EXPECT_EQ(diverged_a != a.size(), diverging);
+  }
+}
+
 TEST(DriverSimulator, InterleavedSteppingOverACopyingNetworkGivesTheSameBits) {
   // Not lockstep: each agent is stepped on its own and waits (kPending) for its neighbours.
   config::Config cfg = config::load_config(kConfigDir + "/small.yaml");

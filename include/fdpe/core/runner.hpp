@@ -115,6 +115,14 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   /// send() REQUIRES phase() == kSend; receive() REQUIRES phase() == kReceive.
   RunnerOutcome send();
   RunnerOutcome receive();
+  /// The rest of the current epoch for `n` runners in lockstep: each round, every send() and
+  /// then every receive(), in array order, exactly as calling them one by one would (the same
+  /// calls on the algorithms, the same bits), with the algorithms and neighbour lists gathered
+  /// once per epoch instead of read from each runner twice per round. REQUIRES every runner in
+  /// kSend at the same tag, over a lockstep exchange (NeighbourExchange::lockstep() with a
+  /// list); otherwise it steps them one by one. Stops at the first runner whose combine
+  /// diverges, as the one-by-one loop would, and returns its index (n when none did).
+  static std::size_t lockstep_epoch(AgentRunner* runners, std::size_t n);
 
   RunnerPhase phase() const { return phase_; }
   RunnerOutcome outcome() const { return outcome_; }
