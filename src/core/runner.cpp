@@ -163,14 +163,8 @@ std::size_t AgentRunner::lockstep_epoch(AgentRunner* rs, std::size_t n) {
             !r.refuse_non_finite_ && r.tag_.run == at.run && r.tag_.epoch == at.epoch &&
             r.tag_.iteration == at.iteration && r.iterations_ == rs[0].iterations_;
   }
-  if (!batch) {  // the general path: one by one, round by round
-    while (true) {
-      for (std::size_t k = 0; k < n; ++k) rs[k].send();
-      for (std::size_t k = 0; k < n; ++k)
-        if (rs[k].receive() == RunnerOutcome::kDiverged) return k;
-      if (rs[0].tag_.iteration == 0 || rs[0].phase_ != RunnerPhase::kSend) return n;
-    }
-  }
+  ensure(batch, "lockstep_epoch: every runner must be about to send the same round, over a lockstep exchange, "
+                "without refuse_non_finite");
   struct Hot {
     AgentAlgorithm* alg;
     const double* const* slot;

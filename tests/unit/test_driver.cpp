@@ -1552,6 +1552,8 @@ TEST(DriverSimulator, LockstepEpochIsSendsThenReceivesOneByOneAlsoWhenAnAgentDiv
       a.emplace_back(k, schedule, f, net_a.endpoint(k));
       b.emplace_back(k, schedule, f, net_b.endpoint(k));
     }
+    // Before the start barrier, the runners are not about to send: refused, not guessed at.
+    EXPECT_THROW(core::AgentRunner::lockstep_epoch(a.data(), a.size()), core::InvalidArgument);
     for (int k = 0; k < K; ++k) {
       a[k].step();
       b[k].step();
