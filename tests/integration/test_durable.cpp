@@ -74,11 +74,12 @@ class Procs {
   /// The log of agent k's latest start.
   fs::path agent_log(int k) const { return last_log_.at("agent-" + std::to_string(k)); }
   fs::path datagen_log() const { return last_log_.at("datagen"); }
-  /// Waits for every agent; returns their exit codes.
-  std::map<int, int> wait_agents(double timeout_s) {
-    std::map<int, int> codes;
-    for (auto& [k, p] : agents_) codes[k] = p->wait(timeout_s);
-    return codes;
+  /// Waits for every agent and expects each to exit 0 (the logs' tails otherwise).
+  void expect_agents_complete(double timeout_s) {
+    for (auto& [k, p] : agents_) {
+      const int code = p->wait(timeout_s);
+      EXPECT_EQ(code, 0) << "agent " << k << "\n" << agent_errs();
+    }
   }
   std::string agent_errs() const {
     std::string out;
@@ -188,14 +189,9 @@ TEST(Durable, TheLauncherRestartsAgentsItKillsAtRandomAndTheBitsAreTheSimulators
 TEST(Durable, AnAgentKilledByHandAndRestartedWithTheSameCommandLineResumesFromItsCheckpoint) {
   const Swarm s = make_swarm("byhand", 6, 60, false, 2);
   Procs p(s);
-  p.datagen();
-  for (int k = 0; k < 6; ++k) p.agent(k);
-  ASSERT_TRUE(reached_epochs(p.agent_log(2), 20));
-  p.agent_proc(2).signal(SIGKILL);
-  EXPECT_EQ(p.agent_proc(2).wait(30), 128 + SIGKILL);
+  ASSERT_TRUE(start_all_then_kill(p, 6, 2, 20));
   p.agent(2);
-  const auto codes = p.wait_agents(300);
-  for (const auto& [k, c] : codes) EXPECT_EQ(c, 0) << "agent " << k << "\n" << p.agent_errs();
+  p.expect_agents_complete(300);
   EXPECT_TRUE(log_has(p.agent_log(2), "\"resumed_from\"")) << test::Process::slurp(p.agent_log(2).string());
   EXPECT_EQ(report::read_agent_results(s.results() / "agents" / "agent-2.json").starts, 2u);
   expect_bit_identical_to_simulator(s);
@@ -217,8 +213,7 @@ TEST(Durable, AKillInTheMiddleOfACheckpointWriteFallsBackToThePreviousCheckpoint
     temporary = temporary || e.path().string().find(".tmp.") != std::string::npos;
   EXPECT_TRUE(temporary);
   p.agent(1);
-  const auto codes = p.wait_agents(300);
-  for (const auto& [k, c] : codes) EXPECT_EQ(c, 0) << "agent " << k << "\n" << p.agent_errs();
+  p.expect_agents_complete(300);
   EXPECT_TRUE(log_has(p.agent_log(1), "\"resumed_from\":{\"at\":{\"epoch\":5")) << test::Process::slurp(p.agent_log(1).string());
   expect_bit_identical_to_simulator(s);
   done(s);
@@ -239,8 +234,7 @@ TEST(Durable, AnAgentStoppedLongerThanTheLivelinessLeaseIsWaitedForAndTheSwarmFi
                                30))
       << p.agent_errs();
   p.agent_proc(3).signal(SIGCONT);
-  const auto codes = p.wait_agents(300);
-  for (const auto& [k, c] : codes) EXPECT_EQ(c, 0) << "agent " << k << "\n" << p.agent_errs();
+  p.expect_agents_complete(300);
   expect_bit_identical_to_simulator(s);
   done(s);
 }
@@ -255,8 +249,7 @@ TEST(Durable, TheDataGeneratorKilledDuringPublicationAndRestartedStillServesEver
   EXPECT_EQ(p.datagen_proc().wait(30), 128 + SIGKILL);
   p.datagen();
   EXPECT_EQ(p.datagen_proc().wait(300), 0) << test::Process::slurp(p.datagen_log().string());
-  const auto codes = p.wait_agents(300);
-  for (const auto& [k, c] : codes) EXPECT_EQ(c, 0) << "agent " << k << "\n" << p.agent_errs();
+  p.expect_agents_complete(300);
   expect_bit_identical_to_simulator(s);
   done(s);
 }
@@ -271,8 +264,7 @@ TEST(Durable, AnAgentRestartedAfterTheDataGeneratorHasExitedComputesFromItsOwnCo
   p.agent_proc(4).signal(SIGKILL);
   EXPECT_EQ(p.agent_proc(4).wait(30), 128 + SIGKILL);
   p.agent(4);
-  const auto codes = p.wait_agents(300);
-  for (const auto& [k, c] : codes) EXPECT_EQ(c, 0) << "agent " << k << "\n" << p.agent_errs();
+  p.expect_agents_complete(300);
   EXPECT_TRUE(log_has(p.agent_log(4), "\"event\":\"data_loaded\"")) << test::Process::slurp(p.agent_log(4).string());
   EXPECT_TRUE(log_has(p.agent_log(4), "\"source\":\"state_dir\""));
   expect_bit_identical_to_simulator(s);
@@ -306,8 +298,7 @@ TEST(Durable, ADamagedNewestCheckpointIsDetectedAndThePreviousOneUsed) {
   ASSERT_EQ(files.size(), 2u);
   flip_bits(files.back(), 100, 0x10);  // one flipped bit in the newest checkpoint's payload
   p.agent(0);
-  const auto codes = p.wait_agents(300);
-  for (const auto& [k, c] : codes) EXPECT_EQ(c, 0) << "agent " << k << "\n" << p.agent_errs();
+  p.expect_agents_complete(300);
   const std::string log = test::Process::slurp(p.agent_log(0).string());
   EXPECT_NE(log.find("\"event\":\"checkpoint_corrupt\""), std::string::npos) << log;
   EXPECT_NE(log.find("\"reason\":\"checksum_mismatch\""), std::string::npos) << log;
@@ -391,8 +382,7 @@ TEST(Durable, AForeignReaderBeforeStartAndAReaderThatNeverAcknowledgesHoldUpNoth
   for (int k = 0; k < 4; ++k) p.agent(k);
   ASSERT_TRUE(reached_epochs(p.agent_log(0), 1));
   reader.signal(SIGSTOP);
-  const auto codes = p.wait_agents(300);
-  for (const auto& [k, c] : codes) EXPECT_EQ(c, 0) << "agent " << k << "\n" << p.agent_errs();
+  p.expect_agents_complete(300);
   expect_bit_identical_to_simulator(s);
   reader.signal(SIGCONT);
   reader.signal(SIGTERM);
@@ -412,8 +402,7 @@ TEST(Durable, AFloodOfForgedFutureTagsIsCountedAndTheSwarmStillFinishesExactly) 
                        "--from-epoch", "500", "--to-epoch", "999", "--run-id", s.cfg.swarm.run_id},
                       s.log("flood.out").string(), s.log("flood.err").string());
   EXPECT_EQ(flood.wait(300), 0) << flood.err();
-  const auto codes = p.wait_agents(600);
-  for (const auto& [k, c] : codes) EXPECT_EQ(c, 0) << "agent " << k << "\n" << p.agent_errs();
+  p.expect_agents_complete(600);
   expect_bit_identical_to_simulator(s);
   // The neighbours of agent 0 counted what fell outside the window, and logged it sparingly.
   const auto net = sim::build_network(s.cfg);
