@@ -11,6 +11,7 @@ PACKAGES=(
   libyaml-cpp-dev libspdlog-dev libfmt-dev
   libcli11-dev nlohmann-json3-dev
   libssl-dev
+  libsystemd-dev systemd
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   gnuplot-nox
   python3

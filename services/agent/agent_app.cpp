@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <random>
 
@@ -18,6 +19,7 @@
 #include "fdpe/report/agent_results.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
+#include "fdpe/runtime/notify.hpp"
 #include "fdpe/sim/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
@@ -72,6 +74,30 @@ class MatchedAtStart final : public core::RunnerObserver {
  private:
   const dds::DdsNeighbourExchange& ex_;
 };
+
+/// READY=1 for the service manager once the start barrier has passed: the agent has its data and
+/// every neighbour is matched and has answered.
+class ReadyNotifier final : public core::RunnerObserver {
+ public:
+  void on_start(const core::AgentRunner& r) override {
+    runtime::notify::ready("running: every neighbour matched, from run " + std::to_string(r.tag().run) + " epoch " +
+                           std::to_string(r.tag().epoch));
+  }
+};
+
+/// The STATUS= line `systemctl status` shows: state, run, epoch, error.
+std::string status_line(const dds::AgentStatus& st, const std::vector<config::RunConfig>& runs, bool in_session) {
+  std::string s = st.state;
+  if (in_session && st.run < runs.size())
+    s += ": run " + runs[static_cast<std::size_t>(st.run)].name + " (" + std::to_string(st.run + 1) + "/" +
+         std::to_string(runs.size()) + "), epoch " + std::to_string(st.epoch);
+  if (std::isfinite(st.sq_emp_error)) {
+    char buf[64];
+    std::snprintf(buf, sizeof buf, ", sq_emp_error %.3e", st.sq_emp_error);
+    s += buf;
+  }
+  return s;
+}
 
 }  // namespace
 
@@ -199,11 +225,14 @@ int AgentApp::run() {
     results.exit_code = runtime::kExitOk;
     report::write_agent_results(results_path, results);
     runtime::log_info("already_complete", {{"checkpoint", checkpoint_generation_}, {"results", results_path.string()}});
+    runtime::notify::ready("complete (checkpoint " + std::to_string(checkpoint_generation_) + "); nothing to do");
     return runtime::kExitOk;
   }
 
   // ---- DDS ------------------------------------------------------------------------------------
   dds::Participant participant(dcfg, "fdpe-agent-" + std::to_string(id), opts_.participant_id);
+  // WATCHDOG=1 from this thread: every DDS wait below wakes for it, and every round ticks it.
+  participant.set_keepalive(runtime::notify::keepalive_interval_s(), runtime::notify::alive);
   dds::StatusPublisher status(participant, dcfg);
   dds::ReferenceSubscriber references(participant, dcfg, cfg_.swarm.run_id);
   dds::ExchangeSession session;
@@ -235,6 +264,7 @@ int AgentApp::run() {
     }
     st.timestamp_ns = 0;
     status.publish(st);
+    runtime::notify::status(status_line(st, runs, r != nullptr));
   };
 
   // ---- data: its own copy, else from the data generator (then kept) ----------------------------
@@ -302,7 +332,9 @@ int AgentApp::run() {
     return c;
   });
   MatchedAtStart matched(exchange);
-  for (core::RunnerObserver* o : std::initializer_list<core::RunnerObserver*>{&recorder, &logger, &reporter, &checkpointer, &matched})
+  ReadyNotifier ready;
+  for (core::RunnerObserver* o :
+       std::initializer_list<core::RunnerObserver*>{&recorder, &logger, &reporter, &checkpointer, &matched, &ready})
     runner.add_observer(*o);
   recorder.set_journal(&state_->journal());
   if (checkpoint_) {
@@ -311,6 +343,10 @@ int AgentApp::run() {
     runner.resume(checkpoint_->position);
   }
 
+  std::string waiting_for;
+  for (int n : neighbours) waiting_for += (waiting_for.empty() ? "" : ",") + std::to_string(n);
+  runtime::notify::status("start barrier: waiting for neighbours " + (waiting_for.empty() ? "(none)" : waiting_for) +
+                          " on DDS domain " + std::to_string(dcfg.domain));
   const core::RunnerOutcome outcome = runner.run(stop_.token());
 
   // ---- the end ----------------------------------------------------------------------------------

@@ -13,6 +13,7 @@
 #include "fdpe/report/report.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
+#include "fdpe/runtime/notify.hpp"
 #include "fdpe/sim/scenario.hpp"
 
 namespace fdpe::services {
@@ -49,12 +50,16 @@ int DatagenApp::run() {
   }
 
   dds::Participant participant(dcfg, "fdpe-datagen", opts_.participant_id);
+  const double keepalive_s = runtime::notify::keepalive_interval_s();
+  participant.set_keepalive(keepalive_s, runtime::notify::alive);
   dds::TrajectoryPublisher trajectories(participant, dcfg);
   dds::ReferencePublisher references(participant, dcfg);
   dds::StatusSubscriber statuses(participant, dcfg, cfg_.swarm.run_id);
   for (const auto& raw : sc.raw) trajectories.publish(raw, cfg_.swarm.run_id);
   references.publish({cfg_.swarm.run_id, to_vec(sc.theta_o), to_vec(sc.empirical.theta), to_vec(sc.empirical.omega)});
   runtime::log_info("published", {{"trajectories", K}, {"reference", true}});
+  runtime::notify::ready("published " + std::to_string(K) + " trajectories (run_id " + cfg_.swarm.run_id +
+                         ", domain " + std::to_string(dcfg.domain) + "); waiting for the agents' confirmations");
 
   auto count_confirmed = [K](const dds::StatusSubscriber::StatusMap& m) {
     int n = 0;
@@ -65,6 +70,7 @@ int DatagenApp::run() {
   const bool ok = statuses.wait_until(all_confirmed, dcfg.datagen_linger_s, stop_.token(), "agent_confirmations");
   if (ok) {
     runtime::log_info("all_confirmed", {{"agents", K}});
+    runtime::notify::status("all " + std::to_string(K) + " agents confirmed their trajectories");
     // Agents confirm their trajectory; the reference (monitoring only) travels on its own
     // writer. Let every matched reader acknowledge it before this writer goes away.
     if (!references.wait_acknowledged(dcfg.end_timeout_s, stop_.token()) && !stop_.stop_requested())
@@ -77,22 +83,34 @@ int DatagenApp::run() {
     const auto beat = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
         std::chrono::duration<double>(std::max(1.0, 10 * dcfg.log_interval_s)));
     auto serving = [&] {
+      const int n = count_confirmed(statuses.latest());
       runtime::log_info("serving", {{"until", "SIGTERM"},
                                     {"trajectory_readers", trajectories.matched_readers()},
-                                    {"confirmed", count_confirmed(statuses.latest())},
+                                    {"confirmed", n},
                                     {"agents", K}});
+      runtime::notify::status("serving " + std::to_string(K) + " trajectories; " + std::to_string(n) + "/" +
+                              std::to_string(K) + " agents confirmed");
     };
     serving();
+    // Wakes for the log heartbeat and, under a watchdog, for the keepalive.
+    const auto tick = keepalive_s > 0 ? std::min(beat, std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                                           std::chrono::duration<double>(keepalive_s)))
+                                      : beat;
     std::mutex mu;
     std::condition_variable cv;
     const core::StopCallback wake(stop_.token(), [&] {
       { std::lock_guard<std::mutex> lk(mu); }
       cv.notify_all();
     });
+    auto next_beat = std::chrono::steady_clock::now() + beat;
     std::unique_lock<std::mutex> lk(mu);
-    while (!cv.wait_for(lk, beat, [this] { return stop_.stop_requested(); })) {
+    while (!cv.wait_for(lk, tick, [this] { return stop_.stop_requested(); })) {
       lk.unlock();
-      serving();
+      if (keepalive_s > 0) runtime::notify::alive();
+      if (std::chrono::steady_clock::now() >= next_beat) {
+        serving();
+        next_beat += beat;
+      }
       lk.lock();
     }
     return runtime::kExitOk;  // SIGTERM is how a serving data generator is meant to end

@@ -13,7 +13,30 @@ Clock::time_point deadline_after(double seconds) {
   return Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
 }
 
-bool wait_logged(Signals& s, double timeout_s, double log_interval_s, const core::StopToken& stop,
+void Keepalive::set(double period_s, std::function<void()> fn) {
+  std::lock_guard<std::mutex> lk(mu_);
+  fn_ = std::move(fn);
+  if (!fn_ || !(period_s > 0)) {
+    fn_ = nullptr;
+    next_.store(Clock::time_point::max().time_since_epoch().count());
+    return;
+  }
+  period_ = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(period_s));
+  next_.store((Clock::now() + period_).time_since_epoch().count());
+}
+
+Clock::time_point Keepalive::tick(Clock::time_point now) {
+  const Clock::time_point next{Clock::duration{next_.load(std::memory_order_relaxed)}};
+  if (now < next) return next;
+  std::lock_guard<std::mutex> lk(mu_);
+  if (!fn_) return Clock::time_point::max();
+  fn_();
+  const Clock::time_point again = now + period_;
+  next_.store(again.time_since_epoch().count(), std::memory_order_relaxed);
+  return again;
+}
+
+bool wait_logged(Signals& s, Keepalive& keepalive, double timeout_s, double log_interval_s, const core::StopToken& stop,
                  const std::function<bool()>& ready, const std::function<void()>& on_log) {
   const auto deadline = deadline_after(timeout_s);
   const auto interval = std::chrono::duration_cast<Clock::duration>(
@@ -33,7 +56,11 @@ bool wait_logged(Signals& s, double timeout_s, double log_interval_s, const core
       next_log = now + interval;
       continue;
     }
-    s.cv.wait_until(lk, std::min(deadline, next_log));
+    lk.unlock();
+    const auto ka = keepalive.tick(now);
+    lk.lock();
+    if (ready()) return true;
+    s.cv.wait_until(lk, std::min({deadline, next_log, ka}));
   }
 }
 
@@ -97,6 +124,7 @@ bool WriterEndpoint::wait_acknowledged(double timeout_s, const core::StopToken& 
     // seen within one slice.
     if (writer_->wait_for_acknowledgments(to_duration(0.1)) == ReturnCode_t::RETCODE_OK) return true;
     const auto now = Clock::now();
+    p_.keepalive.tick(now);
     if (now >= deadline) return false;
     if (now >= next_log) {
       runtime::log_info("waiting", {{"for", what}, {"readers_matched", matched()}});

@@ -21,6 +21,7 @@
 #include <fastdds/dds/topic/IContentFilterFactory.hpp>
 #include <fastdds/dds/topic/Topic.hpp>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -86,6 +87,24 @@ class AgentFilterFactory final : public fdds::IContentFilterFactory {
 };
 inline constexpr const char* kAgentFilterClass = "FDPE_AGENT_FILTER";
 
+using Clock = std::chrono::steady_clock;
+
+/// Participant::set_keepalive's call. Every fdpe_dds wait loop calls tick() (on the waiting
+/// thread) and wakes no later than the time it returns; the exchange also ticks on every round.
+/// The fast path, not due, is one atomic load.
+class Keepalive {
+ public:
+  void set(double period_s, std::function<void()> fn);
+  /// Runs the function when it is due; returns when it is next due (time_point::max() if unset).
+  Clock::time_point tick(Clock::time_point now);
+
+ private:
+  std::mutex mu_;  // set() against a due tick()
+  std::function<void()> fn_;
+  Clock::duration period_{};
+  std::atomic<Clock::rep> next_{Clock::time_point::max().time_since_epoch().count()};
+};
+
 /// A remote DataWriter as announced by discovery.
 struct RemoteWriter {
   std::string topic;
@@ -115,6 +134,7 @@ struct Participant::Impl {
   std::string qos_source;        ///< XML path, "$FASTRTPS_DEFAULT_PROFILES_FILE (...)" or "built-in"
   bool profiles_loaded = false;  ///< endpoint QoS come from XML profiles when they exist there
   detail::DiscoveryListener discovery;  // declared before `participant`: outlives it
+  detail::Keepalive keepalive;
   eprosima::fastdds::dds::DomainParticipant* participant = nullptr;
 
   std::mutex topics_mu;
@@ -231,8 +251,6 @@ class ReaderListener : public fdds::DataReaderListener {
   Mailbox<Wire>& m_;
 };
 
-using Clock = std::chrono::steady_clock;
-
 /// Notifies `cv` after taking and releasing `mu`: a waiter that checked its condition under `mu`
 /// is then either already waiting (and wakes) or will see the new state. For stop callbacks.
 inline void notify_under_lock(std::mutex& mu, std::condition_variable& cv) {
@@ -246,7 +264,8 @@ Clock::time_point deadline_after(double seconds);
 /// Waits on `s` until ready() (called with s.mu held) is true. Every `log_interval_s` calls
 /// on_log() without the lock held. Returns true when ready, false on timeout, s.stopped, or a
 /// stop of `stop` (which wakes the wait at once).
-bool wait_logged(Signals& s, double timeout_s, double log_interval_s, const core::StopToken& stop,
+/// Wakes for `keepalive` too.
+bool wait_logged(Signals& s, Keepalive& keepalive, double timeout_s, double log_interval_s, const core::StopToken& stop,
                  const std::function<bool()>& ready, const std::function<void()>& on_log);
 
 /// "fdpe-run" style checks for strings that go on the wire. Throws core::InvalidArgument.
@@ -320,8 +339,10 @@ class ReaderEndpoint {
     box_.events.clear();
     return out;
   }
-  /// Blocks until a sample is queued, `until`, or a stop.
+  /// Blocks until a sample is queued, `until`, a stop, or the participant's keepalive is due
+  /// (which this runs first).
   void wait_sample(Clock::time_point until, const core::StopToken& stop) {
+    until = std::min(until, p_.keepalive.tick(Clock::now()));
     const core::StopCallback wake(stop, [this] { notify_under_lock(box_.mu, box_.cv); });
     std::unique_lock<std::mutex> lk(box_.mu);
     box_.cv.wait_until(lk, until, [&] { return !box_.samples.empty() || stop.stop_requested(); });

@@ -377,10 +377,12 @@ core::ExchangeStatus DdsNeighbourExchange::Impl::wait(Poll poll) {
   for (;;) {
     drain();
     if (stop_token.stop_requested()) return core::ExchangeStatus::kStopped;
-    const core::ExchangeStatus s = poll(Clock::now());
+    const auto now = Clock::now();
+    const auto ka = p.keepalive.tick(now);  // every round too: a computing agent is alive
+    const core::ExchangeStatus s = poll(now);
     if (s != core::ExchangeStatus::kPending) return s;
     std::unique_lock<std::mutex> lk(box.mu);
-    const auto until = protocol.next_deadline();
+    const auto until = std::min(protocol.next_deadline(), ka);
     auto ready = [&] { return box.stopped || !box.samples.empty() || !box.events.empty(); };
     if (until == net::TimePoint::max()) {
       box.cv.wait(lk, ready);

@@ -169,6 +169,9 @@ const std::string& Participant::name() const { return impl_->name; }
 int Participant::domain() const { return impl_->cfg.domain; }
 const std::string& Participant::qos_source() const { return impl_->qos_source; }
 const config::DdsConfig& Participant::config() const { return impl_->cfg; }
+void Participant::set_keepalive(double period_s, std::function<void()> ping) {
+  impl_->keepalive.set(period_s, std::move(ping));
+}
 
 fdds::Topic* Participant::Impl::topic(Endpoint e) {
   std::lock_guard<std::mutex> lk(topics_mu);

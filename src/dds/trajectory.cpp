@@ -161,7 +161,7 @@ int TrajectoryPublisher::matched_readers() const {
 bool TrajectoryPublisher::wait_for_readers(int count, double timeout_s, const core::StopToken& stop) {
   auto& m = *impl_;
   return detail::wait_logged(
-      m.sig, timeout_s, m.cfg.log_interval_s, stop, [&] { return m.sig.writer_matched >= count; },
+      m.sig, m.p.keepalive, timeout_s, m.cfg.log_interval_s, stop, [&] { return m.sig.writer_matched >= count; },
       [&] {
         runtime::log_info("waiting", {{"for", "trajectory_readers"}, {"matched", matched_readers()}, {"wanted", count}});
       });
@@ -176,6 +176,7 @@ bool TrajectoryPublisher::wait_acknowledged(double timeout_s, const core::StopTo
     // Fast DDS cannot interrupt wait_for_acknowledgments: 100 ms slices, so a stop is seen in one.
     if (m.writer->wait_for_acknowledgments(detail::to_duration(0.1)) == ReturnCode_t::RETCODE_OK) return true;
     const auto now = Clock::now();
+    m.p.keepalive.tick(now);
     if (now >= deadline) return false;
     if (now >= next_log) {
       runtime::log_info("waiting", {{"for", "trajectory_acknowledgments"}, {"matched", matched_readers()}});
@@ -305,8 +306,9 @@ std::optional<core::RawDataset> TrajectorySubscriber::wait_for(int agent, double
                                     {"waited_s", waited}});
       next_log = detail::deadline_after(interval);
     }
+    const auto ka = m.p.keepalive.tick(now);
     std::unique_lock<std::mutex> lk(m.box.mu);
-    m.box.cv.wait_until(lk, std::min(deadline, next_log),
+    m.box.cv.wait_until(lk, std::min({deadline, next_log, ka}),
                         [&] { return !m.box.samples.empty() || stop.stop_requested(); });
   }
 }

@@ -6,6 +6,7 @@ add_library(fdpe_runtime STATIC
   durable_file.cpp
   checkpoint_store.cpp
   state_dir.cpp
+  notify.cpp
 )
 add_library(fdpe::runtime ALIAS fdpe_runtime)
 target_include_directories(fdpe_runtime PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>)
@@ -13,3 +14,6 @@ target_link_libraries(fdpe_runtime PUBLIC spdlog::spdlog nlohmann_json::nlohmann
 find_package(Threads REQUIRED)
 target_link_libraries(fdpe_runtime PUBLIC Threads::Threads)
 target_link_libraries(fdpe_runtime PRIVATE OpenSSL::Crypto)  # SHA-256 of checkpoints
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+target_link_libraries(fdpe_runtime PRIVATE PkgConfig::SYSTEMD)  # sd_notify (runtime/notify.hpp)

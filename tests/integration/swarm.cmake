@@ -32,3 +32,14 @@ target_compile_definitions(test_durable PRIVATE
 add_dependencies(test_durable fdpe-agent fdpe-datagen fdpe-swarm fdpe-test-foreign)
 gtest_add_tests(TARGET test_durable TEST_LIST durable_tests)
 set_tests_properties(${durable_tests} PROPERTIES LABELS "integration;swarm;durable" TIMEOUT 900)
+
+# sd_notify: READY, WATCHDOG, STATUS and STOPPING against a notification socket of the test's own.
+add_executable(test_notify integration/test_notify.cpp)
+target_link_libraries(test_notify PRIVATE fdpe_sim fdpe_report fdpe_runtime GTest::gtest_main fdpe_flags)
+target_compile_definitions(test_notify PRIVATE
+  FDPE_CONFIG_DIR="${FDPE_SOURCE_DIR}/config"
+  FDPE_AGENT_BIN="$<TARGET_FILE:fdpe-agent>"
+  FDPE_DATAGEN_BIN="$<TARGET_FILE:fdpe-datagen>")
+add_dependencies(test_notify fdpe-agent fdpe-datagen)
+gtest_add_tests(TARGET test_notify TEST_LIST notify_tests)
+set_tests_properties(${notify_tests} PROPERTIES LABELS "integration;notify" TIMEOUT 600)

@@ -2,6 +2,7 @@
 // One Fast DDS DomainParticipant per process. Every other fdpe_dds class (exchange, trajectory,
 // status and reference I/O) creates its publisher/subscriber inside a Participant. This header
 // does not expose Fast DDS: services build against it without the Fast DDS headers.
+#include <functional>
 #include <memory>
 #include <string>
 
@@ -43,6 +44,14 @@ class Participant {
   /// or "built-in".
   const std::string& qos_source() const;
   const config::DdsConfig& config() const;
+
+  /// Every wait of an endpoint built on this participant (data, acknowledgements, statuses, the
+  /// exchange's barriers and rounds) wakes at least every `period_s` to call `ping` on the
+  /// waiting thread, and the exchange calls it on its rounds when due: the thread that runs the
+  /// agent proves it is alive (sd_notify WATCHDOG=1), also while it waits legitimately, and a
+  /// hung thread stops the pings. `ping` must be quick and must not call into this participant.
+  /// A period <= 0 or an empty function switches it off. Thread-safe.
+  void set_keepalive(double period_s, std::function<void()> ping);
 
   /// Internal: the Fast DDS side, for fdpe_dds's own sources (defined in src/dds/detail.hpp).
   struct Impl;

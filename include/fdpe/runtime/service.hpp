@@ -1,6 +1,7 @@
 #pragma once
 // The life cycle every FDPE daemon shares: build the application object, map SIGINT/SIGTERM
-// to its stop(), run it, and turn exceptions into the documented exit codes.
+// to its stop() (and STOPPING=1 for a service manager), run it, and turn exceptions into the
+// documented exit codes.
 #include <cstdio>
 #include <memory>
 #include <string>
@@ -8,6 +9,7 @@
 #include "fdpe/core/errors.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
+#include "fdpe/runtime/notify.hpp"
 #include "fdpe/runtime/signals.hpp"
 
 namespace fdpe::runtime {
@@ -29,6 +31,7 @@ int run_service(const std::string& service, Make make) {
   }
   StopSignals signals([&app](int sig) {
     log_warn("signal", {{"signal", sig}, {"action", "stopping"}});
+    notify::stopping("stopping on signal " + std::to_string(sig));
     app->stop();
   });
   try {
