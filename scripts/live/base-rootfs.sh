@@ -1,0 +1,91 @@
+#!/usr/bin/env bash
+# Usage: scripts/live/base-rootfs.sh CACHE_DIR
+#
+# Builds, once, a Debian 12 (bookworm) `debootstrap --variant=minbase` rootfs in CACHE_DIR/minbase
+# and writes the stamp CACHE_DIR/minbase.done last. With the stamp present it does nothing.
+# The mirror is the host's (first `URIs:` of /etc/apt/sources.list.d/debian.sources, else the
+# first `deb` line of /etc/apt/sources.list); inside the rootfs the apt sources are replaced by
+# the host's and the host's /etc/apt/apt.conf.d/* are copied, so apt behaves as on the host.
+# Builds in a temporary folder beside the result and renames it at the end: an interrupted run
+# leaves no half rootfs. Needs root and debootstrap. Talks to nothing but the apt mirror.
+set -euo pipefail
+
+die() { echo "base-rootfs.sh: $*" >&2; exit 1; }
+
+[ $# -eq 1 ] && [ -n "$1" ] || die "usage: base-rootfs.sh CACHE_DIR"
+[ "$(id -u)" -eq 0 ] || die "must run as root (debootstrap)"
+command -v debootstrap >/dev/null || die "debootstrap not installed (apt-get install debootstrap)"
+
+mkdir -p "$1" || die "cannot create cache dir $1"
+CACHE=$(cd "$1" && pwd)
+OUT="$CACHE/minbase"
+STAMP="$CACHE/minbase.done"
+
+if [ -e "$STAMP" ] && [ -d "$OUT" ]; then
+  echo "minbase rootfs cached: $OUT"
+  exit 0
+fi
+
+# Unmount whatever is mounted at or below $1 (deepest first).
+umount_below() {
+  local t
+  findmnt -rn -o TARGET | awk -v p="$1" '$0==p || index($0, p"/")==1' | sort -r |
+    while read -r t; do umount "$t" 2>/dev/null || umount -l "$t"; done
+}
+# Remove a build folder, never crossing into a mount that could not be unmounted.
+remove_tree() {
+  umount_below "$1"
+  if findmnt -rn -o TARGET | awk -v p="$1" 'index($0, p"/")==1{f=1} END{exit !f}'; then
+    echo "base-rootfs.sh: mounts remain under $1; not removing it" >&2; return 1
+  fi
+  rm -rf --one-file-system "$1"
+}
+
+# Leftovers of an interrupted run: temp folders, or a renamed rootfs without its stamp.
+for old in "$CACHE"/.minbase.tmp.*; do
+  if [ -e "$old" ]; then remove_tree "$old" || die "cannot remove leftover $old"; fi
+done
+rm -f "$STAMP"
+if [ -e "$OUT" ]; then remove_tree "$OUT" || die "cannot remove incomplete $OUT"; fi
+
+HOST_SOURCES=/etc/apt/sources.list.d/debian.sources
+if [ -r "$HOST_SOURCES" ]; then
+  MIRROR=$(awk '/^URIs:/{print $2; exit}' "$HOST_SOURCES")
+elif [ -r /etc/apt/sources.list ]; then
+  HOST_SOURCES=/etc/apt/sources.list
+  # deb [options] URI suite components
+  MIRROR=$(awk '$1=="deb"{i=2; if ($2 ~ /^\[/) {while ($i !~ /\]$/) i++; i++} print $i; exit}' "$HOST_SOURCES")
+else
+  die "no host apt sources (/etc/apt/sources.list.d/debian.sources or /etc/apt/sources.list)"
+fi
+[ -n "${MIRROR:-}" ] || die "no mirror URI found in $HOST_SOURCES"
+
+START=$SECONDS
+TMP=$(mktemp -d "$CACHE/.minbase.tmp.XXXXXX") || die "cannot create temp dir in $CACHE"
+trap 'remove_tree "$TMP" || true' EXIT
+trap 'exit 130' INT; trap 'exit 143' TERM HUP   # so that the EXIT trap runs
+chmod 755 "$TMP"
+
+echo "debootstrap minbase bookworm from $MIRROR into $TMP ..."
+debootstrap --variant=minbase bookworm "$TMP" "$MIRROR" > "$CACHE/minbase.debootstrap.log" 2>&1 \
+  || { tail -n 20 "$CACHE/minbase.debootstrap.log" >&2; die "debootstrap failed (log: $CACHE/minbase.debootstrap.log)"; }
+
+# apt inside the image: the host's sources and settings.
+rm -f "$TMP/etc/apt/sources.list" "$TMP"/etc/apt/sources.list.d/*
+mkdir -p "$TMP/etc/apt/sources.list.d" "$TMP/etc/apt/apt.conf.d"
+if [ "$HOST_SOURCES" = /etc/apt/sources.list ]; then
+  cp /etc/apt/sources.list "$TMP/etc/apt/sources.list" || die "cannot copy host sources.list"
+else
+  cp "$HOST_SOURCES" "$TMP/etc/apt/sources.list.d/debian.sources" || die "cannot copy host debian.sources"
+fi
+if compgen -G '/etc/apt/apt.conf.d/*' >/dev/null; then
+  cp -a /etc/apt/apt.conf.d/. "$TMP/etc/apt/apt.conf.d/" || die "cannot copy host apt.conf.d"
+fi
+# The lists debootstrap left behind belong to its own source; an image starts without lists.
+rm -rf "$TMP"/var/lib/apt/lists/* "$TMP"/var/cache/apt/archives/*.deb
+mkdir -p "$TMP/var/lib/apt/lists/partial"
+
+mv -T "$TMP" "$OUT" || die "cannot rename $TMP to $OUT"
+trap - EXIT
+touch "$STAMP"
+echo "minbase rootfs built in $((SECONDS - START)) s: $OUT ($(du -sh --one-file-system "$OUT" | cut -f1))"
