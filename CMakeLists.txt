@@ -37,6 +37,7 @@ add_subdirectory(src/report)
 add_subdirectory(src/runtime)
 add_subdirectory(src/net)
 add_subdirectory(src/agent)
+add_subdirectory(src/deploy)
 if(FDPE_BUILD_DDS)
   find_package(fastcdr REQUIRED)
   find_package(fastrtps REQUIRED)
@@ -44,6 +45,55 @@ if(FDPE_BUILD_DDS)
   add_subdirectory(src/dds)
 endif()
 add_subdirectory(services)
+
+# ---- install: a Debian-style tree (docs/deployment.md) -------------------------------------
+#   bin/                      fdpe-agent fdpe-datagen fdpe-sim fdpe-swarm
+#   lib/systemd/system/       fdpe-agent@.service fdpe-datagen.service fdpe-swarm.target
+#   lib/sysusers.d/fdpe.conf  the user the units run as
+#   share/fdpe/config/        the presets, with their DDS profiles in share/fdpe/config/dds/
+#   etc/fdpe/                 swarm.yaml (the demo swarm, what the units read by default), dds/
+#   lib/cmake/fdpe/, include/ find_package(fdpe) -> fdpe::core
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+install(DIRECTORY config/ DESTINATION ${CMAKE_INSTALL_DATADIR}/fdpe/config)
+install(FILES README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
+install(DIRECTORY docs/ DESTINATION ${CMAKE_INSTALL_DOCDIR} FILES_MATCHING PATTERN "*.md")
+install(FILES services/systemd/fdpe.sysusers DESTINATION lib/sysusers.d RENAME fdpe.conf)
+# etc/fdpe and the units are placed at install time, so that `cmake --install build --prefix DIR`
+# (and `make install PREFIX=DIR`) give a tree whose units point into DIR: the configuration
+# goes to DIR/etc, or to /etc for the prefix /usr (as GNUInstallDirs does).
+install(CODE "
+  set(FDPE_PREFIX \"\${CMAKE_INSTALL_PREFIX}\")
+  if(FDPE_PREFIX STREQUAL \"/usr\")
+    set(SYSCONFDIR /etc)
+  else()
+    set(SYSCONFDIR \"\${FDPE_PREFIX}/etc\")
+  endif()
+  set(BINDIR \"\${FDPE_PREFIX}/${CMAKE_INSTALL_BINDIR}\")
+  string(REPLACE \" \" \"%%20\" DOCURL \"\${FDPE_PREFIX}/${CMAKE_INSTALL_DOCDIR}\")  # a file:// URL (%% is a literal % in a unit)
+  file(INSTALL \"${CMAKE_CURRENT_SOURCE_DIR}/config/swarm-demo.yaml\" DESTINATION \"\${SYSCONFDIR}/fdpe\"
+       RENAME swarm.yaml)
+  file(INSTALL \"${CMAKE_CURRENT_SOURCE_DIR}/config/dds\" DESTINATION \"\${SYSCONFDIR}/fdpe\")
+")
+foreach(unit fdpe-agent@.service fdpe-datagen.service fdpe-swarm.target)
+  install(CODE "
+    configure_file(\"${CMAKE_CURRENT_SOURCE_DIR}/services/systemd/${unit}.in\"
+                   \"\$ENV{DESTDIR}\${FDPE_PREFIX}/lib/systemd/system/${unit}\" @ONLY)
+    message(STATUS \"Installing: \$ENV{DESTDIR}\${FDPE_PREFIX}/lib/systemd/system/${unit}\")
+  ")
+endforeach()
+# The CMake package: fdpe::core (the numerical core, Eigen only) for other projects.
+set_target_properties(fdpe_core PROPERTIES EXPORT_NAME core)
+set_target_properties(fdpe_flags PROPERTIES EXPORT_NAME flags)
+install(TARGETS fdpe_core fdpe_flags EXPORT fdpeTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(DIRECTORY include/fdpe/core DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/fdpe)
+install(EXPORT fdpeTargets NAMESPACE fdpe:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fdpe)
+configure_package_config_file(src/core/fdpeConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/fdpeConfig.cmake
+                              INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fdpe)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/fdpeConfigVersion.cmake VERSION ${PROJECT_VERSION}
+                                 COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/fdpeConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/fdpeConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fdpe)
 
 if(FDPE_BUILD_TESTS)
   enable_testing()

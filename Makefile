@@ -4,10 +4,14 @@ JOBS ?= $(shell nproc)
 CTEST_ARGS ?=
 CONFIG ?=
 
-.PHONY: deps configure build demo sim-demo test test-long bench clean
+.PHONY: deps deps-live configure build demo sim-demo test test-long test-live install compose-file bench clean
 
 deps:
 	@bash scripts/install-deps.sh
+
+# The live deployment tests' packages too (Docker engine, docker-compose, debootstrap, nspawn).
+deps-live:
+	@bash scripts/install-deps.sh --live
 
 configure: deps
 	@cmake -S . -B $(BUILD_DIR) -DCMAKE_BUILD_TYPE=Release -DFDPE_WERROR=ON > $(BUILD_DIR).configure.log 2>&1 || (cat $(BUILD_DIR).configure.log; exit 1)
@@ -27,11 +31,26 @@ sim-demo: build
 	@$(BUILD_DIR)/services/sim/fdpe-sim $(if $(CONFIG),--config $(CONFIG),)
 
 test: build
-	@cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS) -LE long $(CTEST_ARGS)
+	@cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS) -LE 'long|live' $(CTEST_ARGS)
 
 # Long runs (K=100 process swarm and friends), not run by CI.
 test-long: build
-	@cd $(BUILD_DIR) && ctest --output-on-failure -L long $(CTEST_ARGS)
+	@cd $(BUILD_DIR) && ctest --output-on-failure -L long -LE live $(CTEST_ARGS)
+
+# Live deployment tests (docs/deployment.md): systemd as PID 1 in systemd-nspawn containers and
+# a docker-compose swarm on a Docker engine the test starts itself; each ends after a kill -9
+# bit-identical to fdpe-sim. Builds (once, cached in $(BUILD_DIR)/live) the base rootfs.
+test-live: deps-live build
+	@cd $(BUILD_DIR) && ctest --output-on-failure -L live $(CTEST_ARGS)
+
+# Installs like a Debian package would: `make install PREFIX=/usr DESTDIR=/tmp/pkg`.
+PREFIX ?= /usr/local
+install: build
+	@DESTDIR=$(DESTDIR) cmake --install $(BUILD_DIR) --prefix $(PREFIX)
+
+# Regenerates docker/compose.yaml from docker/swarm-5.yaml (a test keeps the two in sync).
+compose-file: build
+	@cd docker && ../$(BUILD_DIR)/services/swarm/fdpe-swarm compose swarm-5.yaml --build-context .. > compose.yaml
 
 bench: build
 	@bash scripts/bench.sh $(BUILD_DIR)

@@ -1,8 +1,15 @@
 #!/usr/bin/env bash
-# Installs every Debian 12 package that FDPE's build, tests, demo and benchmarks need.
-# Idempotent and silent when everything is already present. As root it runs apt-get;
-# otherwise it prints the exact command to run.
+# Installs every Debian 12 package that FDPE's build, tests, demo and benchmarks need; with
+# --live also those of the live deployment tests (`make test-live`: a Docker engine,
+# docker-compose, debootstrap, systemd-nspawn). Idempotent and silent when everything is already
+# present. As root it runs apt-get; otherwise it prints the exact command to run.
 set -euo pipefail
+LIVE=0
+case "${1:-}" in
+  --live) LIVE=1 ;;
+  "") ;;
+  *) echo "install-deps: unknown option $1 (usage: install-deps.sh [--live])" >&2; exit 2 ;;
+esac
 
 PACKAGES=(
   build-essential cmake make pkg-config
@@ -16,7 +23,9 @@ PACKAGES=(
   gnuplot-nox
   python3
   procps iproute2
+  docker-compose  # `docker-compose config` checks the generated compose files (no engine needed)
 )
+[ "$LIVE" = 1 ] && PACKAGES+=(docker.io debootstrap systemd-container)
 
 missing=()
 for p in "${PACKAGES[@]}"; do

@@ -1,8 +1,15 @@
 # Thin mains. Each subdirectory builds one executable.
+include(GNUInstallDirs)
 foreach(svc sim agent datagen swarm)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${svc}/CMakeLists.txt)
     if(svc STREQUAL "sim" OR FDPE_BUILD_DDS)
       add_subdirectory(${svc})
     endif()
+  endif()
+endforeach()
+
+foreach(exe fdpe-sim fdpe-agent fdpe-datagen fdpe-swarm)
+  if(TARGET ${exe})
+    install(TARGETS ${exe} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
   endif()
 endforeach()

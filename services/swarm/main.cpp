@@ -1,8 +1,12 @@
 // fdpe-swarm: local launcher for a whole swarm on this host. See `fdpe-swarm up --help`.
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
 
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/errors.hpp"
+#include "fdpe/deploy/deploy.hpp"
 #include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
@@ -10,9 +14,11 @@
 
 int main(int argc, char** argv) {
   using namespace fdpe;
-  CLI::App cli{"fdpe-swarm: run an FDPE swarm of real processes on this host.\n"
+  CLI::App cli{"fdpe-swarm: run an FDPE swarm of real processes on this host, check a swarm's results, or write\n"
+               "its systemd units and docker-compose file.\n"
                "Exit codes: 0 ok (and bit-identical to fdpe-sim), 1 error or mismatch, 2 bad config, "
-               "5 stopped by SIGINT/SIGTERM, 6 a launched process failed (for good, after its restarts)."};
+               "5 stopped by SIGINT/SIGTERM, 6 a launched process failed (for good, after its restarts) or "
+               "an agent's results are missing or unfinished."};
   cli.require_subcommand(1);
   cli.fallthrough();  // options of the launcher itself (--log-level) may follow "up CONFIG" too
   auto* up = cli.add_subcommand("up", "start fdpe-datagen and K fdpe-agent processes, wait, gather results");
@@ -36,8 +42,78 @@ int main(int argc, char** argv) {
   up->add_flag("--resume", opts.resume, "keep the agents' checkpoints of an interrupted session and continue it");
   up->add_flag("--no-compare", no_compare, "skip the bit-for-bit check against the in-process simulator");
   up->add_flag("--no-progress", no_progress, "no live progress lines");
+  std::string check_config, check_results;
+  auto* check = cli.add_subcommand("check", "compare the results folder of a swarm run by systemd or compose with "
+                                            "fdpe-sim, bit for bit, and write its report there");
+  check->add_option("config", check_config, "the swarm's YAML config")->required();
+  check->add_option("results", check_results, "its results folder (holding agents/agent-<k>.json)")->required();
+
+  std::string sd_config, sd_dir, sd_config_path;
+  auto* systemd = cli.add_subcommand("systemd", "write fdpe-swarm.target (fdpe-datagen + all K agents) and unit drop-ins "
+                                                "whose timeouts fit this config into DIR, e.g. /etc/systemd/system");
+  systemd->add_option("config", sd_config, "the swarm's YAML config")->required();
+  systemd->add_option("dir", sd_dir, "unit folder to write into")->required();
+  systemd->add_option("--config-path", sd_config_path, "where the units read the YAML (default: its absolute path)");
+
+  std::string cp_config, cp_output;
+  deploy::ComposeOptions cp;
+  auto* compose = cli.add_subcommand("compose", "write a docker-compose file for this swarm: one container per agent "
+                                                "and one for fdpe-datagen (docker/README.md)");
+  compose->add_option("config", cp_config, "the swarm's YAML config (mounted into every container)")->required();
+  compose->add_option("-o,--output", cp_output, "compose file to write (default: stdout)");
+  compose->add_option("--image", cp.image, "image of every service (default fdpe:latest)");
+  compose->add_option("--build-context", cp.build_context, "add a build section with this context (relative to the compose file)");
+  compose->add_option("--max-restarts", cp.max_restarts, "restart: on-failure:N (default 5)")->check(CLI::Range(0, 1000));
+
   runtime::add_log_level_option(cli, log_level);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
+  namespace fs = std::filesystem;
+  try {
+    if (*check) {
+      runtime::init_logging("fdpe-swarm", -1, log_level);
+      return services::check_results(config::load_config(check_config), check_results);
+    }
+    if (*systemd) {
+      const auto cfg = config::load_config(sd_config);
+      const std::string path = sd_config_path.empty() ? fs::absolute(sd_config).lexically_normal().string() : sd_config_path;
+      for (const auto& [name, text] : deploy::systemd_units(cfg, path)) {
+        const fs::path f = fs::path(sd_dir) / name;
+        fs::create_directories(f.parent_path());
+        std::ofstream o(f);
+        o << text;
+        if (!o.flush()) throw std::runtime_error("cannot write " + f.string());
+        std::printf("%s\n", f.c_str());
+      }
+      return runtime::kExitOk;
+    }
+    if (*compose) {
+      const auto cfg = config::load_config(cp_config);
+      const fs::path base = cp_output.empty() ? fs::current_path() : fs::absolute(cp_output).parent_path();
+      std::string mount = fs::absolute(cp_config).lexically_normal().lexically_relative(base.lexically_normal()).string();
+      if (mount.rfind("../", 0) != 0) mount = "./" + mount;  // compose: a bare name would be a named volume
+      cp.config_mount = mount;
+      cp.command_line = "fdpe-swarm";
+      for (int i = 1; i < argc; ++i) cp.command_line += std::string(" ") + argv[i];
+      const std::string text = deploy::compose_file(cfg, cp);
+      if (cp_output.empty()) {
+        std::cout << text;
+        return runtime::kExitOk;
+      }
+      std::ofstream o(cp_output);
+      o << text;
+      if (!o.flush()) throw std::runtime_error("cannot write " + cp_output);
+      return runtime::kExitOk;
+    }
+  } catch (const config::ConfigError& e) {
+    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
+    return runtime::kExitBadConfig;
+  } catch (const core::Error& e) {
+    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
+    return runtime::kExitBadConfig;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
+    return runtime::kExitError;
+  }
   opts.compare_with_simulator = !no_compare;
   opts.restart_on_failure = restart == "on-failure";
   opts.progress = !no_progress;

@@ -159,6 +159,116 @@ ChaosPlan make_chaos_plan(const SwarmOptions& o, int K, std::int64_t total_progr
   return plan;
 }
 
+/// What gather_and_report() found.
+struct ResultsCheck {
+  bool all_read = true;   ///< every agent's results file was read and says exit code 0
+  bool identical = true;  ///< every run's final thetas are the simulator's (when compared)
+  std::string plot_error;
+};
+
+/// Reads the K agents' results files (<out>/agents/agent-<k>.json), compares every run's final
+/// thetas with the in-process simulator (when `compare` and `all_ok`: every process finished and
+/// every file was read), writes the results folder as fdpe-sim does (summary.json with `extra`,
+/// curves, final_theta.csv, Figure 1) and prints the summary table under `title`.
+ResultsCheck gather_and_report(const config::Config& cfg, const sim::Scenario& sc, const fs::path& out, bool compare,
+                               bool all_ok, nlohmann::json extra, const std::string& title) {
+  const int K = cfg.swarm.agents;
+  ResultsCheck out_check;
+  std::vector<std::optional<report::AgentResults>> agents(static_cast<std::size_t>(K));
+  for (int k = 0; k < K; ++k) {
+    try {
+      agents[static_cast<std::size_t>(k)] = report::read_agent_results(out / "agents" / ("agent-" + std::to_string(k) + ".json"));
+    } catch (const std::exception& e) {
+      std::printf("  agent %d: %s\n", k, e.what());
+      all_ok = false;
+      out_check.all_read = false;
+      continue;
+    }
+    const auto& a = *agents[static_cast<std::size_t>(k)];
+    if (a.exit_code != 0) {
+      std::printf("  agent %d: its results file says exit code %d (not finished)\n", k, a.exit_code);
+      all_ok = false;
+      out_check.all_read = false;
+    }
+  }
+  std::vector<sim::RunResult> results;
+  int matched_ok = 0;
+  for (const auto& a : agents)
+    matched_ok += (a && a->degree >= 0 && a->writer_matched == a->degree && a->reader_matched == a->degree) ? 1 : 0;
+  extra["agents_matched_exactly_their_degree"] = matched_ok;
+  for (std::size_t r = 0; r < cfg.algorithm.runs.size(); ++r) {
+    sim::RunResult rr;
+    rr.name = cfg.algorithm.runs[r].name;
+    rr.kind = cfg.algorithm.runs[r].kind;
+    std::size_t epochs = std::numeric_limits<std::size_t>::max();
+    double rate = 0.0;
+    for (const auto& a : agents) {
+      if (!a || a->runs.size() <= r) {
+        epochs = 0;
+        continue;
+      }
+      const auto& ar = a->runs[r];
+      epochs = std::min(epochs, ar.theta_per_epoch.size());
+      rr.diverged = rr.diverged || ar.diverged;
+      if (ar.diverged && rr.error.empty()) rr.error = ar.error;
+      rate += ar.iterations_per_s() / K;
+    }
+    if (epochs == 0 || epochs == std::numeric_limits<std::size_t>::max()) continue;
+    for (std::size_t e = 0; e < epochs; ++e) {
+      std::vector<Eigen::VectorXd> th;
+      for (const auto& a : agents) th.push_back(Eigen::Map<const Eigen::VectorXd>(a->runs[r].theta_per_epoch[e].data(),
+                                                                                  static_cast<Eigen::Index>(a->runs[r].theta_per_epoch[e].size())));
+      rr.curve.push_back(sim::epoch_metrics(static_cast<std::int64_t>(e), th, sc.theta_o, sc.empirical.theta));
+    }
+    for (const auto& a : agents) {
+      const auto& th = a->runs[r].theta_per_epoch[epochs - 1];
+      rr.final_theta.push_back(Eigen::Map<const Eigen::VectorXd>(th.data(), static_cast<Eigen::Index>(th.size())));
+    }
+    extra["iterations_per_s"][rr.name] = rate;
+    results.push_back(std::move(rr));
+  }
+
+  // ---- bit-for-bit check against the in-process simulator -------------------------------------
+  if (compare && all_ok) {
+    for (std::size_t r = 0; r < results.size(); ++r) {
+      const auto ref = sim::run_simulation(sc, cfg, cfg.algorithm.runs[r], static_cast<std::uint32_t>(r));
+      int mismatched = 0;
+      for (int k = 0; k < K; ++k)
+        mismatched += same_bits(ref.final_theta[static_cast<std::size_t>(k)],
+                                agents[static_cast<std::size_t>(k)]->runs[r].theta_per_epoch.back())
+                          ? 0
+                          : 1;
+      extra["bit_identical_to_simulator"][results[r].name] = mismatched == 0;
+      out_check.identical = out_check.identical && mismatched == 0;
+      if (mismatched) runtime::log_error("simulator_mismatch", {{"run", results[r].name}, {"agents_differing", mismatched}});
+    }
+  }
+
+  config::Config report_cfg = cfg;
+  report_cfg.output.export_dataset = false;  // fdpe-datagen already wrote dataset/
+  report::ReportContext ctx = report::make_report_context(report_cfg, sc);
+  ctx.scenario = nullptr;
+  ctx.extra = extra;
+  std::string plot_error;
+  report::write_results(out, ctx, results, &plot_error);
+  if (!plot_error.empty()) runtime::log_warn("plot_failed", {{"error", plot_error}});
+
+  std::printf("%s, %zu edges; %d/%d writers matched exactly their degree\n", title.c_str(),
+              sc.net.graph.edges().size(), matched_ok, K);
+  std::printf("  %-16s %8s %14s %14s %14s %12s %s\n", "algorithm", "epochs", "sq_emp_error", "sq_error", "disagreement",
+              "iter/s/agent", compare ? "same bits as fdpe-sim" : "");
+  for (const auto& r : results) {
+    const auto& mm = r.curve.back();
+    const bool same = extra.contains("bit_identical_to_simulator") && extra["bit_identical_to_simulator"].value(r.name, false);
+    std::printf("  %-16s %8lld %14.4e %14.4e %14.4e %12.0f %s%s\n", r.name.c_str(), static_cast<long long>(mm.epoch),
+                mm.sq_emp_error, mm.sq_error, mm.disagreement, extra["iterations_per_s"].value(r.name, 0.0),
+                !compare || !all_ok ? "" : same ? "yes" : "NO",
+                r.diverged ? "  DIVERGED" : "");
+  }
+  out_check.plot_error = plot_error;
+  return out_check;
+}
+
 }  // namespace
 
 SwarmApp::SwarmApp(config::Config cfg, SwarmOptions opts) : cfg_(std::move(cfg)), opts_(std::move(opts)) {
@@ -473,16 +583,6 @@ int SwarmApp::run() {
       child_failed = true;
       std::printf("  %s exited %d; last log line: %s\n", c.name.c_str(), c.code, last_line(c.log).c_str());
     }
-  std::vector<std::optional<report::AgentResults>> agents(static_cast<std::size_t>(K));
-  for (int k = 0; k < K; ++k) {
-    try {
-      agents[static_cast<std::size_t>(k)] = report::read_agent_results(out / "agents" / ("agent-" + std::to_string(k) + ".json"));
-    } catch (const std::exception& e) {
-      std::printf("  agent %d: %s\n", k, e.what());
-      all_ok = false;
-    }
-  }
-  std::vector<sim::RunResult> results;
   nlohmann::json extra;
   extra["launcher"] = "fdpe-swarm";
   extra["exit_codes"] = nlohmann::json::object();
@@ -493,80 +593,12 @@ int SwarmApp::run() {
     extra["restarts"][c.name] = c.restarts;
     if (c.agent >= 0) extra["seconds_lost"][c.name] = c.lost_s;
   }
-  int matched_ok = 0;
-  for (const auto& a : agents)
-    matched_ok += (a && a->degree >= 0 && a->writer_matched == a->degree && a->reader_matched == a->degree) ? 1 : 0;
-  extra["agents_matched_exactly_their_degree"] = matched_ok;
-  for (std::size_t r = 0; r < cfg_.algorithm.runs.size(); ++r) {
-    sim::RunResult rr;
-    rr.name = cfg_.algorithm.runs[r].name;
-    rr.kind = cfg_.algorithm.runs[r].kind;
-    std::size_t epochs = std::numeric_limits<std::size_t>::max();
-    double rate = 0.0;
-    for (const auto& a : agents) {
-      if (!a || a->runs.size() <= r) {
-        epochs = 0;
-        continue;
-      }
-      const auto& ar = a->runs[r];
-      epochs = std::min(epochs, ar.theta_per_epoch.size());
-      rr.diverged = rr.diverged || ar.diverged;
-      if (ar.diverged && rr.error.empty()) rr.error = ar.error;
-      rate += ar.iterations_per_s() / K;
-    }
-    if (epochs == 0 || epochs == std::numeric_limits<std::size_t>::max()) continue;
-    for (std::size_t e = 0; e < epochs; ++e) {
-      std::vector<Eigen::VectorXd> th;
-      for (const auto& a : agents) th.push_back(Eigen::Map<const Eigen::VectorXd>(a->runs[r].theta_per_epoch[e].data(),
-                                                                                  static_cast<Eigen::Index>(a->runs[r].theta_per_epoch[e].size())));
-      rr.curve.push_back(sim::epoch_metrics(static_cast<std::int64_t>(e), th, sc.theta_o, sc.empirical.theta));
-    }
-    for (const auto& a : agents) {
-      const auto& th = a->runs[r].theta_per_epoch[epochs - 1];
-      rr.final_theta.push_back(Eigen::Map<const Eigen::VectorXd>(th.data(), static_cast<Eigen::Index>(th.size())));
-    }
-    extra["iterations_per_s"][rr.name] = rate;
-    results.push_back(std::move(rr));
-  }
-
-  // ---- bit-for-bit check against the in-process simulator -------------------------------------
-  bool identical = true;
-  if (opts_.compare_with_simulator && all_ok) {
-    for (std::size_t r = 0; r < results.size(); ++r) {
-      const auto ref = sim::run_simulation(sc, cfg_, cfg_.algorithm.runs[r], static_cast<std::uint32_t>(r));
-      int mismatched = 0;
-      for (int k = 0; k < K; ++k)
-        mismatched += same_bits(ref.final_theta[static_cast<std::size_t>(k)],
-                                agents[static_cast<std::size_t>(k)]->runs[r].theta_per_epoch.back())
-                          ? 0
-                          : 1;
-      extra["bit_identical_to_simulator"][results[r].name] = mismatched == 0;
-      identical = identical && mismatched == 0;
-      if (mismatched) runtime::log_error("simulator_mismatch", {{"run", results[r].name}, {"agents_differing", mismatched}});
-    }
-  }
-
-  config::Config report_cfg = cfg_;
-  report_cfg.output.export_dataset = false;  // fdpe-datagen already wrote dataset/
-  report::ReportContext ctx = report::make_report_context(report_cfg, sc);
-  ctx.scenario = nullptr;
-  ctx.extra = extra;
-  std::string plot_error;
-  report::write_results(out, ctx, results, &plot_error);
-  if (!plot_error.empty()) runtime::log_warn("plot_failed", {{"error", plot_error}});
-
-  std::printf("FDPE swarm: %d agent processes + fdpe-datagen, %zu edges; %d/%d writers matched exactly their degree\n",
-              K, sc.net.graph.edges().size(), matched_ok, K);
-  std::printf("  %-16s %8s %14s %14s %14s %12s %s\n", "algorithm", "epochs", "sq_emp_error", "sq_error", "disagreement",
-              "iter/s/agent", opts_.compare_with_simulator ? "same bits as fdpe-sim" : "");
-  for (const auto& r : results) {
-    const auto& mm = r.curve.back();
-    const bool same = extra.contains("bit_identical_to_simulator") && extra["bit_identical_to_simulator"].value(r.name, false);
-    std::printf("  %-16s %8lld %14.4e %14.4e %14.4e %12.0f %s%s\n", r.name.c_str(), static_cast<long long>(mm.epoch),
-                mm.sq_emp_error, mm.sq_error, mm.disagreement, extra["iterations_per_s"].value(r.name, 0.0),
-                !opts_.compare_with_simulator || !all_ok ? "" : same ? "yes" : "NO",
-                r.diverged ? "  DIVERGED" : "");
-  }
+  char title[160];
+  std::snprintf(title, sizeof title, "FDPE swarm: %d agent processes + fdpe-datagen", K);
+  const ResultsCheck checked = gather_and_report(cfg_, sc, out, opts_.compare_with_simulator, all_ok, extra, title);
+  all_ok = all_ok && checked.all_read;
+  const bool identical = checked.identical;
+  const std::string& plot_error = checked.plot_error;
   int total_restarts = 0;
   double total_lost = 0.0;
   std::string detail;
@@ -590,6 +622,20 @@ int SwarmApp::run() {
   if (signals_seen > 0 && !all_ok) return runtime::kExitStopped;
   if (!all_ok) return runtime::kExitChildFailed;
   return identical ? runtime::kExitOk : runtime::kExitError;
+}
+
+int check_results(const config::Config& cfg, const std::string& results_dir) {
+  const sim::Scenario sc = sim::build_scenario(cfg);
+  nlohmann::json extra;
+  extra["launcher"] = "fdpe-swarm check";
+  char title[200];
+  std::snprintf(title, sizeof title, "FDPE swarm results in %s: %d agents", results_dir.c_str(), cfg.swarm.agents);
+  const ResultsCheck c = gather_and_report(cfg, sc, results_dir, true, true, extra, title);
+  std::printf("Report in %s/ (summary.json, final_theta.csv, curves/%s)\n", results_dir.c_str(),
+              c.plot_error.empty() && cfg.output.plot ? ", figure1.png" : "");
+  std::fflush(stdout);
+  if (!c.all_read) return runtime::kExitChildFailed;
+  return c.identical ? runtime::kExitOk : runtime::kExitError;
 }
 
 }  // namespace fdpe::services

@@ -13,4 +13,5 @@ target_include_directories(fdpe_core PUBLIC
   $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:include>)
 target_link_libraries(fdpe_core PUBLIC Eigen3::Eigen PRIVATE fdpe_flags)
+target_compile_features(fdpe_core PUBLIC cxx_std_17)
 set_target_properties(fdpe_core PROPERTIES POSITION_INDEPENDENT_CODE ON)

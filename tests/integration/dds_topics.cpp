@@ -82,8 +82,9 @@ class FakeNeighbour {
   FakeNeighbour& operator=(const FakeNeighbour&) = delete;
   bool ok() const { return writer_ != nullptr && reader_ != nullptr; }
   bool wait_writer_matched(double timeout_s) {
+    fdpe::dds::detail::Keepalive none;
     return fdpe::dds::detail::wait_logged(
-        signals_, timeout_s, 0, {}, [&] { return signals_.writer_matched >= 1; }, [] {});
+        signals_, none, timeout_s, 0, {}, [&] { return signals_.writer_matched >= 1; }, [] {});
   }
   static fdpe::wire::CombineMessage message(int agent, const std::string& run_id, std::uint64_t incarnation,
                                             const IterationTag& t) {

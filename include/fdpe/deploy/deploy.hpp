@@ -1,0 +1,60 @@
+#pragma once
+// Deployment files generated from a swarm's YAML (docs/deployment.md): the systemd target and
+// drop-ins of a one-host lab swarm, and a docker-compose file. Pure text from config::Config;
+// fdpe-swarm writes them (`fdpe-swarm systemd`, `fdpe-swarm compose`).
+#include <map>
+#include <string>
+#include <vector>
+
+#include "fdpe/config/config.hpp"
+
+namespace fdpe::deploy {
+
+/// The service manager's timeouts for an agent unit, in whole seconds.
+struct UnitTimeouts {
+  long start_s = 0;     ///< TimeoutStartSec: READY=1 comes after the data and the start barrier
+  long watchdog_s = 0;  ///< WatchdogSec: the agent pings at half of it, also while it waits
+  long stop_s = 0;      ///< TimeoutStopSec: SIGTERM to exit
+};
+
+/// The relation between the units' timeouts and the DDS timeouts, one line each:
+///   TimeoutStartSec >= 2 * dds.start_timeout_s + 30 (the data wait, then the start barrier, each
+///                      up to dds.start_timeout_s, and the process's own start)
+///   2 <= WatchdogSec <= min(dds.iteration_timeout_s, dds.rejoin_timeout_s) / 3 (a hung agent is
+///                      restarted, and back, before its neighbours give up on it)
+///   TimeoutStopSec  >= dds.end_timeout_s + 15 (an agent stopping in the end barrier)
+/// Empty when `t` fits `d`; otherwise one message per relation that fails, naming both values.
+std::vector<std::string> check_unit_timeouts(const UnitTimeouts& t, const config::DdsConfig& d);
+/// The smallest start and stop timeouts and the largest watchdog (at most 10 s) that fit `d`.
+/// Throws config::ConfigError when no watchdog fits (the DDS timeouts are below 6 s).
+UnitTimeouts unit_timeouts_for(const config::DdsConfig& d, const std::string& source);
+
+/// `fdpe-swarm systemd`: file name (relative to the unit folder) -> content:
+///   fdpe-swarm.target                        wants fdpe-datagen and fdpe-agent@0..K-1
+///   fdpe-agent@.service.d/50-fdpe-swarm.conf   FDPE_CONFIG=config_path and unit_timeouts_for()
+///   fdpe-datagen.service.d/50-fdpe-swarm.conf  FDPE_CONFIG=config_path
+/// `config_path` is where the units read the YAML (absolute). Throws config::ConfigError.
+std::map<std::string, std::string> systemd_units(const config::Config& cfg, const std::string& config_path);
+
+struct ComposeOptions {
+  std::string config_mount;   ///< the YAML on the Docker host, relative to the compose file's folder
+  std::string image = "fdpe:latest";
+  std::string build_context;  ///< when set: a build section (context relative to the compose file)
+  std::string dockerfile = "docker/Dockerfile";  ///< relative to build_context
+  std::string command_line;   ///< how it was generated, for the header
+  int max_restarts = 5;       ///< restart: on-failure:N
+};
+
+/// `fdpe-swarm compose`: one service per agent and one for the data generator on a bridge
+/// network, the state and results in one volume, restart on-failure:N, a healthcheck on each
+/// process's health file (fresh while its thread makes progress), stop on SIGTERM with a grace
+/// period above the end barrier's wait. Throws config::ConfigError when the DDS profile cannot
+/// reach other containers (loopback or shared memory).
+std::string compose_file(const config::Config& cfg, const ComposeOptions& o);
+
+/// In a container: where the YAML is mounted, the state volume, the health file.
+inline constexpr const char* kContainerConfig = "/etc/fdpe/swarm.yaml";
+inline constexpr const char* kContainerState = "/var/lib/fdpe";
+inline constexpr const char* kContainerHealthFile = "/tmp/fdpe-health";
+
+}  // namespace fdpe::deploy

@@ -1,0 +1,6 @@
+# A project of someone else's that uses an installed FDPE: find_package(fdpe) -> fdpe::core.
+cmake_minimum_required(VERSION 3.25)
+project(fdpe_consumer LANGUAGES CXX)
+find_package(fdpe 0.1 REQUIRED)
+add_executable(consumer main.cpp)
+target_link_libraries(consumer PRIVATE fdpe::core)
