@@ -49,6 +49,9 @@ std::vector<std::string> check_unit_timeouts(const UnitTimeouts& t, const config
     bad.push_back("WatchdogSec=" + std::to_string(t.watchdog_s) + " is outside " + std::to_string(kMinWatchdog) +
                   " .. min(dds.iteration_timeout_s " + num(d.iteration_timeout_s) + ", dds.rejoin_timeout_s " +
                   num(d.rejoin_timeout_s) + ") / 3 = " + num(wd_max));
+  if (t.abort_s < 1 || t.abort_s > t.watchdog_s)
+    bad.push_back("TimeoutAbortSec=" + std::to_string(t.abort_s) + " is outside 1 .. WatchdogSec (" +
+                  std::to_string(t.watchdog_s) + ")");
   const double stop_min = d.end_timeout_s + kStopMargin;
   if (t.stop_s < stop_min)
     bad.push_back("TimeoutStopSec=" + std::to_string(t.stop_s) + " is below dds.end_timeout_s (" + num(d.end_timeout_s) +
@@ -66,6 +69,7 @@ UnitTimeouts unit_timeouts_for(const config::DdsConfig& d, const std::string& so
     throw config::ConfigError(source + ": dds.iteration_timeout_s (" + num(d.iteration_timeout_s) +
                               ") and dds.rejoin_timeout_s (" + num(d.rejoin_timeout_s) +
                               ") must both be >= 6 for a systemd watchdog of at least 2 s");
+  t.abort_s = t.watchdog_s;
   return t;
 }
 
@@ -97,12 +101,14 @@ std::map<std::string, std::string> systemd_units(const config::Config& cfg, cons
         << "# dds.start_timeout_s " << num(cfg.dds.start_timeout_s) << ", iteration_timeout_s "
         << num(cfg.dds.iteration_timeout_s) << ", rejoin_timeout_s " << num(cfg.dds.rejoin_timeout_s)
         << ", end_timeout_s " << num(cfg.dds.end_timeout_s) << "\n"
-        << "TimeoutStartSec=" << t.start_s << "\nWatchdogSec=" << t.watchdog_s << "\nTimeoutStopSec=" << t.stop_s << "\n";
+        << "TimeoutStartSec=" << t.start_s << "\nWatchdogSec=" << t.watchdog_s << "\nTimeoutAbortSec=" << t.abort_s
+        << "\nTimeoutStopSec=" << t.stop_s << "\n";
   files["fdpe-agent@.service.d/50-fdpe-swarm.conf"] = agent.str();
   std::ostringstream datagen;
   datagen << header << "[Service]\n"
           << "Environment=" << env_assignment("FDPE_CONFIG", config_path) << "\n"
-          << "WatchdogSec=" << t.watchdog_s << "\nTimeoutStopSec=" << t.stop_s << "\n";
+          << "WatchdogSec=" << t.watchdog_s << "\nTimeoutAbortSec=" << t.abort_s << "\nTimeoutStopSec=" << t.stop_s
+          << "\n";
   files["fdpe-datagen.service.d/50-fdpe-swarm.conf"] = datagen.str();
   return files;
 }

@@ -39,7 +39,8 @@ long unit_seconds(const std::string& text, const std::string& key) {
 
 deploy::UnitTimeouts shipped(const std::string& unit) {
   const std::string t = slurp(kSource / "services/systemd" / (unit + ".in"));
-  return {unit_seconds(t, "TimeoutStartSec"), unit_seconds(t, "WatchdogSec"), unit_seconds(t, "TimeoutStopSec")};
+  return {unit_seconds(t, "TimeoutStartSec"), unit_seconds(t, "WatchdogSec"), unit_seconds(t, "TimeoutStopSec"),
+          unit_seconds(t, "TimeoutAbortSec")};
 }
 
 std::vector<fs::path> presets() {
@@ -76,24 +77,28 @@ TEST(DeployTimeouts, TheShippedDataGeneratorUnitHasTheAgentsWatchdogAndStopTimeo
   const auto a = shipped("fdpe-agent@.service"), d = shipped("fdpe-datagen.service");
   EXPECT_EQ(d.watchdog_s, a.watchdog_s);
   EXPECT_EQ(d.stop_s, a.stop_s);
+  EXPECT_EQ(d.abort_s, a.abort_s);
   EXPECT_GT(d.start_s, 0);
 }
 
 TEST(DeployTimeouts, EachBrokenRelationIsNamedWithBothValues) {
   config::DdsConfig d;  // 120, 30, 60, 30
-  EXPECT_TRUE(deploy::check_unit_timeouts({270, 10, 45}, d).empty());
-  auto bad = deploy::check_unit_timeouts({269, 10, 45}, d);
+  EXPECT_TRUE(deploy::check_unit_timeouts({270, 10, 45, 10}, d).empty());
+  auto bad = deploy::check_unit_timeouts({269, 10, 45, 10}, d);
   ASSERT_EQ(bad.size(), 1u);
   EXPECT_NE(bad[0].find("TimeoutStartSec=269"), std::string::npos) << bad[0];
   EXPECT_NE(bad[0].find("dds.start_timeout_s (120)"), std::string::npos) << bad[0];
-  bad = deploy::check_unit_timeouts({270, 11, 45}, d);
+  bad = deploy::check_unit_timeouts({270, 11, 45, 10}, d);
   ASSERT_EQ(bad.size(), 1u);
   EXPECT_NE(bad[0].find("WatchdogSec=11"), std::string::npos) << bad[0];
-  EXPECT_EQ(deploy::check_unit_timeouts({270, 1, 45}, d).size(), 1u);
-  bad = deploy::check_unit_timeouts({270, 10, 44}, d);
+  EXPECT_EQ(deploy::check_unit_timeouts({270, 1, 45, 1}, d).size(), 1u);
+  bad = deploy::check_unit_timeouts({270, 10, 44, 10}, d);
   ASSERT_EQ(bad.size(), 1u);
   EXPECT_NE(bad[0].find("TimeoutStopSec=44"), std::string::npos) << bad[0];
-  EXPECT_EQ(deploy::check_unit_timeouts({0, 0, 0}, d).size(), 3u);
+  EXPECT_EQ(deploy::check_unit_timeouts({0, 0, 0, 0}, d).size(), 4u);
+  bad = deploy::check_unit_timeouts({270, 10, 45, 11}, d);
+  ASSERT_EQ(bad.size(), 1u);
+  EXPECT_NE(bad[0].find("TimeoutAbortSec=11"), std::string::npos) << bad[0];
 }
 
 TEST(DeployTimeouts, TheGeneratedTimeoutsFitTheirConfig) {
@@ -109,6 +114,7 @@ TEST(DeployTimeouts, TheGeneratedTimeoutsFitTheirConfig) {
   EXPECT_EQ(t.start_s, 1230);
   EXPECT_EQ(t.watchdog_s, 2);
   EXPECT_EQ(t.stop_s, 136);
+  EXPECT_EQ(t.abort_s, 2);
   EXPECT_TRUE(deploy::check_unit_timeouts(t, d).empty()) << join(deploy::check_unit_timeouts(t, d));
   d.iteration_timeout_s = 5;
   try {
@@ -139,7 +145,7 @@ TEST(DeploySystemd, TheTargetWantsTheDataGeneratorAndExactlyTheKAgentsOfTheConfi
     const std::string& agent = files.at("fdpe-agent@.service.d/50-fdpe-swarm.conf");
     EXPECT_NE(agent.find("Environment=\"FDPE_CONFIG=/etc/fdpe/swarm.yaml\""), std::string::npos) << agent;
     const deploy::UnitTimeouts t{unit_seconds(agent, "TimeoutStartSec"), unit_seconds(agent, "WatchdogSec"),
-                                 unit_seconds(agent, "TimeoutStopSec")};
+                                 unit_seconds(agent, "TimeoutStopSec"), unit_seconds(agent, "TimeoutAbortSec")};
     EXPECT_TRUE(deploy::check_unit_timeouts(t, cfg.dds).empty());
     EXPECT_NE(files.at("fdpe-datagen.service.d/50-fdpe-swarm.conf").find("FDPE_CONFIG=/etc/fdpe/swarm.yaml"),
               std::string::npos);

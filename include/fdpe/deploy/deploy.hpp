@@ -15,17 +15,21 @@ struct UnitTimeouts {
   long start_s = 0;     ///< TimeoutStartSec: READY=1 comes after the data and the start barrier
   long watchdog_s = 0;  ///< WatchdogSec: the agent pings at half of it, also while it waits
   long stop_s = 0;      ///< TimeoutStopSec: SIGTERM to exit
+  long abort_s = 0;     ///< TimeoutAbortSec: the watchdog's SIGABRT to SIGKILL (a SIGSTOPped
+                        ///< process never handles SIGABRT: this bounds how long it stays hung)
 };
 
 /// The relation between the units' timeouts and the DDS timeouts, one line each:
 ///   TimeoutStartSec >= 2 * dds.start_timeout_s + 30 (the data wait, then the start barrier, each
 ///                      up to dds.start_timeout_s, and the process's own start)
-///   2 <= WatchdogSec <= min(dds.iteration_timeout_s, dds.rejoin_timeout_s) / 3 (a hung agent is
-///                      restarted, and back, before its neighbours give up on it)
+///   2 <= WatchdogSec <= min(dds.iteration_timeout_s, dds.rejoin_timeout_s) / 3, and
+///   TimeoutAbortSec <= WatchdogSec (a hung agent is killed within 2 x WatchdogSec, restarted
+///                      after RestartSec=2 and back before its neighbours give up on it)
 ///   TimeoutStopSec  >= dds.end_timeout_s + 15 (an agent stopping in the end barrier)
 /// Empty when `t` fits `d`; otherwise one message per relation that fails, naming both values.
 std::vector<std::string> check_unit_timeouts(const UnitTimeouts& t, const config::DdsConfig& d);
-/// The smallest start and stop timeouts and the largest watchdog (at most 10 s) that fit `d`.
+/// The smallest start and stop timeouts and the largest watchdog (at most 10 s) that fit `d`;
+/// TimeoutAbortSec = WatchdogSec.
 /// Throws config::ConfigError when no watchdog fits (the DDS timeouts are below 6 s).
 UnitTimeouts unit_timeouts_for(const config::DdsConfig& d, const std::string& source);
 

@@ -1,0 +1,6 @@
+# Live deployment tests (label "live", `make test-live`; not in `make test`): systemd booted as
+# PID 1 in systemd-nspawn, and a docker-compose swarm on a Docker engine the test starts. Both
+# need root and the packages of `scripts/install-deps.sh --live`; docs/deployment.md.
+add_test(NAME Live.SystemdSwarmSurvivesKillAndStopBitIdentical
+         COMMAND ${CMAKE_CURRENT_LIST_DIR}/live_systemd_test.sh ${CMAKE_BINARY_DIR} ${FDPE_SOURCE_DIR})
+set_tests_properties(Live.SystemdSwarmSurvivesKillAndStopBitIdentical PROPERTIES LABELS "live" TIMEOUT 1200 RUN_SERIAL ON)
