@@ -1,42 +1,56 @@
 #!/usr/bin/env bash
-# Live systemd test: systemd as PID 1 in a systemd-nspawn container, in a network namespace of
-# this test's own, with FDPE installed into its rootfs (`cmake --install`, prefix /usr) and the
-# units of a 5-agent swarm written by `fdpe-swarm systemd`. `systemctl start fdpe-swarm.target`
-# returns when every agent is READY; then agent 1's main PID is SIGKILLed (systemd restarts it:
-# NRestarts >= 1) and, once it is back, agent 3 is SIGSTOPped (the watchdog kills it, systemd
-# restarts it). Every agent must end with exit 0 and `fdpe-swarm check` must find the results
-# bit-identical to fdpe-sim. Everything the test makes (container, namespace, folders) is removed
-# when it ends, also on failure or a signal.
-# Usage: live_systemd_test.sh BUILD_DIR SOURCE_DIR          (root; `make test-live`)
+# Live systemd test: systemd as PID 1 in systemd-nspawn containers, each in a network namespace
+# of this test's own, with FDPE installed into their rootfs (`cmake --install`, prefix /usr) and
+# the unit drop-ins of a 5-agent swarm written by `fdpe-swarm systemd`.
+#   HOSTS=1: one container; `systemctl start fdpe-swarm.target` returns when every agent is READY.
+#   HOSTS=2: two containers ("robots") joined by a bridge in a namespace of its own, the LAN DDS
+#            profile, UDP between them; the units started one by one: fdpe-datagen and agents
+#            0-2 on host 1, agents 3-4 on host 2. The results are collected from both.
+# Then agent 1's main PID is SIGKILLed (systemd restarts it: NRestarts >= 1) and, once it is
+# back, agent 3 is SIGSTOPped (only the watchdog can notice: it kills it, systemd restarts it).
+# Every agent must end with exit 0 and `fdpe-swarm check` must find the results bit-identical to
+# fdpe-sim. Everything the test makes (containers, namespaces, folders) is removed when it ends,
+# also on failure or a signal.
+# Usage: live_systemd_test.sh BUILD_DIR SOURCE_DIR [HOSTS]          (root; `make test-live`)
 set -euo pipefail
 BUILD=$(cd "$1" && pwd)
 SRC=$(cd "$2" && pwd)
+HOSTS=${3:-1}
+case "$HOSTS" in 1 | 2) ;; *) echo "live_systemd_test: HOSTS must be 1 or 2 (got $HOSTS)" >&2; exit 2 ;; esac
 [ "$(id -u)" -eq 0 ] || { echo "live_systemd_test: needs root (systemd-nspawn, ip netns)" >&2; exit 1; }
 for t in systemd-nspawn nsenter ip; do
   command -v "$t" > /dev/null || { echo "live_systemd_test: $t missing: scripts/install-deps.sh --live" >&2; exit 1; }
 done
 
-NAME="fdpe-live-sd-$$"
+NAME="fdpe-live-sd$HOSTS-$$"
 T=$(mktemp -d "/tmp/$NAME.XXXXXX")
-NSPAWN_PID=""
+NSPAWN=()  # systemd-nspawn PID per host (1-based)
+LEADER=()  # the container's init PID per host
+host_of() { if [ "$HOSTS" = 2 ] && [ "$1" -ge 3 ]; then echo 2; else echo 1; fi; }
+in_h() { local h=$1; shift; nsenter -t "${LEADER[$h]}" -a "$@"; }
 log() { echo "live_systemd_test: $(date +%T) $*"; }
 fail() {
   echo "live_systemd_test: FAILED: $*" >&2
-  if [ -n "$NSPAWN_PID" ] && [ -n "${LEADER:-}" ]; then
-    echo "---- units" >&2; in_c systemctl list-units --all 'fdpe-*' --no-pager >&2 || true
-    echo "---- journal (last 60 lines)" >&2; in_c journalctl --no-pager -n 60 -o short-monotonic >&2 || true
-  fi
+  local h
+  for h in "${!LEADER[@]}"; do
+    echo "---- host $h: units" >&2; in_h "$h" systemctl list-units --all 'fdpe-*' --no-pager >&2 || true
+    echo "---- host $h: journal (last 40 lines)" >&2; in_h "$h" journalctl --no-pager -n 40 -o short-monotonic >&2 || true
+  done
   exit 1
 }
 cleanup() {
   set +e
-  if [ -n "$NSPAWN_PID" ] && kill -0 "$NSPAWN_PID" 2> /dev/null; then
-    [ -n "${LEADER:-}" ] && timeout 20 nsenter -t "$LEADER" -a systemctl poweroff > /dev/null 2>&1
-    for _ in $(seq 100); do kill -0 "$NSPAWN_PID" 2> /dev/null || break; sleep 0.2; done
-    kill -KILL "$NSPAWN_PID" 2> /dev/null
-    wait "$NSPAWN_PID" 2> /dev/null
-  fi
-  ip netns del "$NAME" 2> /dev/null
+  local h
+  for h in "${!NSPAWN[@]}"; do
+    kill -0 "${NSPAWN[$h]}" 2> /dev/null || continue
+    [ -n "${LEADER[$h]:-}" ] && timeout 20 nsenter -t "${LEADER[$h]}" -a systemctl poweroff > /dev/null 2>&1
+  done
+  for h in "${!NSPAWN[@]}"; do
+    for _ in $(seq 100); do kill -0 "${NSPAWN[$h]}" 2> /dev/null || break; sleep 0.2; done
+    kill -KILL "${NSPAWN[$h]}" 2> /dev/null
+    wait "${NSPAWN[$h]}" 2> /dev/null
+  done
+  for ns in "$NAME-h1" "$NAME-h2" "$NAME-sw"; do ip netns del "$ns" 2> /dev/null; done
   rm -rf --one-file-system "$T"
 }
 trap cleanup EXIT
@@ -49,7 +63,7 @@ R="$T/rootfs"
 cp -a "$BUILD/live/nspawn" "$R"
 DESTDIR="$R" cmake --install "$BUILD" --prefix /usr > "$T/install.log" 2>&1 || { cat "$T/install.log"; fail "cmake --install into the rootfs"; }
 
-# A DDS domain no other test on this host holds (the container has its own network anyway).
+# A DDS domain no other test on this host holds (the containers have their own network anyway).
 DOMAIN=""
 for d in $(seq 100 219); do
   exec {lockfd}> "/tmp/fdpe-dds-domain-$d.lock"
@@ -68,40 +82,61 @@ cat >> "$R/etc/fdpe/swarm.yaml" << 'EOF'
   rejoin_timeout_s: 40
   liveliness_lease_s: 3
 EOF
+# Two hosts talk over their eth0: the profile with UDP on every interface.
+[ "$HOSTS" = 2 ] && echo "  participant_profile: fdpe_participant_lan" >> "$R/etc/fdpe/swarm.yaml"
 grep -q "^  agents: 5$" "$R/etc/fdpe/swarm.yaml" && grep -q "^  domain: $DOMAIN$" "$R/etc/fdpe/swarm.yaml" ||
   fail "config/small.yaml changed shape: cannot edit agents/domain"
 "$BUILD/services/swarm/fdpe-swarm" systemd "$R/etc/fdpe/swarm.yaml" "$R/etc/systemd/system" \
   --config-path /etc/fdpe/swarm.yaml > /dev/null || fail "fdpe-swarm systemd"
 grep -q "^WatchdogSec=3$" "$R/etc/systemd/system/fdpe-agent@.service.d/50-fdpe-swarm.conf" || fail "unexpected WatchdogSec"
 
-# ---- boot -----------------------------------------------------------------------------------
-ip netns add "$NAME"
-ip -n "$NAME" link set lo up
-systemd-nspawn -D "$R" --machine="$NAME" --hostname="$NAME" --bind-ro=/dev/null:/etc/hostname \
-  --boot --register=no --keep-unit --console=read-only --network-namespace-path="/run/netns/$NAME" \
-  > "$T/nspawn.log" 2>&1 &
-NSPAWN_PID=$!
-LEADER=""
-for _ in $(seq 150); do
-  # The container's init: the child of systemd-nspawn that runs systemd (not a transient helper).
-  LEADER=$(pgrep -P "$NSPAWN_PID" -x systemd | head -1 || true)
-  [ -n "$LEADER" ] && [ -e "/proc/$LEADER/ns/pid" ] && break
-  kill -0 "$NSPAWN_PID" 2> /dev/null || { cat "$T/nspawn.log"; fail "systemd-nspawn exited"; }
-  sleep 0.2
+# ---- the hosts' network: loopback only (1 host), or a bridge in a namespace of its own (2) ------
+for h in $(seq "$HOSTS"); do
+  ip netns add "$NAME-h$h"
+  ip -n "$NAME-h$h" link set lo up
 done
-[ -n "$LEADER" ] || fail "no container init after 30 s"
-in_c() { nsenter -t "$LEADER" -a "$@"; }
-booted=""
-for _ in $(seq 60); do  # "Failed to connect to bus" right after start: retry
-  booted=$(in_c systemctl is-system-running --wait 2> /dev/null || true)
-  case "$booted" in running | degraded) break ;; esac
-  sleep 0.5
-done
-case "$booted" in running | degraded) ;; *) cat "$T/nspawn.log" >&2; fail "the container did not boot: '$booted'" ;; esac
-log "container $NAME booted ($booted), DDS domain $DOMAIN"
-in_c id fdpe > /dev/null || fail "systemd-sysusers did not create the user fdpe (lib/sysusers.d/fdpe.conf)"
+if [ "$HOSTS" = 2 ]; then
+  ip netns add "$NAME-sw"
+  ip -n "$NAME-sw" link add br0 type bridge
+  ip -n "$NAME-sw" link set br0 up
+  for h in 1 2; do
+    ip link add eth0 netns "$NAME-h$h" type veth peer name "p$h" netns "$NAME-sw"
+    ip -n "$NAME-sw" link set "p$h" master br0 up
+    ip -n "$NAME-h$h" addr add "10.77.0.$h/24" dev eth0
+    ip -n "$NAME-h$h" link set eth0 up
+    ip -n "$NAME-h$h" route add 224.0.0.0/4 dev eth0  # multicast: there is no default route
+  done
+fi
 
-prop() { in_c systemctl show -p "$2" --value "$1"; }
+# ---- boot ----------------------------------------------------------------------------------------
+for h in $(seq "$HOSTS"); do
+  systemd-nspawn -D "$R" --machine="$NAME-h$h" --hostname="$NAME-h$h" --bind-ro=/dev/null:/etc/hostname \
+    --boot --register=no --keep-unit --console=read-only --volatile=overlay \
+    --network-namespace-path="/run/netns/$NAME-h$h" > "$T/nspawn-$h.log" 2>&1 &
+  NSPAWN[$h]=$!
+done
+for h in $(seq "$HOSTS"); do
+  for _ in $(seq 150); do
+    # The container's init: the child of systemd-nspawn that runs systemd (not a transient helper).
+    LEADER[$h]=$(pgrep -P "${NSPAWN[$h]}" -x systemd | head -1 || true)
+    [ -n "${LEADER[$h]}" ] && [ -e "/proc/${LEADER[$h]}/ns/pid" ] && break
+    kill -0 "${NSPAWN[$h]}" 2> /dev/null || { cat "$T/nspawn-$h.log"; unset "LEADER[$h]"; fail "systemd-nspawn of host $h exited"; }
+    sleep 0.2
+  done
+  [ -n "${LEADER[$h]}" ] || { unset "LEADER[$h]"; fail "no init in host $h after 30 s"; }
+  booted=""
+  for _ in $(seq 60); do  # "Failed to connect to bus" right after start: retry
+    booted=$(in_h "$h" systemctl is-system-running --wait 2> /dev/null || true)
+    case "$booted" in running | degraded) break ;; esac
+    sleep 0.5
+  done
+  case "$booted" in running | degraded) ;; *) cat "$T/nspawn-$h.log" >&2; fail "host $h did not boot: '$booted'" ;; esac
+  in_h "$h" id fdpe > /dev/null || fail "systemd-sysusers did not create the user fdpe on host $h (lib/sysusers.d/fdpe.conf)"
+  log "host $h ($NAME-h$h) booted ($booted)"
+done
+log "$HOSTS host(s), DDS domain $DOMAIN"
+
+prop() { in_h "$(host_of "$1")" systemctl show -p "$2" --value "fdpe-agent@$1"; }
 wait_for() {  # wait_for SECONDS DESCRIPTION COMMAND...: polls the condition (0.3 s apart)
   local limit=$1 what=$2; shift 2
   local end=$((SECONDS + limit))
@@ -110,57 +145,76 @@ wait_for() {  # wait_for SECONDS DESCRIPTION COMMAND...: polls the condition (0.
     sleep 0.3
   done
 }
-epoch_of() { prop "fdpe-agent@$1" StatusText | sed -n 's/.*(\([0-9]\)\/3), epoch \([0-9]*\).*/\1 \2/p'; }
-restarted() { [ "$(prop "fdpe-agent@$1" NRestarts)" -ge 1 ]; }
+epoch_of() { prop "$1" StatusText | sed -n 's/.*(\([0-9]\)\/3), epoch \([0-9]*\).*/\1 \2/p'; }
+restarted() { [ "$(prop "$1" NRestarts)" -ge 1 ]; }
 past() {  # past K RUN EPOCH: agent K's status is at or past (run, epoch)
   local re; re=$(epoch_of "$1"); [ -n "$re" ] || return 1
   set -- $re "$2" "$3"
   [ "$1" -gt "$3" ] || { [ "$1" -eq "$3" ] && [ "$2" -ge "$4" ]; }
 }
+all_active() {
+  local k
+  for k in 0 1 2 3 4; do [ "$(prop "$k" ActiveState)" = active ] || return 1; done
+}
 
-# ---- start: returns when every unit is READY ------------------------------------------------
+# ---- start -----------------------------------------------------------------------------------------
 start_s=$SECONDS
-timeout 300 nsenter -t "$LEADER" -a systemctl start fdpe-swarm.target || fail "systemctl start fdpe-swarm.target"
-log "fdpe-swarm.target started: every agent READY after $((SECONDS - start_s)) s"
-for k in 0 1 2 3 4; do
-  [ "$(prop "fdpe-agent@$k" ActiveState)" = active ] || fail "fdpe-agent@$k is not active after the target started"
-done
+if [ "$HOSTS" = 1 ]; then
+  # Returns when every unit is READY (data in, every neighbour matched).
+  timeout 300 nsenter -t "${LEADER[1]}" -a systemctl start fdpe-swarm.target || fail "systemctl start fdpe-swarm.target"
+  log "fdpe-swarm.target started: every agent READY after $((SECONDS - start_s)) s"
+  all_active || fail "an agent is not active after the target started"
+else
+  # One by one, as on robots: each host's agents wait for their neighbours on the other host.
+  in_h 1 systemctl start --no-block fdpe-datagen.service fdpe-agent@0 fdpe-agent@1 fdpe-agent@2
+  in_h 2 systemctl start --no-block fdpe-agent@3 fdpe-agent@4
+  wait_for 300 "every agent READY on both hosts" all_active
+  log "units started on both hosts: every agent READY after $((SECONDS - start_s)) s"
+fi
 
 # ---- kill -9 of agent 1's main PID ------------------------------------------------------------
 wait_for 120 "agent 1 in run 1 epoch 100" past 1 1 100
-PID1=$(prop fdpe-agent@1 MainPID)
-log "SIGKILL fdpe-agent@1 (main PID $PID1 in the container) at $(epoch_of 1)"
-in_c kill -KILL "$PID1"
+PID1=$(prop 1 MainPID)
+log "SIGKILL fdpe-agent@1 (main PID $PID1 in host $(host_of 1)) at $(epoch_of 1)"
+in_h "$(host_of 1)" kill -KILL "$PID1"
 wait_for 60 "systemd restarting fdpe-agent@1" restarted 1
 wait_for 120 "fdpe-agent@1 computing again" past 1 1 150
-log "fdpe-agent@1 restarted (NRestarts=$(prop fdpe-agent@1 NRestarts)) and at $(epoch_of 1)"
+log "fdpe-agent@1 restarted (NRestarts=$(prop 1 NRestarts)) and at $(epoch_of 1)"
 
 # ---- SIGSTOP of agent 3: only the watchdog can notice -----------------------------------------
 wait_for 120 "agent 3 in run 2 epoch 50" past 3 2 50
-PID3=$(prop fdpe-agent@3 MainPID)
-log "SIGSTOP fdpe-agent@3 (main PID $PID3) at $(epoch_of 3)"
-in_c kill -STOP "$PID3"
+PID3=$(prop 3 MainPID)
+log "SIGSTOP fdpe-agent@3 (main PID $PID3 in host $(host_of 3)) at $(epoch_of 3)"
+in_h "$(host_of 3)" kill -STOP "$PID3"
 wait_for 60 "the watchdog restarting fdpe-agent@3" restarted 3
-by_watchdog() { in_c journalctl -u fdpe-agent@3 --no-pager -o cat | grep -q "Watchdog timeout"; }
+by_watchdog() { in_h "$(host_of 3)" journalctl -u fdpe-agent@3 --no-pager -o cat | grep -q "Watchdog timeout"; }
 wait_for 20 "journal: fdpe-agent@3 restarted by its watchdog (Watchdog timeout)" by_watchdog
-log "fdpe-agent@3 killed by its watchdog and restarted (NRestarts=$(prop fdpe-agent@3 NRestarts))"
+log "fdpe-agent@3 killed by its watchdog and restarted (NRestarts=$(prop 3 NRestarts))"
 
 # ---- the end: every agent exits 0, and the bits are the simulator's -----------------------------
-done_ok() {
+all_inactive() {
   local k
-  for k in 0 1 2 3 4; do
-    [ "$(prop "fdpe-agent@$k" ActiveState)" = inactive ] || return 1
-  done
+  for k in 0 1 2 3 4; do [ "$(prop "$k" ActiveState)" = inactive ] || return 1; done
 }
-wait_for 600 "every agent to finish" done_ok
+wait_for 600 "every agent to finish" all_inactive
+# A unit that ended well may be unloaded (garbage-collected) and then shows default properties:
+# read each agent's exit from its own last agent_end line in the journal instead. (A failed
+# unit stays loaded and "failed", so all_inactive never holds for it.)
+last_exit() { in_h "$(host_of "$1")" journalctl -u "fdpe-agent@$1" --no-pager -o cat | grep '"event":"agent_end"' | tail -1 |
+  sed -n 's/.*"exit_code":\([0-9]*\).*/\1/p'; }
 for k in 0 1 2 3 4; do
-  [ "$(prop "fdpe-agent@$k" Result)" = success ] && [ "$(prop "fdpe-agent@$k" ExecMainStatus)" = 0 ] ||
-    fail "fdpe-agent@$k ended with result $(prop "fdpe-agent@$k" Result), status $(prop "fdpe-agent@$k" ExecMainStatus)"
+  [ "$(last_exit "$k")" = 0 ] || fail "fdpe-agent@$k: its last agent_end says exit code '$(last_exit "$k")'"
 done
-[ "$(prop fdpe-datagen ActiveState)" = active ] || fail "fdpe-datagen (--serve) is not running any more"
-in_c /usr/bin/fdpe-swarm check /etc/fdpe/swarm.yaml /var/lib/fdpe/results > "$T/check.txt" 2>&1 ||
+[ "$(in_h 1 systemctl show -p ActiveState --value fdpe-datagen)" = active ] || fail "fdpe-datagen (--serve) is not running any more"
+if [ "$HOSTS" = 2 ]; then  # the operator collects host 2's results files on host 1
+  for k in 3 4; do
+    in_h 2 cat "/var/lib/fdpe/results/agents/agent-$k.json" > "$T/agent-$k.json" || fail "no results of agent $k on host 2"
+    in_h 1 sh -c "cat > /var/lib/fdpe/results/agents/agent-$k.json" < "$T/agent-$k.json"
+  done
+fi
+in_h 1 /usr/bin/fdpe-swarm check /etc/fdpe/swarm.yaml /var/lib/fdpe/results > "$T/check.txt" 2>&1 ||
   { cat "$T/check.txt"; fail "fdpe-swarm check"; }
 cat "$T/check.txt"
 [ "$(grep -cE '^  (fast_diffusion|gtd2|alg2) .* yes$' "$T/check.txt")" = 3 ] || fail "not bit-identical for all three runs"
-echo "NRestarts: agent 1 $(prop fdpe-agent@1 NRestarts), agent 3 $(prop fdpe-agent@3 NRestarts); $((SECONDS - start_s)) s from start to check"
+echo "$((SECONDS - start_s)) s from start to check"
 log "ok"
