@@ -35,20 +35,8 @@ fi
 START=$SECONDS
 "$HERE/base-rootfs.sh" "$CACHE" || die "base rootfs (scripts/live/base-rootfs.sh) failed"
 
-# Unmount whatever is mounted at or below $1 (deepest first).
-umount_below() {
-  local t
-  findmnt -rn -o TARGET | awk -v p="$1" '$0==p || index($0, p"/")==1' | sort -r |
-    while read -r t; do umount "$t" 2>/dev/null || umount -l "$t"; done
-}
-# Remove a build folder, never crossing into a mount (a bound /dev!) that could not be unmounted.
-remove_tree() {
-  umount_below "$1"
-  if findmnt -rn -o TARGET | awk -v p="$1" 'index($0, p"/")==1{f=1} END{exit !f}'; then
-    echo "nspawn-rootfs.sh: mounts remain under $1; not removing it" >&2; return 1
-  fi
-  rm -rf --one-file-system "$1"
-}
+# umount_below, remove_tree
+source "$(dirname "$0")/lib.sh"
 
 for old in "$CACHE"/.nspawn.tmp.*; do
   if [ -e "$old" ]; then remove_tree "$old" || die "cannot remove leftover $old"; fi

@@ -79,10 +79,17 @@ class MatchedAtStart final : public core::RunnerObserver {
 /// every neighbour is matched and has answered.
 class ReadyNotifier final : public core::RunnerObserver {
  public:
+  explicit ReadyNotifier(const std::vector<config::RunConfig>& runs) : runs_(runs) {}
   void on_start(const core::AgentRunner& r) override {
-    runtime::notify::ready("running: every neighbour matched, from run " + std::to_string(r.tag().run) + " epoch " +
-                           std::to_string(r.tag().epoch));
+    const auto run = r.tag().run;
+    runtime::notify::ready(run < runs_.size() ? "running: every neighbour matched; from run " + runs_[run].name + " (" +
+                                                    std::to_string(run + 1) + "/" + std::to_string(runs_.size()) +
+                                                    "), epoch " + std::to_string(r.tag().epoch)
+                                              : std::string("finishing: every neighbour matched"));
   }
+
+ private:
+  const std::vector<config::RunConfig>& runs_;
 };
 
 /// The STATUS= line `systemctl status` shows: state, run, epoch, error.
@@ -332,7 +339,7 @@ int AgentApp::run() {
     return c;
   });
   MatchedAtStart matched(exchange);
-  ReadyNotifier ready;
+  ReadyNotifier ready(runs);
   for (core::RunnerObserver* o :
        std::initializer_list<core::RunnerObserver*>{&recorder, &logger, &reporter, &checkpointer, &matched, &ready})
     runner.add_observer(*o);

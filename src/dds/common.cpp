@@ -30,6 +30,8 @@ Clock::time_point Keepalive::tick(Clock::time_point now) {
   if (now < next) return next;
   std::lock_guard<std::mutex> lk(mu_);
   if (!fn_) return Clock::time_point::max();
+  const Clock::time_point again_due{Clock::duration{next_.load(std::memory_order_relaxed)}};
+  if (now < again_due) return again_due;  // another thread's wait has just pinged
   fn_();
   const Clock::time_point again = now + period_;
   next_.store(again.time_since_epoch().count(), std::memory_order_relaxed);

@@ -12,6 +12,8 @@
 set -euo pipefail
 BUILD=$(cd "$1" && pwd)
 SRC=$(cd "$2" && pwd)
+# take_dds_domain, wait_for, remove_tree
+source "$SRC/scripts/live/lib.sh"
 [ "$(id -u)" -eq 0 ] || { echo "live_compose_test: needs root (dockerd)" >&2; exit 1; }
 DOCKER=/usr/bin/docker  # another docker CLI may come first on PATH
 for t in "$DOCKER" dockerd docker-compose; do
@@ -63,13 +65,7 @@ log "image $IMAGE built in $((SECONDS - s)) s ($("$DOCKER" image inspect -f '{{.
 [ "$("$DOCKER" run --rm "$IMAGE" id -un)" = fdpe ] || fail "the image does not run as the user fdpe"
 
 # ---- the swarm: docker/swarm-5.yaml, this test's run id and domain --------------------------
-DOMAIN=""
-for d in $(seq 100 219); do
-  exec {lockfd}> "/tmp/fdpe-dds-domain-$d.lock"
-  if flock -n "$lockfd"; then DOMAIN=$d; break; fi
-  exec {lockfd}>&-
-done
-[ -n "$DOMAIN" ] || fail "no free DDS test domain"
+take_dds_domain || fail "no free DDS test domain in 100..219"
 sed -e "s/^  run_id: .*/  run_id: live-compose/" -e "s/^  domain: .*/  domain: $DOMAIN/" -e "s/^  epochs: .*/  epochs: 1500/" \
     "$SRC/docker/swarm-5.yaml" > "$T/swarm.yaml"
 cat >> "$T/swarm.yaml" << 'EOF'
@@ -81,14 +77,6 @@ grep -q "^  domain: $DOMAIN$" "$T/swarm.yaml" && grep -q "^  epochs: 1500$" "$T/
   fail "fdpe-swarm compose"
 compose config -q || fail "docker-compose config refused the generated file"
 
-wait_for() {  # wait_for SECONDS DESCRIPTION COMMAND...: polls the condition (0.5 s apart)
-  local limit=$1 what=$2; shift 2
-  local end=$((SECONDS + limit))
-  until "$@"; do
-    [ $SECONDS -lt $end ] || fail "waited ${limit} s for: $what"
-    sleep 0.5
-  done
-}
 cid() { compose ps -q "$1"; }
 state() { "$DOCKER" inspect -f "$2" "$(cid "$1")"; }
 epochs_logged() { "$DOCKER" logs "$(cid "$1")" 2>&1 | grep -c '"event":"epoch"' || true; }

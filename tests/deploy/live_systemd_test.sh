@@ -15,6 +15,8 @@
 set -euo pipefail
 BUILD=$(cd "$1" && pwd)
 SRC=$(cd "$2" && pwd)
+# take_dds_domain, wait_for, remove_tree
+source "$SRC/scripts/live/lib.sh"
 HOSTS=${3:-1}
 case "$HOSTS" in 1 | 2) ;; *) echo "live_systemd_test: HOSTS must be 1 or 2 (got $HOSTS)" >&2; exit 2 ;; esac
 [ "$(id -u)" -eq 0 ] || { echo "live_systemd_test: needs root (systemd-nspawn, ip netns)" >&2; exit 1; }
@@ -64,13 +66,7 @@ cp -a "$BUILD/live/nspawn" "$R"
 DESTDIR="$R" cmake --install "$BUILD" --prefix /usr > "$T/install.log" 2>&1 || { cat "$T/install.log"; fail "cmake --install into the rootfs"; }
 
 # A DDS domain no other test on this host holds (the containers have their own network anyway).
-DOMAIN=""
-for d in $(seq 100 219); do
-  exec {lockfd}> "/tmp/fdpe-dds-domain-$d.lock"
-  if flock -n "$lockfd"; then DOMAIN=$d; break; fi
-  exec {lockfd}>&-
-done
-[ -n "$DOMAIN" ] || fail "no free DDS test domain"
+take_dds_domain || fail "no free DDS test domain in 100..219"
 
 # The swarm: config/small.yaml with 5 agents, all three runs.
 sed -e "s/^  agents: .*/  agents: 5/" -e "s/^  epochs: .*/  epochs: 400/" -e "s/^  run_id: .*/  run_id: live-systemd/" \
@@ -137,14 +133,6 @@ done
 log "$HOSTS host(s), DDS domain $DOMAIN"
 
 prop() { in_h "$(host_of "$1")" systemctl show -p "$2" --value "fdpe-agent@$1"; }
-wait_for() {  # wait_for SECONDS DESCRIPTION COMMAND...: polls the condition (0.3 s apart)
-  local limit=$1 what=$2; shift 2
-  local end=$((SECONDS + limit))
-  until "$@"; do
-    [ $SECONDS -lt $end ] || fail "waited ${limit} s for: $what"
-    sleep 0.3
-  done
-}
 epoch_of() { prop "$1" StatusText | sed -n 's/.*(\([0-9]\)\/3), epoch \([0-9]*\).*/\1 \2/p'; }
 restarted() { [ "$(prop "$1" NRestarts)" -ge 1 ]; }
 past() {  # past K RUN EPOCH: agent K's status is at or past (run, epoch)

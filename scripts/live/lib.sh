@@ -1,0 +1,42 @@
+# Shared by the live-test scripts (scripts/live/*.sh, tests/deploy/live_*_test.sh): source it.
+
+# Unmount whatever is mounted at or below $1, deepest first.
+umount_below() {
+  local t
+  findmnt -rn -o TARGET | awk -v p="$1" '$0==p || index($0, p"/")==1' | sort -r |
+    while read -r t; do umount "$t" 2>/dev/null || umount -l "$t"; done
+}
+
+# Removes a build folder, never crossing into a mount (a bound /dev!) that could not be unmounted.
+remove_tree() {
+  umount_below "$1"
+  if findmnt -rn -o TARGET | awk -v p="$1" 'index($0, p"/")==1{f=1} END{exit !f}'; then
+    echo "$(basename "$0"): mounts remain under $1; not removing it" >&2; return 1
+  fi
+  rm -rf --one-file-system "$1"
+}
+
+# Sets DOMAIN to a DDS domain that no other test process on this host holds: an exclusive flock
+# on /tmp/fdpe-dds-domain-<d>.lock (as tests/support/process.hpp takes them), kept by an open
+# descriptor until this shell exits. Returns 1 when all of 100..219 are taken.
+take_dds_domain() {
+  local d fd
+  DOMAIN=""
+  for d in $(seq 100 219); do
+    exec {fd}> "/tmp/fdpe-dds-domain-$d.lock"
+    if flock -n "$fd"; then DOMAIN=$d; return 0; fi
+    exec {fd}>&-
+  done
+  return 1
+}
+
+# wait_for SECONDS DESCRIPTION COMMAND...: runs COMMAND every 0.3 s until it succeeds; after
+# SECONDS calls the caller's `fail` with "waited SECONDS s for: DESCRIPTION".
+wait_for() {
+  local limit=$1 what=$2; shift 2
+  local end=$((SECONDS + limit))
+  until "$@"; do
+    [ $SECONDS -lt $end ] || fail "waited ${limit} s for: $what"
+    sleep 0.3
+  done
+}
