@@ -52,6 +52,11 @@ std::vector<std::string> check_unit_timeouts(const UnitTimeouts& t, const config
   if (t.abort_s < 1 || t.abort_s > t.watchdog_s)
     bad.push_back("TimeoutAbortSec=" + std::to_string(t.abort_s) + " is outside 1 .. WatchdogSec (" +
                   std::to_string(t.watchdog_s) + ")");
+  const double limit_max = kStartLimitBurst * (d.start_timeout_s + kRestartSec);
+  if (t.start_limit_interval_s < 1 || t.start_limit_interval_s >= limit_max)
+    bad.push_back("StartLimitIntervalSec=" + std::to_string(t.start_limit_interval_s) + " is not below StartLimitBurst (" +
+                  std::to_string(kStartLimitBurst) + ") x (dds.start_timeout_s (" + num(d.start_timeout_s) +
+                  ") + RestartSec (" + std::to_string(kRestartSec) + ")) = " + num(limit_max));
   const double stop_min = d.end_timeout_s + kStopMargin;
   if (t.stop_s < stop_min)
     bad.push_back("TimeoutStopSec=" + std::to_string(t.stop_s) + " is below dds.end_timeout_s (" + num(d.end_timeout_s) +
@@ -70,6 +75,8 @@ UnitTimeouts unit_timeouts_for(const config::DdsConfig& d, const std::string& so
                               ") and dds.rejoin_timeout_s (" + num(d.rejoin_timeout_s) +
                               ") must both be >= 6 for a systemd watchdog of at least 2 s");
   t.abort_s = t.watchdog_s;
+  t.start_limit_interval_s = std::min(
+      600L, static_cast<long>(std::ceil(kStartLimitBurst * (d.start_timeout_s + kRestartSec))) - 1);
   return t;
 }
 
@@ -96,7 +103,7 @@ std::map<std::string, std::string> systemd_units(const config::Config& cfg, cons
   files["fdpe-swarm.target"] = target.str();
 
   std::ostringstream agent;
-  agent << header << "[Service]\n"
+  agent << header << "[Unit]\nStartLimitIntervalSec=" << t.start_limit_interval_s << "\n\n[Service]\n"
         << "Environment=" << env_assignment("FDPE_CONFIG", config_path) << "\n"
         << "# dds.start_timeout_s " << num(cfg.dds.start_timeout_s) << ", iteration_timeout_s "
         << num(cfg.dds.iteration_timeout_s) << ", rejoin_timeout_s " << num(cfg.dds.rejoin_timeout_s)

@@ -40,7 +40,7 @@ long unit_seconds(const std::string& text, const std::string& key) {
 deploy::UnitTimeouts shipped(const std::string& unit) {
   const std::string t = slurp(kSource / "services/systemd" / (unit + ".in"));
   return {unit_seconds(t, "TimeoutStartSec"), unit_seconds(t, "WatchdogSec"), unit_seconds(t, "TimeoutStopSec"),
-          unit_seconds(t, "TimeoutAbortSec")};
+          unit_seconds(t, "TimeoutAbortSec"), unit_seconds(t, "StartLimitIntervalSec")};
 }
 
 std::vector<fs::path> presets() {
@@ -73,6 +73,12 @@ TEST(DeployTimeouts, TheShippedAgentUnitFitsEveryPreset) {
   EXPECT_EQ(join(deploy::check_unit_timeouts(t, config::DdsConfig{})), "");
 }
 
+TEST(DeployTimeouts, TheShippedAgentUnitHasTheBurstAndRestartDelayTheRelationAssumes) {
+  const std::string t = slurp(kSource / "services/systemd/fdpe-agent@.service.in");
+  EXPECT_EQ(unit_seconds(t, "StartLimitBurst"), deploy::kStartLimitBurst);
+  EXPECT_EQ(unit_seconds(t, "RestartSec"), deploy::kRestartSec);
+}
+
 TEST(DeployTimeouts, TheShippedDataGeneratorUnitHasTheAgentsWatchdogAndStopTimeout) {
   const auto a = shipped("fdpe-agent@.service"), d = shipped("fdpe-datagen.service");
   EXPECT_EQ(d.watchdog_s, a.watchdog_s);
@@ -83,20 +89,27 @@ TEST(DeployTimeouts, TheShippedDataGeneratorUnitHasTheAgentsWatchdogAndStopTimeo
 
 TEST(DeployTimeouts, EachBrokenRelationIsNamedWithBothValues) {
   config::DdsConfig d;  // 120, 30, 60, 30
-  EXPECT_TRUE(deploy::check_unit_timeouts({270, 10, 45, 10}, d).empty());
-  auto bad = deploy::check_unit_timeouts({269, 10, 45, 10}, d);
+  EXPECT_TRUE(deploy::check_unit_timeouts({270, 10, 45, 10, 600}, d).empty());
+  auto bad = deploy::check_unit_timeouts({269, 10, 45, 10, 600}, d);
   ASSERT_EQ(bad.size(), 1u);
   EXPECT_NE(bad[0].find("TimeoutStartSec=269"), std::string::npos) << bad[0];
   EXPECT_NE(bad[0].find("dds.start_timeout_s (120)"), std::string::npos) << bad[0];
-  bad = deploy::check_unit_timeouts({270, 11, 45, 10}, d);
+  bad = deploy::check_unit_timeouts({270, 11, 45, 10, 600}, d);
   ASSERT_EQ(bad.size(), 1u);
   EXPECT_NE(bad[0].find("WatchdogSec=11"), std::string::npos) << bad[0];
-  EXPECT_EQ(deploy::check_unit_timeouts({270, 1, 45, 1}, d).size(), 1u);
-  bad = deploy::check_unit_timeouts({270, 10, 44, 10}, d);
+  EXPECT_EQ(deploy::check_unit_timeouts({270, 1, 45, 1, 600}, d).size(), 1u);
+  bad = deploy::check_unit_timeouts({270, 10, 44, 10, 600}, d);
   ASSERT_EQ(bad.size(), 1u);
   EXPECT_NE(bad[0].find("TimeoutStopSec=44"), std::string::npos) << bad[0];
-  EXPECT_EQ(deploy::check_unit_timeouts({0, 0, 0, 0}, d).size(), 4u);
-  bad = deploy::check_unit_timeouts({270, 10, 45, 11}, d);
+  EXPECT_EQ(deploy::check_unit_timeouts({0, 0, 0, 0, 0}, d).size(), 5u);
+  bad = deploy::check_unit_timeouts({270, 10, 45, 10, 610}, d);
+  ASSERT_EQ(bad.size(), 1u);
+  EXPECT_NE(bad[0].find("StartLimitIntervalSec=610"), std::string::npos) << bad[0];
+  d.start_timeout_s = 60;  // five timed-out starts take 5 x 62 = 310 s
+  EXPECT_EQ(deploy::unit_timeouts_for(d, "x.yaml").start_limit_interval_s, 309);
+  EXPECT_EQ(deploy::check_unit_timeouts({270, 10, 45, 10, 600}, d).size(), 1u);
+  d.start_timeout_s = 120;
+  bad = deploy::check_unit_timeouts({270, 10, 45, 11, 600}, d);
   ASSERT_EQ(bad.size(), 1u);
   EXPECT_NE(bad[0].find("TimeoutAbortSec=11"), std::string::npos) << bad[0];
 }
@@ -107,6 +120,7 @@ TEST(DeployTimeouts, TheGeneratedTimeoutsFitTheirConfig) {
   EXPECT_EQ(t.start_s, 270);
   EXPECT_EQ(t.watchdog_s, 10);
   EXPECT_EQ(t.stop_s, 45);
+  EXPECT_EQ(t.start_limit_interval_s, 600);  // 5 x (120 + 2) = 610
   d.start_timeout_s = 600;  // the K=100 long test
   d.iteration_timeout_s = 7.5;
   d.end_timeout_s = 120.5;
@@ -115,6 +129,7 @@ TEST(DeployTimeouts, TheGeneratedTimeoutsFitTheirConfig) {
   EXPECT_EQ(t.watchdog_s, 2);
   EXPECT_EQ(t.stop_s, 136);
   EXPECT_EQ(t.abort_s, 2);
+  EXPECT_EQ(t.start_limit_interval_s, 600);  // 5 x (600 + 2) - 1 is above the 600 s cap
   EXPECT_TRUE(deploy::check_unit_timeouts(t, d).empty()) << join(deploy::check_unit_timeouts(t, d));
   d.iteration_timeout_s = 5;
   try {
@@ -145,7 +160,8 @@ TEST(DeploySystemd, TheTargetWantsTheDataGeneratorAndExactlyTheKAgentsOfTheConfi
     const std::string& agent = files.at("fdpe-agent@.service.d/50-fdpe-swarm.conf");
     EXPECT_NE(agent.find("Environment=\"FDPE_CONFIG=/etc/fdpe/swarm.yaml\""), std::string::npos) << agent;
     const deploy::UnitTimeouts t{unit_seconds(agent, "TimeoutStartSec"), unit_seconds(agent, "WatchdogSec"),
-                                 unit_seconds(agent, "TimeoutStopSec"), unit_seconds(agent, "TimeoutAbortSec")};
+                                 unit_seconds(agent, "TimeoutStopSec"), unit_seconds(agent, "TimeoutAbortSec"),
+                                 unit_seconds(agent, "StartLimitIntervalSec")};
     EXPECT_TRUE(deploy::check_unit_timeouts(t, cfg.dds).empty());
     EXPECT_NE(files.at("fdpe-datagen.service.d/50-fdpe-swarm.conf").find("FDPE_CONFIG=/etc/fdpe/swarm.yaml"),
               std::string::npos);

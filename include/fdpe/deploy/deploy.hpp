@@ -17,7 +17,12 @@ struct UnitTimeouts {
   long stop_s = 0;      ///< TimeoutStopSec: SIGTERM to exit
   long abort_s = 0;     ///< TimeoutAbortSec: the watchdog's SIGABRT to SIGKILL (a SIGSTOPped
                         ///< process never handles SIGABRT: this bounds how long it stays hung)
+  long start_limit_interval_s = 0;  ///< StartLimitIntervalSec (with StartLimitBurst=5, RestartSec=2)
 };
+
+/// The units' StartLimitBurst and RestartSec (fixed in services/systemd/fdpe-agent@.service.in).
+inline constexpr long kStartLimitBurst = 5;
+inline constexpr long kRestartSec = 2;
 
 /// The relation between the units' timeouts and the DDS timeouts, one line each:
 ///   TimeoutStartSec >= 2 * dds.start_timeout_s + 30 (the data wait, then the start barrier, each
@@ -26,16 +31,20 @@ struct UnitTimeouts {
 ///   TimeoutAbortSec <= WatchdogSec (a hung agent is killed within 2 x WatchdogSec, restarted
 ///                      after RestartSec=2 and back before its neighbours give up on it)
 ///   TimeoutStopSec  >= dds.end_timeout_s + 15 (an agent stopping in the end barrier)
+///   StartLimitIntervalSec < StartLimitBurst x (dds.start_timeout_s + RestartSec): five starts
+///                      that each timed out waiting for a neighbour never trip the start limit
+///                      (the agent keeps retrying until the neighbour is back), fast crash loops do
 /// Empty when `t` fits `d`; otherwise one message per relation that fails, naming both values.
 std::vector<std::string> check_unit_timeouts(const UnitTimeouts& t, const config::DdsConfig& d);
 /// The smallest start and stop timeouts and the largest watchdog (at most 10 s) that fit `d`;
-/// TimeoutAbortSec = WatchdogSec.
+/// TimeoutAbortSec = WatchdogSec; StartLimitIntervalSec the largest below the bound, at most 600.
 /// Throws config::ConfigError when no watchdog fits (the DDS timeouts are below 6 s).
 UnitTimeouts unit_timeouts_for(const config::DdsConfig& d, const std::string& source);
 
 /// `fdpe-swarm systemd`: file name (relative to the unit folder) -> content:
 ///   fdpe-swarm.target                        wants fdpe-datagen and fdpe-agent@0..K-1
 ///   fdpe-agent@.service.d/50-fdpe-swarm.conf   FDPE_CONFIG=config_path and unit_timeouts_for()
+///                                              (StartLimitIntervalSec in its [Unit] section)
 ///   fdpe-datagen.service.d/50-fdpe-swarm.conf  FDPE_CONFIG=config_path
 /// `config_path` is where the units read the YAML (absolute). Throws config::ConfigError.
 std::map<std::string, std::string> systemd_units(const config::Config& cfg, const std::string& config_path);
