@@ -69,11 +69,20 @@ install(CODE "
   else()
     set(SYSCONFDIR \"\${FDPE_PREFIX}/etc\")
   endif()
-  set(BINDIR \"\${FDPE_PREFIX}/${CMAKE_INSTALL_BINDIR}\")
-  string(REPLACE \" \" \"%%20\" DOCURL \"\${FDPE_PREFIX}/${CMAKE_INSTALL_DOCDIR}\")  # a file:// URL (%% is a literal % in a unit)
-  file(INSTALL \"${CMAKE_CURRENT_SOURCE_DIR}/config/swarm-demo.yaml\" DESTINATION \"\${SYSCONFDIR}/fdpe\"
-       RENAME swarm.yaml)
-  file(INSTALL \"${CMAKE_CURRENT_SOURCE_DIR}/config/dds\" DESTINATION \"\${SYSCONFDIR}/fdpe\")
+  # The configuration is the operator's once installed: a reinstall keeps an existing one.
+  if(NOT EXISTS \"\$ENV{DESTDIR}\${SYSCONFDIR}/fdpe/swarm.yaml\")
+    file(INSTALL \"${CMAKE_CURRENT_SOURCE_DIR}/config/swarm-demo.yaml\" DESTINATION \"\${SYSCONFDIR}/fdpe\"
+         RENAME swarm.yaml)
+  endif()
+  if(NOT EXISTS \"\$ENV{DESTDIR}\${SYSCONFDIR}/fdpe/dds/fdpe-profiles.xml\")
+    file(INSTALL \"${CMAKE_CURRENT_SOURCE_DIR}/config/dds\" DESTINATION \"\${SYSCONFDIR}/fdpe\")
+  endif()
+  # Paths as the units write them: % starts a specifier (%% is a literal %), and a file:// URL
+  # has no spaces.
+  string(REPLACE % %% SYSCONFDIR \"\${SYSCONFDIR}\")
+  string(REPLACE % %% BINDIR \"\${FDPE_PREFIX}/${CMAKE_INSTALL_BINDIR}\")
+  string(REPLACE % %% DOCURL \"\${FDPE_PREFIX}/${CMAKE_INSTALL_DOCDIR}\")
+  string(REPLACE \" \" %%20 DOCURL \"\${DOCURL}\")
 ")
 foreach(unit fdpe-agent@.service fdpe-datagen.service fdpe-swarm.target)
   install(CODE "

@@ -63,7 +63,8 @@ int main(int argc, char** argv) {
   compose->add_option("-o,--output", cp_output, "compose file to write (default: stdout)");
   compose->add_option("--image", cp.image, "image of every service (default fdpe:latest)");
   compose->add_option("--build-context", cp.build_context, "add a build section with this context (relative to the compose file)");
-  compose->add_option("--max-restarts", cp.max_restarts, "restart: on-failure:N (default 5)")->check(CLI::Range(0, 1000));
+  compose->add_option("--max-restarts", cp.max_restarts, "restart: on-failure:N, 1..1000 (default 5; Docker reads 0 as no limit)")
+      ->check(CLI::Range(1, 1000));
 
   runtime::add_log_level_option(cli, log_level);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;

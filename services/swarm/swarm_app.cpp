@@ -161,7 +161,7 @@ ChaosPlan make_chaos_plan(const SwarmOptions& o, int K, std::int64_t total_progr
 
 /// What gather_and_report() found.
 struct ResultsCheck {
-  bool all_read = true;   ///< every agent's results file was read and says exit code 0
+  bool all_read = true;   ///< every agent's results file was read (and, when strict, is this run's, finished)
   bool identical = true;  ///< every run's final thetas are the simulator's (when compared)
   std::string plot_error;
 };
@@ -169,9 +169,11 @@ struct ResultsCheck {
 /// Reads the K agents' results files (<out>/agents/agent-<k>.json), compares every run's final
 /// thetas with the in-process simulator (when `compare` and `all_ok`: every process finished and
 /// every file was read), writes the results folder as fdpe-sim does (summary.json with `extra`,
-/// curves, final_theta.csv, Figure 1) and prints the summary table under `title`.
+/// curves, final_theta.csv, Figure 1) and prints the summary table under `title`. `strict`
+/// (fdpe-swarm check, results from elsewhere): every file must be of this run_id, say exit code 0
+/// and hold every configured run with all its epochs.
 ResultsCheck gather_and_report(const config::Config& cfg, const sim::Scenario& sc, const fs::path& out, bool compare,
-                               bool all_ok, nlohmann::json extra, const std::string& title) {
+                               bool all_ok, nlohmann::json extra, const std::string& title, bool strict) {
   const int K = cfg.swarm.agents;
   ResultsCheck out_check;
   std::vector<std::optional<report::AgentResults>> agents(static_cast<std::size_t>(K));
@@ -184,14 +186,30 @@ ResultsCheck gather_and_report(const config::Config& cfg, const sim::Scenario& s
       out_check.all_read = false;
       continue;
     }
+    if (!strict) continue;  // `up` knows its children's exit codes and has reported them
+    // `check`: results from elsewhere must be this swarm's, finished, with every run.
     const auto& a = *agents[static_cast<std::size_t>(k)];
-    if (a.exit_code != 0) {
-      std::printf("  agent %d: its results file says exit code %d (not finished)\n", k, a.exit_code);
+    std::string problem;
+    if (a.run_id != cfg.swarm.run_id)
+      problem = "belongs to run_id " + a.run_id + ", not " + cfg.swarm.run_id;
+    else if (a.exit_code != 0)
+      problem = "says exit code " + std::to_string(a.exit_code) + " (not finished)";
+    else if (a.runs.size() != cfg.algorithm.runs.size())
+      problem = "has " + std::to_string(a.runs.size()) + " runs, the config " + std::to_string(cfg.algorithm.runs.size());
+    else
+      for (std::size_t r = 0; r < a.runs.size() && problem.empty(); ++r)
+        if (a.runs[r].name != cfg.algorithm.runs[r].name || a.runs[r].epochs_completed() != cfg.algorithm.epochs)
+          problem = "run " + std::to_string(r) + " is " + a.runs[r].name + " with " +
+                    std::to_string(a.runs[r].epochs_completed()) + " epochs, the config's " +
+                    cfg.algorithm.runs[r].name + " has " + std::to_string(cfg.algorithm.epochs);
+    if (!problem.empty()) {
+      std::printf("  agent %d: its results file %s\n", k, problem.c_str());
       all_ok = false;
       out_check.all_read = false;
     }
   }
   std::vector<sim::RunResult> results;
+  std::vector<std::size_t> result_run;  // results[i] is configured run result_run[i]
   int matched_ok = 0;
   for (const auto& a : agents)
     matched_ok += (a && a->degree >= 0 && a->writer_matched == a->degree && a->reader_matched == a->degree) ? 1 : 0;
@@ -226,11 +244,14 @@ ResultsCheck gather_and_report(const config::Config& cfg, const sim::Scenario& s
     }
     extra["iterations_per_s"][rr.name] = rate;
     results.push_back(std::move(rr));
+    result_run.push_back(r);
   }
 
   // ---- bit-for-bit check against the in-process simulator -------------------------------------
   if (compare && all_ok) {
-    for (std::size_t r = 0; r < results.size(); ++r) {
+    if (results.size() != cfg.algorithm.runs.size()) out_check.identical = false;  // a run nobody recorded
+    for (std::size_t i = 0; i < results.size(); ++i) {
+      const std::size_t r = result_run[i];
       const auto ref = sim::run_simulation(sc, cfg, cfg.algorithm.runs[r], static_cast<std::uint32_t>(r));
       int mismatched = 0;
       for (int k = 0; k < K; ++k)
@@ -238,9 +259,9 @@ ResultsCheck gather_and_report(const config::Config& cfg, const sim::Scenario& s
                                 agents[static_cast<std::size_t>(k)]->runs[r].theta_per_epoch.back())
                           ? 0
                           : 1;
-      extra["bit_identical_to_simulator"][results[r].name] = mismatched == 0;
+      extra["bit_identical_to_simulator"][results[i].name] = mismatched == 0;
       out_check.identical = out_check.identical && mismatched == 0;
-      if (mismatched) runtime::log_error("simulator_mismatch", {{"run", results[r].name}, {"agents_differing", mismatched}});
+      if (mismatched) runtime::log_error("simulator_mismatch", {{"run", results[i].name}, {"agents_differing", mismatched}});
     }
   }
 
@@ -595,7 +616,8 @@ int SwarmApp::run() {
   }
   char title[160];
   std::snprintf(title, sizeof title, "FDPE swarm: %d agent processes + fdpe-datagen", K);
-  const ResultsCheck checked = gather_and_report(cfg_, sc, out, opts_.compare_with_simulator, all_ok, extra, title);
+  const ResultsCheck checked =
+      gather_and_report(cfg_, sc, out, opts_.compare_with_simulator, all_ok, extra, title, /*strict=*/false);
   all_ok = all_ok && checked.all_read;
   const bool identical = checked.identical;
   const std::string& plot_error = checked.plot_error;
@@ -630,7 +652,7 @@ int check_results(const config::Config& cfg, const std::string& results_dir) {
   extra["launcher"] = "fdpe-swarm check";
   char title[200];
   std::snprintf(title, sizeof title, "FDPE swarm results in %s: %d agents", results_dir.c_str(), cfg.swarm.agents);
-  const ResultsCheck c = gather_and_report(cfg, sc, results_dir, true, true, extra, title);
+  const ResultsCheck c = gather_and_report(cfg, sc, results_dir, true, true, extra, title, /*strict=*/true);
   std::printf("Report in %s/ (summary.json, final_theta.csv, curves/%s)\n", results_dir.c_str(),
               c.plot_error.empty() && cfg.output.plot ? ", figure1.png" : "");
   std::fflush(stdout);

@@ -56,7 +56,7 @@ class SwarmApp {
 /// <results_dir>/agents/agent-<k>.json for every agent of `cfg`, writes the report there (as
 /// `up` does) and compares every run with the in-process simulator bit for bit. Returns 0 when
 /// every agent finished and matches, 1 when the bits differ, 6 when an agent's results are
-/// missing or unfinished.
+/// missing, unfinished, of another run_id or without every configured run.
 int check_results(const config::Config& cfg, const std::string& results_dir);
 
 }  // namespace fdpe::services

@@ -61,7 +61,10 @@ bool wait_logged(Signals& s, Keepalive& keepalive, double timeout_s, double log_
     lk.unlock();
     const auto ka = keepalive.tick(now);
     lk.lock();
+    // Re-checked under the lock: a stop or a state change while it was released has notified
+    // nobody who is waiting yet.
     if (ready()) return true;
+    if (s.stopped || stop.stop_requested()) return false;
     s.cv.wait_until(lk, std::min({deadline, next_log, ka}));
   }
 }

@@ -16,11 +16,13 @@ std::string num(double v) {
   return o.str();
 }
 
-/// systemd quoting for a value of Environment= (docs: systemd.exec(5), "Environment=").
+/// systemd quoting for a value of Environment= (systemd.exec(5), "Environment="; a % starts a
+/// specifier in a unit file and is doubled).
 std::string env_assignment(const std::string& name, const std::string& value) {
   std::string q = "\"" + name + "=";
   for (char c : value) {
     if (c == '"' || c == '\\') q += '\\';
+    if (c == '%') q += '%';
     q += c;
   }
   return q + "\"";
@@ -128,6 +130,8 @@ std::string compose_file(const config::Config& cfg, const ComposeOptions& o) {
                               (profile == "fdpe_participant" ? "loopback only" : "shared memory and loopback") +
                               "); use fdpe_participant_lan (UDP on every interface) for compose");
   if (o.config_mount.empty()) throw config::ConfigError("compose: the config's path on the Docker host is empty");
+  if (o.max_restarts < 1)  // Docker reads on-failure:0 as "no limit"
+    throw config::ConfigError("compose: --max-restarts must be >= 1 (got " + std::to_string(o.max_restarts) + ")");
   const int K = cfg.swarm.agents;
   const UnitTimeouts t = unit_timeouts_for(cfg.dds, cfg.source);
   const std::string state = kContainerState;

@@ -135,7 +135,7 @@ log "$HOSTS host(s), DDS domain $DOMAIN"
 
 prop() { in_h "$(host_of "$1")" systemctl show -p "$2" --value "fdpe-agent@$1"; }
 epoch_of() { prop "$1" StatusText | sed -n 's/.*(\([0-9]\)\/3), epoch \([0-9]*\).*/\1 \2/p'; }
-restarted() { [ "$(prop "$1" NRestarts)" -ge 1 ]; }
+restarted() { [ "$(prop "$1" NRestarts)" -gt "${2:-0}" ]; }  # restarted K [BEFORE]: more restarts than BEFORE
 past() {  # past K RUN EPOCH: agent K's status is at or past (run, epoch)
   local re; re=$(epoch_of "$1"); [ -n "$re" ] || return 1
   set -- $re "$2" "$3"
@@ -164,22 +164,24 @@ fi
 # ---- kill -9 of agent 1's main PID ------------------------------------------------------------
 wait_for 120 "agent 1 in run 1 epoch 100" past 1 1 100
 PID1=$(prop 1 MainPID)
+BEFORE1=$(prop 1 NRestarts)
 log "SIGKILL fdpe-agent@1 (main PID $PID1 in host $(host_of 1)) at $(epoch_of 1)"
 in_h "$(host_of 1)" kill -KILL "$PID1"
-wait_for 60 "systemd restarting fdpe-agent@1" restarted 1
+wait_for 60 "systemd restarting fdpe-agent@1" restarted 1 "$BEFORE1"
 wait_for 120 "fdpe-agent@1 computing again" past 1 1 150
 log "fdpe-agent@1 restarted (NRestarts=$(prop 1 NRestarts)) and at $(epoch_of 1)"
 
 # ---- SIGSTOP of agent 3: only the watchdog can notice -----------------------------------------
 wait_for 120 "agent 3 in run 2 epoch 50" past 3 2 50
 PID3=$(prop 3 MainPID)
+BEFORE3=$(prop 3 NRestarts)
 log "SIGSTOP fdpe-agent@3 (main PID $PID3 in host $(host_of 3)) at $(epoch_of 3)"
 in_h "$(host_of 3)" kill -STOP "$PID3"
 # A stopped process cannot exit, and no other timer applies to a running unit: a restart is the
 # watchdog's doing. The journal says so too ("Watchdog timeout"), but that line is only reported:
 # once, on a fresh machine, the container's journal came back empty (journald there is not what
 # this test checks).
-wait_for 60 "the watchdog restarting fdpe-agent@3" restarted 3
+wait_for 60 "the watchdog restarting fdpe-agent@3" restarted 3 "$BEFORE3"
 by_watchdog() { in_h "$(host_of 3)" journalctl -u fdpe-agent@3 --no-pager -o cat | grep -q "Watchdog timeout"; }
 seen=0
 for _ in $(seq 30); do by_watchdog && { seen=1; break; }; sleep 0.3; done  # journald may lag a little

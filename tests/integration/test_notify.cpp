@@ -102,10 +102,19 @@ TEST(Notify, ReadyComesOnlyAfterEveryNeighbourIsMatchedAndTheWatchdogIsPingedWhi
     const auto ms = sock.messages(pid);
     EXPECT_EQ(sock.count(pid, "READY=1"), 1) << "agent " << k;
     const int ready = first_with(ms, "READY=1");
-    EXPECT_GT(ready, first_with(ms, "STATUS=start barrier: waiting for neighbours")) << "agent " << k;
+    const int barrier = first_with(ms, "STATUS=start barrier: waiting for neighbours");
+    ASSERT_GE(barrier, 0) << "agent " << k;
+    EXPECT_GT(ready, barrier) << "agent " << k;
     EXPECT_GT(first_with(ms, "STATUS=running: run fast_diffusion (1/3), epoch 1"), ready) << "agent " << k;
     EXPECT_GT(first_with(ms, "STATUS=running: run alg2 (3/3), epoch 299"), ready) << "agent " << k;
-    EXPECT_GE(first_with(ms, "STATUS=finished"), 0) << "agent " << k;
+    const int finished = first_with(ms, "STATUS=finished");
+    ASSERT_GT(finished, ready) << "agent " << k;
+    // While computing (READY to finished: no waits but the rounds' own), pings go on.
+    int computing = 0;
+    for (int i = ready; i < finished; ++i) computing += test::NotifySocket::has_line(ms[i].text, "WATCHDOG=1") ? 1 : 0;
+    const double compute_s = std::chrono::duration<double>(ms[finished].at - ms[ready].at).count();
+    EXPECT_GE(computing, compute_s / (kWatchdogS / 2) / 4)
+        << "agent " << k << ": " << computing << " pings in " << compute_s << " s of computing";
     // One ping per half watchdog period over the agent's life: generous bounds, not a timing.
     const double expected = seconds.at(k) / (kWatchdogS / 2);
     const int pings = sock.count(pid, "WATCHDOG=1");

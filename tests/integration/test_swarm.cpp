@@ -3,10 +3,13 @@
 // derived from its PID and waits on process exits or log lines, never on fixed sleeps.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <regex>
+#include <tuple>
 
 #include "../support/process.hpp"
 #include "../support/small_swarm.hpp"
@@ -52,6 +55,45 @@ std::string log_of(const Swarm& s, const std::string& name) { return (s.dir / (n
 
 bool log_has(const std::string& path, const std::string& needle) {
   return test::Process::slurp(path).find(needle) != std::string::npos;
+}
+
+/// `fdpe-swarm check` on a swarm started by hand (as systemd or compose would): 0 and "yes" for
+/// every run; 1 when one agent's final theta differs by one bit; 6 when a results file is of
+/// another run_id or missing.
+void expect_check_finds_what_the_agents_wrote(const Swarm& s) {
+  auto check = [&](const std::string& name) {
+    test::Process p({FDPE_SWARM_BIN, "check", s.yaml.string(), s.results().string()}, log_of(s, name + ".out"),
+                    log_of(s, name + ".err"));
+    const int code = p.wait(300);
+    return std::make_pair(code, p.out() + p.err());
+  };
+  auto [code, out] = check("check-ok");
+  ASSERT_EQ(code, 0) << out;
+  for (const auto& r : s.cfg.algorithm.runs)
+    EXPECT_TRUE(std::regex_search(out, std::regex("\n  " + r.name + " +[0-9]+ .* yes\n"))) << r.name << "\n" << out;
+  EXPECT_TRUE(fs::exists(s.results() / "summary.json"));
+
+  const fs::path a1 = s.agent_results(1), saved = s.dir / "agent-1.json.saved";
+  fs::copy_file(a1, saved);
+  auto j = agent_results(s, 1);
+  auto& th = j["runs"][0]["theta_hex_per_epoch"].back()[0];  // one bit of one agent's final theta
+  th = report::double_hex(std::nextafter(std::strtod(th.get<std::string>().c_str(), nullptr), 1e300));
+  std::ofstream(a1) << j.dump();
+  std::tie(code, out) = check("check-bit");
+  EXPECT_EQ(code, 1) << out;
+  EXPECT_NE(out.find(" NO"), std::string::npos) << out;
+
+  j = agent_results(s, 1);
+  j["run_id"] = "another-run";
+  std::ofstream(a1) << j.dump();
+  std::tie(code, out) = check("check-run-id");
+  EXPECT_EQ(code, 6) << out;
+  EXPECT_NE(out.find("agent 1: its results file belongs to run_id another-run"), std::string::npos) << out;
+
+  fs::remove(a1);
+  std::tie(code, out) = check("check-missing");
+  EXPECT_EQ(code, 6) << out;
+  fs::copy_file(saved, a1);
 }
 
 }  // namespace
@@ -121,6 +163,7 @@ TEST(SwarmStartOrder, AgentsBeforeDatagenAndDatagenBeforeAgentsGiveTheSameBits) 
     for (int k = 0; k < 5; ++k) EXPECT_EQ(agents[static_cast<std::size_t>(k)]->wait(300), 0) << agents[static_cast<std::size_t>(k)]->err();
     EXPECT_EQ(datagen->wait(120), 0) << datagen->err();
     expect_bit_identical_to_simulator(s);
+    if (agents_first) expect_check_finds_what_the_agents_wrote(s);
     fs::remove_all(s.dir);
   }
 }

@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <chrono>
 #include <cstring>
 #include <filesystem>
 #include <mutex>
@@ -23,6 +24,7 @@ class NotifySocket {
   struct Message {
     pid_t pid;
     std::string text;  ///< e.g. "READY=1\nSTATUS=running"
+    std::chrono::steady_clock::time_point at;  ///< when it arrived
   };
 
   explicit NotifySocket(std::filesystem::path path) : path_(std::move(path)) {
@@ -93,7 +95,7 @@ class NotifySocket {
           pid = u.pid;
         }
       std::lock_guard<std::mutex> lk(mu_);
-      got_.push_back({pid, std::string(buf, static_cast<std::size_t>(n))});
+      got_.push_back({pid, std::string(buf, static_cast<std::size_t>(n)), std::chrono::steady_clock::now()});
     }
   }
 

@@ -174,6 +174,10 @@ TEST(DeploySystemd, TheConfigPathIsQuotedForSystemdAndMustBeAbsolute) {
   EXPECT_NE(files.at("fdpe-agent@.service.d/50-fdpe-swarm.conf").find(R"(Environment="FDPE_CONFIG=/srv/my \"swarm\"/s.yaml")"),
             std::string::npos);
   EXPECT_THROW(deploy::systemd_units(cfg, "swarm.yaml"), config::ConfigError);
+  // % starts a systemd specifier: doubled.
+  EXPECT_NE(deploy::systemd_units(cfg, "/srv/100%i/s.yaml").at("fdpe-agent@.service.d/50-fdpe-swarm.conf")
+                .find(R"(Environment="FDPE_CONFIG=/srv/100%%i/s.yaml")"),
+            std::string::npos);
 }
 
 TEST(DeployCompose, OneServicePerAgentAndTheDataGeneratorWithBoundedRestartsAndAHealthcheck) {
@@ -193,6 +197,9 @@ TEST(DeployCompose, OneServicePerAgentAndTheDataGeneratorWithBoundedRestartsAndA
     ASSERT_TRUE(base);
     EXPECT_EQ(base["restart"].as<std::string>(), "on-failure:4");
     EXPECT_EQ(base["healthcheck"]["test"][0].as<std::string>(), "CMD-SHELL");
+    // $$ is compose's escape for a literal $: the shell sees $(( $(date +%s) - $(stat ...) )).
+    EXPECT_EQ(base["healthcheck"]["test"][1].as<std::string>(),
+              std::string("test $$(( $$(date +%s) - $$(stat -c %Y ") + deploy::kContainerHealthFile + ") )) -lt 30");
     EXPECT_EQ(base["environment"]["FDPE_HEALTH_FILE"].as<std::string>(), deploy::kContainerHealthFile);
     EXPECT_EQ(base["volumes"][1].as<std::string>(), "./swarm-5.yaml:/etc/fdpe/swarm.yaml:ro");
     std::vector<std::string> cmd;
@@ -223,4 +230,6 @@ TEST(DeployCompose, ALoopbackOrSharedMemoryProfileIsRefusedWithTheFieldNamed) {
   }
   cfg.dds.participant_profile = "fdpe_participant_lan";
   EXPECT_NO_THROW(deploy::compose_file(cfg, o));
+  o.max_restarts = 0;  // Docker's "no limit"
+  EXPECT_THROW(deploy::compose_file(cfg, o), config::ConfigError);
 }
