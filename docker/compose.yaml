@@ -25,7 +25,7 @@ x-fdpe: &fdpe
     interval: 10s
     timeout: 5s
     retries: 3
-    start_period: 270s
+    start_period: 30s
 
 services:
   datagen:

@@ -162,7 +162,9 @@ std::string compose_file(const config::Config& cfg, const ComposeOptions& o) {
     << "5 s, also while it waits)\n"
     << "    test: [\"CMD-SHELL\", \"test $$(( $$(date +%s) - $$(stat -c %Y " << kContainerHealthFile
     << ") )) -lt 30\"]\n"
-    << "    interval: 10s\n    timeout: 5s\n    retries: 3\n    start_period: " << t.start_s << "s\n";
+    // The file is fresh within seconds of the start, waits included: a short grace suffices
+    // (and a long one would hide a process that hangs early).
+    << "    interval: 10s\n    timeout: 5s\n    retries: 3\n    start_period: 30s\n";
   y << "\nservices:\n";
   y << "  datagen:\n    <<: *fdpe\n"
     << "    command: [fdpe-datagen, --config, " << kContainerConfig << ", --serve, --out, " << state << "/results]\n";
