@@ -295,7 +295,9 @@ TEST(Durable, ADamagedNewestCheckpointIsDetectedAndThePreviousOneUsed) {
   Procs p(s);
   ASSERT_TRUE(start_all_then_kill(p, 5, 0, 15));
   auto files = checkpoint_files(s, 0);
-  ASSERT_EQ(files.size(), 2u);
+  // Two kept; three when the kill fell between a new checkpoint's rename and the oldest's removal.
+  ASSERT_GE(files.size(), 2u);
+  ASSERT_LE(files.size(), 3u);
   flip_bits(files.back(), 100, 0x10);  // one flipped bit in the newest checkpoint's payload
   p.agent(0);
   p.expect_agents_complete(300);
