@@ -15,7 +15,7 @@ int main(int argc, char** argv) {
                "directory in use, neighbours with another configuration), 3 timeout or peer lost for good,\n"
                "4 diverged, 5 stopped by SIGINT/SIGTERM, 7 a neighbour's replayed vector differed.\n"
                "Killed and restarted with the same command line, it resumes from its last checkpoint."};
-  std::string config_path, log_level = "info";
+  std::string config_path, log_level = "info", log_format = "auto";
   services::AgentOptions opts;
   cli.add_option("-c,--config", config_path, "swarm YAML config")->required();
   cli.add_option("-i,--id", opts.id, "this agent's id, 0..K-1")->required();
@@ -24,9 +24,9 @@ int main(int argc, char** argv) {
   cli.add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
   cli.add_option("--state-dir", opts.state_dir, "checkpoints and dataset copy (overrides agent.state_dir)");
   cli.add_flag("--fresh", opts.fresh, "discard this agent's checkpoints and dataset copy, start at round 0");
-  runtime::add_log_level_option(cli, log_level);
+  runtime::add_log_level_option(cli, log_level, log_format);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
-  runtime::init_logging("fdpe-agent", opts.id, log_level);
+  runtime::init_logging("fdpe-agent", opts.id, log_level, log_format);
   return runtime::run_service("fdpe-agent", [&] {
     return std::make_unique<services::AgentApp>(config::load_config(config_path), opts);
   });

@@ -12,15 +12,15 @@ int main(int argc, char** argv) {
   using namespace fdpe;
   CLI::App cli{"fdpe-datagen: generate each agent's trajectories from the seed and serve them over DDS.\n"
                "Exit codes: 0 every agent confirmed, 1 error, 2 bad config, 3 confirmation timeout, 5 stopped."};
-  std::string config_path, log_level = "info";
+  std::string config_path, log_level = "info", log_format = "auto";
   services::DatagenOptions opts;
   cli.add_option("-c,--config", config_path, "swarm YAML config")->required();
   cli.add_option("--participant-id", opts.participant_id, "fixed RTPS participant id");
   cli.add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
   cli.add_flag("--serve", opts.linger_forever, "keep serving late joiners until SIGTERM");
-  runtime::add_log_level_option(cli, log_level);
+  runtime::add_log_level_option(cli, log_level, log_format);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
-  runtime::init_logging("fdpe-datagen", -1, log_level);
+  runtime::init_logging("fdpe-datagen", -1, log_level, log_format);
   return runtime::run_service("fdpe-datagen", [&] {
     return std::make_unique<services::DatagenApp>(config::load_config(config_path), opts);
   });

@@ -12,7 +12,7 @@ int main(int argc, char** argv) {
   using namespace fdpe;
   CLI::App cli{"fdpe-sim: run Fast Diffusion, Diffusion GTD2 and ALG2 over K in-process agents.\n"
                "Exit codes: 0 ok, 1 error, 2 bad config, 4 diverged, 5 stopped by signal."};
-  std::string config_path, log_level = "info";
+  std::string config_path, log_level = "info", log_format = "auto";
   services::SimOptions opts;
   std::int64_t epochs = 0;
   bool no_progress = false;
@@ -21,11 +21,11 @@ int main(int argc, char** argv) {
   cli.add_option("-e,--epochs", epochs, "number of epochs (overrides algorithm.epochs)")->check(CLI::PositiveNumber);
   cli.add_option("--only", opts.only, "run only these runs (by name)")->delimiter(',');
   cli.add_flag("--no-progress", no_progress, "no terminal progress display");
-  runtime::add_log_level_option(cli, log_level);
+  runtime::add_log_level_option(cli, log_level, log_format);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   if (epochs > 0) opts.epochs = epochs;
   if (no_progress) opts.progress = false;
-  runtime::init_logging("fdpe-sim", -1, log_level);
+  runtime::init_logging("fdpe-sim", -1, log_level, log_format);
   return runtime::run_service("fdpe-sim", [&] {
     return std::make_unique<services::SimApp>(
         config_path.empty() ? config::default_config() : config::load_config(config_path), opts);

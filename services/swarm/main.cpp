@@ -24,7 +24,7 @@ int main(int argc, char** argv) {
   auto* up = cli.add_subcommand("up", "start fdpe-datagen and K fdpe-agent processes, wait, gather results");
   services::SwarmOptions opts;
   bool no_compare = false, no_progress = false;
-  std::string log_level = "info";
+  std::string log_level = "info", log_format = "auto";
   up->add_option("config", opts.config_path, "swarm YAML config")->required();
   up->add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
   up->add_option("--agent-bin", opts.agent_bin, "fdpe-agent executable");
@@ -66,12 +66,12 @@ int main(int argc, char** argv) {
   compose->add_option("--max-restarts", cp.max_restarts, "restart: on-failure:N, 1..1000 (default 5; Docker reads 0 as no limit)")
       ->check(CLI::Range(1, 1000));
 
-  runtime::add_log_level_option(cli, log_level);
+  runtime::add_log_level_option(cli, log_level, log_format);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   namespace fs = std::filesystem;
   try {
     if (*check) {
-      runtime::init_logging("fdpe-swarm", -1, log_level);
+      runtime::init_logging("fdpe-swarm", -1, log_level, log_format);
       return services::check_results(config::load_config(check_config), check_results);
     }
     if (*systemd) {
@@ -118,7 +118,7 @@ int main(int argc, char** argv) {
   opts.compare_with_simulator = !no_compare;
   opts.restart_on_failure = restart == "on-failure";
   opts.progress = !no_progress;
-  runtime::init_logging("fdpe-swarm", -1, log_level);
+  runtime::init_logging("fdpe-swarm", -1, log_level, log_format);
   try {
     services::SwarmApp app(config::load_config(opts.config_path), opts);
     return app.run();

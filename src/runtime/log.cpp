@@ -3,6 +3,9 @@
 #include <spdlog/sinks/stdout_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <unistd.h>
+
+#include <cctype>
 #include <chrono>
 #include <ctime>
 #include <mutex>
@@ -14,6 +17,8 @@ struct LogState {
   std::mutex mu;
   std::string service = "fdpe";
   int agent = -1;
+  bool text = false;    // readable lines instead of JSON
+  bool colour = false;  // ANSI colour for the level (a terminal)
   std::shared_ptr<spdlog::logger> logger;
 };
 LogState& state() {
@@ -58,11 +63,45 @@ std::shared_ptr<spdlog::logger> make_logger() {
 }
 }  // namespace
 
-void init_logging(const std::string& service, int agent, const std::string& level) {
+std::string text_line(const nlohmann::json& line, bool colour) {
+  auto str = [&](const char* key) {
+    const auto it = line.find(key);
+    return it != line.end() && it->is_string() ? it->get<std::string>() : std::string();
+  };
+  // "2026-12-15T04:56:56.440344Z" -> "04:56:56.440" (UTC, as in the JSON)
+  const std::string ts = str("ts");
+  std::string out = ts.size() >= 23 ? ts.substr(11, 12) : ts;
+  std::string level = str("level");
+  for (auto& c : level) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+  level.resize(5, ' ');
+  const char* on = !colour ? "" : level[0] == 'E' ? "\033[31m" : level[0] == 'W' ? "\033[33m" : level[0] == 'D' ? "\033[2m" : "";
+  out += std::string(" ") + on + level + (colour && *on ? "\033[0m" : "") + " " + str("service");
+  const auto agent = line.find("agent");
+  if (agent != line.end() && agent->is_number_integer()) out += "[" + std::to_string(agent->get<int>()) + "]";
+  out += " " + str("event");
+  for (auto it = line.begin(); it != line.end(); ++it) {
+    const std::string& k = it.key();
+    if (k == "ts" || k == "level" || k == "service" || k == "agent" || k == "event") continue;
+    std::string v;
+    if (it->is_string()) {
+      v = it->get<std::string>();
+      if (v.empty() || v.find_first_of(" \t\"=") != std::string::npos) v = it->dump();
+    } else {
+      v = it->dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+    }
+    out += " " + k + "=" + v;
+  }
+  return out;
+}
+
+void init_logging(const std::string& service, int agent, const std::string& level, const std::string& format) {
   auto& s = state();
   std::lock_guard<std::mutex> lk(s.mu);
   s.service = service;
   s.agent = agent;
+  const bool tty = isatty(STDERR_FILENO) == 1;
+  s.text = format == "text" || (format == "auto" && tty);
+  s.colour = s.text && tty;
   if (!s.logger) s.logger = make_logger();
   s.logger->set_level(spdlog::level::from_str(level == "warn" ? "warning" : level));
 }
@@ -71,6 +110,7 @@ void log(Level level, const std::string& event, const nlohmann::json& fields) {
   auto& s = state();
   std::shared_ptr<spdlog::logger> lg;
   nlohmann::json line;
+  bool text = false, colour = false;
   {
     std::lock_guard<std::mutex> lk(s.mu);
     if (!s.logger) s.logger = make_logger();
@@ -80,11 +120,14 @@ void log(Level level, const std::string& event, const nlohmann::json& fields) {
     line["level"] = name(level);
     line["service"] = s.service;
     line["agent"] = s.agent >= 0 ? nlohmann::json(s.agent) : nlohmann::json(nullptr);
+    text = s.text;
+    colour = s.colour;
   }
   line["event"] = event;
   if (fields.is_object())
     for (auto it = fields.begin(); it != fields.end(); ++it) line[it.key()] = it.value();
-  lg->log(to_spd(level), line.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
+  lg->log(to_spd(level), text ? text_line(line, colour)
+                              : line.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
 }
 
 }  // namespace fdpe::runtime

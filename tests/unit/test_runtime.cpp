@@ -25,6 +25,7 @@
 #include <system_error>
 #include <vector>
 
+#include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/subprocess.hpp"
 
 namespace {
@@ -416,3 +417,42 @@ TEST_F(RuntimeSubprocess, MoveTransfersTheChild) {
 }
 
 }  // namespace
+
+// ---- log formats: JSON off a terminal, readable text on one ----------------------------------
+
+TEST(LogFormat, TheTextLineShowsTimeLevelServiceAgentEventAndEveryFieldAsKeyEqualsValue) {
+  const auto line = nlohmann::json::parse(
+      R"({"ts":"2026-12-15T04:56:56.440344Z","level":"warn","service":"fdpe-agent","agent":3,"event":"peer_lost",)"
+      R"("neighbour":5,"reason":"liveliness_lost","hint":"is it up?","tag":{"run":1,"epoch":2},"empty":""})");
+  const std::string t = fdpe::runtime::text_line(line, false);
+  EXPECT_EQ(t.rfind("04:56:56.440 WARN  fdpe-agent[3] peer_lost ", 0), 0u) << t;
+  EXPECT_NE(t.find(" neighbour=5"), std::string::npos) << t;
+  EXPECT_NE(t.find(" reason=liveliness_lost"), std::string::npos) << t;
+  EXPECT_NE(t.find(" hint=\"is it up?\""), std::string::npos) << t;  // spaces: quoted
+  EXPECT_NE(t.find(" tag={\"epoch\":2,\"run\":1}"), std::string::npos) << t;
+  EXPECT_NE(t.find(" empty=\"\""), std::string::npos) << t;
+  EXPECT_EQ(t.find('\n'), std::string::npos);
+  const std::string c = fdpe::runtime::text_line(line, true);
+  EXPECT_NE(c.find("\033[33mWARN \033[0m"), std::string::npos) << c;  // yellow on a terminal
+  auto no_agent = line;
+  no_agent["agent"] = nullptr;
+  EXPECT_NE(fdpe::runtime::text_line(no_agent, false).find(" fdpe-agent peer_lost"), std::string::npos);
+}
+
+TEST(LogFormat, AutoIsJsonOffATerminalAndTextIsText) {
+  for (const std::string format : {"auto", "json", "text"}) {
+    fdpe::runtime::init_logging("test-runtime", 7, "info", format);
+    testing::internal::CaptureStderr();  // a pipe, not a terminal
+    fdpe::runtime::log_info("probe", {{"x", 1}});
+    const std::string out = testing::internal::GetCapturedStderr();
+    if (format == "text") {
+      EXPECT_NE(out.find("INFO  test-runtime[7] probe x=1"), std::string::npos) << out;
+      EXPECT_EQ(out.find('{'), std::string::npos) << out;
+    } else {
+      const auto j = nlohmann::json::parse(out);  // one JSON object
+      EXPECT_EQ(j["event"], "probe") << format;
+      EXPECT_EQ(j["agent"], 7);
+    }
+  }
+  fdpe::runtime::init_logging("test-runtime", -1, "info", "auto");
+}

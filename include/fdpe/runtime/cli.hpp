@@ -8,10 +8,14 @@
 
 namespace fdpe::runtime {
 
-/// Adds --log-level (debug, info, warn, error) bound to `level`.
-inline void add_log_level_option(CLI::App& app, std::string& level) {
+/// Adds --log-level (debug, info, warn, error) bound to `level`, and --log-format (auto, text,
+/// json) bound to `format`.
+inline void add_log_level_option(CLI::App& app, std::string& level, std::string& format) {
   app.add_option("--log-level", level, "debug, info, warn or error")
       ->check(CLI::IsMember({"debug", "info", "warn", "error"}));
+  app.add_option("--log-format", format,
+                 "auto (readable text on a terminal, else one JSON object per line), text or json")
+      ->check(CLI::IsMember({"auto", "text", "json"}));
 }
 
 /// Parses argv. Returns nothing to go on, or the exit code to return now: 0 after --help,
