@@ -126,7 +126,9 @@ void log(Level level, const std::string& event, const nlohmann::json& fields) {
   line["event"] = event;
   if (fields.is_object())
     for (auto it = fields.begin(); it != fields.end(); ++it) line[it.key()] = it.value();
-  lg->log(to_spd(level), text ? text_line(line, colour)
+  // On a terminal a line starts by clearing the current one: a progress line that another
+  // stream keeps redrawing there (fdpe-swarm up) is replaced, not cut in two.
+  lg->log(to_spd(level), text ? (colour ? "\r\033[K" : "") + text_line(line, colour)
                               : line.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
 }
 
