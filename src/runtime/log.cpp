@@ -82,12 +82,14 @@ std::string text_line(const nlohmann::json& line, bool colour) {
   for (auto it = line.begin(); it != line.end(); ++it) {
     const std::string& k = it.key();
     if (k == "ts" || k == "level" || k == "service" || k == "agent" || k == "event") continue;
-    std::string v;
+    // Quoted (JSON-escaped, so one line whatever the value holds) unless plain; invalid UTF-8
+    // is replaced as in the JSON lines.
+    const std::string dumped = it->dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+    std::string v = dumped;
     if (it->is_string()) {
-      v = it->get<std::string>();
-      if (v.empty() || v.find_first_of(" \t\"=") != std::string::npos) v = it->dump();
-    } else {
-      v = it->dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+      const std::string raw = it->get<std::string>();
+      const bool plain = !raw.empty() && dumped == "\"" + raw + "\"" && raw.find_first_of(" \"=") == std::string::npos;
+      if (plain) v = raw;
     }
     out += " " + k + "=" + v;
   }

@@ -432,6 +432,12 @@ TEST(LogFormat, TheTextLineShowsTimeLevelServiceAgentEventAndEveryFieldAsKeyEqua
   EXPECT_NE(t.find(" tag={\"epoch\":2,\"run\":1}"), std::string::npos) << t;
   EXPECT_NE(t.find(" empty=\"\""), std::string::npos) << t;
   EXPECT_EQ(t.find('\n'), std::string::npos);
+  auto odd = line;
+  odd["detail"] = "two\nlines";
+  odd["bytes"] = std::string("bad \xff utf8");
+  const std::string o = fdpe::runtime::text_line(odd, false);  // must not throw on invalid UTF-8
+  EXPECT_NE(o.find(" detail=\"two\\nlines\""), std::string::npos) << o;  // escaped: still one line
+  EXPECT_EQ(o.find('\n'), std::string::npos) << o;
   const std::string c = fdpe::runtime::text_line(line, true);
   EXPECT_NE(c.find("\033[33mWARN \033[0m"), std::string::npos) << c;  // yellow on a terminal
   auto no_agent = line;
