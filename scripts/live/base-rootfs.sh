@@ -16,25 +16,9 @@ die() { echo "base-rootfs.sh: $*" >&2; exit 1; }
 [ "$(id -u)" -eq 0 ] || die "must run as root (debootstrap)"
 command -v debootstrap >/dev/null || die "debootstrap not installed (apt-get install debootstrap)"
 
-mkdir -p "$1" || die "cannot create cache dir $1"
-CACHE=$(cd "$1" && pwd)
-OUT="$CACHE/minbase"
-STAMP="$CACHE/minbase.done"
-
-if [ -e "$STAMP" ] && [ -d "$OUT" ]; then
-  echo "minbase rootfs cached: $OUT"
-  exit 0
-fi
-
-# umount_below, remove_tree
+# umount_below, remove_tree, begin_cached_build, end_cached_build
 source "$(dirname "$0")/lib.sh"
-
-# Leftovers of an interrupted run: temp folders, or a renamed rootfs without its stamp.
-for old in "$CACHE"/.minbase.tmp.*; do
-  if [ -e "$old" ]; then remove_tree "$old" || die "cannot remove leftover $old"; fi
-done
-rm -f "$STAMP"
-if [ -e "$OUT" ]; then remove_tree "$OUT" || die "cannot remove incomplete $OUT"; fi
+begin_cached_build minbase "$1"
 
 HOST_SOURCES=/etc/apt/sources.list.d/debian.sources
 if [ -r "$HOST_SOURCES" ]; then
@@ -47,12 +31,6 @@ else
   die "no host apt sources (/etc/apt/sources.list.d/debian.sources or /etc/apt/sources.list)"
 fi
 [ -n "${MIRROR:-}" ] || die "no mirror URI found in $HOST_SOURCES"
-
-START=$SECONDS
-TMP=$(mktemp -d "$CACHE/.minbase.tmp.XXXXXX") || die "cannot create temp dir in $CACHE"
-trap 'remove_tree "$TMP" || true' EXIT
-trap 'exit 130' INT; trap 'exit 143' TERM HUP   # so that the EXIT trap runs
-chmod 755 "$TMP"
 
 echo "debootstrap minbase bookworm from $MIRROR into $TMP ..."
 debootstrap --variant=minbase bookworm "$TMP" "$MIRROR" > "$CACHE/minbase.debootstrap.log" 2>&1 \
@@ -73,7 +51,4 @@ fi
 rm -rf "$TMP"/var/lib/apt/lists/* "$TMP"/var/cache/apt/archives/*.deb
 mkdir -p "$TMP/var/lib/apt/lists/partial"
 
-mv -T "$TMP" "$OUT" || die "cannot rename $TMP to $OUT"
-trap - EXIT
-touch "$STAMP"
-echo "minbase rootfs built in $((SECONDS - START)) s: $OUT ($(du -sh --one-file-system "$OUT" | cut -f1))"
+end_cached_build

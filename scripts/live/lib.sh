@@ -40,3 +40,38 @@ wait_for() {
     sleep 0.3
   done
 }
+
+# A cache entry built once: CACHE_DIR/NAME, with the stamp CACHE_DIR/NAME.done written last.
+# begin_cached_build NAME CACHE_DIR sets CACHE, OUT, STAMP and START, and exits 0 (saying so)
+# when the entry is there; otherwise it removes the leftovers of an interrupted build and makes
+# TMP, a temporary folder beside OUT that the EXIT trap removes (unmounting what is still
+# mounted under it). end_cached_build renames TMP to OUT and writes the stamp. Uses the caller's
+# `die`.
+begin_cached_build() {
+  local name=$1 old
+  mkdir -p "$2" || die "cannot create cache dir $2"
+  CACHE=$(cd "$2" && pwd)
+  OUT="$CACHE/$name"
+  STAMP="$CACHE/$name.done"
+  if [ -e "$STAMP" ] && [ -d "$OUT" ]; then
+    echo "$name rootfs cached: $OUT"
+    exit 0
+  fi
+  START=$SECONDS
+  # Leftovers of an interrupted run: temp folders, or a renamed rootfs without its stamp.
+  for old in "$CACHE/.$name.tmp."*; do
+    if [ -e "$old" ]; then remove_tree "$old" || die "cannot remove leftover $old"; fi
+  done
+  rm -f "$STAMP"
+  if [ -e "$OUT" ]; then remove_tree "$OUT" || die "cannot remove incomplete $OUT"; fi
+  TMP=$(mktemp -d "$CACHE/.$name.tmp.XXXXXX") || die "cannot create temp dir in $CACHE"
+  trap 'remove_tree "$TMP" || true' EXIT
+  trap 'exit 130' INT; trap 'exit 143' TERM HUP   # so that the EXIT trap runs
+  chmod 755 "$TMP"
+}
+end_cached_build() {
+  mv -T "$TMP" "$OUT" || die "cannot rename $TMP to $OUT"
+  trap - EXIT
+  touch "$STAMP"
+  echo "$(basename "$OUT") rootfs built in $((SECONDS - START)) s: $OUT ($(du -sh --one-file-system "$OUT" | cut -f1))"
+}

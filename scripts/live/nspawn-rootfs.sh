@@ -22,33 +22,11 @@ die() { echo "nspawn-rootfs.sh: $*" >&2; exit 1; }
 [ "$(id -u)" -eq 0 ] || die "must run as root (chroot, mount)"
 
 HERE=$(cd "$(dirname "$0")" && pwd)
-mkdir -p "$1" || die "cannot create cache dir $1"
-CACHE=$(cd "$1" && pwd)
-OUT="$CACHE/nspawn"
-STAMP="$CACHE/nspawn.done"
-
-if [ -e "$STAMP" ] && [ -d "$OUT" ]; then
-  echo "nspawn rootfs cached: $OUT"
-  exit 0
-fi
-
-START=$SECONDS
+# umount_below, remove_tree, begin_cached_build, end_cached_build
+source "$HERE/lib.sh"
+# On any exit before the rename, the trap unmounts /proc and /dev and drops the half rootfs.
+begin_cached_build nspawn "$1"
 "$HERE/base-rootfs.sh" "$CACHE" || die "base rootfs (scripts/live/base-rootfs.sh) failed"
-
-# umount_below, remove_tree
-source "$(dirname "$0")/lib.sh"
-
-for old in "$CACHE"/.nspawn.tmp.*; do
-  if [ -e "$old" ]; then remove_tree "$old" || die "cannot remove leftover $old"; fi
-done
-rm -f "$STAMP"
-if [ -e "$OUT" ]; then remove_tree "$OUT" || die "cannot remove incomplete $OUT"; fi
-
-TMP=$(mktemp -d "$CACHE/.nspawn.tmp.XXXXXX") || die "cannot create temp dir in $CACHE"
-# On any exit before the rename: unmount /proc and /dev, then drop the half rootfs.
-trap 'remove_tree "$TMP" || true' EXIT
-trap 'exit 130' INT; trap 'exit 143' TERM HUP   # so that the EXIT trap runs
-chmod 755 "$TMP"
 cp -a "$CACHE/minbase/." "$TMP/" || die "cannot copy $CACHE/minbase to $TMP"
 
 # No daemon may start during the install.
@@ -86,7 +64,4 @@ rm -f "$TMP/var/lib/dbus/machine-id"
 mkdir -p "$TMP/var/lib/dbus"
 ln -s /etc/machine-id "$TMP/var/lib/dbus/machine-id"
 
-mv -T "$TMP" "$OUT" || die "cannot rename $TMP to $OUT"
-trap - EXIT
-touch "$STAMP"
-echo "nspawn rootfs built in $((SECONDS - START)) s: $OUT ($(du -sh --one-file-system "$OUT" | cut -f1))"
+end_cached_build

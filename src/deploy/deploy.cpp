@@ -16,27 +16,25 @@ std::string num(double v) {
   return o.str();
 }
 
-/// systemd quoting for a value of Environment= (systemd.exec(5), "Environment="; a % starts a
-/// specifier in a unit file and is doubled).
-std::string env_assignment(const std::string& name, const std::string& value) {
-  std::string q = "\"" + name + "=";
-  for (char c : value) {
+/// `text` in double quotes with " and \ backslash-escaped (YAML double-quoted scalars and
+/// systemd's quoting alike); `unit_file` also doubles %, which starts a specifier in a unit.
+std::string quoted(const std::string& text, bool unit_file) {
+  std::string q = "\"";
+  for (char c : text) {
     if (c == '"' || c == '\\') q += '\\';
-    if (c == '%') q += '%';
+    if (unit_file && c == '%') q += '%';
     q += c;
   }
   return q + "\"";
 }
 
-/// YAML double-quoted scalar.
-std::string yq(const std::string& s) {
-  std::string q = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') q += '\\';
-    q += c;
-  }
-  return q + "\"";
+/// Environment="NAME=value" (systemd.exec(5)).
+std::string env_assignment(const std::string& name, const std::string& value) {
+  return quoted(name + "=" + value, true);
 }
+
+/// YAML double-quoted scalar.
+std::string yq(const std::string& s) { return quoted(s, false); }
 
 }  // namespace
 
