@@ -38,6 +38,8 @@ add_subdirectory(src/runtime)
 add_subdirectory(src/net)
 add_subdirectory(src/agent)
 add_subdirectory(src/deploy)
+add_subdirectory(src/monitor)
+add_subdirectory(src/netlab)
 if(FDPE_BUILD_DDS)
   find_package(fastcdr REQUIRED)
   find_package(fastrtps REQUIRED)
@@ -47,7 +49,7 @@ endif()
 add_subdirectory(services)
 
 # ---- install: a Debian-style tree (docs/deployment.md) -------------------------------------
-#   bin/                      fdpe-agent fdpe-datagen fdpe-sim fdpe-swarm
+#   bin/                      fdpe-agent fdpe-datagen fdpe-monitor fdpe-sim fdpe-swarm
 #   lib/systemd/system/       fdpe-agent@.service fdpe-datagen.service fdpe-swarm.target
 #   lib/sysusers.d/fdpe.conf  the user the units run as
 #   share/fdpe/config/        the presets, with their DDS profiles in share/fdpe/config/dds/

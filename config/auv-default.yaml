@@ -103,3 +103,6 @@ dds:                      # used by fdpe-agent, fdpe-datagen and fdpe-swarm; ign
   heartbeat_ms: 20        # reliable writer heartbeat period [ms]; integer >= 1 (tens of ms repair
                           # losses quickly; the Fast DDS default is 3 s)
   datagen_linger_s: 120   # the data generator waits this long for every agent to confirm its data [s]; > 0
+  interfaces: loopback    # built-in transport (no profiles): loopback (this host only) or all (hosts, containers)
+  discovery_servers: []   # Fast DDS Discovery Servers ("IPv4:port", entry i = server id i); [] = multicast discovery
+  announce_period_s: 2    # participant announcements after the initial burst [s]; > 0

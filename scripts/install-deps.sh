@@ -14,7 +14,7 @@ esac
 PACKAGES=(
   build-essential cmake make pkg-config
   libeigen3-dev
-  libfastrtps-dev libfastcdr-dev fastddsgen fastdds-tools
+  libfastrtps-dev libfastcdr-dev fastddsgen fastdds-tools  # fastdds-tools: fast-discovery-server
   libyaml-cpp-dev libspdlog-dev libfmt-dev
   libcli11-dev nlohmann-json3-dev
   libssl-dev
@@ -22,7 +22,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   gnuplot-nox
   python3
-  procps iproute2
+  procps iproute2 nftables  # network namespaces as hosts, packet loss (fdpe-swarm up --hosts, tests)
   docker-compose  # `docker-compose config` checks the generated compose files (no engine needed)
 )
 [ "$LIVE" = 1 ] && PACKAGES+=(docker.io debootstrap systemd-container)

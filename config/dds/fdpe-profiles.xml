@@ -128,7 +128,10 @@
          so FDPE must avoid it; a late reader now gets the last 8 samples, which the protocol
          drops as stale or duplicates. Older losses are re-requested by the protocol itself.
          Heartbeat 20 ms, NACK response 1 ms: a lost sample is repaired within tens of ms
-         instead of the 3 s default. Liveliness 5 s lease: a dead neighbour is reported as
+         instead of the 3 s default; the reader answers a heartbeat after 0.5 ms (default 5 ms),
+         which halves the round time on lossy links (docs/networks.md). Liveliness 5 s lease,
+         asserted every 1 s (5 times per lease, so that a few lost assertions do not report a
+         live neighbour lost): a dead neighbour is reported as
          lost and awaited for dds.rejoin_timeout_s. The writer offers MANUAL_BY_TOPIC and
          fdpe_dds asserts it every announcement_period from a small thread: Fast DDS 2.9 tracks
          AUTOMATIC liveliness per kind instead of per writer (eProsima/Fast-DDS#4373), so one
@@ -155,7 +158,7 @@
         <liveliness>
           <kind>MANUAL_BY_TOPIC</kind>
           <lease_duration><sec>5</sec></lease_duration>
-          <announcement_period><sec>1</sec><nanosec>666666667</nanosec></announcement_period>
+          <announcement_period><sec>1</sec></announcement_period>
         </liveliness>
         <publishMode><kind>SYNCHRONOUS</kind></publishMode>
         <data_sharing><kind>OFF</kind></data_sharing>
@@ -187,6 +190,9 @@
         </liveliness>
         <data_sharing><kind>OFF</kind></data_sharing>
       </qos>
+      <times>
+        <heartbeatResponseDelay><nanosec>500000</nanosec></heartbeatResponseDelay>
+      </times>
       <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
     </data_reader>
 

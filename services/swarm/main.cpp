@@ -39,6 +39,15 @@ int main(int argc, char** argv) {
   up->add_option("--chaos-seed", opts.chaos_seed, "seed of the chaos kills (which agents, when)");
   up->add_option("--chaos-agents", opts.chaos_agents, "only these agents may be killed (default: any)")->delimiter(',');
   up->add_option("--stop-timeout", opts.stop_timeout_s, "seconds between SIGTERM and SIGKILL when stopping (default 10)");
+  up->add_option("--hosts", opts.hosts,
+                 "run over N network namespaces joined by a bridge (agent k on host k % N; needs root and "
+                 "dds.interfaces: all); removed at the end")
+      ->check(CLI::Range(1, 253));
+  up->add_option("--loss", opts.loss_percent, "with --hosts: drop this percentage of UDP datagrams on every host's input")
+      ->check(CLI::Range(0.0, 99.99));
+  up->add_flag("--drop-multicast", opts.drop_multicast, "with --hosts: no multicast between hosts (use dds.discovery_servers)");
+  up->add_option("--discovery-server-bin", opts.discovery_server_bin,
+                 "Discovery Server program for dds.discovery_servers at the lab's addresses (default fast-discovery-server)");
   up->add_flag("--resume", opts.resume, "keep the agents' checkpoints of an interrupted session and continue it");
   up->add_flag("--no-compare", no_compare, "skip the bit-for-bit check against the in-process simulator");
   up->add_flag("--no-progress", no_progress, "no live progress lines");

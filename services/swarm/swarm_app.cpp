@@ -10,17 +10,20 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <limits>
 #include <map>
 #include <optional>
+#include <sstream>
 
 #include "fdpe/agent/state.hpp"
 #include "fdpe/core/rng.hpp"
 #include "fdpe/dds/participant.hpp"
 #include "fdpe/dds/status.hpp"
+#include "fdpe/netlab/netlab.hpp"
 #include "fdpe/report/agent_results.hpp"
 #include "fdpe/report/report.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
@@ -86,7 +89,10 @@ bool permanent(int code) {
 /// One process the launcher runs, restarts and reaps.
 struct Child {
   std::string name;
-  int agent = -1;  ///< -1 for the data generator
+  int agent = -1;  ///< -1 for the data generator and the Discovery Servers
+  bool server = false;  ///< a Discovery Server: runs until the launcher stops it
+  std::string host;     ///< network namespace (--hosts), "" = this one
+  fs::path cwd;         ///< working folder, "" = the launcher's
   std::vector<std::string> argv;
   fs::path log;
   std::optional<runtime::Subprocess> proc;
@@ -300,6 +306,22 @@ SwarmApp::SwarmApp(config::Config cfg, SwarmOptions opts) : cfg_(std::move(cfg))
     throw config::ConfigError("--chaos-kills needs --restart on-failure (a killed agent must be restarted)");
   if (opts_.max_restarts < 0) throw config::ConfigError("--max-restarts must be >= 0 (got " + std::to_string(opts_.max_restarts) + ")");
   if (!(opts_.stop_timeout_s > 0)) throw config::ConfigError("--stop-timeout must be > 0");
+  if (opts_.hosts < 0 || opts_.hosts > 253)
+    throw config::ConfigError("--hosts must be in 1..253 (got " + std::to_string(opts_.hosts) + ")");
+  if (opts_.hosts == 0 && (opts_.loss_percent != 0.0 || opts_.drop_multicast))
+    throw config::ConfigError("--loss and --drop-multicast need --hosts N (they act on the hosts' links)");
+  if (!(opts_.loss_percent >= 0.0 && opts_.loss_percent < 100.0))
+    throw config::ConfigError("--loss must be in [0, 100) percent (got " + std::to_string(opts_.loss_percent) + ")");
+  if (opts_.hosts > 0) {
+    const auto& d = cfg_.dds;
+    const bool loopback_profile = d.participant_profile == "fdpe_participant" || d.participant_profile == "fdpe_participant_shm";
+    if (d.profiles_file.empty() ? d.interfaces == config::DdsConfig::Interfaces::kLoopback : loopback_profile)
+      throw config::ConfigError(
+          cfg_.source + ": --hosts " + std::to_string(opts_.hosts) + " needs DDS on every interface, and " +
+          (d.profiles_file.empty() ? std::string("dds.interfaces is loopback: set dds.interfaces: all")
+                                   : "dds.participant_profile " + d.participant_profile +
+                                         " is loopback-only: use fdpe_participant_lan"));
+  }
   for (int a : opts_.chaos_agents)
     if (a < 0 || a >= cfg_.swarm.agents)
       throw config::ConfigError("--chaos-agents: " + std::to_string(a) + " is not an agent of this swarm (0.." +
@@ -316,6 +338,7 @@ int SwarmApp::run() {
   const std::string datagen_bin = find_binary(opts_.datagen_bin, "fdpe-datagen", "datagen");
   fs::create_directories(logs);
   fs::remove_all(out / "agents");
+  if (!opts_.resume) fs::remove_all(out / "discovery");  // the servers' backups of an earlier session
   if (!opts_.resume) {
     // A new session: no agent may resume a checkpoint of an earlier one (each state directory is
     // locked while it is cleared, so a stray agent still running there is an error).
@@ -325,11 +348,29 @@ int SwarmApp::run() {
   const std::int64_t E = cfg_.algorithm.epochs;
   const std::int64_t total_progress = static_cast<std::int64_t>(cfg_.algorithm.runs.size()) * E;
 
+  // ---- the hosts (network namespaces), when asked for ------------------------------------------
+  std::optional<netlab::Lab> lab;
+  if (opts_.hosts > 0) {
+    for (const auto& n : netlab::Lab::remove_stale()) runtime::log_warn("stale_namespace_removed", {{"namespace", n}});
+    netlab::LabOptions lo;
+    lo.hosts = opts_.hosts;
+    lo.loss_percent = opts_.loss_percent;
+    lo.drop_multicast = opts_.drop_multicast;
+    lab.emplace(lo);
+    runtime::log_info("hosts_created", {{"hosts", opts_.hosts},
+                                        {"namespaces", lab->name() + "-{sw,st,h0.." + std::to_string(opts_.hosts - 1) + "}"},
+                                        {"subnet", "10.77.0.0/24"},
+                                        {"station", netlab::Lab::station_address()},
+                                        {"loss_percent", opts_.loss_percent},
+                                        {"drop_multicast", opts_.drop_multicast}});
+  }
+
   std::vector<Child> children;
   std::vector<std::string> common = {"--config", opts_.config_path, "--out", out.string()};
   {
     Child c;
     c.name = "fdpe-datagen";
+    if (lab) c.host = lab->station();
     c.log = logs / "datagen.log";
     c.argv = {datagen_bin};
     c.argv.insert(c.argv.end(), common.begin(), common.end());
@@ -342,14 +383,66 @@ int SwarmApp::run() {
     c.agent = k;
     c.log = logs / ("agent-" + std::to_string(k) + ".log");
     c.argv = {agent_bin, "--id", std::to_string(k)};
+    if (lab) c.host = lab->host(k % opts_.hosts);
     c.argv.insert(c.argv.end(), common.begin(), common.end());
     if (pid_base >= 0) c.argv.insert(c.argv.end(), {"--participant-id", std::to_string(pid_base + 2 + k)});
     children.push_back(std::move(c));
   }
+  // The Discovery Servers of dds.discovery_servers that live here (an address of the lab, or
+  // 127.0.0.1 without one): started first, restarted like the others, stopped at the end.
+  std::vector<Child> servers;
+  for (std::size_t i = 0; i < cfg_.dds.discovery_servers.size(); ++i) {
+    const std::string& entry = cfg_.dds.discovery_servers[i];
+    const auto colon = entry.find(':');
+    const std::string addr = entry.substr(0, colon);
+    const std::string port = colon == std::string::npos ? "11811" : entry.substr(colon + 1);
+    std::string ns;
+    if (lab) {
+      ns = lab->namespace_of(addr);
+      if (ns.empty()) continue;
+    } else if (addr != "127.0.0.1") {
+      continue;
+    }
+    Child c;
+    c.name = "discovery-server " + std::to_string(i);
+    c.server = true;
+    c.host = ns;
+    c.log = logs / ("discovery-server-" + std::to_string(i) + ".log");
+    // -b: a BACKUP server keeps its discovery database in files of its working folder and
+    // reloads it when restarted. Without it a restarted server knows nobody: its clients
+    // (still matched to the same server GUID) never send their endpoints again, and a client
+    // that restarts later finds no neighbours through it (measured: the test of this).
+    c.cwd = out / "discovery" / ("server-" + std::to_string(i));
+    c.argv = {opts_.discovery_server_bin.empty() ? std::string("fast-discovery-server") : opts_.discovery_server_bin,
+              "-i", std::to_string(i), "-l", addr, "-p", port, "-b"};
+    servers.push_back(std::move(c));
+  }
+  if (!servers.empty() && opts_.discovery_server_bin.empty()) {
+    bool found = false;
+    if (const char* path = std::getenv("PATH")) {
+      std::stringstream dirs(path);
+      for (std::string d; std::getline(dirs, d, ':');)
+        found = found || ::access((fs::path(d) / "fast-discovery-server").c_str(), X_OK) == 0;
+    }
+    if (!found)
+      throw config::ConfigError(cfg_.source + ": dds.discovery_servers lists " + servers.front().argv[4] +
+                                ", which fdpe-swarm would run, but fast-discovery-server is not on PATH "
+                                "(Debian package fastdds-tools; or pass --discovery-server-bin)");
+  }
+  children.insert(children.end(), std::make_move_iterator(servers.begin()), std::make_move_iterator(servers.end()));
   // A restart appends to the process's log, so that one file tells its whole story.
   auto launch = [&](Child& c, bool append) {
     runtime::SpawnOptions so;
     so.argv = c.argv;
+    if (lab && !c.host.empty()) {
+      so.argv = lab->exec_prefix(c.host);
+      so.argv.insert(so.argv.end(), c.argv.begin(), c.argv.end());
+    }
+    so.search_path = true;
+    if (!c.cwd.empty()) {
+      fs::create_directories(c.cwd);
+      so.cwd = c.cwd.string();
+    }
     so.stdout_path = c.log.string();
     so.stderr_to_stdout = true;
     so.append = append;
@@ -363,7 +456,10 @@ int SwarmApp::run() {
       if (c.running) c.proc->signal(sig);
   };
   try {
-    for (auto& c : children) launch(c, false);
+    for (auto& c : children)  // Discovery Servers first: their clients find them at once
+      if (c.server) launch(c, false);
+    for (auto& c : children)
+      if (!c.server) launch(c, false);
   } catch (...) {
     // Start-up failed half-way: stop and reap what runs, then report the error.
     std::vector<std::string> names;
@@ -380,13 +476,20 @@ int SwarmApp::run() {
                                       {"logs", logs.string()},
                                       {"domain", cfg_.dds.domain},
                                       {"restart", opts_.restart_on_failure ? "on-failure" : "no"},
+                                      {"hosts", opts_.hosts},
+                                      {"agents_per_host", opts_.hosts > 0 ? (K + opts_.hosts - 1) / opts_.hosts : K},
+                                      {"discovery_servers_run_here", servers.size()},
                                       {"chaos_kills", opts_.chaos_kills}});
   std::printf("fdpe-swarm: started fdpe-datagen and %d agents on DDS domain %d (logs in %s/)\n", K, cfg_.dds.domain,
               logs.c_str());
   std::fflush(stdout);
 
+  // On the station when there are hosts: the participant's sockets and threads are made there.
+  std::optional<netlab::ScopedNetns> on_station;
+  if (lab) on_station.emplace(lab->station());
   dds::Participant monitor(cfg_.dds, "fdpe-swarm-monitor", pid_base >= 0 ? pid_base + 1 : -1);
   dds::StatusSubscriber statuses(monitor, cfg_.dds, cfg_.swarm.run_id);
+  on_station.reset();
 
   ChaosPlan plan = make_chaos_plan(opts_, K, total_progress);
   std::size_t next_kill = 0;
@@ -406,6 +509,13 @@ int SwarmApp::run() {
     for (const auto& c : children) n += c.running ? 1 : 0;
     return n;
   };
+  // The swarm's own processes (Discovery Servers run until they are stopped).
+  auto swarm_running = [&] {
+    int n = 0;
+    for (const auto& c : children) n += c.running && !c.server ? 1 : 0;
+    return n;
+  };
+  bool servers_stopped = false;
   auto begin_stop = [&](const char* why) {
     if (escalate_at != kNever) return;
     terminate_all(SIGTERM);
@@ -419,6 +529,13 @@ int SwarmApp::run() {
   auto next_waiting_log = Clock::now() + log_interval;
 
   while (running_count() > 0) {
+    if (swarm_running() == 0 && !servers_stopped) {
+      servers_stopped = true;  // the swarm is done: its Discovery Servers are no longer needed
+      for (auto& c : children)
+        if (c.running && c.server) c.proc->signal(SIGTERM);
+      escalate_at = std::min(escalate_at, Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                                           std::chrono::duration<double>(opts_.stop_timeout_s)));
+    }
     // ---- wait: a signal, a child's exit, or the next timer ----------------------------------
     std::vector<pollfd> fds{{signals.fd(), POLLIN, 0}};
     std::vector<Child*> owners{nullptr};
@@ -461,7 +578,7 @@ int SwarmApp::run() {
       if (!code) continue;
       c.running = false;
       c.code = *code;
-      const bool stopping = signals_seen > 0 || failed;
+      const bool stopping = signals_seen > 0 || failed || servers_stopped;
       if (c.code == 0) {
         runtime::log_info("process_done", {{"process", c.name}});
         continue;
@@ -596,7 +713,7 @@ int SwarmApp::run() {
   bool all_ok = true;
   bool child_failed = false;  // a failure of its own, not a stop the launcher asked for
   for (const auto& c : children)
-    if (c.code != 0) {
+    if (c.code != 0 && !(c.server && servers_stopped)) {
       all_ok = false;
       const bool stopped = signals_seen > 0 && (c.code == runtime::kExitStopped || c.code == 128 + SIGTERM ||
                                                 c.code == 128 + SIGKILL);
@@ -609,7 +726,13 @@ int SwarmApp::run() {
   extra["exit_codes"] = nlohmann::json::object();
   extra["restarts"] = nlohmann::json::object();
   extra["seconds_lost"] = nlohmann::json::object();
+  extra["hosts"] = opts_.hosts;
+  extra["loss_percent"] = opts_.loss_percent;
   for (const auto& c : children) {
+    if (c.server) {
+      extra["discovery_server_restarts"][c.name] = c.restarts;
+      continue;
+    }
     extra["exit_codes"][c.name] = c.code;
     extra["restarts"][c.name] = c.restarts;
     if (c.agent >= 0) extra["seconds_lost"][c.name] = c.lost_s;

@@ -35,6 +35,13 @@ struct SwarmOptions {
   double stop_timeout_s = 10.0;
   /// Continue the agents' checkpoints of an interrupted session instead of discarding them.
   bool resume = false;
+  /// > 0: run the swarm over this many network namespaces ("hosts", fdpe/netlab/netlab.hpp)
+  /// joined by a bridge: agent k on host k % hosts, fdpe-datagen and the launcher's own status
+  /// monitor on the station. The namespaces are removed when the launcher ends.
+  int hosts = 0;
+  double loss_percent = 0.0;   ///< with hosts: UDP loss on every host's input, percent
+  bool drop_multicast = false; ///< with hosts: no multicast between hosts (Discovery Server needed)
+  std::string discovery_server_bin;  ///< default: fast-discovery-server on PATH (fastdds-tools)
 };
 
 class SwarmApp {

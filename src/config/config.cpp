@@ -629,7 +629,30 @@ void parse_agent(const Reader& r, const Field& f, AgentConfig& a) {
 const std::vector<std::string> kDdsKeys = {
     "domain",           "profiles",         "participant_profile", "start_timeout_s", "iteration_timeout_s",
     "end_timeout_s",    "rejoin_timeout_s", "hello_interval_s",    "resend_after_s",  "log_interval_s",
-    "liveliness_lease_s", "heartbeat_ms",   "datagen_linger_s"};
+    "liveliness_lease_s", "heartbeat_ms",   "datagen_linger_s",    "interfaces",      "discovery_servers",
+    "announce_period_s"};
+
+/// "a.b.c.d" or "a.b.c.d:port" (what a Discovery Server listens on).
+bool valid_server_address(const std::string& s) {
+  const auto colon = s.find(':');
+  const std::string host = s.substr(0, colon);
+  int parts = 0;
+  std::size_t i = 0;
+  while (i <= host.size()) {
+    const auto dot = std::min(host.find('.', i), host.size());
+    const std::string part = host.substr(i, dot - i);
+    if (part.empty() || part.size() > 3 || part.find_first_not_of("0123456789") != std::string::npos ||
+        std::stoi(part) > 255)
+      return false;
+    ++parts;
+    i = dot + 1;
+  }
+  if (parts != 4) return false;
+  if (colon == std::string::npos) return true;
+  const std::string port = s.substr(colon + 1);
+  return !port.empty() && port.size() <= 5 && port.find_first_not_of("0123456789") == std::string::npos &&
+         std::stoi(port) >= 1 && std::stoi(port) <= 65535;
+}
 
 void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optional<std::filesystem::path>& base_dir) {
   const Section m(r, f, kDdsKeys);
@@ -651,6 +674,18 @@ void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optiona
   m.read("liveliness_lease_s", d.liveliness_lease_s, Bound::kPositive);
   m.read("heartbeat_ms", d.heartbeat_ms, 1);
   m.read("datagen_linger_s", d.datagen_linger_s, Bound::kPositive);
+  if (auto g = m.get("interfaces"))
+    d.interfaces = r.choice(*g, {"loopback", "all"}) == "all" ? DdsConfig::Interfaces::kAll
+                                                                : DdsConfig::Interfaces::kLoopback;
+  if (auto g = m.get("discovery_servers")) {
+    d.discovery_servers.clear();
+    for (const Field& e : r.list(*g, "a list of Discovery Server addresses (IPv4 or IPv4:port)")) {
+      const std::string a = r.string(e);
+      if (!valid_server_address(a)) r.fail(e, "must be an IPv4 address, optionally with :port (1..65535)", squote(a));
+      d.discovery_servers.push_back(a);
+    }
+  }
+  m.read("announce_period_s", d.announce_period_s, Bound::kPositive);
 }
 
 void cross_check(const Reader& r, const Config& cfg, const Locations& loc) {

@@ -63,7 +63,14 @@ const char* reader_profile(Endpoint e);  ///< "fdpe_<topic>_reader"
 
 /// Built-in QoS, equivalent to config/dds/fdpe-profiles.xml (tests/integration/dds_profiles.cpp
 /// checks that the two agree).
-fdds::DomainParticipantQos builtin_participant_qos();
+/// The built-in participant QoS (no XML profile): UDPv4 on loopback or every interface
+/// (dds.interfaces), the discovery lease and announcements.
+fdds::DomainParticipantQos builtin_participant_qos(const config::DdsConfig& cfg);
+/// dds.discovery_servers: makes `qos` a Discovery Server client of every listed server (entry i
+/// = server id i); returns how discovery runs, for the log ("simple", "servers ...", or
+/// "servers from $ROS_DISCOVERY_SERVER ..." when Fast DDS will take them from the environment).
+/// Throws std::runtime_error for a list Fast DDS cannot parse.
+std::string apply_discovery(fdds::DomainParticipantQos& qos, const config::DdsConfig& cfg);
 fdds::DataWriterQos builtin_writer_qos(Endpoint e);
 fdds::DataReaderQos builtin_reader_qos(Endpoint e);
 

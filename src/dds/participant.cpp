@@ -136,9 +136,10 @@ Participant::Participant(const config::DdsConfig& cfg, const std::string& name, 
     impl_->qos_source = std::string("$FASTRTPS_DEFAULT_PROFILES_FILE=") + env;
     impl_->profiles_loaded = true;
   } else {
-    qos = detail::builtin_participant_qos();
+    qos = detail::builtin_participant_qos(cfg);
     impl_->qos_source = "built-in";
   }
+  const std::string discovery = detail::apply_discovery(qos, cfg);
   qos.name(name);
   if (participant_id >= 0) qos.wire_protocol().participant_id = participant_id;
 
@@ -153,6 +154,7 @@ Participant::Participant(const config::DdsConfig& cfg, const std::string& name, 
   runtime::log_info("dds_participant", {{"name", name},
                                         {"domain", cfg.domain},
                                         {"qos_source", impl_->qos_source},
+                                        {"discovery", discovery},
                                         {"participant_id", qos.wire_protocol().participant_id}});
 }
 

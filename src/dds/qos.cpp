@@ -2,7 +2,11 @@
 // reasons are in docs/dds.md.
 #include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
 
+#include <fastdds/rtps/attributes/ServerAttributes.h>
+
 #include <cmath>
+#include <cstdlib>
+#include <sstream>
 #include <cstdint>
 #include <memory>
 #include <limits>
@@ -19,9 +23,15 @@ constexpr int kHeartbeatMs = 20;          // combine: reliable repair within ten
 constexpr int kDurableHeartbeatMs = 500;  // trajectory/status/reference: latency does not matter,
                                           // and a hub writer with 100 readers must not flood
 constexpr int kNackResponseMs = 1;
+// Combine readers answer a heartbeat that reveals a gap after 0.5 ms instead of Fast DDS's 5 ms:
+// on lossy links each repair waits for it (measured: K=10 over 10 hosts at 20% loss, 57 -> 109
+// iterations/s per agent; docs/benchmarks.md).
+constexpr double kHeartbeatResponseS = 0.0005;
+// The liveliness writer asserts this many times per lease: a neighbour is reported lost only
+// when that many assertions in a row are lost (at 40% loss: 1% of the leases, not 6% with 3).
+constexpr int kAssertionsPerLease = 5;
 constexpr double kLivelinessLeaseS = 5.0;
 constexpr double kDiscoveryLeaseS = 3600.0;  // see docs/dds.md: a short lease crashes 2.9 at scale
-constexpr double kDiscoveryAnnounceS = 2.0;  // bounds a restarted agent's late discovery (docs/dds.md)
 constexpr std::uint32_t kSocketBufferBytes = 4u << 20;
 constexpr const char* kLoopbackOnly = "127.0.0.1";  // the interface white list of the default profile
 constexpr unsigned kMutationTries = 250;  // default 100 caps a host at ~100 participants
@@ -83,11 +93,11 @@ const char* reader_profile(Endpoint e) {
   return "fdpe_unknown_reader";
 }
 
-fdds::DomainParticipantQos builtin_participant_qos() {
+fdds::DomainParticipantQos builtin_participant_qos(const config::DdsConfig& cfg) {
   fdds::DomainParticipantQos q;
   auto& b = q.wire_protocol().builtin;
   b.discovery_config.leaseDuration = to_duration(kDiscoveryLeaseS);
-  b.discovery_config.leaseDuration_announcementperiod = to_duration(kDiscoveryAnnounceS);
+  b.discovery_config.leaseDuration_announcementperiod = to_duration(cfg.announce_period_s);
   b.discovery_config.initial_announcements.count = 5;
   b.discovery_config.initial_announcements.period = to_duration(0.1);
   b.mutation_tries = kMutationTries;
@@ -97,10 +107,31 @@ fdds::DomainParticipantQos builtin_participant_qos() {
   // 4 MB socket buffers: default-sized ones overflow by the million in a K=100 swarm on 2 cores.
   udp->sendBufferSize = kSocketBufferBytes;
   udp->receiveBufferSize = kSocketBufferBytes;
-  // Loopback only, as the XML profile fdpe_participant: nothing leaves the host by default.
-  udp->interfaceWhiteList.emplace_back(kLoopbackOnly);
+  // Loopback only, as the XML profile fdpe_participant: nothing leaves the host by default;
+  // dds.interfaces: all as fdpe_participant_lan.
+  if (cfg.interfaces == config::DdsConfig::Interfaces::kLoopback) udp->interfaceWhiteList.emplace_back(kLoopbackOnly);
   q.transport().user_transports.push_back(udp);
   return q;
+}
+
+std::string apply_discovery(fdds::DomainParticipantQos& qos, const config::DdsConfig& cfg) {
+  auto& d = qos.wire_protocol().builtin.discovery_config;
+  d.leaseDuration_announcementperiod = to_duration(cfg.announce_period_s);
+  if (cfg.discovery_servers.empty()) {
+    // Fast DDS itself turns a SIMPLE participant into a client of $ROS_DISCOVERY_SERVER.
+    const char* env = std::getenv("ROS_DISCOVERY_SERVER");
+    if (d.discoveryProtocol == eprosima::fastrtps::rtps::DiscoveryProtocol_t::SIMPLE && env != nullptr && *env != '\0')
+      return std::string("servers from $ROS_DISCOVERY_SERVER=") + env;
+    return d.discoveryProtocol == eprosima::fastrtps::rtps::DiscoveryProtocol_t::SIMPLE ? "simple" : "from the profile";
+  }
+  std::string list;
+  for (const auto& s : cfg.discovery_servers) list += (list.empty() ? "" : ";") + s;
+  eprosima::fastdds::rtps::RemoteServerList_t servers;
+  if (!eprosima::fastdds::rtps::load_environment_server_info(list, servers) || servers.empty())
+    throw std::runtime_error("dds.discovery_servers: Fast DDS cannot use the list " + list);
+  d.discoveryProtocol = eprosima::fastrtps::rtps::DiscoveryProtocol_t::CLIENT;
+  d.m_DiscoveryServers = servers;
+  return "servers " + list;
 }
 
 // Durability, history, limits, liveliness and memory policy: the same for both ends of a topic
@@ -150,13 +181,14 @@ fdds::DataWriterQos builtin_writer_qos(Endpoint e) {
   q.publish_mode().kind = fdds::SYNCHRONOUS_PUBLISH_MODE;
   q.data_sharing().off();
   apply_endpoint_qos(q, e);
-  if (e == Endpoint::kCombine) q.liveliness().announcement_period = to_duration(kLivelinessLeaseS / 3);
+  if (e == Endpoint::kCombine) q.liveliness().announcement_period = to_duration(kLivelinessLeaseS / kAssertionsPerLease);
   return q;
 }
 
 fdds::DataReaderQos builtin_reader_qos(Endpoint e) {
   fdds::DataReaderQos q;
   q.reliability().kind = fdds::RELIABLE_RELIABILITY_QOS;
+  if (e == Endpoint::kCombine) q.reliable_reader_qos().times.heartbeatResponseDelay = to_duration(kHeartbeatResponseS);
   q.data_sharing().off();
   apply_endpoint_qos(q, e);
   return q;
@@ -170,7 +202,7 @@ void apply_config(fdds::DataWriterQos& qos, Endpoint e, const config::DdsConfig&
   if (e == Endpoint::kCombine && cfg.liveliness_lease_s > 0) {
     qos.liveliness().lease_duration = to_duration(cfg.liveliness_lease_s);
     // The writer must assert well within its lease, or readers see it flap.
-    qos.liveliness().announcement_period = to_duration(cfg.liveliness_lease_s / 3);
+    qos.liveliness().announcement_period = to_duration(cfg.liveliness_lease_s / kAssertionsPerLease);
   }
 }
 

@@ -117,6 +117,8 @@ Subprocess Subprocess::spawn(const SpawnOptions& opts) {
   if (out.fd >= 0 && rc == 0) rc = posix_spawn_file_actions_adddup2(&fa.fa, out.fd, STDOUT_FILENO);
   if (err.fd >= 0 && rc == 0) rc = posix_spawn_file_actions_adddup2(&fa.fa, err.fd, STDERR_FILENO);
   if (opts.stderr_to_stdout && rc == 0) rc = posix_spawn_file_actions_adddup2(&fa.fa, STDOUT_FILENO, STDERR_FILENO);
+  // After the redirections: relative redirection paths were opened above, in the parent's folder.
+  if (!opts.cwd.empty() && rc == 0) rc = posix_spawn_file_actions_addchdir_np(&fa.fa, opts.cwd.c_str());
   if (rc != 0) throw_errno(rc, "cannot start " + argv0);
 
   Attr attr;

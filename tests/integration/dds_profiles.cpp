@@ -3,6 +3,8 @@
 // errors are one-line std::runtime_errors, and DdsConfig overrides the profile.
 #include <gtest/gtest.h>
 
+#include <sstream>
+
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
@@ -70,6 +72,7 @@ void expect_same(const fdds::DataReaderQos& x, const fdds::DataReaderQos& b) {
   EXPECT_EQ(x.liveliness().lease_duration, b.liveliness().lease_duration);
   EXPECT_EQ(x.data_sharing().kind(), b.data_sharing().kind());
   EXPECT_EQ(x.endpoint().history_memory_policy, b.endpoint().history_memory_policy);
+  EXPECT_EQ(x.reliable_reader_qos().times.heartbeatResponseDelay, b.reliable_reader_qos().times.heartbeatResponseDelay);
 }
 
 TEST(DdsProfiles, XmlMatchesBuiltInQos) {
@@ -80,7 +83,7 @@ TEST(DdsProfiles, XmlMatchesBuiltInQos) {
   fdds::DomainParticipantQos xml;
   ASSERT_EQ(fdds::DomainParticipantFactory::get_instance()->get_participant_qos_from_profile("fdpe_participant", xml),
             ReturnCode_t::RETCODE_OK);
-  const auto built = fdpe::dds::detail::builtin_participant_qos();
+  const auto built = fdpe::dds::detail::builtin_participant_qos(fdpe::config::DdsConfig{});
   const auto& xd = xml.wire_protocol().builtin.discovery_config;
   const auto& bd = built.wire_protocol().builtin.discovery_config;
   EXPECT_EQ(xd.leaseDuration, bd.leaseDuration);
@@ -113,6 +116,13 @@ TEST(DdsProfiles, XmlMatchesBuiltInQos) {
     EXPECT_EQ(v->wire_protocol().builtin.discovery_config.leaseDuration, bd.leaseDuration);
     EXPECT_EQ(v->wire_protocol().builtin.mutation_tries, built.wire_protocol().builtin.mutation_tries);
   }
+  // dds.interfaces: all gives the built-in QoS the LAN profile's transport.
+  fdpe::config::DdsConfig all;
+  all.interfaces = fdpe::config::DdsConfig::Interfaces::kAll;
+  const auto built_all = fdpe::dds::detail::builtin_participant_qos(all);
+  ASSERT_EQ(built_all.transport().user_transports.size(), 1u);
+  EXPECT_TRUE(dynamic_cast<const eprosima::fastdds::rtps::UDPv4TransportDescriptor&>(
+                  *built_all.transport().user_transports[0]).interfaceWhiteList.empty());
   ASSERT_EQ(lan.transport().user_transports.size(), 1u);
   const auto* lan_udp = dynamic_cast<const eprosima::fastdds::rtps::UDPv4TransportDescriptor*>(
       lan.transport().user_transports[0].get());
@@ -157,13 +167,16 @@ TEST(DdsProfiles, ConfigOverridesProfile) {
   auto cfg = test_config();
   cfg.heartbeat_ms = 7;
   cfg.liveliness_lease_s = 1.5;
+  cfg.announce_period_s = 0.75;
   fdpe::dds::Participant p(cfg, "override-test");
+  EXPECT_EQ(p.impl().participant->get_qos().wire_protocol().builtin.discovery_config.leaseDuration_announcementperiod,
+            fdpe::dds::detail::to_duration(0.75));
   auto* pub = p.impl().participant->create_publisher(fdds::PUBLISHER_QOS_DEFAULT);
   auto* sub = p.impl().participant->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT);
   const auto wq = p.impl().writer_qos(pub, Endpoint::kCombine);
   EXPECT_EQ(wq.reliable_writer_qos().times.heartbeatPeriod, fdpe::dds::detail::to_duration(0.007));
   EXPECT_EQ(wq.liveliness().lease_duration, fdpe::dds::detail::to_duration(1.5));
-  EXPECT_EQ(wq.liveliness().announcement_period, fdpe::dds::detail::to_duration(0.5));
+  EXPECT_EQ(wq.liveliness().announcement_period, fdpe::dds::detail::to_duration(0.3));  // 5 per lease
   EXPECT_EQ(p.impl().reader_qos(sub, Endpoint::kCombine).liveliness().lease_duration,
             fdpe::dds::detail::to_duration(1.5));
   // The durable topics keep their own, slower heartbeat.
@@ -204,3 +217,24 @@ TEST(DdsProfiles, LoadErrorsAreOneLineRuntimeErrors) {
 }
 
 }  // namespace
+
+// dds.discovery_servers: every participant is a Discovery Server client of each listed server,
+// entry i being server id i (fast-discovery-server -i i, its GUID prefix 44.53.<i>.5f...).
+TEST(DdsProfiles, DiscoveryServersMakeEveryParticipantAClientOfEach) {
+  auto cfg = test_config();
+  cfg.discovery_servers = {"127.0.0.1:15811", "127.0.0.1"};
+  fdpe::dds::Participant p(cfg, "client-test");
+  const auto& d = p.impl().participant->get_qos().wire_protocol().builtin.discovery_config;
+  EXPECT_EQ(d.discoveryProtocol, eprosima::fastrtps::rtps::DiscoveryProtocol_t::CLIENT);
+  ASSERT_EQ(d.m_DiscoveryServers.size(), 2u);
+  std::vector<std::string> prefixes, ports;
+  for (const auto& srv : d.m_DiscoveryServers) {
+    std::ostringstream g;
+    g << srv.guidPrefix;
+    prefixes.push_back(g.str());
+    ASSERT_FALSE(srv.metatrafficUnicastLocatorList.empty());
+    ports.push_back(std::to_string(srv.metatrafficUnicastLocatorList.begin()->port));
+  }
+  EXPECT_EQ(prefixes, (std::vector<std::string>{"44.53.00.5f.45.50.52.4f.53.49.4d.41", "44.53.01.5f.45.50.52.4f.53.49.4d.41"}));
+  EXPECT_EQ(ports, (std::vector<std::string>{"15811", "11811"}));
+}

@@ -43,3 +43,18 @@ target_compile_definitions(test_notify PRIVATE
 add_dependencies(test_notify fdpe-agent fdpe-datagen)
 gtest_add_tests(TARGET test_notify TEST_LIST notify_tests)
 set_tests_properties(${notify_tests} PROPERTIES LABELS "integration;notify" TIMEOUT 600)
+
+# Swarms over network namespaces (fdpe-swarm up --hosts): hosts, Discovery Server without
+# multicast, packet loss. Needs root; each test creates and removes its own namespaces.
+add_executable(test_hosts integration/test_hosts.cpp)
+target_link_libraries(test_hosts PRIVATE fdpe_sim fdpe_report fdpe_runtime GTest::gtest_main nlohmann_json::nlohmann_json fdpe_flags)
+target_compile_definitions(test_hosts PRIVATE
+  FDPE_CONFIG_DIR="${FDPE_SOURCE_DIR}/config"
+  FDPE_SWARM_BIN="$<TARGET_FILE:fdpe-swarm>")
+add_dependencies(test_hosts fdpe-agent fdpe-datagen fdpe-swarm)
+gtest_add_tests(TARGET test_hosts TEST_LIST hosts_tests)
+set_tests_properties(${hosts_tests} PROPERTIES LABELS "integration;hosts" TIMEOUT 900)
+add_executable(test_netlab integration/test_netlab.cpp)
+target_link_libraries(test_netlab PRIVATE fdpe_netlab fdpe_runtime GTest::gtest_main fdpe_flags)
+gtest_add_tests(TARGET test_netlab TEST_LIST netlab_tests)
+set_tests_properties(${netlab_tests} PROPERTIES LABELS "integration;hosts" TIMEOUT 300)

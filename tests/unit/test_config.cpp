@@ -591,6 +591,30 @@ TEST(ConfigDds, IterationTimeoutRuleNamesTheLineOfAGivenField) {
             "hello_interval_s 10)");
 }
 
+TEST(ConfigDds, NetworkFieldsParseAndBadValuesNameTheField) {
+  const Config c = parse_config(
+      "dds:\n  interfaces: all\n  discovery_servers: [\"10.77.0.254:11811\", 10.0.0.2]\n  announce_period_s: 0.5\n",
+      "mem.yaml");
+  EXPECT_EQ(c.dds.interfaces, DdsConfig::Interfaces::kAll);
+  EXPECT_EQ(c.dds.discovery_servers, (std::vector<std::string>{"10.77.0.254:11811", "10.0.0.2"}));
+  EXPECT_EQ(c.dds.announce_period_s, 0.5);
+  const Config d = parse_config("swarm: {agents: 2}\n", "mem.yaml");
+  EXPECT_EQ(d.dds.interfaces, DdsConfig::Interfaces::kLoopback);
+  EXPECT_TRUE(d.dds.discovery_servers.empty());
+  EXPECT_EQ(d.dds.announce_period_s, 2.0);
+  EXPECT_EQ(parse_error("dds:\n  interfaces: eth0\n"), "mem.yaml:2: dds.interfaces must be one of loopback, all (got 'eth0')");
+  EXPECT_EQ(parse_error("dds:\n  discovery_servers: [\"10.77.0.1:11811\", \"robot-3:11811\"]\n"),
+            "mem.yaml:2: dds.discovery_servers[1] must be an IPv4 address, optionally with :port (1..65535) (got "
+            "'robot-3:11811')");
+  EXPECT_EQ(parse_error("dds:\n  discovery_servers: [\"10.77.0.1:70000\"]\n"),
+            "mem.yaml:2: dds.discovery_servers[0] must be an IPv4 address, optionally with :port (1..65535) (got "
+            "'10.77.0.1:70000')");
+  EXPECT_EQ(parse_error("dds:\n  discovery_servers: 10.77.0.1\n"),
+            "mem.yaml:2: dds.discovery_servers must be a list of Discovery Server addresses (IPv4 or IPv4:port) (got "
+            "'10.77.0.1')");
+  EXPECT_EQ(parse_error("dds:\n  announce_period_s: 0\n"), "mem.yaml:2: dds.announce_period_s must be > 0 (got 0)");
+}
+
 TEST(ConfigAgent, StateDirOf) {
   // Default: <output.dir>/state/agent-<id>.
   EXPECT_EQ(state_dir_of(parse_config("swarm: {agents: 2}\n", "m"), 0), "results/state/agent-0");

@@ -284,6 +284,18 @@ TEST_F(RuntimeSubprocess, StdinIsDevNullByDefaultOrAFile) {
   EXPECT_EQ(slurp(dir_ / "out.log"), "hello\nend\n");
 }
 
+TEST_F(RuntimeSubprocess, CwdIsTheChildsFolderWhileRedirectionsStayInTheParents) {
+  fs::create_directories(dir_ / "work");
+  SpawnOptions o = sh("pwd; echo x > made-here");
+  o.cwd = (dir_ / "work").string();
+  o.stdout_path = (dir_ / "pwd.out").string();
+  ASSERT_EQ(Subprocess::spawn(o).wait(), 0);
+  EXPECT_EQ(slurp(dir_ / "pwd.out"), fs::canonical(dir_ / "work").string() + "\n");
+  EXPECT_TRUE(fs::exists(dir_ / "work" / "made-here"));
+  o.cwd = (dir_ / "no-such-folder").string();
+  EXPECT_THROW(Subprocess::spawn(o), std::system_error);
+}
+
 TEST_F(RuntimeSubprocess, MissingProgramIsAOneLineError) {
   SpawnOptions o;
   o.argv = {"/nonexistent/fdpe-no-such-program", "--flag"};

@@ -93,6 +93,18 @@ struct DdsConfig {
   double liveliness_lease_s = 5.0;         ///< a neighbour silent this long is reported lost
   int heartbeat_ms = 20;                   ///< reliable writer heartbeat period
   double datagen_linger_s = 120.0;         ///< datagen waits this long for every agent's confirmation
+  /// The built-in transport's interfaces (with dds.profiles the XML profile decides): loopback
+  /// keeps a swarm on one host; all is for swarms across hosts, containers or namespaces.
+  enum class Interfaces { kLoopback, kAll };
+  Interfaces interfaces = Interfaces::kLoopback;
+  /// Fast DDS Discovery Server: empty = simple (multicast) discovery. Entry i is the server
+  /// with id i (`fast-discovery-server -i i`), "IPv4:port" or "IPv4" (port 11811), as in
+  /// $ROS_DISCOVERY_SERVER; several entries are redundant servers. Every participant is then a
+  /// client of all of them.
+  std::vector<std::string> discovery_servers;
+  /// Participant announcements (SPDP) every this long after the initial burst; a peer missed
+  /// at first (a restart, a lost announcement) is found within about one period.
+  double announce_period_s = 2.0;
 };
 
 struct Config {

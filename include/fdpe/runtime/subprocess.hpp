@@ -26,6 +26,10 @@ struct SpawnOptions {
   std::string stderr_path;               ///< created (mode 0644) as stderr; empty = inherit
   bool stderr_to_stdout = false;         ///< stderr is a copy of the child's stdout (2>&1)
   bool append = false;                   ///< open stdout_path/stderr_path with O_APPEND, not O_TRUNC
+  /// The child's working folder; empty = the parent's. Redirection paths are opened in the
+  /// parent's folder; a relative argv[0] is looked up in `cwd` (give an absolute one). A folder
+  /// that cannot be entered fails spawn() like a missing program.
+  std::string cwd;
   /// The child starts with an empty signal mask and default dispositions for SIGINT, SIGTERM,
   /// SIGCHLD, SIGPIPE, SIGUSR1 and SIGUSR2, even if the calling thread blocks or the process
   /// ignores them (e.g. runtime::StopSignals blocks SIGINT/SIGTERM). false = inherit both.

@@ -1,0 +1,216 @@
+// Swarms over several hosts: fdpe-swarm up --hosts N puts the agents in N network namespaces
+// joined by a bridge (fdpe/netlab/netlab.hpp), with UDP between them, optional packet loss
+// (nftables, per datagram) and multicast dropped. Real agent processes, real Fast DDS, real
+// namespaces; each test owns a DDS domain and waits on process exits and log lines. Needs root
+// (network namespaces), as CI has.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <regex>
+#include <sstream>
+
+#include "../support/process.hpp"
+#include "../support/small_swarm.hpp"
+
+using namespace fdpe;
+namespace fs = std::filesystem;
+
+namespace {
+
+using Swarm = test::SmallSwarm;
+
+/// small.yaml with K agents and E epochs on every interface (the hosts' eth0), plus `dds`.
+Swarm make_swarm(const std::string& name, int K, int epochs, int salt, bool only_fd, const std::string& dds = "") {
+  return test::make_small_swarm("fdpe-hosts", name, K, epochs, salt,
+                                {only_fd, "  participant_profile: fdpe_participant_lan\n" + dds});
+}
+
+bool installed(const std::string& prog) {
+  for (const char* d : {"/usr/sbin/", "/usr/bin/", "/sbin/", "/bin/"})
+    if (::access((d + prog).c_str(), X_OK) == 0) return true;
+  return false;
+}
+
+bool can_make_namespaces() { return ::geteuid() == 0 && installed("ip") && installed("nft"); }
+
+#define REQUIRE_NAMESPACES()                                                                        \
+  do {                                                                                              \
+    if (!can_make_namespaces()) GTEST_SKIP() << "needs root, iproute2 and nftables (network namespaces)"; \
+  } while (0)
+
+int count_of(const std::string& text, const std::string& needle) {
+  int n = 0;
+  for (auto p = text.find(needle); p != std::string::npos; p = text.find(needle, p + 1)) ++n;
+  return n;
+}
+
+/// The network namespaces of the lab of launcher `pid` that still exist.
+std::vector<std::string> lab_namespaces(pid_t pid) {
+  std::vector<std::string> out;
+  std::error_code ec;
+  const std::string prefix = "fdpe-" + std::to_string(pid) + "-";
+  for (const auto& e : fs::directory_iterator("/run/netns", ec))
+    if (e.path().filename().string().rfind(prefix, 0) == 0) out.push_back(e.path().filename().string());
+  return out;
+}
+
+/// PIDs of the processes whose network namespace is `ns` and whose command name is `comm`.
+std::vector<pid_t> pids_in(const std::string& ns, const std::string& comm) {
+  std::vector<pid_t> out;
+  struct stat want{};
+  if (::stat(("/run/netns/" + ns).c_str(), &want) != 0) return out;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator("/proc", ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.find_first_not_of("0123456789") != std::string::npos) continue;
+    struct stat got{};
+    if (::stat((e.path() / "ns" / "net").c_str(), &got) != 0 || got.st_ino != want.st_ino || got.st_dev != want.st_dev)
+      continue;
+    std::string c = test::Process::slurp((e.path() / "comm").string());
+    while (!c.empty() && c.back() == '\n') c.pop_back();
+    if (c == comm) out.push_back(static_cast<pid_t>(std::stol(name)));
+  }
+  return out;
+}
+
+/// Runs fdpe-swarm up with `extra` options; returns its exit code. The lab's namespaces must be
+/// gone afterwards, whatever the outcome.
+int up(const Swarm& s, const std::vector<std::string>& extra, std::string* out = nullptr) {
+  std::vector<std::string> argv = {FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"};
+  argv.insert(argv.end(), extra.begin(), extra.end());
+  test::Process p(argv, s.log("swarm.out").string(), s.log("swarm.err").string());
+  const pid_t pid = p.pid();
+  const int code = p.wait(900);
+  if (out) *out = p.out() + p.err();
+  EXPECT_TRUE(lab_namespaces(pid).empty()) << "namespaces left behind";
+  return code;
+}
+
+void done(const Swarm& s) {
+  if (::testing::Test::HasFailure()) {
+    std::fprintf(stderr, "test folder kept for inspection: %s\n", s.dir.c_str());
+    return;
+  }
+  fs::remove_all(s.dir);
+}
+
+nlohmann::json summary_of(const Swarm& s) {
+  std::ifstream f(s.results() / "summary.json");
+  return nlohmann::json::parse(f);
+}
+
+}  // namespace
+
+TEST(Hosts, TenAgentsOnTenHostsMatchTheSimulator) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = make_swarm("ten", 10, 20, 11, false);
+  std::string out;
+  ASSERT_EQ(up(s, {"--hosts", "10"}, &out), 0) << out;
+  test::expect_bit_identical_to_simulator(s);
+  EXPECT_EQ(summary_of(s)["extra"]["hosts"].get<int>(), 10);
+  EXPECT_NE(out.find("\"event\":\"hosts_created\""), std::string::npos) << out;
+  done(s);
+}
+
+TEST(Hosts, TenAgentsOnThreeHostsMatchTheSimulator) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = make_swarm("three", 10, 20, 12, false);
+  std::string out;
+  ASSERT_EQ(up(s, {"--hosts", "3"}, &out), 0) << out;
+  test::expect_bit_identical_to_simulator(s);
+  EXPECT_NE(out.find("\"agents_per_host\":4"), std::string::npos) << out;
+  done(s);
+}
+
+TEST(Hosts, AConfigOnLoopbackIsRefusedWithTheFieldToSet) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = test::make_small_swarm("fdpe-hosts", "loopback", 4, 2, 13, {true, ""});
+  std::string out;
+  EXPECT_EQ(up(s, {"--hosts", "2"}, &out), 2) << out;
+  EXPECT_NE(out.find("--hosts 2 needs DDS on every interface, and dds.participant_profile fdpe_participant is "
+                     "loopback-only: use fdpe_participant_lan"),
+            std::string::npos)
+      << out;
+  done(s);
+}
+
+// Multicast dropped in and out of every namespace: simple discovery finds nobody. The agents say
+// what they wait for, then time out (exit 3); the launcher fails (6) and removes the hosts.
+TEST(Discovery, WithoutMulticastSimpleDiscoveryFindsNobodyAndTimesOut) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = make_swarm("nomcast", 4, 5, 14, true, "  start_timeout_s: 6\n  log_interval_s: 1\n");
+  std::string out;
+  EXPECT_EQ(up(s, {"--hosts", "4", "--drop-multicast"}, &out), 6) << out;
+  EXPECT_TRUE(std::regex_search(out, std::regex("fdpe-agent [0-3] exited 3"))) << out;
+  const std::string log0 = test::Process::slurp((s.results() / "logs" / "agent-0.log").string());
+  EXPECT_NE(log0.find("\"event\":\"waiting\""), std::string::npos) << log0;
+  EXPECT_TRUE(std::regex_search(log0, std::regex("\"event\":\"(matching_)?timeout\""))) << log0;
+  done(s);
+}
+
+// The same network with a Discovery Server on the station: bit-identical. Mid-run the server is
+// SIGKILLed (the launcher restarts it), then an agent: the restarted agent can only find its
+// neighbours again through the restarted server.
+TEST(Discovery, DiscoveryServerWithoutMulticastSurvivesAServerRestartAndAnAgentRejoinsThroughIt) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = make_swarm("server", 10, 60, 15, false, "  discovery_servers: [\"10.77.0.254:11811\"]\n");
+  std::vector<std::string> argv = {FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress", "--hosts", "10",
+                                   "--drop-multicast", "--restart", "on-failure"};
+  test::Process p(argv, s.log("swarm.out").string(), s.log("swarm.err").string());
+  const std::string station = "fdpe-" + std::to_string(p.pid()) + "-st";
+  const std::string host3 = "fdpe-" + std::to_string(p.pid()) + "-h3";
+  const fs::path log3 = s.results() / "logs" / "agent-3.log";
+  // Running: agent 3 has logged an epoch of the first run.
+  ASSERT_TRUE(test::wait_until([&] { return test::Process::slurp(log3.string()).find("\"event\":\"epoch\"") != std::string::npos; }, 300))
+      << p.err();
+  const auto server = pids_in(station, "fast-discovery-");
+  ASSERT_EQ(server.size(), 1u) << "the Discovery Server on the station";
+  ASSERT_EQ(::kill(server[0], SIGKILL), 0);
+  ASSERT_TRUE(test::wait_until([&] { return std::regex_search(p.err(), std::regex("process_restarted[^\n]*discovery-server 0")); }, 60))
+      << p.err();
+  const auto agent = pids_in(host3, "fdpe-agent");
+  ASSERT_EQ(agent.size(), 1u) << "agent 3 on host 3";
+  ASSERT_EQ(::kill(agent[0], SIGKILL), 0);
+  ASSERT_EQ(p.wait(900), 0) << p.out() << p.err();
+  EXPECT_TRUE(lab_namespaces(p.pid()).empty());
+  test::expect_bit_identical_to_simulator(s);
+  const std::string l3 = test::Process::slurp(log3.string());
+  EXPECT_NE(l3.find("\"resumed_from\""), std::string::npos) << "agent 3 restarted from its checkpoint";
+  EXPECT_NE(l3.find("servers 10.77.0.254:11811"), std::string::npos) << "a Discovery Server client";
+  const auto sum = summary_of(s);
+  EXPECT_EQ(sum["extra"]["restarts"]["fdpe-agent 3"].get<int>(), 1);
+  EXPECT_EQ(sum["extra"]["discovery_server_restarts"]["discovery-server 0"].get<int>(), 1);
+  done(s);
+}
+
+// 20% of the UDP datagrams dropped on every host's input: all three algorithms end with the
+// simulator's bits (about 1000 rounds in all).
+TEST(Loss, TwentyPercentOnEveryHostAllAlgorithmsMatchTheSimulator) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = make_swarm("loss20", 10, 11, 16, false);
+  std::string out;
+  ASSERT_EQ(up(s, {"--hosts", "10", "--loss", "20"}, &out), 0) << out;
+  test::expect_bit_identical_to_simulator(s);
+  EXPECT_EQ(summary_of(s)["extra"]["loss_percent"].get<double>(), 20.0);
+  done(s);
+}
+
+// 20% loss and one agent SIGKILLed at a random moment and restarted: it rejoins over the lossy
+// links and the bits are still the simulator's.
+TEST(Loss, TwentyPercentWithAnAgentKilledAndRestarted) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = make_swarm("loss20kill", 10, 33, 17, true);
+  std::string out;
+  ASSERT_EQ(up(s, {"--hosts", "10", "--loss", "20", "--restart", "on-failure", "--chaos-kills", "1", "--chaos-seed", "9"},
+               &out),
+            0)
+      << out;
+  test::expect_bit_identical_to_simulator(s);
+  EXPECT_EQ(count_of(out, "\"event\":\"chaos_kill\""), 1) << out;
+  EXPECT_EQ(count_of(out, "\"event\":\"recovered\""), 1) << out;
+  done(s);
+}
