@@ -11,6 +11,10 @@
 5. Durable agents, K=10: iterations/s with a checkpoint every epoch and without periodic
    checkpoints (alternating runs, medians), and the recovery time of SIGKILLed agents (from the
    kill to the restarted agent computing past the epoch where it died, as fdpe-swarm measures it).
+6. (--lossy, or --lossy-only) Lossy links: K=10 over 10 network namespaces (fdpe-swarm up
+   --hosts 10, needs root), iterations/s per agent at 0, 5, 20 and 40% UDP loss on every host,
+   with the default dds settings and with the lossy-link ones of docs/networks.md, interleaved in
+   one session; each run checked bit for bit against the simulator.
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
 """
 import json
@@ -25,6 +29,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 args = [a for a in sys.argv[1:] if not a.startswith("--")]
 BUILD = os.path.abspath(args[0] if args else os.path.join(ROOT, "build"))
 K100 = "--k100" in sys.argv
+LOSSY_ONLY = "--lossy-only" in sys.argv
+LOSSY = LOSSY_ONLY or "--lossy" in sys.argv
 PROFILES = os.path.join(ROOT, "config", "dds", "fdpe-profiles.xml")
 
 
@@ -85,8 +91,47 @@ def swarm(yaml_path, out_dir, extra=(), events=None):
     return summary, rss, wall
 
 
+# The dds settings docs/networks.md recommends for lossy links (next to the defaults).
+LOSSY_LINK_DDS = "  heartbeat_ms: 5\n  announce_period_s: 1\n"
+
+
+def lossy(results, tmp):
+    """Section 6: one fast_diffusion run of 30 epochs (900 rounds) per point, compared with the
+    simulator bit for bit; the defaults against the lossy-link settings, interleaved."""
+    for loss in (0, 5, 20, 40):
+        for label, dds in (("default", ""), ("lossy_link", LOSSY_LINK_DDS)):
+            name = "bench-loss-%d-%s" % (loss, label)
+            y = small_yaml(tmp, name, 10, 30, 224, dds_extra="  participant_profile: fdpe_participant_lan\n" + dds)
+            out = os.path.join(tmp, name)
+            t0 = time.time()
+            p = subprocess.run([os.path.join(BUILD, "services", "swarm", "fdpe-swarm"), "up", y, "--no-progress",
+                                "--hosts", "10", "--loss", str(loss)], capture_output=True, text=True)
+            wall = time.time() - t0
+            summary = json.load(open(os.path.join(out, "summary.json")))
+            lost = 0
+            for f in os.listdir(os.path.join(out, "logs")):
+                if f.startswith("agent-"):
+                    lost += sum(1 for line in open(os.path.join(out, "logs", f)) if '"event":"peer_lost"' in line)
+            rate = summary["extra"]["iterations_per_s"]["fast_diffusion"]
+            same = p.returncode == 0 and summary["extra"]["bit_identical_to_simulator"]["fast_diffusion"]
+            key = "lossy_%dpct_%s" % (loss, label)
+            results[key + "_iterations_per_s_per_agent"] = rate
+            results[key + "_wall_s"] = wall
+            results[key + "_peer_lost_events"] = lost
+            results[key + "_bit_identical"] = same
+            print("  loss %2d%%, %-10s: %5.0f iterations/s per agent, %3d peer_lost lines, same bits: %s (%.0f s)" % (
+                loss, label, rate, lost, "yes" if same else "NO", wall), file=sys.stderr, flush=True)
+
+
 def main():
     results = {}
+    if LOSSY_ONLY:
+        with tempfile.TemporaryDirectory() as tmp:
+            lossy(results, tmp)
+        for k, v in results.items():
+            print("%-40s %s" % (k, ("%.4g" % v) if isinstance(v, float) else v))
+        print(json.dumps(results))
+        return
     # 1. simulator
     out = run([os.path.join(BUILD, "tests", "bench", "bench_sim"), "--benchmark_filter=Simulator",
                "--benchmark_repetitions=5", "--benchmark_report_aggregates_only=true",
@@ -153,6 +198,8 @@ def main():
             results["k10_recovery_s_median"] = med(downs)
             results["k10_recovery_s_max"] = downs[-1]
             results["k10_recoveries"] = len(downs)
+        if LOSSY:
+            lossy(results, tmp)
     for k, v in results.items():
         print("%-40s %s" % (k, ("%.4g" % v) if isinstance(v, float) else v))
     print(json.dumps(results))

@@ -109,7 +109,7 @@ struct Child {
   std::vector<double> recoveries_s;
 };
 
-/// Blocks SIGINT/SIGTERM for the whole process and reads them from a signalfd, so that the
+/// Blocks SIGINT/SIGTERM/SIGHUP for the whole process and reads them from a signalfd, so that the
 /// launcher's single thread waits on signals and child exits (pidfds) in one poll().
 class SignalFd {
  public:
@@ -117,6 +117,7 @@ class SignalFd {
     sigemptyset(&set_);
     sigaddset(&set_, SIGINT);
     sigaddset(&set_, SIGTERM);
+    sigaddset(&set_, SIGHUP);  // a closed terminal stops the swarm like Ctrl-C (and removes its hosts)
     pthread_sigmask(SIG_BLOCK, &set_, nullptr);
     fd_ = ::signalfd(-1, &set_, SFD_CLOEXEC | SFD_NONBLOCK);
     if (fd_ < 0) throw std::runtime_error(std::string("signalfd: ") + std::strerror(errno));
@@ -330,6 +331,9 @@ SwarmApp::SwarmApp(config::Config cfg, SwarmOptions opts) : cfg_(std::move(cfg))
 
 int SwarmApp::run() {
   SignalFd signals;  // before any thread exists
+  // A reader of our output that goes away (a closed pipe) must not kill the launcher before it
+  // has stopped its processes and removed its hosts: writes then fail with EPIPE instead.
+  ::signal(SIGPIPE, SIG_IGN);
   const int K = cfg_.swarm.agents;
   const sim::Scenario sc = sim::build_scenario(cfg_);  // validates the config before anything starts
   const fs::path out = cfg_.output.dir;

@@ -138,6 +138,46 @@ TEST(Hosts, AConfigOnLoopbackIsRefusedWithTheFieldToSet) {
   done(s);
 }
 
+// SIGTERM to the launcher mid-run: it stops the agents (exit 5) and removes its hosts. A launcher
+// that is SIGKILLed cannot: the next launcher removes the hosts of dead launchers first.
+TEST(Hosts, ASignalledLauncherRemovesItsHostsAndTheNextRemovesAKilledOnes) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = make_swarm("signal", 4, 600, 18, true);
+  const fs::path log0 = s.results() / "logs" / "agent-0.log";
+  auto running = [&] { return test::Process::slurp(log0.string()).find("\"event\":\"epoch\"") != std::string::npos; };
+  {
+    test::Process p({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress", "--hosts", "2"}, s.log("term.out").string(),
+                    s.log("term.err").string());
+    ASSERT_TRUE(test::wait_until(running, 300)) << p.err();
+    EXPECT_EQ(lab_namespaces(p.pid()).size(), 4u) << "bridge, station, 2 hosts";
+    p.signal(SIGTERM);
+    EXPECT_EQ(p.wait(120), 5) << p.err();
+    EXPECT_TRUE(lab_namespaces(p.pid()).empty());
+  }
+  pid_t killed = -1;
+  {
+    fs::remove(log0);
+    test::Process p({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress", "--hosts", "2"}, s.log("kill.out").string(),
+                    s.log("kill.err").string());
+    killed = p.pid();
+    ASSERT_TRUE(test::wait_until(running, 300)) << p.err();
+    // Its agents outlive it (they would end at their own timeouts): end them here.
+    std::vector<pid_t> orphans;
+    for (const auto& ns : lab_namespaces(killed))
+      for (const char* comm : {"fdpe-agent", "fdpe-datagen"})
+        for (pid_t q : pids_in(ns, comm)) orphans.push_back(q);
+    p.signal(SIGKILL);
+    EXPECT_EQ(p.wait(60), 128 + SIGKILL);
+    for (pid_t q : orphans) ::kill(q, SIGKILL);
+    EXPECT_EQ(lab_namespaces(killed).size(), 4u) << "a SIGKILLed launcher cannot clean up";
+  }
+  std::string out;
+  EXPECT_EQ(up(s, {"--hosts", "1", "--resume"}, &out), 0) << out;  // the checkpoints make it short
+  // Removed by this launcher (stale_namespace_removed), or by another test's launcher first.
+  EXPECT_TRUE(lab_namespaces(killed).empty()) << out;
+  done(s);
+}
+
 // Multicast dropped in and out of every namespace: simple discovery finds nobody. The agents say
 // what they wait for, then time out (exit 3); the launcher fails (6) and removes the hosts.
 TEST(Discovery, WithoutMulticastSimpleDiscoveryFindsNobodyAndTimesOut) {
