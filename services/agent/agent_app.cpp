@@ -19,6 +19,7 @@
 #include "fdpe/report/agent_results.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
+#include "fdpe/runtime/teardown.hpp"
 #include "fdpe/runtime/notify.hpp"
 #include "fdpe/sim/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
@@ -26,6 +27,9 @@
 namespace fdpe::services {
 
 namespace {
+
+// Deleting the DDS entities takes well under a second; beyond this Fast DDS is stuck (runtime/teardown.hpp).
+constexpr double kTeardownS = 20.0;
 
 namespace fs = std::filesystem;
 
@@ -237,6 +241,12 @@ int AgentApp::run() {
   }
 
   // ---- DDS ------------------------------------------------------------------------------------
+  // Bounds the teardown of everything below (declared first: destroyed last); armed on return.
+  runtime::TeardownDeadline teardown;
+  auto finish = [&teardown](int code) {
+    teardown.arm(kTeardownS, code, "fdpe-agent: deleting its DDS entities");
+    return code;
+  };
   dds::Participant participant(dcfg, "fdpe-agent-" + std::to_string(id), opts_.participant_id);
   // WATCHDOG=1 from this thread: every DDS wait below wakes for it, and every round ticks it.
   participant.set_keepalive(runtime::notify::keepalive_interval_s(), runtime::notify::alive);
@@ -291,13 +301,13 @@ int AgentApp::run() {
     dds::TrajectorySubscriber trajectories(participant, dcfg, cfg_.swarm.run_id, id);
     raw = trajectories.wait_for(id, dcfg.start_timeout_s, stop_.token());
     if (!raw) {
-      if (stop_.stop_requested()) return runtime::kExitStopped;
+      if (stop_.stop_requested()) return finish(runtime::kExitStopped);
       runtime::log_error("timeout", {{"for", "trajectory"},
                                      {"waited_s", dcfg.start_timeout_s},
                                      {"hint", "is fdpe-datagen running on DDS domain " + std::to_string(dcfg.domain) +
                                                   " with run_id " + cfg_.swarm.run_id + "?"}});
       say("no_data", nullptr);
-      return runtime::kExitTimeout;
+      return finish(runtime::kExitTimeout);
     }
     state_->save_data(agent::DataCopy{fingerprint_, cfg_.swarm.run_id, *raw});  // before confirming
     runtime::log_info("data_received", {{"samples", raw->size()}, {"behaviour", raw->behaviour}, {"kept_in", state_->dir().string()}});
@@ -400,7 +410,7 @@ int AgentApp::run() {
   end["checkpoints"] = writer.written();
   end["checkpoint_wait_seconds"] = writer.wait_seconds();
   runtime::log_info("agent_end", end);
-  return exit_code;
+  return finish(exit_code);
 }
 
 }  // namespace fdpe::services

@@ -13,6 +13,7 @@
 #include "fdpe/report/report.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
+#include "fdpe/runtime/teardown.hpp"
 #include "fdpe/runtime/notify.hpp"
 #include "fdpe/sim/scenario.hpp"
 
@@ -49,6 +50,12 @@ int DatagenApp::run() {
                                            {"files", files.size()}});
   }
 
+  // Bounds the teardown of the DDS entities below (runtime/teardown.hpp); armed on return.
+  runtime::TeardownDeadline teardown;
+  auto finish = [&teardown](int code) {
+    teardown.arm(20.0, code, "fdpe-datagen: deleting its DDS entities");
+    return code;
+  };
   dds::Participant participant(dcfg, "fdpe-datagen", opts_.participant_id);
   const double keepalive_s = runtime::notify::keepalive_interval_s();
   participant.set_keepalive(keepalive_s, runtime::notify::alive);
@@ -113,10 +120,10 @@ int DatagenApp::run() {
       }
       lk.lock();
     }
-    return runtime::kExitOk;  // SIGTERM is how a serving data generator is meant to end
+    return finish(runtime::kExitOk);  // SIGTERM is how a serving data generator is meant to end
   }
-  if (ok) return runtime::kExitOk;
-  if (stop_.stop_requested()) return runtime::kExitStopped;
+  if (ok) return finish(runtime::kExitOk);
+  if (stop_.stop_requested()) return finish(runtime::kExitStopped);
   std::vector<int> missing;
   const auto& m = statuses.latest();
   for (int k = 0; k < K; ++k) {
@@ -124,7 +131,7 @@ int DatagenApp::run() {
     if (it == m.end() || !confirmed(it->second)) missing.push_back(k);
   }
   runtime::log_error("timeout", {{"for", "agent_confirmations"}, {"waited_s", dcfg.datagen_linger_s}, {"missing", missing}});
-  return runtime::kExitTimeout;
+  return finish(runtime::kExitTimeout);
 }
 
 }  // namespace fdpe::services

@@ -18,6 +18,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <optional>
 #include <sstream>
 #include <stdexcept>
@@ -27,6 +28,7 @@
 
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/subprocess.hpp"
+#include "fdpe/runtime/teardown.hpp"
 
 namespace {
 
@@ -431,6 +433,35 @@ TEST_F(RuntimeSubprocess, MoveTransfersTheChild) {
 }  // namespace
 
 // ---- log formats: JSON off a terminal, readable text on one ----------------------------------
+
+// A teardown that never ends (here: a thread that blocks forever on a mutex its owner holds, as
+// Fast DDS's delete_datawriter did) ends the process with the decided exit code.
+TEST(TeardownDeadline, AStuckTeardownEndsTheProcessWithItsExitCode) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  EXPECT_EXIT(
+      {
+        std::mutex held;
+        std::lock_guard<std::mutex> owner(held);
+        fdpe::runtime::TeardownDeadline d;
+        d.arm(0.2, 3, "a test teardown");
+        std::lock_guard<std::mutex> stuck(held);  // never returns: the hang
+      },
+      ::testing::ExitedWithCode(3), "");
+}
+
+// Destroyed in time, it never fires: its destructor joins the watcher, so had the watcher not
+// been disarmed, the join would wait for it to _Exit(3) and the child would not exit 0.
+TEST(TeardownDeadline, AFinishedTeardownDisarmsItAndTheProcessGoesOn) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  EXPECT_EXIT(
+      {
+        { fdpe::runtime::TeardownDeadline d;
+          d.arm(0.2, 3, "a test teardown");
+        }
+        std::exit(0);
+      },
+      ::testing::ExitedWithCode(0), "");
+}
 
 TEST(LogFormat, TheTextLineShowsTimeLevelServiceAgentEventAndEveryFieldAsKeyEqualsValue) {
   const auto line = nlohmann::json::parse(
