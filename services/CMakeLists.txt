@@ -1,6 +1,6 @@
 # Thin mains. Each subdirectory builds one executable.
 include(GNUInstallDirs)
-foreach(svc sim agent datagen swarm)
+foreach(svc sim agent datagen swarm monitor)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${svc}/CMakeLists.txt)
     if(svc STREQUAL "sim" OR FDPE_BUILD_DDS)
       add_subdirectory(${svc})
@@ -8,7 +8,7 @@ foreach(svc sim agent datagen swarm)
   endif()
 endforeach()
 
-foreach(exe fdpe-sim fdpe-agent fdpe-datagen fdpe-swarm)
+foreach(exe fdpe-sim fdpe-agent fdpe-datagen fdpe-swarm fdpe-monitor)
   if(TARGET ${exe})
     install(TARGETS ${exe} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
   endif()

@@ -127,7 +127,11 @@ EpochLogger::EpochLogger(const std::vector<config::RunConfig>& runs, std::functi
 
 void EpochLogger::on_run_start(const core::AgentRunner& r) {
   const auto& run = runs_.at(r.run_index());
-  nlohmann::json f = {{"run", run.name}, {"algorithm", core::to_string(run.kind)}, {"epochs", r.schedule().epochs}};
+  nlohmann::json f = {{"run", run.name},
+                      {"algorithm", core::to_string(run.kind)},
+                      {"epochs", r.schedule().epochs},
+                      {"run_index", r.run_index()},
+                      {"runs", r.schedule().runs}};
   if (r.resumed()) f["resumed_at"] = {{"epoch", r.tag().epoch}, {"iteration", r.tag().iteration}};
   runtime::log_info("run_start", f);
   last_ = Clock::now();
@@ -142,7 +146,11 @@ void EpochLogger::on_epoch_end(const core::AgentRunner& r) {
   nlohmann::json line = {{"run", runs_.at(r.run_index()).name},
                          {"epoch", r.tag().run == r.run_index() ? r.tag().epoch : r.schedule().epochs},
                          {"theta", theta},
-                         {"iterations_per_s", dt > 0 ? r.schedule().iterations / dt : 0.0}};
+                         {"iterations_per_s", dt > 0 ? r.schedule().iterations / dt : 0.0},
+                         // E and the run's index on every line: a monitor that starts reading in
+                         // the middle (journalctl -f, docker logs --tail) has no run_start line.
+                         {"epochs", r.schedule().epochs},
+                         {"run_index", r.run_index()}};
   if (refs_) {
     sq_error_ = sq_dist(theta, refs_->theta_o);
     sq_emp_error_ = sq_dist(theta, refs_->theta_emp);
