@@ -4,7 +4,7 @@ JOBS ?= $(shell nproc)
 CTEST_ARGS ?=
 CONFIG ?=
 
-.PHONY: deps deps-live configure build demo sim-demo test test-long test-live install compose-file bench clean
+.PHONY: deps deps-live configure build demo sim-demo test test-long test-live install compose-file bench bench-lossy clean
 
 deps:
 	@bash scripts/install-deps.sh
@@ -54,6 +54,10 @@ compose-file: build
 
 bench: build
 	@bash scripts/bench.sh $(BUILD_DIR)
+
+# Lossy links only (root: network namespaces): K=10 over 10 hosts at 0/5/20/40% loss, ~6 min.
+bench-lossy: build
+	@bash scripts/bench.sh $(BUILD_DIR) --lossy-only
 
 clean:
 	@rm -rf $(BUILD_DIR) $(BUILD_DIR).configure.log

@@ -240,10 +240,11 @@ TEST(Loss, TwentyPercentOnEveryHostAllAlgorithmsMatchTheSimulator) {
 }
 
 // 20% loss and one agent SIGKILLed at a random moment and restarted: it rejoins over the lossy
-// links and the bits are still the simulator's.
+// links and the bits are still the simulator's. With the lossy-link settings of docs/networks.md
+// (the test above runs the defaults).
 TEST(Loss, TwentyPercentWithAnAgentKilledAndRestarted) {
   REQUIRE_NAMESPACES();
-  const Swarm s = make_swarm("loss20kill", 10, 33, 17, true);
+  const Swarm s = make_swarm("loss20kill", 10, 33, 17, true, "  heartbeat_ms: 5\n  announce_period_s: 1\n");
   std::string out;
   ASSERT_EQ(up(s, {"--hosts", "10", "--loss", "20", "--restart", "on-failure", "--chaos-kills", "1", "--chaos-seed", "9"},
                &out),
