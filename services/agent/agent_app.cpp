@@ -326,9 +326,20 @@ int AgentApp::run() {
   core::AgentRunner runner(id, schedule, sim::algorithm_factory(cfg_, runs, id, data.data, spec, net), exchange, ro);
 
   agent::ResultsRecorder recorder(runs);
+  // The data generator's references, kept in the state directory on first receipt: an agent
+  // restarted after the generator has left still logs (and reports) its errors.
+  std::optional<agent::References> kept_refs = state_->load_references(fingerprint_, cfg_.swarm.run_id);
+  bool refs_saved = kept_refs.has_value();
   agent::EpochLogger logger(runs, [&]() -> std::optional<agent::References> {
-    if (auto r = references.latest()) return agent::References{r->theta_o, r->theta_emp};
-    return std::nullopt;
+    if (auto r = references.latest()) {
+      agent::References got{r->theta_o, r->theta_emp};
+      if (!refs_saved) {
+        state_->save_references(fingerprint_, cfg_.swarm.run_id, got);
+        refs_saved = true;
+      }
+      return got;
+    }
+    return kept_refs;
   });
   agent::StatusReporter reporter([&](const std::string& state, const core::AgentRunner* r) {
     st.sq_error = logger.sq_error();

@@ -4,6 +4,8 @@
 #include <stdexcept>
 #include <string>
 
+#include <nlohmann/json.hpp>
+
 #include "fdpe/core/errors.hpp"
 #include "fdpe/runtime/durable_file.hpp"
 
@@ -85,9 +87,32 @@ std::optional<DataCopy> AgentState::load_data(std::string* problem) {
 
 void AgentState::save_data(const DataCopy& d) { data_->save(encode(d)); }
 
+std::optional<References> AgentState::load_references(std::uint64_t fingerprint, const std::string& run_id) {
+  std::error_code ec;
+  if (!fs::exists(dir_ / "references.json", ec)) return std::nullopt;
+  try {
+    const auto bytes = runtime::read_file(dir_ / "references.json");
+    const auto j = nlohmann::json::parse(bytes.begin(), bytes.end());
+    if (j.at("fingerprint").get<std::uint64_t>() != fingerprint || j.at("run_id").get<std::string>() != run_id)
+      return std::nullopt;
+    return References{j.at("theta_o").get<std::vector<double>>(), j.at("theta_emp").get<std::vector<double>>()};
+  } catch (const std::exception&) {
+    return std::nullopt;  // a damaged copy: the data generator's is the reference
+  }
+}
+
+void AgentState::save_references(std::uint64_t fingerprint, const std::string& run_id, const References& r) {
+  // JSON numbers round-trip doubles exactly (shortest representation, parsed back to the same bits).
+  const nlohmann::json j = {
+      {"fingerprint", fingerprint}, {"run_id", run_id}, {"theta_o", r.theta_o}, {"theta_emp", r.theta_emp}};
+  runtime::write_file_durably(dir_ / "references.json", j.dump());
+}
+
 void AgentState::discard() {
   checkpoints_->discard_all();
   data_->discard_all();
+  std::error_code gone;
+  fs::remove(dir_ / "references.json", gone);
   journal_->reset();
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(dir_ / "checkpoints", ec))

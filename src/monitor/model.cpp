@@ -538,7 +538,7 @@ struct SwarmModel::Impl {
       };
       if (!has_lines && lost.empty()) {
         set(AgentState::kUnknown, "no lines yet");
-      } else if ((r.start > 1 || r.resumed) && early && !silent) {
+      } else if ((r.starts_seen > 1 || r.new_incarnations > 0 || r.resumed) && early && !silent) {  // not start > 1: earlier sessions count too
         const auto [s, d] = phase();
         set(AgentState::kRestarting, "start " + std::to_string(r.start) + ": " + to_string(s) + (d.empty() ? "" : ", " + d));
       } else if (!lost.empty()) {

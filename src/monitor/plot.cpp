@@ -89,7 +89,7 @@ struct PlotCollector::Impl {
   };
   std::vector<Run> runs;
   std::map<int, std::vector<double>> line_ts;                     ///< agent -> its lines' times
-  std::map<int, std::vector<std::pair<double, int>>> starts;      ///< agent -> (ts, start) of its agent_starts
+  std::map<int, std::vector<std::pair<double, int>>> starts;      ///< agent -> (ts, 1 if it resumed a checkpoint) of its agent_starts
   std::vector<std::pair<int, double>> kills;                      ///< (agent, ts)
   int K = 0, max_id = -1;
   double first = 0.0, last = 0.0;
@@ -171,7 +171,8 @@ bool PlotCollector::feed(std::string_view line) {
   }
   if (event == "agent_start") {
     if (const auto k = integer(j, "agents")) m.K = std::max(m.K, static_cast<int>(*k));
-    if (ts) m.starts[id].emplace_back(*ts, static_cast<int>(integer(j, "start").value_or(0)));
+    // Whether it resumed a checkpoint: the start count itself also counts earlier sessions.
+    if (ts) m.starts[id].emplace_back(*ts, j.contains("resumed_from") ? 1 : 0);
   } else if (event == "run_start" || event == "epoch") {
     const std::string name = str("run");
     if (name.empty()) return true;
@@ -226,7 +227,7 @@ PlotData PlotCollector::data() const {
   for (auto [k, st] : m.starts) {
     std::sort(st.begin(), st.end());
     for (std::size_t i = 0; i < st.size(); ++i)
-      if (i > 0 || st[i].second > 1) d.restarts.push_back({k, st[i].first - m.first, 0.0});
+      if (i > 0 || st[i].second != 0) d.restarts.push_back({k, st[i].first - m.first, 0.0});
   }
   for (const auto& [k, t] : m.kills) d.kills.push_back({k, t - m.first, 0.0});
   return d;

@@ -2267,3 +2267,26 @@ TEST(DriverJournal, TheSessionsLastCheckpointIsDurableBeforeTheEndBarrier) {
 }
 
 }  // namespace
+
+// The data generator's references, kept in the state directory: read back with the same bits by
+// a later process of the same configuration and run, ignored for another one, and gone after
+// --fresh (discard).
+TEST(AgentStateReferences, KeptForTheSameConfigAndRunOnly) {
+  const fs::path dir = temp_dir("references");
+  const agent::References r{{0.1, -2.5e-300, 3.0}, {std::nextafter(1.0, 2.0), 0.0, -7.25}};
+  {
+    agent::AgentState state(dir);
+    EXPECT_FALSE(state.load_references(42, "run").has_value());
+    state.save_references(42, "run", r);
+  }
+  agent::AgentState again(dir);
+  const auto got = again.load_references(42, "run");
+  ASSERT_TRUE(got.has_value());
+  EXPECT_EQ(got->theta_o, r.theta_o);  // exact: the same doubles
+  EXPECT_EQ(got->theta_emp, r.theta_emp);
+  EXPECT_FALSE(again.load_references(43, "run").has_value());
+  EXPECT_FALSE(again.load_references(42, "other").has_value());
+  again.discard();
+  EXPECT_FALSE(again.load_references(42, "run").has_value());
+  fs::remove_all(dir);
+}

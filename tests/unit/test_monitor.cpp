@@ -586,7 +586,8 @@ TEST(MonitorFollower, UnreadablePathsAreNamedAndWakeEndsAWait) {
 
 TEST(MonitorPlot, ExtractsCurvesMeansRestartsStallsAndKills) {
   PlotCollector c(12.0);
-  c.feed(start_line(0, 0, 1, 2));
+  // Agent 0's state directory has started 7 times in earlier sessions: not a restart here.
+  c.feed(agent_line(0, 0, "agent_start", {{"agents", 2}, {"runs", 2}, {"start", 7}, {"incarnation", 107}}));
   c.feed(start_line(0, 1, 1, 2));
   c.feed(agent_line(0.1, 0, "run_start", {{"run", "fd"}, {"algorithm", "fast_diffusion"}, {"run_index", 0}}));
   for (int e = 1; e <= 3; ++e) {

@@ -166,20 +166,16 @@ TEST(MonitorSwarm, AKilledAndRestartedAgentEndsFinishedWithOneRestart) {
       EXPECT_EQ((*a)["epochs"], E);
       EXPECT_EQ((*a)["restarts"], k == victim ? 1 : 0);
       EXPECT_FALSE((*a)["stalled"].get<bool>());
-      // The final error is the last epoch line's (none when the line has none: a restarted
-      // agent whose data generator has gone gets no references).
+      // The final error is the last epoch line's, also for the restarted agent: it kept the data
+      // generator's references in its state directory (the generator has left by then).
       json last;
       for (const auto& j : json_lines(logs / ("agent-" + std::to_string(k) + ".log")))
         if (j.value("event", "") == "epoch") last = j;
       ASSERT_TRUE(last.is_object());
       EXPECT_EQ(last["epoch"], E);
-      if (last.contains("sq_emp_error") && last["sq_emp_error"].is_number())
-        EXPECT_DOUBLE_EQ((*a)["sq_emp_error"].get<double>(), last["sq_emp_error"].get<double>());
-      else
-        EXPECT_TRUE((*a)["sq_emp_error"].is_null()) << (*a)["sq_emp_error"];
-      if (k != victim) {
-        EXPECT_TRUE((*a)["sq_emp_error"].is_number());
-      }
+      ASSERT_TRUE(last.contains("sq_emp_error") && last["sq_emp_error"].is_number()) << last.dump();
+      ASSERT_TRUE((*a)["sq_emp_error"].is_number()) << (*a)["sq_emp_error"];
+      EXPECT_DOUBLE_EQ((*a)["sq_emp_error"].get<double>(), last["sq_emp_error"].get<double>());
     }
   };
   check(once_json({logs.string()}, s.dir, "once-logs"), "the logs folder");

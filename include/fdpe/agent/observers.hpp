@@ -15,14 +15,11 @@
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/runner.hpp"
 #include "fdpe/report/agent_results.hpp"
+#include "fdpe/agent/references.hpp"
 
 namespace fdpe::agent {
 
 /// The references an agent compares its theta with (from the data generator), when known.
-struct References {
-  std::vector<double> theta_o;
-  std::vector<double> theta_emp;
-};
 
 /// Records every run's theta per epoch, divergence, time and rounds.
 class ResultsRecorder final : public core::RunnerObserver {

@@ -6,6 +6,7 @@
 //   checkpoints/checkpoint-*.bin the last two checkpoints (runtime::CheckpointStore)
 //   data/checkpoint-*.bin        the agent's own copy of its dataset, kept on first receipt
 //   results.journal              every recorded theta, appended (agent/journal.hpp)
+//   references.json              theta_o and theta_emp as the data generator published them
 //
 // Thread safety: the agent thread uses it, except save_checkpoint(), which the checkpoint writer
 // thread calls (one at a time).
@@ -17,6 +18,7 @@
 
 #include "fdpe/agent/checkpoint.hpp"
 #include "fdpe/agent/journal.hpp"
+#include "fdpe/agent/references.hpp"
 #include "fdpe/runtime/checkpoint_store.hpp"
 #include "fdpe/runtime/state_dir.hpp"
 
@@ -56,8 +58,14 @@ class AgentState {
   std::optional<DataCopy> load_data(std::string* problem);
   void save_data(const DataCopy& d);
 
-  /// --fresh: removes the checkpoints and the dataset copy and empties the results journal (not
-  /// the start count).
+  /// The references (theta_o, theta_emp) kept from the data generator, so that an agent restarted
+  /// after the generator has left still logs its errors. nullopt when none are stored, or they
+  /// are of another configuration or run, or unreadable (the generator may send them again).
+  std::optional<References> load_references(std::uint64_t fingerprint, const std::string& run_id);
+  void save_references(std::uint64_t fingerprint, const std::string& run_id, const References& r);
+
+  /// --fresh: removes the checkpoints, the dataset copy and the references and empties the
+  /// results journal (not the start count).
   void discard();
   /// The results journal. Opened (not replayed) with the directory; see ResultsJournal.
   ResultsJournal& journal() { return *journal_; }
