@@ -227,6 +227,51 @@ TEST(Discovery, DiscoveryServerWithoutMulticastSurvivesAServerRestartAndAnAgentR
   done(s);
 }
 
+/// The PID of the Discovery Server with id `id` among `pids` (its command line has "-i <id>").
+pid_t server_with_id(const std::vector<pid_t>& pids, int id) {
+  for (pid_t q : pids) {
+    std::string cmd = test::Process::slurp("/proc/" + std::to_string(q) + "/cmdline");
+    for (char& c : cmd)
+      if (c == '\0') c = ' ';
+    if (cmd.find(" -i " + std::to_string(id) + " ") != std::string::npos) return q;
+  }
+  return -1;
+}
+
+// Redundant servers: two on the station. Server 0 is frozen (SIGSTOP: alive to the launcher,
+// useless to its clients), then agent 3 is killed: its restart can only discover its neighbours
+// through server 1. Server 0 is thawed only once agent 3 has matched them again.
+TEST(Discovery, WithRedundantServersARestartedAgentRejoinsThroughTheOneStillWorking) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = make_swarm("redundant", 10, 60, 19, true,
+                             "  discovery_servers: [\"10.77.0.254:11811\", \"10.77.0.254:11812\"]\n");
+  test::Process p({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress", "--hosts", "10", "--drop-multicast",
+                   "--restart", "on-failure"},
+                  s.log("swarm.out").string(), s.log("swarm.err").string());
+  const std::string station = "fdpe-" + std::to_string(p.pid()) + "-st";
+  const std::string host3 = "fdpe-" + std::to_string(p.pid()) + "-h3";
+  const fs::path log3 = s.results() / "logs" / "agent-3.log";
+  ASSERT_TRUE(test::wait_until([&] { return test::Process::slurp(log3.string()).find("\"event\":\"epoch\"") != std::string::npos; }, 300))
+      << p.err();
+  const pid_t server0 = server_with_id(pids_in(station, "fast-discovery-"), 0);
+  ASSERT_GT(server0, 0) << "Discovery Server 0 on the station";
+  ASSERT_EQ(::kill(server0, SIGSTOP), 0);
+  const auto agent = pids_in(host3, "fdpe-agent");
+  ASSERT_EQ(agent.size(), 1u);
+  ASSERT_EQ(::kill(agent[0], SIGKILL), 0);
+  const bool rejoined = test::wait_until([&] {
+    const std::string l = test::Process::slurp(log3.string());
+    const auto resumed = l.find("\"resumed_from\"");
+    return resumed != std::string::npos && l.find("\"event\":\"neighbours_matched\"", resumed) != std::string::npos;
+  }, 300);
+  ::kill(server0, SIGCONT);
+  ASSERT_TRUE(rejoined) << test::Process::slurp(log3.string());
+  ASSERT_EQ(p.wait(900), 0) << p.out() << p.err();
+  test::expect_bit_identical_to_simulator(s);
+  EXPECT_NE(test::Process::slurp(log3.string()).find("servers 10.77.0.254:11811;10.77.0.254:11812"), std::string::npos);
+  done(s);
+}
+
 // 20% of the UDP datagrams dropped on every host's input: all three algorithms end with the
 // simulator's bits (about 1000 rounds in all).
 TEST(Loss, TwentyPercentOnEveryHostAllAlgorithmsMatchTheSimulator) {
