@@ -341,6 +341,9 @@ int SwarmApp::run() {
   const std::string agent_bin = find_binary(opts_.agent_bin, "fdpe-agent", "agent");  // before touching `out`
   const std::string datagen_bin = find_binary(opts_.datagen_bin, "fdpe-datagen", "datagen");
   fs::create_directories(logs);
+  // The launcher's own lines (kills, restarts, failures) beside the agents' logs, so that the
+  // logs folder tells the whole story (fdpe-monitor reads it).
+  runtime::add_log_file((logs / "swarm.log").string(), opts_.resume);
   fs::remove_all(out / "agents");
   if (!opts_.resume) fs::remove_all(out / "discovery");  // the servers' backups of an earlier session
   if (!opts_.resume) {

@@ -421,7 +421,9 @@ struct SwarmModel::Impl {
     if (id < 0) return;
     Rec& r = recs[id];
     if (event == "process_restarted") {
-      r.launcher_restarts = std::max(r.launcher_restarts + 1, int_field(j, "restart").value_or(0));
+      // Its `restart` field, not a count of lines: the same line may be read twice (logs/swarm.log
+      // and the launcher's stderr).
+      r.launcher_restarts = std::max(r.launcher_restarts, int_field(j, "restart").value_or(r.launcher_restarts + 1));
       if (ts >= r.restarted_ts) {
         r.restarted_ts = ts;
         r.restart_code = int_field(j, "exit_code").value_or(0);

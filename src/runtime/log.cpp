@@ -1,5 +1,6 @@
 #include "fdpe/runtime/log.hpp"
 
+#include <spdlog/sinks/basic_file_sink.h>
 #include <spdlog/sinks/stdout_sinks.h>
 #include <spdlog/spdlog.h>
 
@@ -20,6 +21,7 @@ struct LogState {
   bool text = false;    // readable lines instead of JSON
   bool colour = false;  // ANSI colour for the level (a terminal)
   std::shared_ptr<spdlog::logger> logger;
+  std::shared_ptr<spdlog::logger> file;  // add_log_file(): a JSON copy of every line
 };
 LogState& state() {
   static LogState s;
@@ -108,15 +110,27 @@ void init_logging(const std::string& service, int agent, const std::string& leve
   s.logger->set_level(spdlog::level::from_str(level == "warn" ? "warning" : level));
 }
 
+void add_log_file(const std::string& path, bool append) {
+  auto& s = state();
+  auto sink = std::make_shared<spdlog::sinks::basic_file_sink_mt>(path, !append);  // throws spdlog_ex
+  auto lg = std::make_shared<spdlog::logger>("fdpe-file", sink);
+  lg->set_pattern("%v");
+  lg->set_level(spdlog::level::trace);  // the level check is the stderr logger's
+  lg->flush_on(spdlog::level::debug);
+  std::lock_guard<std::mutex> lk(s.mu);
+  s.file = lg;
+}
+
 void log(Level level, const std::string& event, const nlohmann::json& fields) {
   auto& s = state();
-  std::shared_ptr<spdlog::logger> lg;
+  std::shared_ptr<spdlog::logger> lg, file;
   nlohmann::json line;
   bool text = false, colour = false;
   {
     std::lock_guard<std::mutex> lk(s.mu);
     if (!s.logger) s.logger = make_logger();
     lg = s.logger;
+    file = s.file;
     if (!lg->should_log(to_spd(level))) return;
     line["ts"] = now_iso();
     line["level"] = name(level);
@@ -130,8 +144,9 @@ void log(Level level, const std::string& event, const nlohmann::json& fields) {
     for (auto it = fields.begin(); it != fields.end(); ++it) line[it.key()] = it.value();
   // On a terminal a line starts by clearing the current one: a progress line that another
   // stream keeps redrawing there (fdpe-swarm up) is replaced, not cut in two.
-  lg->log(to_spd(level), text ? (colour ? "\r\033[K" : "") + text_line(line, colour)
-                              : line.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
+  const std::string json = line.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+  lg->log(to_spd(level), text ? (colour ? "\r\033[K" : "") + text_line(line, colour) : json);
+  if (file) file->log(to_spd(level), json);
 }
 
 }  // namespace fdpe::runtime

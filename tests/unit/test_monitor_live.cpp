@@ -180,7 +180,8 @@ TEST(MonitorSwarm, AKilledAndRestartedAgentEndsFinishedWithOneRestart) {
   };
   check(once_json({logs.string()}, s.dir, "once-logs"), "the logs folder");
   check(once_json({s.results().string()}, s.dir, "once-results"), "the results folder");
-  // With the launcher's own log too: the restart it reports is the same one.
+  // With the launcher's stderr too (its lines are also in logs/swarm.log, so each is read twice):
+  // the restart it reports is the same one.
   check(once_json({logs.string(), s.log("swarm.err").string()}, s.dir, "once-with-launcher"), "logs + launcher");
 
   // (c) plot, from these logs alone.

@@ -488,6 +488,24 @@ TEST(LogFormat, TheTextLineShowsTimeLevelServiceAgentEventAndEveryFieldAsKeyEqua
   EXPECT_NE(fdpe::runtime::text_line(no_agent, false).find(" fdpe-agent peer_lost"), std::string::npos);
 }
 
+TEST(LogFormat, ALogFileGetsEveryLineAsJsonWhateverTheFormat) {
+  const auto path = std::filesystem::temp_directory_path() / ("fdpe-logfile-" + std::to_string(getpid()) + ".log");
+  fdpe::runtime::init_logging("fdpe-test", 4, "info", "text");
+  fdpe::runtime::add_log_file(path.string());
+  fdpe::runtime::log_info("to_file", {{"k", 1}});
+  fdpe::runtime::log_debug("below_the_level");
+  std::ifstream f(path);
+  std::string line, extra;
+  ASSERT_TRUE(std::getline(f, line));
+  EXPECT_FALSE(std::getline(f, extra)) << extra;
+  const auto j = nlohmann::json::parse(line);
+  EXPECT_EQ(j["event"], "to_file");
+  EXPECT_EQ(j["service"], "fdpe-test");
+  EXPECT_EQ(j["agent"], 4);
+  EXPECT_EQ(j["k"], 1);
+  std::filesystem::remove(path);
+}
+
 TEST(LogFormat, AutoIsJsonOffATerminalAndTextIsText) {
   for (const std::string format : {"auto", "json", "text"}) {
     fdpe::runtime::init_logging("test-runtime", 7, "info", format);

@@ -19,6 +19,11 @@ enum class Level { kDebug, kInfo, kWarn, kError };
 void init_logging(const std::string& service, int agent = -1, const std::string& level = "info",
                   const std::string& format = "auto");
 
+/// Also writes every line, as JSON whatever the format, to `path` (truncated unless `append`):
+/// fdpe-swarm keeps its own log beside the agents' logs. Throws std::runtime_error (spdlog's)
+/// when the file cannot be opened.
+void add_log_file(const std::string& path, bool append = false);
+
 /// The text form of one JSON log line (what a terminal shows): local time, level, service[agent],
 /// event, then key=value for every other field (strings bare unless they hold spaces or quotes,
 /// objects and arrays as compact JSON). `colour` adds ANSI colour to the level.
