@@ -238,3 +238,21 @@ TEST(DdsProfiles, DiscoveryServersMakeEveryParticipantAClientOfEach) {
   EXPECT_EQ(prefixes, (std::vector<std::string>{"44.53.00.5f.45.50.52.4f.53.49.4d.41", "44.53.01.5f.45.50.52.4f.53.49.4d.41"}));
   EXPECT_EQ(ports, (std::vector<std::string>{"15811", "11811"}));
 }
+
+// With no dds.discovery_servers, $ROS_DISCOVERY_SERVER (the ROS 2 convention) is honoured by
+// Fast DDS itself for SIMPLE participants; the log line says so. dds.discovery_servers wins.
+TEST(DdsProfiles, RosDiscoveryServerIsReportedAndTheYamlListWins) {
+  auto cfg = test_config();
+  ::setenv("ROS_DISCOVERY_SERVER", "127.0.0.1:15812", 1);
+  fdds::DomainParticipantQos q = fdpe::dds::detail::builtin_participant_qos(cfg);
+  EXPECT_EQ(fdpe::dds::detail::apply_discovery(q, cfg), "servers from $ROS_DISCOVERY_SERVER=127.0.0.1:15812");
+  EXPECT_EQ(q.wire_protocol().builtin.discovery_config.discoveryProtocol,
+            eprosima::fastrtps::rtps::DiscoveryProtocol_t::SIMPLE);  // Fast DDS converts it at creation
+  cfg.discovery_servers = {"127.0.0.1:15813"};
+  EXPECT_EQ(fdpe::dds::detail::apply_discovery(q, cfg), "servers 127.0.0.1:15813");
+  EXPECT_EQ(q.wire_protocol().builtin.discovery_config.discoveryProtocol,
+            eprosima::fastrtps::rtps::DiscoveryProtocol_t::CLIENT);
+  ::unsetenv("ROS_DISCOVERY_SERVER");
+  fdds::DomainParticipantQos plain = fdpe::dds::detail::builtin_participant_qos(test_config());
+  EXPECT_EQ(fdpe::dds::detail::apply_discovery(plain, test_config()), "simple");
+}
