@@ -128,6 +128,15 @@ Lab::Lab(LabOptions opts) : opts_(std::move(opts)) {
   check_loss(opts_.loss_percent);
   name_ = opts_.name.empty() ? "fdpe-" + std::to_string(::getpid()) : opts_.name;
   if (!valid_name(name_)) throw std::invalid_argument("lab name must be 1..20 characters of a-z, 0-9, - (got '" + name_ + "')");
+  if (opts_.name.empty()) {
+    // Named after this PID, a lab that exists already belongs to a dead process whose PID was
+    // recycled (remove_stale() cannot tell it from ours): remove it.
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator("/run/netns", ec)) {
+      const std::string n = e.path().filename().string();
+      if (n.rfind(name_ + "-", 0) == 0) run({"ip", "netns", "del", n});
+    }
+  }
   try {
     const std::string sw = name_ + "-sw";
     run({"ip", "netns", "add", sw});

@@ -164,3 +164,21 @@ TEST(Netlab, AFailedConstructionLeavesNothingAndStaleLabsOfDeadProcessesAreRemov
   EXPECT_THROW(netlab::Lab{mine}, netlab::LabError);
   EXPECT_TRUE(ns_exists(alive.host(0)));
 }
+
+// A lab named after this PID that exists already is a dead process's (its PID recycled): the
+// default-named lab replaces it instead of failing.
+TEST(Netlab, ALeftoverLabOfARecycledPidIsReplaced) {
+  REQUIRE_ROOT();
+  const std::string leftover = "fdpe-" + std::to_string(getpid()) + "-h7";
+  runtime::SpawnOptions so;
+  so.argv = {"ip", "netns", "add", leftover};
+  so.search_path = true;
+  ASSERT_EQ(runtime::Subprocess::spawn(so).wait(), 0);
+  ASSERT_TRUE(ns_exists(leftover));
+  {
+    netlab::Lab lab{netlab::LabOptions{}};
+    EXPECT_FALSE(ns_exists(leftover));
+    EXPECT_TRUE(ns_exists(lab.host(0)));
+  }
+  EXPECT_FALSE(ns_exists("fdpe-" + std::to_string(getpid()) + "-h0"));
+}

@@ -30,7 +30,8 @@ struct LabOptions {
   double loss_percent = 0.0;   ///< UDP datagrams dropped at random on every host's eth0 input, 0..100
   bool drop_multicast = false; ///< drop IPv4 multicast on every host's and the station's eth0, in and out
   /// Namespace prefix, at most 20 characters of [a-z0-9-]; empty = "fdpe-<pid>" (what
-  /// remove_stale() recognises as the lab of process <pid>).
+  /// remove_stale() recognises as the lab of process <pid>; namespaces of that name that exist
+  /// already are a dead process's whose PID was recycled, and are removed first).
   std::string name;
 };
 
