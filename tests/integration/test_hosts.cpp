@@ -169,7 +169,7 @@ TEST(Hosts, ASignalledLauncherRemovesItsHostsAndTheNextRemovesAKilledOnes) {
     p.signal(SIGKILL);
     EXPECT_EQ(p.wait(60), 128 + SIGKILL);
     for (pid_t q : orphans) ::kill(q, SIGKILL);
-    EXPECT_EQ(lab_namespaces(killed).size(), 4u) << "a SIGKILLed launcher cannot clean up";
+    // Its namespaces stay (another test's launcher, starting now, may already remove them).
   }
   std::string out;
   EXPECT_EQ(up(s, {"--hosts", "1", "--resume"}, &out), 0) << out;  // the checkpoints make it short

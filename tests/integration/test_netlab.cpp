@@ -145,19 +145,21 @@ TEST(Netlab, AFailedConstructionLeavesNothingAndStaleLabsOfDeadProcessesAreRemov
   if (dead == 0) _exit(0);
   ASSERT_GT(dead, 0);
   ASSERT_EQ(waitpid(dead, nullptr, 0), dead);
+  // The prefix "fdpetst", not "fdpe": launchers of parallel tests remove stale "fdpe-<pid>-" labs.
+  const std::string stale = "fdpetst-" + std::to_string(dead);
   netlab::LabOptions o;
   o.hosts = 1;
-  o.name = "fdpe-" + std::to_string(dead);
+  o.name = stale;
   auto* leaked = new netlab::Lab(o);  // as if its owner had been SIGKILLed: never destroyed
   (void)leaked;
-  ASSERT_TRUE(ns_exists("fdpe-" + std::to_string(dead) + "-h0"));
+  ASSERT_TRUE(ns_exists(stale + "-h0"));
   // A lab of this (live) process with the same prefix stays.
   netlab::LabOptions mine;
-  mine.name = "fdpe-" + std::to_string(getpid());
+  mine.name = "fdpetst-" + std::to_string(getpid());
   netlab::Lab alive(mine);
-  const auto removed = netlab::Lab::remove_stale();
-  EXPECT_FALSE(ns_exists("fdpe-" + std::to_string(dead) + "-h0"));
-  EXPECT_FALSE(ns_exists("fdpe-" + std::to_string(dead) + "-sw"));
+  const auto removed = netlab::Lab::remove_stale("fdpetst");
+  EXPECT_FALSE(ns_exists(stale + "-h0"));
+  EXPECT_FALSE(ns_exists(stale + "-sw"));
   EXPECT_EQ(removed.size(), 3u);
   EXPECT_TRUE(ns_exists(alive.host(0)));
   // Creating a lab over an existing name fails, and removes nothing of the other lab.
