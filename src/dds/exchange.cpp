@@ -141,6 +141,9 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
   void create_entities();
   void start_keeper(double period_s);
   void stop_keeper();
+  /// Announces the combine writer and reader again (a QoS update with a new user_data: fresh
+  /// DATA(w)/DATA(r) through endpoint discovery). See start().
+  void reannounce(int count);
   void destroy_entities();
   void drain();
   void on_event(const detail::ReaderEvent& ev);
@@ -431,10 +434,53 @@ DdsNeighbourExchange::~DdsNeighbourExchange() {
 
 const std::vector<int>& DdsNeighbourExchange::neighbours() const { return impl_->session.neighbours; }
 
+void DdsNeighbourExchange::Impl::reannounce(int count) {
+  const std::string tag = "fdpe-reannounce-" + std::to_string(count);
+  const std::vector<eprosima::fastrtps::rtps::octet> bytes(tag.begin(), tag.end());
+  bool ok = true;
+  fdds::DataWriterQos wq = writer->get_qos();
+  wq.user_data().data_vec(bytes);
+  ok = writer->set_qos(wq) == ReturnCode_t::RETCODE_OK && ok;
+  if (reader != nullptr) {
+    fdds::DataReaderQos rq = reader->get_qos();
+    rq.user_data().data_vec(bytes);
+    ok = reader->set_qos(rq) == ReturnCode_t::RETCODE_OK && ok;
+  }
+  int wm = 0, rm = 0;
+  {
+    std::lock_guard<std::mutex> lk(box.mu);
+    wm = box.writer_matched;
+    rm = box.reader_matched;
+  }
+  runtime::log_info("endpoints_reannounced", {{"for", "neighbour_handshake"},
+                                              {"count", count},
+                                              {"writer_matched", wm},
+                                              {"reader_matched", rm},
+                                              {"degree", session.neighbours.size()},
+                                              {"ok", ok}});
+}
+
 core::ExchangeStatus DdsNeighbourExchange::start(const core::IterationTag& resume) {
   auto& m = *impl_;
   const std::int64_t r = m.index(resume);
-  return m.wait([&](net::TimePoint now) { return m.protocol.start(r, now); });
+  // Endpoint discovery can stall for good under packet loss: with a Fast DDS 2.9 Discovery
+  // Server at 20% loss, about one start in six left an agent whose reader two neighbours never
+  // learned of (their writers matched 2 of 3 readers) until the start timeout. While the
+  // handshake is incomplete, the endpoints are announced again every kReannounceS: a new
+  // DATA(w)/DATA(r) that the server relays (and simple discovery sends) afresh. Harmless when
+  // nothing was lost: peers that know the endpoint just update its QoS.
+  constexpr double kReannounceS = 5.0;
+  const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(kReannounceS));
+  auto next = Clock::now() + period;
+  int count = 0;
+  return m.wait([&](net::TimePoint now) {
+    const core::ExchangeStatus s = m.protocol.start(r, now);
+    if (s == core::ExchangeStatus::kPending && now >= next) {
+      m.reannounce(++count);
+      next = now + period;
+    }
+    return s;
+  });
 }
 
 void DdsNeighbourExchange::publish(const core::IterationTag& tag, const std::vector<double>& phi) {

@@ -168,6 +168,31 @@ TEST(SwarmStartOrder, AgentsBeforeDatagenAndDatagenBeforeAgentsGiveTheSameBits) 
   }
 }
 
+// While the handshake is incomplete, agents announce their combine endpoints again every 5 s
+// (lost endpoint discovery can otherwise stall a start for good, docs/networks.md). Here a late
+// agent keeps its neighbours waiting past that: they re-announce, still match it, and the bits
+// are the simulator's.
+TEST(SwarmStartOrder, AgentsWaitingForALateNeighbourReannounceTheirEndpointsAndStillMatchIt) {
+  const Swarm s = make_swarm("late", 4, 3, 23);
+  test::Process datagen({FDPE_DATAGEN_BIN, "--config", s.yaml.string()}, log_of(s, "dg.out"), log_of(s, "dg.err"));
+  std::vector<std::unique_ptr<test::Process>> agents;
+  for (int k = 0; k < 3; ++k)
+    agents.push_back(std::make_unique<test::Process>(agent_argv(s, k), log_of(s, "a" + std::to_string(k) + ".out"),
+                                                     log_of(s, "a" + std::to_string(k) + ".err")));
+  ASSERT_TRUE(test::wait_until(
+      [&] {
+        for (int k = 0; k < 3; ++k)
+          if (log_has(log_of(s, "a" + std::to_string(k) + ".err"), "\"event\":\"endpoints_reannounced\"")) return true;
+        return false;
+      },
+      120));
+  agents.push_back(std::make_unique<test::Process>(agent_argv(s, 3), log_of(s, "a3.out"), log_of(s, "a3.err")));
+  for (int k = 0; k < 4; ++k) EXPECT_EQ(agents[static_cast<std::size_t>(k)]->wait(300), 0) << agents[static_cast<std::size_t>(k)]->err();
+  EXPECT_EQ(datagen.wait(120), 0) << datagen.err();
+  expect_bit_identical_to_simulator(s);
+  fs::remove_all(s.dir);
+}
+
 TEST(SwarmBadInput, BadYamlIsAOneLineErrorWithExitCode2ForEveryService) {
   const fs::path dir = fs::temp_directory_path() / ("fdpe-badyaml-" + std::to_string(getpid()));
   fs::create_directories(dir);
