@@ -438,9 +438,13 @@ void DdsNeighbourExchange::Impl::reannounce(int count) {
   const std::string tag = "fdpe-reannounce-" + std::to_string(count);
   const std::vector<eprosima::fastrtps::rtps::octet> bytes(tag.begin(), tag.end());
   bool ok = true;
-  fdds::DataWriterQos wq = writer->get_qos();
-  wq.user_data().data_vec(bytes);
-  ok = writer->set_qos(wq) == ReturnCode_t::RETCODE_OK && ok;
+  {
+    // Not while the liveliness thread asserts on the same writer (it holds keeper_mu to do so).
+    std::lock_guard<std::mutex> lk(keeper_mu);
+    fdds::DataWriterQos wq = writer->get_qos();
+    wq.user_data().data_vec(bytes);
+    ok = writer->set_qos(wq) == ReturnCode_t::RETCODE_OK && ok;
+  }
   if (reader != nullptr) {
     fdds::DataReaderQos rq = reader->get_qos();
     rq.user_data().data_vec(bytes);
