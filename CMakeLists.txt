@@ -51,6 +51,7 @@ add_subdirectory(services)
 # ---- install: a Debian-style tree (docs/deployment.md) -------------------------------------
 #   bin/                      fdpe-agent fdpe-datagen fdpe-monitor fdpe-sim fdpe-swarm
 #   lib/systemd/system/       fdpe-agent@.service fdpe-datagen.service fdpe-swarm.target
+#                             fdpe-discovery-server@.service
 #   lib/sysusers.d/fdpe.conf  the user the units run as
 #   share/fdpe/config/        the presets, with their DDS profiles in share/fdpe/config/dds/
 #   etc/fdpe/                 swarm.yaml (the demo swarm, what the units read by default), dds/
@@ -86,7 +87,7 @@ install(CODE "
   string(REPLACE % %% DOCURL \"\${FDPE_PREFIX}/${CMAKE_INSTALL_DOCDIR}\")
   string(REPLACE \" \" %%20 DOCURL \"\${DOCURL}\")
 ")
-foreach(unit fdpe-agent@.service fdpe-datagen.service fdpe-swarm.target)
+foreach(unit fdpe-agent@.service fdpe-datagen.service fdpe-swarm.target fdpe-discovery-server@.service)
   install(CODE "
     configure_file(\"${CMAKE_CURRENT_SOURCE_DIR}/services/systemd/${unit}.in\"
                    \"\$ENV{DESTDIR}\${FDPE_PREFIX}/lib/systemd/system/${unit}\" @ONLY)

@@ -16,9 +16,10 @@ P="$T/prefix with space"  # paths with a space must survive the units and the pa
 fail() { echo "install_test: $*" >&2; exit 1; }
 
 cmake --install "$BUILD" --prefix "$P" > "$T/install.log" 2>&1 || { cat "$T/install.log"; fail "cmake --install failed"; }
-for f in bin/fdpe-agent bin/fdpe-datagen bin/fdpe-sim bin/fdpe-swarm \
+for f in bin/fdpe-agent bin/fdpe-datagen bin/fdpe-sim bin/fdpe-swarm bin/fdpe-monitor \
          lib/systemd/system/fdpe-agent@.service lib/systemd/system/fdpe-datagen.service \
-         lib/systemd/system/fdpe-swarm.target lib/sysusers.d/fdpe.conf \
+         lib/systemd/system/fdpe-swarm.target lib/systemd/system/fdpe-discovery-server@.service \
+         lib/sysusers.d/fdpe.conf \
          share/fdpe/config/swarm-demo.yaml share/fdpe/config/small.yaml share/fdpe/config/dds/fdpe-profiles.xml \
          etc/fdpe/swarm.yaml etc/fdpe/dds/fdpe-profiles.xml \
          lib/cmake/fdpe/fdpeConfig.cmake lib/cmake/fdpe/fdpeConfigVersion.cmake include/fdpe/core/runner.hpp \
@@ -42,7 +43,8 @@ cp "$U"/* "$T/typo/"
 echo "WatchDogSec=10" >> "$T/typo/fdpe-datagen.service"
 [ -n "$(verify "$T/typo" "$T/typo/fdpe-datagen.service")" ] || fail "systemd-analyze verify did not report an unknown key"
 
-err=$(verify "$U" "$U/fdpe-agent@1.service" "$U/fdpe-datagen.service" "$U/fdpe-swarm.target")
+err=$(verify "$U" "$U/fdpe-agent@1.service" "$U/fdpe-datagen.service" "$U/fdpe-swarm.target" \
+  "$U/fdpe-discovery-server@0.service")
 [ -z "$err" ] || fail "installed units: systemd-analyze verify printed: $err"
 
 # The units of one host's swarm, as `fdpe-swarm systemd` writes them over the installed ones.
