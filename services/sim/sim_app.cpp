@@ -83,6 +83,14 @@ SimApp::SimApp(config::Config cfg, SimOptions opts) : cfg_(std::move(cfg)), opts
     }
     cfg_.algorithm.runs = kept;
   }
+  // All K agents live in this process: refuse what this host cannot hold before allocating it.
+  const double need = config::estimate_memory(cfg_.swarm.agents, cfg_.scenario.auv.samples).simulator_bytes;
+  const double have = static_cast<double>(::sysconf(_SC_PHYS_PAGES)) * static_cast<double>(::sysconf(_SC_PAGE_SIZE));
+  if (have > 0 && need > have)
+    throw config::ConfigError(cfg_.source + ": swarm.agents " + std::to_string(cfg_.swarm.agents) + " x scenario.samples " +
+                              std::to_string(cfg_.scenario.auv.samples) + " would need about " +
+                              config::format_bytes(need) + " in fdpe-sim, more than this host's " +
+                              config::format_bytes(have) + " of memory");
 }
 
 int SimApp::run() {

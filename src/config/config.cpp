@@ -379,13 +379,14 @@ const std::vector<std::string> kTopLevelKeys = {"swarm", "topology", "scenario",
 
 /// Locations kept for the checks that span sections.
 struct Locations {
-  std::optional<Field> rule, samples, minibatch, runs;
+  std::optional<Field> rule, samples, minibatch, runs, agents;
   std::optional<int> first_fast_diffusion_run;
 };
 
-void parse_swarm(const Reader& r, const Field& f, SwarmConfig& s) {
+void parse_swarm(const Reader& r, const Field& f, SwarmConfig& s, Locations& loc) {
   const Section m(r, f, {"agents", "seed", "run_id"});
   m.read("agents", s.agents, 1);
+  loc.agents = m.get("agents");
   if (auto g = m.get("seed")) s.seed = r.uint64(*g);
   if (auto g = m.get("run_id")) {
     s.run_id = r.nonempty_string(*g);
@@ -394,6 +395,9 @@ void parse_swarm(const Reader& r, const Field& f, SwarmConfig& s) {
              c == '-';
     });
     if (!ok) r.fail(*g, "must use only letters, digits, '_', '.' and '-'", squote(s.run_id));
+    if (s.run_id.size() > kMaxRunIdLength)
+      r.fail(*g, "must be at most " + std::to_string(kMaxRunIdLength) + " characters (the DDS messages' bound)",
+             std::to_string(s.run_id.size()) + " characters");
   }
 }
 
@@ -691,6 +695,21 @@ void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optiona
 void cross_check(const Reader& r, const Config& cfg, const Locations& loc) {
   const int N = cfg.scenario.auv.samples;
   const int B = cfg.algorithm.minibatch;
+  // Sizes the DDS messages cannot carry, refused here rather than by a failed write or a
+  // std::bad_alloc much later; the estimate says what they would have cost.
+  const int K = cfg.swarm.agents;
+  const std::string need = format_bytes(estimate_memory(K, N).simulator_bytes);
+  if (K > kMaxAgents)
+    r.fail(loc.agents ? loc.agents->line : 1, "swarm.agents",
+           "must be at most " + std::to_string(kMaxAgents) + ": the DDS topics hold " + std::to_string(kMaxAgents) +
+               " agents (this swarm would need about " + need + ")",
+           std::to_string(K));
+  if (N > kMaxSamples)
+    r.fail(loc.samples ? loc.samples->line : 1, "scenario.samples",
+           "must be at most " + std::to_string(kMaxSamples) +
+               ": a trajectory message holds 200000 state values, 2 per transition (this swarm would need about " +
+               need + ")",
+           std::to_string(N));
   if (N % B != 0) {
     const Field& at = loc.minibatch ? *loc.minibatch : *loc.samples;
     r.fail(at.line, "algorithm.minibatch", "must divide scenario.samples",
@@ -735,7 +754,7 @@ Config parse_impl(const std::string& text, const std::string& source,
     top.key_line = top.line = mark_line(docs[0], 1);
     const Section m(r, top, kTopLevelKeys);
     Locations loc;
-    if (auto f = m.get("swarm")) parse_swarm(r, *f, cfg.swarm);
+    if (auto f = m.get("swarm")) parse_swarm(r, *f, cfg.swarm, loc);
     if (auto f = m.get("topology")) parse_topology(r, *f, cfg.swarm.agents, cfg.topology, loc);
     if (auto f = m.get("scenario")) parse_scenario(r, *f, cfg.scenario, loc);
     Field no_algorithm;
@@ -823,6 +842,28 @@ std::string canonical_text(const Config& c) {
   }
   line("agent.checkpoint_every_epochs", num(c.agent.checkpoint_every_epochs));
   return t;
+}
+
+MemoryEstimate estimate_memory(int agents, int samples) {
+  // Per transition: the raw sample (2 states, action, reward, 2 next states) and the feature
+  // form (x, x', d, r, xi, and the packed and paired layouts: 9M + 8 doubles for M = 3).
+  constexpr double kBytesPerTransition = (6 + 9 * 3 + 8) * sizeof(double);
+  MemoryEstimate e;
+  e.agent_bytes = kBytesPerTransition * samples;
+  e.simulator_bytes = e.agent_bytes * agents + 2.0 * sizeof(double) * agents * static_cast<double>(agents);
+  return e;
+}
+
+std::string format_bytes(double bytes) {
+  const char* units[] = {"B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"};
+  int u = 0;
+  while (bytes >= 1024.0 && u < 6) {
+    bytes /= 1024.0;
+    ++u;
+  }
+  char buf[32];
+  std::snprintf(buf, sizeof buf, bytes < 10 && u > 0 ? "%.1f %s" : "%.0f %s", bytes, units[u]);
+  return buf;
 }
 
 std::string state_dir_of(const Config& cfg, int id) {

@@ -53,6 +53,10 @@ inline constexpr std::size_t kMaxState = 32;
 inline constexpr std::size_t kMaxVector = 1024;       // phi, theta, theta_o, theta_emp, omega_emp
 inline constexpr std::size_t kMaxBehaviour = 64;
 inline constexpr std::size_t kMaxTrajectory = 200000;  // states, actions, rewards, next_states
+// The config refuses at load time what these bounds cannot carry (config.hpp): keep them in step.
+static_assert(config::kMaxRunIdLength == kMaxRunId, "config::kMaxRunIdLength is the IDL's run_id bound");
+static_assert(2 * static_cast<std::size_t>(config::kMaxSamples) <= kMaxTrajectory,
+              "config::kMaxSamples transitions (2 state values each) must fit a trajectory message");
 
 /// The four kinds of endpoints, each with its topic, XML profiles and built-in QoS.
 enum class Endpoint { kCombine, kTrajectory, kStatus, kReference };

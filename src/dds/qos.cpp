@@ -19,6 +19,7 @@ namespace {
 
 constexpr int kCombineDepth = 8;          // rounds of DDS-level repair; the protocol re-requests older ones
 constexpr int kMaxInstances = 1024;       // agents per swarm on keyed topics
+static_assert(config::kMaxAgents <= kMaxInstances, "the config admits no more agents than the keyed topics hold");
 constexpr int kHeartbeatMs = 20;          // combine: reliable repair within tens of ms, not 3 s
 constexpr int kDurableHeartbeatMs = 500;  // trajectory/status/reference: latency does not matter,
                                           // and a hub writer with 100 readers must not flood

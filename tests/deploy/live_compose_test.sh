@@ -102,7 +102,9 @@ log "SIGKILL agent-2's main process (host PID $PID) after $(epochs_logged agent-
 kill -KILL "$PID"
 wait_for 60 "the engine restarting agent-2" restarted agent-2
 log "agent-2 restarted by its restart policy (RestartCount $(state agent-2 '{{.RestartCount}}'))"
-resumed() { "$DOCKER" logs "$(cid agent-2)" 2>&1 | grep -q '"resumed_from"'; }
+# grep reads the whole log (not -q): under pipefail an early exit would SIGPIPE docker logs and
+# fail the pipeline although the line is there (it did once the log outgrew the pipe buffer).
+resumed() { "$DOCKER" logs "$(cid agent-2)" 2>&1 | grep -F '"resumed_from"' > /dev/null; }
 wait_for 60 "agent-2 to resume from its checkpoint (agent_start with resumed_from)" resumed
 # A hung agent: SIGSTOP makes its container unhealthy (the health file goes stale; compose does
 # not restart it), SIGCONT makes it healthy again, and the swarm, which waited, finishes exactly.

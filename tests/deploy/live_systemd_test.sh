@@ -182,7 +182,7 @@ in_h "$(host_of 3)" kill -STOP "$PID3"
 # once, on a fresh machine, the container's journal came back empty (journald there is not what
 # this test checks).
 wait_for 60 "the watchdog restarting fdpe-agent@3" restarted 3 "$BEFORE3"
-by_watchdog() { in_h "$(host_of 3)" journalctl -u fdpe-agent@3 --no-pager -o cat | grep -q "Watchdog timeout"; }
+by_watchdog() { in_h "$(host_of 3)" journalctl -u fdpe-agent@3 --no-pager -o cat | grep -F "Watchdog timeout" > /dev/null; }  # not -q: see live_compose_test.sh
 seen=0
 for _ in $(seq 30); do by_watchdog && { seen=1; break; }; sleep 0.3; done  # journald may lag a little
 if [ "$seen" = 1 ]; then

@@ -615,6 +615,26 @@ TEST(ConfigDds, NetworkFieldsParseAndBadValuesNameTheField) {
   EXPECT_EQ(parse_error("dds:\n  announce_period_s: 0\n"), "mem.yaml:2: dds.announce_period_s must be > 0 (got 0)");
 }
 
+// Sizes the DDS messages cannot carry are refused at load, with the line and what they would cost
+// (not a std::bad_alloc or a thrashing host later).
+TEST(ConfigLimits, SizesBeyondTheWireBoundsAreRefusedAtTheirLineWithAnEstimate) {
+  EXPECT_EQ(parse_error("swarm:\n  seed: 1\n  agents: 100000000\n"),
+            "mem.yaml:3: swarm.agents must be at most 1024: the DDS topics hold 1024 agents (this swarm would need "
+            "about 142 PiB) (got 100000000)");
+  EXPECT_EQ(parse_error("scenario:\n  samples: 2000000000\nalgorithm: {minibatch: 1}\n"),
+            "mem.yaml:2: scenario.samples must be at most 100000: a trajectory message holds 200000 state values, 2 "
+            "per transition (this swarm would need about 6.0 TiB) (got 2000000000)");
+  EXPECT_EQ(parse_error("swarm:\n  run_id: " + std::string(65, 'r') + "\n"),
+            "mem.yaml:2: swarm.run_id must be at most 64 characters (the DDS messages' bound) (got 65 characters)");
+  // The largest sizes the wire carries still load.
+  const Config c = parse_config("swarm: {agents: 1024, run_id: " + std::string(64, 'r') +
+                                    "}\nscenario: {samples: 100000}\nalgorithm: {minibatch: 1}\n",
+                                "mem.yaml");
+  EXPECT_EQ(c.swarm.agents, 1024);
+  EXPECT_EQ(format_bytes(estimate_memory(10, 60).simulator_bytes), "194 KiB");  // 10 x 60 x 328 B + 2 x 100 x 8 B
+  EXPECT_EQ(format_bytes(1536.0 * 1024 * 1024), "1.5 GiB");
+}
+
 TEST(ConfigAgent, StateDirOf) {
   // Default: <output.dir>/state/agent-<id>.
   EXPECT_EQ(state_dir_of(parse_config("swarm: {agents: 2}\n", "m"), 0), "results/state/agent-0");

@@ -123,6 +123,23 @@ struct Config {
   Eigen::VectorXd theta_prior(int M) const;
 };
 
+/// Sizes a config may have, checked when it loads (file:line), because the DDS wire types bound
+/// them (idl/fdpe.idl; src/dds checks these against its own bounds at compile time).
+inline constexpr int kMaxAgents = 1024;              ///< instances of the keyed status/trajectory topics
+inline constexpr int kMaxSamples = 100000;           ///< a trajectory holds <= 200000 states, 2 per transition
+inline constexpr std::size_t kMaxRunIdLength = 64;   ///< string<64> run_id
+
+/// A rough estimate of the memory a configuration needs: per transition its raw and feature-space
+/// forms (about 330 bytes for the AUV's 3 features), per swarm the K x K combination matrix.
+/// The simulator holds every agent; an agent process holds its own data.
+struct MemoryEstimate {
+  double simulator_bytes = 0;
+  double agent_bytes = 0;
+};
+MemoryEstimate estimate_memory(int agents, int samples);
+/// "1.5 GiB", "320 MiB", ...
+std::string format_bytes(double bytes);
+
 /// Parses YAML text. `source` names it in error messages. Throws ConfigError.
 Config parse_config(const std::string& yaml_text, const std::string& source);
 /// Reads and parses a file. Throws ConfigError ("<path>: cannot read ...") when unreadable.
