@@ -587,6 +587,17 @@ int SwarmApp::run() {
       c.code = *code;
       const bool stopping = signals_seen > 0 || failed || servers_stopped;
       if (c.code == 0) {
+        // A restarted agent that finished before the status poll saw its new incarnation (a kill
+        // near the end): it recovered, at the latest by now.
+        if (c.agent >= 0 && c.died_at) {
+          const double down = seconds_between(*c.died_at, now);
+          c.lost_s += down;
+          c.recoveries_s.push_back(down);
+          runtime::log_info("recovered", {{"process", c.name}, {"down_s", down}, {"progress", total_progress}, {"at_exit", true}});
+          c.died_at.reset();
+          c.progress_at_death = -1;
+          if (waiting_recovery == c.agent) waiting_recovery = -1;
+        }
         runtime::log_info("process_done", {{"process", c.name}});
         continue;
       }

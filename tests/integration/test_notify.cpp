@@ -121,6 +121,7 @@ TEST(Notify, ReadyComesOnlyAfterEveryNeighbourIsMatchedAndTheWatchdogIsPingedWhi
     EXPECT_GE(pings, expected / 4) << "agent " << k << ": " << pings << " pings in " << seconds.at(k) << " s";
     EXPECT_LE(pings, expected + 2) << "agent " << k << ": " << pings << " pings in " << seconds.at(k) << " s";
   }
+  if (!::testing::Test::HasFailure()) fs::remove_all(s.dir);  // kept for inspection otherwise
 }
 
 TEST(Notify, SigtermWhileWaitingForDataSendsStoppingAndExitsFive) {
@@ -138,4 +139,5 @@ TEST(Notify, SigtermWhileWaitingForDataSendsStoppingAndExitsFive) {
   a.proc->signal(SIGTERM);
   EXPECT_EQ(a.proc->wait(30), 5) << a.proc->err();
   EXPECT_EQ(sock.count(pid, "STOPPING=1"), 1);
+  if (!::testing::Test::HasFailure()) fs::remove_all(s.dir);  // kept for inspection otherwise
 }
