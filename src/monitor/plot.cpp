@@ -10,7 +10,7 @@
 #include <sstream>
 #include <system_error>
 
-#include "fdpe/runtime/subprocess.hpp"
+#include "fdpe/runtime/gnuplot.hpp"
 
 namespace fdpe::monitor {
 
@@ -39,16 +39,6 @@ void write_text(const fs::path& p, const std::string& text) {
   std::ofstream o(p);
   o << text;
   if (!o.flush()) throw std::runtime_error("cannot write " + p.string());
-}
-
-std::string tail_of(const fs::path& p, std::size_t n) {
-  std::ifstream in(p);
-  std::string s((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (s.size() > n) s = s.substr(s.size() - n);
-  for (char& c : s)
-    if (c == '\n' || c == '\r') c = ' ';
-  while (!s.empty() && s.back() == ' ') s.pop_back();
-  return s;
 }
 
 /// A temporary folder, removed with its files when the object goes.
@@ -330,32 +320,11 @@ std::string plot_png(const PlotData& data, const fs::path& png, const PlotOption
 
     std::error_code ec;
     fs::remove(out, ec);  // a stale figure must not pass for a new one
-    runtime::SpawnOptions so;
-    so.argv = {opts.gnuplot, script.string()};
-    so.search_path = true;
-    so.stdout_path = log.string();
-    so.stderr_to_stdout = true;
-    std::optional<runtime::Subprocess> child;
-    try {
-      child.emplace(runtime::Subprocess::spawn(so));
-    } catch (const std::system_error& e) {
-      if (e.code() == std::errc::no_such_file_or_directory)
-        return "gnuplot not found on PATH (install gnuplot-nox): cannot run '" + opts.gnuplot + "'";
-      return e.what();
-    }
-    const std::optional<int> code = child->wait_for(opts.timeout_s);
-    if (!code) {
-      child->signal(SIGKILL);
-      child->wait();
-      return "gnuplot did not finish within " + num(opts.timeout_s) + " s and was killed";
-    }
-    if (*code == 127 && !child->signalled()) return "gnuplot not found on PATH (install gnuplot-nox)";
-    if (*code != 0) {
-      const std::string t = tail_of(log, 300);
-      return "gnuplot exited with status " + std::to_string(*code) + (t.empty() ? "" : ": " + t);
-    }
+    if (const std::string failed = runtime::run_gnuplot(opts.gnuplot, {}, script, log, opts.timeout_s);
+        !failed.empty())
+      return failed;
     if (!fs::exists(out, ec) || fs::file_size(out, ec) == 0) {
-      const std::string t = tail_of(log, 300);
+      const std::string t = runtime::file_tail(log, 300);
       return "gnuplot wrote no " + out.string() + (t.empty() ? "" : ": " + t);
     }
     return {};

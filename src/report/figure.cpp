@@ -14,7 +14,7 @@
 #include <vector>
 
 #include "fdpe/report/report.hpp"
-#include "fdpe/runtime/subprocess.hpp"
+#include "fdpe/runtime/gnuplot.hpp"
 #include "io.hpp"
 
 namespace fdpe::report {
@@ -83,49 +83,11 @@ std::vector<std::pair<double, double>> node_positions(const core::Graph& g) {
   return p;
 }
 
-std::string read_head(const fs::path& file, std::size_t max_chars) {
-  std::ifstream in(file);
-  std::string s((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (s.size() > max_chars) s = s.substr(s.size() - max_chars);  // the end holds the error
-  for (char& c : s)
-    if (c == '\n' || c == '\r') c = ' ';
-  while (!s.empty() && s.back() == ' ') s.pop_back();
-  return s;
-}
-
-// Runs `exe script` with stdin from /dev/null and stdout+stderr into log. Returns an empty
-// string on success, else what went wrong.
+// Runs gnuplot in `dir`: the script names its files relative to the results folder, so the
+// folder stays relocatable. Returns "" on success, else what went wrong.
 std::string run_gnuplot(const std::string& exe, const fs::path& dir, const fs::path& script, const fs::path& log) {
-  runtime::SpawnOptions so;
-  // The script names its files relative to the results folder, so the folder stays relocatable.
-  so.argv = {exe, "-e", "cd " + gp_quote(dir), script.string()};
-  so.search_path = true;
-  so.stdout_path = log.string();
-  so.stderr_to_stdout = true;
-  std::optional<runtime::Subprocess> child;
-  try {
-    child.emplace(runtime::Subprocess::spawn(so));
-  } catch (const std::system_error& e) {
-    if (e.code() == std::errc::no_such_file_or_directory)
-      return "gnuplot not found ('" + exe + "' is not on PATH; install gnuplot-nox)";
-    return e.what();
-  }
-  // A figure takes about a second; a gnuplot that hangs (e.g. a broken terminal driver) must not
-  // hold the run's results hostage: give it kGnuplotTimeoutS, then kill it and report that.
   constexpr double kGnuplotTimeoutS = 120;
-  const std::optional<int> code = child->wait_for(kGnuplotTimeoutS);
-  if (!code) {
-    child->signal(SIGKILL);
-    child->wait();
-    return "gnuplot did not finish within 120 s and was killed (see " + log.string() + ")";
-  }
-  if (*code == 0) return {};
-  std::string what = child->signalled() ? "was killed by signal " + std::to_string(*code - 128)
-                                        : "exited with status " + std::to_string(*code);
-  // posix_spawnp may report a missing executable through the child's exit status 127.
-  if (*code == 127 && !child->signalled()) what += " (is '" + exe + "' installed?)";
-  const std::string tail = read_head(log, 400);
-  return "gnuplot " + what + (tail.empty() ? std::string() : ": " + tail) + " (see " + log.string() + ")";
+  return runtime::run_gnuplot(exe, {"-e", "cd " + gp_quote(dir)}, script, log, kGnuplotTimeoutS);
 }
 
 std::string build_and_write(const fs::path& dir, const ReportContext& ctx, const std::vector<sim::RunResult>& runs,

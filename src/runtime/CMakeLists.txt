@@ -8,6 +8,7 @@ add_library(fdpe_runtime STATIC
   state_dir.cpp
   notify.cpp
   teardown.cpp
+  gnuplot.cpp
 )
 add_library(fdpe::runtime ALIAS fdpe_runtime)
 target_include_directories(fdpe_runtime PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>)
