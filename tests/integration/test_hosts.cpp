@@ -192,6 +192,15 @@ TEST(Discovery, WithoutMulticastSimpleDiscoveryFindsNobodyAndTimesOut) {
   done(s);
 }
 
+/// Whether agent k has a durable checkpoint (a complete checkpoint-*.bin; temporaries end in
+/// .tmp.<...>). Killing it before that restarts it from scratch, without "resumed_from".
+bool has_checkpoint(const Swarm& s, int k) {
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(s.results() / "state" / ("agent-" + std::to_string(k)) / "checkpoints", ec))
+    if (e.path().extension() == ".bin") return true;
+  return false;
+}
+
 // The same network with a Discovery Server on the station: bit-identical. Mid-run the server is
 // SIGKILLed (the launcher restarts it), then an agent: the restarted agent can only find its
 // neighbours again through the restarted server.
@@ -204,9 +213,8 @@ TEST(Discovery, DiscoveryServerWithoutMulticastSurvivesAServerRestartAndAnAgentR
   const std::string station = "fdpe-" + std::to_string(p.pid()) + "-st";
   const std::string host3 = "fdpe-" + std::to_string(p.pid()) + "-h3";
   const fs::path log3 = s.results() / "logs" / "agent-3.log";
-  // Running: agent 3 has logged an epoch of the first run.
-  ASSERT_TRUE(test::wait_until([&] { return test::Process::slurp(log3.string()).find("\"event\":\"epoch\"") != std::string::npos; }, 300))
-      << p.err();
+  // Running, and agent 3 has a checkpoint to resume from (the epoch line comes before the write).
+  ASSERT_TRUE(test::wait_until([&] { return has_checkpoint(s, 3); }, 300)) << p.err();
   const auto server = pids_in(station, "fast-discovery-");
   ASSERT_EQ(server.size(), 1u) << "the Discovery Server on the station";
   ASSERT_EQ(::kill(server[0], SIGKILL), 0);
@@ -251,8 +259,8 @@ TEST(Discovery, WithRedundantServersARestartedAgentRejoinsThroughTheOneStillWork
   const std::string station = "fdpe-" + std::to_string(p.pid()) + "-st";
   const std::string host3 = "fdpe-" + std::to_string(p.pid()) + "-h3";
   const fs::path log3 = s.results() / "logs" / "agent-3.log";
-  ASSERT_TRUE(test::wait_until([&] { return test::Process::slurp(log3.string()).find("\"event\":\"epoch\"") != std::string::npos; }, 300))
-      << p.err();
+  // Running, and agent 3 has a checkpoint to resume from (the epoch line comes before the write).
+  ASSERT_TRUE(test::wait_until([&] { return has_checkpoint(s, 3); }, 300)) << p.err();
   const pid_t server0 = server_with_id(pids_in(station, "fast-discovery-"), 0);
   ASSERT_GT(server0, 0) << "Discovery Server 0 on the station";
   ASSERT_EQ(::kill(server0, SIGSTOP), 0);
