@@ -19,8 +19,9 @@
 #include "fdpe/report/agent_results.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
-#include "fdpe/runtime/teardown.hpp"
 #include "fdpe/runtime/notify.hpp"
+#include "fdpe/runtime/teardown.hpp"
+#include "fdpe/security/security.hpp"
 #include "fdpe/sim/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
@@ -247,10 +248,10 @@ int AgentApp::run() {
     teardown.arm(kTeardownS, code, "fdpe-agent: deleting its DDS entities");
     return code;
   };
-  dds::Participant participant(dcfg, "fdpe-agent-" + std::to_string(id), opts_.participant_id);
+  dds::Participant participant(dcfg, "fdpe-agent-" + std::to_string(id), opts_.participant_id, security::agent_identity(id));
   // WATCHDOG=1 from this thread: every DDS wait below wakes for it, and every round ticks it.
   participant.set_keepalive(runtime::notify::keepalive_interval_s(), runtime::notify::alive);
-  dds::StatusPublisher status(participant, dcfg);
+  dds::StatusPublisher status(participant, dcfg, id);
   dds::ReferenceSubscriber references(participant, dcfg, cfg_.swarm.run_id);
   dds::ExchangeSession session;
   session.agent = id;

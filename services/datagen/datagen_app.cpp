@@ -13,8 +13,9 @@
 #include "fdpe/report/report.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
-#include "fdpe/runtime/teardown.hpp"
 #include "fdpe/runtime/notify.hpp"
+#include "fdpe/runtime/teardown.hpp"
+#include "fdpe/security/security.hpp"
 #include "fdpe/sim/scenario.hpp"
 
 namespace fdpe::services {
@@ -56,7 +57,7 @@ int DatagenApp::run() {
     teardown.arm(20.0, code, "fdpe-datagen: deleting its DDS entities");
     return code;
   };
-  dds::Participant participant(dcfg, "fdpe-datagen", opts_.participant_id);
+  dds::Participant participant(dcfg, "fdpe-datagen", opts_.participant_id, security::kDatagenIdentity);
   const double keepalive_s = runtime::notify::keepalive_interval_s();
   participant.set_keepalive(keepalive_s, runtime::notify::alive);
   dds::TrajectoryPublisher trajectories(participant, dcfg);

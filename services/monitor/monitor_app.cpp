@@ -20,6 +20,7 @@
 #include "fdpe/monitor/plot.hpp"
 #include "fdpe/monitor/render.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
+#include "fdpe/security/security.hpp"
 
 namespace fdpe::services {
 
@@ -148,7 +149,7 @@ int run_dds_monitor(const MonitorOptions& o, const core::StopToken& stop) {
   config::check_dds_files(cfg);
   const int K = cfg.swarm.agents;
   const int J = cfg.algorithm.minibatch > 0 ? cfg.scenario.auv.samples / cfg.algorithm.minibatch : 0;
-  dds::Participant participant(cfg.dds, "fdpe-monitor", o.participant_id);
+  dds::Participant participant(cfg.dds, "fdpe-monitor", o.participant_id, security::kMonitorIdentity);
   dds::StatusSubscriber statuses(participant, cfg.dds, cfg.swarm.run_id);
   monitor::ModelOptions mo;
   mo.stall_after_s = o.stall_after_s;

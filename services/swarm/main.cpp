@@ -1,5 +1,6 @@
 // fdpe-swarm: local launcher for a whole swarm on this host. See `fdpe-swarm up --help`.
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -10,6 +11,7 @@
 #include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
+#include "fdpe/security/security.hpp"
 #include "swarm_app.hpp"
 
 int main(int argc, char** argv) {
@@ -75,6 +77,18 @@ int main(int argc, char** argv) {
   compose->add_option("--max-restarts", cp.max_restarts, "restart: on-failure:N, 1..1000 (default 5; Docker reads 0 as no limit)")
       ->check(CLI::Range(1, 1000));
 
+  std::string ct_config, ct_dir, ct_start;
+  security::GenerateOptions ct;
+  auto* certs = cli.add_subcommand("certs", "write DDS-Security certificates, governance and per-participant permissions "
+                                            "for this swarm into DIR (set dds.security: DIR; docs/security.md)");
+  certs->add_option("config", ct_config, "the swarm's YAML config (domain, agents, topology)")->required();
+  certs->add_option("dir", ct_dir, "folder to write (created; its CAs are reused when present)")->required();
+  certs->add_option("--days", ct.days, "validity of the issued certificates and permissions (default 365)")
+      ->check(CLI::Range(1L, 36500L));
+  certs->add_option("--only", ct.only, "issue only these identities (agent-<k>, datagen, monitor), with the folder's CAs")
+      ->delimiter(',');
+  certs->add_option("--not-before", ct_start, "start of the validity, UTC YYYY-MM-DDTHH:MM:SSZ (default: an hour ago)");
+
   runtime::add_log_level_option(cli, log_level, log_format);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   namespace fs = std::filesystem;
@@ -94,6 +108,22 @@ int main(int argc, char** argv) {
         if (!o.flush()) throw std::runtime_error("cannot write " + f.string());
         std::printf("%s\n", f.c_str());
       }
+      return runtime::kExitOk;
+    }
+    if (*certs) {
+      const auto cfg = config::load_config(ct_config);
+      if (!ct_start.empty()) {
+        std::tm tm{};
+        const char* end = strptime(ct_start.c_str(), "%Y-%m-%dT%H:%M:%SZ", &tm);
+        if (end == nullptr || *end != '\0')
+          throw config::ConfigError("--not-before: '" + ct_start + "' is not a UTC time YYYY-MM-DDTHH:MM:SSZ");
+        ct.not_before = timegm(&tm);
+      }
+      const auto rep = security::generate(cfg, ct_dir, ct);
+      std::printf("%s %s: %zu files (%s), identities: %s\n", rep.created_cas ? "created" : "updated", ct_dir.c_str(),
+                  rep.written.size(), rep.created_cas ? "new CAs" : "its CAs reused",
+                  ct.only.empty() ? "all" : CLI::detail::join(ct.only, ",").c_str());
+      std::printf("private keys are mode 0600; the CA keys in %s/private are not needed by any process\n", ct_dir.c_str());
       return runtime::kExitOk;
     }
     if (*compose) {
@@ -118,6 +148,9 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
     return runtime::kExitBadConfig;
   } catch (const core::Error& e) {
+    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
+    return runtime::kExitBadConfig;
+  } catch (const std::invalid_argument& e) {  // an option value (certs --only, --days)
     std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
     return runtime::kExitBadConfig;
   } catch (const std::exception& e) {

@@ -29,6 +29,7 @@
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/subprocess.hpp"
+#include "fdpe/security/security.hpp"
 #include "fdpe/sim/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
@@ -494,7 +495,7 @@ int SwarmApp::run() {
   // On the station when there are hosts: the participant's sockets and threads are made there.
   std::optional<netlab::ScopedNetns> on_station;
   if (lab) on_station.emplace(lab->station());
-  dds::Participant monitor(cfg_.dds, "fdpe-swarm-monitor", pid_base >= 0 ? pid_base + 1 : -1);
+  dds::Participant monitor(cfg_.dds, "fdpe-swarm-monitor", pid_base >= 0 ? pid_base + 1 : -1, security::kMonitorIdentity);
   dds::StatusSubscriber statuses(monitor, cfg_.dds, cfg_.swarm.run_id);
   on_station.reset();
 

@@ -634,7 +634,7 @@ const std::vector<std::string> kDdsKeys = {
     "domain",           "profiles",         "participant_profile", "start_timeout_s", "iteration_timeout_s",
     "end_timeout_s",    "rejoin_timeout_s", "hello_interval_s",    "resend_after_s",  "log_interval_s",
     "liveliness_lease_s", "heartbeat_ms",   "datagen_linger_s",    "interfaces",      "discovery_servers",
-    "announce_period_s"};
+    "announce_period_s", "security"};
 
 /// "a.b.c.d" or "a.b.c.d:port" (what a Discovery Server listens on).
 bool valid_server_address(const std::string& s) {
@@ -690,6 +690,13 @@ void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optiona
     }
   }
   m.read("announce_period_s", d.announce_period_s, Bound::kPositive);
+  if (auto g = m.get("security")) {
+    // A folder from `fdpe-swarm certs`; "" or off = no security. Relative to the YAML's folder.
+    const std::string v = r.string(*g);
+    d.security_dir = v == "off" ? std::string() : v;
+    const std::filesystem::path p(d.security_dir);
+    if (!d.security_dir.empty() && p.is_relative() && base_dir) d.security_dir = (*base_dir / p).lexically_normal().string();
+  }
 }
 
 void cross_check(const Reader& r, const Config& cfg, const Locations& loc) {
@@ -776,6 +783,7 @@ Config parse_impl(const std::string& text, const std::string& source,
       }
     }
     cross_check(r, cfg, loc);
+    cfg.dds.local_participants = cfg.swarm.agents + kSpareParticipants;
   } catch (const YAML::Exception& e) {
     // Not expected (the reader never indexes missing nodes), but keep the one-line contract.
     const int line = e.mark.is_null() || e.mark.line < 0 ? 1 : e.mark.line + 1;

@@ -16,7 +16,7 @@ target_include_directories(fdpe_dds PUBLIC
   $<INSTALL_INTERFACE:include>)
 target_link_libraries(fdpe_dds
   PUBLIC fdpe_core fdpe_net fdpe_runtime
-  PRIVATE fdpe_idl fastrtps fastcdr fdpe_flags)
+  PRIVATE fdpe_idl fastrtps fastcdr fdpe_security fdpe_flags)
 # DdsConfig is a plain struct in fdpe/config/config.hpp; link the loader library when the tree
 # has it (src/config is added before src/dds).
 if(TARGET fdpe_config)

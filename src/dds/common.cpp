@@ -92,15 +92,23 @@ long long now_ns() {
 
 namespace fdpe::dds::detail {
 
-WriterEndpoint::WriterEndpoint(Participant::Impl& p, Endpoint e) : p_(p) {
-  publisher_ = ensure_created(p.participant->create_publisher(fdds::PUBLISHER_QOS_DEFAULT),
+std::string refusal_reason(const Participant::Impl& p) {
+  if (p.identity.empty()) return "inconsistent QoS";
+  return "inconsistent QoS, or not allowed by the DDS-Security permissions of " + p.identity +
+         " (Fast DDS logs the rule as a fastdds line)";
+}
+
+WriterEndpoint::WriterEndpoint(Participant::Impl& p, Endpoint e, const std::string& partition) : p_(p) {
+  fdds::PublisherQos pq = fdds::PUBLISHER_QOS_DEFAULT;
+  if (!partition.empty()) pq.partition().push_back(partition.c_str());
+  publisher_ = ensure_created(p.participant->create_publisher(pq),
                               std::string("cannot create DDS publisher for ") + topic_name(e));
   writer_ = publisher_->create_datawriter(p.topic(e), p.writer_qos(publisher_, e), &listener_,
                                           fdds::StatusMask::publication_matched());
   if (writer_ == nullptr) {
     p.participant->delete_publisher(publisher_);
     throw std::runtime_error(std::string("cannot create DataWriter on ") + topic_name(e) + " (profile " +
-                             writer_profile(e) + "): inconsistent QoS");
+                             writer_profile(e) + "): " + refusal_reason(p));
   }
 }
 

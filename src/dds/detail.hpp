@@ -86,6 +86,11 @@ void apply_config(fdds::DataReaderQos& qos, Endpoint e, const config::DdsConfig&
 Duration_t to_duration(double seconds);
 double to_seconds(const Duration_t& d);
 
+/// Why Fast DDS refused an endpoint, for the one-line error: "inconsistent QoS", or with
+/// DDS-Security on, also "or not allowed by the permissions of <identity>" (Fast DDS logs which
+/// rule as a fastdds line).
+std::string refusal_reason(const Participant::Impl& p);
+
 /// Content filter factory for the trajectory topic: "agent = %0" on the serialized sample
 /// (trajectory.cpp). Registered under kAgentFilterClass in every participant.
 class AgentFilterFactory final : public fdds::IContentFilterFactory {
@@ -116,6 +121,13 @@ class Keepalive {
   std::atomic<Clock::rep> next_{Clock::time_point::max().time_since_epoch().count()};
 };
 
+/// "agent.<k>": the partition of agent k's combine and status writers.
+std::string agent_partition(int k);
+/// "agent.<n>" -> n; -1 for anything else.
+int agent_of_partition(const std::string& p);
+/// What status readers subscribe to: every agent's partition.
+inline constexpr const char* kAllAgentPartitions = "agent.*";
+
 /// A remote DataWriter as announced by discovery.
 struct RemoteWriter {
   std::string topic;
@@ -128,7 +140,14 @@ class DiscoveryListener : public fdds::DomainParticipantListener {
  public:
   void on_publisher_discovery(fdds::DomainParticipant* participant,
                               eprosima::fastrtps::rtps::WriterDiscoveryInfo&& info) override;
+  /// DDS-Security: one log line per remote participant's authentication outcome (refused ones
+  /// at warn: an outsider, another CA, an expired certificate). A log line, like the Fast DDS
+  /// log bridge's, is the one thing done on this thread besides copying.
+  void onParticipantAuthentication(fdds::DomainParticipant* participant,
+                                   eprosima::fastrtps::rtps::ParticipantAuthenticationInfo&& info) override;
   std::optional<RemoteWriter> find(const fdds::InstanceHandle_t& handle) const;
+  /// The agent whose partition ("agent.<n>") the writer `handle` announced, -1 if none or unknown.
+  int agent_of(const fdds::InstanceHandle_t& handle) const;
 
  private:
   mutable std::mutex mu_;
@@ -144,6 +163,7 @@ struct Participant::Impl {
   std::string name;
   std::string qos_source;        ///< XML path, "$FASTRTPS_DEFAULT_PROFILES_FILE (...)" or "built-in"
   bool profiles_loaded = false;  ///< endpoint QoS come from XML profiles when they exist there
+  std::string identity;          ///< the DDS-Security identity; empty when security is off
   detail::DiscoveryListener discovery;  // declared before `participant`: outlives it
   detail::Keepalive keepalive;
   eprosima::fastdds::dds::DomainParticipant* participant = nullptr;
@@ -300,7 +320,8 @@ T* ensure_created(T* p, const std::string& what) {
 /// topics: status, reference).
 class WriterEndpoint {
  public:
-  WriterEndpoint(Participant::Impl& p, Endpoint e);
+  /// `partition`: the publisher's one partition; empty = the default one.
+  WriterEndpoint(Participant::Impl& p, Endpoint e, const std::string& partition = {});
   ~WriterEndpoint();
   WriterEndpoint(const WriterEndpoint&) = delete;
   WriterEndpoint& operator=(const WriterEndpoint&) = delete;
@@ -322,8 +343,11 @@ class WriterEndpoint {
 template <class Wire>
 class ReaderEndpoint {
  public:
-  ReaderEndpoint(Participant::Impl& p, Endpoint e) : p_(p) {
-    subscriber_ = ensure_created(p.participant->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT),
+  /// `partition`: the subscriber's one partition (wildcards allowed); empty = the default one.
+  ReaderEndpoint(Participant::Impl& p, Endpoint e, const std::string& partition = {}) : p_(p) {
+    fdds::SubscriberQos sq = fdds::SUBSCRIBER_QOS_DEFAULT;
+    if (!partition.empty()) sq.partition().push_back(partition.c_str());
+    subscriber_ = ensure_created(p.participant->create_subscriber(sq),
                                  std::string("cannot create DDS subscriber for ") + topic_name(e));
     fdds::StatusMask mask = fdds::StatusMask::data_available();
     mask << fdds::StatusMask::subscription_matched();
@@ -331,7 +355,7 @@ class ReaderEndpoint {
     if (reader_ == nullptr) {
       p.participant->delete_subscriber(subscriber_);
       throw std::runtime_error(std::string("cannot create DataReader on ") + topic_name(e) + " (profile " +
-                               reader_profile(e) + "): inconsistent QoS");
+                               reader_profile(e) + "): " + refusal_reason(p));
     }
   }
   ~ReaderEndpoint() {

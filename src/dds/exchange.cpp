@@ -19,19 +19,8 @@ using Wire = fdpe::wire::CombineMessage;
 
 namespace {
 
-std::string partition_of(int agent) { return "agent." + std::to_string(agent); }
-
-/// "agent.<n>" -> n, else -1.
-int agent_of_partition(const std::string& p) {
-  static const std::string prefix = "agent.";
-  if (p.size() <= prefix.size() || p.compare(0, prefix.size(), prefix) != 0) return -1;
-  int v = 0;
-  for (std::size_t i = prefix.size(); i < p.size(); ++i) {
-    if (p[i] < '0' || p[i] > '9' || v > 100000000) return -1;
-    v = v * 10 + (p[i] - '0');
-  }
-  return v;
-}
+std::string partition_of(int agent) { return detail::agent_partition(agent); }
+using detail::agent_of_partition;
 
 wire::MessageKind to_wire(net::MessageKind k) {
   switch (k) {
@@ -171,7 +160,7 @@ void DdsNeighbourExchange::Impl::create_entities() {
                                         fdds::StatusMask::publication_matched());
   detail::ensure_created(writer, std::string("cannot create DataWriter on ") + detail::topic_name(Endpoint::kCombine) +
                                      " (profile " + detail::writer_profile(Endpoint::kCombine) +
-                                     "): inconsistent QoS, e.g. history depth > resource limits");
+                                     "): " + detail::refusal_reason(p) + " (e.g. history depth > resource limits)");
   // Fast DDS 2.9 asserts AUTOMATIC liveliness per kind rather than per participant (fixed
   // upstream in 2.10+, eProsima/Fast-DDS#4373): one live neighbour keeps a dead one "alive" until
   // the participant lease ends. MANUAL_BY_TOPIC liveliness is tracked per writer, so the
@@ -205,7 +194,7 @@ void DdsNeighbourExchange::Impl::create_entities() {
   reader = subscriber->create_datareader(topic, rq, &reader_listener, mask);
   detail::ensure_created(reader, std::string("cannot create DataReader on ") + detail::topic_name(Endpoint::kCombine) +
                                      " (profile " + detail::reader_profile(Endpoint::kCombine) +
-                                     "): inconsistent QoS, e.g. history depth > resource limits");
+                                     "): " + detail::refusal_reason(p) + " (e.g. history depth > resource limits)");
 }
 
 void DdsNeighbourExchange::Impl::start_keeper(double period_s) {
@@ -472,14 +461,17 @@ core::ExchangeStatus DdsNeighbourExchange::start(const core::IterationTag& resum
   // learned of (their writers matched 2 of 3 readers) until the start timeout. While the
   // handshake is incomplete, the endpoints are announced again every kReannounceS: a new
   // DATA(w)/DATA(r) that the server relays (and simple discovery sends) afresh. Harmless when
-  // nothing was lost: peers that know the endpoint just update its QoS.
+  // nothing was lost: peers that know the endpoint just update its QoS. Not under DDS-Security:
+  // Fast DDS 2.9.1 refuses such updates of a secure endpoint ("Received incompatible update for
+  // WriterQos"), so they would only add warnings.
   constexpr double kReannounceS = 5.0;
+  const bool reannounce = m.p.identity.empty();
   const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(kReannounceS));
   auto next = Clock::now() + period;
   int count = 0;
   return m.wait([&](net::TimePoint now) {
     const core::ExchangeStatus s = m.protocol.start(r, now);
-    if (s == core::ExchangeStatus::kPending && now >= next) {
+    if (reannounce && s == core::ExchangeStatus::kPending && now >= next) {
       m.reannounce(++count);
       next = now + period;
     }

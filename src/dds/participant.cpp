@@ -4,15 +4,20 @@
 #include <fastdds/dds/log/Log.hpp>
 #include <fastdds/dds/topic/TypeSupport.hpp>
 #include <fastdds/rtps/builtin/data/WriterProxyData.h>
+#include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
+#include <fastrtps/utils/IPLocator.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <memory>
 #include <set>
+#include <sstream>
 #include <stdexcept>
 
 #include "detail.hpp"
 #include "fdpePubSubTypes.h"
 #include "fdpe/runtime/log.hpp"
+#include "fdpe/security/security.hpp"
 
 namespace fdpe::dds {
 
@@ -44,11 +49,14 @@ class JsonLogBridge : public fdds::LogConsumer {
   // stand out: partitions keep non-neighbours apart by design (Fast DDS reports each such pair
   // as "INCOMPATIBLE QOS ... Different Partitions", O(K^2) lines per swarm); deleting matched
   // endpoints at shutdown; and the one SHM buffer recycled when two participants connect
-  // (Fast DDS issue #6206, seen with any segment size; the message is repaired by reliability).
+  // (Fast DDS issue #6206, seen with any segment size; the message is repaired by reliability);
+  // and, under DDS-Security, a secure submessage that arrives before its endpoint's key material
+  // (thousands per start while the keys are exchanged; dropped and repaired by reliability).
   static bool expected(const std::string& m) {
     return m.find("Different Partitions") != std::string::npos ||
            m.find("Automatically unmatching on ~WriterProxy") != std::string::npos ||
-           m.find("Buffer is being invalidated, segment_size may be insufficient") != std::string::npos;
+           m.find("Buffer is being invalidated, segment_size may be insufficient") != std::string::npos ||
+           m.find("No key material yet") != std::string::npos;
   }
 };
 
@@ -93,6 +101,44 @@ void DiscoveryListener::on_publisher_discovery(fdds::DomainParticipant*,
   writers_[handle] = std::move(w);
 }
 
+void DiscoveryListener::onParticipantAuthentication(fdds::DomainParticipant*,
+                                                    eprosima::fastrtps::rtps::ParticipantAuthenticationInfo&& info) {
+  using Status = eprosima::fastrtps::rtps::ParticipantAuthenticationInfo::AUTHENTICATION_STATUS;
+  std::ostringstream guid;
+  guid << info.guid.guidPrefix;
+  if (info.status == Status::AUTHORIZED_PARTICIPANT)
+    runtime::log_info("participant_authenticated", {{"participant", guid.str()}});
+  else
+    runtime::log_warn("participant_refused", {{"participant", guid.str()},
+                                              {"reason", "authentication or permissions failed (Fast DDS logs why)"}});
+}
+
+std::string agent_partition(int k) { return "agent." + std::to_string(k); }
+
+int agent_of_partition(const std::string& p) {
+  static const std::string prefix = "agent.";
+  if (p.size() <= prefix.size() || p.compare(0, prefix.size(), prefix) != 0) return -1;
+  int v = 0;
+  for (std::size_t i = prefix.size(); i < p.size(); ++i) {
+    if (p[i] < '0' || p[i] > '9' || v > 100000000) return -1;
+    v = v * 10 + (p[i] - '0');
+  }
+  return v;
+}
+
+int DiscoveryListener::agent_of(const fdds::InstanceHandle_t& handle) const {
+  const auto w = find(handle);
+  if (!w) return -1;
+  int agent = -1;
+  for (const auto& part : w->partitions) {
+    const int n = agent_of_partition(part);
+    if (n < 0) continue;
+    if (agent >= 0 && n != agent) return -1;  // speaks for two agents: for neither
+    agent = n;
+  }
+  return agent;
+}
+
 std::optional<RemoteWriter> DiscoveryListener::find(const fdds::InstanceHandle_t& handle) const {
   std::lock_guard<std::mutex> lk(mu_);
   auto it = writers_.find(handle);
@@ -102,7 +148,71 @@ std::optional<RemoteWriter> DiscoveryListener::find(const fdds::InstanceHandle_t
 
 }  // namespace detail
 
-Participant::Participant(const config::DdsConfig& cfg, const std::string& name, int participant_id)
+namespace {
+
+/// Turns on the three builtin plugins for `identity`'s files in cfg.security_dir, after checking
+/// them. Returns the dds_security log fields.
+nlohmann::json apply_security(fdds::DomainParticipantQos& qos, const config::DdsConfig& cfg, const std::string& name,
+                              const std::string& identity, int participant_id) {
+  if (identity.empty())
+    throw std::runtime_error("dds.security is set but participant '" + name + "' has no security identity");
+  const security::Files f = security::files_of(cfg.security_dir, identity);
+  const security::Checked c = security::check_participant(f, std::time(nullptr));
+  for (const auto& w : c.warnings) runtime::log_warn("dds_security_warning", {{"identity", identity}, {"problem", w}});
+  auto file = [](const std::filesystem::path& p) { return "file://" + std::filesystem::absolute(p).lexically_normal().string(); };
+  auto& props = qos.properties().properties();
+  auto set = [&](const std::string& k, const std::string& v) { props.emplace_back(k, v); };
+  set("dds.sec.auth.plugin", "builtin.PKI-DH");
+  set("dds.sec.auth.builtin.PKI-DH.identity_ca", file(f.identity_ca));
+  set("dds.sec.auth.builtin.PKI-DH.identity_certificate", file(f.certificate));
+  set("dds.sec.auth.builtin.PKI-DH.private_key", file(f.private_key));
+  set("dds.sec.access.plugin", "builtin.Access-Permissions");
+  set("dds.sec.access.builtin.Access-Permissions.permissions_ca", file(f.permissions_ca));
+  set("dds.sec.access.builtin.Access-Permissions.governance", file(f.governance));
+  set("dds.sec.access.builtin.Access-Permissions.permissions", file(f.permissions));
+  set("dds.sec.crypto.plugin", "builtin.AES-GCM-GMAC");
+  // Fast DDS 2.9.1 races when two receive threads (multicast and unicast metatraffic) process
+  // discovery at once under security: SecurityManager::match_builtin_endpoints fills one shared
+  // temporary proxy (fixed in 2.9.2, eProsima/Fast-DDS#3373), and a pair of participants then
+  // never finishes its authentication handshake (measured: 10 agents, 3 starts in 4 stalled).
+  // So secure participants discover over one unicast socket: on one host the loopback ports of
+  // every participant id in use; across hosts, Discovery Servers (unicast already).
+  std::string discovery = "unicast";
+  if (cfg.discovery_servers.empty()) {
+    if (cfg.interfaces == config::DdsConfig::Interfaces::kLoopback) {
+      auto& b = qos.wire_protocol().builtin;
+      eprosima::fastrtps::rtps::Locator_t loopback;
+      eprosima::fastrtps::rtps::IPLocator::setIPv4(loopback, 127, 0, 0, 1);
+      b.metatrafficUnicastLocatorList.clear();
+      b.metatrafficUnicastLocatorList.push_back(loopback);
+      b.metatrafficMulticastLocatorList.clear();
+      b.initialPeersList.clear();
+      b.initialPeersList.push_back(loopback);
+      const int range = (cfg.local_participants > 0 ? cfg.local_participants : 32) + std::max(participant_id, 0);
+      for (auto& t : qos.transport().user_transports)
+        if (auto udp = std::dynamic_pointer_cast<eprosima::fastdds::rtps::UDPv4TransportDescriptor>(t)) {
+          auto copy = std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>(*udp);
+          copy->maxInitialPeersRange = static_cast<std::uint32_t>(range);
+          t = copy;
+        }
+      discovery = "loopback unicast, participant ids 0.." + std::to_string(range - 1);
+    } else {
+      discovery = "multicast";
+      runtime::log_warn("dds_security_multicast_discovery",
+                        {{"identity", identity},
+                         {"problem", "Fast DDS 2.9.1 can stall authentication when discovery arrives on multicast and "
+                                     "unicast at once (eProsima/Fast-DDS#3373)"},
+                         {"remedy", "set dds.discovery_servers (docs/security.md)"}});
+    }
+  }
+  return {{"identity", identity}, {"subject", c.subject}, {"certificate_expires", security::format_utc(c.not_after)},
+          {"folder", cfg.security_dir}, {"discovery", discovery}};
+}
+
+}  // namespace
+
+Participant::Participant(const config::DdsConfig& cfg, const std::string& name, int participant_id,
+                         const std::string& identity)
     : impl_(std::make_unique<Impl>()) {
   impl_->cfg = cfg;
   impl_->name = name;
@@ -140,6 +250,11 @@ Participant::Participant(const config::DdsConfig& cfg, const std::string& name, 
     impl_->qos_source = "built-in";
   }
   const std::string discovery = detail::apply_discovery(qos, cfg);
+  nlohmann::json sec = "off";
+  if (!cfg.security_dir.empty()) {
+    sec = apply_security(qos, cfg, name, identity, participant_id);
+    impl_->identity = identity;
+  }
   qos.name(name);
   if (participant_id >= 0) qos.wire_protocol().participant_id = participant_id;
 
@@ -149,12 +264,14 @@ Participant::Participant(const config::DdsConfig& cfg, const std::string& name, 
     fdds::Log::Flush();
     throw std::runtime_error("cannot create DDS participant '" + name + "' on domain " + std::to_string(cfg.domain) +
                              " (QoS from " + impl_->qos_source +
-                             "): invalid QoS or no free participant id/ports; Fast DDS logs the reason as a fastdds line");
+                             "): invalid QoS" + (impl_->identity.empty() ? std::string() : ", DDS-Security refused the credentials of " + impl_->identity) +
+                             " or no free participant id/ports; Fast DDS logs the reason as a fastdds line");
   }
   runtime::log_info("dds_participant", {{"name", name},
                                         {"domain", cfg.domain},
                                         {"qos_source", impl_->qos_source},
                                         {"discovery", discovery},
+                                        {"security", sec},
                                         {"participant_id", qos.wire_protocol().participant_id}});
 }
 
@@ -171,6 +288,7 @@ const std::string& Participant::name() const { return impl_->name; }
 int Participant::domain() const { return impl_->cfg.domain; }
 const std::string& Participant::qos_source() const { return impl_->qos_source; }
 const config::DdsConfig& Participant::config() const { return impl_->cfg; }
+bool Participant::secure() const { return !impl_->cfg.security_dir.empty(); }
 void Participant::set_keepalive(double period_s, std::function<void()> ping) {
   impl_->keepalive.set(period_s, std::move(ping));
 }

@@ -12,17 +12,21 @@ using detail::Endpoint;
 using Wire = fdpe::wire::AgentStatus;
 
 struct StatusPublisher::Impl {
+  int agent;
   detail::WriterEndpoint w;
   Wire out;
-  explicit Impl(Participant::Impl& p) : w(p, Endpoint::kStatus) {}
+  Impl(Participant::Impl& p, int a) : agent(a), w(p, Endpoint::kStatus, detail::agent_partition(a)) {}
 };
 
-StatusPublisher::StatusPublisher(Participant& participant, const config::DdsConfig&)
-    : impl_(std::make_unique<Impl>(participant.impl())) {}
+StatusPublisher::StatusPublisher(Participant& participant, const config::DdsConfig&, int agent)
+    : impl_(std::make_unique<Impl>(participant.impl(), agent)) {}
 
 StatusPublisher::~StatusPublisher() = default;
 
 void StatusPublisher::publish(const AgentStatus& s) {
+  if (s.agent != impl_->agent)
+    throw core::InvalidArgument("the status writer of agent " + std::to_string(impl_->agent) +
+                                " cannot publish the status of agent " + std::to_string(s.agent));
   detail::check_bounded("status run_id", s.run_id, detail::kMaxRunId);
   detail::check_bounded("status state", s.state, detail::kMaxState);
   detail::check_bounded("status theta", s.theta.size(), detail::kMaxVector);
@@ -52,8 +56,10 @@ struct StatusSubscriber::Impl {
   std::string run_id;
   detail::ReaderEndpoint<Wire> r;
   StatusMap map;
-  Impl(Participant::Impl& p, const config::DdsConfig& c, std::string rid)
-      : cfg(c), run_id(std::move(rid)), r(p, Endpoint::kStatus) {}
+  Participant::Impl& p;
+  std::uint64_t rejected = 0;
+  Impl(Participant::Impl& pi, const config::DdsConfig& c, std::string rid)
+      : cfg(c), run_id(std::move(rid)), r(pi, Endpoint::kStatus, detail::kAllAgentPartitions), p(pi) {}
 
   /// Moves queued statuses into the map; true when something changed.
   bool drain() {
@@ -64,6 +70,17 @@ struct StatusSubscriber::Impl {
         runtime::log_debug("sample_ignored", {{"topic", detail::topic_name(Endpoint::kStatus)},
                                               {"reason", "other_run_id"},
                                               {"run_id", w.run_id().to_string()}});
+        continue;
+      }
+      // Bound to the writer: its partition names the one agent it may speak for.
+      const int owner = p.discovery.agent_of(rec.writer);
+      if (owner != w.agent()) {
+        if (++rejected <= 20 || rejected % 1000 == 0)
+          runtime::log_warn("sample_rejected", {{"topic", detail::topic_name(Endpoint::kStatus)},
+                                                {"reason", "sender_mismatch"},
+                                                {"sender", w.agent()},
+                                                {"writer_partition_agent", owner},
+                                                {"rejected_total", rejected}});
         continue;
       }
       AgentStatus s;

@@ -129,7 +129,7 @@ TrajectoryPublisher::TrajectoryPublisher(Participant& participant, const config:
                                             fdds::StatusMask::publication_matched());
   detail::ensure_created(m.writer, std::string("cannot create DataWriter on ") +
                                        detail::topic_name(Endpoint::kTrajectory) + " (profile " +
-                                       detail::writer_profile(Endpoint::kTrajectory) + "): inconsistent QoS");
+                                       detail::writer_profile(Endpoint::kTrajectory) + "): " + detail::refusal_reason(m.p));
 }
 
 TrajectoryPublisher::~TrajectoryPublisher() = default;
@@ -267,7 +267,7 @@ TrajectorySubscriber::TrajectorySubscriber(Participant& participant, const confi
                                              &m.listener, mask);
   detail::ensure_created(m.reader, std::string("cannot create DataReader on ") +
                                        detail::topic_name(Endpoint::kTrajectory) + " (profile " +
-                                       detail::reader_profile(Endpoint::kTrajectory) + "): inconsistent QoS");
+                                       detail::reader_profile(Endpoint::kTrajectory) + "): " + detail::refusal_reason(m.p));
 }
 
 TrajectorySubscriber::~TrajectorySubscriber() = default;

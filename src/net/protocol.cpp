@@ -11,7 +11,7 @@ namespace fdpe::net {
 
 namespace {
 
-constexpr std::uint64_t kRejectLogBurst = 20;  // log every rejection up to this many, then 1 in 1000
+constexpr std::uint64_t kRejectLogBurst = 20;  // per reason: log every rejection up to this many, then 1 in 1000
 constexpr double kMaxBackoffFactor = 8.0;
 
 Clock::duration seconds(double s) {
@@ -92,7 +92,8 @@ void PeerProtocol::reject(const char* reason, const PeerMessage& m, const char* 
   // Every drop has its own counter; outside_window is counted by the caller.
   const bool window = std::string(reason) == "outside_window";
   const std::uint64_t n = window ? counters_.outside_window : ++counters_.rejected;
-  if (n > kRejectLogBurst && n % 1000 != 0) return;
+  const std::uint64_t of_reason = ++rejected_by_reason_[reason];
+  if (of_reason > kRejectLogBurst && of_reason % 1000 != 0) return;
   nlohmann::json f = {{"reason", reason},
                       {"kind", to_string(m.kind)},
                       {"sender", m.agent},

@@ -439,7 +439,8 @@ TEST(DdsTrajectory, MalformedSamplesAreRejectedWithoutCrashing) {
 TEST(DdsStatus, LatestPerAgentAndWaitUntil) {
   auto cfg = test_config();
   fdpe::dds::Participant pa(cfg, "agents");
-  fdpe::dds::StatusPublisher pub(pa, cfg);
+  std::vector<std::unique_ptr<fdpe::dds::StatusPublisher>> pubs;
+  for (int k = 0; k < 3; ++k) pubs.push_back(std::make_unique<fdpe::dds::StatusPublisher>(pa, cfg, k));
   fdpe::dds::Participant mon(cfg, "monitor");
   fdpe::dds::StatusSubscriber sub(mon, cfg, "run-s");
   for (int k = 0; k < 3; ++k) {
@@ -448,19 +449,20 @@ TEST(DdsStatus, LatestPerAgentAndWaitUntil) {
     s.run_id = "run-s";
     s.incarnation = 0x100000000ULL + static_cast<std::uint64_t>(k);
     s.state = "running";
-    pub.publish(s);
+    pubs[static_cast<std::size_t>(k)]->publish(s);
     s.state = "done";
     s.epoch = 2000;
     s.theta = {-7.0953 - k, -1.36152, -4.45261};
     s.sq_error = 1e-14;
     s.sq_emp_error = std::nan("");
-    pub.publish(s);
+    pubs[static_cast<std::size_t>(k)]->publish(s);
   }
   fdpe::dds::AgentStatus other;
   other.agent = 9;
   other.run_id = "run-other";
   other.state = "done";
-  pub.publish(other);
+  fdpe::dds::StatusPublisher pub9(pa, cfg, 9);
+  pub9.publish(other);
   const bool ok = sub.wait_until(
       [](const fdpe::dds::StatusSubscriber::StatusMap& m) {
         int done = 0;
@@ -478,7 +480,10 @@ TEST(DdsStatus, LatestPerAgentAndWaitUntil) {
   EXPECT_GT(m.at(0).timestamp_ns, 0);
   fdpe::dds::AgentStatus bad;
   bad.state = std::string(33, 's');
-  EXPECT_THROW(pub.publish(bad), fdpe::core::InvalidArgument);
+  EXPECT_THROW(pubs[0]->publish(bad), fdpe::core::InvalidArgument);
+  bad.state = "done";
+  bad.agent = 1;  // agent 0's writer cannot speak for agent 1
+  EXPECT_THROW(pubs[0]->publish(bad), fdpe::core::InvalidArgument);
   fdpe::core::StopSource stop;
   stop.request_stop();
   EXPECT_FALSE(sub.wait_until([](const auto&) { return false; }, 30, stop.token()));

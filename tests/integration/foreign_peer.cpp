@@ -9,6 +9,16 @@
 //                   "agent.<as-agent>", claiming to be that agent: what a hostile or broken
 //                   writer could do to a neighbour's round buffer.
 //
+// Under DDS-Security (--security DIR --identity ID) it is a compromised or misconfigured
+// participant with that identity's credentials:
+//   --mode flood --incarnation N  writes without learning (its identity may not read there);
+//                   --writer-agent W puts the writer in partition "agent.<W>" while the
+//                   messages claim --as-agent (a forged sender id), --phi ok|nan|short picks
+//                   what the vectors carry.
+//   --mode status   writes one AgentStatus claiming --as-agent from a status writer in
+//                   partition "agent.<W>".
+// A writer the permissions refuse exits 4 with {"denied":...} on stdout.
+//
 // Prints {"ready":true} on stdout once its endpoint is created and, for the reader, matched;
 // exits 0 on SIGTERM/SIGINT (reader) or after the flood.
 #include <CLI/CLI.hpp>
@@ -18,8 +28,13 @@
 #include <fastdds/dds/subscriber/SampleInfo.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 
+#include <fastdds/dds/log/Log.hpp>
+
 #include <atomic>
+#include <chrono>
+#include <cmath>
 #include <condition_variable>
+#include <memory>
 #include <cstdio>
 #include <mutex>
 #include <algorithm>
@@ -41,8 +56,10 @@ class CountingListener : public fdds::DataReaderListener {
   void on_data_available(fdds::DataReader* r) override {
     fdpe::wire::CombineMessage m;
     fdds::SampleInfo info;
-    while (r->take_next_sample(&m, &info) == ReturnCode_t::RETCODE_OK) ++taken;
+    while (r->take_next_sample(&m, &info) == ReturnCode_t::RETCODE_OK)
+      if (!info.valid_data || m.incarnation() != ignored) ++taken;
   }
+  std::uint64_t ignored = 0;  ///< samples with this incarnation are not counted (another tool's)
   void on_subscription_matched(fdds::DataReader*, const fdds::SubscriptionMatchedStatus& s) override {
     matched = s.current_count;
   }
@@ -51,16 +68,45 @@ class CountingListener : public fdds::DataReaderListener {
   std::atomic<int> matched{0};
 };
 
+/// Counts the readers a writer matched, for the floods: under DDS-Security matching follows the
+/// authentication handshake, and what is written before it reaches nobody.
+class MatchListener : public fdds::DataWriterListener {
+ public:
+  void on_publication_matched(fdds::DataWriter*, const fdds::PublicationMatchedStatus& s) override {
+    std::lock_guard<std::mutex> lk(mu);
+    matched = s.current_count;
+    cv.notify_all();
+  }
+  /// Whether at least one reader matched within timeout_s.
+  bool wait(double timeout_s) {
+    std::unique_lock<std::mutex> lk(mu);
+    return cv.wait_for(lk, std::chrono::duration<double>(timeout_s), [&] { return matched > 0; });
+  }
+  std::mutex mu;
+  std::condition_variable cv;
+  int matched = 0;
+};
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"fdpe-test-foreign: a non-agent participant for the durability tests"};
   fdpe::config::DdsConfig cfg;
   std::string mode = "reader", run_id;
-  int as_agent = 0, count = 100000, from_epoch = 1000, to_epoch = 1999;
+  int as_agent = 0, count = 100000, from_epoch = 1000, to_epoch = 1999, writer_agent = -1;
+  std::string identity, phi = "ok", read_partition = "agent.*";
+  std::uint64_t given_incarnation = 0;
   app.add_option("--domain", cfg.domain)->required();
   app.add_option("--profiles", cfg.profiles_file);
-  app.add_option("--mode", mode)->check(CLI::IsMember({"reader", "flood"}));
+  app.add_option("--mode", mode)->check(CLI::IsMember({"reader", "flood", "status"}));
+  app.add_option("--security", cfg.security_dir, "a folder of fdpe-swarm certs (DDS-Security on)");
+  app.add_option("--identity", identity, "the identity whose credentials it uses (agent-3, monitor, ...)");
+  std::uint64_t ignore_incarnation = 0;
+  app.add_option("--ignore-incarnation", ignore_incarnation, "reader: do not count samples with this incarnation");
+  app.add_option("--read-partition", read_partition, "reader: the partition it subscribes to (default agent.*)");
+  app.add_option("--incarnation", given_incarnation, "flood: forge this incarnation instead of learning it");
+  app.add_option("--writer-agent", writer_agent, "the writer's partition agent.<W> (default: --as-agent)");
+  app.add_option("--phi", phi, "flood: ok (6 finite values), nan, short (3 values)")->check(CLI::IsMember({"ok", "nan", "short"}));
   app.add_option("--run-id", run_id)->required();
   app.add_option("--as-agent", as_agent);
   app.add_option("--liveliness-lease", cfg.liveliness_lease_s, "the swarm's dds.liveliness_lease_s (QoS must match)");
@@ -79,15 +125,53 @@ int main(int argc, char** argv) {
     cv.notify_all();
   });
 
-  fdpe::dds::Participant p(cfg, "fdpe-test-foreign");
-  auto& pi = p.impl();
+  if (writer_agent < 0) writer_agent = as_agent;
+  const std::string writer_partition = "agent." + std::to_string(writer_agent);
+  std::unique_ptr<fdpe::dds::Participant> owned;
+  try {
+    owned = std::make_unique<fdpe::dds::Participant>(cfg, "fdpe-test-foreign", -1, identity);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "fdpe-test-foreign: %s\n", e.what());
+    return 2;
+  }
+  auto& pi = owned->impl();
+  auto denied = [&](const char* what) {
+    fdds::Log::Flush();
+    std::printf("{\"denied\":\"%s\",\"partition\":\"%s\"}\n", what, writer_partition.c_str());
+    std::fflush(stdout);
+    return 4;
+  };
+  if (mode == "status") {
+    fdds::PublisherQos pq;
+    pq.partition().push_back(writer_partition.c_str());
+    auto* pub = pi.participant->create_publisher(pq);
+    MatchListener matched;
+    auto* writer = pub->create_datawriter(pi.topic(Endpoint::kStatus), pi.writer_qos(pub, Endpoint::kStatus), &matched,
+                                          fdds::StatusMask::publication_matched());
+    if (writer == nullptr) return denied("status writer");
+    std::printf("{\"ready\":true,\"matched\":%s}\n", matched.wait(120) ? "true" : "false");
+    std::fflush(stdout);
+    fdpe::wire::AgentStatus st;
+    st.agent(as_agent);
+    st.run_id(run_id);
+    st.state("failed");  // a forged "failed": the generator would stop waiting for that agent
+    st.epoch(1);
+    writer->write(&st);
+    // Until a reader has it (or the stop): the test ends it once the swarm finished.
+    std::unique_lock<std::mutex> lk(mu);
+    cv.wait(lk, [&] { return stop.stop_requested(); });
+    pub->delete_datawriter(writer);
+    pi.participant->delete_publisher(pub);
+    return 0;
+  }
   if (mode == "reader") {
     fdds::SubscriberQos sq;
-    sq.partition().push_back("agent.*");
+    sq.partition().push_back(read_partition.c_str());
     auto* sub = pi.participant->create_subscriber(sq);
     CountingListener listener;
+    listener.ignored = ignore_incarnation;
     auto* reader = sub->create_datareader(pi.topic(Endpoint::kCombine), pi.reader_qos(sub, Endpoint::kCombine), &listener);
-    if (reader == nullptr) return 1;
+    if (reader == nullptr) return owned->secure() ? denied("combine reader") : 1;
     std::printf("{\"ready\":true}\n");
     std::fflush(stdout);
     std::unique_lock<std::mutex> lk(mu);
@@ -100,8 +184,8 @@ int main(int argc, char** argv) {
   }
 
   // Learn the impersonated agent's incarnation from one of its messages.
-  std::uint64_t incarnation = 0;
-  {
+  std::uint64_t incarnation = given_incarnation;
+  if (incarnation == 0) {
     fdds::SubscriberQos sq;
     sq.partition().push_back(("agent." + std::to_string(as_agent)).c_str());
     auto* sub = pi.participant->create_subscriber(sq);
@@ -123,13 +207,18 @@ int main(int argc, char** argv) {
     }
   }
   fdds::PublisherQos pq;
-  pq.partition().push_back(("agent." + std::to_string(as_agent)).c_str());
+  pq.partition().push_back(writer_partition.c_str());
   auto* pub = pi.participant->create_publisher(pq);
   // The agents' own writer QoS (profile and config), so that their readers match; KEEP_LAST:
   // the flood never waits for anyone.
-  auto* writer = pub->create_datawriter(pi.topic(Endpoint::kCombine), pi.writer_qos(pub, Endpoint::kCombine));
-  if (writer == nullptr) return 1;
-  std::printf("{\"ready\":true}\n");
+  MatchListener matched;
+  auto* writer = pub->create_datawriter(pi.topic(Endpoint::kCombine), pi.writer_qos(pub, Endpoint::kCombine), &matched,
+                                        fdds::StatusMask::publication_matched());
+  if (writer == nullptr) return owned->secure() ? denied("combine writer") : 1;
+  // With credentials, wait until a neighbour matched (the flood targets it); without, nobody ever
+  // will under security, and the flood is written blind.
+  const bool any = owned->secure() ? matched.wait(120) : true;
+  std::printf("{\"ready\":true,\"matched\":%s}\n", any ? "true" : "false");
   std::fflush(stdout);
   fdpe::wire::CombineMessage m;
   m.agent(as_agent);
@@ -138,13 +227,21 @@ int main(int argc, char** argv) {
   m.incarnation(incarnation);  // the real agent's: the forgeries pass the identity checks
   m.target(-1);
   m.cause(-1);
-  m.phi({1, 2, 3, 4, 5, 6});
+  if (phi == "nan")
+    m.phi({1, 2, std::nan(""), 4, 5, 6});
+  else if (phi == "short")
+    m.phi({1, 2, 3});
+  else
+    m.phi({1, 2, 3, 4, 5, 6});
   for (int i = 0; i < count; ++i) {
     m.run(0);
     m.epoch(from_epoch + (i / 30) % std::max(1, to_epoch - from_epoch + 1));  // far in the future
     m.iteration(i % 30);
     writer->write(&m);
   }
+  // Delivered before the writer goes (a deleted writer's unsent samples are lost); the receivers
+  // acknowledge what they rejected too.
+  writer->wait_for_acknowledgments(fdpe::dds::detail::Duration_t(30, 0));
   std::printf("{\"written\":%d}\n", count);
   pub->delete_datawriter(writer);
   pi.participant->delete_publisher(pub);

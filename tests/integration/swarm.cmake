@@ -58,3 +58,17 @@ add_executable(test_netlab integration/test_netlab.cpp)
 target_link_libraries(test_netlab PRIVATE fdpe_netlab fdpe_runtime GTest::gtest_main fdpe_flags)
 gtest_add_tests(TARGET test_netlab TEST_LIST netlab_tests)
 set_tests_properties(${netlab_tests} PROPERTIES LABELS "integration;hosts" TIMEOUT 300)
+
+# DDS-Security: certificates from `fdpe-swarm certs`, a secure swarm, outsiders and a compromised
+# agent (fdpe-test-foreign with agent 3's credentials), refused credentials.
+add_executable(test_security integration/test_security.cpp)
+target_link_libraries(test_security PRIVATE fdpe_sim fdpe_report fdpe_runtime GTest::gtest_main nlohmann_json::nlohmann_json
+                      fdpe_flags)
+target_compile_definitions(test_security PRIVATE
+  FDPE_CONFIG_DIR="${FDPE_SOURCE_DIR}/config"
+  FDPE_AGENT_BIN="$<TARGET_FILE:fdpe-agent>"
+  FDPE_SWARM_BIN="$<TARGET_FILE:fdpe-swarm>"
+  FDPE_FOREIGN_BIN="$<TARGET_FILE:fdpe-test-foreign>")
+add_dependencies(test_security fdpe-agent fdpe-datagen fdpe-swarm fdpe-test-foreign)
+gtest_add_tests(TARGET test_security TEST_LIST security_tests)
+set_tests_properties(${security_tests} PROPERTIES LABELS "integration;swarm;security" TIMEOUT 900)

@@ -105,7 +105,16 @@ struct DdsConfig {
   /// Participant announcements (SPDP) every this long after the initial burst; a peer missed
   /// at first (a restart, a lost announcement) is found within about one period.
   double announce_period_s = 2.0;
+  /// DDS-Security (docs/security.md): a folder written by `fdpe-swarm certs`, holding the CAs,
+  /// the signed governance and each participant's certificate, key and signed permissions.
+  /// Empty = off (YAML: omitted, "" or off). Relative paths are relative to the YAML's folder.
+  std::string security_dir;
+  /// Derived, not read from YAML: the most participants of this swarm on one host (agents,
+  /// datagen, the launcher's monitor, and kSpareParticipants for monitors and tools). The
+  /// loader sets it to swarm.agents + kSpareParticipants; 0 = unknown (fdpe_dds assumes 32).
+  int local_participants = 0;
 };
+inline constexpr int kSpareParticipants = 8;
 
 struct Config {
   std::string source = "<memory>";  ///< file the config came from (for messages)

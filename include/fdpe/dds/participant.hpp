@@ -29,9 +29,14 @@ class Participant {
   /// Creates the participant on cfg.domain, named `name` (e.g. "fdpe-agent-3").
   /// `participant_id` < 0 lets Fast DDS choose a free RTPS participant id (ports); >= 0 fixes it,
   /// which is how more than ~120 participants per host and domain are run (docs/dds.md).
+  /// With cfg.security_dir set, the participant authenticates as `identity` (security::
+  /// identities(): "agent-3", "datagen", "monitor") with the PKI-DH, Access-Permissions and
+  /// AES-GCM-GMAC plugins; its files are checked first (security::check_participant()).
   /// Throws std::runtime_error with a one-line message (unreadable profiles file, unknown
-  /// profile, participant creation failure such as ports exhausted).
-  Participant(const config::DdsConfig& cfg, const std::string& name, int participant_id = -1);
+  /// profile, a security file missing, expired or signed by another CA, no identity given,
+  /// participant creation failure such as ports exhausted).
+  Participant(const config::DdsConfig& cfg, const std::string& name, int participant_id = -1,
+              const std::string& identity = {});
   /// delete_contained_entities(), then delete_participant(). Endpoint objects created on this
   /// participant must be destroyed first.
   ~Participant();
@@ -44,6 +49,8 @@ class Participant {
   /// or "built-in".
   const std::string& qos_source() const;
   const config::DdsConfig& config() const;
+  /// Whether DDS-Security is on (cfg.security_dir set).
+  bool secure() const;
 
   /// Every wait of an endpoint built on this participant (data, acknowledgements, statuses, the
   /// exchange's barriers and rounds) wakes at least every `period_s` to call `ping` on the

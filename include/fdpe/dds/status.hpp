@@ -2,6 +2,11 @@
 // Status I/O: every agent publishes its progress and result, keyed by agent id, RELIABLE +
 // TRANSIENT_LOCAL (latest per agent), so the data generator and monitors joining late see the
 // current state of each agent. Topic "fdpe_status".
+//
+// Agent k's writer lives in partition "agent.<k>" and readers subscribe to "agent.*": a status
+// claiming agent j from a writer outside "agent.<j>" is rejected (sample_rejected, reason
+// sender_mismatch). With DDS-Security the permissions grant partition agent.<k> to agent k's
+// certificate only, so each status is bound to the identity that sent it (docs/security.md).
 #include <atomic>
 #include <cstdint>
 #include <functional>
@@ -35,14 +40,16 @@ struct AgentStatus {
 /// Agent side. One thread uses it.
 class StatusPublisher {
  public:
-  /// Throws std::runtime_error when Fast DDS refuses the writer.
-  StatusPublisher(Participant& participant, const config::DdsConfig& cfg);
+  /// The status writer of agent `agent` (partition "agent.<agent>"). Throws std::runtime_error
+  /// when Fast DDS refuses the writer (also a permission denied under DDS-Security).
+  StatusPublisher(Participant& participant, const config::DdsConfig& cfg, int agent);
   ~StatusPublisher();
   StatusPublisher(const StatusPublisher&) = delete;
   StatusPublisher& operator=(const StatusPublisher&) = delete;
 
   /// Writes `s` (replacing the previous status of s.agent). Throws core::InvalidArgument when
-  /// a field exceeds its wire bound, std::runtime_error when the write fails.
+  /// a field exceeds its wire bound or s.agent is not this writer's agent, std::runtime_error
+  /// when the write fails.
   void publish(const AgentStatus& s);
   int matched_readers() const;
   /// Waits until every matched reader acknowledged the last status. False on timeout or *stop.

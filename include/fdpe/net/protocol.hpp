@@ -15,6 +15,7 @@
 #include <chrono>
 #include <cstdint>
 #include <deque>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -256,6 +257,9 @@ class PeerProtocol {
   bool have_restored_ = false;
   int lost_agent_ = -1;
   ProtocolCounters counters_;
+  /// Rejections per reason, for the log's rate limit: each reason gets its own burst, so a flood
+  /// of one kind does not hide the first samples of another.
+  std::map<std::string, std::uint64_t> rejected_by_reason_;
 };
 
 }  // namespace fdpe::net

@@ -1,0 +1,107 @@
+#pragma once
+// DDS-Security for a swarm (docs/security.md): the identities a swarm's participants hold, the
+// governance and permissions documents derived from its topology, the certificates and signed
+// documents `fdpe-swarm certs` writes (OpenSSL's libcrypto: ECDSA P-256 keys, X.509 v3
+// certificates, S/MIME signatures), and the checks a participant runs on its files before Fast
+// DDS sees them, so that a wrong file gives one line that names it.
+//
+// Folder layout (dds.security in the YAML points at DIR):
+//   DIR/identity_ca.pem, DIR/permissions_ca.pem    the two CA certificates (public)
+//   DIR/governance.p7s (+ governance.xml)          the domain's governance, signed
+//   DIR/<identity>/cert.pem, key.pem (0600)        one identity per participant
+//   DIR/<identity>/permissions.p7s (+ .xml)        its permissions, signed
+//   DIR/private/identity_ca.key.pem, permissions_ca.key.pem (0600, folder 0700): the CA keys;
+//                                                  no process reads them, keep them off robots
+// Identities: "agent-<k>" for agent k, "datagen", "monitor" (fdpe-monitor and the launcher's
+// own status reader). Certificate subject "O=FDPE, CN=<identity>".
+//
+// Thread safety: every function is safe to call from several threads on distinct folders.
+#include <ctime>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "fdpe/config/config.hpp"
+#include "fdpe/core/errors.hpp"
+
+namespace fdpe::security {
+
+inline constexpr const char* kDatagenIdentity = "datagen";
+inline constexpr const char* kMonitorIdentity = "monitor";
+/// "agent-<k>".
+std::string agent_identity(int k);
+/// Every identity of the swarm: agent-0 .. agent-<K-1>, datagen, monitor.
+std::vector<std::string> identities(const config::Config& cfg);
+/// The certificate subject in RFC 2253 form, as the permissions name it: "CN=<identity>,O=FDPE".
+std::string subject_rfc2253(const std::string& identity);
+
+/// A participant's files in a security folder.
+struct Files {
+  std::filesystem::path identity_ca, permissions_ca, governance;
+  std::filesystem::path certificate, private_key, permissions;
+};
+/// The files of `identity` under `dir` (paths only; nothing is read).
+Files files_of(const std::filesystem::path& dir, const std::string& identity);
+
+/// The governance document: the swarm's domain only; no unauthenticated participants; join
+/// access control; discovery and liveliness encrypted; every fdpe_* topic with read and write
+/// access control, its payload encrypted (data_protection_kind ENCRYPT) and every submessage of
+/// its endpoints (DATA, HEARTBEAT, GAP, ACKNACK) signed with receiver-specific MACs
+/// (metadata_protection_kind SIGN_WITH_ORIGIN_AUTHENTICATION), so that a neighbour that holds a
+/// writer's key cannot forge that writer's submessages to another of its readers.
+/// docs/security.md says why not rtps_protection_kind. Any other topic is denied.
+std::string governance_xml(const config::Config& cfg);
+
+/// The permissions of `identity` (one grant, default DENY), valid [not_before, not_after]:
+///   agent-k:  publish fdpe_combine and fdpe_status in partition agent.<k>; subscribe
+///             fdpe_combine in the partitions of k's neighbours, fdpe_trajectory and
+///             fdpe_reference (default partition);
+///   datagen:  publish fdpe_trajectory and fdpe_reference; subscribe fdpe_status (agent.*);
+///   monitor:  subscribe fdpe_status (agent.*) and fdpe_reference; publish nothing.
+/// `neighbours`: agent k's graph neighbours (ignored for datagen and monitor).
+/// Throws std::invalid_argument for an identity that is none of identities(cfg).
+std::string permissions_xml(const config::Config& cfg, const std::string& identity, const std::vector<int>& neighbours,
+                            std::time_t not_before, std::time_t not_after);
+
+struct GenerateOptions {
+  long days = 365;            ///< validity of the issued certificates and permissions, from not_before
+  std::time_t not_before = 0; ///< 0 = now (minus one hour for clocks a little behind)
+  /// Issue only these identities (renewal of some robots, with the existing CAs); empty = all.
+  std::vector<std::string> only;
+};
+struct GenerateReport {
+  bool created_cas = false;                  ///< false: the folder's CAs were reused
+  std::vector<std::filesystem::path> written;
+};
+/// `fdpe-swarm certs`: writes the folder layout above for `cfg` into `dir` (created). The CAs
+/// (10 years) are created unless both exist already, and then reused, so that certificates can
+/// be renewed one identity at a time; the governance is always rewritten and re-signed. Keys are
+/// written with mode 0600 (folder private/ 0700). Throws std::runtime_error naming the file or
+/// the OpenSSL step that failed, std::invalid_argument for an unknown identity in `only` or a
+/// days value < 1.
+GenerateReport generate(const config::Config& cfg, const std::filesystem::path& dir, const GenerateOptions& opts);
+
+/// A participant's security files are missing, unreadable, expired, not yet valid, or signed by
+/// another CA: a configuration error (services exit 2, so restart policies do not retry it).
+class CredentialsError : public core::Error {
+ public:
+  using core::Error::Error;
+};
+
+/// What check_participant() found.
+struct Checked {
+  std::string subject;       ///< the certificate's subject, RFC 2253
+  std::time_t not_after = 0;
+  std::vector<std::string> warnings;  ///< e.g. a private key readable by group or others
+};
+/// Checks `f` before a participant is created, at time `now`: every file is readable; the
+/// certificate parses, is within its validity and verifies against the identity CA; the key is
+/// the certificate's; the governance and permissions verify (S/MIME) against the permissions
+/// CA. Throws CredentialsError with one line naming the file and the reason, e.g.
+/// "DIR/agent-3/cert.pem: certificate expired on 2020-01-02T00:00:00Z".
+Checked check_participant(const Files& f, std::time_t now);
+
+/// "2020-01-02T00:00:00Z".
+std::string format_utc(std::time_t t);
+
+}  // namespace fdpe::security

@@ -1,0 +1,262 @@
+// DDS-Security end to end (docs/security.md): real fdpe-swarm, fdpe-agent and fdpe-datagen
+// processes with the certificates `fdpe-swarm certs` writes, and fdpe-test-foreign as the
+// outsider (no credentials, or credentials of another CA) and as a compromised agent (agent 3's
+// own credentials).
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <memory>
+#include <regex>
+#include <string>
+#include <vector>
+
+#include "fdpe/sim/scenario.hpp"
+#include "../support/process.hpp"
+#include "../support/small_swarm.hpp"
+
+namespace fs = std::filesystem;
+namespace test = fdpe::test;
+
+namespace {
+
+using Swarm = test::SmallSwarm;
+
+int count_of(const std::string& text, const std::string& needle) {
+  int n = 0;
+  for (auto p = text.find(needle); p != std::string::npos; p = text.find(needle, p + 1)) ++n;
+  return n;
+}
+
+std::string slurp(const fs::path& p) { return test::Process::slurp(p.string()); }
+
+/// small.yaml with K agents, E epochs and dds.security: <dir>/certs (the certificates are not
+/// there yet: certs() writes them).
+Swarm make_swarm(const std::string& name, int K, int epochs, int salt) {
+  const fs::path certs = fs::temp_directory_path() / ("fdpe-sec-" + name + "-" + std::to_string(getpid())) / "certs";
+  return test::make_small_swarm("fdpe-sec", name, K, epochs, salt, {true, "  security: " + certs.string() + "\n"});
+}
+
+/// Runs `fdpe-swarm certs` for s into `dir` with `extra` options; returns its exit code.
+int certs(const Swarm& s, const fs::path& dir, const std::vector<std::string>& extra = {}, std::string* err = nullptr) {
+  std::vector<std::string> argv = {FDPE_SWARM_BIN, "certs", s.yaml.string(), dir.string()};
+  argv.insert(argv.end(), extra.begin(), extra.end());
+  test::Process p(argv, s.log("certs.out").string(), s.log("certs.err").string());
+  const int rc = p.wait(120);
+  if (err) *err = p.err();
+  return rc;
+}
+
+fs::path certs_dir(const Swarm& s) { return s.cfg.dds.security_dir; }
+
+std::vector<std::string> foreign(const Swarm& s, std::vector<std::string> extra) {
+  std::vector<std::string> argv = {FDPE_FOREIGN_BIN, "--domain", std::to_string(s.cfg.dds.domain), "--profiles",
+                                   s.cfg.dds.profiles_file, "--run-id", s.cfg.swarm.run_id, "--liveliness-lease",
+                                   std::to_string(s.cfg.dds.liveliness_lease_s)};
+  argv.insert(argv.end(), extra.begin(), extra.end());
+  return argv;
+}
+
+/// The incarnation in agent k's (last) agent_start line, 0 if none yet.
+std::uint64_t incarnation_of(const Swarm& s, int k) {
+  const std::string log = slurp(s.results() / "logs" / ("agent-" + std::to_string(k) + ".log"));
+  const std::regex re("\"event\":\"agent_start\",\"incarnation\":([0-9]+)");
+  std::uint64_t v = 0;
+  for (auto it = std::sregex_iterator(log.begin(), log.end(), re); it != std::sregex_iterator(); ++it)
+    v = std::stoull((*it)[1]);
+  return v;
+}
+
+bool has_epoch(const Swarm& s, int k) {
+  return slurp(s.results() / "logs" / ("agent-" + std::to_string(k) + ".log")).find("\"event\":\"epoch\"") != std::string::npos;
+}
+
+void done(const Swarm& s) {
+  if (!::testing::Test::HasFailure()) {
+    fs::remove_all(s.dir);
+    fs::remove_all(certs_dir(s).parent_path());
+  }
+}
+
+}  // namespace
+
+// The folder `fdpe-swarm certs` writes: keys 0600 (CA keys in a 0700 folder), a permissions
+// document per participant with only its own partitions, and CAs reused when issuing again.
+TEST(Security, CertsWritesPrivateKeysOnlyTheOwnerReadsAndPermissionsFromTheTopology) {
+  const Swarm s = make_swarm("layout", 5, 3, 40);
+  const fs::path d = certs_dir(s);
+  ASSERT_EQ(certs(s, d), 0);
+  auto mode = [](const fs::path& p) {
+    struct stat st {};
+    EXPECT_EQ(::stat(p.c_str(), &st), 0) << p;
+    return st.st_mode & 07777;
+  };
+  EXPECT_EQ(mode(d / "private"), 0700u);
+  EXPECT_EQ(mode(d / "private" / "identity_ca.key.pem"), 0600u);
+  EXPECT_EQ(mode(d / "private" / "permissions_ca.key.pem"), 0600u);
+  for (const std::string id : {"agent-0", "agent-4", "datagen", "monitor"}) {
+    EXPECT_EQ(mode(d / id / "key.pem"), 0600u) << id;
+    EXPECT_TRUE(fs::exists(d / id / "cert.pem")) << id;
+    EXPECT_TRUE(fs::exists(d / id / "permissions.p7s")) << id;
+  }
+  const auto net = fdpe::sim::build_network(s.cfg);
+  const std::string p2 = slurp(d / "agent-2" / "permissions.xml");
+  EXPECT_NE(p2.find("<subject_name>CN=agent-2,O=FDPE</subject_name>"), std::string::npos) << p2;
+  // Publishes in agent.2 only; subscribes exactly to its neighbours' partitions.
+  EXPECT_EQ(count_of(p2, "<partition>agent.2</partition>"), 1) << p2;
+  for (int k = 0; k < 5; ++k) {
+    if (k == 2) continue;
+    const bool neighbour = std::count(net.graph.neighbours[2].begin(), net.graph.neighbours[2].end(), k) > 0;
+    EXPECT_EQ(count_of(p2, "<partition>agent." + std::to_string(k) + "</partition>"), neighbour ? 1 : 0) << k << p2;
+  }
+  EXPECT_EQ(slurp(d / "monitor" / "permissions.xml").find("<publish>"), std::string::npos);
+  // Issuing one identity again keeps the CAs (the other certificates stay valid).
+  const std::string ca = slurp(d / "identity_ca.pem");
+  const std::string old3 = slurp(d / "agent-3" / "cert.pem");
+  ASSERT_EQ(certs(s, d, {"--only", "agent-3"}), 0);
+  EXPECT_EQ(slurp(d / "identity_ca.pem"), ca);
+  EXPECT_NE(slurp(d / "agent-3" / "cert.pem"), old3);
+  std::string err;
+  EXPECT_EQ(certs(s, d, {"--only", "agent-9"}, &err), 2);
+  EXPECT_NE(err.find("no identity 'agent-9'"), std::string::npos) << err;
+  done(s);
+}
+
+// A secure 10-agent swarm ends with the simulator's bits while two outsiders try their luck all
+// along: one without credentials, one with credentials from another CA (its own identity and
+// permissions CAs, a perfectly valid agent-5 of the wrong swarm). Neither reads a sample nor
+// matches an endpoint, and the forgeries of the first never reach an agent.
+TEST(Security, ASecureSwarmMatchesTheSimulatorAndOutsidersNeitherReadNorWrite) {
+  const Swarm s = make_swarm("swarm", 10, 40, 41);
+  ASSERT_EQ(certs(s, certs_dir(s)), 0);
+  const fs::path other = certs_dir(s).parent_path() / "other-ca";
+  ASSERT_EQ(certs(s, other), 0);
+  const std::string kMadeUp = "4242424242";
+  test::Process plain(foreign(s, {"--mode", "reader", "--ignore-incarnation", kMadeUp}), s.log("plain.out").string(),
+                      s.log("plain.err").string());
+  // agent-5 of the other CA may read its neighbours' partitions (its own permissions allow it).
+  const auto net = fdpe::sim::build_network(s.cfg);
+  const std::string from = "agent." + std::to_string(net.graph.neighbours[5].at(0));
+  test::Process alien(foreign(s, {"--mode", "reader", "--security", other.string(), "--identity", "agent-5",
+                                  "--read-partition", from}),
+                      s.log("alien.out").string(), s.log("alien.err").string());
+  ASSERT_TRUE(test::wait_until([&] { return plain.out().find("ready") != std::string::npos; }, 60)) << plain.err();
+  ASSERT_TRUE(test::wait_until([&] { return alien.out().find("ready") != std::string::npos; }, 60)) << alien.err();
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, s.log("swarm.out").string(),
+                      s.log("swarm.err").string());
+  ASSERT_TRUE(test::wait_until([&] { return has_epoch(s, 3); }, 300)) << swarm.err();
+  // Without credentials, forged vectors into agent 3's partition. It cannot read agent 3's
+  // incarnation, so it makes one up; had they been delivered, the agents would have logged
+  // unknown_incarnation rejections. The plain reader ignores them (it matches the forger).
+  test::Process forge(foreign(s, {"--mode", "flood", "--as-agent", "3", "--incarnation", kMadeUp, "--count", "5000",
+                                  "--from-epoch", "1", "--to-epoch", "3"}),
+                      s.log("forge.out").string(), s.log("forge.err").string());
+  EXPECT_EQ(forge.wait(300), 0) << forge.err();
+  ASSERT_EQ(swarm.wait(900), 0) << swarm.out() << swarm.err();
+  test::expect_bit_identical_to_simulator(s);
+  for (auto* p : {&plain, &alien}) {
+    p->signal(SIGTERM);
+    EXPECT_EQ(p->wait(60), 0) << p->err();
+    EXPECT_NE(p->out().find("\"taken\":0,"), std::string::npos) << p->out();
+  }
+  for (int k = 0; k < 10; ++k) {
+    const std::string log = slurp(s.results() / "logs" / ("agent-" + std::to_string(k) + ".log"));
+    EXPECT_EQ(log.find("sample_rejected"), std::string::npos) << "agent " << k << " saw a forgery: " << log;
+    EXPECT_NE(log.find("\"subject\":\"CN=agent-" + std::to_string(k) + ",O=FDPE\""), std::string::npos) << log;
+  }
+  done(s);
+}
+
+// Agent 3's own credentials, as a compromised agent would use them. The permissions refuse a
+// writer in any partition but agent.3. Inside agent.3 it can write, and every kind of forgery
+// is refused by the receivers with a log line: vectors claiming agent 5, a status claiming
+// agent 5, vectors of the wrong length, NaN vectors, and a flood of rounds far beyond the
+// window. The swarm still ends with the simulator's bits.
+TEST(Security, ACompromisedAgentIsConfinedToItsPartitionAndItsForgeriesAreRefused) {
+  const Swarm s = make_swarm("compromised", 10, 60, 42);
+  ASSERT_EQ(certs(s, certs_dir(s)), 0);
+  const std::vector<std::string> as3 = {"--security", certs_dir(s).string(), "--identity", "agent-3"};
+  auto with = [&](std::vector<std::string> extra) {
+    extra.insert(extra.end(), as3.begin(), as3.end());
+    return foreign(s, extra);
+  };
+  {  // Denied before anything is sent: agent 3's writer in agent.5, for vectors and for statuses.
+    test::Process p(with({"--mode", "flood", "--as-agent", "5", "--incarnation", "1", "--count", "1"}),
+                    s.log("deny1.out").string(), s.log("deny1.err").string());
+    EXPECT_EQ(p.wait(120), 4) << p.out() << p.err();
+    EXPECT_NE(p.out().find("\"denied\":\"combine writer\",\"partition\":\"agent.5\""), std::string::npos) << p.out();
+    test::Process q(with({"--mode", "status", "--as-agent", "5"}), s.log("deny2.out").string(), s.log("deny2.err").string());
+    EXPECT_EQ(q.wait(120), 4) << q.out() << q.err();
+  }
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, s.log("swarm.out").string(),
+                      s.log("swarm.err").string());
+  ASSERT_TRUE(test::wait_until([&] { return has_epoch(s, 3); }, 300)) << swarm.err();
+  const std::string inc = std::to_string(incarnation_of(s, 3));
+  std::vector<std::unique_ptr<test::Process>> attacks;
+  auto attack = [&](const std::string& name, std::vector<std::string> extra) {
+    attacks.push_back(std::make_unique<test::Process>(with(extra), s.log(name + ".out").string(), s.log(name + ".err").string()));
+  };
+  attack("claim5", {"--mode", "flood", "--as-agent", "5", "--writer-agent", "3", "--incarnation", inc, "--count", "300",
+                    "--from-epoch", "1", "--to-epoch", "2"});
+  attack("short", {"--mode", "flood", "--as-agent", "3", "--incarnation", inc, "--count", "300", "--phi", "short",
+                   "--from-epoch", "1", "--to-epoch", "2"});
+  attack("nan", {"--mode", "flood", "--as-agent", "3", "--incarnation", inc, "--count", "300", "--phi", "nan",
+                 "--from-epoch", "1", "--to-epoch", "2"});
+  attack("future", {"--mode", "flood", "--as-agent", "3", "--incarnation", inc, "--count", "20000", "--from-epoch", "40",
+                    "--to-epoch", "59"});  // rounds of this run, far beyond the window
+  for (std::size_t i = 0; i < attacks.size(); ++i) EXPECT_EQ(attacks[i]->wait(300), 0) << i << attacks[i]->err();
+  test::Process status(with({"--mode", "status", "--as-agent", "5", "--writer-agent", "3"}), s.log("status.out").string(),
+                       s.log("status.err").string());
+  ASSERT_EQ(swarm.wait(900), 0) << swarm.out() << swarm.err();
+  test::expect_bit_identical_to_simulator(s);
+  status.signal(SIGTERM);
+  EXPECT_EQ(status.wait(60), 0) << status.err();
+  // Every neighbour of agent 3 refused what it got, by reason.
+  const auto net = fdpe::sim::build_network(s.cfg);
+  std::string logs;
+  for (int n : net.graph.neighbours[3]) logs += slurp(s.results() / "logs" / ("agent-" + std::to_string(n) + ".log"));
+  EXPECT_NE(logs.find("\"reason\":\"sender_mismatch\""), std::string::npos) << logs.substr(0, 4000);
+  EXPECT_TRUE(std::regex_search(logs, std::regex("\"reason\":\"wrong_length\""))) << logs.substr(0, 4000);
+  EXPECT_TRUE(std::regex_search(logs, std::regex("\"reason\":\"non_finite\""))) << logs.substr(0, 4000);
+  EXPECT_NE(logs.find("\"reason\":\"outside_window\""), std::string::npos);
+  // The forged status ("failed", claiming agent 5, from agent 3's writer) was refused by the
+  // launcher's status reader (the generator, done by then, no longer listens), and the launcher
+  // did not count agent 5 as failed: it exited 0 above.
+  const std::string sw = slurp(s.results() / "logs" / "swarm.log");
+  EXPECT_TRUE(std::regex_search(sw, std::regex("\"event\":\"sample_rejected\"[^\n]*\"reason\":\"sender_mismatch\"[^\n]*\"topic\":\"fdpe_status\"")))
+      << sw.substr(0, 4000);
+  done(s);
+}
+
+// Refused at start, with one line naming the file: agent 3 whose permissions are signed by
+// another CA, and agent 3 whose certificate expired (issued again with a validity in the past).
+TEST(Security, PermissionsOfAnotherCaAndAnExpiredCertificateAreRefusedWithTheFileNamed) {
+  const Swarm s = make_swarm("refused", 4, 3, 43);
+  const fs::path d = certs_dir(s);
+  ASSERT_EQ(certs(s, d), 0);
+  const fs::path other = d.parent_path() / "other-ca";
+  ASSERT_EQ(certs(s, other), 0);
+  auto agent3 = [&](const std::string& name) {
+    test::Process p({FDPE_AGENT_BIN, "--config", s.yaml.string(), "--id", "3"}, s.log(name + ".out").string(),
+                    s.log(name + ".err").string());
+    const int rc = p.wait(120);
+    return std::make_pair(rc, p.err() + p.out());
+  };
+  fs::copy_file(other / "agent-3" / "permissions.p7s", d / "agent-3" / "permissions.p7s",
+                fs::copy_options::overwrite_existing);
+  auto [rc1, out1] = agent3("wrong-ca");
+  EXPECT_EQ(rc1, 2) << out1;
+  EXPECT_NE(out1.find((d / "agent-3" / "permissions.p7s").string() + ": its signature does not verify against the permissions CA"),
+            std::string::npos)
+      << out1;
+  ASSERT_EQ(certs(s, d, {"--only", "agent-3", "--not-before", "2020-01-01T00:00:00Z", "--days", "1"}), 0);
+  auto [rc2, out2] = agent3("expired");
+  EXPECT_EQ(rc2, 2) << out2;
+  EXPECT_NE(out2.find((d / "agent-3" / "cert.pem").string() + ": certificate expired on 2020-01-02T00:00:00Z"),
+            std::string::npos)
+      << out2;
+  done(s);
+}
