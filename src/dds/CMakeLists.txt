@@ -9,6 +9,7 @@ add_library(fdpe_dds STATIC
   trajectory.cpp
   status.cpp
   reference.cpp
+  wire.cpp
 )
 add_library(fdpe::dds ALIAS fdpe_dds)
 target_include_directories(fdpe_dds PUBLIC

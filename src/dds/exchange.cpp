@@ -9,6 +9,7 @@
 #include "fdpe/core/errors.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpePubSubTypes.h"
+#include "wire.hpp"
 
 namespace fdpe::dds {
 
@@ -50,26 +51,6 @@ wire::PeerPhase to_wire(net::PeerPhase p) {
     case net::PeerPhase::kFailed: return wire::FAILED;
   }
   return wire::STARTING;
-}
-
-/// False for an enumerator this build does not know (a newer or hostile sender).
-bool from_wire(wire::MessageKind k, net::MessageKind& out) {
-  switch (k) {
-    case wire::VECTOR: out = net::MessageKind::kVector; return true;
-    case wire::HELLO: out = net::MessageKind::kHello; return true;
-    case wire::RESEND: out = net::MessageKind::kResend; return true;
-  }
-  return false;
-}
-
-bool from_wire(wire::PeerPhase p, net::PeerPhase& out) {
-  switch (p) {
-    case wire::STARTING: out = net::PeerPhase::kStarting; return true;
-    case wire::RUNNING: out = net::PeerPhase::kRunning; return true;
-    case wire::FINISHED: out = net::PeerPhase::kFinished; return true;
-    case wire::FAILED: out = net::PeerPhase::kFailed; return true;
-  }
-  return false;
 }
 
 }  // namespace
@@ -332,27 +313,10 @@ void DdsNeighbourExchange::Impl::on_sample(detail::Received<Wire>& r) {
                                             {"rejected_total", transport_rejected}});
     return;
   }
-  in.kind = net::MessageKind::kVector;
-  net::PeerPhase phase = net::PeerPhase::kStarting;
-  if (!from_wire(s.kind(), in.kind) || !from_wire(s.phase(), phase)) {
+  if (!detail::from_wire(s, in)) {
     if (++transport_rejected <= 20 || transport_rejected % 1000 == 0)
       runtime::log_warn("sample_rejected", {{"reason", "unknown_enum"}, {"sender", s.agent()}});
     return;
-  }
-  in.agent = s.agent();
-  in.run_id = s.run_id().to_string();
-  in.incarnation = s.incarnation();
-  in.tag = core::IterationTag{s.run(), s.epoch(), s.iteration()};
-  in.phi = std::move(s.phi());
-  in.fingerprint = s.fingerprint();
-  in.phase = phase;
-  in.target = s.target();
-  in.cause = s.cause();
-  in.heard.clear();
-  for (const auto& h : s.heard()) {
-    net::PeerRef ref{h.agent(), h.incarnation(), net::PeerPhase::kStarting};
-    if (!from_wire(h.phase(), ref.phase)) continue;
-    in.heard.push_back(ref);
   }
   // One writer belongs to one process: remember its incarnation, so that its liveliness events
   // can be told apart from those of a ghost (the endpoints of a killed incarnation).

@@ -4,6 +4,7 @@
 #include "fdpe/core/errors.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpePubSubTypes.h"
+#include "wire.hpp"
 
 namespace fdpe::dds {
 
@@ -53,11 +54,7 @@ struct ReferenceSubscriber::Impl {
     for (auto& rec : r.take_all()) {
       Wire& w = rec.data;
       if (w.run_id().to_string() != run_id) continue;  // keyed by run_id: other runs' references are not ours
-      Reference ref;
-      ref.run_id = w.run_id().to_string();
-      ref.theta_o = std::move(w.theta_o());
-      ref.theta_emp = std::move(w.theta_emp());
-      ref.omega_emp = std::move(w.omega_emp());
+      Reference ref = detail::from_wire(w);
       last = std::move(ref);
     }
   }

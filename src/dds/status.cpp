@@ -4,6 +4,7 @@
 #include "fdpe/core/errors.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpePubSubTypes.h"
+#include "wire.hpp"
 
 namespace fdpe::dds {
 
@@ -66,18 +67,7 @@ struct StatusSubscriber::Impl {
                                               {"run_id", w.run_id().to_string()}});
         continue;
       }
-      AgentStatus s;
-      s.agent = w.agent();
-      s.run_id = w.run_id().to_string();
-      s.incarnation = w.incarnation();
-      s.run = w.run();
-      s.epoch = w.epoch();
-      s.iteration = w.iteration();
-      s.state = w.state();
-      s.theta = std::move(w.theta());
-      s.sq_error = w.sq_error();
-      s.sq_emp_error = w.sq_emp_error();
-      s.timestamp_ns = w.timestamp_ns();
+      AgentStatus s = detail::from_wire(w);
       map[s.agent] = std::move(s);
       changed = true;
     }

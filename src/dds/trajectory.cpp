@@ -9,6 +9,7 @@
 #include "fdpe/core/errors.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpePubSubTypes.h"
+#include "wire.hpp"
 
 namespace fdpe::dds {
 
@@ -26,19 +27,6 @@ void check_wire_bounds(const core::RawDataset& d) {
   detail::check_bounded("actions", d.actions.size(), detail::kMaxTrajectory);
   detail::check_bounded("rewards", d.rewards.size(), detail::kMaxTrajectory);
   detail::check_bounded("next_states", d.next_states.size(), detail::kMaxTrajectory);
-}
-
-core::RawDataset from_wire(Wire& w) {
-  core::RawDataset d;
-  d.agent = w.agent();
-  d.state_dim = w.state_dim();
-  d.action_dim = w.action_dim();
-  d.behaviour = std::move(w.behaviour());
-  d.states = std::move(w.states());
-  d.actions = std::move(w.actions());
-  d.rewards = std::move(w.rewards());
-  d.next_states = std::move(w.next_states());
-  return d;
 }
 
 }  // namespace
@@ -235,7 +223,7 @@ struct TrajectorySubscriber::Impl {
     if (only_agent >= 0 && w.agent() != only_agent)
       return reject(w.agent(), w.run_id().to_string(), "other_agent", "expected agent " + std::to_string(only_agent));
     const std::string rid = w.run_id().to_string();
-    core::RawDataset d = from_wire(w);
+    core::RawDataset d = detail::from_wire(w);
     try {
       d.validate();
     } catch (const core::Error& e) {

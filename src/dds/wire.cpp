@@ -1,0 +1,88 @@
+#include "wire.hpp"
+
+#include <utility>
+
+namespace fdpe::dds::detail {
+
+namespace {
+
+/// False for an enumerator this build does not know (a newer or hostile sender).
+bool from_wire(wire::MessageKind k, net::MessageKind& out) {
+  switch (k) {
+    case wire::VECTOR: out = net::MessageKind::kVector; return true;
+    case wire::HELLO: out = net::MessageKind::kHello; return true;
+    case wire::RESEND: out = net::MessageKind::kResend; return true;
+  }
+  return false;
+}
+
+bool from_wire(wire::PeerPhase p, net::PeerPhase& out) {
+  switch (p) {
+    case wire::STARTING: out = net::PeerPhase::kStarting; return true;
+    case wire::RUNNING: out = net::PeerPhase::kRunning; return true;
+    case wire::FINISHED: out = net::PeerPhase::kFinished; return true;
+    case wire::FAILED: out = net::PeerPhase::kFailed; return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+bool from_wire(wire::CombineMessage& w, net::PeerMessage& out) {
+  if (!from_wire(w.kind(), out.kind) || !from_wire(w.phase(), out.phase)) return false;
+  out.agent = w.agent();
+  out.run_id = w.run_id().to_string();
+  out.incarnation = w.incarnation();
+  out.tag = core::IterationTag{w.run(), w.epoch(), w.iteration()};
+  out.phi = std::move(w.phi());
+  out.fingerprint = w.fingerprint();
+  out.target = w.target();
+  out.cause = w.cause();
+  out.heard.clear();
+  for (const auto& h : w.heard()) {
+    net::PeerRef ref{h.agent(), h.incarnation(), net::PeerPhase::kStarting};
+    if (!from_wire(h.phase(), ref.phase)) continue;
+    out.heard.push_back(ref);
+  }
+  return true;
+}
+
+core::RawDataset from_wire(wire::Trajectory& w) {
+  core::RawDataset d;
+  d.agent = w.agent();
+  d.state_dim = w.state_dim();
+  d.action_dim = w.action_dim();
+  d.behaviour = std::move(w.behaviour());
+  d.states = std::move(w.states());
+  d.actions = std::move(w.actions());
+  d.rewards = std::move(w.rewards());
+  d.next_states = std::move(w.next_states());
+  return d;
+}
+
+AgentStatus from_wire(wire::AgentStatus& w) {
+  AgentStatus s;
+  s.agent = w.agent();
+  s.run_id = w.run_id().to_string();
+  s.incarnation = w.incarnation();
+  s.run = w.run();
+  s.epoch = w.epoch();
+  s.iteration = w.iteration();
+  s.state = w.state();
+  s.theta = std::move(w.theta());
+  s.sq_error = w.sq_error();
+  s.sq_emp_error = w.sq_emp_error();
+  s.timestamp_ns = w.timestamp_ns();
+  return s;
+}
+
+Reference from_wire(wire::Reference& w) {
+  Reference r;
+  r.run_id = w.run_id().to_string();
+  r.theta_o = std::move(w.theta_o());
+  r.theta_emp = std::move(w.theta_emp());
+  r.omega_emp = std::move(w.omega_emp());
+  return r;
+}
+
+}  // namespace fdpe::dds::detail
