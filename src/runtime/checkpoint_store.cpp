@@ -121,49 +121,13 @@ void remove_file(const fs::path& path, const char* what) {
 }
 
 std::optional<RejectedCheckpoint> verify(const fs::path& path, std::uint64_t expected_generation, Checkpoint* out) {
-  auto reject = [&](CheckpointDefect d, std::string detail) {
-    return std::optional<RejectedCheckpoint>(RejectedCheckpoint{path, d, std::move(detail)});
-  };
   std::vector<std::uint8_t> b;
   try {
     b = read_file(path);
   } catch (const std::runtime_error& e) {
-    return reject(CheckpointDefect::kUnreadable, e.what());
+    return RejectedCheckpoint{path, CheckpointDefect::kUnreadable, e.what()};
   }
-  const std::size_t size = b.size();
-  const std::string size_text = "file is " + std::to_string(size) + " bytes";
-  if (size > 0 && std::memcmp(b.data(), kMagic, std::min(size, sizeof kMagic)) != 0)
-    return reject(CheckpointDefect::kBadMagic, "does not start with \"FDPECKPT\"");
-  if (size < 12) return reject(CheckpointDefect::kTruncated, size_text + ", header needs 64");
-  const auto version = static_cast<std::uint32_t>(get_le(b.data() + 8, 4));
-  if (version != kFormatVersion)
-    return reject(CheckpointDefect::kUnsupportedVersion,
-                  "format version " + std::to_string(version) + ", this build reads version 1");
-  if (size < kHeaderSize) return reject(CheckpointDefect::kTruncated, size_text + ", header needs 64");
-  const auto flags = static_cast<std::uint32_t>(get_le(b.data() + 12, 4));
-  const std::uint64_t generation = get_le(b.data() + 16, 8);
-  const std::uint64_t length = get_le(b.data() + 24, 8);
-  if (length > size - kHeaderSize)
-    return reject(CheckpointDefect::kTruncated,
-                  size_text + ", header declares a payload of " + std::to_string(length) + " bytes");
-  const Digest d = sha256(b.data(), kDigestOffset, b.data() + kHeaderSize, static_cast<std::size_t>(length));
-  if (!std::equal(d.begin(), d.end(), b.begin() + kDigestOffset))
-    return reject(CheckpointDefect::kChecksumMismatch, "SHA-256 of header and payload differs from the stored one");
-  if (size != kHeaderSize + length)
-    return reject(CheckpointDefect::kChecksumMismatch,
-                  std::to_string(size - kHeaderSize - length) + " bytes after the payload (not covered by the checksum)");
-  if (flags != 0)
-    return reject(CheckpointDefect::kUnsupportedVersion, "unknown flags " + std::to_string(flags));
-  if (generation != expected_generation)
-    return reject(CheckpointDefect::kGenerationMismatch,
-                  "header says generation " + std::to_string(generation) + ", file name says " +
-                      std::to_string(expected_generation));
-  if (out) {
-    out->generation = generation;
-    out->path = path;
-    out->payload.assign(b.begin() + kHeaderSize, b.end());
-  }
-  return std::nullopt;
+  return verify_checkpoint_bytes(path, b, expected_generation, out);
 }
 
 // ---- test-only fault hook -------------------------------------------------------------------
@@ -205,6 +169,48 @@ const std::optional<KillHook>& kill_hook() {
 std::atomic<std::uint64_t> g_save_calls{0};
 
 }  // namespace
+
+std::optional<RejectedCheckpoint> verify_checkpoint_bytes(const std::filesystem::path& path,
+                                                          const std::vector<std::uint8_t>& b,
+                                                          std::uint64_t expected_generation, Checkpoint* out) {
+  auto reject = [&](CheckpointDefect d, std::string detail) {
+    return std::optional<RejectedCheckpoint>(RejectedCheckpoint{path, d, std::move(detail)});
+  };
+  const std::size_t size = b.size();
+  const std::string size_text = "file is " + std::to_string(size) + " bytes";
+  if (size > 0 && std::memcmp(b.data(), kMagic, std::min(size, sizeof kMagic)) != 0)
+    return reject(CheckpointDefect::kBadMagic, "does not start with \"FDPECKPT\"");
+  if (size < 12) return reject(CheckpointDefect::kTruncated, size_text + ", header needs 64");
+  const auto version = static_cast<std::uint32_t>(get_le(b.data() + 8, 4));
+  if (version != kFormatVersion)
+    return reject(CheckpointDefect::kUnsupportedVersion,
+                  "format version " + std::to_string(version) + ", this build reads version 1");
+  if (size < kHeaderSize) return reject(CheckpointDefect::kTruncated, size_text + ", header needs 64");
+  const auto flags = static_cast<std::uint32_t>(get_le(b.data() + 12, 4));
+  const std::uint64_t generation = get_le(b.data() + 16, 8);
+  const std::uint64_t length = get_le(b.data() + 24, 8);
+  if (length > size - kHeaderSize)
+    return reject(CheckpointDefect::kTruncated,
+                  size_text + ", header declares a payload of " + std::to_string(length) + " bytes");
+  const Digest d = sha256(b.data(), kDigestOffset, b.data() + kHeaderSize, static_cast<std::size_t>(length));
+  if (!std::equal(d.begin(), d.end(), b.begin() + kDigestOffset))
+    return reject(CheckpointDefect::kChecksumMismatch, "SHA-256 of header and payload differs from the stored one");
+  if (size != kHeaderSize + length)
+    return reject(CheckpointDefect::kChecksumMismatch,
+                  std::to_string(size - kHeaderSize - length) + " bytes after the payload (not covered by the checksum)");
+  if (flags != 0)
+    return reject(CheckpointDefect::kUnsupportedVersion, "unknown flags " + std::to_string(flags));
+  if (generation != expected_generation)
+    return reject(CheckpointDefect::kGenerationMismatch,
+                  "header says generation " + std::to_string(generation) + ", file name says " +
+                      std::to_string(expected_generation));
+  if (out) {
+    out->generation = generation;
+    out->path = path;
+    out->payload.assign(b.begin() + kHeaderSize, b.end());
+  }
+  return std::nullopt;
+}
 
 const char* to_string(CheckpointDefect defect) {
   switch (defect) {

@@ -72,6 +72,16 @@ struct LoadResult {
   std::vector<std::filesystem::path> removed_temporaries;
 };
 
+/// Checks the bytes of one checkpoint file exactly as load_latest() checks each file it reads:
+/// header, version and flags, declared length, SHA-256, trailing bytes, and that the header's
+/// generation is `expected_generation` (the one in the file name). Returns the defect (with
+/// `path` in it, which only names the file) or nullopt when the bytes are a valid checkpoint; then
+/// *out (when not null) holds its generation, payload and `path`. Never throws for any content
+/// (std::runtime_error only when OpenSSL fails). Thread-safe (no shared state).
+std::optional<RejectedCheckpoint> verify_checkpoint_bytes(const std::filesystem::path& path,
+                                                          const std::vector<std::uint8_t>& bytes,
+                                                          std::uint64_t expected_generation, Checkpoint* out);
+
 /// File name of a generation: "checkpoint-<20 digits>.bin".
 std::string checkpoint_file_name(std::uint64_t generation);
 
