@@ -12,6 +12,22 @@ option(FDPE_BUILD_TESTS "Build the unit and integration tests" ON)
 option(FDPE_BUILD_BENCH "Build the Google Benchmark suite" ON)
 option(FDPE_BUILD_DDS "Build the Fast DDS transport, agent and data generator" ON)
 option(FDPE_WERROR "Treat warnings in FDPE's own code as errors" OFF)
+option(FDPE_BUILD_FUZZERS "Build the libFuzzer fuzzers (tests/fuzz, docs/fuzzing.md); clang only" OFF)
+
+# A fuzzing build instruments everything it compiles: the fuzzers link with
+# -fsanitize=fuzzer (tests/fuzz), every library with coverage (fuzzer-no-link), and all of it with
+# ASan and UBSan, where any undefined behaviour aborts (a finding) instead of printing and going
+# on. Such a build directory is for fuzzing only (docs/fuzzing.md).
+if(FDPE_BUILD_FUZZERS)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "FDPE_BUILD_FUZZERS needs clang for libFuzzer, but the C++ compiler is "
+                        "${CMAKE_CXX_COMPILER_ID} (${CMAKE_CXX_COMPILER}): configure a fresh build directory "
+                        "with CC=clang CXX=clang++ (Debian: clang-14, libclang-rt-14-dev)")
+  endif()
+  set(FDPE_SANITIZERS address,undefined)
+  add_compile_options(-fsanitize=fuzzer-no-link,${FDPE_SANITIZERS} -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=${FDPE_SANITIZERS})
+endif()
 
 # One set of flags for every FDPE target: bit-identical results between the simulator and the
 # DDS swarm need identical floating-point code, so no -ffast-math and no FMA contraction.
@@ -110,4 +126,7 @@ install(FILES ${CMAKE_CURRENT_BINARY_DIR}/fdpeConfig.cmake ${CMAKE_CURRENT_BINAR
 if(FDPE_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+if(FDPE_BUILD_FUZZERS)
+  add_subdirectory(tests/fuzz)
 endif()

@@ -4,7 +4,8 @@ JOBS ?= $(shell nproc)
 CTEST_ARGS ?=
 CONFIG ?=
 
-.PHONY: deps deps-live configure build demo sim-demo test test-long test-live install compose-file bench bench-lossy clean
+.PHONY: deps deps-live deps-fuzz configure build demo sim-demo test test-long test-live install compose-file bench bench-lossy \
+        configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
 	@bash scripts/install-deps.sh
@@ -12,6 +13,10 @@ deps:
 # The live deployment tests' packages too (Docker engine, docker-compose, debootstrap, nspawn).
 deps-live:
 	@bash scripts/install-deps.sh --live
+
+# The fuzzers' packages (clang, libFuzzer): `make fuzz` and friends, docs/fuzzing.md.
+deps-fuzz:
+	@bash scripts/install-deps.sh --fuzz
 
 configure: deps
 	@cmake -S . -B $(BUILD_DIR) -DCMAKE_BUILD_TYPE=Release -DFDPE_WERROR=ON > $(BUILD_DIR).configure.log 2>&1 || (cat $(BUILD_DIR).configure.log; exit 1)
@@ -59,5 +64,33 @@ bench: build
 bench-lossy: build
 	@bash scripts/bench.sh $(BUILD_DIR) --lossy-only
 
+# ---- fuzzing (docs/fuzzing.md) ---------------------------------------------------------------
+# A separate clang build with libFuzzer, ASan and UBSan; each fuzzer runs FUZZ_SECONDS on a copy
+# of its seed corpus in $(BUILD_FUZZ_DIR)/fuzz-runs/ and the target fails on any finding.
+# `make fuzz` (120 s each) is the documented 2-minute run; `make fuzz-smoke` is CI's short one.
+BUILD_FUZZ_DIR ?= build-fuzz
+FUZZ_SECONDS ?= 120
+FUZZ_SMOKE_SECONDS ?= 15
+FUZZ_JOBS ?= $(JOBS)
+FUZZERS ?= config wire checkpoint checkpoint_file journal
+
+configure-fuzz: deps deps-fuzz
+	@CC=clang CXX=clang++ cmake -S . -B $(BUILD_FUZZ_DIR) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFDPE_BUILD_FUZZERS=ON \
+	  -DFDPE_BUILD_TESTS=OFF -DFDPE_BUILD_BENCH=OFF > $(BUILD_FUZZ_DIR).configure.log 2>&1 \
+	  || (cat $(BUILD_FUZZ_DIR).configure.log; exit 1)
+
+build-fuzz: configure-fuzz
+	@cmake --build $(BUILD_FUZZ_DIR) --target fdpe_fuzzers -j $(FUZZ_JOBS)
+
+fuzz: build-fuzz
+	@bash tests/fuzz/run.sh $(BUILD_FUZZ_DIR) $(FUZZ_SECONDS) $(FUZZERS)
+
+fuzz-smoke: build-fuzz
+	@bash tests/fuzz/run.sh $(BUILD_FUZZ_DIR) $(FUZZ_SMOKE_SECONDS) $(FUZZERS)
+
+# Regenerates the committed seed corpora (tests/fuzz/corpus) from a real session.
+fuzz-corpus: build-fuzz
+	@bash tests/fuzz/make_corpus.sh $(BUILD_FUZZ_DIR)
+
 clean:
-	@rm -rf $(BUILD_DIR) $(BUILD_DIR).configure.log
+	@rm -rf $(BUILD_DIR) $(BUILD_DIR).configure.log $(BUILD_FUZZ_DIR) $(BUILD_FUZZ_DIR).configure.log

@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
 # Installs every Debian 12 package that FDPE's build, tests, demo and benchmarks need; with
 # --live also those of the live deployment tests (`make test-live`: a Docker engine,
-# docker-compose, debootstrap, systemd-nspawn). Idempotent and silent when everything is already
-# present. As root it runs apt-get; otherwise it prints the exact command to run.
+# docker-compose, debootstrap, systemd-nspawn), with --fuzz those of the fuzzers (`make fuzz`,
+# docs/fuzzing.md: clang with its libFuzzer and sanitizer runtimes). Idempotent and silent when
+# everything is already present. As root it runs apt-get; otherwise it prints the exact command
+# to run.
 set -euo pipefail
 LIVE=0
+FUZZ=0
 case "${1:-}" in
   --live) LIVE=1 ;;
+  --fuzz) FUZZ=1 ;;
   "") ;;
-  *) echo "install-deps: unknown option $1 (usage: install-deps.sh [--live])" >&2; exit 2 ;;
+  *) echo "install-deps: unknown option $1 (usage: install-deps.sh [--live|--fuzz])" >&2; exit 2 ;;
 esac
 
 PACKAGES=(
@@ -26,6 +30,8 @@ PACKAGES=(
   docker-compose  # `docker-compose config` checks the generated compose files (no engine needed)
 )
 [ "$LIVE" = 1 ] && PACKAGES+=(docker.io debootstrap systemd-container)
+# clang: clang++ (clang-14 on Debian 12); libclang-rt-14-dev: libFuzzer and the ASan/UBSan runtimes
+[ "$FUZZ" = 1 ] && PACKAGES+=(clang libclang-rt-14-dev)
 
 missing=()
 for p in "${PACKAGES[@]}"; do

@@ -1,0 +1,3 @@
+output:
+  dir: results/x
+  plot: maybe

@@ -1,0 +1,2 @@
+dds:
+  domain: 233

@@ -1,0 +1,4 @@
+swarm:
+  agents: 4
+  seed: 1
+  agents: 5

@@ -1,0 +1,8 @@
+swarm:
+  agents: 4
+topology:
+  kind: explicit
+  edges:
+    - [0, 1]
+    - [1, 2]
+    - [2, 4]

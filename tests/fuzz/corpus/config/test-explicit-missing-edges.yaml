@@ -1,0 +1,6 @@
+swarm:
+  agents: 3
+
+topology:
+  kind: explicit
+  rule: metropolis

@@ -1,0 +1,2 @@
+algorithm:
+  epochs: 2.5

@@ -1,0 +1,3 @@
+dds:
+  domain: 3
+  heartbeat_ms: 0

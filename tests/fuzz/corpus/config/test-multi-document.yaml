@@ -1,0 +1,5 @@
+swarm:
+  agents: 4
+---
+swarm:
+  agents: 5

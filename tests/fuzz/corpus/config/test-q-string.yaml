@@ -1,0 +1,2 @@
+algorithm:
+  q: fast

@@ -1,0 +1,3 @@
+topology:
+  kind: random_geometric
+  radius: "0.2"

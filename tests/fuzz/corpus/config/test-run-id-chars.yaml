@@ -1,0 +1,2 @@
+swarm:
+  run_id: my run

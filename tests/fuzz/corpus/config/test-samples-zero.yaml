@@ -1,0 +1,2 @@
+scenario:
+  samples: 0

@@ -1,0 +1,2 @@
+swarm:
+  seed: -1

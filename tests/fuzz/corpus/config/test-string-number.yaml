@@ -1,0 +1,3 @@
+algorithm:
+  epochs: 10
+  eta: abc

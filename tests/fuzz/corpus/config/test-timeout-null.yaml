@@ -1,0 +1,3 @@
+dds:
+  iteration_timeout_s:
+  end_timeout_s: 10

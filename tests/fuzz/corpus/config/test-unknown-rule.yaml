@@ -1,0 +1,2 @@
+topology:
+  rule: uniform

@@ -1,0 +1,5 @@
+# A misspelt section name.
+swarm:
+  agents: 4
+algoritm:
+  epochs: 10

@@ -1,0 +1,3 @@
+topology:
+  radius: 0.3
+  weights: [0.5]

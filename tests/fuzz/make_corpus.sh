@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Regenerates the seed corpora in tests/fuzz/corpus/ (docs/fuzzing.md); `make fuzz-corpus` runs
+# it after building the fuzz build. Usage: tests/fuzz/make_corpus.sh <fuzz build dir>
+#   config/  the repository's configurations: config/*.yaml and the loader tests' tests/data/config
+#   the rest fuzz_seed_gen writes from a real in-process session (see fuzz_seed_gen.cpp)
+# Each folder is emptied first, so the corpus is exactly what this script writes.
+set -euo pipefail
+BUILD=${1:?usage: make_corpus.sh <fuzz build dir>}
+HERE=$(cd "$(dirname "$0")" && pwd)
+ROOT=$(cd "$HERE/../.." && pwd)
+CORPUS="$HERE/corpus"
+for d in config wire checkpoint checkpoint_file journal; do
+  rm -rf "${CORPUS:?}/$d"
+  mkdir -p "$CORPUS/$d"
+done
+cp "$ROOT"/config/*.yaml "$CORPUS/config/"
+for f in "$ROOT"/tests/data/config/*.yaml; do cp "$f" "$CORPUS/config/test-$(basename "$f")"; done
+"$BUILD/tests/fuzz/fuzz_seed_gen" "$CORPUS"
+du -sh "$CORPUS" >&2
