@@ -3,6 +3,7 @@
 #include "fdpe/config/config.hpp"
 
 #include <unistd.h>
+#include <yaml-cpp/eventhandler.h>
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
@@ -16,6 +17,7 @@
 #include <map>
 #include <memory>
 #include <numeric>
+#include <sstream>
 #include <system_error>
 
 #include "fdpe/core/errors.hpp"
@@ -727,31 +729,95 @@ void cross_check(const Reader& r, const Config& cfg, const Locations& loc) {
   }
 }
 
+// The documents of a YAML stream, as YAML::LoadAll gives them, without LoadAll's endless loop:
+// on some malformed streams (a lone ",", found by fuzz_config, docs/fuzzing.md) yaml-cpp 0.7's
+// Parser::HandleNextDocument reports a new null document on every call without consuming any
+// input, and LoadAll appends them until memory runs out (jbeder/yaml-cpp#1040, fixed upstream
+// after 0.8 by #1318 and #1319). A first pass counts the documents and refuses, as a syntax error,
+// a document that starts where the previous one did; the first document is then loaded alone.
+struct Stream {
+  YAML::Node first;          // null when the stream has no document
+  std::size_t documents = 0;
+  YAML::Mark second;         // where the second document's root starts, when there is one
+};
+
+class DocumentCounter final : public YAML::EventHandler {
+ public:
+  explicit DocumentCounter(const std::string& source) : source_(source) {}
+  std::size_t documents() const { return roots_.size(); }
+  const YAML::Mark& root(std::size_t i) const { return roots_[i]; }
+
+  void OnDocumentStart(const YAML::Mark&) override { in_root_ = true; }
+  void OnDocumentEnd() override {}
+  void OnNull(const YAML::Mark& m, YAML::anchor_t) override { node(m); }
+  void OnAlias(const YAML::Mark& m, YAML::anchor_t) override { node(m); }
+  void OnScalar(const YAML::Mark& m, const std::string&, YAML::anchor_t, const std::string&) override { node(m); }
+  void OnSequenceStart(const YAML::Mark& m, const std::string&, YAML::anchor_t, YAML::EmitterStyle::value) override {
+    node(m);
+  }
+  void OnSequenceEnd() override {}
+  void OnMapStart(const YAML::Mark& m, const std::string&, YAML::anchor_t, YAML::EmitterStyle::value) override {
+    node(m);
+  }
+  void OnMapEnd() override {}
+
+ private:
+  // The first node of a document is its root.
+  void node(const YAML::Mark& m) {
+    if (!in_root_) return;
+    in_root_ = false;
+    if (!roots_.empty() && m.pos <= roots_.back().pos) {
+      const int line = m.is_null() || m.line < 0 ? 1 : m.line + 1;
+      throw ConfigError(source_ + ":" + std::to_string(line) + ": YAML syntax error: no YAML node can start here");
+    }
+    roots_.push_back(m);
+  }
+  const std::string& source_;
+  bool in_root_ = false;
+  std::vector<YAML::Mark> roots_;
+};
+
+// Throws YAML::Exception for a syntax error, ConfigError for a stream yaml-cpp would loop on.
+Stream load_stream(const std::string& text, const std::string& source) {
+  Stream s;
+  {
+    std::istringstream in(text);
+    YAML::Parser parser(in);
+    DocumentCounter counter(source);
+    while (parser.HandleNextDocument(counter)) {
+    }
+    s.documents = counter.documents();
+    if (s.documents > 1) s.second = counter.root(1);
+  }
+  if (s.documents > 0) s.first = YAML::Load(text);
+  return s;
+}
+
 Config parse_impl(const std::string& text, const std::string& source,
                   const std::optional<std::filesystem::path>& base_dir) {
   const Reader r(source);
-  std::vector<YAML::Node> docs;
+  Stream docs;
   try {
-    docs = YAML::LoadAll(text);
+    docs = load_stream(text, source);
   } catch (const YAML::Exception& e) {
     const int line = e.mark.is_null() || e.mark.line < 0 ? 1 : e.mark.line + 1;
     throw ConfigError(source + ":" + std::to_string(line) + ": YAML syntax error: " + e.msg);
   }
   const std::string sections = join(kTopLevelKeys);
-  if (docs.empty() || (docs.size() == 1 && docs[0].IsNull()))
+  if (docs.documents == 0 || (docs.documents == 1 && docs.first.IsNull()))
     throw ConfigError(source + ":1: config is empty (expected a mapping with the sections " + sections + ")");
-  if (docs.size() > 1)
-    r.fail(mark_line(docs[1], 1), "config", "must be a single YAML document",
-           std::to_string(docs.size()) + " documents");
-  if (!docs[0].IsMap())
-    r.fail(mark_line(docs[0], 1), "config", "must be a mapping with the sections " + sections, describe(docs[0]));
+  if (docs.documents > 1)
+    r.fail(docs.second.is_null() || docs.second.line < 0 ? 1 : docs.second.line + 1, "config",
+           "must be a single YAML document", std::to_string(docs.documents) + " documents");
+  if (!docs.first.IsMap())
+    r.fail(mark_line(docs.first, 1), "config", "must be a mapping with the sections " + sections, describe(docs.first));
 
   Config cfg;
   cfg.source = source;
   try {
     Field top;
-    top.value = docs[0];
-    top.key_line = top.line = mark_line(docs[0], 1);
+    top.value = docs.first;
+    top.key_line = top.line = mark_line(docs.first, 1);
     const Section m(r, top, kTopLevelKeys);
     Locations loc;
     if (auto f = m.get("swarm")) parse_swarm(r, *f, cfg.swarm, loc);

@@ -464,6 +464,8 @@ const BadFile kBadFiles[] = {
     {"empty.yaml",
      "1: config is empty (expected a mapping with the sections swarm, topology, scenario, algorithm, output, agent, dds)"},
     {"multi-document.yaml", "4: config must be a single YAML document (got 2 documents)"},
+    // fuzz_config's finding (docs/fuzzing.md): yaml-cpp 0.7's LoadAll loops on it until memory runs out.
+    {"stray-comma.yaml", "3: YAML syntax error: no YAML node can start here"},
 };
 
 std::string bad_file_name(const ::testing::TestParamInfo<BadFile>& info) {
