@@ -12,6 +12,7 @@
 
 #include "detail.hpp"
 #include "fdpePubSubTypes.h"
+#include "wire.hpp"
 #include "fdpe/runtime/log.hpp"
 
 namespace fdpe::dds {
@@ -181,10 +182,10 @@ fdds::Topic* Participant::Impl::topic(Endpoint e) {
   if (it != topics.end()) return it->second;
   fdds::TypeSupport type;
   switch (e) {
-    case Endpoint::kCombine: type.reset(new fdpe::wire::CombineMessagePubSubType()); break;
-    case Endpoint::kTrajectory: type.reset(new fdpe::wire::TrajectoryPubSubType()); break;
-    case Endpoint::kStatus: type.reset(new fdpe::wire::AgentStatusPubSubType()); break;
-    case Endpoint::kReference: type.reset(new fdpe::wire::ReferencePubSubType()); break;
+    case Endpoint::kCombine: type.reset(new detail::GuardedPubSubType<fdpe::wire::CombineMessagePubSubType>()); break;
+    case Endpoint::kTrajectory: type.reset(new detail::GuardedPubSubType<fdpe::wire::TrajectoryPubSubType>()); break;
+    case Endpoint::kStatus: type.reset(new detail::GuardedPubSubType<fdpe::wire::AgentStatusPubSubType>()); break;
+    case Endpoint::kReference: type.reset(new detail::GuardedPubSubType<fdpe::wire::ReferencePubSubType>()); break;
   }
   if (participant->find_type(type.get_type_name()).empty() &&
       type.register_type(participant) != ReturnCode_t::RETCODE_OK)

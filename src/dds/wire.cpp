@@ -1,35 +1,49 @@
 #include "wire.hpp"
 
+#include <cstdint>
+#include <cstring>
+#include <type_traits>
 #include <utility>
 
 namespace fdpe::dds::detail {
 
 namespace {
 
+// The value a received enum member holds, read as the integer the generated deserializer stored
+// (loading it as the enum type is undefined behaviour when a peer sent an unknown value).
+template <class Enum>
+std::uint32_t raw(const Enum& member) {
+  static_assert(std::is_enum_v<Enum> && sizeof(Enum) == sizeof(std::uint32_t), "an IDL enum travels as 32 bits");
+  std::uint32_t v = 0;
+  std::memcpy(&v, &member, sizeof v);
+  return v;
+}
+
 /// False for an enumerator this build does not know (a newer or hostile sender).
-bool from_wire(wire::MessageKind k, net::MessageKind& out) {
+bool from_wire(std::uint32_t k, net::MessageKind& out) {
   switch (k) {
     case wire::VECTOR: out = net::MessageKind::kVector; return true;
     case wire::HELLO: out = net::MessageKind::kHello; return true;
     case wire::RESEND: out = net::MessageKind::kResend; return true;
+    default: return false;
   }
-  return false;
 }
 
-bool from_wire(wire::PeerPhase p, net::PeerPhase& out) {
+bool from_wire(std::uint32_t p, net::PeerPhase& out) {
   switch (p) {
     case wire::STARTING: out = net::PeerPhase::kStarting; return true;
     case wire::RUNNING: out = net::PeerPhase::kRunning; return true;
     case wire::FINISHED: out = net::PeerPhase::kFinished; return true;
     case wire::FAILED: out = net::PeerPhase::kFailed; return true;
+    default: return false;
   }
-  return false;
 }
 
 }  // namespace
 
 bool from_wire(wire::CombineMessage& w, net::PeerMessage& out) {
-  if (!from_wire(w.kind(), out.kind) || !from_wire(w.phase(), out.phase)) return false;
+  // w.kind() and w.phase() on a non-const sample return references: no load of the enum.
+  if (!from_wire(raw(w.kind()), out.kind) || !from_wire(raw(w.phase()), out.phase)) return false;
   out.agent = w.agent();
   out.run_id = w.run_id().to_string();
   out.incarnation = w.incarnation();
@@ -39,9 +53,9 @@ bool from_wire(wire::CombineMessage& w, net::PeerMessage& out) {
   out.target = w.target();
   out.cause = w.cause();
   out.heard.clear();
-  for (const auto& h : w.heard()) {
+  for (auto& h : w.heard()) {
     net::PeerRef ref{h.agent(), h.incarnation(), net::PeerPhase::kStarting};
-    if (!from_wire(h.phase(), ref.phase)) continue;
+    if (!from_wire(raw(h.phase()), ref.phase)) continue;
     out.heard.push_back(ref);
   }
   return true;

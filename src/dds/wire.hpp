@@ -9,7 +9,20 @@
 // These functions only convert; the checks that follow are the callers' (PeerProtocol's for
 // combine messages, RawDataset::validate for trajectories, run_id filters for all).
 //
+// Two defects of the generated code (fastddsgen for Fast DDS 2.9) are guarded here; fuzz_wire
+// found both (docs/fuzzing.md, "Findings"):
+// - its deserialize catches only Fast-CDR's NotEnoughMemoryException, so any other Fast-CDR
+//   exception (a payload whose encapsulation header is not CDR) escapes into the DataReader and
+//   terminates the process (eProsima/Fast-DDS#3422, Fast-DDS-Gen#168): fdpe_dds registers
+//   GuardedPubSubType instead;
+// - it stores whatever 32-bit value arrived in an enum member, and reading an unscoped enum that
+//   holds a value outside its enumerators is undefined behaviour: from_wire reads the member's
+//   bytes as an integer instead.
+//
 // Thread safety: none needed (pure functions on the caller's objects).
+#include <fastcdr/exceptions/Exception.h>
+#include <fastdds/rtps/common/SerializedPayload.h>
+
 #include "fdpe.h"
 #include "fdpe/core/problem.hpp"
 #include "fdpe/dds/reference.hpp"
@@ -17,6 +30,22 @@
 #include "fdpe/net/protocol.hpp"
 
 namespace fdpe::dds::detail {
+
+/// The type support fdpe_dds registers for a wire type: the generated <Type>PubSubType, whose
+/// deserialize returns false (the DataReader then drops the sample) for every payload Fast-CDR
+/// refuses, instead of throwing out of the DataReader. Type name and encoding are the generated
+/// type's, so peers built without the guard interoperate.
+template <class Generated>
+class GuardedPubSubType final : public Generated {
+ public:
+  bool deserialize(eprosima::fastrtps::rtps::SerializedPayload_t* payload, void* data) override {
+    try {
+      return Generated::deserialize(payload, data);
+    } catch (const eprosima::fastcdr::exception::Exception&) {
+      return false;
+    }
+  }
+};
 
 /// The message a CombineMessage carries, into `out` (every field; `out.heard` is replaced, with
 /// the entries of an unknown phase left out). Returns false, `out` then unspecified, when its kind

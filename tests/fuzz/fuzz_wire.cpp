@@ -1,8 +1,8 @@
 // Fuzzes the decoding of every wire type from arbitrary bytes, as a DataReader sees them
 // (docs/fuzzing.md). Each input is taken as the serialized payload of a sample of each of the
 // four topics in turn and goes where Fast DDS and fdpe_dds take a received sample:
-//   1. the generated <Type>PubSubType::deserialize (fastddsgen's code over Fast-CDR), as the
-//      DataReader calls it on take();
+//   1. the generated <Type>PubSubType::deserialize (fastddsgen's code over Fast-CDR) behind
+//      fdpe_dds's guard (src/dds/wire.hpp), as the DataReader calls it on take();
 //   2. on success, detail::from_wire (src/dds/wire.hpp), the conversion fdpe_dds runs on it;
 //   3. then what the receiver checks it with: a CombineMessage goes to a PeerProtocol (agent 0
 //      of the default configuration, before and after its start barrier), a Trajectory to
@@ -24,13 +24,14 @@ namespace {
 
 using namespace fdpe;
 
-/// bytes -> sample, as the DataReader's type support does it. False when deserialize refuses.
-template <class PubSubType, class Sample>
+/// bytes -> sample, as the DataReader's type support does it: fdpe_dds registers the generated
+/// type behind detail::GuardedPubSubType. False when deserialize refuses.
+template <class Generated, class Sample>
 bool deserialize(const std::uint8_t* data, std::size_t size, Sample& out) {
   eprosima::fastrtps::rtps::SerializedPayload_t payload(static_cast<std::uint32_t>(size));
   if (size > 0) std::memcpy(payload.data, data, size);
   payload.length = static_cast<std::uint32_t>(size);
-  PubSubType type;
+  dds::detail::GuardedPubSubType<Generated> type;
   return type.deserialize(&payload, &out);
 }
 
