@@ -676,6 +676,17 @@ void PeerProtocol::restore(State s) {
   for (const auto& v : s.sent)
     core::ensure(v.size() == static_cast<std::size_t>(dim_), "agent " + std::to_string(self_.agent) +
                                                                  ": saved exchange state has vectors of the wrong length");
+  // The state comes back from a file: its rounds must be rounds of this schedule, as save() wrote
+  // them, so that start() can add their counts to them (sent_first + sent.size(), first + i)
+  // without overflowing.
+  const std::int64_t rounds = schedule_.rounds();
+  const auto in_schedule = [rounds](std::int64_t first, std::size_t count) {
+    return first >= 0 && first <= rounds && count <= static_cast<std::uint64_t>(rounds - first);
+  };
+  bool ok = in_schedule(s.sent_first, s.sent.size());
+  for (const auto& lane : s.received) ok = ok && in_schedule(lane.first, lane.rounds.size());
+  core::ensure(ok, "agent " + std::to_string(self_.agent) +
+                       ": saved exchange state names rounds outside the schedule's 0.." + std::to_string(rounds));
   restored_ = std::move(s);
   have_restored_ = true;
 }

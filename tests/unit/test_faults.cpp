@@ -5,11 +5,13 @@
 #include <gtest/gtest.h>
 
 #include <cstring>
+#include <limits>
 #include <functional>
 #include <memory>
 #include <optional>
 
 #include "fdpe/config/config.hpp"
+#include "fdpe/core/errors.hpp"
 #include "fdpe/core/rng.hpp"
 #include "fdpe/core/runner.hpp"
 #include "fdpe/net/memory_network.hpp"
@@ -432,3 +434,47 @@ TEST_F(Faults, AnAgentRestartedWithoutItsCheckpointFarBehindItsNeighboursIsRefus
   EXPECT_EQ(s.runner(4).outcome(), core::RunnerOutcome::kFailed);
   EXPECT_EQ(s.net().protocol(4).failure(), net::PeerProtocol::Failure::kOutOfReach);
 }
+
+namespace {
+
+// A checkpoint's exchange state comes back from a file. restore() refuses rounds outside the
+// schedule, before start() adds counts to them: a sent_first near 2^63 would overflow
+// sent_first + sent.size() (found reading the code fuzz_checkpoint runs, docs/fuzzing.md).
+TEST(FaultsRestore, AnExchangeStateOutsideTheScheduleIsRefused) {
+  struct NullTransport final : net::PeerTransport {
+    void send(const net::PeerMessage&) override {}
+  } transport;
+  const core::RoundSchedule schedule{1, 10, 3};  // rounds 0..29
+  net::PeerIdentity self;
+  self.agent = 0;
+  self.run_id = "restore";
+  self.incarnation = net::make_incarnation(1, 1);
+  // A fresh protocol each time (restore() only before start()); built outside the checks, so that
+  // only restore() can throw in them.
+  const auto restore = [&](const net::PeerProtocol::State& s) {
+    auto p = std::make_unique<net::PeerProtocol>(self, std::vector<int>{1}, 2, schedule, net::ProtocolOptions{},
+                                                 transport);
+    return [p = std::move(p), s] { p->restore(s); };
+  };
+  net::PeerProtocol::State s;
+  s.sent = {{1, 2}, {3, 4}};
+  s.sent_first = 28;  // rounds 28 and 29: the last two
+  EXPECT_NO_THROW(restore(s)());
+  for (std::int64_t first : {std::numeric_limits<std::int64_t>::max() - 1, std::int64_t{29}, std::int64_t{-1}}) {
+    s.sent_first = first;
+    auto call = restore(s);
+    EXPECT_THROW(call(), core::InvalidArgument) << first;
+  }
+  s.sent_first = 28;
+  net::PeerProtocol::State::Lane lane;
+  lane.agent = 1;
+  lane.rounds = {{5, 6}, {}};
+  lane.first = 28;
+  s.received = {lane};
+  EXPECT_NO_THROW(restore(s)());
+  s.received[0].first = std::numeric_limits<std::int64_t>::max();
+  auto call = restore(s);
+  EXPECT_THROW(call(), core::InvalidArgument);
+}
+
+}  // namespace

@@ -169,7 +169,9 @@ class PeerProtocol {
   };
   /// REQUIRES: between rounds (after a collect, before the next publish).
   State save() const;
-  /// Restores a saved state. REQUIRES: before the first start(); the state of this agent.
+  /// Restores a saved state. REQUIRES: before the first start(); the state of this agent. Throws
+  /// core::InvalidArgument for a state save() cannot have written: vectors of another length, or
+  /// rounds outside 0..schedule.rounds().
   void restore(State s);
 
   // ---- Observation ---------------------------------------------------------------------------
