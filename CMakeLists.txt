@@ -22,7 +22,7 @@ if(FDPE_BUILD_FUZZERS)
   if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
     message(FATAL_ERROR "FDPE_BUILD_FUZZERS needs clang for libFuzzer, but the C++ compiler is "
                         "${CMAKE_CXX_COMPILER_ID} (${CMAKE_CXX_COMPILER}): configure a fresh build directory "
-                        "with CC=clang CXX=clang++ (Debian: clang-14, libclang-rt-14-dev)")
+                        "with CC=clang CXX=clang++ (Debian 12: make deps-fuzz installs clang and libclang-rt-14-dev)")
   endif()
   set(FDPE_SANITIZERS address,undefined)
   add_compile_options(-fsanitize=fuzzer-no-link,${FDPE_SANITIZERS} -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
