@@ -21,6 +21,28 @@ if(FDPE_WERROR)
   target_compile_options(fdpe_flags INTERFACE -Werror)
 endif()
 
+# Sanitizers (docs/sanitizers.md): "address,undefined" or "thread" instruments every target of
+# this project, the generated IDL code included; Fast DDS, Fast-CDR and the other Debian
+# libraries stay uninstrumented. UBSan findings abort (no recovery), so a test fails on them.
+set(FDPE_SANITIZE "" CACHE STRING "Sanitizers for FDPE's own code: empty, address,undefined or thread")
+set_property(CACHE FDPE_SANITIZE PROPERTY STRINGS "" "address,undefined" "thread")
+if(FDPE_SANITIZE)
+  if(NOT FDPE_SANITIZE MATCHES "^(address,undefined|address|undefined|thread)$")
+    message(FATAL_ERROR "FDPE_SANITIZE must be empty, address,undefined, address, undefined or thread (got ${FDPE_SANITIZE})")
+  endif()
+  add_compile_options(-fsanitize=${FDPE_SANITIZE} -fno-omit-frame-pointer)
+  if(FDPE_SANITIZE MATCHES "undefined")
+    add_compile_options(-fno-sanitize-recover=undefined)
+  endif()
+  add_link_options(-fsanitize=${FDPE_SANITIZE})
+  # GCC's manual warns that sanitizers raise the rate of false -Wmaybe-uninitialized warnings
+  # (gcc 12 -O2 -fsanitize=address flags libstdc++'s own std::regex automaton, netlab.cpp): off
+  # in these builds only, so that -DFDPE_WERROR=ON still builds; the plain build keeps it.
+  target_compile_options(fdpe_flags INTERFACE -Wno-maybe-uninitialized)
+  # The installed static fdpe::core is instrumented too: its consumers link the runtime.
+  target_link_options(fdpe_flags INTERFACE -fsanitize=${FDPE_SANITIZE})
+endif()
+
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(yaml-cpp REQUIRED)
 find_package(spdlog REQUIRED)

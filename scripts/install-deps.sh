@@ -12,7 +12,7 @@ case "${1:-}" in
 esac
 
 PACKAGES=(
-  build-essential cmake make pkg-config
+  build-essential cmake make pkg-config  # g++-12 brings libasan8, libubsan1, libtsan2 (make test-asan, test-tsan)
   libeigen3-dev
   libfastrtps-dev libfastcdr-dev fastddsgen fastdds-tools  # fastdds-tools: fast-discovery-server
   libyaml-cpp-dev libspdlog-dev libfmt-dev
