@@ -42,6 +42,20 @@ if(FDPE_SANITIZE)
   # The installed static fdpe::core is instrumented too: its consumers link the runtime.
   target_link_options(fdpe_flags INTERFACE -fsanitize=${FDPE_SANITIZE})
 endif()
+# How many times slower the tests run in this build: every ctest TIMEOUT and every wait of the
+# test support library (tests/support/process.hpp; FDPE_TEST_TIME_SCALE in the environment
+# overrides it there) is multiplied by it. 3 under ASan + UBSan, 8 under TSan, else 1.
+if(FDPE_SANITIZE MATCHES "thread")
+  set(fdpe_default_time_scale 8)
+elseif(FDPE_SANITIZE)
+  set(fdpe_default_time_scale 3)
+else()
+  set(fdpe_default_time_scale 1)
+endif()
+set(FDPE_TEST_TIME_SCALE ${fdpe_default_time_scale} CACHE STRING "Test timeout multiplier (a whole number >= 1)")
+if(NOT FDPE_TEST_TIME_SCALE MATCHES "^[1-9][0-9]*$")
+  message(FATAL_ERROR "FDPE_TEST_TIME_SCALE must be a whole number >= 1 (got ${FDPE_TEST_TIME_SCALE})")
+endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(yaml-cpp REQUIRED)

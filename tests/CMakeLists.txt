@@ -1,5 +1,7 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
+# The default of fdpe::test::time_scale() (tests/support/process.hpp) in this build.
+add_compile_definitions(FDPE_TEST_TIME_SCALE_DEFAULT=${FDPE_TEST_TIME_SCALE})
 
 # Unit tests are grouped by area; each area file adds its own executables and tests.
 include(unit/core.cmake)
@@ -20,4 +22,18 @@ if(FDPE_BUILD_DDS)
 endif()
 if(FDPE_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+
+# Slower builds (sanitizers, FDPE_TEST_TIME_SCALE in the top-level CMakeLists.txt): every TIMEOUT
+# set above is multiplied here, in one place. The discovered swarm tests get theirs from
+# swarm_labels.cmake, which is configured with the same factor.
+if(NOT FDPE_TEST_TIME_SCALE EQUAL 1)
+  get_property(fdpe_all_tests DIRECTORY PROPERTY TESTS)
+  foreach(t IN LISTS fdpe_all_tests)
+    get_test_property(${t} TIMEOUT fdpe_timeout)
+    if(fdpe_timeout)
+      math(EXPR fdpe_timeout "${fdpe_timeout} * ${FDPE_TEST_TIME_SCALE}")
+      set_tests_properties(${t} PROPERTIES TIMEOUT ${fdpe_timeout})
+    endif()
+  endforeach()
 endif()

@@ -11,7 +11,10 @@ gtest_discover_tests(test_swarm TEST_FILTER "-SwarmScale.*")
 # gtest_discover_tests flattens list-valued PROPERTIES (LABELS "integration;swarm" became the
 # label "integration" plus a bogus property "swarm"), so the labels and the timeout are set by a
 # CTest include file that runs after the discovered-tests file.
-set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_LIST_DIR}/swarm_labels.cmake)
+# The file is configured with the build's timeout (900 s x FDPE_TEST_TIME_SCALE).
+math(EXPR FDPE_SWARM_TEST_TIMEOUT "900 * ${FDPE_TEST_TIME_SCALE}")
+configure_file(${CMAKE_CURRENT_LIST_DIR}/swarm_labels.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/swarm_labels.cmake @ONLY)
+set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_BINARY_DIR}/swarm_labels.cmake)
 # The K=100 run is long on 2 cores: label it so CI (ctest -LE long) skips it; `make test-long` runs it.
 add_test(NAME SwarmScale.HundredAgentProcesses COMMAND test_swarm --gtest_filter=SwarmScale.*)
 set_tests_properties(SwarmScale.HundredAgentProcesses PROPERTIES LABELS "long;swarm" TIMEOUT 3600)

@@ -1,7 +1,8 @@
 #pragma once
 // Child processes for integration tests: fdpe::runtime::Subprocess with stdout/stderr to files,
 // a wait with a deadline (on the child's pidfd, not a fixed sleep), and a kill on destruction so
-// a failing test never leaves processes behind.
+// a failing test never leaves processes behind. Every deadline here is multiplied by
+// time_scale() (slower sanitizer builds, docs/sanitizers.md).
 #include <fcntl.h>
 #include <signal.h>
 #include <sys/file.h>
@@ -9,6 +10,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdlib>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
@@ -18,7 +20,32 @@
 
 #include "fdpe/runtime/subprocess.hpp"
 
+// The build's default time scale (CMake FDPE_TEST_TIME_SCALE: 1, or more in sanitizer builds).
+#ifndef FDPE_TEST_TIME_SCALE_DEFAULT
+#define FDPE_TEST_TIME_SCALE_DEFAULT 1
+#endif
+
 namespace fdpe::test {
+
+/// How many times slower than a plain build this one runs: the environment's FDPE_TEST_TIME_SCALE
+/// (a number > 0), else the build's default. Process::wait and wait_until multiply their deadlines
+/// by it, and so do the helpers that write service timeouts into test configs.
+/// Throws std::runtime_error on a malformed FDPE_TEST_TIME_SCALE.
+inline double time_scale() {
+  static const double scale = [] {
+    const char* e = std::getenv("FDPE_TEST_TIME_SCALE");
+    if (e == nullptr || *e == '\0') return static_cast<double>(FDPE_TEST_TIME_SCALE_DEFAULT);
+    char* end = nullptr;
+    const double v = std::strtod(e, &end);
+    if (*end != '\0' || !(v > 0))
+      throw std::runtime_error("FDPE_TEST_TIME_SCALE must be a number > 0 (got \"" + std::string(e) + "\")");
+    return v;
+  }();
+  return scale;
+}
+
+/// seconds, scaled by time_scale().
+inline double scaled(double seconds) { return seconds * time_scale(); }
 
 class Process {
  public:
@@ -34,11 +61,12 @@ class Process {
   pid_t pid() const { return child_.pid(); }
   void signal(int sig) { child_.signal(sig); }
 
-  /// Waits until the child exits or the deadline passes. Returns the exit code, 128+signal for a
-  /// signalled child, or -1 on timeout (the child is then killed; later calls return -1 too).
+  /// Waits until the child exits or the deadline (timeout_s x time_scale()) passes. Returns the exit
+  /// code, 128+signal for a signalled child, or -1 on timeout (the child is then killed; later
+  /// calls return -1 too).
   int wait(double timeout_s) {
     if (timed_out_) return -1;
-    if (const auto code = child_.wait_for(timeout_s)) return *code;
+    if (const auto code = child_.wait_for(scaled(timeout_s))) return *code;
     child_.signal(SIGKILL);
     child_.wait();
     timed_out_ = true;
@@ -71,10 +99,11 @@ class Process {
   std::string out_, err_;
 };
 
-/// Polls cond() with a short backoff until it holds or the deadline passes.
+/// Polls cond() with a short backoff until it holds or the deadline (timeout_s x time_scale())
+/// passes.
 template <typename F>
 bool wait_until(F cond, double timeout_s) {
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(scaled(timeout_s));
   auto backoff = std::chrono::milliseconds(1);
   while (!cond()) {
     if (std::chrono::steady_clock::now() > deadline) return false;
