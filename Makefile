@@ -1,10 +1,13 @@
 # FDPE top-level entry points. Every target installs missing Debian packages first.
 BUILD_DIR ?= build
+BUILD_ASAN_DIR ?= build-asan
+BUILD_TSAN_DIR ?= build-tsan
 JOBS ?= $(shell nproc)
 CTEST_ARGS ?=
 CONFIG ?=
 
-.PHONY: deps deps-live configure build demo sim-demo test test-long test-live install compose-file bench bench-lossy clean
+.PHONY: deps deps-live configure build demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan \
+        install compose-file bench bench-lossy clean
 
 deps:
 	@bash scripts/install-deps.sh
@@ -42,6 +45,40 @@ test-long: build
 # bit-identical to fdpe-sim. Builds (once, cached in $(BUILD_DIR)/live) the base rootfs.
 test-live: deps-live build
 	@cd $(BUILD_DIR) && ctest --output-on-failure -L live $(CTEST_ARGS)
+
+# Sanitizer builds (docs/sanitizers.md): FDPE's own code instrumented, Fast DDS not; each in its
+# own build folder, RelWithDebInfo for line numbers in the reports. scripts/sanitized-ctest.sh
+# sets the runtime options and suppression files (tests/sanitizers/), which every spawned agent
+# inherits, and fails on any report. Test timeouts are scaled (FDPE_TEST_TIME_SCALE: 3 and 8).
+SAN_CMAKE_ARGS = -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFDPE_WERROR=ON -DFDPE_BUILD_BENCH=OFF
+
+# ASan + UBSan over the whole suite of `make test` (not long, not live).
+test-asan: deps
+	@cmake -S . -B $(BUILD_ASAN_DIR) $(SAN_CMAKE_ARGS) -DFDPE_SANITIZE=address,undefined > $(BUILD_ASAN_DIR).configure.log 2>&1 || (cat $(BUILD_ASAN_DIR).configure.log; exit 1)
+	@cmake --build $(BUILD_ASAN_DIR) -j $(JOBS)
+	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_DIR) -j $(JOBS) -LE 'long|live' $(CTEST_ARGS)
+
+# What CI runs: ASan + UBSan over the unit tests and one real 10-agent swarm (fdpe-swarm, agents
+# and data generator as processes over Fast DDS, bit-identical to the simulator). Builds only
+# the targets those need.
+ASAN_CI_TARGETS = test_core test_config test_report test_sim test_faults test_runtime test_checkpoint \
+                  test_driver test_deploy test_monitor test_swarm
+ASAN_CI_SWARM_TEST = ^K/SwarmBitIdentity.EveryAgentEqualsTheSimulatorForEveryAlgorithm/1$$
+test-asan-ci: deps
+	@cmake -S . -B $(BUILD_ASAN_DIR) $(SAN_CMAKE_ARGS) -DFDPE_SANITIZE=address,undefined > $(BUILD_ASAN_DIR).configure.log 2>&1 || (cat $(BUILD_ASAN_DIR).configure.log; exit 1)
+	@cmake --build $(BUILD_ASAN_DIR) -j $(JOBS) --target $(ASAN_CI_TARGETS)
+	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_DIR) -j $(JOBS) -L unit $(CTEST_ARGS)
+	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_DIR) -R '$(ASAN_CI_SWARM_TEST)' $(CTEST_ARGS)
+
+# TSan over the tests where Fast DDS's listener threads meet the agent's thread: the DDS,
+# swarm and durable tests (labels dds and swarm; the durable ones are all labelled swarm too).
+# Builds only their targets. Not in CI.
+TSAN_TARGETS = fdpe-agent fdpe-datagen fdpe-swarm fdpe-test-foreign test_dds_topics test_dds_profiles \
+               fdpe-dds-pingpong test_swarm test_durable
+test-tsan: deps
+	@cmake -S . -B $(BUILD_TSAN_DIR) $(SAN_CMAKE_ARGS) -DFDPE_SANITIZE=thread > $(BUILD_TSAN_DIR).configure.log 2>&1 || (cat $(BUILD_TSAN_DIR).configure.log; exit 1)
+	@cmake --build $(BUILD_TSAN_DIR) -j $(JOBS) --target $(TSAN_TARGETS)
+	@scripts/sanitized-ctest.sh tsan $(BUILD_TSAN_DIR) -j $(JOBS) -L 'dds|swarm' -LE 'long|live' $(CTEST_ARGS)
 
 # Installs like a Debian package would: `make install PREFIX=/usr DESTDIR=/tmp/pkg`.
 PREFIX ?= /usr/local

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# Runs ctest in a sanitizer build (make test-asan, test-asan-ci, test-tsan; docs/sanitizers.md)
+# with the project's runtime options and suppression files. The options are exported, so every
+# process a test starts (fdpe-swarm, the agents and data generators it spawns) inherits them.
+# Each report goes to BUILD_DIR/sanitizer-reports/<exe>.<pid> instead of the child's stderr, so a
+# test that checks a child's stderr is unaffected, and a report from a process whose exit code no
+# test looks at still counts: the run fails if ctest fails or if any report was written.
+# Usage: sanitized-ctest.sh asan|tsan BUILD_DIR [CTEST_ARGS...]
+set -euo pipefail
+[ $# -ge 2 ] || { echo "usage: sanitized-ctest.sh asan|tsan BUILD_DIR [CTEST_ARGS...]" >&2; exit 2; }
+kind=$1 build=$2
+shift 2
+src=$(cd "$(dirname "$0")/.." && pwd)
+supp=$src/tests/sanitizers
+build=$(cd "$build" && pwd)
+reports=$build/sanitizer-reports
+rm -rf "$reports"
+mkdir -p "$reports"
+common="log_path=$reports/report:log_exe_name=1"
+case $kind in
+  asan)
+    # Leaks are checked; the reviewed suppressions are in lsan.supp. UBSan findings abort.
+    export ASAN_OPTIONS="detect_leaks=1:check_initialization_order=1:strict_init_order=1:$common"
+    export LSAN_OPTIONS="suppressions=$supp/lsan.supp:print_suppressions=0"
+    export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:$common"
+    ;;
+  tsan)
+    export TSAN_OPTIONS="suppressions=$supp/tsan.supp:halt_on_error=1:second_deadlock_stack=1:$common"
+    ;;
+  *) echo "sanitized-ctest: unknown sanitizer $kind (asan or tsan)" >&2; exit 2 ;;
+esac
+
+rc=0
+(cd "$build" && ctest --output-on-failure "$@") || rc=$?
+shopt -s nullglob
+found=("$reports"/*)
+if [ ${#found[@]} -gt 0 ]; then
+  echo "sanitized-ctest: ${#found[@]} sanitizer report(s) in $reports:" >&2
+  for f in "${found[@]}"; do
+    echo "==== $f" >&2
+    cat "$f" >&2
+  done
+  rc=1
+fi
+exit $rc
