@@ -63,7 +63,7 @@ test-asan: deps
 # the targets those need.
 ASAN_CI_TARGETS = test_core test_config test_report test_sim test_faults test_runtime test_checkpoint \
                   test_driver test_deploy test_monitor test_swarm
-ASAN_CI_SWARM_TEST = ^K/SwarmBitIdentity.EveryAgentEqualsTheSimulatorForEveryAlgorithm/1$$
+ASAN_CI_SWARM_TEST = ^K/SwarmBitIdentity.EveryAgentEqualsTheSimulatorForEveryAlgorithm/10$$
 test-asan-ci: deps
 	@cmake -S . -B $(BUILD_ASAN_DIR) $(SAN_CMAKE_ARGS) -DFDPE_SANITIZE=address,undefined > $(BUILD_ASAN_DIR).configure.log 2>&1 || (cat $(BUILD_ASAN_DIR).configure.log; exit 1)
 	@cmake --build $(BUILD_ASAN_DIR) -j $(JOBS) --target $(ASAN_CI_TARGETS)

@@ -20,7 +20,11 @@ common="log_path=$reports/report:log_exe_name=1"
 case $kind in
   asan)
     # Leaks are checked; the reviewed suppressions are in lsan.supp. UBSan findings abort.
-    export ASAN_OPTIONS="detect_leaks=1:check_initialization_order=1:strict_init_order=1:$common"
+    # new_delete_type_mismatch=0: Fast DDS 2.9.1 itself frees the block that
+    # StatisticsReaderImpl::StatisticsReaderImpl() allocates (64 bytes) with a sized delete of
+    # 56 bytes in RTPSReader::~RTPSReader(), on every DataReader deletion; both frames are in
+    # libfastrtps.so.2.9, and this ASan has no suppression for that check, only the flag.
+    export ASAN_OPTIONS="detect_leaks=1:new_delete_type_mismatch=0:check_initialization_order=1:strict_init_order=1:$common"
     export LSAN_OPTIONS="suppressions=$supp/lsan.supp:print_suppressions=0"
     export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:$common"
     ;;
@@ -31,7 +35,7 @@ case $kind in
 esac
 
 rc=0
-(cd "$build" && ctest --output-on-failure "$@") || rc=$?
+(cd "$build" && ctest --output-on-failure --no-tests=error "$@") || rc=$?
 shopt -s nullglob
 found=("$reports"/*)
 if [ ${#found[@]} -gt 0 ]; then
