@@ -60,24 +60,20 @@ test-asan: deps
 
 # What CI runs: ASan + UBSan over the unit tests and one real 10-agent swarm (fdpe-swarm, agents
 # and data generator as processes over Fast DDS, bit-identical to the simulator). Builds only
-# the targets those need.
-ASAN_CI_TARGETS = test_core test_config test_report test_sim test_faults test_runtime test_checkpoint \
-                  test_driver test_deploy test_monitor test_swarm
+# what those need (fdpe_unit_and_swarm_tests in tests/CMakeLists.txt).
 ASAN_CI_SWARM_TEST = ^K/SwarmBitIdentity.EveryAgentEqualsTheSimulatorForEveryAlgorithm/10$$
 test-asan-ci: deps
 	@cmake -S . -B $(BUILD_ASAN_DIR) $(SAN_CMAKE_ARGS) -DFDPE_SANITIZE=address,undefined > $(BUILD_ASAN_DIR).configure.log 2>&1 || (cat $(BUILD_ASAN_DIR).configure.log; exit 1)
-	@cmake --build $(BUILD_ASAN_DIR) -j $(JOBS) --target $(ASAN_CI_TARGETS)
+	@cmake --build $(BUILD_ASAN_DIR) -j $(JOBS) --target fdpe_unit_and_swarm_tests
 	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_DIR) -j $(JOBS) -L unit $(CTEST_ARGS)
 	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_DIR) -R '$(ASAN_CI_SWARM_TEST)' $(CTEST_ARGS)
 
 # TSan over the tests where Fast DDS's listener threads meet the agent's thread: the DDS,
 # swarm and durable tests (labels dds and swarm; the durable ones are all labelled swarm too).
-# Builds only their targets. Not in CI.
-TSAN_TARGETS = fdpe-agent fdpe-datagen fdpe-swarm fdpe-test-foreign test_dds_topics test_dds_profiles \
-               fdpe-dds-pingpong test_swarm test_durable
+# Builds only their targets (fdpe_dds_and_swarm_tests). Not in CI.
 test-tsan: deps
 	@cmake -S . -B $(BUILD_TSAN_DIR) $(SAN_CMAKE_ARGS) -DFDPE_SANITIZE=thread > $(BUILD_TSAN_DIR).configure.log 2>&1 || (cat $(BUILD_TSAN_DIR).configure.log; exit 1)
-	@cmake --build $(BUILD_TSAN_DIR) -j $(JOBS) --target $(TSAN_TARGETS)
+	@cmake --build $(BUILD_TSAN_DIR) -j $(JOBS) --target fdpe_dds_and_swarm_tests
 	@scripts/sanitized-ctest.sh tsan $(BUILD_TSAN_DIR) -j $(JOBS) -L 'dds|swarm' -LE 'long|live' $(CTEST_ARGS)
 
 # Installs like a Debian package would: `make install PREFIX=/usr DESTDIR=/tmp/pkg`.

@@ -37,3 +37,17 @@ if(NOT FDPE_TEST_TIME_SCALE EQUAL 1)
     endif()
   endforeach()
 endif()
+
+# Build groups for the Makefile's sanitizer targets (docs/sanitizers.md). One target each, so
+# that `cmake --build --target` builds all of it in parallel (a list of targets is built one
+# after the other): the unit tests plus test_swarm for `make test-asan-ci`, and the DDS, swarm
+# and durable tests for `make test-tsan`.
+add_custom_target(fdpe_unit_and_swarm_tests)
+add_dependencies(fdpe_unit_and_swarm_tests test_core test_config test_report test_sim test_faults test_runtime
+                 test_checkpoint test_driver test_deploy test_monitor)
+if(FDPE_BUILD_DDS)
+  add_dependencies(fdpe_unit_and_swarm_tests test_swarm)
+  add_custom_target(fdpe_dds_and_swarm_tests)
+  add_dependencies(fdpe_dds_and_swarm_tests test_dds_topics test_dds_profiles fdpe-dds-pingpong test_swarm
+                   test_durable)
+endif()
