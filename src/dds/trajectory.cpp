@@ -2,6 +2,7 @@
 
 #include <fastdds/dds/topic/ContentFilteredTopic.hpp>
 
+#include <atomic>
 #include <cstring>
 #include <stdexcept>
 
@@ -49,10 +50,14 @@ core::RawDataset from_wire(Wire& w) {
 // bytes and needs no TypeObject (which the DDS-SQL filter would).
 namespace detail {
 
+// Fast DDS creates and updates the filter on its discovery thread (create_content_filter when a
+// filtered reader is matched) and calls evaluate() on the writing thread: agent_ is atomic, with
+// release/acquire, so that evaluate() sees a fully constructed filter however Fast DDS hands the
+// pointer over (TSan reported the constructor's write against evaluate()'s read).
 class AgentFilter final : public fdds::IContentFilter {
  public:
-  explicit AgentFilter(std::int32_t agent) : agent_(agent) {}
-  void set(std::int32_t agent) { agent_ = agent; }
+  explicit AgentFilter(std::int32_t agent) { agent_.store(agent, std::memory_order_release); }
+  void set(std::int32_t agent) { agent_.store(agent, std::memory_order_release); }
   bool evaluate(const SerializedPayload& payload, const FilterSampleInfo&, const GUID_t&) const override {
     if (payload.data == nullptr || payload.length < 8) return false;
     const bool little = (payload.data[1] & 0x01) != 0;  // CDR_LE = 0x0001, CDR_BE = 0x0000
@@ -63,11 +68,11 @@ class AgentFilter final : public fdds::IContentFilter {
                                       std::uint32_t(b[0]) << 24);
     std::int32_t v;
     std::memcpy(&v, &u, sizeof v);
-    return v == agent_;
+    return v == agent_.load(std::memory_order_acquire);
   }
 
  private:
-  std::int32_t agent_;
+  std::atomic<std::int32_t> agent_{0};
 };
 
 ReturnCode_t AgentFilterFactory::create_content_filter(const char*, const char*, const fdds::TopicDataType*,
