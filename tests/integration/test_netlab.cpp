@@ -150,8 +150,10 @@ TEST(Netlab, AFailedConstructionLeavesNothingAndStaleLabsOfDeadProcessesAreRemov
   netlab::LabOptions o;
   o.hosts = 1;
   o.name = stale;
-  auto* leaked = new netlab::Lab(o);  // as if its owner had been SIGKILLed: never destroyed
-  (void)leaked;
+  // As if its owner had been SIGKILLed: never destroyed. Held by a static, so that it stays
+  // reachable and LeakSanitizer does not report it (make test-asan).
+  static netlab::Lab* const never_destroyed = new netlab::Lab(o);
+  (void)never_destroyed;
   ASSERT_TRUE(ns_exists(stale + "-h0"));
   // A lab of this (live) process with the same prefix stays.
   netlab::LabOptions mine;
