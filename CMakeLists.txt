@@ -83,6 +83,12 @@ if(FDPE_BUILD_DDS)
   add_subdirectory(src/dds)
 endif()
 add_subdirectory(services)
+if(FDPE_SANITIZE)
+  # The installed fdpe::core of a sanitizer build is instrumented, and so must its consumers be:
+  # Eigen allocates differently under ASan (__SANITIZE_ADDRESS__), and a matrix the core
+  # allocates is freed in the consumer's code (bad-free otherwise, in the installed-tree test).
+  target_compile_options(fdpe_core INTERFACE $<INSTALL_INTERFACE:-fsanitize=${FDPE_SANITIZE}>)
+endif()
 
 # ---- install: a Debian-style tree (docs/deployment.md) -------------------------------------
 #   bin/                      fdpe-agent fdpe-datagen fdpe-monitor fdpe-sim fdpe-swarm
