@@ -30,8 +30,11 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr double kLease = 2.0;   // dds.liveliness_lease_s in these tests
-constexpr double kRejoin = 8.0;  // dds.rejoin_timeout_s
+// dds.liveliness_lease_s and dds.rejoin_timeout_s in these tests. They and the start and
+// iteration timeouts below are the services' own deadlines: scaled like the tests' waits
+// (test::time_scale(), slower sanitizer builds), or a loaded ASan run outlives the rejoin timeout.
+const double kLease = test::scaled(2.0);
+const double kRejoin = test::scaled(8.0);
 
 /// A private copy of config/small.yaml: K agents, E epochs, one or all runs, this test's domain,
 /// short timeouts.
@@ -40,7 +43,8 @@ Swarm make_swarm(const std::string& name, int K, int epochs, bool all_runs, int 
   return test::make_small_swarm(
       "fdpe-durable", name, K, epochs, salt,
       {!all_runs, "  liveliness_lease_s: " + std::to_string(kLease) + "\n  rejoin_timeout_s: " + std::to_string(kRejoin) +
-                      "\n  start_timeout_s: 60\n  iteration_timeout_s: 20\n  log_interval_s: 0.5\n" + dds_extra});
+                      "\n  start_timeout_s: " + std::to_string(test::scaled(60)) + "\n  iteration_timeout_s: " +
+                      std::to_string(test::scaled(20)) + "\n  log_interval_s: 0.5\n" + dds_extra});
 }
 
 bool log_has(const fs::path& path, const std::string& needle) {
@@ -286,7 +290,7 @@ TEST(Durable, ANeighbourThatNeverComesBackMakesEverySurvivorExit3NamingIt) {
   }
   // Within the rejoin timeout after the loss was detected (the lease), with room for a loaded host.
   const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - killed).count();
-  EXPECT_LT(took, kLease + kRejoin + 20.0);
+  EXPECT_LT(took, kLease + kRejoin + test::scaled(20.0));
   done(s);
 }
 
