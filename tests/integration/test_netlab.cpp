@@ -138,6 +138,8 @@ TEST(Netlab, DroppedMulticastNeverArrivesButUnicastDoes) {
   EXPECT_EQ(received_of_1000(lab, "10.77.0.2"), 1000);
 }
 
+fdpe::netlab::Lab* netlab_test_never_destroyed = nullptr;  // see the test below
+
 TEST(Netlab, AFailedConstructionLeavesNothingAndStaleLabsOfDeadProcessesAreRemoved) {
   REQUIRE_ROOT();
   // A dead PID: a child that has exited and been reaped.
@@ -150,10 +152,10 @@ TEST(Netlab, AFailedConstructionLeavesNothingAndStaleLabsOfDeadProcessesAreRemov
   netlab::LabOptions o;
   o.hosts = 1;
   o.name = stale;
-  // As if its owner had been SIGKILLed: never destroyed. Held by a static, so that it stays
-  // reachable and LeakSanitizer does not report it (make test-asan).
-  static netlab::Lab* const never_destroyed = new netlab::Lab(o);
-  (void)never_destroyed;
+  // As if its owner had been SIGKILLed: never destroyed. Held by a global with external linkage
+  // (a store the compiler must keep), so that it stays reachable and LeakSanitizer does not
+  // report it (make test-asan).
+  netlab_test_never_destroyed = new netlab::Lab(o);
   ASSERT_TRUE(ns_exists(stale + "-h0"));
   // A lab of this (live) process with the same prefix stays.
   netlab::LabOptions mine;
