@@ -37,6 +37,42 @@ if(FDPE_WERROR)
   target_compile_options(fdpe_flags INTERFACE -Werror)
 endif()
 
+# Sanitizers (docs/sanitizers.md): "address,undefined" or "thread" instruments every target of
+# this project, the generated IDL code included; Fast DDS, Fast-CDR and the other Debian
+# libraries stay uninstrumented. UBSan findings abort (no recovery), so a test fails on them.
+set(FDPE_SANITIZE "" CACHE STRING "Sanitizers for FDPE's own code: empty, address,undefined or thread")
+set_property(CACHE FDPE_SANITIZE PROPERTY STRINGS "" "address,undefined" "thread")
+if(FDPE_SANITIZE)
+  if(NOT FDPE_SANITIZE MATCHES "^(address,undefined|address|undefined|thread)$")
+    message(FATAL_ERROR "FDPE_SANITIZE must be empty, address,undefined, address, undefined or thread (got ${FDPE_SANITIZE})")
+  endif()
+  add_compile_options(-fsanitize=${FDPE_SANITIZE} -fno-omit-frame-pointer)
+  if(FDPE_SANITIZE MATCHES "undefined")
+    add_compile_options(-fno-sanitize-recover=undefined)
+  endif()
+  add_link_options(-fsanitize=${FDPE_SANITIZE})
+  # GCC's manual warns that sanitizers raise the rate of false -Wmaybe-uninitialized warnings
+  # (gcc 12 -O2 -fsanitize=address flags libstdc++'s own std::regex automaton, netlab.cpp): off
+  # in these builds only, so that -DFDPE_WERROR=ON still builds; the plain build keeps it.
+  target_compile_options(fdpe_flags INTERFACE -Wno-maybe-uninitialized)
+  # The installed static fdpe::core is instrumented too: its consumers link the runtime.
+  target_link_options(fdpe_flags INTERFACE -fsanitize=${FDPE_SANITIZE})
+endif()
+# How many times slower the tests run in this build: every ctest TIMEOUT and every wait of the
+# test support library (tests/support/process.hpp; FDPE_TEST_TIME_SCALE in the environment
+# overrides it there) is multiplied by it. 3 under ASan + UBSan, 8 under TSan, else 1.
+if(FDPE_SANITIZE MATCHES "thread")
+  set(fdpe_default_time_scale 8)
+elseif(FDPE_SANITIZE)
+  set(fdpe_default_time_scale 3)
+else()
+  set(fdpe_default_time_scale 1)
+endif()
+set(FDPE_TEST_TIME_SCALE ${fdpe_default_time_scale} CACHE STRING "Test timeout multiplier (a whole number >= 1)")
+if(NOT FDPE_TEST_TIME_SCALE MATCHES "^[1-9][0-9]*$")
+  message(FATAL_ERROR "FDPE_TEST_TIME_SCALE must be a whole number >= 1 (got ${FDPE_TEST_TIME_SCALE})")
+endif()
+
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(yaml-cpp REQUIRED)
 find_package(spdlog REQUIRED)
@@ -64,6 +100,12 @@ if(FDPE_BUILD_DDS)
   add_subdirectory(src/dds)
 endif()
 add_subdirectory(services)
+if(FDPE_SANITIZE)
+  # The installed fdpe::core of a sanitizer build is instrumented, and so must its consumers be:
+  # Eigen allocates differently under ASan (__SANITIZE_ADDRESS__), and a matrix the core
+  # allocates is freed in the consumer's code (bad-free otherwise, in the installed-tree test).
+  target_compile_options(fdpe_core INTERFACE $<INSTALL_INTERFACE:-fsanitize=${FDPE_SANITIZE}>)
+endif()
 
 # ---- install: a Debian-style tree (docs/deployment.md) -------------------------------------
 #   bin/                      fdpe-agent fdpe-datagen fdpe-monitor fdpe-sim fdpe-swarm

@@ -1,5 +1,7 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
+# The default of fdpe::test::time_scale() (tests/support/process.hpp) in this build.
+add_compile_definitions(FDPE_TEST_TIME_SCALE_DEFAULT=${FDPE_TEST_TIME_SCALE})
 
 # Unit tests are grouped by area; each area file adds its own executables and tests.
 include(unit/core.cmake)
@@ -21,4 +23,32 @@ if(FDPE_BUILD_DDS)
 endif()
 if(FDPE_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+
+# Slower builds (sanitizers, FDPE_TEST_TIME_SCALE in the top-level CMakeLists.txt): every TIMEOUT
+# set above is multiplied here, in one place. The discovered swarm tests get theirs from
+# swarm_labels.cmake, which is configured with the same factor.
+if(NOT FDPE_TEST_TIME_SCALE EQUAL 1)
+  get_property(fdpe_all_tests DIRECTORY PROPERTY TESTS)
+  foreach(t IN LISTS fdpe_all_tests)
+    get_test_property(${t} TIMEOUT fdpe_timeout)
+    if(fdpe_timeout)
+      math(EXPR fdpe_timeout "${fdpe_timeout} * ${FDPE_TEST_TIME_SCALE}")
+      set_tests_properties(${t} PROPERTIES TIMEOUT ${fdpe_timeout})
+    endif()
+  endforeach()
+endif()
+
+# Build groups for the Makefile's sanitizer targets (docs/sanitizers.md). One target each, so
+# that `cmake --build --target` builds all of it in parallel (a list of targets is built one
+# after the other): the unit tests plus test_swarm for `make test-asan-ci`, and the DDS, swarm
+# and durable tests for `make test-tsan`.
+add_custom_target(fdpe_unit_and_swarm_tests)
+add_dependencies(fdpe_unit_and_swarm_tests test_core test_config test_report test_sim test_faults test_runtime
+                 test_checkpoint test_driver test_deploy test_monitor)
+if(FDPE_BUILD_DDS)
+  add_dependencies(fdpe_unit_and_swarm_tests test_swarm)
+  add_custom_target(fdpe_dds_and_swarm_tests)
+  add_dependencies(fdpe_dds_and_swarm_tests test_dds_topics test_dds_profiles fdpe-dds-pingpong test_swarm
+                   test_durable)
 endif()
