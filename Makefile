@@ -7,7 +7,7 @@ CTEST_ARGS ?=
 CONFIG ?=
 
 .PHONY: deps deps-live deps-fuzz configure build demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan \
-        install compose-file bench bench-lossy configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
+        install compose-file bench bench-lossy bench-secure configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
 	@bash scripts/install-deps.sh
@@ -95,6 +95,10 @@ bench: build
 # Lossy links only (root: network namespaces): K=10 over 10 hosts at 0/5/20/40% loss, ~6 min.
 bench-lossy: build
 	@bash scripts/bench.sh $(BUILD_DIR) --lossy-only
+
+# DDS-Security against plain DDS: K=2 iteration time and K=10 iterations/s, ~3 min.
+bench-secure: build
+	@bash scripts/bench.sh $(BUILD_DIR) --secure-only
 
 # ---- fuzzing (docs/fuzzing.md) ---------------------------------------------------------------
 # A separate clang build with libFuzzer, ASan and UBSan; each fuzzer runs FUZZ_SECONDS on a copy

@@ -15,6 +15,9 @@
    --hosts 10, needs root), iterations/s per agent at 0, 5, 20 and 40% UDP loss on every host,
    with the default dds settings and with the lossy-link ones of docs/networks.md, interleaved in
    one session; each run checked bit for bit against the simulator.
+7. (--secure, or --secure-only) DDS-Security (docs/security.md): K=2 iteration time and K=10
+   iterations/s per agent, secure against not, interleaved, medians of 3 runs each, every run
+   checked bit for bit against the simulator.
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
 """
 import json
@@ -31,6 +34,8 @@ BUILD = os.path.abspath(args[0] if args else os.path.join(ROOT, "build"))
 K100 = "--k100" in sys.argv
 LOSSY_ONLY = "--lossy-only" in sys.argv
 LOSSY = LOSSY_ONLY or "--lossy" in sys.argv
+SECURE_ONLY = "--secure-only" in sys.argv
+SECURE = SECURE_ONLY or "--secure" in sys.argv
 PROFILES = os.path.join(ROOT, "config", "dds", "fdpe-profiles.xml")
 
 
@@ -123,15 +128,53 @@ def lossy(results, tmp):
                 loss, label, rate, lost, "yes" if same else "NO", wall), file=sys.stderr, flush=True)
 
 
-def main():
+def secure(results, tmp):
+    """Section 7: fast_diffusion, K=2 (one edge, 60 epochs = 1800 rounds) and K=10 (30 epochs),
+    with dds.security on and off, alternating; medians of 3."""
+    swarm_bin = os.path.join(BUILD, "services", "swarm", "fdpe-swarm")
+    for k, epochs, edges in ((2, 60, [[0, 1]]), (10, 30, None)):
+        rates = {"plain": [], "secure": []}
+        for rep in range(3):
+            for label in ("plain", "secure"):
+                name = "bench-sec-k%d-%s-%d" % (k, label, rep)
+                certs = os.path.join(tmp, name + "-certs")
+                extra = ("  security: %s\n" % certs) if label == "secure" else ""
+                y = small_yaml(tmp, name, k, epochs, 225, edges=edges, dds_extra=extra)
+                if label == "secure":
+                    run([swarm_bin, "certs", y, certs])
+                p = subprocess.run([swarm_bin, "up", y, "--no-progress"], capture_output=True, text=True)
+                summary = json.load(open(os.path.join(tmp, name, "summary.json")))
+                same = p.returncode == 0 and summary["extra"]["bit_identical_to_simulator"]["fast_diffusion"]
+                if not same:
+                    raise SystemExit("secure bench: %s did not end bit-identical (exit %d)" % (name, p.returncode))
+                rates[label].append(summary["extra"]["iterations_per_s"]["fast_diffusion"])
+        for label in ("plain", "secure"):
+            r = sorted(rates[label])[1]
+            results["secure_k%d_%s_iterations_per_s_per_agent" % (k, label)] = r
+            if k == 2:
+                results["secure_k2_%s_iteration_us" % label] = 1e6 / r
+        plain = results["secure_k%d_plain_iterations_per_s_per_agent" % k]
+        sec = results["secure_k%d_secure_iterations_per_s_per_agent" % k]
+        results["secure_k%d_slowdown" % k] = plain / sec
+        print("  K=%d: %6.0f iterations/s per agent plain, %6.0f secure (x%.2f slower)" % (k, plain, sec, plain / sec),
+              file=sys.stderr, flush=True)
+
+
+def only(section):
+    """Runs one section alone (--lossy-only, --secure-only) and prints its figures."""
     results = {}
-    if LOSSY_ONLY:
-        with tempfile.TemporaryDirectory() as tmp:
-            lossy(results, tmp)
-        for k, v in results.items():
-            print("%-40s %s" % (k, ("%.4g" % v) if isinstance(v, float) else v))
-        print(json.dumps(results))
+    with tempfile.TemporaryDirectory() as tmp:
+        section(results, tmp)
+    for k, v in results.items():
+        print("%-48s %s" % (k, ("%.4g" % v) if isinstance(v, float) else v))
+    print(json.dumps(results))
+
+
+def main():
+    if SECURE_ONLY or LOSSY_ONLY:
+        only(secure if SECURE_ONLY else lossy)
         return
+    results = {}
     # 1. simulator
     out = run([os.path.join(BUILD, "tests", "bench", "bench_sim"), "--benchmark_filter=Simulator",
                "--benchmark_repetitions=5", "--benchmark_report_aggregates_only=true",
@@ -200,6 +243,8 @@ def main():
             results["k10_recoveries"] = len(downs)
         if LOSSY:
             lossy(results, tmp)
+        if SECURE:
+            secure(results, tmp)
     for k, v in results.items():
         print("%-40s %s" % (k, ("%.4g" % v) if isinstance(v, float) else v))
     print(json.dumps(results))

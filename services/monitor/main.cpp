@@ -5,6 +5,7 @@
 #include <cstdio>
 
 #include "fdpe/config/config.hpp"
+#include "fdpe/core/errors.hpp"
 #include "fdpe/core/stop.hpp"
 #include "fdpe/monitor/follower.hpp"
 #include "fdpe/runtime/cli.hpp"
@@ -84,6 +85,9 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "fdpe-monitor: %s\n", e.what());
     return runtime::kExitBadConfig;
   } catch (const config::ConfigError& e) {
+    std::fprintf(stderr, "fdpe-monitor: %s\n", e.what());
+    return runtime::kExitBadConfig;
+  } catch (const core::Error& e) {  // e.g. security::CredentialsError (--dds with dds.security)
     std::fprintf(stderr, "fdpe-monitor: %s\n", e.what());
     return runtime::kExitBadConfig;
   } catch (const std::exception& e) {

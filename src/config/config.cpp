@@ -698,6 +698,10 @@ void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optiona
     d.security_dir = v == "off" ? std::string() : v;
     const std::filesystem::path p(d.security_dir);
     if (!d.security_dir.empty() && p.is_relative() && base_dir) d.security_dir = (*base_dir / p).lexically_normal().string();
+    // fast-discovery-server has no identity: the agents would refuse it (docs/security.md).
+    if (!d.security_dir.empty() && !d.discovery_servers.empty())
+      r.fail(*g, "cannot be combined with dds.discovery_servers in this release (the servers have no DDS-Security "
+                 "identity; docs/security.md)", squote(v));
   }
 }
 

@@ -131,7 +131,11 @@ inline constexpr const char* kAllAgentPartitions = "agent.*";
 /// A remote DataWriter as announced by discovery.
 struct RemoteWriter {
   std::string topic;
-  std::vector<std::string> partitions;
+  std::vector<std::string> partitions;  ///< as first discovered
+  /// Its partitions changed after discovery. Fast DDS 2.9.1 applies such an update without a
+  /// permission check (a failed check_remote_datawriter only logs), so a writer that moves is
+  /// trusted to speak for no agent at all.
+  bool moved = false;
 };
 
 /// Records every discovered DataWriter (topic and partitions), so that a publication handle in
@@ -152,6 +156,7 @@ class DiscoveryListener : public fdds::DomainParticipantListener {
  private:
   mutable std::mutex mu_;
   std::map<fdds::InstanceHandle_t, RemoteWriter> writers_;
+  std::map<std::string, int> refused_;  ///< refusals logged per remote participant (rate limit)
 };
 
 }  // namespace fdpe::dds::detail

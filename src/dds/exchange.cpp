@@ -245,7 +245,7 @@ void DdsNeighbourExchange::Impl::send(const net::PeerMessage& m) {
 
 int DdsNeighbourExchange::Impl::partition_agent(const fdds::InstanceHandle_t& h) {
   auto w = p.discovery.find(h);
-  if (!w) return -1;
+  if (!w || w->moved) return -1;
   for (const auto& part : w->partitions) {
     const int n = agent_of_partition(part);
     if (n >= 0 && std::binary_search(session.neighbours.begin(), session.neighbours.end(), n)) return n;
@@ -294,7 +294,9 @@ void DdsNeighbourExchange::Impl::on_sample(detail::Received<Wire>& r) {
   if (remote.agent < 0) remote.agent = partition_agent(r.writer);
   // The writer's partition names the agent that may write there: a sample claiming another agent
   // is refused before the protocol sees it.
-  if (remote.agent >= 0 && remote.agent != s.agent()) {
+  // Under DDS-Security a writer must be bound to an agent's partition (a writer that moved
+  // partitions after discovery is bound to none).
+  if ((remote.agent >= 0 && remote.agent != s.agent()) || (remote.agent < 0 && !p.identity.empty())) {
     if (++transport_rejected <= 20 || transport_rejected % 1000 == 0)
       runtime::log_warn("sample_rejected", {{"reason", "sender_mismatch"},
                                             {"sender", s.agent()},

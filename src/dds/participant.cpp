@@ -99,7 +99,12 @@ void DiscoveryListener::on_publisher_discovery(fdds::DomainParticipant*,
   RemoteWriter w{info.info.topicName().to_string(), info.info.m_qos.m_partition.names()};
   const fdds::InstanceHandle_t handle(info.info.guid());
   std::lock_guard<std::mutex> lk(mu_);
-  writers_[handle] = std::move(w);
+  auto it = writers_.find(handle);
+  if (it == writers_.end()) {
+    writers_.emplace(handle, std::move(w));
+    return;
+  }
+  if (it->second.partitions != w.partitions) it->second.moved = true;  // keeps the first partitions
 }
 
 void DiscoveryListener::onParticipantAuthentication(fdds::DomainParticipant*,
@@ -107,11 +112,21 @@ void DiscoveryListener::onParticipantAuthentication(fdds::DomainParticipant*,
   using Status = eprosima::fastrtps::rtps::ParticipantAuthenticationInfo::AUTHENTICATION_STATUS;
   std::ostringstream guid;
   guid << info.guid.guidPrefix;
-  if (info.status == Status::AUTHORIZED_PARTICIPANT)
+  if (info.status == Status::AUTHORIZED_PARTICIPANT) {
     runtime::log_info("participant_authenticated", {{"participant", guid.str()}});
-  else
+    return;
+  }
+  // A refused peer is tried again at each of its announcements: the first refusal of each
+  // remote, then one in 100.
+  int n = 0;
+  {
+    std::lock_guard<std::mutex> lk(mu_);
+    n = ++refused_[guid.str()];
+  }
+  if (n == 1 || n % 100 == 0)
     runtime::log_warn("participant_refused", {{"participant", guid.str()},
-                                              {"reason", "authentication or permissions failed (Fast DDS logs why)"}});
+                                              {"refusals", n},
+                                              {"reason", "authentication failed (Fast DDS logs why)"}});
 }
 
 std::string agent_partition(int k) { return "agent." + std::to_string(k); }
@@ -129,7 +144,7 @@ int agent_of_partition(const std::string& p) {
 
 int DiscoveryListener::agent_of(const fdds::InstanceHandle_t& handle) const {
   const auto w = find(handle);
-  if (!w) return -1;
+  if (!w || w->moved) return -1;
   int agent = -1;
   for (const auto& part : w->partitions) {
     const int n = agent_of_partition(part);
@@ -179,8 +194,15 @@ nlohmann::json apply_security(fdds::DomainParticipantQos& qos, const config::Dds
   // So secure participants discover over one unicast socket: on one host the loopback ports of
   // every participant id in use; across hosts, Discovery Servers (unicast already).
   std::string discovery = "unicast";
+  // Loopback only: the built-in QoS on dds.interfaces: loopback, or a profile whose every
+  // transport is UDPv4 limited to 127.0.0.1 (fdpe_participant); a LAN profile is left alone.
+  bool loopback = !qos.transport().use_builtin_transports && !qos.transport().user_transports.empty();
+  for (const auto& t : qos.transport().user_transports) {
+    auto udp = std::dynamic_pointer_cast<eprosima::fastdds::rtps::UDPv4TransportDescriptor>(t);
+    loopback = loopback && udp && udp->interfaceWhiteList.size() == 1 && udp->interfaceWhiteList[0] == "127.0.0.1";
+  }
   if (cfg.discovery_servers.empty()) {
-    if (cfg.interfaces == config::DdsConfig::Interfaces::kLoopback) {
+    if (loopback) {
       auto& b = qos.wire_protocol().builtin;
       eprosima::fastrtps::rtps::Locator_t loopback;
       eprosima::fastrtps::rtps::IPLocator::setIPv4(loopback, 127, 0, 0, 1);

@@ -33,6 +33,7 @@ constexpr const char* kOrganisation = "FDPE";
 constexpr long kCaDays = 3650;
 constexpr long kClockSkewSeconds = 3600;  // certificates start an hour early: clocks a little behind
 constexpr long kSecondsPerDay = 86400;
+constexpr long kTimeZoneSlackSeconds = 14 * 3600;  // UTC-12 .. UTC+14
 
 // The topics (src/dds/qos.cpp names them; a test checks the governance covers each).
 constexpr const char* kCombine = "fdpe_combine";
@@ -79,7 +80,8 @@ std::string read_file(const fs::path& p) {
 /// Writes `text` to `p` with `mode` (replacing the file, also its mode).
 void write_file(const fs::path& p, const std::string& text, mode_t mode) {
   const fs::path tmp = p.string() + ".tmp";
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, mode);
+  ::unlink(tmp.c_str());  // a leftover of an interrupted run; never follow a planted link
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, mode);
   if (fd < 0) throw std::runtime_error(tmp.string() + ": cannot create (" + std::strerror(errno) + ")");
   bool ok = ::fchmod(fd, mode) == 0;
   std::size_t off = 0;
@@ -98,11 +100,18 @@ void write_file(const fs::path& p, const std::string& text, mode_t mode) {
   }
 }
 
-void make_dir(const fs::path& d, mode_t mode) {
+/// Creates `d` with `mode`; an existing folder keeps its mode (its owner may have made it
+/// stricter), except that `strict` folders (the CA keys') lose any group/other access.
+void make_dir(const fs::path& d, mode_t mode, bool strict = false) {
   std::error_code ec;
+  const bool existed = fs::exists(d, ec);
   fs::create_directories(d, ec);
   if (ec) throw std::runtime_error(d.string() + ": cannot create folder (" + ec.message() + ")");
-  if (::chmod(d.c_str(), mode) != 0) throw std::runtime_error(d.string() + ": cannot chmod (" + std::strerror(errno) + ")");
+  struct stat st {};
+  if (::stat(d.c_str(), &st) != 0) throw std::runtime_error(d.string() + ": cannot stat (" + std::strerror(errno) + ")");
+  const mode_t want = existed ? (strict ? (st.st_mode & 0700) : (st.st_mode & 07777)) : mode;
+  if ((st.st_mode & 07777) != want && ::chmod(d.c_str(), want) != 0)
+    throw std::runtime_error(d.string() + ": cannot chmod (" + std::strerror(errno) + ")");
 }
 
 std::string bio_text(BIO* b) {
@@ -219,8 +228,9 @@ std::string smime_sign(const std::string& doc, X509* signer, EVP_PKEY* key) {
   return bio_text(out.get());
 }
 
-/// Verifies an S/MIME document against `ca` the way Fast DDS does (PKCS7_TEXT).
-void smime_verify(const fs::path& file, X509* ca, const fs::path& ca_file) {
+/// Verifies an S/MIME document against `ca` the way Fast DDS does (PKCS7_TEXT); returns the
+/// signed content.
+std::string smime_verify(const fs::path& file, X509* ca, const fs::path& ca_file) {
   const std::string text = read_file(file);
   Bio in = mem_bio(text);
   BIO* content = nullptr;
@@ -233,6 +243,7 @@ void smime_verify(const fs::path& file, X509* ca, const fs::path& ca_file) {
   if (PKCS7_verify(p7.get(), nullptr, store.get(), content, out.get(), PKCS7_TEXT) != 1)
     fail(file.string() + ": its signature does not verify against the permissions CA " + ca_file.string() +
          " (signed by another CA, or altered)");
+  return bio_text(out.get());
 }
 
 std::string xml_escape(const std::string& s) {
@@ -280,6 +291,12 @@ std::string criteria(const char* tag, const std::vector<Rule>& rules) {
 }
 
 std::string partition_of(int k) { return "agent." + std::to_string(k); }
+
+std::time_t asn1_to_time(const ASN1_TIME* a) {
+  std::tm tm{};
+  if (ASN1_TIME_to_tm(a, &tm) != 1) return 0;
+  return timegm(&tm);
+}
 
 }  // namespace
 
@@ -396,11 +413,11 @@ GenerateReport generate(const config::Config& cfg, const fs::path& dir, const Ge
   const sim::Network net = sim::build_network(cfg);
   const std::time_t now = std::time(nullptr);
   const std::time_t from = opts.not_before != 0 ? opts.not_before : now - kClockSkewSeconds;
-  const std::time_t until = from + opts.days * kSecondsPerDay;
+  std::time_t until = from + opts.days * kSecondsPerDay;
 
   GenerateReport rep;
   make_dir(dir, 0755);
-  make_dir(dir / "private", 0700);
+  make_dir(dir / "private", 0700, true);
   const fs::path ica = dir / "identity_ca.pem", pca = dir / "permissions_ca.pem";
   const fs::path ica_key = dir / "private" / "identity_ca.key.pem", pca_key = dir / "private" / "permissions_ca.key.pem";
   auto put = [&](const fs::path& p, const std::string& text, mode_t mode) {
@@ -410,7 +427,19 @@ GenerateReport generate(const config::Config& cfg, const fs::path& dir, const Ge
   Cert id_ca, perm_ca;
   Key id_ca_key, perm_ca_key;
   std::error_code ec;
-  if (fs::exists(ica, ec) && fs::exists(ica_key, ec) && fs::exists(pca, ec) && fs::exists(pca_key, ec)) {
+  int present = 0;
+  std::string missing;
+  for (const fs::path* f : {&ica, &ica_key, &pca, &pca_key}) {
+    if (fs::exists(*f, ec))
+      ++present;
+    else
+      missing += (missing.empty() ? "" : ", ") + f->string();
+  }
+  if (present != 0 && present != 4)
+    throw std::runtime_error(dir.string() + " holds only part of its CAs (missing " + missing +
+                             "): put the CA keys back to issue with them; new CAs would orphan every deployed "
+                             "identity, so none are made over old ones");
+  if (present == 4) {
     id_ca = load_cert(ica);
     id_ca_key = load_key(ica_key);
     perm_ca = load_cert(pca);
@@ -429,6 +458,8 @@ GenerateReport generate(const config::Config& cfg, const fs::path& dir, const Ge
     put(ica, cert_pem(id_ca.get()), 0644);
     put(pca, cert_pem(perm_ca.get()), 0644);
   }
+  // No identity outlives its CA.
+  until = std::min(until, asn1_to_time(X509_get0_notAfter(id_ca.get())));
   const std::string gov = governance_xml(cfg);
   put(dir / "governance.xml", gov, 0644);
   put(dir / "governance.p7s", smime_sign(gov, perm_ca.get(), perm_ca_key.get()), 0644);
@@ -436,11 +467,14 @@ GenerateReport generate(const config::Config& cfg, const fs::path& dir, const Ge
     const Files f = files_of(dir, id);
     make_dir(f.certificate.parent_path(), 0755);
     Key key = new_p256_key();
-    Cert cert = issue(key.get(), id, false, from, opts.days, id_ca.get(), id_ca_key.get());
+    Cert cert = issue(key.get(), id, false, from, (until - from) / kSecondsPerDay, id_ca.get(), id_ca_key.get());
     std::vector<int> neighbours;
     for (int k = 0; k < cfg.swarm.agents; ++k)
       if (id == agent_identity(k)) neighbours = net.graph.neighbours[static_cast<std::size_t>(k)];
-    const std::string perm = permissions_xml(cfg, id, neighbours, from, until);
+    // Fast DDS 2.9.1 reads the permissions' validity as local time (mktime) while we write UTC:
+    // the window is widened by the largest time-zone offset so that no host sees it shifted
+    // inside the certificate's, which stays exact.
+    const std::string perm = permissions_xml(cfg, id, neighbours, from - kTimeZoneSlackSeconds, until + kTimeZoneSlackSeconds);
     put(f.private_key, key_pem(key.get()), 0600);
     put(f.certificate, cert_pem(cert.get()), 0644);
     put(f.permissions.parent_path() / "permissions.xml", perm, 0644);
@@ -451,13 +485,6 @@ GenerateReport generate(const config::Config& cfg, const fs::path& dir, const Ge
 
 std::string format_utc(std::time_t t) { return xml_time(t) + "Z"; }
 
-namespace {
-std::time_t asn1_to_time(const ASN1_TIME* a) {
-  std::tm tm{};
-  if (ASN1_TIME_to_tm(a, &tm) != 1) return 0;
-  return timegm(&tm);
-}
-}  // namespace
 
 namespace {
 Checked check_files(const Files& f, std::time_t now);
@@ -499,6 +526,7 @@ Checked check_files(const Files& f, std::time_t now) {
     if (!store || !ctx || X509_STORE_add_cert(store.get(), ca.get()) != 1 ||
         X509_STORE_CTX_init(ctx.get(), store.get(), cert.get(), nullptr) != 1)
       fail("cannot build a certificate store");
+    X509_VERIFY_PARAM_set_time(X509_STORE_CTX_get0_param(ctx.get()), now);
     if (X509_verify_cert(ctx.get()) != 1)
       throw std::runtime_error(f.certificate.string() + ": does not verify against the identity CA " + f.identity_ca.string() +
                                " (" + X509_verify_cert_error_string(X509_STORE_CTX_get_error(ctx.get())) + ")");
@@ -517,7 +545,10 @@ Checked check_files(const Files& f, std::time_t now) {
                            "); chmod 600 it");
   const Cert pca = load_cert(f.permissions_ca);
   smime_verify(f.governance, pca.get(), f.permissions_ca);
-  smime_verify(f.permissions, pca.get(), f.permissions_ca);
+  const std::string perm = smime_verify(f.permissions, pca.get(), f.permissions_ca);
+  if (perm.find("<subject_name>" + out.subject + "</subject_name>") == std::string::npos)
+    throw std::runtime_error(f.permissions.string() + ": grants nothing to " + out.subject +
+                             ", the subject of " + f.certificate.string() + " (the files of another identity?)");
   return out;
 }
 }  // namespace

@@ -74,4 +74,4 @@ target_compile_definitions(test_security PRIVATE
   FDPE_FOREIGN_BIN="$<TARGET_FILE:fdpe-test-foreign>")
 add_dependencies(test_security fdpe-agent fdpe-datagen fdpe-swarm fdpe-test-foreign)
 gtest_add_tests(TARGET test_security TEST_LIST security_tests)
-set_tests_properties(${security_tests} PROPERTIES LABELS "integration;swarm;security" TIMEOUT 900)
+set_tests_properties(${security_tests} PROPERTIES LABELS "integration;swarm;security" TIMEOUT 1800)

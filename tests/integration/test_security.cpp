@@ -74,6 +74,18 @@ bool has_epoch(const Swarm& s, int k) {
   return slurp(s.results() / "logs" / ("agent-" + std::to_string(k) + ".log")).find("\"event\":\"epoch\"") != std::string::npos;
 }
 
+/// Stops a launcher still running when the test leaves early (a failed ASSERT): SIGTERM lets it
+/// stop its agents and datagen, where the Process destructor's SIGKILL would orphan them.
+struct StopSwarm {
+  test::Process& p;
+  ~StopSwarm() {
+    if (p.running()) {
+      p.signal(SIGTERM);
+      p.wait(60);
+    }
+  }
+};
+
 void done(const Swarm& s) {
   if (!::testing::Test::HasFailure()) {
     fs::remove_all(s.dir);
@@ -147,6 +159,7 @@ TEST(Security, ASecureSwarmMatchesTheSimulatorAndOutsidersNeitherReadNorWrite) {
   ASSERT_TRUE(test::wait_until([&] { return alien.out().find("ready") != std::string::npos; }, 60)) << alien.err();
   test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, s.log("swarm.out").string(),
                       s.log("swarm.err").string());
+  const StopSwarm stop_swarm{swarm};
   ASSERT_TRUE(test::wait_until([&] { return has_epoch(s, 3); }, 300)) << swarm.err();
   // Without credentials, forged vectors into agent 3's partition. It cannot read agent 3's
   // incarnation, so it makes one up; had they been delivered, the agents would have logged
@@ -176,7 +189,7 @@ TEST(Security, ASecureSwarmMatchesTheSimulatorAndOutsidersNeitherReadNorWrite) {
 // agent 5, vectors of the wrong length, NaN vectors, and a flood of rounds far beyond the
 // window. The swarm still ends with the simulator's bits.
 TEST(Security, ACompromisedAgentIsConfinedToItsPartitionAndItsForgeriesAreRefused) {
-  const Swarm s = make_swarm("compromised", 10, 60, 42);
+  const Swarm s = make_swarm("compromised", 10, 120, 42);
   ASSERT_EQ(certs(s, certs_dir(s)), 0);
   const std::vector<std::string> as3 = {"--security", certs_dir(s).string(), "--identity", "agent-3"};
   auto with = [&](std::vector<std::string> extra) {
@@ -193,6 +206,7 @@ TEST(Security, ACompromisedAgentIsConfinedToItsPartitionAndItsForgeriesAreRefuse
   }
   test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, s.log("swarm.out").string(),
                       s.log("swarm.err").string());
+  const StopSwarm stop_swarm{swarm};
   ASSERT_TRUE(test::wait_until([&] { return has_epoch(s, 3); }, 300)) << swarm.err();
   const std::string inc = std::to_string(incarnation_of(s, 3));
   std::vector<std::unique_ptr<test::Process>> attacks;
@@ -205,11 +219,14 @@ TEST(Security, ACompromisedAgentIsConfinedToItsPartitionAndItsForgeriesAreRefuse
                    "--from-epoch", "1", "--to-epoch", "2"});
   attack("nan", {"--mode", "flood", "--as-agent", "3", "--incarnation", inc, "--count", "300", "--phi", "nan",
                  "--from-epoch", "1", "--to-epoch", "2"});
-  attack("future", {"--mode", "flood", "--as-agent", "3", "--incarnation", inc, "--count", "20000", "--from-epoch", "40",
-                    "--to-epoch", "59"});  // rounds of this run, far beyond the window
-  for (std::size_t i = 0; i < attacks.size(); ++i) EXPECT_EQ(attacks[i]->wait(300), 0) << i << attacks[i]->err();
+  attack("future", {"--mode", "flood", "--as-agent", "3", "--incarnation", inc, "--count", "20000", "--from-epoch", "100",
+                    "--to-epoch", "119"});  // rounds of this run, far beyond the window
   test::Process status(with({"--mode", "status", "--as-agent", "5", "--writer-agent", "3"}), s.log("status.out").string(),
                        s.log("status.err").string());
+  for (std::size_t i = 0; i < attacks.size(); ++i) EXPECT_EQ(attacks[i]->wait(300), 0) << i << attacks[i]->err();
+  // The forged status has reached the launcher's reader before the swarm may end.
+  EXPECT_TRUE(test::wait_until([&] { return status.out().find("\"matched\":true") != std::string::npos; }, 120))
+      << status.out() << status.err();
   ASSERT_EQ(swarm.wait(900), 0) << swarm.out() << swarm.err();
   test::expect_bit_identical_to_simulator(s);
   status.signal(SIGTERM);

@@ -753,5 +753,23 @@ TEST(ConfigCanonical, ChangesWithEveryFieldThatDeterminesTheBits) {
   EXPECT_EQ(canonical_text(s), base);
 }
 
+TEST(ConfigDds, SecurityIsOffByDefaultOrAFolderResolvedAgainstTheFile) {
+  EXPECT_EQ(parse_config("swarm: {agents: 3}\n", "mem.yaml").dds.security_dir, "");
+  EXPECT_EQ(parse_config("dds: {security: 'off'}\n", "mem.yaml").dds.security_dir, "");
+  EXPECT_EQ(parse_config("dds: {security: /etc/fdpe/security}\n", "mem.yaml").dds.security_dir, "/etc/fdpe/security");
+  // The participants of one host that secure (unicast) discovery must reach: agents + spares.
+  EXPECT_EQ(parse_config("swarm: {agents: 3}\n", "mem.yaml").dds.local_participants, 3 + fdpe::config::kSpareParticipants);
+  const std::string dir =
+      (std::filesystem::temp_directory_path() / ("fdpe-config-sec-" + std::to_string(::getpid()))).string();
+  std::filesystem::create_directories(dir);
+  std::ofstream(dir + "/a.yaml") << "dds:\n  security: certs/./swarm\n";
+  EXPECT_EQ(load_config(dir + "/a.yaml").dds.security_dir, (std::filesystem::path(dir) / "certs/swarm").string());
+  std::filesystem::remove_all(dir);
+  EXPECT_EQ(parse_error("dds:\n  discovery_servers: [\"127.0.0.1\"]\n  security: certs\n"),
+            "mem.yaml:3: dds.security cannot be combined with dds.discovery_servers in this release (the servers have "
+            "no DDS-Security identity; docs/security.md) (got 'certs')");
+}
+
 }  // namespace
 }  // namespace fdpe::config
+
