@@ -455,7 +455,10 @@ void parse_topology(const Reader& r, const Field& f, int agents, TopologyConfig&
     t.edges.emplace_back(id[0], id[1]);
   }
 
-  // Connectivity: the core checks it too, but here the message can point at the edge list.
+  // Connectivity: the core checks it too, but here the message can point at the edge list. Not
+  // for a swarm beyond kMaxAgents: cross_check refuses it with a memory estimate, and a union-find
+  // over 1.7e9 agents would allocate 13 GB first (found by fuzz_config).
+  if (agents > kMaxAgents) return;
   std::vector<std::size_t> parent(static_cast<std::size_t>(agents));
   std::iota(parent.begin(), parent.end(), std::size_t{0});
   const auto root = [&parent](std::size_t a) {

@@ -770,6 +770,14 @@ TEST(ConfigDds, SecurityIsOffByDefaultOrAFolderResolvedAgainstTheFile) {
             "no DDS-Security identity; docs/security.md) (got 'certs')");
 }
 
+// fuzz_config found it (tests/fuzz): an explicit topology for 1.7e9 agents allocated 13 GB for
+// its connectivity check before the size limit refused the swarm.
+TEST(ConfigLimits, AnExplicitTopologyForTooManyAgentsIsRefusedWithoutAllocatingForThem) {
+  const std::string e = parse_error(
+      "swarm:\n  agents: 1700056331\ntopology:\n  kind: explicit\n  edges:\n    - [0, 1]\n    - [1, 2]\n");
+  EXPECT_NE(e.find("mem.yaml:2: swarm.agents must be at most 1024"), std::string::npos) << e;
+}
+
 }  // namespace
 }  // namespace fdpe::config
 
