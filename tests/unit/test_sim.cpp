@@ -138,4 +138,6 @@ TEST(SimCli, DefaultLikeRunWritesEveryOutputAndPaperPresetExitsWithTheDivergence
     EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
   }
   fs::remove_all(out);
+  for (const char* f : {".small.out", ".small.err", ".paper.out", ".paper.err", ".bad.out", ".bad.err"})
+    fs::remove(out.string() + f);
 }
