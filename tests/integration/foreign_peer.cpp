@@ -87,6 +87,26 @@ class MatchListener : public fdds::DataWriterListener {
   int matched = 0;
 };
 
+/// A writer of `e` in `partition` with the agents' own QoS (profile and config), so that their
+/// readers match, and a MatchListener. `writer` is null when Fast DDS refused it (under
+/// DDS-Security: the permissions).
+struct PartitionWriter {
+  PartitionWriter(fdpe::dds::Participant::Impl& p, Endpoint e, const std::string& partition) : pi(p) {
+    fdds::PublisherQos pq;
+    pq.partition().push_back(partition.c_str());
+    pub = pi.participant->create_publisher(pq);
+    writer = pub->create_datawriter(pi.topic(e), pi.writer_qos(pub, e), &matched, fdds::StatusMask::publication_matched());
+  }
+  ~PartitionWriter() {
+    if (writer != nullptr) pub->delete_datawriter(writer);
+    pi.participant->delete_publisher(pub);
+  }
+  fdpe::dds::Participant::Impl& pi;
+  MatchListener matched;
+  fdds::Publisher* pub = nullptr;
+  fdds::DataWriter* writer = nullptr;
+};
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -142,26 +162,19 @@ int main(int argc, char** argv) {
     return 4;
   };
   if (mode == "status") {
-    fdds::PublisherQos pq;
-    pq.partition().push_back(writer_partition.c_str());
-    auto* pub = pi.participant->create_publisher(pq);
-    MatchListener matched;
-    auto* writer = pub->create_datawriter(pi.topic(Endpoint::kStatus), pi.writer_qos(pub, Endpoint::kStatus), &matched,
-                                          fdds::StatusMask::publication_matched());
-    if (writer == nullptr) return denied("status writer");
-    std::printf("{\"ready\":true,\"matched\":%s}\n", matched.wait(120) ? "true" : "false");
+    PartitionWriter w(pi, Endpoint::kStatus, writer_partition);
+    if (w.writer == nullptr) return denied("status writer");
+    std::printf("{\"ready\":true,\"matched\":%s}\n", w.matched.wait(120) ? "true" : "false");
     std::fflush(stdout);
     fdpe::wire::AgentStatus st;
     st.agent(as_agent);
     st.run_id(run_id);
     st.state("failed");  // a forged "failed": the generator would stop waiting for that agent
     st.epoch(1);
-    writer->write(&st);
+    w.writer->write(&st);
     // Until a reader has it (or the stop): the test ends it once the swarm finished.
     std::unique_lock<std::mutex> lk(mu);
     cv.wait(lk, [&] { return stop.stop_requested(); });
-    pub->delete_datawriter(writer);
-    pi.participant->delete_publisher(pub);
     return 0;
   }
   if (mode == "reader") {
@@ -206,18 +219,12 @@ int main(int argc, char** argv) {
       return 3;
     }
   }
-  fdds::PublisherQos pq;
-  pq.partition().push_back(writer_partition.c_str());
-  auto* pub = pi.participant->create_publisher(pq);
-  // The agents' own writer QoS (profile and config), so that their readers match; KEEP_LAST:
-  // the flood never waits for anyone.
-  MatchListener matched;
-  auto* writer = pub->create_datawriter(pi.topic(Endpoint::kCombine), pi.writer_qos(pub, Endpoint::kCombine), &matched,
-                                        fdds::StatusMask::publication_matched());
-  if (writer == nullptr) return owned->secure() ? denied("combine writer") : 1;
+  // KEEP_LAST (the agents' combine QoS): the flood never waits for anyone.
+  PartitionWriter w(pi, Endpoint::kCombine, writer_partition);
+  if (w.writer == nullptr) return owned->secure() ? denied("combine writer") : 1;
   // With credentials, wait until a neighbour matched (the flood targets it); without, nobody ever
   // will under security, and the flood is written blind.
-  const bool any = owned->secure() ? matched.wait(120) : true;
+  const bool any = owned->secure() ? w.matched.wait(120) : true;
   std::printf("{\"ready\":true,\"matched\":%s}\n", any ? "true" : "false");
   std::fflush(stdout);
   fdpe::wire::CombineMessage m;
@@ -237,13 +244,11 @@ int main(int argc, char** argv) {
     m.run(0);
     m.epoch(from_epoch + (i / 30) % std::max(1, to_epoch - from_epoch + 1));  // far in the future
     m.iteration(i % 30);
-    writer->write(&m);
+    w.writer->write(&m);
   }
   // Delivered before the writer goes (a deleted writer's unsent samples are lost); the receivers
   // acknowledge what they rejected too.
-  writer->wait_for_acknowledgments(fdpe::dds::detail::Duration_t(30, 0));
+  w.writer->wait_for_acknowledgments(fdpe::dds::detail::Duration_t(30, 0));
   std::printf("{\"written\":%d}\n", count);
-  pub->delete_datawriter(writer);
-  pi.participant->delete_publisher(pub);
   return 0;
 }

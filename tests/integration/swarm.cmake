@@ -23,18 +23,23 @@ set_tests_properties(SwarmScale.HundredAgentProcesses PROPERTIES LABELS "long;sw
 add_executable(fdpe-test-foreign integration/foreign_peer.cpp)
 target_include_directories(fdpe-test-foreign PRIVATE ${FDPE_SOURCE_DIR}/src/dds)
 target_link_libraries(fdpe-test-foreign PRIVATE fdpe_dds fdpe_idl fastrtps fastcdr fdpe_runtime CLI11::CLI11 fdpe_flags)
-add_executable(test_durable integration/test_durable.cpp)
-target_link_libraries(test_durable PRIVATE fdpe_sim fdpe_report fdpe_runtime GTest::gtest_main nlohmann_json::nlohmann_json
-                      fdpe_flags)
-target_compile_definitions(test_durable PRIVATE
-  FDPE_CONFIG_DIR="${FDPE_SOURCE_DIR}/config"
-  FDPE_AGENT_BIN="$<TARGET_FILE:fdpe-agent>"
-  FDPE_DATAGEN_BIN="$<TARGET_FILE:fdpe-datagen>"
-  FDPE_SWARM_BIN="$<TARGET_FILE:fdpe-swarm>"
-  FDPE_FOREIGN_BIN="$<TARGET_FILE:fdpe-test-foreign>")
-add_dependencies(test_durable fdpe-agent fdpe-datagen fdpe-swarm fdpe-test-foreign)
-gtest_add_tests(TARGET test_durable TEST_LIST durable_tests)
-set_tests_properties(${durable_tests} PROPERTIES LABELS "integration;swarm;durable" TIMEOUT 900)
+# A test program that runs the services (and fdpe-test-foreign) as real processes: one ctest
+# test per TEST() with `labels` and `timeout`.
+function(fdpe_process_test name labels timeout)
+  add_executable(${name} integration/${name}.cpp)
+  target_link_libraries(${name} PRIVATE fdpe_sim fdpe_report fdpe_runtime GTest::gtest_main nlohmann_json::nlohmann_json
+                        fdpe_flags)
+  target_compile_definitions(${name} PRIVATE
+    FDPE_CONFIG_DIR="${FDPE_SOURCE_DIR}/config"
+    FDPE_AGENT_BIN="$<TARGET_FILE:fdpe-agent>"
+    FDPE_DATAGEN_BIN="$<TARGET_FILE:fdpe-datagen>"
+    FDPE_SWARM_BIN="$<TARGET_FILE:fdpe-swarm>"
+    FDPE_FOREIGN_BIN="$<TARGET_FILE:fdpe-test-foreign>")
+  add_dependencies(${name} fdpe-agent fdpe-datagen fdpe-swarm fdpe-test-foreign)
+  gtest_add_tests(TARGET ${name} TEST_LIST tests)
+  set_tests_properties(${tests} PROPERTIES LABELS "${labels}" TIMEOUT ${timeout})
+endfunction()
+fdpe_process_test(test_durable "integration;swarm;durable" 900)
 
 # sd_notify: READY, WATCHDOG, STATUS and STOPPING against a notification socket of the test's own.
 add_executable(test_notify integration/test_notify.cpp)
@@ -64,14 +69,4 @@ set_tests_properties(${netlab_tests} PROPERTIES LABELS "integration;hosts" TIMEO
 
 # DDS-Security: certificates from `fdpe-swarm certs`, a secure swarm, outsiders and a compromised
 # agent (fdpe-test-foreign with agent 3's credentials), refused credentials.
-add_executable(test_security integration/test_security.cpp)
-target_link_libraries(test_security PRIVATE fdpe_sim fdpe_report fdpe_runtime GTest::gtest_main nlohmann_json::nlohmann_json
-                      fdpe_flags)
-target_compile_definitions(test_security PRIVATE
-  FDPE_CONFIG_DIR="${FDPE_SOURCE_DIR}/config"
-  FDPE_AGENT_BIN="$<TARGET_FILE:fdpe-agent>"
-  FDPE_SWARM_BIN="$<TARGET_FILE:fdpe-swarm>"
-  FDPE_FOREIGN_BIN="$<TARGET_FILE:fdpe-test-foreign>")
-add_dependencies(test_security fdpe-agent fdpe-datagen fdpe-swarm fdpe-test-foreign)
-gtest_add_tests(TARGET test_security TEST_LIST security_tests)
-set_tests_properties(${security_tests} PROPERTIES LABELS "integration;swarm;security" TIMEOUT 1800)
+fdpe_process_test(test_security "integration;swarm;security" 1800)
