@@ -54,7 +54,9 @@ if(FDPE_SANITIZE)
   # GCC's manual warns that sanitizers raise the rate of false -Wmaybe-uninitialized warnings
   # (gcc 12 -O2 -fsanitize=address flags libstdc++'s own std::regex automaton, netlab.cpp): off
   # in these builds only, so that -DFDPE_WERROR=ON still builds; the plain build keeps it.
-  target_compile_options(fdpe_flags INTERFACE -Wno-maybe-uninitialized)
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    target_compile_options(fdpe_flags INTERFACE -Wno-maybe-uninitialized)
+  endif()
   # The installed static fdpe::core is instrumented too: its consumers link the runtime.
   target_link_options(fdpe_flags INTERFACE -fsanitize=${FDPE_SANITIZE})
 endif()

@@ -64,13 +64,19 @@ test-asan: deps
 
 # What CI runs: ASan + UBSan over the unit tests and one real 10-agent swarm (fdpe-swarm, agents
 # and data generator as processes over Fast DDS, bit-identical to the simulator). Builds only
-# what those need (fdpe_unit_and_swarm_tests in tests/CMakeLists.txt).
+# what those need (fdpe_unit_and_swarm_tests in tests/CMakeLists.txt), with clang at -O0 and
+# line tables only: a cold build takes about 4 minutes on 2 cores, where gcc's -O2 -g took over
+# 25 (docs/sanitizers.md). The same runtimes and checks; clang comes with `make deps-fuzz`.
+BUILD_ASAN_CI_DIR ?= build-asan-ci
 ASAN_CI_SWARM_TEST = ^K/SwarmBitIdentity.EveryAgentEqualsTheSimulatorForEveryAlgorithm/10$$
-test-asan-ci: deps
-	@cmake -S . -B $(BUILD_ASAN_DIR) $(SAN_CMAKE_ARGS) -DFDPE_SANITIZE=address,undefined > $(BUILD_ASAN_DIR).configure.log 2>&1 || (cat $(BUILD_ASAN_DIR).configure.log; exit 1)
-	@cmake --build $(BUILD_ASAN_DIR) -j $(JOBS) --target fdpe_unit_and_swarm_tests
-	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_DIR) -j $(JOBS) -L unit $(CTEST_ARGS)
-	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_DIR) -R '$(ASAN_CI_SWARM_TEST)' $(CTEST_ARGS)
+test-asan-ci: deps deps-fuzz
+	@CC=clang CXX=clang++ cmake -S . -B $(BUILD_ASAN_CI_DIR) -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+	  "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O0 -gline-tables-only" -DFDPE_WERROR=ON -DFDPE_BUILD_BENCH=OFF \
+	  -DFDPE_SANITIZE=address,undefined > $(BUILD_ASAN_CI_DIR).configure.log 2>&1 \
+	  || (cat $(BUILD_ASAN_CI_DIR).configure.log; exit 1)
+	@cmake --build $(BUILD_ASAN_CI_DIR) -j $(JOBS) --target fdpe_unit_and_swarm_tests
+	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_CI_DIR) -j $(JOBS) -L unit $(CTEST_ARGS)
+	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_CI_DIR) -R '$(ASAN_CI_SWARM_TEST)' $(CTEST_ARGS)
 
 # TSan over the tests where Fast DDS's listener threads meet the agent's thread: the DDS,
 # swarm and durable tests (labels dds and swarm; the durable ones are all labelled swarm too).
@@ -129,4 +135,6 @@ fuzz-corpus: build-fuzz
 	@bash tests/fuzz/make_corpus.sh $(BUILD_FUZZ_DIR)
 
 clean:
-	@rm -rf $(BUILD_DIR) $(BUILD_DIR).configure.log $(BUILD_FUZZ_DIR) $(BUILD_FUZZ_DIR).configure.log
+	@rm -rf $(BUILD_DIR) $(BUILD_DIR).configure.log $(BUILD_FUZZ_DIR) $(BUILD_FUZZ_DIR).configure.log \
+	  $(BUILD_ASAN_DIR) $(BUILD_ASAN_CI_DIR) $(BUILD_TSAN_DIR) $(BUILD_ASAN_DIR).configure.log \
+	  $(BUILD_ASAN_CI_DIR).configure.log $(BUILD_TSAN_DIR).configure.log
