@@ -470,7 +470,10 @@ TEST(MonitorRender, JsonHasEveryFieldAndTheTableMarksWhatStandsOut) {
   EXPECT_EQ(j["agents"][1]["state"], "failed");
   EXPECT_EQ(j["agents"][1]["exit_code"], 4);
   EXPECT_EQ(j["agents"][2]["state"], "restarting");
-  EXPECT_NO_THROW((void)json::parse(j.dump()));
+  EXPECT_NO_THROW({
+    const json parsed = json::parse(j.dump());
+    EXPECT_EQ(parsed, j);
+  });
 
   const std::string plain = render_table(s);
   EXPECT_EQ(plain.find('\033'), std::string::npos);
