@@ -56,7 +56,7 @@ class MemoryNetwork::Endpoint final : public core::NeighbourExchange, public Pee
 };
 
 MemoryNetwork::MemoryNetwork(const core::Graph& graph, int dim, core::RoundSchedule schedule, Options options)
-    : graph_(graph), dim_(dim), schedule_(schedule), options_(std::move(options)) {
+    : graph_(graph), dim_(dim), schedule_(schedule), options_(std::move(options)), rng_(options_.seed) {
   const auto K = static_cast<std::size_t>(graph_.num_agents);
   endpoints_.resize(K);
   latest_.assign(K, nullptr);
@@ -145,6 +145,7 @@ void MemoryNetwork::route(int from, const PeerMessage& m) {
     for (auto& f : faults_) {
       if (f.count <= 0 || f.kind != m.kind || (f.from >= 0 && f.from != from) || (f.to >= 0 && f.to != to)) continue;
       if (f.round >= 0 && (m.kind != MessageKind::kVector || schedule_.index(m.tag) != f.round)) continue;
+      if (f.probability < 1.0 && !(rng_.uniform01() < f.probability)) continue;
       --f.count;
       switch (f.action) {
         case Fault::Action::kDrop: copies = 0; ++stats_.dropped; break;

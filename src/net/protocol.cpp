@@ -163,7 +163,10 @@ void PeerProtocol::on_vector(Peer& p, const PeerMessage& m, TimePoint now) {
   const Admission a = buffer_.offer(p.agent, round, m.phi.data(), m.phi.size());
   if (a == Admission::kAccepted || a == Admission::kDuplicate) p.latest = std::max(p.latest, round);
   switch (a) {
-    case Admission::kAccepted: ++counters_.accepted; return;
+    case Admission::kAccepted:
+      ++counters_.accepted;
+      if (m.repeat) repeated_[round & 1] = round;
+      return;
     case Admission::kDuplicate:
       ++counters_.duplicates;
       runtime::log_debug("sample_dropped", {{"reason", "duplicate"}, {"sender", p.agent}, {"tag", tag_json(m.tag)}});
@@ -197,6 +200,17 @@ void PeerProtocol::on_hello(Peer& p, const PeerMessage& m, TimePoint now) {
                                              {"ours", self_.fingerprint},
                                              {"detail", "the neighbour runs another configuration (swarm, topology, "
                                                         "scenario or algorithm section differs)"}});
+    if (failure_ == Failure::kNone) failure_ = Failure::kConfigMismatch;
+    failed_agent_ = p.agent;
+    return;
+  }
+  if (m.lockstep != opt_.lockstep) {
+    if (failure_ == Failure::kNone)
+      runtime::log_error("config_mismatch", {{"neighbour", p.agent},
+                                             {"combine_protocol", m.lockstep ? "lockstep" : "reliable"},
+                                             {"ours", opt_.lockstep ? "lockstep" : "reliable"},
+                                             {"detail", "the neighbour runs another dds.combine_protocol: every agent "
+                                                        "of a swarm must use the same one"}});
     if (failure_ == Failure::kNone) failure_ = Failure::kConfigMismatch;
     failed_agent_ = p.agent;
     return;
@@ -255,6 +269,7 @@ void PeerProtocol::replay(Peer& p, std::int64_t from, TimePoint now) {
   v.agent = self_.agent;
   v.run_id = self_.run_id;
   v.incarnation = self_.incarnation;
+  v.repeat = true;
   for (std::int64_t r = from; r < end; ++r) {
     v.tag = tag_of(r);
     v.phi = sent_[static_cast<std::size_t>(r - sent_first_)];
@@ -303,6 +318,7 @@ void PeerProtocol::send_hello(TimePoint now) {
   h.fingerprint = self_.fingerprint;
   h.phase = phase_;
   h.cause = phase_ == PeerPhase::kFailed ? lost_agent_ : -1;
+  h.lockstep = opt_.lockstep;
   // Position: the next round this agent will publish (it published every round before it).
   h.tag = tag_of(std::clamp<std::int64_t>(started_ ? sent_end() : 0, 0, schedule_.rounds()));
   for (const auto& p : peers_)
@@ -523,11 +539,13 @@ core::ExchangeStatus PeerProtocol::collect(std::int64_t round, TimePoint now, co
   if (failure_ == Failure::kNone && buffer_.complete()) {
     out = &buffer_.take();
     if (hello_owed_) flush_hello(now, false);
+    if (opt_.lockstep) round_done(now);
     return core::ExchangeStatus::kOk;
   }
   const std::vector<int> missing = buffer_.missing();
   const auto lost = check_lost(missing, now, "neighbour_vectors");
   if (lost != core::ExchangeStatus::kOk) return lost;
+  maybe_retransmit(now);
   // Keepalives once the wait is longer than a hello interval: neighbours waiting for us then know
   // that we are alive and waiting, not hung.
   flush_hello(now, now - wait_since_ >= seconds(opt_.hello_interval_s));
@@ -617,6 +635,9 @@ core::ExchangeStatus PeerProtocol::finish(TimePoint now) {
     if (peer(n)->phase != PeerPhase::kFinished) unfinished.push_back(n);
   const auto lost = check_lost(unfinished, now, "neighbours_finished");
   if (lost != core::ExchangeStatus::kOk) return lost;
+  // Lockstep: an unfinished neighbour may still miss our last vectors (the last round has no next
+  // round whose vector would acknowledge it). Its hello saying "finished" ends the re-sends.
+  if (!unfinished.empty()) maybe_retransmit(now);
   for (int n : unfinished) {
     const Peer& p = *peer(n);
     if (p.incarnation == 0 || !p.alive || p.left) continue;
@@ -643,6 +664,70 @@ core::ExchangeStatus PeerProtocol::finish(TimePoint now) {
   }
   maybe_log_waiting("neighbours_finished", waiting, now);
   return core::ExchangeStatus::kPending;
+}
+
+// ---- lockstep retransmission ----------------------------------------------------------------
+
+double PeerProtocol::retransmit_timeout_s() const {
+  if (srtt_s_ < 0) return std::min(opt_.retransmit_initial_s, opt_.retransmit_max_s);
+  return std::clamp(srtt_s_ + 4 * rttvar_s_, opt_.retransmit_min_s, opt_.retransmit_max_s);
+}
+
+void PeerProtocol::round_done(TimePoint now) {
+  // RFC 6298's estimator with the round time as the sample; Karn's rule: a round that needed a
+  // re-send says nothing about the normal round time.
+  const bool repaired = floor_ >= 0 && repeated_[floor_ & 1] == floor_;
+  if (have_round_done_ && !retransmitted_this_round_ && !repaired) {
+    const double sample = since(last_round_done_, now);
+    if (srtt_s_ < 0) {
+      srtt_s_ = sample;
+      rttvar_s_ = sample / 2;
+    } else {
+      rttvar_s_ = 0.75 * rttvar_s_ + 0.25 * std::abs(srtt_s_ - sample);
+      srtt_s_ = 0.875 * srtt_s_ + 0.125 * sample;
+    }
+  }
+  have_round_done_ = true;
+  last_round_done_ = now;
+  retransmitted_this_round_ = false;
+}
+
+void PeerProtocol::maybe_retransmit(TimePoint now) {
+  if (!opt_.lockstep || sent_.empty()) return;
+  // One timer per wait: a round being collected, or the end barrier (rounds() is no round).
+  const std::int64_t wait = phase_ == PeerPhase::kFinished ? schedule_.rounds() : floor_;
+  if (wait != retransmit_round_) {
+    retransmit_round_ = wait;
+    retransmit_interval_s_ = retransmit_timeout_s();
+    next_retransmit_ = wait_since_ + seconds(retransmit_interval_s_);
+  }
+  if (now >= next_retransmit_) {
+    // No neighbour is more than one round behind or ahead of us, so a neighbour that still waits
+    // for something of ours waits for one of our last two vectors (an older gap is a rejoin: the
+    // neighbour asks for it with a re-request).
+    const std::int64_t from = std::max(sent_first_, sent_end() - 2);
+    PeerMessage v;
+    v.kind = MessageKind::kVector;
+    v.agent = self_.agent;
+    v.run_id = self_.run_id;
+    v.incarnation = self_.incarnation;
+    v.repeat = true;
+    for (std::int64_t r = from; r < sent_end(); ++r) {
+      v.tag = tag_of(r);
+      v.phi = sent_[static_cast<std::size_t>(r - sent_first_)];
+      transport_.send(v);
+      ++counters_.retransmitted;
+    }
+    ++counters_.retransmit_timeouts;
+    retransmitted_this_round_ = true;
+    runtime::log_debug("retransmitted", {{"from", tag_json(tag_of(from))},
+                                         {"rounds", sent_end() - from},
+                                         {"waited_s", since(wait_since_, now)},
+                                         {"timeout_s", retransmit_interval_s_}});
+    retransmit_interval_s_ = std::min(retransmit_interval_s_ * 2, opt_.retransmit_max_s);
+    next_retransmit_ = now + seconds(retransmit_interval_s_);
+  }
+  schedule(next_retransmit_);
 }
 
 void PeerProtocol::abandon(int cause, TimePoint now) {

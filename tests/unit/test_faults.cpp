@@ -46,7 +46,10 @@ struct Saved {
 /// K agents of a config over a MemoryNetwork, with their latest checkpoints.
 class Swarm {
  public:
-  explicit Swarm(config::Config cfg) : cfg_(std::move(cfg)), sc_(sim::build_scenario(cfg_)), net_(make_network()) {
+  /// lockstep: the lockstep combine protocol (ProtocolOptions::lockstep): own vectors re-sent on
+  /// the adaptive timer. seed: for the faults' probabilities.
+  explicit Swarm(config::Config cfg, bool lockstep = false, std::uint64_t seed = 1)
+      : lockstep_(lockstep), seed_(seed), cfg_(std::move(cfg)), sc_(sim::build_scenario(cfg_)), net_(make_network()) {
     const int K = sc_.K();
     runners_.resize(static_cast<std::size_t>(K));
     savers_.resize(static_cast<std::size_t>(K));
@@ -181,6 +184,9 @@ class Swarm {
     o.liveliness_lease_s = kLease;
     o.run_id = "faults";
     o.fingerprint = 7;
+    o.protocol.lockstep = lockstep_;
+    o.protocol.retransmit_max_s = o.protocol.resend_after_s;
+    o.seed = seed_;
     return net::MemoryNetwork(sc_.net.graph, 2 * sc_.problem.theta_prior.size(), schedule(), o);
   }
 
@@ -199,6 +205,8 @@ class Swarm {
     left_[i] = false;
   }
 
+  bool lockstep_;
+  std::uint64_t seed_;
   config::Config cfg_;
   sim::Scenario sc_;
   net::MemoryNetwork net_;
@@ -478,3 +486,215 @@ TEST(FaultsRestore, AnExchangeStateOutsideTheScheduleIsRefused) {
 }
 
 }  // namespace
+
+// ---- the lockstep combine protocol (dds.combine_protocol: lockstep; docs/dds.md) ------------
+// Over MemoryNetwork every message may be lost, hellos and re-requests too (DDS carries those
+// reliably): the protocol must still end with the simulator's bits.
+
+TEST_F(Faults, LockstepOnAPerfectNetworkSendsNothingExtraAndGivesTheSimulatorsBits) {
+  Swarm s(small_config(6, true), true);
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+  EXPECT_EQ(s.total(&net::ProtocolCounters::retransmitted), 0u);
+  EXPECT_EQ(s.total(&net::ProtocolCounters::resend_requests), 0u);
+  EXPECT_EQ(s.total(&net::ProtocolCounters::duplicates), 0u);
+}
+
+// Random loss of vectors (20% and 40% of every copy), with duplicates and reordering on top:
+// the re-sends repair every round within a few retransmission timeouts, far sooner than a
+// re-request period, and the bits are the simulator's for all three algorithms.
+TEST_F(Faults, LockstepRepairsTwentyAndFortyPercentLossDuplicatesAndReordering) {
+  for (const double loss : {0.2, 0.4}) {
+    SCOPED_TRACE(loss);
+    Swarm s(small_config(6, true), true, 11);
+    net::Fault drop{net::Fault::Action::kDrop, -1, -1, net::MessageKind::kVector};
+    drop.count = std::numeric_limits<int>::max();
+    drop.probability = loss;
+    net::Fault dup = drop;
+    dup.action = net::Fault::Action::kDuplicate;
+    dup.probability = 0.05;
+    net::Fault hold = drop;
+    hold.action = net::Fault::Action::kHold;
+    hold.probability = 0.05;
+    hold.release_after_s = 0.003;  // overtaken by later messages
+    for (const auto& f : {drop, dup, hold}) s.net().add_fault(f);
+    const auto t0 = s.net().clock().now();
+    ASSERT_TRUE(s.drive());
+    s.expect_bit_identical_to_simulator();
+    EXPECT_GT(s.net().stats().dropped, 100u);
+    EXPECT_GT(s.total(&net::ProtocolCounters::retransmitted), s.net().stats().dropped / 4);
+    EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
+    // Injected time, so this is exact and no timing assertion: the mean round took a fraction of
+    // the re-request period that would otherwise repair it (resend_after_s = 0.5 here). With
+    // this seed: 4.1 ms at 20% and 42 ms at 40% (each re-send is lost 40% of the time too, and
+    // the timer doubles), against a 2 ms minimum timeout.
+    const double per_round = std::chrono::duration<double>(s.net().clock().now() - t0).count() /
+                             static_cast<double>(s.schedule().rounds());
+    EXPECT_LT(per_round, 0.5 / 5) << "mean simulated round time";
+  }
+}
+
+// The last round has no next round whose vector would acknowledge it: the end barrier keeps
+// re-sending the last vectors until every neighbour says it finished. Here every neighbour loses
+// agent 1's last vector three times, and hellos are lost too.
+TEST_F(Faults, LockstepEndBarrierRepairsALostLastVector) {
+  Swarm s(small_config(3), true);
+  s.set_leave_when_done(false);
+  const std::int64_t last = s.schedule().rounds() - 1;
+  s.net().add_fault({net::Fault::Action::kDrop, 1, -1, net::MessageKind::kVector, last, 3 * 4});
+  s.net().add_fault({net::Fault::Action::kDrop, -1, -1, net::MessageKind::kHello, -1, 15});
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+  EXPECT_GE(s.net().protocol(1).counters().retransmitted, 1u);
+}
+
+TEST_F(Faults, LockstepKillsAndRestartsFromCheckpointsUnderLossGiveTheSimulatorsBits) {
+  for (std::uint64_t seed = 1; seed <= 4; ++seed) {
+    SCOPED_TRACE(seed);
+    core::Rng rng(seed);
+    Swarm s(small_config(5), true, seed);
+    net::Fault drop{net::Fault::Action::kDrop, -1, -1, net::MessageKind::kVector};
+    drop.count = std::numeric_limits<int>::max();
+    drop.probability = 0.2;
+    s.net().add_fault(drop);
+    const int victim = static_cast<int>(rng.below(static_cast<std::uint64_t>(s.K())));
+    const std::int64_t at = static_cast<std::int64_t>(rng.below(static_cast<std::uint64_t>(s.schedule().rounds())));
+    ASSERT_TRUE(s.drive([&] { return s.round_of(victim) >= at; }));
+    if (s.runner(victim).phase() != core::RunnerPhase::kDone) {
+      s.kill(victim);
+      const auto t = s.net().clock().now() + std::chrono::seconds(3);  // beyond the lease
+      ASSERT_TRUE(s.drive([&] { return s.net().clock().now() >= t; }));
+      s.restart(victim);
+    }
+    ASSERT_TRUE(s.drive());
+    s.expect_bit_identical_to_simulator();
+    EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
+  }
+}
+
+namespace {
+
+/// Two protocol endpoints, 0 and 1, wired by hand: what each sends is kept until delivered.
+struct Pair {
+  struct Capture final : net::PeerTransport {
+    std::vector<net::PeerMessage> sent;
+    void send(const net::PeerMessage& m) override { sent.push_back(m); }
+  };
+  core::RoundSchedule schedule{1, 100, 1};
+  Capture ta, tb;
+  std::unique_ptr<net::PeerProtocol> a, b;
+  net::TimePoint t = net::TimePoint{} + std::chrono::hours(1);
+
+  Pair(bool lockstep_a, bool lockstep_b) {
+    net::ProtocolOptions o;
+    o.log_interval_s = 1e6;
+    o.lockstep = lockstep_a;
+    a = std::make_unique<net::PeerProtocol>(net::PeerIdentity{0, "pair", net::make_incarnation(1, 1), 7},
+                                            std::vector<int>{1}, 2, schedule, o, ta);
+    o.lockstep = lockstep_b;
+    b = std::make_unique<net::PeerProtocol>(net::PeerIdentity{1, "pair", net::make_incarnation(1, 2), 7},
+                                            std::vector<int>{0}, 2, schedule, o, tb);
+  }
+  /// Delivers everything sent so far; vectors of b of round `drop_b_round` are lost.
+  void deliver(std::int64_t drop_b_round = -1) {
+    auto sa = std::move(ta.sent), sb = std::move(tb.sent);
+    ta.sent.clear();
+    tb.sent.clear();
+    for (const auto& m : sa) b->on_message(m, t);
+    for (const auto& m : sb)
+      if (!(m.kind == net::MessageKind::kVector && schedule.index(m.tag) == drop_b_round)) a->on_message(m, t);
+  }
+  void handshake() {
+    for (int i = 0; i < 10; ++i) {
+      const auto sa = a->start(0, t), sb = b->start(0, t);
+      deliver();
+      if (sa == core::ExchangeStatus::kOk && sb == core::ExchangeStatus::kOk) return;
+    }
+    FAIL() << "no handshake";
+  }
+  static std::size_t vectors(const std::vector<net::PeerMessage>& ms) {
+    std::size_t n = 0;
+    for (const auto& m : ms) n += m.kind == net::MessageKind::kVector;
+    return n;
+  }
+};
+
+}  // namespace
+
+// The retransmission timeout follows the measured round time (RFC 6298's estimator), fires once
+// per timeout with the last two vectors, and backs off by doubling.
+TEST(LockstepProtocol, TheRetransmissionTimeoutFollowsTheRoundTimeAndBacksOff) {
+  runtime::init_logging("test_faults", -1, "error");
+  Pair p(true, true);
+  p.handshake();
+  EXPECT_DOUBLE_EQ(p.a->retransmit_timeout_s(), 0.05);  // nothing measured yet
+  const std::vector<const double*>* out = nullptr;
+  const auto ms = [](double x) { return std::chrono::duration_cast<net::Clock::duration>(std::chrono::duration<double>(x * 1e-3)); };
+  for (std::int64_t r = 0; r < 30; ++r) {
+    p.t += ms(10);
+    p.a->publish(r, {1.0 * r, 2.0}, p.t);
+    p.b->publish(r, {3.0 * r, 4.0}, p.t);
+    p.deliver();
+    ASSERT_EQ(p.a->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
+    ASSERT_EQ(p.b->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
+  }
+  // Rounds of 10 ms: the timeout converges to 10 ms (the deviation decays).
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), 0.010, 0.0005);
+  EXPECT_EQ(p.a->counters().retransmitted, 0u);
+  const double rto = p.a->retransmit_timeout_s();
+
+  // Round 30: b's vector is lost. a waits; nothing is re-sent before the timeout.
+  p.t += ms(10);
+  p.a->publish(30, {30.0, 2.0}, p.t);
+  p.b->publish(30, {90.0, 4.0}, p.t);
+  p.deliver(30);
+  const auto wait_start = p.t;
+  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  EXPECT_LE(p.a->next_deadline(), wait_start + ms(rto * 1e3 + 0.001));
+  p.t = wait_start + ms(rto * 1e3 * 0.9);
+  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  EXPECT_EQ(Pair::vectors(p.ta.sent), 0u);
+  // At the timeout: the last two vectors (rounds 29 and 30), once.
+  p.t = wait_start + ms(rto * 1e3 + 0.01);
+  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  ASSERT_EQ(Pair::vectors(p.ta.sent), 2u);
+  EXPECT_EQ(p.schedule.index(p.ta.sent[0].tag), 29);
+  EXPECT_EQ(p.schedule.index(p.ta.sent[1].tag), 30);
+  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  EXPECT_EQ(Pair::vectors(p.ta.sent), 2u);
+  // The next one after twice the timeout.
+  p.t += ms(rto * 1e3 * 1.9);
+  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  EXPECT_EQ(Pair::vectors(p.ta.sent), 2u);
+  p.t += ms(rto * 1e3 * 0.2);
+  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  EXPECT_EQ(Pair::vectors(p.ta.sent), 4u);
+  EXPECT_EQ(p.a->counters().retransmit_timeouts, 2u);
+  EXPECT_EQ(p.a->counters().retransmitted, 4u);
+  // b re-sends too once it waits (for a's round 31, which a cannot compute): a completes.
+  p.ta.sent.clear();
+  p.b->publish(31, {93.0, 4.0}, p.t);  // b has a's round 30 and moved on
+  ASSERT_EQ(p.b->collect(31, p.t, out), core::ExchangeStatus::kPending);
+  p.t += ms(60);
+  ASSERT_EQ(p.b->collect(31, p.t, out), core::ExchangeStatus::kPending);
+  p.deliver();
+  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kOk);
+  EXPECT_EQ(out->at(0)[0], 90.0);
+}
+
+TEST(LockstepProtocol, NeighboursOnDifferentCombineProtocolsRefuseEachOtherNamingIt) {
+  runtime::init_logging("test_faults", -1, "error");
+  Pair p(true, false);
+  core::ExchangeStatus sa = core::ExchangeStatus::kPending, sb = sa;
+  for (int i = 0; i < 10 && (sa == core::ExchangeStatus::kPending || sb == core::ExchangeStatus::kPending); ++i) {
+    if (sa == core::ExchangeStatus::kPending) sa = p.a->start(0, p.t);
+    if (sb == core::ExchangeStatus::kPending) sb = p.b->start(0, p.t);
+    p.deliver();
+  }
+  EXPECT_EQ(sa, core::ExchangeStatus::kFailed);
+  EXPECT_EQ(sb, core::ExchangeStatus::kFailed);
+  EXPECT_EQ(p.a->failure(), net::PeerProtocol::Failure::kConfigMismatch);
+  EXPECT_EQ(p.b->failure(), net::PeerProtocol::Failure::kConfigMismatch);
+  EXPECT_EQ(p.a->lost_agent(), 1);
+  EXPECT_EQ(p.b->lost_agent(), 0);
+}

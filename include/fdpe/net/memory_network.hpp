@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "fdpe/core/exchange.hpp"
+#include "fdpe/core/rng.hpp"
 #include "fdpe/core/topology.hpp"
 #include "fdpe/net/protocol.hpp"
 
@@ -53,6 +54,9 @@ struct Fault {
   int count = 1;
   std::int64_t release_after_round = -1;
   double release_after_s = -1.0;
+  /// Each matching message is hit with this probability (the network's seeded generator); a
+  /// message not hit does not use up `count` and may match a later rule. 1 = every one.
+  double probability = 1.0;
 };
 
 class MemoryNetwork {
@@ -62,6 +66,7 @@ class MemoryNetwork {
     std::string run_id = "memory";
     std::uint64_t fingerprint = 1;
     double liveliness_lease_s = 5.0;  ///< a killed or frozen agent's neighbours see it lost after this long
+    std::uint64_t seed = 1;           ///< for Fault::probability
   };
 
   /// The agents and edges of `graph`; every message of `dim` doubles; rounds of `schedule`.
@@ -138,6 +143,7 @@ class MemoryNetwork {
   std::vector<Event> events_;
   std::vector<Fault> faults_;
   Stats stats_;
+  core::Rng rng_;  ///< Fault::probability draws
 };
 
 }  // namespace fdpe::net

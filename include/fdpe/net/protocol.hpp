@@ -63,6 +63,8 @@ struct PeerMessage {
   int target = -1;                ///< resend: the neighbour asked (-1: every neighbour)
   int cause = -1;                 ///< hello with kFailed: the agent whose loss made the sender fail
   std::vector<PeerRef> heard;     ///< hello: the sender's neighbours as it knows them
+  bool lockstep = false;          ///< hello: the sender runs the lockstep combine protocol (ProtocolOptions::lockstep)
+  bool repeat = false;            ///< vector: a re-send (retransmission or replay), not the first send
 };
 
 /// Where the protocol's messages go: every neighbour of the agent (the transport's graph edges).
@@ -96,6 +98,21 @@ struct ProtocolOptions {
   double resend_after_s = 1.0;      ///< first re-request of a missing vector; then doubling, at most 8x
   std::int64_t retention = 92;      ///< rounds of own and received vectors kept for replays (3 x checkpoint interval + 2)
   std::int64_t replay_batch = 16;   ///< rounds re-sent per request
+  /// The lockstep combine protocol (dds.combine_protocol: lockstep, docs/dds.md): vectors travel
+  /// best-effort, so their loss is repaired here. A wait for neighbour vectors (collect, or an end
+  /// barrier with an unfinished neighbour) that lasts longer than the retransmission timeout
+  /// re-sends this agent's last two vectors; the timeout doubles while the same wait goes on.
+  /// Hellos and re-requests still travel reliably (the transport's job). Off: the transport
+  /// repairs every loss (RELIABLE), and nothing is re-sent unasked.
+  bool lockstep = false;
+  /// The retransmission timeout adapts to the measured round time (from one collected round to
+  /// the next): smoothed time + 4 x its mean deviation, as TCP's RTO (RFC 6298), within these
+  /// bounds; retransmit_initial_s before the first measured round. As Karn's rule, a round in
+  /// which this agent re-sent, or that a neighbour's re-sent vector completed, is not measured:
+  /// under loss the round time includes the repairs, and the timeout would chase its own tail.
+  double retransmit_min_s = 0.002;
+  double retransmit_max_s = 1.0;
+  double retransmit_initial_s = 0.05;
 };
 
 /// Cumulative counters (docs/dds.md lists them).
@@ -111,6 +128,8 @@ struct ProtocolCounters {
   std::uint64_t replayed = 0;           ///< own vectors re-sent on request or to a rejoining neighbour
   std::uint64_t hellos = 0;             ///< hellos sent
   std::uint64_t rejoins = 0;            ///< neighbours seen coming back with a new incarnation
+  std::uint64_t retransmitted = 0;      ///< lockstep: own vectors re-sent because a wait exceeded the timeout
+  std::uint64_t retransmit_timeouts = 0;  ///< lockstep: waits that exceeded the retransmission timeout (each re-send)
 };
 
 /// One agent's protocol endpoint.
@@ -186,6 +205,8 @@ class PeerProtocol {
   const PeerIdentity& identity() const { return self_; }
   const std::vector<int>& neighbours() const { return neighbours_; }
   PeerPhase phase() const { return phase_; }
+  /// Lockstep: the current retransmission timeout (from the measured round time), in seconds.
+  double retransmit_timeout_s() const;
 
  private:
   struct Peer {
@@ -229,6 +250,11 @@ class PeerProtocol {
   }
   void maybe_log_waiting(const char* what, const std::vector<int>& missing, TimePoint now);
   std::int64_t sent_end() const { return sent_first_ + static_cast<std::int64_t>(sent_.size()); }
+  /// Lockstep: re-sends the last two own vectors when the current wait has lasted past the
+  /// retransmission timer (then doubles it), and schedules the next check.
+  void maybe_retransmit(TimePoint now);
+  /// Lockstep: a round was collected at `now`; feeds the round-time estimator.
+  void round_done(TimePoint now);
   core::IterationTag tag_of(std::int64_t round) const;
 
   PeerIdentity self_;
@@ -253,6 +279,16 @@ class PeerProtocol {
   bool hello_owed_ = false;
   bool any_hello_sent_ = false;
   TimePoint next_deadline_ = TimePoint::max();
+  // Lockstep retransmission (RFC 6298 style estimator over the round time).
+  double srtt_s_ = -1.0;          ///< smoothed round time; < 0 = no round measured yet
+  double rttvar_s_ = 0.0;         ///< its mean deviation
+  TimePoint last_round_done_{};   ///< when the previous round was collected
+  bool have_round_done_ = false;
+  bool retransmitted_this_round_ = false;  ///< Karn: a round with a re-send does not feed the estimator
+  std::int64_t repeated_[2] = {-1, -1};  ///< Karn, the other way: rounds (by parity) completed by a neighbour's re-send
+  std::int64_t retransmit_round_ = -1;  ///< the wait the timer belongs to: the round collected, rounds() for the end barrier
+  TimePoint next_retransmit_{};
+  double retransmit_interval_s_ = 0.0;
   std::deque<std::vector<double>> sent_;  ///< own vectors of rounds [sent_first_, sent_end())
   std::int64_t sent_first_ = 0;
   State restored_;
