@@ -196,6 +196,66 @@
       <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
     </data_reader>
 
+    <!-- Lockstep combine vectors (dds.combine_protocol: lockstep; docs/dds.md, "The lockstep
+         combine protocol"): BEST_EFFORT and VOLATILE, because the protocol itself re-sends what a
+         neighbour may miss and drops what is late. No liveliness of their own (AUTOMATIC,
+         infinite lease): a BEST_EFFORT writer sends no heartbeats, so the reliable
+         fdpe_combine writer of the same process, which carries hellos and re-requests, carries
+         the agent's liveliness too. Unused under dds.combine_protocol: reliable. -->
+    <data_writer profile_name="fdpe_vectors_writer">
+      <topic>
+        <historyQos><kind>KEEP_LAST</kind><depth>8</depth></historyQos>
+        <resourceLimitsQos>
+          <max_samples>8</max_samples>
+          <max_instances>1</max_instances>
+          <max_samples_per_instance>8</max_samples_per_instance>
+          <allocated_samples>8</allocated_samples>
+          <extra_samples>1</extra_samples>
+        </resourceLimitsQos>
+      </topic>
+      <qos>
+        <reliability>
+          <kind>BEST_EFFORT</kind>
+          <max_blocking_time><sec>1</sec></max_blocking_time>
+        </reliability>
+        <durability><kind>VOLATILE</kind></durability>
+        <liveliness>
+          <kind>AUTOMATIC</kind>
+          <lease_duration><sec>DURATION_INFINITY</sec></lease_duration>
+        </liveliness>
+        <publishMode><kind>SYNCHRONOUS</kind></publishMode>
+        <data_sharing><kind>OFF</kind></data_sharing>
+      </qos>
+      <times>
+        <heartbeatPeriod><nanosec>20000000</nanosec></heartbeatPeriod>
+        <nackResponseDelay><nanosec>1000000</nanosec></nackResponseDelay>
+      </times>
+      <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
+    </data_writer>
+
+    <data_reader profile_name="fdpe_vectors_reader">
+      <topic>
+        <historyQos><kind>KEEP_LAST</kind><depth>8</depth></historyQos>
+        <resourceLimitsQos>
+          <max_samples>8</max_samples>
+          <max_instances>1</max_instances>
+          <max_samples_per_instance>8</max_samples_per_instance>
+          <allocated_samples>8</allocated_samples>
+          <extra_samples>1</extra_samples>
+        </resourceLimitsQos>
+      </topic>
+      <qos>
+        <reliability><kind>BEST_EFFORT</kind></reliability>
+        <durability><kind>VOLATILE</kind></durability>
+        <liveliness>
+          <kind>AUTOMATIC</kind>
+          <lease_duration><sec>DURATION_INFINITY</sec></lease_duration>
+        </liveliness>
+        <data_sharing><kind>OFF</kind></data_sharing>
+      </qos>
+      <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
+    </data_reader>
+
     <!-- Trajectories: one sample per agent (keyed), kept for late joiners: RELIABLE +
          TRANSIENT_LOCAL, KEEP_LAST 1 per instance, up to 1024 agents. Samples can reach 6.4 MB
          (the IDL bounds), so memory is allocated per sample (DYNAMIC_REUSABLE) instead of

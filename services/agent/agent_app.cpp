@@ -49,7 +49,9 @@ nlohmann::json counters_json(const net::ProtocolCounters& c, std::uint64_t trans
           {"resend_requests", c.resend_requests},
           {"replayed", c.replayed},
           {"hellos", c.hellos},
-          {"rejoins", c.rejoins}};
+          {"rejoins", c.rejoins},
+          {"retransmitted", c.retransmitted},
+          {"retransmit_timeouts", c.retransmit_timeouts}};
 }
 
 int exit_code_of(core::RunnerOutcome o, net::PeerProtocol::Failure f) {

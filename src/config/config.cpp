@@ -639,7 +639,7 @@ const std::vector<std::string> kDdsKeys = {
     "domain",           "profiles",         "participant_profile", "start_timeout_s", "iteration_timeout_s",
     "end_timeout_s",    "rejoin_timeout_s", "hello_interval_s",    "resend_after_s",  "log_interval_s",
     "liveliness_lease_s", "heartbeat_ms",   "datagen_linger_s",    "interfaces",      "discovery_servers",
-    "announce_period_s", "security"};
+    "announce_period_s", "security",         "combine_protocol"};
 
 /// "a.b.c.d" or "a.b.c.d:port" (what a Discovery Server listens on).
 bool valid_server_address(const std::string& s) {
@@ -682,6 +682,9 @@ void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optiona
   m.read("log_interval_s", d.log_interval_s, Bound::kPositive);
   m.read("liveliness_lease_s", d.liveliness_lease_s, Bound::kPositive);
   m.read("heartbeat_ms", d.heartbeat_ms, 1);
+  if (auto g = m.get("combine_protocol"))
+    d.combine_protocol = r.choice(*g, {"reliable", "lockstep"}) == "lockstep" ? DdsConfig::CombineProtocol::kLockstep
+                                                                                : DdsConfig::CombineProtocol::kReliable;
   m.read("datagen_linger_s", d.datagen_linger_s, Bound::kPositive);
   if (auto g = m.get("interfaces"))
     d.interfaces = r.choice(*g, {"loopback", "all"}) == "all" ? DdsConfig::Interfaces::kAll

@@ -58,8 +58,10 @@ static_assert(config::kMaxRunIdLength == kMaxRunId, "config::kMaxRunIdLength is 
 static_assert(2 * static_cast<std::size_t>(config::kMaxSamples) <= kMaxTrajectory,
               "config::kMaxSamples transitions (2 state values each) must fit a trajectory message");
 
-/// The four kinds of endpoints, each with its topic, XML profiles and built-in QoS.
-enum class Endpoint { kCombine, kTrajectory, kStatus, kReference };
+/// The kinds of endpoints, each with its topic, XML profiles and built-in QoS.
+/// kVectors: the combine vectors of dds.combine_protocol: lockstep (BEST_EFFORT, same type as
+/// kCombine, which then carries hellos and re-requests only).
+enum class Endpoint { kCombine, kTrajectory, kStatus, kReference, kVectors };
 
 const char* topic_name(Endpoint e);
 const char* writer_profile(Endpoint e);  ///< "fdpe_<topic>_writer"
@@ -203,6 +205,7 @@ namespace fdpe::dds::detail {
 struct ReaderEvent {
   enum Kind { kMatched, kUnmatched, kAlive, kNotAlive } kind;
   fdds::InstanceHandle_t writer;
+  int channel = 0;  ///< which reader of a shared mailbox saw it (ReaderListener's channel)
 };
 
 struct Signals {
@@ -211,6 +214,8 @@ struct Signals {
   bool stopped = false;
   int writer_matched = 0;  ///< PublicationMatchedStatus::current_count
   int reader_matched = 0;  ///< SubscriptionMatchedStatus::current_count
+  int vectors_writer_matched = 0;  ///< the same, of the lockstep vector endpoints (exchange.cpp)
+  int vectors_reader_matched = 0;
   std::deque<ReaderEvent> events;
 };
 
@@ -218,6 +223,7 @@ template <class Wire>
 struct Received {
   Wire data;
   fdds::InstanceHandle_t writer;
+  int channel = 0;  ///< which reader of a shared mailbox took it (ReaderListener's channel)
 };
 
 template <class Wire>
@@ -227,23 +233,28 @@ struct Mailbox : Signals {
 
 class WriterListener : public fdds::DataWriterListener {
  public:
-  explicit WriterListener(Signals& s) : s_(s) {}
+  /// `count`: which matched count of `s` this writer's status updates.
+  explicit WriterListener(Signals& s, int Signals::*count = &Signals::writer_matched) : s_(s), count_(count) {}
   void on_publication_matched(fdds::DataWriter*, const fdds::PublicationMatchedStatus& st) override {
     {
       std::lock_guard<std::mutex> lk(s_.mu);
-      s_.writer_matched = st.current_count;
+      s_.*count_ = st.current_count;
     }
     s_.cv.notify_all();
   }
 
  private:
   Signals& s_;
+  int Signals::*count_;
 };
 
 template <class Wire>
 class ReaderListener : public fdds::DataReaderListener {
  public:
-  explicit ReaderListener(Mailbox<Wire>& m) : m_(m) {}
+  /// `count`: which matched count of `m` this reader's status updates; `channel` tags its
+  /// samples and events (several readers may share one mailbox).
+  explicit ReaderListener(Mailbox<Wire>& m, int Signals::*count = &Signals::reader_matched, int channel = 0)
+      : m_(m), count_(count), channel_(channel) {}
 
   void on_data_available(fdds::DataReader* reader) override {
     std::vector<Received<Wire>> got;
@@ -253,6 +264,7 @@ class ReaderListener : public fdds::DataReaderListener {
       if (reader->take_next_sample(&r.data, &info) != ReturnCode_t::RETCODE_OK) break;
       if (!info.valid_data) continue;
       r.writer = info.publication_handle;
+      r.channel = channel_;
       got.push_back(std::move(r));
     }
     if (got.empty()) return;
@@ -266,10 +278,10 @@ class ReaderListener : public fdds::DataReaderListener {
   void on_subscription_matched(fdds::DataReader*, const fdds::SubscriptionMatchedStatus& st) override {
     {
       std::lock_guard<std::mutex> lk(m_.mu);
-      m_.reader_matched = st.current_count;
+      m_.*count_ = st.current_count;
       if (st.current_count_change != 0)
         m_.events.push_back({st.current_count_change > 0 ? ReaderEvent::kMatched : ReaderEvent::kUnmatched,
-                             st.last_publication_handle});
+                             st.last_publication_handle, channel_});
     }
     m_.cv.notify_all();
   }
@@ -277,14 +289,17 @@ class ReaderListener : public fdds::DataReaderListener {
   void on_liveliness_changed(fdds::DataReader*, const fdds::LivelinessChangedStatus& st) override {
     {
       std::lock_guard<std::mutex> lk(m_.mu);
-      if (st.not_alive_count_change > 0) m_.events.push_back({ReaderEvent::kNotAlive, st.last_publication_handle});
-      if (st.alive_count_change > 0) m_.events.push_back({ReaderEvent::kAlive, st.last_publication_handle});
+      if (st.not_alive_count_change > 0)
+        m_.events.push_back({ReaderEvent::kNotAlive, st.last_publication_handle, channel_});
+      if (st.alive_count_change > 0) m_.events.push_back({ReaderEvent::kAlive, st.last_publication_handle, channel_});
     }
     m_.cv.notify_all();
   }
 
  private:
   Mailbox<Wire>& m_;
+  int Signals::*count_;
+  int channel_;
 };
 
 /// Notifies `cv` after taking and releasing `mu`: a waiter that checked its condition under `mu`

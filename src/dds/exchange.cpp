@@ -54,6 +54,8 @@ net::ProtocolOptions protocol_options(const config::DdsConfig& cfg, std::int64_t
   o.hello_interval_s = cfg.hello_interval_s;
   o.resend_after_s = cfg.resend_after_s;
   o.retention = retention;
+  o.lockstep = cfg.combine_protocol == config::DdsConfig::CombineProtocol::kLockstep;
+  o.retransmit_max_s = cfg.resend_after_s;
   return o;
 }
 
@@ -66,11 +68,18 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
   detail::Mailbox<Wire> box;
   detail::WriterListener writer_listener{box};
   detail::ReaderListener<Wire> reader_listener{box};
+  detail::WriterListener vectors_writer_listener{box, &detail::Signals::vectors_writer_matched};
+  static constexpr int kVectorsChannel = 1;  ///< the samples and events of vectors_reader
+  detail::ReaderListener<Wire> vectors_reader_listener{box, &detail::Signals::vectors_reader_matched, kVectorsChannel};
 
   fdds::Publisher* publisher = nullptr;
-  fdds::DataWriter* writer = nullptr;
+  fdds::DataWriter* writer = nullptr;  ///< fdpe_combine: everything, or (lockstep) all but vectors
   fdds::Subscriber* subscriber = nullptr;
   fdds::DataReader* reader = nullptr;
+  // dds.combine_protocol: lockstep: the vectors' own BEST_EFFORT pair on fdpe_vectors.
+  bool lockstep = false;
+  fdds::DataWriter* vectors_writer = nullptr;
+  fdds::DataReader* vectors_reader = nullptr;
 
   // Agent-thread state.
   net::PeerProtocol protocol;
@@ -79,6 +88,9 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
     std::uint64_t incarnation = 0;  ///< from its first sample
     bool matched = true;
     bool alive = true;
+    /// A lockstep vectors writer: BEST_EFFORT, no liveliness of its own (AUTOMATIC, infinite),
+    /// so only its match counts for presence; the process's fdpe_combine writer says if it lives.
+    bool vectors = false;
   };
   std::map<fdds::InstanceHandle_t, Remote> remotes;
   /// What the protocol was last told about each (agent, incarnation): all of its writers together.
@@ -104,6 +116,7 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
       : p(pi),
         cfg(c),
         session(std::move(s)),
+        lockstep(c.combine_protocol == config::DdsConfig::CombineProtocol::kLockstep),
         protocol(net::PeerIdentity{session.agent, session.run_id, session.incarnation, session.fingerprint},
                  session.neighbours, session.dim, session.schedule, protocol_options(c, session.retention), *this) {}
 
@@ -153,6 +166,15 @@ void DdsNeighbourExchange::Impl::create_entities() {
     if (!(period > 0 && period < lease)) period = lease / 3;
     start_keeper(period);
   }
+  if (lockstep) {
+    fdds::Topic* vt = p.topic(Endpoint::kVectors);
+    vectors_writer = publisher->create_datawriter(vt, p.writer_qos(publisher, Endpoint::kVectors),
+                                                  &vectors_writer_listener, fdds::StatusMask::publication_matched());
+    detail::ensure_created(vectors_writer, std::string("cannot create DataWriter on ") +
+                                               detail::topic_name(Endpoint::kVectors) + " (profile " +
+                                               detail::writer_profile(Endpoint::kVectors) + "): " +
+                                               detail::refusal_reason(p));
+  }
   if (session.neighbours.empty()) return;
 
   fdds::SubscriberQos sq = fdds::SUBSCRIBER_QOS_DEFAULT;
@@ -176,6 +198,20 @@ void DdsNeighbourExchange::Impl::create_entities() {
   detail::ensure_created(reader, std::string("cannot create DataReader on ") + detail::topic_name(Endpoint::kCombine) +
                                      " (profile " + detail::reader_profile(Endpoint::kCombine) +
                                      "): " + detail::refusal_reason(p) + " (e.g. history depth > resource limits)");
+  if (!lockstep) return;
+  fdds::DataReaderQos vq = p.reader_qos(subscriber, Endpoint::kVectors);
+  if (vq.history().kind == fdds::KEEP_LAST_HISTORY_QOS && vq.history().depth < want) {
+    vq.history().depth = want;
+    auto& rl = vq.resource_limits();
+    if (rl.max_samples_per_instance > 0 && rl.max_samples_per_instance < want) rl.max_samples_per_instance = want;
+    if (rl.max_samples > 0 && rl.max_samples < want * std::max(1, rl.max_instances))
+      rl.max_samples = want * std::max(1, rl.max_instances);
+  }
+  vectors_reader = subscriber->create_datareader(p.topic(Endpoint::kVectors), vq, &vectors_reader_listener, mask);
+  detail::ensure_created(vectors_reader, std::string("cannot create DataReader on ") +
+                                             detail::topic_name(Endpoint::kVectors) + " (profile " +
+                                             detail::reader_profile(Endpoint::kVectors) + "): " +
+                                             detail::refusal_reason(p));
 }
 
 void DdsNeighbourExchange::Impl::start_keeper(double period_s) {
@@ -198,6 +234,11 @@ void DdsNeighbourExchange::Impl::stop_keeper() {
 void DdsNeighbourExchange::Impl::destroy_entities() {
   on_stop.reset();
   stop_keeper();
+  if (vectors_reader != nullptr) {
+    vectors_reader->set_listener(nullptr);
+    subscriber->delete_datareader(vectors_reader);
+    vectors_reader = nullptr;
+  }
   if (reader != nullptr) {
     reader->set_listener(nullptr);
     subscriber->delete_datareader(reader);
@@ -206,6 +247,11 @@ void DdsNeighbourExchange::Impl::destroy_entities() {
   if (subscriber != nullptr) {
     p.participant->delete_subscriber(subscriber);
     subscriber = nullptr;
+  }
+  if (vectors_writer != nullptr) {
+    vectors_writer->set_listener(nullptr);
+    publisher->delete_datawriter(vectors_writer);
+    vectors_writer = nullptr;
   }
   if (writer != nullptr) {
     writer->set_listener(nullptr);
@@ -231,6 +277,8 @@ void DdsNeighbourExchange::Impl::send(const net::PeerMessage& m) {
   out.phase(to_wire(m.phase));
   out.target(m.target);
   out.cause(m.cause);
+  out.lockstep(m.lockstep);
+  out.repeat(m.repeat);
   auto& heard = out.heard();
   heard.resize(m.heard.size());
   for (std::size_t i = 0; i < m.heard.size(); ++i) {
@@ -238,7 +286,9 @@ void DdsNeighbourExchange::Impl::send(const net::PeerMessage& m) {
     heard[i].incarnation(m.heard[i].incarnation);
     heard[i].phase(to_wire(m.heard[i].phase));
   }
-  if (!writer->write(&out))
+  // Lockstep: vectors best-effort on their own writer; hellos and re-requests stay reliable.
+  fdds::DataWriter* w = lockstep && m.kind == net::MessageKind::kVector ? vectors_writer : writer;
+  if (!w->write(&out))
     throw std::runtime_error(std::string("DDS write of a ") + net::to_string(m.kind) + " message failed at " +
                              m.tag.str());
 }
@@ -273,7 +323,7 @@ void DdsNeighbourExchange::Impl::update_presence(int agent, std::uint64_t incarn
   for (const auto& [h, r] : remotes) {
     if (r.agent != agent || r.incarnation != incarnation || !r.matched) continue;
     any_matched = true;
-    any_alive = any_alive || r.alive;
+    any_alive = any_alive || (r.alive && !r.vectors);
   }
   Presence& pr = presence[{agent, incarnation}];
   const auto now = Clock::now();
@@ -291,6 +341,7 @@ void DdsNeighbourExchange::Impl::update_presence(int agent, std::uint64_t incarn
 void DdsNeighbourExchange::Impl::on_sample(detail::Received<Wire>& r) {
   Wire& s = r.data;
   Remote& remote = remotes[r.writer];
+  if (r.channel == kVectorsChannel) remote.vectors = true;
   if (remote.agent < 0) remote.agent = partition_agent(r.writer);
   // The writer's partition names the agent that may write there: a sample claiming another agent
   // is refused before the protocol sees it.
@@ -380,7 +431,8 @@ DdsNeighbourExchange::DdsNeighbourExchange(Participant& participant, const confi
                                          {"dim", m.session.dim},
                                          {"run_id", m.session.run_id},
                                          {"incarnation", m.session.incarnation},
-                                         {"retention_rounds", m.session.retention}});
+                                         {"retention_rounds", m.session.retention},
+                                         {"combine_protocol", m.lockstep ? "lockstep" : "reliable"}});
 }
 
 DdsNeighbourExchange::~DdsNeighbourExchange() {
@@ -400,10 +452,16 @@ void DdsNeighbourExchange::Impl::reannounce(int count) {
     wq.user_data().data_vec(bytes);
     ok = writer->set_qos(wq) == ReturnCode_t::RETCODE_OK && ok;
   }
-  if (reader != nullptr) {
-    fdds::DataReaderQos rq = reader->get_qos();
+  for (fdds::DataReader* r : {reader, vectors_reader}) {
+    if (r == nullptr) continue;
+    fdds::DataReaderQos rq = r->get_qos();
     rq.user_data().data_vec(bytes);
-    ok = reader->set_qos(rq) == ReturnCode_t::RETCODE_OK && ok;
+    ok = r->set_qos(rq) == ReturnCode_t::RETCODE_OK && ok;
+  }
+  if (vectors_writer != nullptr) {
+    fdds::DataWriterQos vq = vectors_writer->get_qos();
+    vq.user_data().data_vec(bytes);
+    ok = vectors_writer->set_qos(vq) == ReturnCode_t::RETCODE_OK && ok;
   }
   int wm = 0, rm = 0;
   {

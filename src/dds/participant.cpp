@@ -322,7 +322,8 @@ fdds::Topic* Participant::Impl::topic(Endpoint e) {
   if (it != topics.end()) return it->second;
   fdds::TypeSupport type;
   switch (e) {
-    case Endpoint::kCombine: type.reset(new detail::GuardedPubSubType<fdpe::wire::CombineMessagePubSubType>()); break;
+    case Endpoint::kCombine:
+    case Endpoint::kVectors: type.reset(new detail::GuardedPubSubType<fdpe::wire::CombineMessagePubSubType>()); break;
     case Endpoint::kTrajectory: type.reset(new detail::GuardedPubSubType<fdpe::wire::TrajectoryPubSubType>()); break;
     case Endpoint::kStatus: type.reset(new detail::GuardedPubSubType<fdpe::wire::AgentStatusPubSubType>()); break;
     case Endpoint::kReference: type.reset(new detail::GuardedPubSubType<fdpe::wire::ReferencePubSubType>()); break;

@@ -67,6 +67,7 @@ double to_seconds(const Duration_t& d) {
 const char* topic_name(Endpoint e) {
   switch (e) {
     case Endpoint::kCombine: return "fdpe_combine";
+    case Endpoint::kVectors: return "fdpe_vectors";
     case Endpoint::kTrajectory: return "fdpe_trajectory";
     case Endpoint::kStatus: return "fdpe_status";
     case Endpoint::kReference: return "fdpe_reference";
@@ -77,6 +78,7 @@ const char* topic_name(Endpoint e) {
 const char* writer_profile(Endpoint e) {
   switch (e) {
     case Endpoint::kCombine: return "fdpe_combine_writer";
+    case Endpoint::kVectors: return "fdpe_vectors_writer";
     case Endpoint::kTrajectory: return "fdpe_trajectory_writer";
     case Endpoint::kStatus: return "fdpe_status_writer";
     case Endpoint::kReference: return "fdpe_reference_writer";
@@ -87,6 +89,7 @@ const char* writer_profile(Endpoint e) {
 const char* reader_profile(Endpoint e) {
   switch (e) {
     case Endpoint::kCombine: return "fdpe_combine_reader";
+    case Endpoint::kVectors: return "fdpe_vectors_reader";
     case Endpoint::kTrajectory: return "fdpe_trajectory_reader";
     case Endpoint::kStatus: return "fdpe_status_reader";
     case Endpoint::kReference: return "fdpe_reference_reader";
@@ -157,6 +160,17 @@ void apply_endpoint_qos(Qos& q, Endpoint e) {
       q.liveliness().lease_duration = to_duration(kLivelinessLeaseS);
       q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
       break;
+    case Endpoint::kVectors:
+      // Lockstep vectors (docs/dds.md): the protocol repairs losses and drops what is late, so
+      // no DDS-level history beyond a burst, VOLATILE, and no liveliness of their own (the
+      // reliable fdpe_combine writer of the same process carries it: a BEST_EFFORT writer sends
+      // no heartbeats, so MANUAL_BY_TOPIC would lapse whenever the agent waits).
+      q.durability().kind = fdds::VOLATILE_DURABILITY_QOS;
+      keep_last(q.history(), q.resource_limits(), kCombineDepth, 1, kCombineDepth);
+      q.liveliness().kind = fdds::AUTOMATIC_LIVELINESS_QOS;
+      q.liveliness().lease_duration = eprosima::fastrtps::c_TimeInfinite;
+      q.endpoint().history_memory_policy = eprosima::fastrtps::rtps::PREALLOCATED_WITH_REALLOC_MEMORY_MODE;
+      break;
     case Endpoint::kTrajectory:
       q.durability().kind = fdds::TRANSIENT_LOCAL_DURABILITY_QOS;
       keep_last(q.history(), q.resource_limits(), 1, kMaxInstances, 4);
@@ -174,10 +188,10 @@ void apply_endpoint_qos(Qos& q, Endpoint e) {
 
 fdds::DataWriterQos builtin_writer_qos(Endpoint e) {
   fdds::DataWriterQos q;
-  q.reliability().kind = fdds::RELIABLE_RELIABILITY_QOS;
+  q.reliability().kind = e == Endpoint::kVectors ? fdds::BEST_EFFORT_RELIABILITY_QOS : fdds::RELIABLE_RELIABILITY_QOS;
   q.reliability().max_blocking_time = to_duration(1.0);
   q.reliable_writer_qos().times.heartbeatPeriod =
-      to_duration((e == Endpoint::kCombine ? kHeartbeatMs : kDurableHeartbeatMs) * 1e-3);
+      to_duration((e == Endpoint::kCombine || e == Endpoint::kVectors ? kHeartbeatMs : kDurableHeartbeatMs) * 1e-3);
   q.reliable_writer_qos().times.nackResponseDelay = to_duration(kNackResponseMs * 1e-3);
   q.publish_mode().kind = fdds::SYNCHRONOUS_PUBLISH_MODE;
   q.data_sharing().off();
@@ -188,7 +202,7 @@ fdds::DataWriterQos builtin_writer_qos(Endpoint e) {
 
 fdds::DataReaderQos builtin_reader_qos(Endpoint e) {
   fdds::DataReaderQos q;
-  q.reliability().kind = fdds::RELIABLE_RELIABILITY_QOS;
+  q.reliability().kind = e == Endpoint::kVectors ? fdds::BEST_EFFORT_RELIABILITY_QOS : fdds::RELIABLE_RELIABILITY_QOS;
   if (e == Endpoint::kCombine) q.reliable_reader_qos().times.heartbeatResponseDelay = to_duration(kHeartbeatResponseS);
   q.data_sharing().off();
   apply_endpoint_qos(q, e);

@@ -52,6 +52,8 @@ bool from_wire(wire::CombineMessage& w, net::PeerMessage& out) {
   out.fingerprint = w.fingerprint();
   out.target = w.target();
   out.cause = w.cause();
+  out.lockstep = w.lockstep();
+  out.repeat = w.repeat();
   out.heard.clear();
   for (auto& h : w.heard()) {
     net::PeerRef ref{h.agent(), h.incarnation(), net::PeerPhase::kStarting};

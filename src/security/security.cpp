@@ -40,6 +40,7 @@ constexpr const char* kCombine = "fdpe_combine";
 constexpr const char* kTrajectory = "fdpe_trajectory";
 constexpr const char* kStatus = "fdpe_status";
 constexpr const char* kReference = "fdpe_reference";
+constexpr const char* kVectors = "fdpe_vectors";  // dds.combine_protocol: lockstep
 
 template <class T, void (*F)(T*)>
 struct Deleter {
@@ -325,7 +326,7 @@ Files files_of(const fs::path& dir, const std::string& identity) {
 
 std::string governance_xml(const config::Config& cfg) {
   std::string topics;
-  for (const char* t : {kCombine, kTrajectory, kStatus, kReference})
+  for (const char* t : {kCombine, kVectors, kTrajectory, kStatus, kReference})
     topics += std::string("        <topic_rule>\n") +                                              //
               "          <topic_expression>" + t + "</topic_expression>\n" +                     //
               "          <enable_discovery_protection>true</enable_discovery_protection>\n" +    //
@@ -373,10 +374,10 @@ std::string permissions_xml(const config::Config& cfg, const std::string& identi
     if (k < 0) throw std::invalid_argument("no identity '" + identity + "' in a swarm of " + std::to_string(cfg.swarm.agents) +
                                            " agents (agent-0 .. agent-" + std::to_string(cfg.swarm.agents - 1) +
                                            ", datagen, monitor)");
-    pub.push_back({{kCombine, kStatus}, {partition_of(k)}});
+    pub.push_back({{kCombine, kVectors, kStatus}, {partition_of(k)}});
     std::vector<std::string> from;
     for (int n : neighbours) from.push_back(partition_of(n));
-    if (!from.empty()) sub.push_back({{kCombine}, from});
+    if (!from.empty()) sub.push_back({{kCombine, kVectors}, from});
     sub.push_back({{kTrajectory, kReference}, {}});
   }
   return std::string("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n") +

@@ -223,6 +223,13 @@ int run(const fs::path& out) {
   wire::CombineMessage resend = combine(wire::RESEND);
   resend.target(fuzz::kAgent);
   write(out / "wire" / "combine-resend.cdr", serialize<wire::CombineMessagePubSubType>(resend));
+  // dds.combine_protocol: lockstep: a hello that says so, and a re-sent vector.
+  wire::CombineMessage lockstep_hello = hello;
+  lockstep_hello.lockstep(true);
+  write(out / "wire" / "combine-hello-lockstep.cdr", serialize<wire::CombineMessagePubSubType>(lockstep_hello));
+  wire::CombineMessage repeat = vector;
+  repeat.repeat(true);
+  write(out / "wire" / "combine-vector-repeat.cdr", serialize<wire::CombineMessagePubSubType>(repeat));
 
   const core::RawDataset& raw = s.sc.raw[0];
   const auto n = static_cast<std::size_t>(kTrajectorySeedTransitions);

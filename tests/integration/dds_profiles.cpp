@@ -28,7 +28,8 @@ constexpr std::uint32_t kXmlSocketBuffer = 4194304;  // <sendBufferSize>/<receiv
 using fdpe::dds::detail::Endpoint;
 using fdpe::dds::detail::ReturnCode_t;
 
-const Endpoint kAll[] = {Endpoint::kCombine, Endpoint::kTrajectory, Endpoint::kStatus, Endpoint::kReference};
+const Endpoint kAll[] = {Endpoint::kCombine, Endpoint::kTrajectory, Endpoint::kStatus, Endpoint::kReference,
+                         Endpoint::kVectors};
 
 fdpe::config::DdsConfig test_config() {
   fdpe::config::DdsConfig cfg;

@@ -16,6 +16,8 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <regex>
+#include <sstream>
+#include <algorithm>
 
 #include "../support/process.hpp"
 #include "../support/small_swarm.hpp"
@@ -240,6 +242,51 @@ TEST(Durable, AnAgentStoppedLongerThanTheLivelinessLeaseIsWaitedForAndTheSwarmFi
   p.agent_proc(3).signal(SIGCONT);
   p.expect_agents_complete(300);
   expect_bit_identical_to_simulator(s);
+  done(s);
+}
+
+// dds.combine_protocol: lockstep. A BEST_EFFORT writer sends no liveliness heartbeats, so in
+// Fast DDS 2.9 only its writes would assert MANUAL_BY_TOPIC liveliness, and an agent waiting
+// longer than the lease would be declared lost. The reliable fdpe_combine writer carries it
+// instead (docs/dds.md). Agent 3 is stopped; its neighbours wait for it longer than twice the
+// lease, and the only agent anybody reports lost is agent 3. The swarm then finishes exactly.
+TEST(Durable, LockstepAgentsWaitingLongerThanTheLeaseAreNotReportedLost) {
+  const Swarm s = make_swarm("lockstep-lease", 5, 60, false, 15, "  combine_protocol: lockstep\n");
+  Procs p(s);
+  p.datagen();
+  for (int k = 0; k < 5; ++k) p.agent(k);
+  ASSERT_TRUE(reached_epochs(p.agent_log(3), 15));
+  p.agent_proc(3).signal(SIGSTOP);
+  // A neighbour of 3 logs that it has waited for 3's vector longer than twice the lease.
+  const auto waited_long = [&] {
+    for (int k : {0, 1, 2, 4}) {
+      std::istringstream lines(test::Process::slurp(p.agent_log(k).string()));
+      for (std::string line; std::getline(lines, line);) {
+        if (line.find("\"event\":\"waiting\"") == std::string::npos) continue;
+        const auto j = nlohmann::json::parse(line, nullptr, false);
+        if (j.is_discarded() || !j.contains("missing") || !j.contains("waited_s")) continue;
+        const auto& m = j["missing"];
+        if (std::find(m.begin(), m.end(), 3) != m.end() && j["waited_s"].get<double>() > 2 * kLease) return true;
+      }
+    }
+    return false;
+  };
+  ASSERT_TRUE(test::wait_until(waited_long, 60)) << p.agent_errs();
+  p.agent_proc(3).signal(SIGCONT);
+  p.expect_agents_complete(300);
+  expect_bit_identical_to_simulator(s);
+  int lost_3 = 0;
+  for (int k = 0; k < 5; ++k) {
+    std::istringstream lines(test::Process::slurp(p.agent_log(k).string()));
+    for (std::string line; std::getline(lines, line);) {
+      if (line.find("\"event\":\"peer_lost\"") == std::string::npos) continue;
+      const auto j = nlohmann::json::parse(line);
+      EXPECT_EQ(j["neighbour"].get<int>(), 3) << "agent " << k << ": " << line;
+      lost_3 += j["neighbour"].get<int>() == 3;
+    }
+    EXPECT_TRUE(log_has(p.agent_log(k), "\"combine_protocol\":\"lockstep\"")) << "agent " << k;
+  }
+  EXPECT_GE(lost_3, 1);  // the frozen agent itself was noticed
   done(s);
 }
 

@@ -292,6 +292,35 @@ TEST(Loss, TwentyPercentOnEveryHostAllAlgorithmsMatchTheSimulator) {
   done(s);
 }
 
+// dds.combine_protocol: lockstep at 20% and 40% loss on every host: best-effort vectors re-sent
+// by the protocol's adaptive timer, all three algorithms, the simulator's bits.
+namespace {
+void expect_lockstep_exact_under_loss(int loss, int salt) {
+  const Swarm s = make_swarm("lsloss" + std::to_string(loss), 10, 11, salt, false, "  combine_protocol: lockstep\n");
+  std::string out;
+  ASSERT_EQ(up(s, {"--hosts", "10", "--loss", std::to_string(loss)}, &out), 0) << out;
+  test::expect_bit_identical_to_simulator(s);
+  EXPECT_EQ(summary_of(s)["extra"]["loss_percent"].get<double>(), static_cast<double>(loss));
+  std::uint64_t retransmitted = 0;
+  for (int k = 0; k < 10; ++k) {
+    std::ifstream f(s.agent_results(k));
+    retransmitted += nlohmann::json::parse(f)["counters"]["retransmitted"].get<std::uint64_t>();
+  }
+  EXPECT_GT(retransmitted, 0u);  // the repair was the protocol's: nothing else re-sends a lost vector
+  done(s);
+}
+}  // namespace
+
+TEST(Loss, LockstepTwentyPercentOnEveryHostAllAlgorithmsMatchTheSimulator) {
+  REQUIRE_NAMESPACES();
+  expect_lockstep_exact_under_loss(20, 18);
+}
+
+TEST(Loss, LockstepFortyPercentOnEveryHostAllAlgorithmsMatchTheSimulator) {
+  REQUIRE_NAMESPACES();
+  expect_lockstep_exact_under_loss(40, 19);
+}
+
 // 20% loss and one agent SIGKILLed at a random moment and restarted: it rejoins over the lossy
 // links and the bits are still the simulator's. With the lossy-link settings of docs/networks.md
 // (the test above runs the defaults).

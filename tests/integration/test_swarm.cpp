@@ -134,6 +134,28 @@ TEST_P(SwarmBitIdentity, EveryAgentEqualsTheSimulatorForEveryAlgorithm) {
 
 INSTANTIATE_TEST_SUITE_P(K, SwarmBitIdentity, ::testing::Values(5, 10));
 
+// dds.combine_protocol: lockstep (docs/dds.md): vectors BEST_EFFORT on fdpe_vectors, re-sent by
+// the protocol; hellos, re-requests and liveliness on the reliable fdpe_combine. Same bits.
+TEST(SwarmLockstep, EveryAgentEqualsTheSimulatorForEveryAlgorithm) {
+  const Swarm s = make_swarm("lockstep10", 10, 6, 31, "  combine_protocol: lockstep\n");
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
+                      log_of(s, "swarm.err"));
+  ASSERT_EQ(swarm.wait(600), 0) << swarm.out() << swarm.err();
+  expect_bit_identical_to_simulator(s);
+  expect_matched_exactly_degree(s);
+  std::uint64_t published = 0;
+  for (int k = 0; k < s.cfg.swarm.agents; ++k) {
+    const std::string log = test::Process::slurp((s.dir / "results" / "logs" / ("agent-" + std::to_string(k) + ".log")).string());
+    EXPECT_NE(log.find("\"combine_protocol\":\"lockstep\""), std::string::npos) << "agent " << k;
+    const auto j = agent_results(s, k);
+    ASSERT_TRUE(j.contains("counters")) << j.dump();
+    EXPECT_TRUE(j["counters"].contains("retransmitted"));
+    published += j["counters"]["published"].get<std::uint64_t>();
+  }
+  EXPECT_GT(published, 0u);
+  fs::remove_all(s.dir);
+}
+
 TEST(SwarmStartOrder, AgentsBeforeDatagenAndDatagenBeforeAgentsGiveTheSameBits) {
   for (const bool agents_first : {true, false}) {
     SCOPED_TRACE(agents_first ? "agents first" : "datagen first");

@@ -107,6 +107,7 @@ void expect_same(const Config& a, const Config& b) {
   EXPECT_EQ(a.dds.log_interval_s, b.dds.log_interval_s);
   EXPECT_EQ(a.dds.liveliness_lease_s, b.dds.liveliness_lease_s);
   EXPECT_EQ(a.dds.heartbeat_ms, b.dds.heartbeat_ms);
+  EXPECT_EQ(a.dds.combine_protocol, b.dds.combine_protocol);
   EXPECT_EQ(a.dds.datagen_linger_s, b.dds.datagen_linger_s);
   EXPECT_EQ(a.dds.rejoin_timeout_s, b.dds.rejoin_timeout_s);
   EXPECT_EQ(a.dds.hello_interval_s, b.dds.hello_interval_s);
@@ -559,6 +560,15 @@ TEST(ConfigDds, NewFieldsParseWithTheirDefaults) {
   EXPECT_EQ(parse_error("dds: {resend_after_s: soon}\n"), "mem.yaml:1: dds.resend_after_s must be a number (got 'soon')");
   EXPECT_EQ(parse_error("dds: {resend_after_s: .inf}\n"),
             "mem.yaml:1: dds.resend_after_s must be a finite number (got .inf)");
+}
+
+TEST(ConfigDds, CombineProtocolIsReliableByDefaultAndLockstepOnRequest) {
+  using P = fdpe::config::DdsConfig::CombineProtocol;
+  EXPECT_EQ(parse_config("swarm: {agents: 2}\n", "mem.yaml").dds.combine_protocol, P::kReliable);
+  EXPECT_EQ(parse_config("dds: {combine_protocol: lockstep}\n", "mem.yaml").dds.combine_protocol, P::kLockstep);
+  EXPECT_EQ(parse_config("dds: {combine_protocol: reliable}\n", "mem.yaml").dds.combine_protocol, P::kReliable);
+  EXPECT_EQ(parse_error("dds:\n  combine_protocol: best_effort\n"),
+            "mem.yaml:2: dds.combine_protocol must be one of reliable, lockstep (got 'best_effort')");
 }
 
 TEST(ConfigDds, IterationTimeoutMustCoverFourHelloIntervals) {

@@ -61,6 +61,8 @@ wire::CombineMessage hello() {
   b.incarnation(20);
   b.phase(wire::STARTING);
   m.heard({a, b});
+  m.lockstep(true);
+  m.repeat(true);
   return m;
 }
 
@@ -109,6 +111,8 @@ TEST(WireDecoding, CombineMessageRoundTrip) {
   EXPECT_EQ(p.heard[0].agent, 1);
   EXPECT_EQ(p.heard[0].phase, net::PeerPhase::kFinished);
   EXPECT_EQ(p.heard[1].incarnation, 20u);
+  EXPECT_TRUE(p.lockstep);
+  EXPECT_TRUE(p.repeat);
 }
 
 TEST(WireDecoding, UnknownEnumeratorsAreRefused) {

@@ -92,6 +92,12 @@ struct DdsConfig {
   double log_interval_s = 2.0;             ///< how often a waiting agent logs what it waits for
   double liveliness_lease_s = 5.0;         ///< a neighbour silent this long is reported lost
   int heartbeat_ms = 20;                   ///< reliable writer heartbeat period
+  /// How combine vectors travel (docs/dds.md): kReliable = RELIABLE DDS on fdpe_combine, which
+  /// repairs every loss; kLockstep = BEST_EFFORT on fdpe_vectors, repaired by the protocol's
+  /// adaptive re-sends (hellos, re-requests and liveliness stay on the reliable fdpe_combine).
+  /// Every agent of a swarm must use the same (a neighbour's hello says which it uses).
+  enum class CombineProtocol { kReliable, kLockstep };
+  CombineProtocol combine_protocol = CombineProtocol::kReliable;
   double datagen_linger_s = 120.0;         ///< datagen waits this long for every agent's confirmation
   /// The built-in transport's interfaces (with dds.profiles the XML profile decides): loopback
   /// keeps a swarm on one host; all is for swarms across hosts, containers or namespaces.
