@@ -104,7 +104,7 @@ dds:                      # used by fdpe-agent, fdpe-datagen and fdpe-swarm; ign
                           # losses quickly; the Fast DDS default is 3 s)
   combine_protocol: reliable  # reliable (RELIABLE DDS repairs losses) or lockstep (best-effort
                           # vectors, re-sent by the protocol itself; docs/dds.md); one per swarm
-  datagen_linger_s: 120   # the data generator waits this long for every agent to confirm its data [s]; > 0
+  datagen_linger_s: 120   # the data generator waits this long for the next agent to confirm its data [s]; > 0
   interfaces: loopback    # built-in transport (no profiles): loopback (this host only) or all (hosts, containers)
   discovery_servers: []   # Fast DDS Discovery Servers ("IPv4:port", entry i = server id i); [] = multicast discovery
   announce_period_s: 2    # participant announcements after the initial burst [s]; > 0

@@ -74,8 +74,21 @@ int DatagenApp::run() {
     for (const auto& [agent, s] : m) n += (agent >= 0 && agent < K && confirmed(s)) ? 1 : 0;
     return n;
   };
-  auto all_confirmed = [&](const dds::StatusSubscriber::StatusMap& m) { return count_confirmed(m) == K; };
-  const bool ok = statuses.wait_until(all_confirmed, dcfg.datagen_linger_s, stop_.token(), "agent_confirmations");
+  // Progress-based: dds.datagen_linger_s bounds the wait for the *next* confirmation, not for all
+  // of them. A loaded host with 100 agents (2 cores, 3 iterations/s each) confirms slowly but
+  // steadily; only a wait in which nobody new confirms ends it.
+  int confirmed_n = count_confirmed(statuses.latest());
+  bool ok = confirmed_n == K;
+  while (!ok) {
+    const int before = confirmed_n;
+    const bool moved = statuses.wait_until(
+        [&](const dds::StatusSubscriber::StatusMap& m) { return count_confirmed(m) > before; }, dcfg.datagen_linger_s,
+        stop_.token(), "agent_confirmations");
+    confirmed_n = count_confirmed(statuses.latest());
+    ok = confirmed_n == K;
+    if (!moved || stop_.stop_requested()) break;
+    runtime::log_debug("confirmations", {{"confirmed", confirmed_n}, {"agents", K}});
+  }
   if (ok) {
     runtime::log_info("all_confirmed", {{"agents", K}});
     runtime::notify::status("all " + std::to_string(K) + " agents confirmed their trajectories");
@@ -131,7 +144,21 @@ int DatagenApp::run() {
     const auto it = m.find(k);
     if (it == m.end() || !confirmed(it->second)) missing.push_back(k);
   }
-  runtime::log_error("timeout", {{"for", "agent_confirmations"}, {"waited_s", dcfg.datagen_linger_s}, {"missing", missing}});
+  // Every trajectory delivered (as many trajectory readers as agents, each acknowledged them
+  // all): the agents have their data and compute from their own copies. A missing confirmation
+  // is then only a status that did not arrive; this generator must not take the swarm down.
+  if (trajectories.matched_readers() >= K && trajectories.wait_acknowledged(std::min(5.0, dcfg.end_timeout_s), stop_.token())) {
+    runtime::log_warn("confirmations_incomplete", {{"missing", missing},
+                                                   {"trajectory_readers", trajectories.matched_readers()},
+                                                   {"waited_s", dcfg.datagen_linger_s},
+                                                   {"detail", "every trajectory was acknowledged by its reader; no "
+                                                              "confirmation status came from the missing agents"}});
+    return finish(runtime::kExitOk);
+  }
+  runtime::log_error("timeout", {{"for", "agent_confirmations"},
+                                 {"waited_s", dcfg.datagen_linger_s},
+                                 {"detail", "no new confirmation within dds.datagen_linger_s"},
+                                 {"missing", missing}});
   return finish(runtime::kExitTimeout);
 }
 

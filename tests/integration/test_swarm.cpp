@@ -371,6 +371,36 @@ TEST(SwarmDatagen, ServeModeLogsAHeartbeatUntilSigtermThenExits0) {
   fs::remove_all(s.dir);
 }
 
+// dds.datagen_linger_s bounds the wait for the next confirmation, not for all of them: a loaded
+// K=100 host confirms slowly but steadily (issue 11: 53 of 100 after 120 s, and the generator's
+// exit took the swarm down). The agents start one by one, about 0.6 x the linger time apart:
+// the generator runs longer than the linger time in all, never that long without news.
+TEST(SwarmDatagen, TheConfirmationWaitRestartsWithEveryNewConfirmation) {
+  const double linger = test::scaled(8.0);
+  const Swarm s = make_swarm("linger", 3, 2, 96, "  datagen_linger_s: " + std::to_string(linger) + "\n");
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  test::Process datagen({FDPE_DATAGEN_BIN, "--config", s.yaml.string()}, log_of(s, "datagen.out"), log_of(s, "datagen.err"));
+  std::vector<std::unique_ptr<test::Process>> agents;
+  for (int k = 0; k < 3; ++k) {
+    // Agent k starts once the generator has run 0.6 k x the linger time; the previous one has its
+    // data by then, so it has confirmed it.
+    ASSERT_TRUE(test::wait_until([&] { return elapsed() > 0.6 * k * linger; }, 3 * linger));
+    ASSERT_TRUE(datagen.running()) << "the generator gave up although agents kept confirming\n" << datagen.err();
+    const std::string name = "agent" + std::to_string(k);
+    agents.push_back(std::make_unique<test::Process>(agent_argv(s, k), log_of(s, name + ".out"), log_of(s, name + ".err")));
+    ASSERT_TRUE(test::wait_until([&] { return log_has(log_of(s, name + ".err"), "\"event\":\"data_received\""); },
+                                 0.35 * linger))
+        << agents.back()->err();
+  }
+  EXPECT_GT(elapsed(), 1.2 * linger);  // longer in all than the linger time
+  EXPECT_EQ(datagen.wait(test::scaled(120)), 0) << datagen.err();
+  EXPECT_TRUE(log_has(log_of(s, "datagen.err"), "\"event\":\"all_confirmed\"")) << datagen.err();
+  for (auto& a : agents) EXPECT_EQ(a->wait(test::scaled(300)), 0) << a->err();
+  expect_bit_identical_to_simulator(s);
+  fs::remove_all(s.dir);
+}
+
 TEST(SwarmScale, HundredAgentProcessesFinishAShortRun) {
   // K=100 real processes on this host (explicit participant ids above 90 agents). Label: long.
   // Discovery of 101 participants on 2 vCPUs (load ~250) took 167 s on 2026-12-15, and the
