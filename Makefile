@@ -7,7 +7,7 @@ CTEST_ARGS ?=
 CONFIG ?=
 
 .PHONY: deps deps-live deps-fuzz configure build demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan \
-        install compose-file bench bench-lossy bench-secure configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
+        install compose-file bench bench-lossy bench-secure bench-lockstep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
 	@bash scripts/install-deps.sh
@@ -101,6 +101,11 @@ bench: build
 # Lossy links only (root: network namespaces): K=10 over 10 hosts at 0/5/20/40% loss, ~6 min.
 bench-lossy: build
 	@bash scripts/bench.sh $(BUILD_DIR) --lossy-only
+
+# The combine protocols (dds.combine_protocol): K=2 reliable and lockstep against the raw round
+# trips, interleaved, medians of 5; as root also K=10 over 10 hosts at 20% loss. ~6 min.
+bench-lockstep: build
+	@bash scripts/bench.sh $(BUILD_DIR) --lockstep-only
 
 # DDS-Security against plain DDS: K=2 iteration time and K=10 iterations/s, ~3 min.
 bench-secure: build

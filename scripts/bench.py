@@ -18,6 +18,11 @@
 7. (--secure, or --secure-only) DDS-Security (docs/security.md): K=2 iteration time and K=10
    iterations/s per agent, secure against not, interleaved, medians of 3 runs each, every run
    checked bit for bit against the simulator.
+8. The combine protocols (dds.combine_protocol, docs/dds.md), always; --lockstep-only alone: the
+   K=2 swarm iteration time with reliable and with lockstep against half the raw reliable
+   round trip and against the bare BEST_EFFORT K=2 round (the lockstep floor), five interleaved
+   rounds of all four, medians; every swarm checked bit for bit. As root also K=10 over 10
+   namespaced hosts at 20% loss, both protocols, interleaved, medians of 3.
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
 """
 import json
@@ -36,6 +41,7 @@ LOSSY_ONLY = "--lossy-only" in sys.argv
 LOSSY = LOSSY_ONLY or "--lossy" in sys.argv
 SECURE_ONLY = "--secure-only" in sys.argv
 SECURE = SECURE_ONLY or "--secure" in sys.argv
+LOCKSTEP_ONLY = "--lockstep-only" in sys.argv
 PROFILES = os.path.join(ROOT, "config", "dds", "fdpe-profiles.xml")
 
 
@@ -160,6 +166,65 @@ def secure(results, tmp):
               file=sys.stderr, flush=True)
 
 
+def pingpong(path, pin=False, extra=()):
+    cmd = [os.path.join(BUILD, "tests", "fdpe-dds-pingpong"), "--path", path, "--mode", "process",
+           "--samples", "5000", "--warmup", "500", "--profiles", PROFILES, "--domain", "223"]
+    return json.loads(run(cmd + (["--pin"] if pin else []) + list(extra)).stdout.strip().splitlines()[-1])["median_us"]
+
+
+PROTOCOLS = ("reliable", "lockstep")
+
+
+def checked_swarm(y, out, what):
+    p = subprocess.run([os.path.join(BUILD, "services", "swarm", "fdpe-swarm"), "up", y, "--no-progress"] + list(what[1:]),
+                       capture_output=True, text=True)
+    summary = json.load(open(os.path.join(out, "summary.json")))
+    if p.returncode != 0 or not summary["extra"]["bit_identical_to_simulator"]["fast_diffusion"]:
+        raise SystemExit("bench: %s did not end bit-identical (exit %d)\n%s" % (what[0], p.returncode, p.stderr[-2000:]))
+    return summary["extra"]["iterations_per_s"]["fast_diffusion"]
+
+
+def protocols(results, tmp):
+    """Section 8: K=2 with both combine protocols against the raw round trips, interleaved."""
+    med = lambda v: sorted(v)[len(v) // 2]
+    raw, floor = [], []
+    rates = {p: [] for p in PROTOCOLS}
+    for rep in range(5):
+        raw.append(pingpong("raw"))
+        floor.append(pingpong("raw-symmetric", extra=["--best-effort"]))
+        for proto in PROTOCOLS:
+            name = "bench-proto-k2-%s-%d" % (proto, rep)
+            y = small_yaml(tmp, name, 2, 300, 220, edges=[[0, 1]], q=0.005,
+                           dds_extra="  combine_protocol: %s\n" % proto)
+            rates[proto].append(checked_swarm(y, os.path.join(tmp, name), (name,)))
+    half = med(raw) / 2
+    results["proto_raw_pingpong_rtt_median_us"] = med(raw)
+    results["proto_best_effort_k2_round_median_us"] = med(floor)
+    for proto in PROTOCOLS:
+        us = 1e6 / med(rates[proto])
+        results["proto_k2_%s_iteration_us" % proto] = us
+        results["proto_k2_%s_ratio_to_half_raw_rtt" % proto] = us / half
+        results["proto_k2_%s_ratio_to_best_effort_round" % proto] = us / med(floor)
+        print("  K=2 %-8s: %6.1f us per iteration = %.2f x half the raw reliable round trip (%.1f us), "
+              "%.2f x the bare BEST_EFFORT K=2 round (%.1f us)" % (
+                  proto, us, us / half, half, us / med(floor), med(floor)), file=sys.stderr, flush=True)
+    if os.geteuid() != 0:
+        return
+    lossy_rates = {p: [] for p in PROTOCOLS}
+    for rep in range(3):
+        for proto in PROTOCOLS:
+            name = "bench-proto-loss20-%s-%d" % (proto, rep)
+            y = small_yaml(tmp, name, 10, 30, 224, dds_extra="  participant_profile: fdpe_participant_lan\n"
+                           "  combine_protocol: %s\n" % proto)
+            lossy_rates[proto].append(checked_swarm(y, os.path.join(tmp, name), (name, "--hosts", "10", "--loss", "20")))
+    for proto in PROTOCOLS:
+        results["proto_loss20_k10_%s_iterations_per_s_per_agent" % proto] = med(lossy_rates[proto])
+    ratio = med(lossy_rates["lockstep"]) / med(lossy_rates["reliable"])
+    results["proto_loss20_k10_lockstep_over_reliable"] = ratio
+    print("  K=10, 10 hosts, 20%% loss: reliable %.0f, lockstep %.0f iterations/s per agent (x%.2f)" % (
+        med(lossy_rates["reliable"]), med(lossy_rates["lockstep"]), ratio), file=sys.stderr, flush=True)
+
+
 def only(section):
     """Runs one section alone (--lossy-only, --secure-only) and prints its figures."""
     results = {}
@@ -171,8 +236,8 @@ def only(section):
 
 
 def main():
-    if SECURE_ONLY or LOSSY_ONLY:
-        only(secure if SECURE_ONLY else lossy)
+    if SECURE_ONLY or LOSSY_ONLY or LOCKSTEP_ONLY:
+        only(secure if SECURE_ONLY else lossy if LOSSY_ONLY else protocols)
         return
     results = {}
     # 1. simulator
@@ -184,11 +249,6 @@ def main():
             results["sim_" + b["run_name"].split("/")[-1] + "_agent_iterations_per_s"] = b["agent_iterations_per_s"]
     # 2. K=2 iteration time against a raw Fast DDS ping-pong of the same message, same run.
     #    Domains 220..223 stay clear of the tests' locked domains (100..219).
-    def pingpong(path, pin=False):
-        cmd = [os.path.join(BUILD, "tests", "fdpe-dds-pingpong"), "--path", path, "--mode", "process",
-               "--samples", "5000", "--warmup", "500", "--profiles", PROFILES, "--domain", "223"]
-        return json.loads(run(cmd + (["--pin"] if pin else [])).stdout.strip().splitlines()[-1])["median_us"]
-
     raw = pingpong("raw")
     results["raw_pingpong_rtt_median_us"] = raw
     results["exchange_pingpong_rtt_median_us"] = pingpong("exchange")
@@ -241,6 +301,7 @@ def main():
             results["k10_recovery_s_median"] = med(downs)
             results["k10_recovery_s_max"] = downs[-1]
             results["k10_recoveries"] = len(downs)
+        protocols(results, tmp)
         if LOSSY:
             lossy(results, tmp)
         if SECURE:

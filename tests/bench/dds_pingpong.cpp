@@ -2,6 +2,7 @@
 //
 //   fdpe-dds-pingpong [--path exchange|raw|symmetric|raw-symmetric] [--samples N] [--warmup W] [--dim 6]
 //                     [--mode process|thread] [--domain D] [--profiles file.xml]
+//                     [--combine-protocol reliable|lockstep] [--best-effort]
 //
 // --path exchange (default): "ping" (agent 0) publishes and collects the echo that "pong"
 //   (agent 1) publishes after collecting it, through DdsNeighbourExchange: the full path of an
@@ -12,6 +13,9 @@
 //   then collect the other's round i. Reports the time per round (what an iteration of a K=2
 //   swarm costs without the algorithm and the epoch-end work).
 // --path raw-symmetric: the same K=2 round pattern on bare Fast DDS.
+// --combine-protocol lockstep: the exchange paths with dds.combine_protocol: lockstep (vectors
+//   BEST_EFFORT, re-sent by the protocol). --best-effort: the raw paths with the BEST_EFFORT
+//   profiles of those vectors (fdpe_vectors_*), the floor of the lockstep protocol.
 // --mode process (default) spawns the pong as a second process (this binary, --role pong);
 // --mode thread runs it on a thread of this process (intraprocess delivery).
 // Prints one JSON line: median, p90, p99, mean, min, max in microseconds.
@@ -51,6 +55,7 @@ struct Options {
   int dim = 6;
   std::string run_id;
   std::string path = "exchange";
+  bool best_effort = false;  ///< raw paths: the BEST_EFFORT profiles of the lockstep vectors
 };
 
 IterationTag tag_of(int i) { return IterationTag{0, 0, i}; }
@@ -72,6 +77,7 @@ fdpe::bench::RawOptions raw_options(const Options& o) {
   fdpe::bench::RawOptions r;
   r.domain = o.cfg.domain;
   r.profiles = o.cfg.profiles_file;
+  r.best_effort = o.best_effort;
   r.run_id = o.run_id;
   r.samples = o.samples;
   r.warmup = o.warmup;
@@ -186,10 +192,17 @@ int main(int argc, char** argv) {
   app.add_option("--role", role, "internal: ping | pong")->check(CLI::IsMember({"ping", "pong"}));
   app.add_option("--run-id", o.run_id);
   app.add_option("--log-level", log_level);
+  std::string protocol = "reliable";
+  app.add_option("--combine-protocol", protocol, "exchange paths: dds.combine_protocol (reliable | lockstep)")
+      ->check(CLI::IsMember({"reliable", "lockstep"}));
+  app.add_flag("--best-effort", o.best_effort,
+               "raw paths: BEST_EFFORT, VOLATILE (profiles fdpe_vectors_*), the bare floor of the lockstep protocol");
   bool pin = false;
   app.add_flag("--pin", pin, "pin ping (and all its threads) to CPU 0 and pong to CPU 1 (--mode process)");
   CLI11_PARSE(app, argc, argv);
   if (o.cfg.domain < 0) o.cfg.domain = fdpe::test::unique_domain();
+  o.cfg.combine_protocol = protocol == "lockstep" ? fdpe::config::DdsConfig::CombineProtocol::kLockstep
+                                                  : fdpe::config::DdsConfig::CombineProtocol::kReliable;
   if (o.run_id.empty()) o.run_id = "pingpong-" + std::to_string(getpid());
   if ((o.path == "raw" || o.path == "raw-symmetric") && o.cfg.profiles_file.empty()) o.cfg.profiles_file = FDPE_DDS_PROFILES;
   fdpe::runtime::init_logging("fdpe-dds-pingpong", role == "pong" ? 1 : 0, log_level);
@@ -210,6 +223,8 @@ int main(int argc, char** argv) {
                                        "--run-id",     o.run_id,
                                        "--log-level",  log_level};
       if (pin) args.push_back("--pin");
+      args.insert(args.end(), {"--combine-protocol", protocol});
+      if (o.best_effort) args.push_back("--best-effort");
       if (!o.cfg.profiles_file.empty()) {
         args.push_back("--profiles");
         args.push_back(o.cfg.profiles_file);

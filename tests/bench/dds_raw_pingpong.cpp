@@ -63,10 +63,10 @@ class Side {
     in_ = must(participant_->create_topic(in_topic, type_.get_type_name(), fdds::TOPIC_QOS_DEFAULT), in_topic);
     publisher_ = must(participant_->create_publisher(fdds::PUBLISHER_QOS_DEFAULT), "publisher");
     subscriber_ = must(participant_->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT), "subscriber");
-    writer_ = must(publisher_->create_datawriter_with_profile(out_, "fdpe_combine_writer"),
-                   "DataWriter from profile fdpe_combine_writer");
-    reader_ = must(subscriber_->create_datareader_with_profile(in_, "fdpe_combine_reader"),
-                   "DataReader from profile fdpe_combine_reader");
+    const std::string wp = o.best_effort ? "fdpe_vectors_writer" : "fdpe_combine_writer";
+    const std::string rp = o.best_effort ? "fdpe_vectors_reader" : "fdpe_combine_reader";
+    writer_ = must(publisher_->create_datawriter_with_profile(out_, wp), "DataWriter from profile " + wp);
+    reader_ = must(subscriber_->create_datareader_with_profile(in_, rp), "DataReader from profile " + rp);
     reader_->get_statuscondition().set_enabled_statuses(fdds::StatusMask::data_available());
     waitset_.attach_condition(reader_->get_statuscondition());
   }

@@ -13,6 +13,9 @@ struct RawOptions {
   int warmup = 500;
   int dim = 6;
   double timeout_s = 30;
+  /// The lockstep vectors' profiles (fdpe_vectors_{writer,reader}: BEST_EFFORT, VOLATILE)
+  /// instead of fdpe_combine_{writer,reader}: the bare floor of dds.combine_protocol: lockstep.
+  bool best_effort = false;
 };
 
 /// Echoes warmup + samples vectors, then waits for their acknowledgment. Returns 0, or 3 on timeout.
