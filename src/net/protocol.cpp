@@ -669,23 +669,23 @@ core::ExchangeStatus PeerProtocol::finish(TimePoint now) {
 // ---- lockstep retransmission ----------------------------------------------------------------
 
 double PeerProtocol::retransmit_timeout_s() const {
-  if (srtt_s_ < 0) return std::min(opt_.retransmit_initial_s, opt_.retransmit_max_s);
-  return std::clamp(srtt_s_ + 4 * rttvar_s_, opt_.retransmit_min_s, opt_.retransmit_max_s);
+  if (round_samples_.empty()) return std::min(opt_.retransmit_initial_s, opt_.retransmit_max_s);
+  const double shortest = *std::min_element(round_samples_.begin(), round_samples_.end());
+  return std::clamp(opt_.retransmit_factor * shortest, opt_.retransmit_min_s, opt_.retransmit_max_s);
 }
 
 void PeerProtocol::round_done(TimePoint now) {
-  // RFC 6298's estimator with the round time as the sample; Karn's rule: a round that needed a
-  // re-send says nothing about the normal round time.
+  // The shortest recent round; Karn's rule: a round that needed a re-send says nothing about the
+  // normal round time.
   const bool repaired = floor_ >= 0 && repeated_[floor_ & 1] == floor_;
   if (have_round_done_ && !retransmitted_this_round_ && !repaired) {
     const double sample = since(last_round_done_, now);
-    if (srtt_s_ < 0) {
-      srtt_s_ = sample;
-      rttvar_s_ = sample / 2;
+    if (round_samples_.size() < kRoundWindow) {
+      round_samples_.push_back(sample);
     } else {
-      rttvar_s_ = 0.75 * rttvar_s_ + 0.25 * std::abs(srtt_s_ - sample);
-      srtt_s_ = 0.875 * srtt_s_ + 0.125 * sample;
+      round_samples_[round_next_] = sample;
     }
+    round_next_ = (round_next_ + 1) % kRoundWindow;
   }
   have_round_done_ = true;
   last_round_done_ = now;

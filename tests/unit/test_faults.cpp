@@ -621,8 +621,8 @@ struct Pair {
 
 }  // namespace
 
-// The retransmission timeout follows the measured round time (RFC 6298's estimator), fires once
-// per timeout with the last two vectors, and backs off by doubling.
+// The retransmission timeout follows the measured round time (twice the shortest recent round),
+// fires once per timeout with the last two vectors, and backs off by doubling.
 TEST(LockstepProtocol, TheRetransmissionTimeoutFollowsTheRoundTimeAndBacksOff) {
   runtime::init_logging("test_faults", -1, "error");
   Pair p(true, true);
@@ -638,47 +638,58 @@ TEST(LockstepProtocol, TheRetransmissionTimeoutFollowsTheRoundTimeAndBacksOff) {
     ASSERT_EQ(p.a->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
     ASSERT_EQ(p.b->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
   }
-  // Rounds of 10 ms: the timeout converges to 10 ms (the deviation decays).
-  EXPECT_NEAR(p.a->retransmit_timeout_s(), 0.010, 0.0005);
+  // Rounds of 10 ms: twice the shortest round.
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), 0.020, 1e-6);
+  // Rounds slowed by something else (a loss elsewhere, a checkpoint) do not raise it: a timeout
+  // from the mean would grow with every loss.
+  for (std::int64_t r = 30; r < 34; ++r) {
+    p.t += ms(100);
+    p.a->publish(r, {1.0 * r, 2.0}, p.t);
+    p.b->publish(r, {3.0 * r, 4.0}, p.t);
+    p.deliver();
+    ASSERT_EQ(p.a->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
+    ASSERT_EQ(p.b->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
+  }
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), 0.020, 1e-6);
   EXPECT_EQ(p.a->counters().retransmitted, 0u);
   const double rto = p.a->retransmit_timeout_s();
 
-  // Round 30: b's vector is lost. a waits; nothing is re-sent before the timeout.
+  // Round 34: b's vector is lost. a waits; nothing is re-sent before the timeout.
   p.t += ms(10);
-  p.a->publish(30, {30.0, 2.0}, p.t);
-  p.b->publish(30, {90.0, 4.0}, p.t);
-  p.deliver(30);
+  p.a->publish(34, {34.0, 2.0}, p.t);
+  p.b->publish(34, {90.0, 4.0}, p.t);
+  p.deliver(34);
   const auto wait_start = p.t;
-  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  ASSERT_EQ(p.a->collect(34, p.t, out), core::ExchangeStatus::kPending);
   EXPECT_LE(p.a->next_deadline(), wait_start + ms(rto * 1e3 + 0.001));
   p.t = wait_start + ms(rto * 1e3 * 0.9);
-  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  ASSERT_EQ(p.a->collect(34, p.t, out), core::ExchangeStatus::kPending);
   EXPECT_EQ(Pair::vectors(p.ta.sent), 0u);
-  // At the timeout: the last two vectors (rounds 29 and 30), once.
+  // At the timeout: the last two vectors (rounds 33 and 34), once.
   p.t = wait_start + ms(rto * 1e3 + 0.01);
-  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  ASSERT_EQ(p.a->collect(34, p.t, out), core::ExchangeStatus::kPending);
   ASSERT_EQ(Pair::vectors(p.ta.sent), 2u);
-  EXPECT_EQ(p.schedule.index(p.ta.sent[0].tag), 29);
-  EXPECT_EQ(p.schedule.index(p.ta.sent[1].tag), 30);
-  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  EXPECT_EQ(p.schedule.index(p.ta.sent[0].tag), 33);
+  EXPECT_EQ(p.schedule.index(p.ta.sent[1].tag), 34);
+  ASSERT_EQ(p.a->collect(34, p.t, out), core::ExchangeStatus::kPending);
   EXPECT_EQ(Pair::vectors(p.ta.sent), 2u);
   // The next one after twice the timeout.
   p.t += ms(rto * 1e3 * 1.9);
-  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  ASSERT_EQ(p.a->collect(34, p.t, out), core::ExchangeStatus::kPending);
   EXPECT_EQ(Pair::vectors(p.ta.sent), 2u);
   p.t += ms(rto * 1e3 * 0.2);
-  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kPending);
+  ASSERT_EQ(p.a->collect(34, p.t, out), core::ExchangeStatus::kPending);
   EXPECT_EQ(Pair::vectors(p.ta.sent), 4u);
   EXPECT_EQ(p.a->counters().retransmit_timeouts, 2u);
   EXPECT_EQ(p.a->counters().retransmitted, 4u);
-  // b re-sends too once it waits (for a's round 31, which a cannot compute): a completes.
+  // b re-sends too once it waits (for a's round 35, which a cannot compute): a completes.
   p.ta.sent.clear();
-  p.b->publish(31, {93.0, 4.0}, p.t);  // b has a's round 30 and moved on
-  ASSERT_EQ(p.b->collect(31, p.t, out), core::ExchangeStatus::kPending);
+  p.b->publish(35, {93.0, 4.0}, p.t);  // b has a's round 34 and moved on
+  ASSERT_EQ(p.b->collect(35, p.t, out), core::ExchangeStatus::kPending);
   p.t += ms(60);
-  ASSERT_EQ(p.b->collect(31, p.t, out), core::ExchangeStatus::kPending);
+  ASSERT_EQ(p.b->collect(35, p.t, out), core::ExchangeStatus::kPending);
   p.deliver();
-  ASSERT_EQ(p.a->collect(30, p.t, out), core::ExchangeStatus::kOk);
+  ASSERT_EQ(p.a->collect(34, p.t, out), core::ExchangeStatus::kOk);
   EXPECT_EQ(out->at(0)[0], 90.0);
 }
 

@@ -106,10 +106,14 @@ struct ProtocolOptions {
   /// repairs every loss (RELIABLE), and nothing is re-sent unasked.
   bool lockstep = false;
   /// The retransmission timeout adapts to the measured round time (from one collected round to
-  /// the next): smoothed time + 4 x its mean deviation, as TCP's RTO (RFC 6298), within these
-  /// bounds; retransmit_initial_s before the first measured round. As Karn's rule, a round in
-  /// which this agent re-sent, or that a neighbour's re-sent vector completed, is not measured:
-  /// under loss the round time includes the repairs, and the timeout would chase its own tail.
+  /// the next): retransmit_factor x the shortest of the last 32 measured rounds, within these
+  /// bounds; retransmit_initial_s before the first measured round. The shortest, not a smoothed
+  /// mean (TCP's RFC 6298 estimator was tried first): in a lockstep swarm a loss anywhere in the
+  /// neighbourhood slows every round near it, so under loss the mean round time includes the
+  /// repairs, and a timeout from it grows with every loss (measured at 20% loss over 10 hosts:
+  /// 52 iterations/s per agent with the mean, docs/benchmarks.md). As Karn's rule, a round in
+  /// which this agent re-sent, or that a neighbour's re-sent vector completed, is not measured.
+  double retransmit_factor = 2.0;
   double retransmit_min_s = 0.002;
   double retransmit_max_s = 1.0;
   double retransmit_initial_s = 0.05;
@@ -280,8 +284,9 @@ class PeerProtocol {
   bool any_hello_sent_ = false;
   TimePoint next_deadline_ = TimePoint::max();
   // Lockstep retransmission (RFC 6298 style estimator over the round time).
-  double srtt_s_ = -1.0;          ///< smoothed round time; < 0 = no round measured yet
-  double rttvar_s_ = 0.0;         ///< its mean deviation
+  static constexpr std::size_t kRoundWindow = 32;
+  std::vector<double> round_samples_;  ///< the last kRoundWindow measured round times (a ring)
+  std::size_t round_next_ = 0;         ///< where the next sample goes
   TimePoint last_round_done_{};   ///< when the previous round was collected
   bool have_round_done_ = false;
   bool retransmitted_this_round_ = false;  ///< Karn: a round with a re-send does not feed the estimator
