@@ -19,10 +19,11 @@
    iterations/s per agent, secure against not, interleaved, medians of 3 runs each, every run
    checked bit for bit against the simulator.
 8. The combine protocols (dds.combine_protocol, docs/dds.md), always; --lockstep-only alone: the
-   K=2 swarm iteration time with reliable and with lockstep against half the raw reliable
-   round trip and against the bare BEST_EFFORT K=2 round (the lockstep floor), five interleaved
-   rounds of all four, medians; every swarm checked bit for bit. As root also K=10 over 10
-   namespaced hosts at 20% loss, both protocols, interleaved, medians of 3.
+   K=2 swarm iteration time with reliable and with lockstep, with a checkpoint every epoch and
+   every 100 epochs, against half the raw reliable round trip and against the bare BEST_EFFORT
+   K=2 round (the lockstep floor), five interleaved rounds of all, medians; every swarm checked
+   bit for bit. As root also K=10 over 10 namespaced hosts at 20% loss: reliable with the
+   defaults, reliable with the lossy-link settings, lockstep; interleaved, medians of 3.
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
 """
 import json
@@ -185,44 +186,54 @@ def checked_swarm(y, out, what):
 
 
 def protocols(results, tmp):
-    """Section 8: K=2 with both combine protocols against the raw round trips, interleaved."""
+    """Section 8: K=2 with both combine protocols against the raw round trips, interleaved; with a
+    checkpoint every epoch (the default: at K=2 an epoch lasts about 2 ms, so the fsync rate
+    bounds the iteration) and every 100 epochs."""
     med = lambda v: sorted(v)[len(v) // 2]
     raw, floor = [], []
-    rates = {p: [] for p in PROTOCOLS}
+    variants = [(proto, every) for every in (1, 100) for proto in PROTOCOLS]
+    rates = {v: [] for v in variants}
     for rep in range(5):
         raw.append(pingpong("raw"))
         floor.append(pingpong("raw-symmetric", extra=["--best-effort"]))
-        for proto in PROTOCOLS:
-            name = "bench-proto-k2-%s-%d" % (proto, rep)
-            y = small_yaml(tmp, name, 2, 300, 220, edges=[[0, 1]], q=0.005,
+        for proto, every in variants:
+            name = "bench-proto-k2-%s-%d-%d" % (proto, every, rep)
+            y = small_yaml(tmp, name, 2, 300, 220, edges=[[0, 1]], q=0.005, checkpoint_every=every,
                            dds_extra="  combine_protocol: %s\n" % proto)
-            rates[proto].append(checked_swarm(y, os.path.join(tmp, name), (name,)))
+            rates[(proto, every)].append(checked_swarm(y, os.path.join(tmp, name), (name,)))
     half = med(raw) / 2
     results["proto_raw_pingpong_rtt_median_us"] = med(raw)
     results["proto_best_effort_k2_round_median_us"] = med(floor)
-    for proto in PROTOCOLS:
-        us = 1e6 / med(rates[proto])
-        results["proto_k2_%s_iteration_us" % proto] = us
-        results["proto_k2_%s_ratio_to_half_raw_rtt" % proto] = us / half
-        results["proto_k2_%s_ratio_to_best_effort_round" % proto] = us / med(floor)
-        print("  K=2 %-8s: %6.1f us per iteration = %.2f x half the raw reliable round trip (%.1f us), "
-              "%.2f x the bare BEST_EFFORT K=2 round (%.1f us)" % (
-                  proto, us, us / half, half, us / med(floor), med(floor)), file=sys.stderr, flush=True)
+    for proto, every in variants:
+        us = 1e6 / med(rates[(proto, every)])
+        key = "proto_k2_%s_checkpoint_every_%d" % (proto, every)
+        results[key + "_iteration_us"] = us
+        results[key + "_ratio_to_half_raw_rtt"] = us / half
+        results[key + "_ratio_to_best_effort_round"] = us / med(floor)
+        print("  K=2 %-8s, checkpoint every %3d epochs: %6.1f us per iteration = %.2f x half the raw reliable "
+              "round trip (%.1f us), %.2f x the bare BEST_EFFORT K=2 round (%.1f us)" % (
+                  proto, every, us, us / half, half, us / med(floor), med(floor)), file=sys.stderr, flush=True)
     if os.geteuid() != 0:
         return
-    lossy_rates = {p: [] for p in PROTOCOLS}
+    lossy_variants = (("reliable", ""), ("reliable_lossy_link", LOSSY_LINK_DDS), ("lockstep", ""))
+    lossy_rates = {v: [] for v, _ in lossy_variants}
     for rep in range(3):
-        for proto in PROTOCOLS:
-            name = "bench-proto-loss20-%s-%d" % (proto, rep)
+        for label, extra in lossy_variants:
+            proto = "lockstep" if label == "lockstep" else "reliable"
+            name = "bench-proto-loss20-%s-%d" % (label, rep)
             y = small_yaml(tmp, name, 10, 30, 224, dds_extra="  participant_profile: fdpe_participant_lan\n"
-                           "  combine_protocol: %s\n" % proto)
-            lossy_rates[proto].append(checked_swarm(y, os.path.join(tmp, name), (name, "--hosts", "10", "--loss", "20")))
-    for proto in PROTOCOLS:
-        results["proto_loss20_k10_%s_iterations_per_s_per_agent" % proto] = med(lossy_rates[proto])
-    ratio = med(lossy_rates["lockstep"]) / med(lossy_rates["reliable"])
-    results["proto_loss20_k10_lockstep_over_reliable"] = ratio
-    print("  K=10, 10 hosts, 20%% loss: reliable %.0f, lockstep %.0f iterations/s per agent (x%.2f)" % (
-        med(lossy_rates["reliable"]), med(lossy_rates["lockstep"]), ratio), file=sys.stderr, flush=True)
+                           "  combine_protocol: %s\n" % proto + extra)
+            lossy_rates[label].append(checked_swarm(y, os.path.join(tmp, name), (name, "--hosts", "10", "--loss", "20")))
+    for label, _ in lossy_variants:
+        results["proto_loss20_k10_%s_iterations_per_s_per_agent" % label] = med(lossy_rates[label])
+    lock = med(lossy_rates["lockstep"])
+    for label in ("reliable", "reliable_lossy_link"):
+        results["proto_loss20_k10_lockstep_over_%s" % label] = lock / med(lossy_rates[label])
+    print("  K=10, 10 hosts, 20%% loss: reliable %.0f, reliable with the lossy-link settings %.0f, lockstep %.0f "
+          "iterations/s per agent (x%.2f, x%.2f)" % (
+              med(lossy_rates["reliable"]), med(lossy_rates["reliable_lossy_link"]), lock,
+              lock / med(lossy_rates["reliable"]), lock / med(lossy_rates["reliable_lossy_link"])),
+          file=sys.stderr, flush=True)
 
 
 def only(section):

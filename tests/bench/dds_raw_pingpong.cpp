@@ -6,6 +6,7 @@
 // use DDS without FDPE's exchange.
 #include "dds_raw_pingpong.hpp"
 
+#include <algorithm>
 #include <fastdds/dds/core/condition/StatusCondition.hpp>
 #include <fastdds/dds/core/condition/WaitSet.hpp>
 #include <fastdds/dds/domain/DomainParticipant.hpp>
@@ -117,9 +118,9 @@ class Side {
     if (!writer_->write(&v)) throw std::runtime_error("raw ping-pong: write failed");
   }
 
-  /// Blocks until a sample is taken into `v`; false on timeout.
-  bool take(wire::CombineMessage& v) {
-    const auto deadline = Clock::now() + std::chrono::duration<double>(o_.timeout_s);
+  /// Blocks until a sample is taken into `v`; false on timeout (`timeout_s`, default the options').
+  bool take(wire::CombineMessage& v, double timeout_s = -1) {
+    const auto deadline = Clock::now() + std::chrono::duration<double>(timeout_s < 0 ? o_.timeout_s : timeout_s);
     for (;;) {
       fdds::SampleInfo info;
       while (reader_->take_next_sample(&v, &info) == ReturnCode_t::RETCODE_OK)
@@ -199,18 +200,40 @@ std::vector<double> raw_symmetric(const RawOptions& o, int me) {
   std::vector<double> rounds;
   rounds.reserve(static_cast<std::size_t>(o.samples));
   auto last = Clock::now();
+  // BEST_EFFORT: a sample may be lost (also the first ones, before the other side's reader has
+  // matched). As the lockstep protocol does, the side that waits longer than kResendS writes its
+  // round again; the other side's latest round >= i completes round i.
+  constexpr double kResendS = 0.005;
+  int latest = -1;
   for (int i = 0; i < o.warmup + o.samples; ++i) {
     out.iteration(i);
     for (int j = 0; j < o.dim; ++j) out.phi()[static_cast<std::size_t>(j)] = i + 0.001 * j + me;
     side.write(out);
-    // KEEP_LAST history and reliable in-order delivery: the other side's round i is the next
-    // sample, never an older one; a later one cannot come before it was given ours.
-    if (!side.take(in) || in.iteration() != i) return {};
+    if (o.best_effort) {
+      const auto give_up = Clock::now() + std::chrono::duration<double>(o.timeout_s);
+      while (latest < i) {
+        if (side.take(in, kResendS)) {
+          latest = std::max(latest, static_cast<int>(in.iteration()));
+          continue;
+        }
+        if (Clock::now() >= give_up) return {};
+        side.write(out);
+      }
+    } else {
+      // KEEP_LAST history and reliable in-order delivery: the other side's round i is the next
+      // sample, never an older one; a later one cannot come before it was given ours.
+      if (!side.take(in) || in.iteration() != i) return {};
+    }
     const auto now = Clock::now();
     if (i >= o.warmup) rounds.push_back(std::chrono::duration<double, std::micro>(now - last).count());
     last = now;
   }
-  if (!side.wait_acknowledged()) return {};
+  if (o.best_effort) {
+    // The other side may still miss our last round: keep answering until it stops asking.
+    while (side.take(in, 20 * kResendS)) side.write(out);
+  } else if (!side.wait_acknowledged()) {
+    return {};
+  }
   return rounds;
 }
 
