@@ -51,29 +51,32 @@ test-live: deps-live build
 	@cd $(BUILD_DIR) && ctest --output-on-failure -L live $(CTEST_ARGS)
 
 # Sanitizer builds (docs/sanitizers.md): FDPE's own code instrumented, Fast DDS not; each in its
-# own build folder, RelWithDebInfo for line numbers in the reports. scripts/sanitized-ctest.sh
-# sets the runtime options and suppression files (tests/sanitizers/), which every spawned agent
-# inherits, and fails on any report. Test timeouts are scaled (FDPE_TEST_TIME_SCALE: 3 and 8).
+# own build folder, built by clang (`make deps-fuzz` installs it and its sanitizer runtimes) with
+# line tables for file:line in the reports. scripts/sanitized-ctest.sh sets the runtime options
+# and suppression files (tests/sanitizers/), which every spawned agent inherits, and fails on any
+# report. Test timeouts are scaled (FDPE_TEST_TIME_SCALE: 3 and 8). ASan + UBSan by clang at
+# -O0: a cold build of everything takes minutes where gcc's -O2 -g took over 25 for a third of it
+# (measured, docs/sanitizers.md); the checks are the same at any level. TSan stays gcc -O2 -g,
+# the build its reviewed suppressions (tests/sanitizers/tsan.supp) were made against.
 SAN_CMAKE_ARGS = -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFDPE_WERROR=ON -DFDPE_BUILD_BENCH=OFF
+ASAN_CMAKE = CC=clang CXX=clang++ cmake -S . $(SAN_CMAKE_ARGS) "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O0 -gline-tables-only" \
+	  -DFDPE_SANITIZE=address,undefined
+TSAN_CMAKE = cmake -S . $(SAN_CMAKE_ARGS) -DFDPE_SANITIZE=thread
 
 # ASan + UBSan over the whole suite of `make test` (not long, not live).
-test-asan: deps
-	@cmake -S . -B $(BUILD_ASAN_DIR) $(SAN_CMAKE_ARGS) -DFDPE_SANITIZE=address,undefined > $(BUILD_ASAN_DIR).configure.log 2>&1 || (cat $(BUILD_ASAN_DIR).configure.log; exit 1)
+test-asan: deps deps-fuzz
+	@$(ASAN_CMAKE) -B $(BUILD_ASAN_DIR) > $(BUILD_ASAN_DIR).configure.log 2>&1 || (cat $(BUILD_ASAN_DIR).configure.log; exit 1)
 	@cmake --build $(BUILD_ASAN_DIR) -j $(JOBS)
 	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_DIR) -j $(JOBS) -LE 'long|live' $(CTEST_ARGS)
 
 # What CI runs: ASan + UBSan over the unit tests and one real 10-agent swarm (fdpe-swarm, agents
 # and data generator as processes over Fast DDS, bit-identical to the simulator). Builds only
-# what those need (fdpe_unit_and_swarm_tests in tests/CMakeLists.txt), with clang at -O0 and
-# line tables only: a cold build takes about 4 minutes on 2 cores, where gcc's -O2 -g took over
-# 25 (docs/sanitizers.md). The same runtimes and checks; clang comes with `make deps-fuzz`.
+# what those need (fdpe_unit_and_swarm_tests in tests/CMakeLists.txt): about 4 minutes cold on
+# 2 cores. Its own folder, so that it never reuses a tree of another configuration.
 BUILD_ASAN_CI_DIR ?= build-asan-ci
 ASAN_CI_SWARM_TEST = ^K/SwarmBitIdentity.EveryAgentEqualsTheSimulatorForEveryAlgorithm/10$$
 test-asan-ci: deps deps-fuzz
-	@CC=clang CXX=clang++ cmake -S . -B $(BUILD_ASAN_CI_DIR) -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-	  "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O0 -gline-tables-only" -DFDPE_WERROR=ON -DFDPE_BUILD_BENCH=OFF \
-	  -DFDPE_SANITIZE=address,undefined > $(BUILD_ASAN_CI_DIR).configure.log 2>&1 \
-	  || (cat $(BUILD_ASAN_CI_DIR).configure.log; exit 1)
+	@$(ASAN_CMAKE) -B $(BUILD_ASAN_CI_DIR) > $(BUILD_ASAN_CI_DIR).configure.log 2>&1 || (cat $(BUILD_ASAN_CI_DIR).configure.log; exit 1)
 	@cmake --build $(BUILD_ASAN_CI_DIR) -j $(JOBS) --target fdpe_unit_and_swarm_tests
 	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_CI_DIR) -j $(JOBS) -L unit $(CTEST_ARGS)
 	@scripts/sanitized-ctest.sh asan $(BUILD_ASAN_CI_DIR) -R '$(ASAN_CI_SWARM_TEST)' $(CTEST_ARGS)
@@ -82,7 +85,7 @@ test-asan-ci: deps deps-fuzz
 # swarm and durable tests (labels dds and swarm; the durable ones are all labelled swarm too).
 # Builds only their targets (fdpe_dds_and_swarm_tests). Not in CI.
 test-tsan: deps
-	@cmake -S . -B $(BUILD_TSAN_DIR) $(SAN_CMAKE_ARGS) -DFDPE_SANITIZE=thread > $(BUILD_TSAN_DIR).configure.log 2>&1 || (cat $(BUILD_TSAN_DIR).configure.log; exit 1)
+	@$(TSAN_CMAKE) -B $(BUILD_TSAN_DIR) > $(BUILD_TSAN_DIR).configure.log 2>&1 || (cat $(BUILD_TSAN_DIR).configure.log; exit 1)
 	@cmake --build $(BUILD_TSAN_DIR) -j $(JOBS) --target fdpe_dds_and_swarm_tests
 	@scripts/sanitized-ctest.sh tsan $(BUILD_TSAN_DIR) -j $(JOBS) -L 'dds|swarm' -LE 'long|live' $(CTEST_ARGS)
 

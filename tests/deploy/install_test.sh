@@ -61,7 +61,13 @@ echo "Bogus=1" >> "$D/fdpe-agent@.service.d/50-fdpe-swarm.conf"
 [ -n "$(verify "$D" "$D/fdpe-swarm.target")" ] || fail "verifying the target did not read the agent drop-in"
 
 # A consumer project.
-cmake -S "$SRC/tests/deploy/consumer" -B "$T/consumer" -DCMAKE_PREFIX_PATH="$P" > "$T/consumer.log" 2>&1 ||
+# The consumer is built by the compiler that built the tree: a sanitizer build's static
+# fdpe::core (docs/sanitizers.md) and a consumer of another compiler disagree on Eigen's
+# allocator (gcc's ASan defines __SANITIZE_ADDRESS__, for which Eigen aligns by hand; clang 14
+# does not), and ASan reports the mismatch as a heap-buffer-overflow.
+CXX_OF_BUILD=$(sed -n 's/^CMAKE_CXX_COMPILER:[A-Z]*=//p' "$BUILD/CMakeCache.txt")
+cmake -S "$SRC/tests/deploy/consumer" -B "$T/consumer" -DCMAKE_PREFIX_PATH="$P" \
+  ${CXX_OF_BUILD:+"-DCMAKE_CXX_COMPILER=$CXX_OF_BUILD"} > "$T/consumer.log" 2>&1 ||
   { cat "$T/consumer.log"; fail "the consumer project does not configure against the installed tree"; }
 cmake --build "$T/consumer" >> "$T/consumer.log" 2>&1 || { cat "$T/consumer.log"; fail "the consumer does not build"; }
 "$T/consumer/consumer" | tee "$T/consumer.out"

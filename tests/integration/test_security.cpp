@@ -160,7 +160,9 @@ TEST(Security, ASecureSwarmMatchesTheSimulatorAndOutsidersNeitherReadNorWrite) {
   test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, s.log("swarm.out").string(),
                       s.log("swarm.err").string());
   const StopSwarm stop_swarm{swarm};
-  ASSERT_TRUE(test::wait_until([&] { return has_epoch(s, 3); }, 300)) << swarm.err();
+  // A launcher that ends early (an agent or the generator failed) ends the wait too.
+  test::wait_until([&] { return has_epoch(s, 3) || !swarm.running(); }, 300);
+  ASSERT_TRUE(has_epoch(s, 3)) << swarm.out() << swarm.err();
   // Without credentials, forged vectors into agent 3's partition. It cannot read agent 3's
   // incarnation, so it makes one up; had they been delivered, the agents would have logged
   // unknown_incarnation rejections. The plain reader ignores them (it matches the forger).
@@ -207,7 +209,8 @@ TEST(Security, ACompromisedAgentIsConfinedToItsPartitionAndItsForgeriesAreRefuse
   test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, s.log("swarm.out").string(),
                       s.log("swarm.err").string());
   const StopSwarm stop_swarm{swarm};
-  ASSERT_TRUE(test::wait_until([&] { return has_epoch(s, 3); }, 300)) << swarm.err();
+  test::wait_until([&] { return has_epoch(s, 3) || !swarm.running(); }, 300);
+  ASSERT_TRUE(has_epoch(s, 3)) << swarm.out() << swarm.err();
   const std::string inc = std::to_string(incarnation_of(s, 3));
   std::vector<std::unique_ptr<test::Process>> attacks;
   auto attack = [&](const std::string& name, std::vector<std::string> extra) {
