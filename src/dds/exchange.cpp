@@ -180,18 +180,21 @@ void DdsNeighbourExchange::Impl::create_entities() {
   fdds::SubscriberQos sq = fdds::SUBSCRIBER_QOS_DEFAULT;
   for (int n : session.neighbours) sq.partition().push_back(partition_of(n).c_str());
   subscriber = detail::ensure_created(participant->create_subscriber(sq), "cannot create DDS subscriber");
-  fdds::DataReaderQos rq = p.reader_qos(subscriber, Endpoint::kCombine);
-  // The reader's history is one instance shared by all neighbours (the topic has no key): make
+  // A reader's history is one instance shared by all neighbours (the topics have no key): make
   // room for a replay batch of every neighbour at once (a restarted agent catching up) even if
   // the listener lags.
   const int want = static_cast<int>(session.neighbours.size()) * (16 + 4);
-  if (rq.history().kind == fdds::KEEP_LAST_HISTORY_QOS && rq.history().depth < want) {
-    rq.history().depth = want;
-    auto& rl = rq.resource_limits();
-    if (rl.max_samples_per_instance > 0 && rl.max_samples_per_instance < want) rl.max_samples_per_instance = want;
-    if (rl.max_samples > 0 && rl.max_samples < want * std::max(1, rl.max_instances))
-      rl.max_samples = want * std::max(1, rl.max_instances);
-  }
+  auto widened = [want](fdds::DataReaderQos q) {
+    if (q.history().kind == fdds::KEEP_LAST_HISTORY_QOS && q.history().depth < want) {
+      q.history().depth = want;
+      auto& rl = q.resource_limits();
+      if (rl.max_samples_per_instance > 0 && rl.max_samples_per_instance < want) rl.max_samples_per_instance = want;
+      if (rl.max_samples > 0 && rl.max_samples < want * std::max(1, rl.max_instances))
+        rl.max_samples = want * std::max(1, rl.max_instances);
+    }
+    return q;
+  };
+  const fdds::DataReaderQos rq = widened(p.reader_qos(subscriber, Endpoint::kCombine));
   fdds::StatusMask mask = fdds::StatusMask::data_available();
   mask << fdds::StatusMask::subscription_matched() << fdds::StatusMask::liveliness_changed();
   reader = subscriber->create_datareader(topic, rq, &reader_listener, mask);
@@ -199,14 +202,7 @@ void DdsNeighbourExchange::Impl::create_entities() {
                                      " (profile " + detail::reader_profile(Endpoint::kCombine) +
                                      "): " + detail::refusal_reason(p) + " (e.g. history depth > resource limits)");
   if (!lockstep) return;
-  fdds::DataReaderQos vq = p.reader_qos(subscriber, Endpoint::kVectors);
-  if (vq.history().kind == fdds::KEEP_LAST_HISTORY_QOS && vq.history().depth < want) {
-    vq.history().depth = want;
-    auto& rl = vq.resource_limits();
-    if (rl.max_samples_per_instance > 0 && rl.max_samples_per_instance < want) rl.max_samples_per_instance = want;
-    if (rl.max_samples > 0 && rl.max_samples < want * std::max(1, rl.max_instances))
-      rl.max_samples = want * std::max(1, rl.max_instances);
-  }
+  const fdds::DataReaderQos vq = widened(p.reader_qos(subscriber, Endpoint::kVectors));
   vectors_reader = subscriber->create_datareader(p.topic(Endpoint::kVectors), vq, &vectors_reader_listener, mask);
   detail::ensure_created(vectors_reader, std::string("cannot create DataReader on ") +
                                              detail::topic_name(Endpoint::kVectors) + " (profile " +

@@ -249,7 +249,7 @@ TEST(Durable, AnAgentStoppedLongerThanTheLivelinessLeaseIsWaitedForAndTheSwarmFi
 // Fast DDS 2.9 only its writes would assert MANUAL_BY_TOPIC liveliness, and an agent waiting
 // longer than the lease would be declared lost. The reliable fdpe_combine writer carries it
 // instead (docs/dds.md). Agent 3 is stopped; its neighbours wait for it longer than twice the
-// lease, and the only agent anybody reports lost is agent 3. The swarm then finishes exactly.
+// lease, and the only agent the others report lost is agent 3. The swarm then finishes exactly.
 TEST(Durable, LockstepAgentsWaitingLongerThanTheLeaseAreNotReportedLost) {
   const Swarm s = make_swarm("lockstep-lease", 5, 60, false, 15, "  combine_protocol: lockstep\n");
   Procs p(s);
@@ -277,6 +277,10 @@ TEST(Durable, LockstepAgentsWaitingLongerThanTheLeaseAreNotReportedLost) {
   expect_bit_identical_to_simulator(s);
   int lost_3 = 0;
   for (int k = 0; k < 5; ++k) {
+    EXPECT_TRUE(log_has(p.agent_log(k), "\"combine_protocol\":\"lockstep\"")) << "agent " << k;
+    // Agent 3 itself, once continued, may find every neighbour's lease lapsed: it was stopped
+    // while their assertions arrived. What matters is what the others saw.
+    if (k == 3) continue;
     std::istringstream lines(test::Process::slurp(p.agent_log(k).string()));
     for (std::string line; std::getline(lines, line);) {
       if (line.find("\"event\":\"peer_lost\"") == std::string::npos) continue;
@@ -284,7 +288,6 @@ TEST(Durable, LockstepAgentsWaitingLongerThanTheLeaseAreNotReportedLost) {
       EXPECT_EQ(j["neighbour"].get<int>(), 3) << "agent " << k << ": " << line;
       lost_3 += j["neighbour"].get<int>() == 3;
     }
-    EXPECT_TRUE(log_has(p.agent_log(k), "\"combine_protocol\":\"lockstep\"")) << "agent " << k;
   }
   EXPECT_GE(lost_3, 1);  // the frozen agent itself was noticed
   done(s);
