@@ -144,17 +144,6 @@ int DatagenApp::run() {
     const auto it = m.find(k);
     if (it == m.end() || !confirmed(it->second)) missing.push_back(k);
   }
-  // Every trajectory delivered (as many trajectory readers as agents, each acknowledged them
-  // all): the agents have their data and compute from their own copies. A missing confirmation
-  // is then only a status that did not arrive; this generator must not take the swarm down.
-  if (trajectories.matched_readers() >= K && trajectories.wait_acknowledged(std::min(5.0, dcfg.end_timeout_s), stop_.token())) {
-    runtime::log_warn("confirmations_incomplete", {{"missing", missing},
-                                                   {"trajectory_readers", trajectories.matched_readers()},
-                                                   {"waited_s", dcfg.datagen_linger_s},
-                                                   {"detail", "every trajectory was acknowledged by its reader; no "
-                                                              "confirmation status came from the missing agents"}});
-    return finish(runtime::kExitOk);
-  }
   runtime::log_error("timeout", {{"for", "agent_confirmations"},
                                  {"waited_s", dcfg.datagen_linger_s},
                                  {"detail", "no new confirmation within dds.datagen_linger_s"},

@@ -126,7 +126,7 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
   void stop_keeper();
   /// Announces the combine writer and reader again (a QoS update with a new user_data: fresh
   /// DATA(w)/DATA(r) through endpoint discovery). See start().
-  void reannounce(int count);
+  void reannounce(int count, const char* waiting_for);
   void destroy_entities();
   void drain();
   void on_event(const detail::ReaderEvent& ev);
@@ -437,7 +437,7 @@ DdsNeighbourExchange::~DdsNeighbourExchange() {
 
 const std::vector<int>& DdsNeighbourExchange::neighbours() const { return impl_->session.neighbours; }
 
-void DdsNeighbourExchange::Impl::reannounce(int count) {
+void DdsNeighbourExchange::Impl::reannounce(int count, const char* waiting_for) {
   const std::string tag = "fdpe-reannounce-" + std::to_string(count);
   const std::vector<eprosima::fastrtps::rtps::octet> bytes(tag.begin(), tag.end());
   bool ok = true;
@@ -465,7 +465,7 @@ void DdsNeighbourExchange::Impl::reannounce(int count) {
     wm = box.writer_matched;
     rm = box.reader_matched;
   }
-  runtime::log_info("endpoints_reannounced", {{"for", "neighbour_handshake"},
+  runtime::log_info("endpoints_reannounced", {{"for", waiting_for},
                                               {"count", count},
                                               {"writer_matched", wm},
                                               {"reader_matched", rm},
@@ -492,7 +492,7 @@ core::ExchangeStatus DdsNeighbourExchange::start(const core::IterationTag& resum
   return m.wait([&](net::TimePoint now) {
     const core::ExchangeStatus s = m.protocol.start(r, now);
     if (reannounce && s == core::ExchangeStatus::kPending && now >= next) {
-      m.reannounce(++count);
+      m.reannounce(++count, "neighbour_handshake");
       next = now + period;
     }
     return s;
@@ -507,7 +507,25 @@ void DdsNeighbourExchange::publish(const core::IterationTag& tag, const std::vec
 core::ExchangeStatus DdsNeighbourExchange::collect(const core::IterationTag& tag, const std::vector<const double*>*& out) {
   auto& m = *impl_;
   const std::int64_t r = m.session.schedule.index(tag);
-  return m.wait([&](net::TimePoint now) { return m.protocol.collect(r, now, out); });
+  if (!m.lockstep || !m.p.identity.empty())
+    return m.wait([&](net::TimePoint now) { return m.protocol.collect(r, now, out); });
+  // Lockstep: the handshake proves the reliable path only. If endpoint discovery of the
+  // BEST_EFFORT vectors stalled (as start() guards against for the reliable pair), re-sends and
+  // replays would vanish while keepalive hellos keep the silence timeout away: a wait longer
+  // than kReannounceS announces the endpoints again, as start() does (not under DDS-Security,
+  // for the same reason as there).
+  constexpr double kReannounceS = 5.0;
+  const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(kReannounceS));
+  auto next = Clock::now() + period;
+  int count = 0;
+  return m.wait([&](net::TimePoint now) {
+    const core::ExchangeStatus st = m.protocol.collect(r, now, out);
+    if (st == core::ExchangeStatus::kPending && now >= next) {
+      m.reannounce(++count, "neighbour_vectors");
+      next = now + period;
+    }
+    return st;
+  });
 }
 
 core::ExchangeStatus DdsNeighbourExchange::finish() {

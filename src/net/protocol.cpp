@@ -165,7 +165,7 @@ void PeerProtocol::on_vector(Peer& p, const PeerMessage& m, TimePoint now) {
   switch (a) {
     case Admission::kAccepted:
       ++counters_.accepted;
-      if (m.repeat) repeated_[round & 1] = round;
+      if (m.repeat) repeated_upto_ = std::max(repeated_upto_, round);
       return;
     case Admission::kDuplicate:
       ++counters_.duplicates;
@@ -671,14 +671,16 @@ core::ExchangeStatus PeerProtocol::finish(TimePoint now) {
 double PeerProtocol::retransmit_timeout_s() const {
   if (round_samples_.empty()) return std::min(opt_.retransmit_initial_s, opt_.retransmit_max_s);
   const double shortest = *std::min_element(round_samples_.begin(), round_samples_.end());
-  return std::clamp(opt_.retransmit_factor * shortest, opt_.retransmit_min_s, opt_.retransmit_max_s);
+  // dds.resend_after_s (the maximum) may be set below the 2 ms floor: it wins.
+  const double lo = std::min(opt_.retransmit_min_s, opt_.retransmit_max_s);
+  return std::clamp(opt_.retransmit_factor * shortest, lo, opt_.retransmit_max_s);
 }
 
 void PeerProtocol::round_done(TimePoint now) {
-  // The shortest recent round; Karn's rule: a round that needed a re-send says nothing about the
-  // normal round time.
-  const bool repaired = floor_ >= 0 && repeated_[floor_ & 1] == floor_;
-  if (have_round_done_ && !retransmitted_this_round_ && !repaired) {
+  // The shortest recent round. A round that a neighbour's re-sent vector completed may be a
+  // catch-up round (too short): not measured.
+  const bool repaired = floor_ >= 0 && floor_ <= repeated_upto_;
+  if (have_round_done_ && !repaired) {
     const double sample = since(last_round_done_, now);
     if (round_samples_.size() < kRoundWindow) {
       round_samples_.push_back(sample);
@@ -689,7 +691,6 @@ void PeerProtocol::round_done(TimePoint now) {
   }
   have_round_done_ = true;
   last_round_done_ = now;
-  retransmitted_this_round_ = false;
 }
 
 void PeerProtocol::maybe_retransmit(TimePoint now) {
@@ -719,7 +720,6 @@ void PeerProtocol::maybe_retransmit(TimePoint now) {
       ++counters_.retransmitted;
     }
     ++counters_.retransmit_timeouts;
-    retransmitted_this_round_ = true;
     runtime::log_debug("retransmitted", {{"from", tag_json(tag_of(from))},
                                          {"rounds", sent_end() - from},
                                          {"waited_s", since(wait_since_, now)},

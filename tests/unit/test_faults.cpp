@@ -693,6 +693,29 @@ TEST(LockstepProtocol, TheRetransmissionTimeoutFollowsTheRoundTimeAndBacksOff) {
   EXPECT_EQ(out->at(0)[0], 90.0);
 }
 
+// Rounds longer than the initial 50 ms timeout: every round re-sends at first, and those rounds
+// are measured all the same (they are long, which a shortest-of estimator tolerates), so the
+// timeout grows to the round time instead of re-sending 50, 100, 200 ms into every round.
+TEST(LockstepProtocol, RoundsLongerThanTheInitialTimeoutRaiseIt) {
+  runtime::init_logging("test_faults", -1, "error");
+  Pair p(true, true);
+  p.handshake();
+  const std::vector<const double*>* out = nullptr;
+  const auto ms = [](double x) { return std::chrono::duration_cast<net::Clock::duration>(std::chrono::duration<double>(x * 1e-3)); };
+  for (std::int64_t r = 0; r < 6; ++r) {
+    p.a->publish(r, {1.0 * r, 2.0}, p.t);
+    ASSERT_EQ(p.a->collect(r, p.t, out), core::ExchangeStatus::kPending);
+    p.t += ms(200);  // b is slow: its vector comes 200 ms later
+    ASSERT_EQ(p.a->collect(r, p.t, out), core::ExchangeStatus::kPending);
+    p.b->publish(r, {3.0 * r, 4.0}, p.t);
+    p.deliver();
+    ASSERT_EQ(p.a->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
+    ASSERT_EQ(p.b->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
+  }
+  EXPECT_GT(p.a->counters().retransmitted, 0u);  // the first rounds did re-send
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), 0.4, 1e-6);  // twice the 200 ms round
+}
+
 TEST(LockstepProtocol, NeighboursOnDifferentCombineProtocolsRefuseEachOtherNamingIt) {
   runtime::init_logging("test_faults", -1, "error");
   Pair p(true, false);

@@ -111,8 +111,11 @@ struct ProtocolOptions {
   /// mean (TCP's RFC 6298 estimator was tried first): in a lockstep swarm a loss anywhere in the
   /// neighbourhood slows every round near it, so under loss the mean round time includes the
   /// repairs, and a timeout from it grows with every loss (measured at 20% loss over 10 hosts:
-  /// 52 iterations/s per agent with the mean, docs/benchmarks.md). As Karn's rule, a round in
-  /// which this agent re-sent, or that a neighbour's re-sent vector completed, is not measured.
+  /// 52 iterations/s per agent with the mean, docs/benchmarks.md). Only a too short sample can
+  /// harm a shortest-of estimator: a round up to one that a neighbour's re-sent or replayed
+  /// vector completed is not measured (catching up on a replay batch takes compute time only).
+  /// Rounds with a re-send of our own are measured: they are long, and leaving them out would
+  /// keep the initial timeout for ever when every round is longer than it.
   double retransmit_factor = 2.0;
   double retransmit_min_s = 0.002;
   double retransmit_max_s = 1.0;
@@ -289,8 +292,7 @@ class PeerProtocol {
   std::size_t round_next_ = 0;         ///< where the next sample goes
   TimePoint last_round_done_{};   ///< when the previous round was collected
   bool have_round_done_ = false;
-  bool retransmitted_this_round_ = false;  ///< Karn: a round with a re-send does not feed the estimator
-  std::int64_t repeated_[2] = {-1, -1};  ///< Karn, the other way: rounds (by parity) completed by a neighbour's re-send
+  std::int64_t repeated_upto_ = -1;  ///< the latest round of an accepted re-sent vector (Karn, below)
   std::int64_t retransmit_round_ = -1;  ///< the wait the timer belongs to: the round collected, rounds() for the end barrier
   TimePoint next_retransmit_{};
   double retransmit_interval_s_ = 0.0;
