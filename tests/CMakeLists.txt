@@ -50,5 +50,5 @@ if(FDPE_BUILD_DDS)
   add_dependencies(fdpe_unit_and_swarm_tests test_swarm)
   add_custom_target(fdpe_dds_and_swarm_tests)
   add_dependencies(fdpe_dds_and_swarm_tests test_dds_topics test_dds_profiles fdpe-dds-pingpong test_swarm
-                   test_durable)
+                   test_durable test_security)
 endif()
