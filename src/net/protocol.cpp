@@ -264,6 +264,11 @@ void PeerProtocol::replay(Peer& p, std::int64_t from, TimePoint now) {
     from = sent_first_;
   }
   const std::int64_t end = std::min(sent_end(), from + opt_.replay_batch);
+  counters_.replayed += resend(from, end);
+  runtime::log_debug("replay_served", {{"neighbour", p.agent}, {"from", tag_json(tag_of(from))}, {"rounds", end - from}});
+}
+
+std::uint64_t PeerProtocol::resend(std::int64_t from, std::int64_t end) {
   PeerMessage v;
   v.kind = MessageKind::kVector;
   v.agent = self_.agent;
@@ -274,9 +279,8 @@ void PeerProtocol::replay(Peer& p, std::int64_t from, TimePoint now) {
     v.tag = tag_of(r);
     v.phi = sent_[static_cast<std::size_t>(r - sent_first_)];
     transport_.send(v);
-    ++counters_.replayed;
   }
-  runtime::log_debug("replay_served", {{"neighbour", p.agent}, {"from", tag_json(tag_of(from))}, {"rounds", end - from}});
+  return static_cast<std::uint64_t>(std::max<std::int64_t>(0, end - from));
 }
 
 void PeerProtocol::on_liveliness(int agent, std::uint64_t incarnation, bool alive, TimePoint now) {
@@ -707,18 +711,7 @@ void PeerProtocol::maybe_retransmit(TimePoint now) {
     // for something of ours waits for one of our last two vectors (an older gap is a rejoin: the
     // neighbour asks for it with a re-request).
     const std::int64_t from = std::max(sent_first_, sent_end() - 2);
-    PeerMessage v;
-    v.kind = MessageKind::kVector;
-    v.agent = self_.agent;
-    v.run_id = self_.run_id;
-    v.incarnation = self_.incarnation;
-    v.repeat = true;
-    for (std::int64_t r = from; r < sent_end(); ++r) {
-      v.tag = tag_of(r);
-      v.phi = sent_[static_cast<std::size_t>(r - sent_first_)];
-      transport_.send(v);
-      ++counters_.retransmitted;
-    }
+    counters_.retransmitted += resend(from, sent_end());
     ++counters_.retransmit_timeouts;
     runtime::log_debug("retransmitted", {{"from", tag_json(tag_of(from))},
                                          {"rounds", sent_end() - from},

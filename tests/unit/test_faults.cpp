@@ -612,6 +612,22 @@ struct Pair {
     }
     FAIL() << "no handshake";
   }
+  static net::Clock::duration ms(double x) {
+    return std::chrono::duration_cast<net::Clock::duration>(std::chrono::duration<double>(x * 1e-3));
+  }
+  /// Rounds [from, to), each `step_ms` after the previous, nothing lost: both collect at once.
+  ::testing::AssertionResult clean_rounds(std::int64_t from, std::int64_t to, double step_ms) {
+    const std::vector<const double*>* out = nullptr;
+    for (std::int64_t r = from; r < to; ++r) {
+      t += ms(step_ms);
+      a->publish(r, {1.0 * r, 2.0}, t);
+      b->publish(r, {3.0 * r, 4.0}, t);
+      deliver();
+      if (a->collect(r, t, out) != core::ExchangeStatus::kOk || b->collect(r, t, out) != core::ExchangeStatus::kOk)
+        return ::testing::AssertionFailure() << "round " << r << " did not complete";
+    }
+    return ::testing::AssertionSuccess();
+  }
   static std::size_t vectors(const std::vector<net::PeerMessage>& ms) {
     std::size_t n = 0;
     for (const auto& m : ms) n += m.kind == net::MessageKind::kVector;
@@ -629,27 +645,13 @@ TEST(LockstepProtocol, TheRetransmissionTimeoutFollowsTheRoundTimeAndBacksOff) {
   p.handshake();
   EXPECT_DOUBLE_EQ(p.a->retransmit_timeout_s(), 0.05);  // nothing measured yet
   const std::vector<const double*>* out = nullptr;
-  const auto ms = [](double x) { return std::chrono::duration_cast<net::Clock::duration>(std::chrono::duration<double>(x * 1e-3)); };
-  for (std::int64_t r = 0; r < 30; ++r) {
-    p.t += ms(10);
-    p.a->publish(r, {1.0 * r, 2.0}, p.t);
-    p.b->publish(r, {3.0 * r, 4.0}, p.t);
-    p.deliver();
-    ASSERT_EQ(p.a->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
-    ASSERT_EQ(p.b->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
-  }
+  const auto ms = &Pair::ms;
+  ASSERT_TRUE(p.clean_rounds(0, 30, 10));
   // Rounds of 10 ms: twice the shortest round.
   EXPECT_NEAR(p.a->retransmit_timeout_s(), 0.020, 1e-6);
   // Rounds slowed by something else (a loss elsewhere, a checkpoint) do not raise it: a timeout
   // from the mean would grow with every loss.
-  for (std::int64_t r = 30; r < 34; ++r) {
-    p.t += ms(100);
-    p.a->publish(r, {1.0 * r, 2.0}, p.t);
-    p.b->publish(r, {3.0 * r, 4.0}, p.t);
-    p.deliver();
-    ASSERT_EQ(p.a->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
-    ASSERT_EQ(p.b->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
-  }
+  ASSERT_TRUE(p.clean_rounds(30, 34, 100));
   EXPECT_NEAR(p.a->retransmit_timeout_s(), 0.020, 1e-6);
   EXPECT_EQ(p.a->counters().retransmitted, 0u);
   const double rto = p.a->retransmit_timeout_s();
@@ -701,7 +703,7 @@ TEST(LockstepProtocol, RoundsLongerThanTheInitialTimeoutRaiseIt) {
   Pair p(true, true);
   p.handshake();
   const std::vector<const double*>* out = nullptr;
-  const auto ms = [](double x) { return std::chrono::duration_cast<net::Clock::duration>(std::chrono::duration<double>(x * 1e-3)); };
+  const auto ms = &Pair::ms;
   for (std::int64_t r = 0; r < 6; ++r) {
     p.a->publish(r, {1.0 * r, 2.0}, p.t);
     ASSERT_EQ(p.a->collect(r, p.t, out), core::ExchangeStatus::kPending);

@@ -249,6 +249,9 @@ class PeerProtocol {
   /// Sends a hello if one is owed, or if `periodic` and hello_interval_s passed since the last.
   void flush_hello(TimePoint now, bool periodic);
   void replay(Peer& p, std::int64_t from, TimePoint now);
+  /// Sends own retained vectors of rounds [from, end) again, marked repeat; returns how many.
+  /// REQUIRES: sent_first_ <= from, end <= sent_end().
+  std::uint64_t resend(std::int64_t from, std::int64_t end);
   /// kPeerLost if a neighbour in `who` failed or was lost beyond the rejoin timeout (logs it).
   core::ExchangeStatus check_lost(const std::vector<int>& who, TimePoint now, const char* waiting_for);
   core::ExchangeStatus give_up(core::ExchangeStatus s, int agent, int cause, TimePoint now);
