@@ -137,6 +137,9 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
   /// Runs `poll(now)` until it is not kPending, waiting between calls.
   template <typename Poll>
   core::ExchangeStatus wait(Poll poll);
+  /// wait(poll), and while it is pending and `reannounce` holds, reannounce() every 5 s.
+  template <typename Poll>
+  core::ExchangeStatus wait_reannouncing(Poll poll, bool reannounce, const char* waiting_for);
   std::int64_t index(const core::IterationTag& t) const {
     return t.run >= session.schedule.runs ? session.schedule.rounds() : session.schedule.index(t);
   }
@@ -397,6 +400,23 @@ core::ExchangeStatus DdsNeighbourExchange::Impl::wait(Poll poll) {
   }
 }
 
+template <typename Poll>
+core::ExchangeStatus DdsNeighbourExchange::Impl::wait_reannouncing(Poll poll, bool again, const char* waiting_for) {
+  if (!again) return wait(poll);
+  constexpr double kReannounceS = 5.0;
+  const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(kReannounceS));
+  auto next = Clock::now() + period;
+  int count = 0;
+  return wait([&](net::TimePoint now) {
+    const core::ExchangeStatus s = poll(now);
+    if (s == core::ExchangeStatus::kPending && now >= next) {
+      reannounce(++count, waiting_for);
+      next = now + period;
+    }
+    return s;
+  });
+}
+
 DdsNeighbourExchange::DdsNeighbourExchange(Participant& participant, const config::DdsConfig& cfg,
                                            ExchangeSession session, core::StopToken stop) {
   core::ensure(session.agent >= 0, "agent id must be >= 0 (got " + std::to_string(session.agent) + ")");
@@ -479,24 +499,13 @@ core::ExchangeStatus DdsNeighbourExchange::start(const core::IterationTag& resum
   // Endpoint discovery can stall for good under packet loss: with a Fast DDS 2.9 Discovery
   // Server at 20% loss, about one start in six left an agent whose reader two neighbours never
   // learned of (their writers matched 2 of 3 readers) until the start timeout. While the
-  // handshake is incomplete, the endpoints are announced again every kReannounceS: a new
+  // handshake is incomplete, the endpoints are announced again every 5 s (wait_reannouncing): a new
   // DATA(w)/DATA(r) that the server relays (and simple discovery sends) afresh. Harmless when
   // nothing was lost: peers that know the endpoint just update its QoS. Not under DDS-Security:
   // Fast DDS 2.9.1 refuses such updates of a secure endpoint ("Received incompatible update for
   // WriterQos"), so they would only add warnings.
-  constexpr double kReannounceS = 5.0;
-  const bool reannounce = m.p.identity.empty();
-  const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(kReannounceS));
-  auto next = Clock::now() + period;
-  int count = 0;
-  return m.wait([&](net::TimePoint now) {
-    const core::ExchangeStatus s = m.protocol.start(r, now);
-    if (reannounce && s == core::ExchangeStatus::kPending && now >= next) {
-      m.reannounce(++count, "neighbour_handshake");
-      next = now + period;
-    }
-    return s;
-  });
+  return m.wait_reannouncing([&](net::TimePoint now) { return m.protocol.start(r, now); }, m.p.identity.empty(),
+                              "neighbour_handshake");
 }
 
 void DdsNeighbourExchange::publish(const core::IterationTag& tag, const std::vector<double>& phi) {
@@ -507,25 +516,12 @@ void DdsNeighbourExchange::publish(const core::IterationTag& tag, const std::vec
 core::ExchangeStatus DdsNeighbourExchange::collect(const core::IterationTag& tag, const std::vector<const double*>*& out) {
   auto& m = *impl_;
   const std::int64_t r = m.session.schedule.index(tag);
-  if (!m.lockstep || !m.p.identity.empty())
-    return m.wait([&](net::TimePoint now) { return m.protocol.collect(r, now, out); });
   // Lockstep: the handshake proves the reliable path only. If endpoint discovery of the
   // BEST_EFFORT vectors stalled (as start() guards against for the reliable pair), re-sends and
-  // replays would vanish while keepalive hellos keep the silence timeout away: a wait longer
-  // than kReannounceS announces the endpoints again, as start() does (not under DDS-Security,
-  // for the same reason as there).
-  constexpr double kReannounceS = 5.0;
-  const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(kReannounceS));
-  auto next = Clock::now() + period;
-  int count = 0;
-  return m.wait([&](net::TimePoint now) {
-    const core::ExchangeStatus st = m.protocol.collect(r, now, out);
-    if (st == core::ExchangeStatus::kPending && now >= next) {
-      m.reannounce(++count, "neighbour_vectors");
-      next = now + period;
-    }
-    return st;
-  });
+  // replays would vanish while keepalive hellos keep the silence timeout away: a long wait
+  // announces the endpoints again, as start() does (not under DDS-Security, for the same reason).
+  return m.wait_reannouncing([&](net::TimePoint now) { return m.protocol.collect(r, now, out); },
+                              m.lockstep && m.p.identity.empty(), "neighbour_vectors");
 }
 
 core::ExchangeStatus DdsNeighbourExchange::finish() {
