@@ -60,6 +60,13 @@ if(FDPE_SANITIZE)
   # The installed static fdpe::core is instrumented too: its consumers link the runtime.
   target_link_options(fdpe_flags INTERFACE -fsanitize=${FDPE_SANITIZE})
 endif()
+# Under TSan every executable links fdpe_tsan_clocklock: gcc 12's libtsan does not intercept
+# pthread_mutex_clocklock, which Fast DDS's timed mutexes use, and would miss those locks
+# (tests/sanitizers/tsan_clocklock.cpp says how and why). Build tree only: not installed.
+if(FDPE_SANITIZE MATCHES "thread")
+  add_library(fdpe_tsan_clocklock SHARED tests/sanitizers/tsan_clocklock.cpp)
+  target_link_libraries(fdpe_flags INTERFACE $<BUILD_INTERFACE:fdpe_tsan_clocklock>)
+endif()
 # How many times slower the tests run in this build: every ctest TIMEOUT and every wait of the
 # test support library (tests/support/process.hpp; FDPE_TEST_TIME_SCALE in the environment
 # overrides it there) is multiplied by it. 3 under ASan + UBSan, 8 under TSan, else 1.
