@@ -45,6 +45,7 @@
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/signals.hpp"
 #include "fdpePubSubTypes.h"
+#include "../support/process.hpp"  // fdpe::test::scaled: the waits below scale like the tests' own
 
 namespace fdds = eprosima::fastdds::dds;
 using fdpe::dds::detail::Endpoint;
@@ -164,7 +165,7 @@ int main(int argc, char** argv) {
   if (mode == "status") {
     PartitionWriter w(pi, Endpoint::kStatus, writer_partition);
     if (w.writer == nullptr) return denied("status writer");
-    std::printf("{\"ready\":true,\"matched\":%s}\n", w.matched.wait(120) ? "true" : "false");
+    std::printf("{\"ready\":true,\"matched\":%s}\n", w.matched.wait(fdpe::test::scaled(120)) ? "true" : "false");
     std::fflush(stdout);
     fdpe::wire::AgentStatus st;
     st.agent(as_agent);
@@ -207,7 +208,7 @@ int main(int argc, char** argv) {
     fdpe::wire::CombineMessage in;
     fdds::SampleInfo info;
     const fdpe::dds::detail::Duration_t slice(1, 0);
-    for (int tries = 0; tries < 120 && incarnation == 0; ++tries) {
+    for (int tries = 0; tries < fdpe::test::scaled(120) && incarnation == 0; ++tries) {
       if (!reader->wait_for_unread_message(slice)) continue;
       while (reader->take_next_sample(&in, &info) == eprosima::fastrtps::types::ReturnCode_t::RETCODE_OK)
         if (info.valid_data && in.agent() == as_agent) incarnation = in.incarnation();
@@ -224,7 +225,7 @@ int main(int argc, char** argv) {
   if (w.writer == nullptr) return owned->secure() ? denied("combine writer") : 1;
   // With credentials, wait until a neighbour matched (the flood targets it); without, nobody ever
   // will under security, and the flood is written blind.
-  const bool any = owned->secure() ? w.matched.wait(120) : true;
+  const bool any = owned->secure() ? w.matched.wait(fdpe::test::scaled(120)) : true;
   std::printf("{\"ready\":true,\"matched\":%s}\n", any ? "true" : "false");
   std::fflush(stdout);
   fdpe::wire::CombineMessage m;
@@ -248,7 +249,7 @@ int main(int argc, char** argv) {
   }
   // Delivered before the writer goes (a deleted writer's unsent samples are lost); the receivers
   // acknowledge what they rejected too.
-  w.writer->wait_for_acknowledgments(fdpe::dds::detail::Duration_t(30, 0));
+  w.writer->wait_for_acknowledgments(fdpe::dds::detail::Duration_t(static_cast<std::int32_t>(fdpe::test::scaled(30)), 0));
   std::printf("{\"written\":%d}\n", count);
   return 0;
 }

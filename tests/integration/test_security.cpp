@@ -34,10 +34,15 @@ int count_of(const std::string& text, const std::string& needle) {
 std::string slurp(const fs::path& p) { return test::Process::slurp(p.string()); }
 
 /// small.yaml with K agents, E epochs and dds.security: <dir>/certs (the certificates are not
-/// there yet: certs() writes them).
+/// there yet: certs() writes them). The services' start-up waits (default 120 s) are scaled like
+/// the test's own: under TSan, ten secure agents on two cores took longer than 120 s to get
+/// their data (two agents exited 3, 2026-12-15).
 Swarm make_swarm(const std::string& name, int K, int epochs, int salt) {
   const fs::path certs = fs::temp_directory_path() / ("fdpe-sec-" + name + "-" + std::to_string(getpid())) / "certs";
-  return test::make_small_swarm("fdpe-sec", name, K, epochs, salt, {true, "  security: " + certs.string() + "\n"});
+  const std::string wait = std::to_string(test::scaled(120));
+  return test::make_small_swarm("fdpe-sec", name, K, epochs, salt,
+                                {true, "  security: " + certs.string() + "\n  start_timeout_s: " + wait +
+                                           "\n  datagen_linger_s: " + wait + "\n"});
 }
 
 /// Runs `fdpe-swarm certs` for s into `dir` with `extra` options; returns its exit code.
