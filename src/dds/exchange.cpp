@@ -137,9 +137,13 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
   /// Runs `poll(now)` until it is not kPending, waiting between calls.
   template <typename Poll>
   core::ExchangeStatus wait(Poll poll);
-  /// wait(poll), and while it is pending and `reannounce` holds, reannounce() every 5 s.
-  template <typename Poll>
-  core::ExchangeStatus wait_reannouncing(Poll poll, bool reannounce, const char* waiting_for);
+  /// wait(poll); while it is pending, reannounce() after 5 s and then at a period that doubles
+  /// up to max_period_s (5: every 5 s), each time `needed()` holds when the time comes.
+  template <typename Poll, typename Needed>
+  core::ExchangeStatus wait_reannouncing(Poll poll, Needed needed, double max_period_s, const char* waiting_for);
+  /// Lockstep: some neighbour has not yet delivered a single sample on the BEST_EFFORT vectors
+  /// topic (to this incarnation's reader), so its writer may never have learned of that reader.
+  bool vectors_unproven() const;
   std::int64_t index(const core::IterationTag& t) const {
     return t.run >= session.schedule.runs ? session.schedule.rounds() : session.schedule.index(t);
   }
@@ -400,21 +404,31 @@ core::ExchangeStatus DdsNeighbourExchange::Impl::wait(Poll poll) {
   }
 }
 
-template <typename Poll>
-core::ExchangeStatus DdsNeighbourExchange::Impl::wait_reannouncing(Poll poll, bool again, const char* waiting_for) {
-  if (!again) return wait(poll);
-  constexpr double kReannounceS = 5.0;
-  const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(kReannounceS));
-  auto next = Clock::now() + period;
+template <typename Poll, typename Needed>
+core::ExchangeStatus DdsNeighbourExchange::Impl::wait_reannouncing(Poll poll, Needed needed, double max_period_s,
+                                                                   const char* waiting_for) {
+  using Seconds = std::chrono::duration<double>;
+  double period_s = 5.0;
+  auto next = Clock::now() + std::chrono::duration_cast<Clock::duration>(Seconds(period_s));
   int count = 0;
   return wait([&](net::TimePoint now) {
     const core::ExchangeStatus s = poll(now);
     if (s == core::ExchangeStatus::kPending && now >= next) {
-      reannounce(++count, waiting_for);
-      next = now + period;
+      if (needed()) reannounce(++count, waiting_for);
+      period_s = std::min(2 * period_s, max_period_s);
+      next = now + std::chrono::duration_cast<Clock::duration>(Seconds(period_s));
     }
     return s;
   });
+}
+
+bool DdsNeighbourExchange::Impl::vectors_unproven() const {
+  for (int n : session.neighbours) {
+    bool delivered = false;
+    for (const auto& [h, r] : remotes) delivered = delivered || (r.agent == n && r.vectors);
+    if (!delivered) return true;
+  }
+  return false;
 }
 
 DdsNeighbourExchange::DdsNeighbourExchange(Participant& participant, const config::DdsConfig& cfg,
@@ -499,12 +513,15 @@ core::ExchangeStatus DdsNeighbourExchange::start(const core::IterationTag& resum
   // Endpoint discovery can stall for good under packet loss: with a Fast DDS 2.9 Discovery
   // Server at 20% loss, about one start in six left an agent whose reader two neighbours never
   // learned of (their writers matched 2 of 3 readers) until the start timeout. While the
-  // handshake is incomplete, the endpoints are announced again every 5 s (wait_reannouncing): a new
-  // DATA(w)/DATA(r) that the server relays (and simple discovery sends) afresh. Harmless when
-  // nothing was lost: peers that know the endpoint just update its QoS. Not under DDS-Security:
+  // handshake is incomplete, the endpoints are announced again after 5 s, 15 s, 35 s, ... (the
+  // period doubles up to 60 s; wait_reannouncing): a new DATA(w)/DATA(r) that the server relays
+  // (and simple discovery sends) afresh. Peers that know the endpoint just update its QoS, but
+  // at K=100 on two cores a start of minutes re-announced every 5 s by every agent kept discovery
+  // flooded (44 re-announcements per agent, no round after 4 minutes). Not under DDS-Security:
   // Fast DDS 2.9.1 refuses such updates of a secure endpoint ("Received incompatible update for
   // WriterQos"), so they would only add warnings.
-  return m.wait_reannouncing([&](net::TimePoint now) { return m.protocol.start(r, now); }, m.p.identity.empty(),
+  const bool secure = !m.p.identity.empty();
+  return m.wait_reannouncing([&](net::TimePoint now) { return m.protocol.start(r, now); }, [&] { return !secure; }, 60.0,
                               "neighbour_handshake");
 }
 
@@ -519,9 +536,15 @@ core::ExchangeStatus DdsNeighbourExchange::collect(const core::IterationTag& tag
   // Lockstep: the handshake proves the reliable path only. If endpoint discovery of the
   // BEST_EFFORT vectors stalled (as start() guards against for the reliable pair), re-sends and
   // replays would vanish while keepalive hellos keep the silence timeout away: a long wait
-  // announces the endpoints again, as start() does (not under DDS-Security, for the same reason).
+  // announces the endpoints again, as start() does (not under DDS-Security, for the same reason),
+  // but only while some neighbour has never delivered a vector on that topic (one that has knows
+  // our reader: a slow round on a loaded host is no discovery stall), and ever less often. At
+  // K=100 on two cores, re-announcing every slow round's endpoints every 5 s flooded discovery
+  // (104 re-announcements per agent in 20 epochs, load average 280, 2 iterations/s), which made
+  // the rounds slower still.
+  const bool can = m.lockstep && m.p.identity.empty();
   return m.wait_reannouncing([&](net::TimePoint now) { return m.protocol.collect(r, now, out); },
-                              m.lockstep && m.p.identity.empty(), "neighbour_vectors");
+                              [&] { return can && m.vectors_unproven(); }, 60.0, "neighbour_vectors");
 }
 
 core::ExchangeStatus DdsNeighbourExchange::finish() {
