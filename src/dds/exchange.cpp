@@ -93,6 +93,9 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
     bool vectors = false;
   };
   std::map<fdds::InstanceHandle_t, Remote> remotes;
+  /// Per neighbour agent: the incarnation of its latest accepted sample, and whether that
+  /// incarnation delivered one on the vectors topic (agent thread only, like remotes).
+  std::map<int, std::pair<std::uint64_t, bool>> vectors_proof;
   /// What the protocol was last told about each (agent, incarnation): all of its writers together.
   struct Presence {
     bool alive = true;
@@ -141,8 +144,8 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
   /// up to max_period_s (5: every 5 s), each time `needed()` holds when the time comes.
   template <typename Poll, typename Needed>
   core::ExchangeStatus wait_reannouncing(Poll poll, Needed needed, double max_period_s, const char* waiting_for);
-  /// Lockstep: some neighbour has not yet delivered a single sample on the BEST_EFFORT vectors
-  /// topic (to this incarnation's reader), so its writer may never have learned of that reader.
+  /// Lockstep: some neighbour's latest incarnation has not yet delivered an accepted sample on the
+  /// BEST_EFFORT vectors topic, so its vectors writer may never have learned of our reader.
   bool vectors_unproven() const;
   std::int64_t index(const core::IterationTag& t) const {
     return t.run >= session.schedule.runs ? session.schedule.rounds() : session.schedule.index(t);
@@ -344,7 +347,7 @@ void DdsNeighbourExchange::Impl::update_presence(int agent, std::uint64_t incarn
 void DdsNeighbourExchange::Impl::on_sample(detail::Received<Wire>& r) {
   Wire& s = r.data;
   Remote& remote = remotes[r.writer];
-  if (r.channel == kVectorsChannel) remote.vectors = true;
+  if (r.channel == kVectorsChannel) remote.vectors = true;  // its presence is its match (Remote)
   if (remote.agent < 0) remote.agent = partition_agent(r.writer);
   // The writer's partition names the agent that may write there: a sample claiming another agent
   // is refused before the protocol sees it.
@@ -368,6 +371,13 @@ void DdsNeighbourExchange::Impl::on_sample(detail::Received<Wire>& r) {
   if (remote.agent < 0 && std::binary_search(session.neighbours.begin(), session.neighbours.end(), in.agent))
     remote.agent = in.agent;
   if (remote.agent == in.agent && remote.incarnation == 0) remote.incarnation = in.incarnation;
+  // What vectors_unproven() reads: per neighbour, its latest incarnation and whether that one has
+  // delivered an accepted sample on the vectors topic (a restarted neighbour starts unproven).
+  if (remote.agent == in.agent) {
+    auto& proof = vectors_proof[in.agent];
+    if (proof.first != in.incarnation) proof = {in.incarnation, false};
+    proof.second = proof.second || r.channel == kVectorsChannel;
+  }
   protocol.on_message(in, Clock::now());
 }
 
@@ -424,9 +434,8 @@ core::ExchangeStatus DdsNeighbourExchange::Impl::wait_reannouncing(Poll poll, Ne
 
 bool DdsNeighbourExchange::Impl::vectors_unproven() const {
   for (int n : session.neighbours) {
-    bool delivered = false;
-    for (const auto& [h, r] : remotes) delivered = delivered || (r.agent == n && r.vectors);
-    if (!delivered) return true;
+    const auto it = vectors_proof.find(n);
+    if (it == vectors_proof.end() || !it->second.second) return true;
   }
   return false;
 }
