@@ -1,9 +1,9 @@
-# FDPE preset "k100-lockstep": the K=100 benchmark run of docs/benchmarks.md (issue 11).
+# The K=100 benchmark run of docs/benchmarks.md (issue 11).
 # config/auv-default.yaml (the paper's network: K=100, N=60, B=2, r=0.2) with 200 epochs of Fast
 # Diffusion only, dds.combine_protocol: lockstep, and start-up waits of 600 s (100 processes
 # discovering each other on two cores take minutes).
 #
-#   fdpe-swarm up config/k100-lockstep.yaml     about 25 minutes on a 2-core host
+#   fdpe-swarm up tests/bench/k100-lockstep.yaml     about 25 minutes on a 2-core host
 #
 # Every field is optional; docs/config.md has the defaults.
 
@@ -76,7 +76,7 @@ output:
 
 dds:                      # used by fdpe-agent, fdpe-datagen and fdpe-swarm; ignored by fdpe-sim
   domain: 0               # DDS domain id; integer 0..232
-  profiles: dds/fdpe-profiles.xml  # Fast DDS XML profiles; a relative path is relative to THIS file's
+  profiles: ../../config/dds/fdpe-profiles.xml  # Fast DDS XML profiles; a relative path is relative to THIS file's
                           # folder. Empty or omitted = $FASTRTPS_DEFAULT_PROFILES_FILE, else Fast DDS's built-in QoS.
   participant_profile: fdpe_participant  # participant profile name inside the XML file
   start_timeout_s: 600    # start barrier: neighbours matched and data received within this [s]; > 0
