@@ -249,7 +249,8 @@ int main(int argc, char** argv) {
   }
   // Delivered before the writer goes (a deleted writer's unsent samples are lost); the receivers
   // acknowledge what they rejected too.
-  w.writer->wait_for_acknowledgments(fdpe::dds::detail::Duration_t(static_cast<std::int32_t>(fdpe::test::scaled(30)), 0));
+  w.writer->wait_for_acknowledgments(
+      fdpe::dds::detail::Duration_t(std::max<std::int32_t>(1, static_cast<std::int32_t>(fdpe::test::scaled(30))), 0));
   std::printf("{\"written\":%d}\n", count);
   return 0;
 }

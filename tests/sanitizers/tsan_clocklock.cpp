@@ -19,7 +19,7 @@
 
 #include <pthread.h>
 
-extern "C" int pthread_mutex_clocklock(pthread_mutex_t* mutex, clockid_t clock, const struct timespec* abstime) {
+extern "C" int pthread_mutex_clocklock(pthread_mutex_t* mutex, clockid_t clock, const struct timespec* abstime) noexcept {
   if (clock == CLOCK_REALTIME) {
     return pthread_mutex_timedlock(mutex, abstime);
   }
