@@ -186,9 +186,15 @@ TEST(Discovery, WithoutMulticastSimpleDiscoveryFindsNobodyAndTimesOut) {
   std::string out;
   EXPECT_EQ(up(s, {"--hosts", "4", "--drop-multicast"}, &out), 6) << out;
   EXPECT_TRUE(std::regex_search(out, std::regex("fdpe-agent [0-3] exited 3"))) << out;
-  const std::string log0 = test::Process::slurp((s.results() / "logs" / "agent-0.log").string());
-  EXPECT_NE(log0.find("\"event\":\"waiting\""), std::string::npos) << log0;
-  EXPECT_TRUE(std::regex_search(log0, std::regex("\"event\":\"(matching_)?timeout\""))) << log0;
+  // Every agent says what it waits for; the first to time out logs it and exits 3, and the
+  // launcher then stops the others (which one is first varies: agent 0 was SIGTERMed once).
+  std::string logs;
+  for (int k = 0; k < 4; ++k) {
+    const std::string log = test::Process::slurp((s.results() / "logs" / ("agent-" + std::to_string(k) + ".log")).string());
+    EXPECT_NE(log.find("\"event\":\"waiting\""), std::string::npos) << "agent " << k << "\n" << log;
+    logs += log;
+  }
+  EXPECT_TRUE(std::regex_search(logs, std::regex("\"event\":\"(matching_)?timeout\""))) << logs.substr(0, 4000);
   done(s);
 }
 
