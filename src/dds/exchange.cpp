@@ -417,16 +417,18 @@ core::ExchangeStatus DdsNeighbourExchange::Impl::wait(Poll poll) {
 template <typename Poll, typename Needed>
 core::ExchangeStatus DdsNeighbourExchange::Impl::wait_reannouncing(Poll poll, Needed needed, double max_period_s,
                                                                    const char* waiting_for) {
-  using Seconds = std::chrono::duration<double>;
   double period_s = 5.0;
-  auto next = Clock::now() + std::chrono::duration_cast<Clock::duration>(Seconds(period_s));
+  const auto after = [&](net::TimePoint t) {
+    return t + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(period_s));
+  };
+  auto next = after(Clock::now());
   int count = 0;
   return wait([&](net::TimePoint now) {
     const core::ExchangeStatus s = poll(now);
     if (s == core::ExchangeStatus::kPending && now >= next) {
       if (needed()) reannounce(++count, waiting_for);
       period_s = std::min(2 * period_s, max_period_s);
-      next = now + std::chrono::duration_cast<Clock::duration>(Seconds(period_s));
+      next = after(now);
     }
     return s;
   });
