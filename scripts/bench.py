@@ -174,6 +174,10 @@ def pingpong(path, pin=False, extra=()):
 
 
 PROTOCOLS = ("reliable", "lockstep")
+# K=2 swarms of 1000 epochs x 30 rounds (about 2 s each): the agents' first epochs run beside the
+# data generator's exit and the participants' initial announcements, which weigh on a run of
+# 300 epochs (0.6 s) by about a tenth; the ping-pongs likewise drop their first 500 rounds.
+K2_EPOCHS = 1000
 
 
 def checked_swarm(y, out, what):
@@ -198,7 +202,7 @@ def protocols(results, tmp):
         floor.append(pingpong("raw-symmetric", extra=["--best-effort"]))
         for proto, every in variants:
             name = "bench-proto-k2-%s-%d-%d" % (proto, every, rep)
-            y = small_yaml(tmp, name, 2, 300, 220, edges=[[0, 1]], q=0.005, checkpoint_every=every,
+            y = small_yaml(tmp, name, 2, K2_EPOCHS, 220, edges=[[0, 1]], q=0.005, checkpoint_every=every,
                            dds_extra="  combine_protocol: %s\n" % proto)
             rates[(proto, every)].append(checked_swarm(y, os.path.join(tmp, name), (name,)))
     half = med(raw) / 2

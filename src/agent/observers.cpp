@@ -1,5 +1,10 @@
 #include "fdpe/agent/observers.hpp"
 
+#include <pthread.h>
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
 #include <cmath>
 #include <condition_variable>
 #include <mutex>
@@ -191,6 +196,7 @@ struct CheckpointWriter::Impl {
     thread = std::thread([this] { loop(); });
   }
   void loop() {
+    background();
     std::unique_lock<std::mutex> lk(mu);
     for (;;) {
       cv.wait(lk, [&] { return quit || next.has_value(); });
@@ -220,6 +226,14 @@ struct CheckpointWriter::Impl {
       }
       cv.notify_all();
     }
+  }
+  /// The writer yields the CPU to the agent's own threads and its neighbours': on a host with
+  /// fewer cores than busy threads, a write that preempts a thread in the lockstep round delays
+  /// the whole round. A lower weight (nice 10), not SCHED_IDLE: on a saturated host an idle-class
+  /// thread could starve, and the agent waits for its previous write at the next checkpoint.
+  static void background() {
+    pthread_setname_np(pthread_self(), "fdpe-checkpoint");
+    (void)setpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)), 10);  // best effort
   }
   /// REQUIRES lk holds mu. Waits until nothing is pending or being written; rethrows a failure.
   void drain(std::unique_lock<std::mutex>& lk) {

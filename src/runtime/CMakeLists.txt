@@ -1,5 +1,6 @@
 # fdpe_runtime: daemon glue shared by the services (structured logging, signals, files).
 add_library(fdpe_runtime STATIC
+  allocator.cpp
   log.cpp
   signals.cpp
   subprocess.cpp

@@ -1,3 +1,5 @@
 find_package(benchmark REQUIRED)
 add_executable(bench_sim bench_sim.cpp)
 target_link_libraries(bench_sim PRIVATE fdpe_sim fdpe_config benchmark::benchmark fdpe_flags)
+add_executable(bench_checkpoint bench_checkpoint.cpp)
+target_link_libraries(bench_checkpoint PRIVATE fdpe_agent fdpe_runtime benchmark::benchmark fdpe_flags)

@@ -1,12 +1,13 @@
 #pragma once
 // The life cycle every FDPE daemon shares: build the application object, map SIGINT/SIGTERM
 // to its stop() (and STOPPING=1 for a service manager), run it, and turn exceptions into the
-// documented exit codes.
+// documented exit codes. It also sets the allocator's thresholds first (runtime/allocator.hpp).
 #include <cstdio>
 #include <memory>
 #include <string>
 
 #include "fdpe/core/errors.hpp"
+#include "fdpe/runtime/allocator.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/notify.hpp"
@@ -22,6 +23,7 @@ namespace fdpe::runtime {
 /// is logged and printed as one line.
 template <typename Make>
 int run_service(const std::string& service, Make make) {
+  (void)keep_freed_memory();  // a refusal only costs speed
   decltype(make()) app;
   try {
     app = make();
