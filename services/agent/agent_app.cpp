@@ -196,10 +196,10 @@ int AgentApp::run() {
   const auto& runs = cfg_.algorithm.runs;
   // Everything but the data is derived from the config, exactly as the simulator does.
   const sim::Network net = sim::build_network(cfg_);
-  const core::LqrSolution lqr = core::solve_auv_lqr(cfg_.scenario.auv);
+  const sim::Model model = sim::build_model(cfg_);
   const std::vector<int>& neighbours = net.graph.neighbours[static_cast<std::size_t>(id)];
   const int degree = static_cast<int>(neighbours.size());
-  const int J = cfg_.scenario.auv.samples / cfg_.algorithm.minibatch;
+  const int J = cfg_.scenario.samples() / cfg_.algorithm.minibatch;
   const core::RoundSchedule schedule{static_cast<std::uint32_t>(runs.size()), cfg_.algorithm.epochs, J};
   // A restart replays from its newest durable checkpoint: at most two intervals old (one being
   // written in the background, one before it), one more if the newest is damaged. Neighbours
@@ -258,7 +258,7 @@ int AgentApp::run() {
   dds::ExchangeSession session;
   session.agent = id;
   session.neighbours = neighbours;
-  session.dim = 2 * lqr.theta_o.size();
+  session.dim = 2 * model.features();
   session.run_id = cfg_.swarm.run_id;
   session.incarnation = incarnation;
   session.fingerprint = fingerprint_;
@@ -315,7 +315,7 @@ int AgentApp::run() {
     state_->save_data(agent::DataCopy{fingerprint_, cfg_.swarm.run_id, *raw});  // before confirming
     runtime::log_info("data_received", {{"samples", raw->size()}, {"behaviour", raw->behaviour}, {"kept_in", state_->dir().string()}});
   }
-  const sim::AgentData data = sim::build_agent_data(cfg_, lqr, *raw);
+  const sim::AgentData data = sim::build_agent_data(cfg_, model, *raw);
   if (data.importance.collapsed)
     runtime::log_warn("importance_collapse", {{"effective_sample_size", data.importance.effective_sample_size},
                                               {"samples", data.data->size()}});

@@ -148,7 +148,7 @@ int run_dds_monitor(const MonitorOptions& o, const core::StopToken& stop) {
   const config::Config cfg = config::load_config(o.dds_config);  // throws ConfigError
   config::check_dds_files(cfg);
   const int K = cfg.swarm.agents;
-  const int J = cfg.algorithm.minibatch > 0 ? cfg.scenario.auv.samples / cfg.algorithm.minibatch : 0;
+  const int J = cfg.algorithm.minibatch > 0 ? cfg.scenario.samples() / cfg.algorithm.minibatch : 0;
   dds::Participant participant(cfg.dds, "fdpe-monitor", o.participant_id, security::kMonitorIdentity);
   dds::StatusSubscriber statuses(participant, cfg.dds, cfg.swarm.run_id);
   monitor::ModelOptions mo;

@@ -21,6 +21,8 @@ int main(int argc, char** argv) {
   cli.add_option("-e,--epochs", epochs, "number of epochs (overrides algorithm.epochs)")->check(CLI::PositiveNumber);
   cli.add_option("--only", opts.only, "run only these runs (by name)")->delimiter(',');
   cli.add_flag("--no-progress", no_progress, "no terminal progress display");
+  cli.add_flag("--alone", opts.alone,
+               "also run each agent alone on its own data (the first fast_diffusion run): alone.csv, alone.png");
   runtime::add_log_level_option(cli, log_level, log_format);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   if (epochs > 0) opts.epochs = epochs;

@@ -3,7 +3,9 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
+#include <filesystem>
 
 #include "fdpe/core/errors.hpp"
 #include "fdpe/report/report.hpp"
@@ -70,6 +72,7 @@ SimApp::SimApp(config::Config cfg, SimOptions opts) : cfg_(std::move(cfg)), opts
   if (!opts_.out_dir.empty()) cfg_.output.dir = opts_.out_dir;
   if (opts_.epochs) cfg_.algorithm.epochs = *opts_.epochs;
   if (opts_.progress) cfg_.output.progress = *opts_.progress;
+  if (opts_.alone) cfg_.output.alone = true;
   if (!opts_.only.empty()) {
     std::vector<config::RunConfig> kept;
     for (const auto& name : opts_.only) {
@@ -84,11 +87,11 @@ SimApp::SimApp(config::Config cfg, SimOptions opts) : cfg_(std::move(cfg)), opts
     cfg_.algorithm.runs = kept;
   }
   // All K agents live in this process: refuse what this host cannot hold before allocating it.
-  const double need = config::estimate_memory(cfg_.swarm.agents, cfg_.scenario.auv.samples).simulator_bytes;
+  const double need = config::estimate_memory(cfg_.swarm.agents, cfg_.scenario.samples()).simulator_bytes;
   const double have = static_cast<double>(::sysconf(_SC_PHYS_PAGES)) * static_cast<double>(::sysconf(_SC_PAGE_SIZE));
   if (have > 0 && need > have)
     throw config::ConfigError(cfg_.source + ": swarm.agents " + std::to_string(cfg_.swarm.agents) + " x scenario.samples " +
-                              std::to_string(cfg_.scenario.auv.samples) + " would need about " +
+                              std::to_string(cfg_.scenario.samples()) + " would need about " +
                               config::format_bytes(need) + " in fdpe-sim, more than this host's " +
                               config::format_bytes(have) + " of memory");
 }
@@ -120,10 +123,37 @@ int SimApp::run() {
     diverged = diverged || results.back().diverged;
     stopped = stop_.stop_requested();
   }
+  // Each agent alone (output.alone): the first Fast Diffusion run again, on one agent's data.
+  report::AloneComparison alone;
+  std::vector<report::AloneRow> alone_rows;
+  for (std::size_t i = 0; i < results.size() && cfg_.output.alone && !stopped; ++i) {
+    if (cfg_.algorithm.runs[i].kind != core::AlgorithmKind::kFastDiffusion) continue;
+    alone.network = &results[i];
+    for (int k = 0; k < sc.K() && !stopped; ++k) {
+      alone.alone.push_back(sim::run_alone(sc, cfg_, cfg_.algorithm.runs[i], k, stop_.token()));
+      stopped = stop_.stop_requested();
+    }
+    break;
+  }
+  if (cfg_.output.alone && alone.network == nullptr)
+    runtime::log_warn("alone_skipped", {{"reason", "output.alone needs a fast_diffusion run"}});
   std::string plot_error;
-  const auto ctx = report::make_report_context(cfg_, sc);
+  auto ctx = report::make_report_context(cfg_, sc);
+  if (alone.network != nullptr && !stopped) {
+    alone_rows = report::alone_rows(sc, cfg_, alone);
+    ctx.extra["alone"] = report::alone_json(alone_rows);
+  }
   const auto files = report::write_results(cfg_.output.dir, ctx, results, &plot_error);
   if (!plot_error.empty()) runtime::log_warn("plot_failed", {{"error", plot_error}});
+  if (!alone_rows.empty()) {
+    report::write_alone_csv(std::filesystem::path(cfg_.output.dir) / "alone.csv", alone_rows);
+    std::string alone_error;
+    if (cfg_.output.plot &&
+        !report::plot_alone(cfg_.output.dir, alone,
+                            cfg_.swarm.run_id + ": the network against each agent alone (" + alone.network->name + ")",
+                            &alone_error))
+      runtime::log_warn("plot_failed", {{"error", alone_error}});
+  }
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
   std::printf("FDPE simulator: K=%d agents, N=%d samples, J=%d iterations/epoch, %zu edges (%s)\n", sc.K(),
@@ -136,6 +166,20 @@ int SimApp::run() {
     std::printf("  %-16s %8lld %14.4e %14.4e %14.4e %9.2f%s\n", r.name.c_str(), static_cast<long long>(m.epoch),
                 m.sq_emp_error, m.sq_error, m.disagreement, r.seconds, r.diverged ? "  DIVERGED" : "");
     if (r.diverged) std::printf("    %s\n", r.error.c_str());
+  }
+  if (!alone_rows.empty()) {
+    std::printf("  each agent alone (%s on its own data, %lld epochs), against theta_o:\n", alone.network->name.c_str(),
+                static_cast<long long>(cfg_.algorithm.epochs));
+    std::printf("  %5s %8s %9s %7s %10s %10s %12s %14s %11s %14s %14s\n", "agent", "states", "features", "rank C",
+                "cond C", "cond A", "own problem", "own solution", "step scale", "alone sq_error", "network's");
+    for (const auto& r : alone_rows) {
+      const auto& c = r.conditioning;
+      std::printf("  %5d %8d %9d %4d/%-2lld %10.2e %10.2e %12s %14.4e %11.3f %14.4e %14.4e%s\n", r.agent, r.states_seen,
+                  r.features_seen, c.rank_C, static_cast<long long>(sc.theta_o.size()),
+                  c.min_eig_C > 0 ? c.max_eig_C / c.min_eig_C : INFINITY, c.min_sv_A > 0 ? c.max_sv_A / c.min_sv_A : INFINITY,
+                  c.well_posed() ? "well-posed" : "ill-posed", r.own_solution_sq_error, r.step_scale, r.alone_sq_error,
+                  r.network_sq_error, r.diverged ? "  DIVERGED" : "");
+    }
   }
   std::printf("Results in %s/ (%zu files: summary.json, final_theta.csv, curves/, %sdataset/) in %.1f s\n",
               cfg_.output.dir.c_str(), files.size(), plot_error.empty() && cfg_.output.plot ? "figure1.png, " : "",

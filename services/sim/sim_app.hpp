@@ -16,6 +16,7 @@ struct SimOptions {
   std::optional<std::int64_t> epochs;    ///< overrides algorithm.epochs
   std::vector<std::string> only;         ///< run only these run names (empty = all)
   std::optional<bool> progress;          ///< overrides output.progress
+  bool alone = false;                    ///< also run each agent alone (sets output.alone)
 };
 
 class SimApp {

@@ -250,6 +250,7 @@ ResultsCheck gather_and_report(const config::Config& cfg, const sim::Scenario& s
       const auto& th = a->runs[r].theta_per_epoch[epochs - 1];
       rr.final_theta.push_back(Eigen::Map<const Eigen::VectorXd>(th.data(), static_cast<Eigen::Index>(th.size())));
     }
+    sim::detect_error_growth(rr, cfg.algorithm.divergence_growth);
     extra["iterations_per_s"][rr.name] = rate;
     results.push_back(std::move(rr));
     result_run.push_back(r);

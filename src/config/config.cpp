@@ -516,9 +516,40 @@ void parse_auv(const Reader& r, const Field& f, core::AuvParams& a) {
   }
 }
 
+void parse_mdp(const Reader& r, const Field& f, core::FiniteMdpParams& p) {
+  const Section m(r, f,
+                  {"states", "features", "feature_kind", "slip", "gamma", "regions", "episode_length", "target_min",
+                   "target_max", "behaviour_min", "behaviour_max", "reward_scale"});
+  if (auto g = m.get("states")) p.states = r.int32(*g, 3);
+  if (auto g = m.get("features")) p.features = r.int32(*g, 1);
+  if (auto g = m.get("feature_kind")) p.feature_kind = r.enumeration(*g, {"tiles", "random"}, core::parse_mdp_features);
+  m.read("slip", p.slip, Bound::kNonNegative);
+  m.read("gamma", p.gamma, Bound::kOpenUnit);
+  if (auto g = m.get("regions")) p.regions = r.int32(*g, 1);
+  if (auto g = m.get("episode_length")) p.episode_length = r.int32(*g, 1);
+  m.read("target_min", p.target_min, Bound::kOpenUnit);
+  m.read("target_max", p.target_max, Bound::kOpenUnit);
+  m.read("behaviour_min", p.behaviour_min, Bound::kOpenUnit);
+  m.read("behaviour_max", p.behaviour_max, Bound::kOpenUnit);
+  m.read("reward_scale", p.reward_scale, Bound::kPositive);
+  // The rules between fields (core::validate), at the line of the section.
+  try {
+    core::FiniteMdpParams q = p;
+    q.samples = q.episode_length;  // samples is checked with the scenario (cross_check)
+    core::validate(q);
+  } catch (const core::InvalidArgument& e) {
+    // "scenario.mdp.<field> <problem>": reported at the line of that field when it is written.
+    const std::string what = e.what();
+    const std::string path = what.substr(0, what.find(' '));
+    const auto field = m.get(path.substr(path.rfind('.') + 1));
+    r.fail(field ? field->line : f.key_line, path, what.substr(path.size() + 1));
+  }
+}
+
 void parse_scenario(const Reader& r, const Field& f, ScenarioConfig& s, Locations& loc) {
-  const Section m(r, f, {"kind", "samples", "importance", "ess_warn_fraction", "auv"});
-  if (auto g = m.get("kind")) s.kind = r.choice(*g, {"auv_lqr"});
+  const Section m(r, f, {"kind", "samples", "importance", "ess_warn_fraction", "auv", "mdp"});
+  if (auto g = m.get("kind"))
+    s.kind = r.choice(*g, {"auv_lqr", "finite_mdp"}) == "auv_lqr" ? ScenarioKind::kAuvLqr : ScenarioKind::kFiniteMdp;
   if (auto g = m.get("samples")) {
     s.auv.samples = r.int32(*g, 1);
     loc.samples = g;
@@ -526,7 +557,18 @@ void parse_scenario(const Reader& r, const Field& f, ScenarioConfig& s, Location
   if (auto g = m.get("importance"))
     s.importance = r.enumeration(*g, {"on_policy", "exact"}, core::parse_importance_mode);
   m.read("ess_warn_fraction", s.ess_warn_fraction, Bound::kUnitHalfOpen);
-  if (auto g = m.get("auv")) parse_auv(r, *g, s.auv);
+  if (auto g = m.get("auv")) {
+    if (s.kind != ScenarioKind::kAuvLqr) r.fail(*g, "is only allowed when scenario.kind is auv_lqr", to_string(s.kind));
+    parse_auv(r, *g, s.auv);
+  }
+  if (auto g = m.get("mdp")) {
+    if (s.kind != ScenarioKind::kFiniteMdp) r.fail(*g, "is only allowed when scenario.kind is finite_mdp", to_string(s.kind));
+    parse_mdp(r, *g, s.mdp);
+  }
+  if (auto g = m.get("importance"); g && s.kind == ScenarioKind::kFiniteMdp)
+    r.fail(*g, "is only allowed when scenario.kind is auv_lqr (finite_mdp always uses the exact weights)",
+           squote(g->value.Scalar()));
+  s.mdp.samples = s.auv.samples;
 }
 
 std::vector<RunConfig> default_runs() {
@@ -574,9 +616,10 @@ void parse_runs(const Reader& r, const Field& f, std::vector<RunConfig>& runs, L
   }
 }
 
-void parse_algorithm(const Reader& r, const Field& f, AlgorithmConfig& a, Locations& loc) {
+void parse_algorithm(const Reader& r, const Field& f, const ScenarioConfig& sc, AlgorithmConfig& a, Locations& loc) {
   const Section m(
-      r, f, {"epochs", "minibatch", "eta", "U", "theta_prior", "q", "init", "init_scale", "divergence_norm", "runs"});
+      r, f, {"epochs", "minibatch", "eta", "U", "theta_prior", "q", "init", "init_scale", "divergence_norm",
+                    "divergence_growth", "runs"});
   if (auto g = m.get("epochs")) a.epochs = r.integer(*g, 1, std::numeric_limits<std::int64_t>::max());
   if (auto g = m.get("minibatch")) {
     a.minibatch = r.int32(*g, 1);
@@ -585,10 +628,12 @@ void parse_algorithm(const Reader& r, const Field& f, AlgorithmConfig& a, Locati
   m.read("eta", a.eta, Bound::kPositive);
   if (auto g = m.get("U")) a.U = r.enumeration(*g, {"identity", "C"}, core::parse_regulariser);
   if (auto g = m.get("theta_prior")) {
-    const std::string what = "a list of " + std::to_string(kAuvFeatures) + " numbers (one per feature of auv_lqr)";
+    const int M = sc.features();
+    const std::string kind = to_string(sc.kind);
+    const std::string what = "a list of " + std::to_string(M) + " numbers (one per feature of " + kind + ")";
     const std::vector<Field> items = r.list(*g, what);
-    if (items.size() != static_cast<std::size_t>(kAuvFeatures))
-      r.fail(g->line, g->path, "must have exactly " + std::to_string(kAuvFeatures) + " entries for scenario auv_lqr",
+    if (items.size() != static_cast<std::size_t>(M))
+      r.fail(g->line, g->path, "must have exactly " + std::to_string(M) + " entries for scenario " + kind,
              std::to_string(items.size()));
     a.theta_prior.clear();
     for (const Field& e : items) a.theta_prior.push_back(r.number(e, Bound::kAny));
@@ -610,6 +655,10 @@ void parse_algorithm(const Reader& r, const Field& f, AlgorithmConfig& a, Locati
   }
   m.read("init_scale", a.init_scale, Bound::kPositive);
   m.read("divergence_norm", a.divergence_norm, Bound::kPositive);
+  if (auto g = m.get("divergence_growth")) {
+    a.divergence_growth = r.number(*g, Bound::kPositive);
+    if (!(a.divergence_growth > 1.0)) r.fail(*g, "must be a number > 1", g->value.Scalar());
+  }
   if (auto g = m.get("runs")) {
     a.runs.clear();
     parse_runs(r, *g, a.runs, loc);
@@ -621,11 +670,12 @@ void parse_algorithm(const Reader& r, const Field& f, AlgorithmConfig& a, Locati
 }
 
 void parse_output(const Reader& r, const Field& f, OutputConfig& o) {
-  const Section m(r, f, {"dir", "export", "plot", "progress"});
+  const Section m(r, f, {"dir", "export", "plot", "progress", "alone"});
   if (auto g = m.get("dir")) o.dir = r.nonempty_string(*g);
   m.read("export", o.export_dataset);
   m.read("plot", o.plot);
   m.read("progress", o.progress);
+  m.read("alone", o.alone);
 }
 
 void parse_agent(const Reader& r, const Field& f, AgentConfig& a) {
@@ -712,7 +762,7 @@ void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optiona
 }
 
 void cross_check(const Reader& r, const Config& cfg, const Locations& loc) {
-  const int N = cfg.scenario.auv.samples;
+  const int N = cfg.scenario.samples();
   const int B = cfg.algorithm.minibatch;
   // Sizes the DDS messages cannot carry, refused here rather than by a failed write or a
   // std::bad_alloc much later; the estimate says what they would have cost.
@@ -729,6 +779,10 @@ void cross_check(const Reader& r, const Config& cfg, const Locations& loc) {
                ": a trajectory message holds 200000 state values, 2 per transition (this swarm would need about " +
                need + ")",
            std::to_string(N));
+  if (cfg.scenario.kind == ScenarioKind::kFiniteMdp && N % cfg.scenario.mdp.episode_length != 0)
+    r.fail(loc.samples ? loc.samples->line : 1, "scenario.samples",
+           "must be a multiple of scenario.mdp.episode_length (an agent's data is whole episodes)",
+           "samples " + std::to_string(N) + ", episode_length " + std::to_string(cfg.scenario.mdp.episode_length));
   if (N % B != 0) {
     const Field& at = loc.minibatch ? *loc.minibatch : *loc.samples;
     r.fail(at.line, "algorithm.minibatch", "must divide scenario.samples",
@@ -842,7 +896,7 @@ Config parse_impl(const std::string& text, const std::string& source,
     if (auto f = m.get("scenario")) parse_scenario(r, *f, cfg.scenario, loc);
     Field no_algorithm;
     no_algorithm.path = "algorithm";
-    parse_algorithm(r, m.get("algorithm").value_or(no_algorithm), cfg.algorithm, loc);
+    parse_algorithm(r, m.get("algorithm").value_or(no_algorithm), cfg.scenario, cfg.algorithm, loc);
     if (auto f = m.get("output")) parse_output(r, *f, cfg.output);
     if (auto f = m.get("agent")) parse_agent(r, *f, cfg.agent);
     if (auto f = m.get("dds")) {
@@ -897,12 +951,24 @@ std::string canonical_text(const Config& c) {
   for (std::size_t i = 0; i < tp.weights.size(); ++i) line("topology.weights[" + num(i) + "]", hexf(tp.weights[i]));
   const auto& sc = c.scenario;
   const auto& a = sc.auv;
-  line("scenario.kind", sc.kind);
-  for (const auto& [k, v] : std::vector<std::pair<const char*, double>>{
-           {"T", a.T}, {"N_r", a.N_r}, {"I_z", a.I_z}, {"N_rdot", a.N_rdot}, {"q_heading", a.q_heading},
-           {"r_action", a.r_action}, {"gamma", a.gamma}, {"y_d", a.y_d}, {"gain_sigma", a.gain_sigma},
-           {"noise_sigma", a.noise_sigma}, {"heading_range_deg", a.heading_range_deg}})
-    line(std::string("scenario.auv.") + k, hexf(v));
+  line("scenario.kind", to_string(sc.kind));
+  if (sc.kind == ScenarioKind::kAuvLqr) {
+    for (const auto& [k, v] : std::vector<std::pair<const char*, double>>{
+             {"T", a.T}, {"N_r", a.N_r}, {"I_z", a.I_z}, {"N_rdot", a.N_rdot}, {"q_heading", a.q_heading},
+             {"r_action", a.r_action}, {"gamma", a.gamma}, {"y_d", a.y_d}, {"gain_sigma", a.gain_sigma},
+             {"noise_sigma", a.noise_sigma}, {"heading_range_deg", a.heading_range_deg}})
+      line(std::string("scenario.auv.") + k, hexf(v));
+  } else {
+    const auto& p = sc.mdp;
+    for (const auto& [k, v] : std::vector<std::pair<const char*, int>>{
+             {"states", p.states}, {"features", p.features}, {"feature_kind", static_cast<int>(p.feature_kind)},
+             {"regions", p.regions}, {"episode_length", p.episode_length}})
+      line(std::string("scenario.mdp.") + k, num(v));
+    for (const auto& [k, v] : std::vector<std::pair<const char*, double>>{
+             {"slip", p.slip}, {"gamma", p.gamma}, {"target_min", p.target_min}, {"target_max", p.target_max},
+             {"behaviour_min", p.behaviour_min}, {"behaviour_max", p.behaviour_max}, {"reward_scale", p.reward_scale}})
+      line(std::string("scenario.mdp.") + k, hexf(v));
+  }
   line("scenario.samples", num(a.samples));
   line("scenario.importance", num(static_cast<int>(sc.importance)));
   const auto& al = c.algorithm;
@@ -957,6 +1023,10 @@ std::string state_dir_of(const Config& cfg, int id) {
   for (auto pos = d.find(key); pos != std::string::npos; pos = d.find(key, pos)) d.replace(pos, key.size(), std::to_string(id));
   return d;
 }
+
+std::string to_string(ScenarioKind k) { return k == ScenarioKind::kAuvLqr ? "auv_lqr" : "finite_mdp"; }
+
+int ScenarioConfig::features() const { return kind == ScenarioKind::kAuvLqr ? kAuvFeatures : mdp.features; }
 
 Eigen::VectorXd Config::theta_prior(int M) const {
   core::ensure(M > 0, "Config::theta_prior: feature dimension must be > 0 (got " + std::to_string(M) + ")");

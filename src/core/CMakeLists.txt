@@ -4,6 +4,7 @@ add_library(fdpe_core STATIC
   topology.cpp
   problem.cpp
   auv_lqr.cpp
+  finite_mdp.cpp
   algorithm.cpp
   stop.cpp
   runner.cpp

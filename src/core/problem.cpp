@@ -140,6 +140,23 @@ SaddlePoint solve_saddle_point(const Estimates& est, double eta, const Eigen::Ve
   return {theta.cast<double>(), omega.cast<double>()};
 }
 
+SaddlePoint solve_saddle_point_pinv(const Estimates& est, double eta, const Eigen::VectorXd& theta_prior) {
+  using MatL = Eigen::Matrix<long double, Eigen::Dynamic, Eigen::Dynamic>;
+  using VecL = Eigen::Matrix<long double, Eigen::Dynamic, 1>;
+  const MatL A = est.A.cast<long double>(), C = est.C.cast<long double>(), U = est.U.cast<long double>();
+  const VecL b = est.b.cast<long double>(), tp = theta_prior.cast<long double>();
+  ensure(tp.size() == A.rows(), "solve_saddle_point_pinv: theta_prior has the wrong size");
+  Eigen::CompleteOrthogonalDecomposition<MatL> cod(C);
+  cod.setThreshold(1e-12L);
+  const MatL Cp = cod.pseudoInverse();
+  const long double e = eta;
+  const MatL H = A.transpose() * Cp * A + e * U;
+  const VecL rhs = e * (U * tp) + A.transpose() * (Cp * b);
+  const VecL theta = Eigen::FullPivLU<MatL>(H).solve(rhs);
+  const VecL omega = Cp * VecL(b - A * theta);
+  return {theta.cast<double>(), omega.cast<double>()};
+}
+
 Eigen::VectorXd full_gradient(const LocalDataset& data, const ProblemSpec& spec, const Eigen::VectorXd& psi) {
   Eigen::VectorXd out = Eigen::VectorXd::Zero(2 * data.M);
   for (int n = 0; n < data.size(); ++n) kernels::add_beta(data, n, spec, psi.data(), out.data());

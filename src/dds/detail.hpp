@@ -51,7 +51,7 @@ using Duration_t = eprosima::fastrtps::Duration_t;
 inline constexpr std::size_t kMaxRunId = 64;
 inline constexpr std::size_t kMaxState = 32;
 inline constexpr std::size_t kMaxVector = 1024;       // phi, theta, theta_o, theta_emp, omega_emp
-inline constexpr std::size_t kMaxBehaviour = 64;
+inline constexpr std::size_t kMaxBehaviour = 4096;  // finite_mdp: one probability per state (scenario.mdp.states <= 4096)
 inline constexpr std::size_t kMaxTrajectory = 200000;  // states, actions, rewards, next_states
 // The config refuses at load time what these bounds cannot carry (config.hpp): keep them in step.
 static_assert(config::kMaxRunIdLength == kMaxRunId, "config::kMaxRunIdLength is the IDL's run_id bound");

@@ -4,6 +4,7 @@ add_library(fdpe_report STATIC
   report.cpp
   dataset.cpp
   figure.cpp
+  alone.cpp
   agent_results.cpp
 )
 add_library(fdpe::report ALIAS fdpe_report)

@@ -199,7 +199,21 @@ std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& d
                        {"C", detail::json_matrix(sc.estimates.C)},
                        {"U", detail::json_matrix(sc.estimates.U)},
                        {"weight", sc.estimates.weight}};
-  meta["lqr"] = {{"p_star", sc.lqr.p}, {"d_star", sc.lqr.d}};
+  if (sc.model.mdp) {
+    const core::FiniteMdp& m = *sc.model.mdp;
+    // The model itself, so that an outside tool can rebuild P_pi, v_pi and the features.
+    meta["finite_mdp"] = {{"states", m.S()},
+                          {"features", m.M()},
+                          {"slip", m.params.slip},
+                          {"gamma", m.params.gamma},
+                          {"regions", m.params.regions},
+                          {"episode_length", m.params.episode_length},
+                          {"reward", detail::json_numbers(m.reward)},
+                          {"target_right", detail::json_numbers(m.target_right)},
+                          {"X", detail::json_matrix(m.X)}};
+  } else {
+    meta["lqr"] = {{"p_star", sc.model.lqr.p}, {"d_star", sc.model.lqr.d}};
+  }
   meta["topology"] = {{"kind", cfg.topology.kind},
                       {"rule", cfg.topology.weights.empty() ? core::to_string(cfg.topology.rule)
                                                             : std::string("explicit_weights")},

@@ -148,7 +148,7 @@ std::string build_and_write(const fs::path& dir, const ReportContext& ctx, const
   std::string title = "Fast Diffusion for Policy Evaluation";
   if (cfg != nullptr) {
     title += " — " + cfg->swarm.run_id + ": K = " + std::to_string(cfg->swarm.agents) +
-             ", N = " + std::to_string(cfg->scenario.auv.samples) + ", B = " + std::to_string(cfg->algorithm.minibatch) +
+             ", N = " + std::to_string(cfg->scenario.samples()) + ", B = " + std::to_string(cfg->algorithm.minibatch) +
              ", seed " + std::to_string(cfg->swarm.seed);
     if (cfg->topology.seed) title += " (graph seed " + std::to_string(*cfg->topology.seed) + ")";
   }

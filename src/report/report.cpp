@@ -30,6 +30,31 @@ const config::RunConfig* find_run(const config::Config& cfg, const std::string& 
   return nullptr;
 }
 
+/// finite_mdp: the closed forms and each agent's own problem (docs/outputs.md).
+json finite_mdp_json(const sim::Scenario& sc) {
+  const core::MdpSolution& m = *sc.mdp;
+  json lone = json::array();
+  for (const auto& a : sc.lone) {
+    const auto& c = a.conditioning;
+    lone.push_back({{"agent", a.agent},
+                    {"states_seen", a.states_seen},
+                    {"features_seen", a.features_seen},
+                    {"rank_C", c.rank_C},
+                    {"min_eig_C", c.min_eig_C},
+                    {"max_eig_C", c.max_eig_C},
+                    {"min_sv_A", c.min_sv_A},
+                    {"max_sv_A", c.max_sv_A},
+                    {"well_posed", c.well_posed()}});
+  }
+  return {{"states", sc.model.mdp->S()},
+          {"features", sc.model.mdp->M()},
+          {"v_pi", detail::json_numbers(m.v_pi)},
+          {"bellman_residual", m.bellman_residual},
+          {"d_network", detail::json_numbers(m.d_network)},
+          {"theta_fit", detail::json_numbers(m.theta_fit)},
+          {"lone_agents", std::move(lone)}};
+}
+
 json lqr_json(const core::LqrSolution& l) {
   json j;
   j["p_star"] = l.p;
@@ -68,7 +93,7 @@ json importance_json(const config::Config& cfg, const std::vector<core::Importan
   j["ess"] = {{"min", number_or_null(ess_min)},
               {"mean", number_or_null(ess_sum / static_cast<double>(diags.size()))},
               {"max", number_or_null(ess_max)}};
-  const int N = cfg.scenario.auv.samples;
+  const int N = cfg.scenario.samples();
   j["ess_min_fraction"] = N > 0 ? number_or_null(ess_min / N) : json(nullptr);
   j["collapsed_agents"] = std::move(collapsed);
   return j;
@@ -169,7 +194,7 @@ ReportContext make_report_context(const config::Config& cfg, const sim::Scenario
   ctx.theta_o = sc.theta_o;
   ctx.theta_emp = sc.empirical.theta;
   ctx.omega_emp = sc.empirical.omega;
-  ctx.lqr = sc.lqr;
+  if (sc.model.kind == config::ScenarioKind::kAuvLqr) ctx.lqr = sc.model.lqr;
   ctx.graph = sc.net.graph;
   ctx.importance.reserve(sc.agents.size());
   for (const auto& a : sc.agents) ctx.importance.push_back(a.importance);
@@ -231,7 +256,7 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<sim::Run
                             const std::vector<std::string>& curve_files) {
   if (ctx.cfg == nullptr) throw std::invalid_argument("summary_json: ReportContext::cfg is required");
   const config::Config& cfg = *ctx.cfg;
-  const int N = cfg.scenario.auv.samples;
+  const int N = cfg.scenario.samples();
   const int B = cfg.algorithm.minibatch;
   json j;
   j["format"] = "fdpe-summary/1";
@@ -245,7 +270,7 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<sim::Run
   j["M"] = ctx.theta_o.size() > 0 ? ctx.theta_o.size() : ctx.theta_emp.size();
   j["epochs"] = cfg.algorithm.epochs;
   j["seed"] = cfg.swarm.seed;
-  j["gamma"] = cfg.scenario.auv.gamma;
+  j["gamma"] = cfg.scenario.gamma();
   j["eta"] = cfg.algorithm.eta;
   j["U"] = regulariser_name(cfg.algorithm.U);
   j["q"] = cfg.q();
@@ -267,6 +292,7 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<sim::Run
   }
   j["runs"] = std::move(rs);
   j["lqr"] = ctx.lqr ? lqr_json(*ctx.lqr) : json(nullptr);
+  if (ctx.scenario != nullptr && ctx.scenario->mdp) j["finite_mdp"] = finite_mdp_json(*ctx.scenario);
   j["importance"] = importance_json(cfg, ctx.importance);
   if (!ctx.extra.is_null()) j["extra"] = ctx.extra;
   return j;

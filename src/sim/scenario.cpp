@@ -1,5 +1,8 @@
 #include "fdpe/sim/scenario.hpp"
 
+#include <algorithm>
+#include <cmath>
+
 #include "fdpe/core/errors.hpp"
 
 namespace fdpe::sim {
@@ -9,6 +12,41 @@ bool any_fast_diffusion(const config::Config& cfg) {
   for (const auto& r : cfg.algorithm.runs)
     if (core::uses_exact_diffusion(r.kind)) return true;
   return false;
+}
+
+/// The network's data must reach every feature (C = sum_k tau_k C_k nonsingular), else the
+/// problem has no unique solution: refused with the features and states no agent visits.
+void check_identifiable(const core::FiniteMdp& mdp, const std::vector<core::RawDataset>& raw, const core::Estimates& net) {
+  const core::Conditioning c = core::conditioning(net);
+  if (c.max_eig_C > 0 && c.min_eig_C > 1e-12 * c.max_eig_C) return;
+  std::vector<bool> seen(static_cast<std::size_t>(mdp.S()), false);
+  for (const auto& r : raw)
+    for (double s : r.states) seen[static_cast<std::size_t>(s)] = true;
+  std::string unseen;
+  int count = 0;
+  for (int s = 0; s < mdp.S(); ++s)
+    if (!seen[static_cast<std::size_t>(s)] && ++count <= 8) unseen += (unseen.empty() ? "" : ", ") + std::to_string(s);
+  throw core::InvalidArgument(
+      "scenario finite_mdp is not identifiable from the network's data: C = sum_k tau_k C_k has rank " +
+      std::to_string(c.rank_C) + " of " + std::to_string(mdp.M()) + " (" + std::to_string(count) +
+      " states no agent visits" + (count > 0 ? ": " + unseen + (count > 8 ? ", ..." : "") : "") +
+      "); give more agents, more regions' coverage (scenario.mdp.regions <= swarm.agents) or longer episodes");
+}
+
+LoneAgent lone_agent(const core::FiniteMdp& mdp, const core::RawDataset& raw, const core::LocalDataset& data,
+                     core::Regulariser U) {
+  LoneAgent a;
+  a.agent = raw.agent;
+  a.conditioning = core::conditioning(core::local_estimates(data, U));
+  std::vector<bool> seen(static_cast<std::size_t>(mdp.S()), false);
+  for (double s : raw.states) seen[static_cast<std::size_t>(s)] = true;
+  for (bool b : seen) a.states_seen += b ? 1 : 0;
+  for (int i = 0; i < mdp.M(); ++i) {
+    bool any = false;
+    for (int n = 0; n < data.size() && !any; ++n) any = data.x[static_cast<std::size_t>(n) * mdp.M() + i] != 0.0;
+    a.features_seen += any ? 1 : 0;
+  }
+  return a;
 }
 }  // namespace
 
@@ -53,11 +91,43 @@ core::AlgorithmParams algorithm_params(const config::Config& cfg, const config::
   return a;
 }
 
-AgentData build_agent_data(const config::Config& cfg, const core::LqrSolution& lqr, const core::RawDataset& raw) {
+int Model::features() const { return mdp ? mdp->M() : static_cast<int>(lqr.theta_o.size()); }
+
+Model build_model(const config::Config& cfg) {
+  Model m;
+  m.kind = cfg.scenario.kind;
+  if (m.kind == config::ScenarioKind::kAuvLqr) {
+    m.lqr = core::solve_auv_lqr(cfg.scenario.auv);
+  } else {
+    m.mdp = std::make_shared<const core::FiniteMdp>(core::make_finite_mdp(cfg.scenario.mdp, cfg.swarm.seed));
+  }
+  return m;
+}
+
+core::RawDataset generate_dataset(const config::Config& cfg, const Model& model, int agent) {
+  if (model.mdp) return core::generate_finite_mdp_dataset(*model.mdp, cfg.swarm.seed, agent);
+  return core::generate_auv_dataset(cfg.scenario.auv, model.lqr, cfg.swarm.seed, agent);
+}
+
+AgentData build_agent_data(const config::Config& cfg, const Model& model, const core::RawDataset& raw) {
   AgentData a;
-  auto data = std::make_shared<core::LocalDataset>(core::auv_features(
-      cfg.scenario.auv, lqr, raw, cfg.scenario.importance, &a.importance, cfg.scenario.ess_warn_fraction));
-  a.data = std::move(data);
+  if (model.mdp) {
+    a.data = std::make_shared<core::LocalDataset>(core::finite_mdp_features(*model.mdp, raw));
+    double sum = 0.0, sum2 = 0.0, lo = INFINITY, hi = -INFINITY;
+    for (double xi : a.data->xi) {
+      sum += xi;
+      sum2 += xi * xi;
+      lo = std::min(lo, std::log(xi));
+      hi = std::max(hi, std::log(xi));
+    }
+    a.importance.min_log_xi = lo;
+    a.importance.max_log_xi = hi;
+    a.importance.effective_sample_size = sum2 > 0 ? sum * sum / sum2 : 0.0;
+    a.importance.collapsed = a.importance.effective_sample_size < cfg.scenario.ess_warn_fraction * raw.size();
+    return a;
+  }
+  a.data = std::make_shared<core::LocalDataset>(core::auv_features(
+      cfg.scenario.auv, model.lqr, raw, cfg.scenario.importance, &a.importance, cfg.scenario.ess_warn_fraction));
   return a;
 }
 
@@ -66,13 +136,13 @@ int Scenario::J() const { return agents.empty() ? 0 : agents.front().data->size(
 Scenario build_scenario(const config::Config& cfg) {
   Scenario sc;
   sc.net = build_network(cfg);
-  sc.lqr = core::solve_auv_lqr(cfg.scenario.auv);
+  sc.model = build_model(cfg);
   const int K = cfg.swarm.agents;
   sc.raw.reserve(static_cast<std::size_t>(K));
   sc.agents.reserve(static_cast<std::size_t>(K));
   for (int k = 0; k < K; ++k) {
-    sc.raw.push_back(core::generate_auv_dataset(cfg.scenario.auv, sc.lqr, cfg.swarm.seed, k));
-    sc.agents.push_back(build_agent_data(cfg, sc.lqr, sc.raw.back()));
+    sc.raw.push_back(generate_dataset(cfg, sc.model, k));
+    sc.agents.push_back(build_agent_data(cfg, sc.model, sc.raw.back()));
   }
   const int M = sc.agents.front().data->M;
   sc.problem = problem_spec(cfg, M);
@@ -84,8 +154,17 @@ Scenario build_scenario(const config::Config& cfg) {
   for (const auto& a : sc.agents) ds.push_back(*a.data);
   sc.tau.assign(static_cast<std::size_t>(K), cfg.q() * J);
   sc.estimates = core::network_estimates(ds, sc.tau, cfg.algorithm.U);
+  if (sc.model.mdp) {
+    check_identifiable(*sc.model.mdp, sc.raw, sc.estimates);
+    sc.mdp = core::solve_finite_mdp(*sc.model.mdp, cfg.swarm.seed, sc.tau, cfg.algorithm.eta, cfg.algorithm.U,
+                                    sc.problem.theta_prior);
+    sc.theta_o = sc.mdp->theta_o;
+    for (int k = 0; k < K; ++k) sc.lone.push_back(lone_agent(*sc.model.mdp, sc.raw[static_cast<std::size_t>(k)],
+                                                             ds[static_cast<std::size_t>(k)], cfg.algorithm.U));
+  } else {
+    sc.theta_o = sc.model.lqr.theta_o;
+  }
   sc.empirical = core::solve_saddle_point(sc.estimates, cfg.algorithm.eta, sc.problem.theta_prior);
-  sc.theta_o = sc.lqr.theta_o;
   return sc;
 }
 

@@ -1,6 +1,9 @@
 #include "fdpe/sim/simulator.hpp"
 
+#include <algorithm>
 #include <chrono>
+#include <iomanip>
+#include <sstream>
 
 #include "fdpe/core/errors.hpp"
 
@@ -59,6 +62,62 @@ core::AgentRunner::Factory algorithm_factory(const config::Config& cfg, std::vec
   };
 }
 
+double alone_step_scale(const Scenario& sc, int agent, core::Regulariser U) {
+  const core::Estimates own = core::local_estimates(*sc.agents[static_cast<std::size_t>(agent)].data, U);
+  const core::Estimates& net = sc.estimates;
+  const double w = net.weight > 0 ? net.weight : 1.0;
+  const Eigen::JacobiSVD<Eigen::MatrixXd> sC(net.C / w), sA(net.A / w), oC(own.C), oA(own.A);
+  double f = 1.0;
+  if (oC.singularValues()(0) > 0) f = std::min(f, sC.singularValues()(0) / oC.singularValues()(0));
+  if (oA.singularValues()(0) > 0) f = std::min(f, sA.singularValues()(0) / oA.singularValues()(0));
+  return f;
+}
+
+RunResult run_alone(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run, int agent,
+                    const core::StopToken& stop) {
+  core::ensure(agent >= 0 && agent < sc.K(), "run_alone: no agent " + std::to_string(agent));
+  const auto k = static_cast<std::size_t>(agent);
+  Scenario one;
+  one.net.graph = core::graph_from_edges(1, {});
+  one.net.L = Eigen::MatrixXd::Identity(1, 1);
+  one.model = sc.model;
+  one.raw = {sc.raw[k]};
+  one.agents = {sc.agents[k]};
+  one.tau = {sc.tau[k]};
+  one.problem = sc.problem;
+  one.estimates = sc.estimates;
+  one.empirical = sc.empirical;
+  one.theta_o = sc.theta_o;
+  one.minibatch = sc.minibatch;
+  config::Config c = cfg;
+  c.swarm.agents = 1;
+  c.algorithm.q = cfg.q();  // the network's step scaling, not auto = 1/1
+  config::RunConfig scaled = run;
+  const double f = alone_step_scale(sc, agent, cfg.algorithm.U);
+  scaled.steps.mu_theta *= f;
+  scaled.steps.mu_omega *= f;
+  RunResult r = run_simulation(one, c, scaled, 0, nullptr, stop);
+  r.name = run.name + " (agent " + std::to_string(agent) + " alone)";
+  return r;
+}
+
+bool detect_error_growth(RunResult& r, double growth) {
+  if (r.diverged || r.curve.empty() || !(r.curve.front().sq_emp_error > 0.0)) return false;
+  const double first = r.curve.front().sq_emp_error;
+  for (const EpochMetrics& m : r.curve) {
+    if (!(m.sq_emp_error > growth * first)) continue;
+    std::ostringstream why;
+    why << std::setprecision(3) << core::to_string(r.kind) << " diverged: its mean squared empirical error grew from " << first
+        << " at epoch 0 to " << m.sq_emp_error << " at epoch " << m.epoch << ", more than algorithm.divergence_growth = "
+        << growth << " times";
+    r.diverged = true;
+    r.diverged_epoch = m.epoch;
+    r.error = why.str();
+    return true;
+  }
+  return false;
+}
+
 RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run,
                          std::uint32_t /*run_index*/, Observer* observer, const core::StopToken& stop) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -103,6 +162,7 @@ RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const co
   if (!res.diverged && !stop.stop_requested())
     for (auto& r : runners) r.step();  // the end barrier: immediate too
   for (const auto& r : runners) res.final_theta.emplace_back(r.algorithm()->theta());
+  detect_error_growth(res, cfg.algorithm.divergence_growth);
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (observer) observer->on_run_end(res);
   return res;

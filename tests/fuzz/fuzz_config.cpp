@@ -15,7 +15,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const fdpe::config::Config cfg = fdpe::config::parse_config(text, "fuzz.yaml");
     (void)fdpe::config::canonical_text(cfg);
     (void)fdpe::config::state_dir_of(cfg, 0);
-    (void)fdpe::config::estimate_memory(cfg.swarm.agents, cfg.scenario.auv.samples);
+    (void)fdpe::config::estimate_memory(cfg.swarm.agents, cfg.scenario.samples());
     (void)cfg.theta_prior(3);
   } catch (const fdpe::config::ConfigError&) {
   }

@@ -47,7 +47,7 @@ inline const Identity& identity() {
     i.self.fingerprint = agent::fingerprint_of(config::canonical_text(i.cfg));
     i.schedule.runs = static_cast<std::uint32_t>(i.cfg.algorithm.runs.size());
     i.schedule.epochs = i.cfg.algorithm.epochs;
-    i.schedule.iterations = i.cfg.scenario.auv.samples / i.cfg.algorithm.minibatch;
+    i.schedule.iterations = i.cfg.scenario.samples() / i.cfg.algorithm.minibatch;
     return i;
   }();
   return id;

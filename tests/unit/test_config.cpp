@@ -442,6 +442,7 @@ const BadFile kBadFiles[] = {
     {"theta-prior-length.yaml", "2: algorithm.theta_prior must have exactly 3 entries for scenario auv_lqr (got 2)"},
     {"q-string.yaml", "2: algorithm.q must be a number > 0 or auto (got 'fast')"},
     {"non-finite.yaml", "2: algorithm.divergence_norm must be a finite number (got .inf)"},
+    {"divergence-growth.yaml", "2: algorithm.divergence_growth must be a number > 1 (got 1)"},
     {"domain-range.yaml", "2: dds.domain must be in 0..232 (got 233)"},
     {"heartbeat-zero.yaml", "3: dds.heartbeat_ms must be >= 1 (got 0)"},
     {"timeout-null.yaml", "2: dds.iteration_timeout_s must be a number (got null)"},
@@ -454,7 +455,15 @@ const BadFile kBadFiles[] = {
     {"inertia.yaml",
      "3: scenario.auv.I_z must be greater than scenario.auv.N_rdot (the effective inertia I_z - N_rdot must be > 0) "
      "(got I_z 0.5, N_rdot 0.7)"},
-    {"scenario-kind.yaml", "2: scenario.kind must be auv_lqr (got 'cartpole')"},
+    {"scenario-kind.yaml", "2: scenario.kind must be one of auv_lqr, finite_mdp (got 'cartpole')"},
+    {"mdp-tiles.yaml", "5: scenario.mdp.features must divide scenario.mdp.states for tiles (got features 5, states 24)"},
+    {"mdp-under-auv.yaml", "3: scenario.mdp is only allowed when scenario.kind is finite_mdp (got auv_lqr)"},
+    {"mdp-importance.yaml",
+     "3: scenario.importance is only allowed when scenario.kind is auv_lqr (finite_mdp always uses the exact weights) "
+     "(got 'exact')"},
+    {"mdp-episodes.yaml",
+     "3: scenario.samples must be a multiple of scenario.mdp.episode_length (an agent's data is whole episodes) (got "
+     "samples 62, episode_length 4)"},
     {"importance-unknown.yaml", "2: scenario.importance must be one of on_policy, exact (got 'weighted')"},
     {"samples-zero.yaml", "2: scenario.samples must be >= 1 (got 0)"},
     {"unknown-rule.yaml",

@@ -60,6 +60,92 @@ TEST(Simulator, PaperPresetDivergenceIsDetected) {
   EXPECT_EQ(static_cast<std::int64_t>(fd.curve.size()), fd.diverged_epoch + 1);  // what happened before
 }
 
+TEST(Simulator, ErrorGrowthMarksTheFirstEpochAboveTheFactor) {
+  sim::RunResult r;
+  r.kind = core::AlgorithmKind::kGtd2;
+  for (double e : {50.0, 60.0, 4e5, 6e5, 1e9}) {
+    sim::EpochMetrics m;
+    m.epoch = static_cast<std::int64_t>(r.curve.size());
+    m.sq_emp_error = e;
+    r.curve.push_back(m);
+  }
+  sim::RunResult kept = r;
+  EXPECT_FALSE(sim::detect_error_growth(kept, 1e8));  // 1e9 < 1e8 x 50
+  EXPECT_FALSE(kept.diverged);
+  ASSERT_TRUE(sim::detect_error_growth(r, 1e4));  // 4e5 < 5e5 < 6e5
+  EXPECT_TRUE(r.diverged);
+  EXPECT_EQ(r.diverged_epoch, 3);
+  EXPECT_EQ(r.error,
+            "gtd2 diverged: its mean squared empirical error grew from 50 at epoch 0 to 6e+05 at epoch 3, more than "
+            "algorithm.divergence_growth = 1e+04 times");
+  EXPECT_EQ(r.curve.size(), 5u);  // the curve stays whole
+  EXPECT_FALSE(sim::detect_error_growth(r, 1e4)) << "already diverged";
+}
+
+TEST(Simulator, ARunWhoseErrorExplodesBelowTheNormBoundIsReportedDiverged) {
+  // The paper's literal steps with the norm bound out of reach: the iterate stays finite for the
+  // epochs run, while the error grows by many orders of magnitude.
+  auto cfg = config::load_config(kConfigDir + "/auv-paper.yaml");
+  cfg.algorithm.epochs = 300;
+  const auto sc = sim::build_scenario(cfg);
+  const auto by_norm = sim::run_simulation(sc, cfg, run_named(cfg, "fast_diffusion"), 0);
+  ASSERT_TRUE(by_norm.diverged);
+  ASSERT_EQ(by_norm.error.find("divergence_growth"), std::string::npos) << "the norm bound fires first by default";
+  cfg.algorithm.divergence_norm = 1e300;
+  cfg.algorithm.epochs = by_norm.diverged_epoch + 1;
+  const auto fd = sim::run_simulation(sc, cfg, run_named(cfg, "fast_diffusion"), 0);
+  ASSERT_TRUE(fd.diverged) << "squared error " << fd.curve.back().sq_emp_error << " from " << fd.curve.front().sq_emp_error;
+  EXPECT_NE(fd.error.find("algorithm.divergence_growth"), std::string::npos) << fd.error;
+  EXPECT_LE(fd.diverged_epoch, by_norm.diverged_epoch);
+  EXPECT_EQ(static_cast<std::int64_t>(fd.curve.size()), cfg.algorithm.epochs + 1);  // ran to the end
+  EXPECT_GT(fd.curve[static_cast<std::size_t>(fd.diverged_epoch)].sq_emp_error,
+            cfg.algorithm.divergence_growth * fd.curve.front().sq_emp_error);
+}
+
+TEST(Simulator, MdpRegionsTheNetworkConvergesWhereNoAgentAloneCan) {
+  auto cfg = config::load_config(kConfigDir + "/mdp-regions.yaml");
+  cfg.algorithm.epochs = 60;
+  const auto sc = sim::build_scenario(cfg);
+  ASSERT_TRUE(sc.mdp.has_value());
+  EXPECT_LT(sc.mdp->bellman_residual, 1e-12);
+  // The network: linear convergence to theta_emp, and theta_emp close to theta_o.
+  const auto run = run_named(cfg, "fast_diffusion");
+  const auto fd = sim::run_simulation(sc, cfg, run, 0);
+  ASSERT_FALSE(fd.diverged) << fd.error;
+  EXPECT_LT(fd.curve.back().sq_emp_error, 1e-15 * fd.curve.front().sq_emp_error);
+  for (std::size_t e = 10; e <= 40; e += 10)
+    EXPECT_LT(fd.curve[e].sq_emp_error, 0.05 * fd.curve[e - 10].sq_emp_error) << "epoch " << e;
+  const double target = sc.theta_o.squaredNorm();
+  EXPECT_LT((sc.empirical.theta - sc.theta_o).squaredNorm(), 0.01 * target);
+  // No agent sees every state, and each one's own problem is singular.
+  ASSERT_EQ(sc.lone.size(), 12u);
+  for (const auto& a : sc.lone) {
+    EXPECT_LT(a.states_seen, sc.model.mdp->S()) << "agent " << a.agent;
+    EXPECT_FALSE(a.conditioning.well_posed()) << "agent " << a.agent;
+  }
+  // Alone, each agent ends far from theta_o: at least 10 x the network's error.
+  const double network = fd.curve.back().sq_error;
+  for (int k : {0, 5, 11}) {
+    const auto alone = sim::run_alone(sc, cfg, run, k);
+    ASSERT_FALSE(alone.diverged) << alone.error;
+    EXPECT_GT((alone.final_theta.front() - sc.theta_o).squaredNorm(), 10 * network) << "agent " << k;
+  }
+}
+
+TEST(Simulator, AFiniteMdpWhoseDataMissesFeaturesIsRefusedWithTheStatesNobodyVisits) {
+  auto cfg = config::load_config(kConfigDir + "/mdp-regions.yaml");
+  cfg.swarm.agents = 3;  // regions 3..5 have no agent
+  cfg.topology.radius = 1.5;
+  try {
+    sim::build_scenario(cfg);
+    FAIL() << "built";
+  } catch (const core::InvalidArgument& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("scenario finite_mdp is not identifiable from the network's data"), std::string::npos) << m;
+    EXPECT_NE(m.find("states no agent visits"), std::string::npos) << m;
+  }
+}
+
 TEST(Simulator, SameSeedSameBitsDifferentSeedDifferentBits) {
   auto cfg = config::load_config(kConfigDir + "/small.yaml");
   cfg.algorithm.epochs = 20;

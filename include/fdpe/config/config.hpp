@@ -11,6 +11,7 @@
 
 #include "fdpe/core/algorithm.hpp"
 #include "fdpe/core/auv_lqr.hpp"
+#include "fdpe/core/finite_mdp.hpp"
 #include "fdpe/core/problem.hpp"
 #include "fdpe/core/topology.hpp"
 
@@ -38,11 +39,19 @@ struct TopologyConfig {
   std::vector<double> weights;            ///< explicit, optional: one weight per edge (else `rule`)
 };
 
+enum class ScenarioKind { kAuvLqr, kFiniteMdp };
+std::string to_string(ScenarioKind k);  ///< "auv_lqr" | "finite_mdp"
+
 struct ScenarioConfig {
-  std::string kind = "auv_lqr";           ///< only auv_lqr for now
-  core::AuvParams auv;                    ///< `samples` is N; other constants overridable
+  ScenarioKind kind = ScenarioKind::kAuvLqr;
+  core::AuvParams auv;                    ///< auv_lqr; `samples` holds N for every kind (samples())
+  core::FiniteMdpParams mdp;              ///< finite_mdp; its `samples` mirrors N
   core::ImportanceMode importance = core::ImportanceMode::kOnPolicy;
   double ess_warn_fraction = 0.1;         ///< warn when ESS < fraction * N (exact mode), in (0, 1]
+  int samples() const { return auv.samples; }  ///< N, transitions per agent
+  double gamma() const { return kind == ScenarioKind::kAuvLqr ? auv.gamma : mdp.gamma; }
+  /// The feature dimension M: 3 for auv_lqr, scenario.mdp.features for finite_mdp.
+  int features() const;
 };
 
 struct RunConfig {
@@ -61,6 +70,11 @@ struct AlgorithmConfig {
   core::InitialPoint init = core::InitialPoint::kZeros;
   double init_scale = 1.0;
   double divergence_norm = 1e8;           ///< > 0
+  /// > 1. A run whose mean squared empirical error at an epoch end exceeds this many times its
+  /// value at epoch 0 is reported diverged (sim::detect_error_growth), even while every iterate
+  /// stays below divergence_norm. A verdict on the recorded curve: the agents do not use it, so it
+  /// is not part of the configuration's canonical text.
+  double divergence_growth = 1e4;
   std::vector<RunConfig> runs;            ///< at least one; default: the three algorithms
 };
 
@@ -69,6 +83,9 @@ struct OutputConfig {
   bool export_dataset = true;             ///< write dataset/ and combination matrix
   bool plot = true;                       ///< write figure1.png with gnuplot
   bool progress = true;                   ///< terminal progress display
+  /// fdpe-sim also runs each agent alone on its own data (the first Fast Diffusion run), and
+  /// writes alone.csv and alone.png next to the network's results (docs/outputs.md).
+  bool alone = false;
 };
 
 struct AgentConfig {

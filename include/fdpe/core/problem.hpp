@@ -85,6 +85,13 @@ struct SaddlePoint {
 };
 SaddlePoint solve_saddle_point(const Estimates& est, double eta, const Eigen::VectorXd& theta_prior);
 
+/// The same with C's pseudo-inverse, for a C that may be singular (an agent alone whose data
+/// misses some features): theta = (A^T C^+ A + eta U)^-1 (eta U theta_prior + A^T C^+ b),
+/// omega = C^+ (b - A theta). Where b - A theta lies in C's range (tile features: the rows of a
+/// feature no sample has are zero) this is where the iterations go from omega = 0: omega never
+/// leaves C's range. Equals solve_saddle_point for an invertible C.
+SaddlePoint solve_saddle_point_pinv(const Estimates& est, double eta, const Eigen::VectorXd& theta_prior);
+
 /// sum_n w beta_n(psi) over one agent's data (dense evaluation, for tests and checks).
 Eigen::VectorXd full_gradient(const LocalDataset& data, const ProblemSpec& spec, const Eigen::VectorXd& psi);
 

@@ -17,6 +17,7 @@ enum class StreamPurpose : std::uint64_t {
   kData = 2,
   kPermutation = 3,
   kInitialPoint = 4,
+  kModel = 5,  ///< a scenario's shared model (finite MDP: rewards, target policy, features)
 };
 
 /// SplitMix64 step: used for seeding and for mixing stream identifiers.

@@ -1,7 +1,7 @@
 #pragma once
 // Trajectory I/O: the data generator publishes each agent's raw experience once, keyed by agent
 // id, RELIABLE + TRANSIENT_LOCAL, so agents that start late still receive theirs.
-// Topic "fdpe_trajectory"; wire bounds: behaviour <= 64 values, each of states, actions,
+// Topic "fdpe_trajectory"; wire bounds: behaviour <= 4096 values, each of states, actions,
 // rewards and next_states <= 200000 values.
 #include <atomic>
 #include <map>

@@ -11,6 +11,7 @@
 // Thread safety: the functions share no state; concurrent calls are safe when they write to
 // different paths.
 #include <Eigen/Dense>
+#include <cmath>
 #include <cstdint>
 #include <filesystem>
 #include <nlohmann/json.hpp>
@@ -117,5 +118,34 @@ std::string double_hex(double v);
 double double_from_hex(const std::string& hex);
 /// v printed with %.17g.
 std::string format_double(double v);
+
+/// fdpe-sim's lone-agent comparison (output.alone): the network's run and each agent's run on
+/// its own data (sim::run_alone), agent k's at position k.
+struct AloneComparison {
+  const sim::RunResult* network = nullptr;
+  std::vector<sim::RunResult> alone;
+};
+/// One agent's row: its data's reach (finite_mdp only, else -1), its own A_k and C_k, and the
+/// final squared distance to theta_o of its lone theta and of its theta in the network.
+struct AloneRow {
+  int agent = 0;
+  int states_seen = -1, features_seen = -1;
+  core::Conditioning conditioning;
+  bool diverged = false;
+  double step_scale = 1.0;  ///< sim::alone_step_scale
+  double alone_sq_error = NAN, alone_sq_emp_error = NAN, network_sq_error = NAN;
+  /// ||theta_k - theta_o||^2 of its own regularised problem's solution (core::solve_saddle_point_pinv)
+  double own_solution_sq_error = NAN;
+};
+std::vector<AloneRow> alone_rows(const sim::Scenario& sc, const config::Config& cfg, const AloneComparison& c);
+/// alone.csv: one row per agent (docs/outputs.md); cond_C, cond_A are max/min (inf if singular).
+void write_alone_csv(const std::filesystem::path& path, const std::vector<AloneRow>& rows);
+/// The rows for summary.json ("extra": {"alone": [...]}), non-finite values as null.
+nlohmann::json alone_json(const std::vector<AloneRow>& rows);
+/// dir/alone.png (and alone.gp, alone_*.dat, alone.log): ||theta - theta_o||^2 per epoch of the
+/// network (mean over agents) and of each agent alone, log y. Returns false with one line in
+/// *message when gnuplot fails; never throws.
+bool plot_alone(const std::filesystem::path& dir, const AloneComparison& c, const std::string& title,
+                std::string* message, const PlotOptions& opts = {});
 
 }  // namespace fdpe::report

@@ -3,11 +3,13 @@
 // The simulator, the data generator and the agents all call these, so they agree bit for bit.
 #include <Eigen/Dense>
 #include <memory>
+#include <optional>
 #include <vector>
 
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/algorithm.hpp"
 #include "fdpe/core/auv_lqr.hpp"
+#include "fdpe/core/finite_mdp.hpp"
 #include "fdpe/core/problem.hpp"
 #include "fdpe/core/topology.hpp"
 
@@ -24,24 +26,48 @@ struct Network {
 /// Throws core::TopologyError with a one-line message.
 Network build_network(const config::Config& cfg);
 
+/// The scenario's model, from the configuration alone (no data): every process derives it.
+struct Model {
+  config::ScenarioKind kind = config::ScenarioKind::kAuvLqr;
+  core::LqrSolution lqr;                       ///< auv_lqr only
+  std::shared_ptr<const core::FiniteMdp> mdp;  ///< finite_mdp only
+  int features() const;                        ///< M
+};
+Model build_model(const config::Config& cfg);
+
+/// Agent k's raw data, drawn from its own stream (seed, k, kData).
+core::RawDataset generate_dataset(const config::Config& cfg, const Model& model, int agent);
+
 /// Features, importance weights and diagnostics of one agent from its raw data.
 struct AgentData {
   std::shared_ptr<const core::LocalDataset> data;
   core::ImportanceDiagnostics importance;
 };
-AgentData build_agent_data(const config::Config& cfg, const core::LqrSolution& lqr, const core::RawDataset& raw);
+AgentData build_agent_data(const config::Config& cfg, const Model& model, const core::RawDataset& raw);
 
-/// The whole scenario for in-process runs and for the data generator.
+/// finite_mdp: how one agent's own empirical problem compares with the network's.
+struct LoneAgent {
+  int agent = 0;
+  core::Conditioning conditioning;  ///< of its own A_k, C_k
+  int states_seen = 0;              ///< distinct states in its data
+  int features_seen = 0;            ///< features nonzero somewhere in its data
+};
+
+/// The whole scenario for in-process runs and for the data generator. finite_mdp: throws
+/// core::InvalidArgument with a one-line message when the network's data does not identify the
+/// problem (its C = sum_k tau_k C_k is singular: some feature no agent's data reaches).
 struct Scenario {
   Network net;
-  core::LqrSolution lqr;
+  Model model;
   std::vector<core::RawDataset> raw;
   std::vector<AgentData> agents;
   std::vector<double> tau;      ///< tau_k = q_k * J
   core::ProblemSpec problem;
   core::Estimates estimates;    ///< network A, b, C, U
   core::SaddlePoint empirical;  ///< theta_emp, omega_emp (eq. 36)
-  Eigen::VectorXd theta_o;      ///< true value parameters (AUV: [W11, W22, 2 W12])
+  Eigen::VectorXd theta_o;      ///< true value parameters (AUV: [W11, W22, 2 W12]; MDP: eq. 11 under D^M)
+  std::optional<core::MdpSolution> mdp;  ///< finite_mdp: v_pi, D^M and the expected A, b, C
+  std::vector<LoneAgent> lone;  ///< finite_mdp: each agent's own problem (empty for auv_lqr)
   int minibatch = 1;    ///< B
   int K() const { return net.graph.num_agents; }
   int J() const;                ///< N / B

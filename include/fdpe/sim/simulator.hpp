@@ -38,6 +38,26 @@ struct RunResult {
   double seconds = 0.0;                     ///< wall time of the run
 };
 
+/// Agent `agent` alone: the same run on its own data only, a network of one (L = [1]), with the
+/// network's q and its steps times alone_step_scale(). Its curve measures the distance to the
+/// network's theta_o and theta_emp, so it shows what cooperation adds. Its minibatch orders come
+/// from stream (seed, 0, kPermutation), as every single-agent run's. The growth rule applies as
+/// to any run.
+RunResult run_alone(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run, int agent,
+                    const core::StopToken& stop = {});
+/// The factor run_alone applies to the steps: min(1, ||C|| / ||C_k||, ||A|| / ||A_k||) with the
+/// network's C and A per unit of tau (spectral norms). An agent's own curvature is larger than
+/// the network's average where its data is concentrated on few features, and the network's steps
+/// would make it diverge: the comparison is then about the problem, not about the step.
+double alone_step_scale(const Scenario& sc, int agent, core::Regulariser U);
+
+/// The growth rule of algorithm.divergence_growth: a run not already diverged whose mean squared
+/// empirical error at some epoch end exceeds `growth` times its value at epoch 0 (when that is
+/// > 0) is marked diverged at the first such epoch, with a one-line reason in `error`. Its curve
+/// and final thetas stay as recorded. Returns whether it marked the run. The simulator and
+/// fdpe-swarm apply it to the same curve, so they agree.
+bool detect_error_growth(RunResult& r, double growth);
+
 /// Watches the loop; does the I/O so the loop itself does none.
 class Observer {
  public:
