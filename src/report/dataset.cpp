@@ -167,7 +167,7 @@ std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& d
   meta["run_id"] = cfg.swarm.run_id;
   meta["seed"] = cfg.swarm.seed;
   if (cfg.topology.kind == "random_geometric") meta["topology_seed"] = cfg.topology.seed.value_or(cfg.swarm.seed);
-  meta["scenario"] = cfg.scenario.kind;
+  meta["scenario"] = config::to_string(cfg.scenario.kind);
   meta["K"] = K;
   meta["N"] = d0.size();
   meta["M"] = M;
@@ -180,7 +180,9 @@ std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& d
   meta["eta"] = sc.problem.eta;
   meta["eta_text"] = format_double(sc.problem.eta);
   meta["U"] = sc.problem.U == core::Regulariser::kIdentity ? "identity" : "C";
-  meta["importance"] = cfg.scenario.importance == core::ImportanceMode::kExact ? "exact" : "on_policy";
+  meta["importance"] = cfg.scenario.kind == config::ScenarioKind::kFiniteMdp || cfg.scenario.importance == core::ImportanceMode::kExact
+                           ? "exact"
+                           : "on_policy";
   meta["q"] = cfg.q();
   meta["q_text"] = format_double(cfg.q());
   json tau = json::array(), tau_text = json::array();

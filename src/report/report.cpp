@@ -72,7 +72,7 @@ json lqr_json(const core::LqrSolution& l) {
 
 json importance_json(const config::Config& cfg, const std::vector<core::ImportanceDiagnostics>& diags) {
   json j;
-  j["mode"] = importance_name(cfg.scenario.importance);
+  j["mode"] = cfg.scenario.kind == config::ScenarioKind::kFiniteMdp ? std::string("exact") : importance_name(cfg.scenario.importance);
   j["ess_warn_fraction"] = cfg.scenario.ess_warn_fraction;
   j["agents"] = diags.size();
   if (diags.empty()) return j;
@@ -262,7 +262,7 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<sim::Run
   j["format"] = "fdpe-summary/1";
   j["run_id"] = cfg.swarm.run_id;
   j["config_source"] = cfg.source;
-  j["scenario"] = cfg.scenario.kind;
+  j["scenario"] = config::to_string(cfg.scenario.kind);
   j["K"] = cfg.swarm.agents;
   j["N"] = N;
   j["B"] = B;

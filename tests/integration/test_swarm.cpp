@@ -156,6 +156,23 @@ TEST(SwarmLockstep, EveryAgentEqualsTheSimulatorForEveryAlgorithm) {
   fs::remove_all(s.dir);
 }
 
+// scenario finite_mdp (config/mdp-regions.yaml, fewer samples and epochs): the behaviour tables
+// travel in the trajectories, the agents rebuild the MDP from the seed, same bits for every run.
+TEST(SwarmFiniteMdp, EveryAgentEqualsTheSimulatorForEveryAlgorithm) {
+  test::SmallSwarmOptions o;
+  o.base = "mdp-regions.yaml";
+  o.set = {{"samples", "100"}};
+  const Swarm s = test::make_small_swarm("fdpe", "mdp12", 12, 4, 37, o);
+  ASSERT_EQ(s.cfg.scenario.kind, config::ScenarioKind::kFiniteMdp);
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
+                      log_of(s, "swarm.err"));
+  ASSERT_EQ(swarm.wait(600), 0) << swarm.out() << swarm.err();
+  expect_bit_identical_to_simulator(s);
+  expect_matched_exactly_degree(s);
+  EXPECT_TRUE(fs::exists(s.dir / "results" / "dataset" / "features.csv"));
+  fs::remove_all(s.dir);
+}
+
 TEST(SwarmStartOrder, AgentsBeforeDatagenAndDatagenBeforeAgentsGiveTheSameBits) {
   for (const bool agents_first : {true, false}) {
     SCOPED_TRACE(agents_first ? "agents first" : "datagen first");

@@ -10,6 +10,8 @@
 #include <regex>
 #include <stdexcept>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "fdpe/config/config.hpp"
 #include "fdpe/report/agent_results.hpp"
@@ -33,10 +35,14 @@ struct SmallSwarm {
 struct SmallSwarmOptions {
   bool only_fast_diffusion = false;  ///< drop small.yaml's gtd2 and alg2 runs
   std::string append;                ///< appended to the YAML (small.yaml ends inside `dds:`)
+  std::string base = "small.yaml";   ///< the preset copied (it must end inside `dds:` to append)
+  std::vector<std::pair<std::string, std::string>> set;  ///< more keys to replace: (key, value)
+  SmallSwarmOptions() = default;
+  SmallSwarmOptions(bool only_fd, std::string appended) : only_fast_diffusion(only_fd), append(std::move(appended)) {}
 };
 
-/// Writes <tmp>/<prefix>-<name>-<pid>/swarm.yaml from FDPE_CONFIG_DIR/small.yaml and loads it.
-/// Throws std::runtime_error if small.yaml lacks a key that this edits.
+/// Writes <tmp>/<prefix>-<name>-<pid>/swarm.yaml from FDPE_CONFIG_DIR/<o.base> (small.yaml) and
+/// loads it. Throws std::runtime_error if the preset lacks a key that this edits.
 inline SmallSwarm make_small_swarm(const std::string& prefix, const std::string& name, int K, int epochs,
                                    int domain_salt, const SmallSwarmOptions& o = {}) {
   namespace fs = std::filesystem;
@@ -45,10 +51,10 @@ inline SmallSwarm make_small_swarm(const std::string& prefix, const std::string&
   s.dir = fs::temp_directory_path() / (prefix + "-" + name + "-" + std::to_string(getpid()));
   fs::remove_all(s.dir);
   fs::create_directories(s.dir);
-  std::string text = Process::slurp(config_dir + "/small.yaml");
+  std::string text = Process::slurp(config_dir + "/" + o.base);
   auto set = [&](const std::string& key_regex, const std::string& value) {
     const std::regex re("(\n *" + key_regex + ": *)[^ #\n]+");
-    if (!std::regex_search(text, re)) throw std::runtime_error("small.yaml has no key " + key_regex);
+    if (!std::regex_search(text, re)) throw std::runtime_error(o.base + " has no key " + key_regex);
     text = std::regex_replace(text, re, "$01" + value, std::regex_constants::format_first_only);
   };
   set("agents", std::to_string(K));
@@ -57,6 +63,7 @@ inline SmallSwarm make_small_swarm(const std::string& prefix, const std::string&
   set("dir", s.results().string());
   set("domain", std::to_string(unique_domain(domain_salt)));
   set("profiles", config_dir + "/dds/fdpe-profiles.xml");
+  for (const auto& [key, value] : o.set) set(key, value);
   if (o.only_fast_diffusion) {
     const std::regex runs("\n    - name: gtd2[\\s\\S]*?(\noutput:)");
     if (!std::regex_search(text, runs)) throw std::runtime_error("small.yaml has no gtd2 run before output:");
@@ -82,7 +89,8 @@ inline void expect_bit_identical_to_simulator(const SmallSwarm& s) {
       ASSERT_EQ(res.runs[r].name, s.cfg.algorithm.runs[r].name);
       ASSERT_EQ(res.runs[r].epochs_completed(), s.cfg.algorithm.epochs) << "agent " << k;
       const auto& th = res.runs[r].theta_per_epoch.back();
-      for (int m = 0; m < 3; ++m)
+      ASSERT_EQ(static_cast<Eigen::Index>(th.size()), ref.final_theta[static_cast<std::size_t>(k)].size());
+      for (int m = 0; m < static_cast<int>(th.size()); ++m)
         EXPECT_EQ(report::double_hex(th[static_cast<std::size_t>(m)]),
                   report::double_hex(ref.final_theta[static_cast<std::size_t>(k)](m)))
             << res.runs[r].name << " agent " << k << " theta_" << m;

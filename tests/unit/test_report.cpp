@@ -479,6 +479,28 @@ TEST(ReportCheckScript, AgreesOnRandomGeometricWithUEqualsC) {
   EXPECT_EQ(run_check_script(tmp.path() / "dataset", "--quiet"), 0);
 }
 
+TEST(ReportCheckScript, AgreesOnAFiniteMdpWithRandomFeaturesAndUEqualsC) {
+  TempDir tmp;
+  auto cfg = fdpe::config::load_config(std::string(FDPE_CONFIG_DIR) + "/mdp-regions.yaml");
+  cfg.swarm.agents = 8;
+  cfg.topology.radius = 0.6;
+  cfg.scenario.auv.samples = cfg.scenario.mdp.samples = 200;
+  cfg.scenario.mdp.states = 40;
+  cfg.scenario.mdp.features = 7;
+  cfg.scenario.mdp.feature_kind = fdpe::core::MdpFeatures::kRandom;
+  cfg.scenario.mdp.regions = 4;
+  cfg.algorithm.U = fdpe::core::Regulariser::kC;
+  cfg.algorithm.q = 0.05;
+  const auto sc = fdpe::sim::build_scenario(cfg);
+  fdpe::report::export_dataset(tmp.path(), cfg, sc);
+  const json meta = read_json(tmp.path() / "dataset" / "meta.json");
+  EXPECT_EQ(meta["scenario"], "finite_mdp");
+  EXPECT_EQ(meta["importance"], "exact");
+  ASSERT_TRUE(meta.contains("finite_mdp"));
+  EXPECT_EQ(meta["finite_mdp"]["X"].size(), 40u);
+  EXPECT_EQ(run_check_script(tmp.path(), "--quiet"), 0);
+}
+
 TEST(ReportCheckScript, DetectsATamperedThetaEmp) {
   TempDir tmp;
   const auto cfg = small_config(true);

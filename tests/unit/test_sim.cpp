@@ -5,6 +5,8 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
+#include <nlohmann/json.hpp>
 
 #include "fdpe/core/errors.hpp"
 
@@ -190,6 +192,42 @@ TEST(Simulator, TopologyErrorsAreOneLine) {
     EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos);
     EXPECT_NE(std::string(e.what()).find("in 3 attempts"), std::string::npos) << e.what();
   }
+}
+
+TEST(SimCli, MdpRegionsPresetWritesTheLoneAgentTableAndFigure) {
+  const fs::path out = fs::temp_directory_path() / ("fdpe-sim-mdp-" + std::to_string(getpid()));
+  fs::remove_all(out);
+  test::Process p({FDPE_SIM_BIN, "--config", kConfigDir + "/mdp-regions.yaml", "--out", out.string(), "--epochs", "30",
+                   "--no-progress"},
+                  out.string() + ".out", out.string() + ".err");
+  ASSERT_EQ(p.wait(300), 0) << p.err();
+  for (const char* f : {"figure1.png", "alone.png", "alone.csv", "summary.json", "dataset/features.csv"})
+    EXPECT_TRUE(fs::exists(out / f)) << f;
+  EXPECT_NE(p.out().find("each agent alone"), std::string::npos) << p.out();
+  std::ifstream csv(out / "alone.csv");
+  std::string line;
+  std::getline(csv, line);
+  EXPECT_EQ(line.rfind("agent,states_seen,features_seen,rank_C,", 0), 0u) << line;
+  int rows = 0, ill_posed = 0;
+  while (std::getline(csv, line)) {
+    ++rows;
+    std::vector<std::string> cols;
+    std::stringstream ss(line);
+    for (std::string c; std::getline(ss, c, ',');) cols.push_back(c);
+    ASSERT_EQ(cols.size(), 13u) << line;
+    ill_posed += cols[6] == "false" ? 1 : 0;  // well_posed
+    EXPECT_EQ(cols[9], "false") << "agent " << cols[0] << " diverged alone";
+  }
+  EXPECT_EQ(rows, 12);
+  EXPECT_EQ(ill_posed, 12);
+  std::ifstream sj(out / "summary.json");
+  const auto summary = nlohmann::json::parse(sj);
+  EXPECT_EQ(summary["scenario"], "finite_mdp");
+  EXPECT_EQ(summary["extra"]["alone"].size(), 12u);
+  EXPECT_LT(summary["finite_mdp"]["bellman_residual"].get<double>(), 1e-12);
+  fs::remove_all(out);
+  fs::remove(out.string() + ".out");
+  fs::remove(out.string() + ".err");
 }
 
 TEST(SimCli, DefaultLikeRunWritesEveryOutputAndPaperPresetExitsWithTheDivergenceCode) {
