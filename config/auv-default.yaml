@@ -35,7 +35,8 @@ topology:
                           #   averaging   1/(1 + d_k) at agent k    NOT symmetric: refused with fast_diffusion
 
 scenario:
-  kind: auv_lqr           # one heading axis of an AUV under a noisy PD controller (the only scenario)
+  kind: auv_lqr           # one heading axis of an AUV under a noisy PD controller; finite_mdp is the
+                          # other scenario (config/mdp-regions.yaml, docs/config.md "scenario.mdp")
   samples: 60             # N: transitions recorded by each agent; integer >= 1
   importance: on_policy   # importance weights xi: on_policy sets xi = 1 (the documented choice here);
                           # exact uses the Gaussian likelihood ratio, which is degenerate for this plant
@@ -65,6 +66,8 @@ algorithm:
   init: zeros             # initial iterate psi = [theta; omega]: zeros or random (normal)
   init_scale: 1.0         # std of the random initial point (init: random only); > 0
   divergence_norm: 1.0e8  # a run whose max |psi| exceeds this at an epoch end is reported diverged; > 0
+  divergence_growth: 1.0e4  # a run whose mean squared empirical error grows past this many times its
+                          # epoch-0 value is reported diverged too, even below divergence_norm; > 1
   runs:                   # the algorithms compared, each on the same data, graph and minibatch order.
                           # Steps decay per epoch e as mu(e) = mu / (1 + decay * e).
     - name: fast_diffusion        # display name, unique (default: the algorithm)
@@ -89,6 +92,7 @@ output:
   export: true            # also write each agent's dataset and the combination matrix
   plot: true              # draw figure1.png with gnuplot
   progress: true          # show a progress display on the terminal
+  alone: false            # fdpe-sim: also run each agent alone on its own data (alone.csv, alone.png)
 
 dds:                      # used by fdpe-agent, fdpe-datagen and fdpe-swarm; ignored by fdpe-sim
   domain: 0               # DDS domain id; integer 0..232

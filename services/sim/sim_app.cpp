@@ -87,7 +87,7 @@ SimApp::SimApp(config::Config cfg, SimOptions opts) : cfg_(std::move(cfg)), opts
     cfg_.algorithm.runs = kept;
   }
   // All K agents live in this process: refuse what this host cannot hold before allocating it.
-  const double need = config::estimate_memory(cfg_.swarm.agents, cfg_.scenario.samples()).simulator_bytes;
+  const double need = config::estimate_memory(cfg_.swarm.agents, cfg_.scenario.samples(), cfg_.scenario.features()).simulator_bytes;
   const double have = static_cast<double>(::sysconf(_SC_PHYS_PAGES)) * static_cast<double>(::sysconf(_SC_PAGE_SIZE));
   if (have > 0 && need > have)
     throw config::ConfigError(cfg_.source + ": swarm.agents " + std::to_string(cfg_.swarm.agents) + " x scenario.samples " +
@@ -112,8 +112,11 @@ int SimApp::run() {
   if (collapsed > 0)
     runtime::log_warn("importance_collapse", {{"agents", collapsed},
                                               {"ess_warn_fraction", cfg_.scenario.ess_warn_fraction},
-                                              {"hint", "exact importance weights are degenerate here; "
-                                                       "scenario.importance: on_policy is the documented default"}});
+                                              {"hint", cfg_.scenario.kind == config::ScenarioKind::kAuvLqr
+                                                           ? "exact importance weights are degenerate here; "
+                                                             "scenario.importance: on_policy is the documented default"
+                                                           : "the behaviour policies are far from the target policy; "
+                                                             "narrow scenario.mdp.behaviour_min..behaviour_max"}});
   ProgressObserver progress(cfg_.output.progress);
   std::vector<sim::RunResult> results;
   bool diverged = false, stopped = false;

@@ -521,7 +521,12 @@ void parse_mdp(const Reader& r, const Field& f, core::FiniteMdpParams& p) {
                   {"states", "features", "feature_kind", "slip", "gamma", "regions", "episode_length", "target_min",
                    "target_max", "behaviour_min", "behaviour_max", "reward_scale"});
   if (auto g = m.get("states")) p.states = r.int32(*g, 3);
-  if (auto g = m.get("features")) p.features = r.int32(*g, 1);
+  if (auto g = m.get("features")) {
+    p.features = r.int32(*g, 1);
+    if (p.features > kMaxFeatures)
+      r.fail(*g, "must be at most " + std::to_string(kMaxFeatures) + ": a combine vector holds 2M <= " +
+                     std::to_string(2 * kMaxFeatures) + " values", std::to_string(p.features));
+  }
   if (auto g = m.get("feature_kind")) p.feature_kind = r.enumeration(*g, {"tiles", "random"}, core::parse_mdp_features);
   m.read("slip", p.slip, Bound::kNonNegative);
   m.read("gamma", p.gamma, Bound::kOpenUnit);
@@ -568,7 +573,6 @@ void parse_scenario(const Reader& r, const Field& f, ScenarioConfig& s, Location
   if (auto g = m.get("importance"); g && s.kind == ScenarioKind::kFiniteMdp)
     r.fail(*g, "is only allowed when scenario.kind is auv_lqr (finite_mdp always uses the exact weights)",
            squote(g->value.Scalar()));
-  s.mdp.samples = s.auv.samples;
 }
 
 std::vector<RunConfig> default_runs() {
@@ -767,7 +771,7 @@ void cross_check(const Reader& r, const Config& cfg, const Locations& loc) {
   // Sizes the DDS messages cannot carry, refused here rather than by a failed write or a
   // std::bad_alloc much later; the estimate says what they would have cost.
   const int K = cfg.swarm.agents;
-  const std::string need = format_bytes(estimate_memory(K, N).simulator_bytes);
+  const std::string need = format_bytes(estimate_memory(K, N, cfg.scenario.features()).simulator_bytes);
   if (K > kMaxAgents)
     r.fail(loc.agents ? loc.agents->line : 1, "swarm.agents",
            "must be at most " + std::to_string(kMaxAgents) + ": the DDS topics hold " + std::to_string(kMaxAgents) +
@@ -776,7 +780,8 @@ void cross_check(const Reader& r, const Config& cfg, const Locations& loc) {
   if (N > kMaxSamples)
     r.fail(loc.samples ? loc.samples->line : 1, "scenario.samples",
            "must be at most " + std::to_string(kMaxSamples) +
-               ": a trajectory message holds 200000 state values, 2 per transition (this swarm would need about " +
+               ": a trajectory message holds 200000 state values, 2 per transition for auv_lqr (this swarm would need "
+               "about " +
                need + ")",
            std::to_string(N));
   if (cfg.scenario.kind == ScenarioKind::kFiniteMdp && N % cfg.scenario.mdp.episode_length != 0)
@@ -994,12 +999,12 @@ std::string canonical_text(const Config& c) {
   return t;
 }
 
-MemoryEstimate estimate_memory(int agents, int samples) {
+MemoryEstimate estimate_memory(int agents, int samples, int features) {
   // Per transition: the raw sample (2 states, action, reward, 2 next states) and the feature
-  // form (x, x', d, r, xi, and the packed and paired layouts: 9M + 8 doubles for M = 3).
-  constexpr double kBytesPerTransition = (6 + 9 * 3 + 8) * sizeof(double);
+  // form (x, x', d, r, xi, and the packed and paired layouts: 9M + 8 doubles).
+  const double bytes_per_transition = (6.0 + 9.0 * features + 8.0) * sizeof(double);
   MemoryEstimate e;
-  e.agent_bytes = kBytesPerTransition * samples;
+  e.agent_bytes = bytes_per_transition * samples;
   e.simulator_bytes = e.agent_bytes * agents + 2.0 * sizeof(double) * agents * static_cast<double>(agents);
   return e;
 }

@@ -1,5 +1,6 @@
 #include "fdpe/core/finite_mdp.hpp"
 
+#include <Eigen/Sparse>
 #include <algorithm>
 #include <cmath>
 
@@ -25,6 +26,33 @@ void open_unit(const std::string& field, double v) {
   if (!(v > 0.0 && v < 1.0)) bad(field, "must be in (0, 1) (got " + num(v) + ")");
 }
 
+/// P(s -> s+1) under a policy that goes clockwise in s with probability right(s); the chain moves
+/// to s-1 otherwise (S >= 3: the two neighbours differ). The ring's chains are applied through
+/// this, in O(S), never as S x S matrices (S goes up to kMaxMdpStates).
+Eigen::VectorXd clockwise(const FiniteMdp& m, const Eigen::VectorXd& right) {
+  const double slip = m.params.slip;
+  return (right.array() * (1.0 - slip) + (1.0 - right.array()) * slip).matrix();
+}
+
+/// Row vector times the chain: out(s') = sum_s mu(s) P(s, s').
+Eigen::RowVectorXd after_step(const Eigen::RowVectorXd& mu, const Eigen::VectorXd& up) {
+  const int S = static_cast<int>(mu.size());
+  Eigen::RowVectorXd out = Eigen::RowVectorXd::Zero(S);
+  for (int s = 0; s < S; ++s) {
+    out((s + 1) % S) += mu(s) * up(s);
+    out((s + S - 1) % S) += mu(s) * (1.0 - up(s));
+  }
+  return out;
+}
+
+/// The chain times a matrix: (P Y)(s, :) = up(s) Y(s+1, :) + (1 - up(s)) Y(s-1, :).
+Eigen::MatrixXd chain_times(const Eigen::VectorXd& up, const Eigen::MatrixXd& Y) {
+  const int S = static_cast<int>(Y.rows());
+  Eigen::MatrixXd out(S, Y.cols());
+  for (int s = 0; s < S; ++s) out.row(s) = up(s) * Y.row((s + 1) % S) + (1.0 - up(s)) * Y.row((s + S - 1) % S);
+  return out;
+}
+
 }  // namespace
 
 MdpFeatures parse_mdp_features(const std::string& s) {
@@ -36,9 +64,11 @@ MdpFeatures parse_mdp_features(const std::string& s) {
 std::string to_string(MdpFeatures f) { return f == MdpFeatures::kTiles ? "tiles" : "random"; }
 
 void validate(const FiniteMdpParams& p) {
-  if (p.states < 3 || p.states > 4096) bad("states", "must be in 3..4096 (got " + std::to_string(p.states) + ")");
-  if (p.features < 1 || p.features > p.states)
-    bad("features", "must be in 1..states (" + std::to_string(p.states) + ") (got " + std::to_string(p.features) + ")");
+  if (p.states < 3 || p.states > kMaxMdpStates)
+    bad("states", "must be in 3.." + std::to_string(kMaxMdpStates) + " (got " + std::to_string(p.states) + ")");
+  if (p.features < 1 || p.features > std::min(p.states, kMaxMdpFeatures))
+    bad("features", "must be in 1..min(states, " + std::to_string(kMaxMdpFeatures) + ") (states " +
+                        std::to_string(p.states) + ") (got " + std::to_string(p.features) + ")");
   if (p.feature_kind == MdpFeatures::kTiles && p.states % p.features != 0)
     bad("features", "must divide scenario.mdp.states for tiles (got features " + std::to_string(p.features) +
                         ", states " + std::to_string(p.states) + ")");
@@ -49,10 +79,13 @@ void validate(const FiniteMdpParams& p) {
   if (p.episode_length < 1) bad("episode_length", "must be >= 1 (got " + std::to_string(p.episode_length) + ")");
   open_unit("target_min", p.target_min);
   open_unit("target_max", p.target_max);
-  if (p.target_min > p.target_max) bad("target_min", "must be <= scenario.mdp.target_max");
+  if (p.target_min > p.target_max)
+    bad("target_min", "must be <= scenario.mdp.target_max (got " + num(p.target_min) + " > " + num(p.target_max) + ")");
   open_unit("behaviour_min", p.behaviour_min);
   open_unit("behaviour_max", p.behaviour_max);
-  if (p.behaviour_min > p.behaviour_max) bad("behaviour_min", "must be <= scenario.mdp.behaviour_max");
+  if (p.behaviour_min > p.behaviour_max)
+    bad("behaviour_min",
+        "must be <= scenario.mdp.behaviour_max (got " + num(p.behaviour_min) + " > " + num(p.behaviour_max) + ")");
   if (!(p.reward_scale > 0.0 && std::isfinite(p.reward_scale)))
     bad("reward_scale", "must be a finite number > 0 (got " + num(p.reward_scale) + ")");
   if (p.samples < 1 || p.samples % p.episode_length != 0)
@@ -198,11 +231,11 @@ Eigen::VectorXd finite_mdp_visitation(const FiniteMdp& mdp, const Eigen::VectorX
   const auto [first, last] = mdp.region(agent % mdp.params.regions);
   Eigen::RowVectorXd mu = Eigen::RowVectorXd::Zero(mdp.S());
   for (int s = first; s < last; ++s) mu(s) = 1.0 / (last - first);
-  const Eigen::MatrixXd P = mdp.chain(behaviour);
+  const Eigen::VectorXd up = clockwise(mdp, behaviour);
   Eigen::RowVectorXd d = Eigen::RowVectorXd::Zero(mdp.S());
   for (int t = 0; t < mdp.params.episode_length; ++t) {
     d += mu;
-    mu = mu * P;
+    mu = after_step(mu, up);
   }
   return (d / mdp.params.episode_length).transpose();
 }
@@ -212,11 +245,23 @@ MdpSolution solve_finite_mdp(const FiniteMdp& mdp, std::uint64_t seed, const std
   const int S = mdp.S();
   const double g = mdp.params.gamma;
   MdpSolution out;
-  const Eigen::MatrixXd P = mdp.chain(mdp.target_right);
-  const Eigen::VectorXd r = mdp.expected_reward(mdp.target_right);
-  const Eigen::MatrixXd I = Eigen::MatrixXd::Identity(S, S);
-  out.v_pi = Eigen::PartialPivLU<Eigen::MatrixXd>(I - g * P).solve(r);
-  out.bellman_residual = (r + g * P * out.v_pi - out.v_pi).cwiseAbs().maxCoeff();
+  const Eigen::VectorXd up = clockwise(mdp, mdp.target_right);
+  const Eigen::VectorXd r = chain_times(up, mdp.reward);
+  // (I - gamma P_pi) v = r_pi: three entries per row, a sparse direct solve.
+  std::vector<Eigen::Triplet<double>> t;
+  t.reserve(static_cast<std::size_t>(3 * S));
+  for (int s = 0; s < S; ++s) {
+    t.emplace_back(s, s, 1.0);
+    t.emplace_back(s, (s + 1) % S, -g * up(s));
+    t.emplace_back(s, (s + S - 1) % S, -g * (1.0 - up(s)));
+  }
+  Eigen::SparseMatrix<double> IgP(S, S);
+  IgP.setFromTriplets(t.begin(), t.end());
+  Eigen::SparseLU<Eigen::SparseMatrix<double>> lu;
+  lu.compute(IgP);
+  ensure(lu.info() == Eigen::Success, "finite MDP: I - gamma P_pi is singular");
+  out.v_pi = lu.solve(r);
+  out.bellman_residual = (r + g * chain_times(up, out.v_pi) - out.v_pi).cwiseAbs().maxCoeff();
   out.d_network = Eigen::VectorXd::Zero(S);
   double weight = 0.0;
   for (std::size_t k = 0; k < tau.size(); ++k) {
@@ -226,7 +271,7 @@ MdpSolution solve_finite_mdp(const FiniteMdp& mdp, std::uint64_t seed, const std
   }
   const Eigen::MatrixXd& X = mdp.X;
   const Eigen::MatrixXd XtD = X.transpose() * out.d_network.asDiagonal();
-  out.expected.A = XtD * (I - g * P) * X;
+  out.expected.A = XtD * (X - g * chain_times(up, X));
   out.expected.b = XtD * r;
   out.expected.C = XtD * X;
   out.expected.U = U == Regulariser::kIdentity ? Eigen::MatrixXd(weight * Eigen::MatrixXd::Identity(mdp.M(), mdp.M()))

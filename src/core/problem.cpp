@@ -152,7 +152,11 @@ SaddlePoint solve_saddle_point_pinv(const Estimates& est, double eta, const Eige
   const long double e = eta;
   const MatL H = A.transpose() * Cp * A + e * U;
   const VecL rhs = e * (U * tp) + A.transpose() * (Cp * b);
-  const VecL theta = Eigen::FullPivLU<MatL>(H).solve(rhs);
+  // H too may be singular (U = C: a feature its data neither visits nor reaches): the
+  // minimum-norm solution, which is where an iteration from zero stays in those directions.
+  Eigen::CompleteOrthogonalDecomposition<MatL> hod(H);
+  hod.setThreshold(1e-12L);
+  const VecL theta = hod.solve(rhs);
   const VecL omega = Cp * VecL(b - A * theta);
   return {theta.cast<double>(), omega.cast<double>()};
 }

@@ -55,6 +55,9 @@ inline constexpr std::size_t kMaxBehaviour = 4096;  // finite_mdp: one probabili
 inline constexpr std::size_t kMaxTrajectory = 200000;  // states, actions, rewards, next_states
 // The config refuses at load time what these bounds cannot carry (config.hpp): keep them in step.
 static_assert(config::kMaxRunIdLength == kMaxRunId, "config::kMaxRunIdLength is the IDL's run_id bound");
+static_assert(2 * static_cast<std::size_t>(config::kMaxFeatures) <= kMaxVector, "2M values must fit a combine vector");
+static_assert(static_cast<std::size_t>(core::kMaxMdpStates) <= kMaxBehaviour,
+              "finite_mdp's behaviour table (one value per state) must fit a trajectory message");
 static_assert(2 * static_cast<std::size_t>(config::kMaxSamples) <= kMaxTrajectory,
               "config::kMaxSamples transitions (2 state values each) must fit a trajectory message");
 

@@ -99,7 +99,9 @@ Model build_model(const config::Config& cfg) {
   if (m.kind == config::ScenarioKind::kAuvLqr) {
     m.lqr = core::solve_auv_lqr(cfg.scenario.auv);
   } else {
-    m.mdp = std::make_shared<const core::FiniteMdp>(core::make_finite_mdp(cfg.scenario.mdp, cfg.swarm.seed));
+    core::FiniteMdpParams p = cfg.scenario.mdp;
+    p.samples = cfg.scenario.samples();  // N has one home (scenario.samples), whoever built the Config
+    m.mdp = std::make_shared<const core::FiniteMdp>(core::make_finite_mdp(p, cfg.swarm.seed));
   }
   return m;
 }

@@ -644,7 +644,9 @@ TEST(ConfigLimits, SizesBeyondTheWireBoundsAreRefusedAtTheirLineWithAnEstimate) 
             "about 142 PiB) (got 100000000)");
   EXPECT_EQ(parse_error("scenario:\n  samples: 2000000000\nalgorithm: {minibatch: 1}\n"),
             "mem.yaml:2: scenario.samples must be at most 100000: a trajectory message holds 200000 state values, 2 "
-            "per transition (this swarm would need about 6.0 TiB) (got 2000000000)");
+            "per transition for auv_lqr (this swarm would need about 6.0 TiB) (got 2000000000)");
+  EXPECT_EQ(parse_error("scenario:\n  kind: finite_mdp\n  mdp:\n    states: 2048\n    features: 1024\n"),
+            "mem.yaml:5: scenario.mdp.features must be at most 512: a combine vector holds 2M <= 1024 values (got 1024)");
   EXPECT_EQ(parse_error("swarm:\n  run_id: " + std::string(65, 'r') + "\n"),
             "mem.yaml:2: swarm.run_id must be at most 64 characters (the DDS messages' bound) (got 65 characters)");
   // The largest sizes the wire carries still load.

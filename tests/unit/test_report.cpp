@@ -484,7 +484,7 @@ TEST(ReportCheckScript, AgreesOnAFiniteMdpWithRandomFeaturesAndUEqualsC) {
   auto cfg = fdpe::config::load_config(std::string(FDPE_CONFIG_DIR) + "/mdp-regions.yaml");
   cfg.swarm.agents = 8;
   cfg.topology.radius = 0.6;
-  cfg.scenario.auv.samples = cfg.scenario.mdp.samples = 200;
+  cfg.scenario.auv.samples = 200;
   cfg.scenario.mdp.states = 40;
   cfg.scenario.mdp.features = 7;
   cfg.scenario.mdp.feature_kind = fdpe::core::MdpFeatures::kRandom;

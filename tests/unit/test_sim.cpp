@@ -131,6 +131,12 @@ TEST(Simulator, MdpRegionsTheNetworkConvergesWhereNoAgentAloneCan) {
     const auto alone = sim::run_alone(sc, cfg, run, k);
     ASSERT_FALSE(alone.diverged) << alone.error;
     EXPECT_GT((alone.final_theta.front() - sc.theta_o).squaredNorm(), 10 * network) << "agent " << k;
+    // It heads where its own regularised problem's solution is (C_k's pseudo-inverse): within 1e-4
+    // after 60 epochs (1e-8 after the preset's 100), against an O(1) distance to theta_o.
+    const auto own = core::solve_saddle_point_pinv(
+        core::local_estimates(*sc.agents[static_cast<std::size_t>(k)].data, cfg.algorithm.U), cfg.algorithm.eta,
+        sc.problem.theta_prior);
+    EXPECT_LT((alone.final_theta.front() - own.theta).norm(), 1e-4 * own.theta.norm()) << "agent " << k;
   }
 }
 

@@ -45,7 +45,7 @@ std::string to_string(ScenarioKind k);  ///< "auv_lqr" | "finite_mdp"
 struct ScenarioConfig {
   ScenarioKind kind = ScenarioKind::kAuvLqr;
   core::AuvParams auv;                    ///< auv_lqr; `samples` holds N for every kind (samples())
-  core::FiniteMdpParams mdp;              ///< finite_mdp; its `samples` mirrors N
+  core::FiniteMdpParams mdp;              ///< finite_mdp; its `samples` is ignored: sim::build_model uses samples()
   core::ImportanceMode importance = core::ImportanceMode::kOnPolicy;
   double ess_warn_fraction = 0.1;         ///< warn when ESS < fraction * N (exact mode), in (0, 1]
   int samples() const { return auv.samples; }  ///< N, transitions per agent
@@ -160,6 +160,7 @@ struct Config {
 inline constexpr int kMaxAgents = 1024;              ///< instances of the keyed status/trajectory topics
 inline constexpr int kMaxSamples = 100000;           ///< a trajectory holds <= 200000 states, 2 per transition
 inline constexpr std::size_t kMaxRunIdLength = 64;   ///< string<64> run_id
+inline constexpr int kMaxFeatures = core::kMaxMdpFeatures;  ///< M: a combine vector holds 2M <= 1024 values
 
 /// A rough estimate of the memory a configuration needs: per transition its raw and feature-space
 /// forms (about 330 bytes for the AUV's 3 features), per swarm the K x K combination matrix.
@@ -168,7 +169,7 @@ struct MemoryEstimate {
   double simulator_bytes = 0;
   double agent_bytes = 0;
 };
-MemoryEstimate estimate_memory(int agents, int samples);
+MemoryEstimate estimate_memory(int agents, int samples, int features = 3);
 /// "1.5 GiB", "320 MiB", ...
 std::string format_bytes(double bytes);
 

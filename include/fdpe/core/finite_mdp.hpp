@@ -29,13 +29,18 @@
 
 namespace fdpe::core {
 
+/// The most states and features validate() admits: the DDS trajectory carries one behaviour value
+/// per state, and a combine vector 2M <= 1024 values.
+inline constexpr int kMaxMdpStates = 4096;
+inline constexpr int kMaxMdpFeatures = 512;
+
 enum class MdpFeatures { kTiles, kRandom };
 MdpFeatures parse_mdp_features(const std::string& s);  ///< "tiles" | "random"
 std::string to_string(MdpFeatures f);
 
 /// The ring world's constants (config scenario.mdp, docs/config.md).
 struct FiniteMdpParams {
-  int states = 60;             ///< S >= 3
+  int states = 60;             ///< S in 3..kMaxMdpStates
   int features = 12;           ///< M, 1 <= M <= S; tiles need S divisible by M
   MdpFeatures feature_kind = MdpFeatures::kTiles;
   double slip = 0.1;           ///< in [0, 0.5)

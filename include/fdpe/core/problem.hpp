@@ -89,7 +89,8 @@ SaddlePoint solve_saddle_point(const Estimates& est, double eta, const Eigen::Ve
 /// misses some features): theta = (A^T C^+ A + eta U)^-1 (eta U theta_prior + A^T C^+ b),
 /// omega = C^+ (b - A theta). Where b - A theta lies in C's range (tile features: the rows of a
 /// feature no sample has are zero) this is where the iterations go from omega = 0: omega never
-/// leaves C's range. Equals solve_saddle_point for an invertible C.
+/// leaves C's range. H = A^T C^+ A + eta U is solved the same way (minimum norm), for U = C with
+/// a feature the data neither visits nor reaches. Equals solve_saddle_point for invertible C, H.
 SaddlePoint solve_saddle_point_pinv(const Estimates& est, double eta, const Eigen::VectorXd& theta_prior);
 
 /// sum_n w beta_n(psi) over one agent's data (dense evaluation, for tests and checks).
