@@ -2225,6 +2225,32 @@ TEST(DriverJournal, CheckpointSizeDoesNotGrowWithEpochsAndTheJournalReplaysTheRe
   EXPECT_LE(sizes[1], sizes[0] + 16) << sizes[0] << " vs " << sizes[1];
 }
 
+TEST(DriverStatus, EpochEndStatusesAreThrottledButStateChangesAndEachRunsLastEpochAreNot) {
+  // Period 0: every epoch end publishes. A period longer than the session: only the state
+  // changes (start, each run's start, finish) and each run's last epoch. Counted, not timed.
+  constexpr std::int64_t kEpochs = 6;
+  const config::Config cfg = two_agent_config(kEpochs);
+  for (const bool throttled : {false, true}) {
+    SCOPED_TRACE(throttled ? "throttled" : "every epoch");
+    const Session s(cfg, {run_named(cfg, "fast_diffusion"), run_named(cfg, "gtd2")});
+    TestNetwork net(s.sc.net.graph, s.schedule);
+    auto rs = s.runners(net);
+    std::vector<std::pair<std::string, std::int64_t>> sent;  // state, epoch
+    agent::StatusReporter reporter(
+        [&](const std::string& state, const core::AgentRunner* r) { sent.emplace_back(state, r->tag().epoch); },
+        throttled ? std::chrono::steady_clock::duration(std::chrono::hours(1)) : std::chrono::steady_clock::duration(0));
+    rs[0]->add_observer(reporter);
+    ASSERT_TRUE(drive(rs));
+    const std::size_t runs = 2, per_run_epochs = throttled ? 1 : kEpochs;
+    EXPECT_EQ(sent.size(), 1 + runs * (1 + per_run_epochs) + 1);
+    ASSERT_FALSE(sent.empty());
+    EXPECT_EQ(sent.back().first, "finished");
+    int last_epochs = 0;
+    for (const auto& [state, epoch] : sent) last_epochs += state == "running" && epoch == kEpochs ? 1 : 0;
+    EXPECT_EQ(last_epochs, 2) << "each run's last epoch end is always sent";
+  }
+}
+
 TEST(DriverJournal, TheSessionsLastCheckpointIsDurableBeforeTheEndBarrier) {
   // Neighbours may leave as soon as this agent announces FINISHED; if it died then with its last
   // checkpoint still in flight, its restart would need vectors nobody serves any more.

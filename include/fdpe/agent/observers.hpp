@@ -67,19 +67,33 @@ class EpochLogger final : public core::RunnerObserver {
   double sq_error_, sq_emp_error_;
 };
 
-/// Publishes the agent's status at every state change and epoch end.
+/// Publishes the agent's status at every state change, and at epoch ends at most every
+/// `min_period` (always at a run's last epoch). A status is a reliable DDS sample to every
+/// listener (fdpe-swarm, the data generator, a monitor) and an sd_notify STATUS line: at K=2 an
+/// epoch lasts about 2 ms, and one per epoch cost the lockstep round a measurable share of the
+/// host's two cores (docs/benchmarks.md). The JSON epoch lines in the log stay one per epoch.
 class StatusReporter final : public core::RunnerObserver {
  public:
   /// `publish(state, runner)` sends one status; runner is null outside a run.
   using Publish = std::function<void(const std::string& state, const core::AgentRunner* runner)>;
-  explicit StatusReporter(Publish publish) : publish_(std::move(publish)) {}
-  void on_start(const core::AgentRunner& r) override { publish_("running", &r); }
-  void on_run_start(const core::AgentRunner& r) override { publish_("running", &r); }
-  void on_epoch_end(const core::AgentRunner& r) override { publish_("running", &r); }
-  void on_finish(const core::AgentRunner& r) override { publish_("finished", &r); }
+  static constexpr std::chrono::milliseconds kDefaultPeriod{100};
+  explicit StatusReporter(Publish publish, std::chrono::steady_clock::duration min_period = kDefaultPeriod)
+      : publish_(std::move(publish)), period_(min_period) {}
+  void on_start(const core::AgentRunner& r) override { send("running", r); }
+  void on_run_start(const core::AgentRunner& r) override { send("running", r); }
+  void on_epoch_end(const core::AgentRunner& r) override {
+    if (r.tag().epoch >= r.schedule().epochs || std::chrono::steady_clock::now() - last_ >= period_) send("running", r);
+  }
+  void on_finish(const core::AgentRunner& r) override { send("finished", r); }
 
  private:
+  void send(const char* state, const core::AgentRunner& r) {
+    last_ = std::chrono::steady_clock::now();
+    publish_(state, &r);
+  }
   Publish publish_;
+  std::chrono::steady_clock::duration period_;
+  std::chrono::steady_clock::time_point last_{};
 };
 
 /// Writes checkpoints on a thread of its own, so that the agent does not wait for the disk
