@@ -133,7 +133,9 @@ int SimApp::run() {
     if (cfg_.algorithm.runs[i].kind != core::AlgorithmKind::kFastDiffusion) continue;
     alone.network = &results[i];
     for (int k = 0; k < sc.K() && !stopped; ++k) {
-      alone.alone.push_back(sim::run_alone(sc, cfg_, cfg_.algorithm.runs[i], k, stop_.token()));
+      double scale = 1.0;
+      alone.alone.push_back(sim::run_alone(sc, cfg_, cfg_.algorithm.runs[i], k, stop_.token(), &scale));
+      alone.step_scale.push_back(scale);
       stopped = stop_.stop_requested();
     }
     break;

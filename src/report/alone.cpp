@@ -27,7 +27,7 @@ std::vector<AloneRow> alone_rows(const sim::Scenario& sc, const config::Config& 
     if (k >= sc.lone.size()) r.conditioning = core::conditioning(own);
     r.own_solution_sq_error =
         (core::solve_saddle_point_pinv(own, cfg.algorithm.eta, sc.problem.theta_prior).theta - sc.theta_o).squaredNorm();
-    r.step_scale = sim::alone_step_scale(sc, static_cast<int>(k), cfg.algorithm.U);
+    r.step_scale = k < c.step_scale.size() ? c.step_scale[k] : sim::alone_step_scale(sc, static_cast<int>(k), cfg.algorithm.U);
     const sim::RunResult& a = c.alone[k];
     r.diverged = a.diverged;
     if (!a.final_theta.empty()) {

@@ -74,7 +74,7 @@ double alone_step_scale(const Scenario& sc, int agent, core::Regulariser U) {
 }
 
 RunResult run_alone(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run, int agent,
-                    const core::StopToken& stop) {
+                    const core::StopToken& stop, double* step_scale) {
   core::ensure(agent >= 0 && agent < sc.K(), "run_alone: no agent " + std::to_string(agent));
   const auto k = static_cast<std::size_t>(agent);
   Scenario one;
@@ -92,11 +92,17 @@ RunResult run_alone(const Scenario& sc, const config::Config& cfg, const config:
   config::Config c = cfg;
   c.swarm.agents = 1;
   c.algorithm.q = cfg.q();  // the network's step scaling, not auto = 1/1
-  config::RunConfig scaled = run;
-  const double f = alone_step_scale(sc, agent, cfg.algorithm.U);
-  scaled.steps.mu_theta *= f;
-  scaled.steps.mu_omega *= f;
-  RunResult r = run_simulation(one, c, scaled, 0, nullptr, stop);
+  double f = alone_step_scale(sc, agent, cfg.algorithm.U);
+  RunResult r;
+  for (int attempt = 0;; ++attempt) {
+    config::RunConfig scaled = run;
+    scaled.steps.mu_theta *= f;
+    scaled.steps.mu_omega *= f;
+    r = run_simulation(one, c, scaled, 0, nullptr, stop);
+    if (!r.diverged || stop.stop_requested() || attempt == kAloneHalvings) break;
+    f *= 0.5;
+  }
+  if (step_scale != nullptr) *step_scale = f;
   r.name = run.name + " (agent " + std::to_string(agent) + " alone)";
   return r;
 }

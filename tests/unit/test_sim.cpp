@@ -140,6 +140,26 @@ TEST(Simulator, MdpRegionsTheNetworkConvergesWhereNoAgentAloneCan) {
   }
 }
 
+TEST(Simulator, ALoneRunThatDivergesIsRunAgainWithHalfTheStep) {
+  // Another ring (90 states, 15 tiles, 10 agents, seed 77): agent 0 alone diverges with the
+  // curvature-scaled steps (its problem is only marginally stable), and converges with half.
+  auto cfg = config::load_config(kConfigDir + "/mdp-regions.yaml");
+  cfg.swarm.agents = 10;
+  cfg.swarm.seed = 77;
+  cfg.topology.radius = 0.5;
+  cfg.scenario.auv.samples = 600;
+  cfg.scenario.mdp.states = 90;
+  cfg.scenario.mdp.features = 15;
+  cfg.scenario.mdp.regions = 5;
+  const auto sc = sim::build_scenario(cfg);
+  const auto run = run_named(cfg, "fast_diffusion");
+  const double first = sim::alone_step_scale(sc, 0, cfg.algorithm.U);
+  double used = 0.0;
+  const auto alone = sim::run_alone(sc, cfg, run, 0, {}, &used);
+  EXPECT_FALSE(alone.diverged) << alone.error;
+  EXPECT_DOUBLE_EQ(used, first * 0.5) << "one halving: the first attempt diverged, the second did not";
+}
+
 TEST(Simulator, AFiniteMdpWhoseDataMissesFeaturesIsRefusedWithTheStatesNobodyVisits) {
   auto cfg = config::load_config(kConfigDir + "/mdp-regions.yaml");
   cfg.swarm.agents = 3;  // regions 3..5 have no agent

@@ -124,6 +124,7 @@ std::string format_double(double v);
 struct AloneComparison {
   const sim::RunResult* network = nullptr;
   std::vector<sim::RunResult> alone;
+  std::vector<double> step_scale;  ///< the factor each lone run used (sim::run_alone)
 };
 /// One agent's row: its data's reach (finite_mdp only, else -1), its own A_k and C_k, and the
 /// final squared distance to theta_o of its lone theta and of its theta in the network.
@@ -132,7 +133,7 @@ struct AloneRow {
   int states_seen = -1, features_seen = -1;
   core::Conditioning conditioning;
   bool diverged = false;
-  double step_scale = 1.0;  ///< sim::alone_step_scale
+  double step_scale = 1.0;  ///< the factor of the lone run's steps (sim::run_alone)
   double alone_sq_error = NAN, alone_sq_emp_error = NAN, network_sq_error = NAN;
   /// ||theta_k - theta_o||^2 of its own regularised problem's solution (core::solve_saddle_point_pinv)
   double own_solution_sq_error = NAN;

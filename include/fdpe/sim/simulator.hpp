@@ -39,12 +39,15 @@ struct RunResult {
 };
 
 /// Agent `agent` alone: the same run on its own data only, a network of one (L = [1]), with the
-/// network's q and its steps times alone_step_scale(). Its curve measures the distance to the
-/// network's theta_o and theta_emp, so it shows what cooperation adds. Its minibatch orders come
-/// from stream (seed, 0, kPermutation), as every single-agent run's. The growth rule applies as
-/// to any run.
+/// network's q and its steps times alone_step_scale(); if that diverges, again with half the
+/// factor, up to kAloneHalvings times (an ill-posed problem is only marginally stable, and the
+/// comparison is about the problem, not the step). *step_scale, if given, receives the factor of
+/// the returned run. Its curve measures the distance to the network's theta_o and theta_emp, so
+/// it shows what cooperation adds. Its minibatch orders come from stream (seed, 0, kPermutation),
+/// as every single-agent run's. The growth rule applies as to any run.
+inline constexpr int kAloneHalvings = 6;
 RunResult run_alone(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run, int agent,
-                    const core::StopToken& stop = {});
+                    const core::StopToken& stop = {}, double* step_scale = nullptr);
 /// The factor run_alone applies to the steps: min(1, ||C|| / ||C_k||, ||A|| / ||A_k||) with the
 /// network's C and A per unit of tau (spectral norms). An agent's own curvature is larger than
 /// the network's average where its data is concentrated on few features, and the network's steps
