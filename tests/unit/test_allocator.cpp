@@ -9,11 +9,23 @@
 
 #include "fdpe/runtime/allocator.hpp"
 
+// A sanitizer's allocator replaces glibc's: there is nothing of glibc's to observe.
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+#define FDPE_SANITIZER_ALLOCATOR 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer) || __has_feature(memory_sanitizer)
+#define FDPE_SANITIZER_ALLOCATOR 1
+#endif
+#endif
+
 namespace {
 
 constexpr std::size_t kMiB = std::size_t{1} << 20;
 
 TEST(RuntimeAllocator, LargeBuffersComeFromTheHeapAndStayThereWhenFreed) {
+#ifdef FDPE_SANITIZER_ALLOCATOR
+  GTEST_SKIP() << "a sanitizer's allocator replaces glibc's (mallopt and mallinfo2 do not apply)";
+#else
   // glibc's default, which the services change: a fresh 8 MiB buffer is a mapping of its own.
   {
     const std::size_t mapped_before = mallinfo2().hblkhd;
@@ -37,6 +49,7 @@ TEST(RuntimeAllocator, LargeBuffersComeFromTheHeapAndStayThereWhenFreed) {
   ASSERT_NE(q, nullptr);
   EXPECT_EQ(mallinfo2().arena, kept.arena);
   std::free(q);
+#endif
 }
 
 }  // namespace
