@@ -87,6 +87,23 @@ bool permanent(int code) {
          code == runtime::kExitStopped;
 }
 
+/// The agents 0..K-1 that have said they hold their data (any state after waiting for it).
+/// Agents keep a copy in their state directory, so from then on the data generator is no longer
+/// needed.
+int agents_with_data(const dds::StatusSubscriber::StatusMap& m, int K) {
+  int n = 0;
+  for (int k = 0; k < K; ++k) {
+    const auto it = m.find(k);
+    n += it != m.end() && !it->second.state.empty() && it->second.state != "waiting_data" && it->second.state != "no_data";
+  }
+  return n;
+}
+bool every_agent_has_data(const dds::StatusSubscriber::StatusMap& m, int K) { return agents_with_data(m, K) == K; }
+
+/// How long a data generator's error exit waits for every agent to report its data before it
+/// fails the swarm: status samples trail the generator's own view of the confirmations.
+constexpr double kDatagenGraceS = 10.0;
+
 /// One process the launcher runs, restarts and reaps.
 struct Child {
   std::string name;
@@ -525,6 +542,8 @@ int SwarmApp::run() {
     return n;
   };
   bool servers_stopped = false;
+  Clock::time_point datagen_failed_at = kNever;  // the generator exited with an error, not yet judged
+  bool datagen_exit_ignored = false;              // ... and every agent had its data
   auto begin_stop = [&](const char* why) {
     if (escalate_at != kNever) return;
     terminate_all(SIGTERM);
@@ -608,6 +627,14 @@ int SwarmApp::run() {
         continue;
       }
       const bool restartable = opts_.restart_on_failure && !permanent(c.code) && c.restarts < opts_.max_restarts;
+      // The data generator gave up (for example its wait for confirmations timed out on a loaded
+      // host, issue 11) after it had delivered: if every agent reports its data, nothing is
+      // missing. Their statuses may trail the generator's own view by a moment: decided below,
+      // within kDatagenGraceS.
+      if (&c == &children.front() && !restartable) {
+        datagen_failed_at = now;
+        continue;
+      }
       if (restartable) {
         ++c.restarts;
         runtime::log_warn("process_restarted", {{"process", c.name},
@@ -632,6 +659,30 @@ int SwarmApp::run() {
       // Fail fast: the rest would only wait for the missing peer until their timeouts.
       failed = true;
       begin_stop("process_failed");
+    }
+
+    // ---- a data generator that exited with an error: does every agent have its data? ----------
+    if (datagen_failed_at != kNever && !failed && signals_seen == 0) {
+      Child& g = children.front();
+      if (every_agent_has_data(statuses.latest(), K)) {
+        runtime::log_warn("datagen_exit_ignored", {{"process", g.name},
+                                                   {"exit_code", g.code},
+                                                   {"reason", "every agent reports its data (and keeps a copy in its state directory)"},
+                                                   {"log", g.log.string()},
+                                                   {"last_line", last_line(g.log)}});
+        datagen_failed_at = kNever;
+        datagen_exit_ignored = true;
+      } else if (seconds_between(datagen_failed_at, now) > kDatagenGraceS) {
+        runtime::log_error("process_failed", {{"process", g.name},
+                                              {"exit_code", g.code},
+                                              {"restarts", g.restarts},
+                                              {"log", g.log.string()},
+                                              {"last_line", last_line(g.log)},
+                                              {"agents_without_data", K - agents_with_data(statuses.latest(), K)}});
+        datagen_failed_at = kNever;
+        failed = true;
+        begin_stop("process_failed");
+      }
     }
 
     // ---- progress from the status topic: recoveries, chaos, the progress line -----------------
@@ -734,6 +785,11 @@ int SwarmApp::run() {
   bool child_failed = false;  // a failure of its own, not a stop the launcher asked for
   for (const auto& c : children)
     if (c.code != 0 && !(c.server && servers_stopped)) {
+      if (&c == &children.front() && datagen_exit_ignored) {
+        std::printf("  %s exited %d after every agent had its data (ignored); last log line: %s\n", c.name.c_str(), c.code,
+                    last_line(c.log).c_str());
+        continue;
+      }
       all_ok = false;
       const bool stopped = signals_seen > 0 && (c.code == runtime::kExitStopped || c.code == 128 + SIGTERM ||
                                                 c.code == 128 + SIGKILL);

@@ -418,6 +418,38 @@ TEST(SwarmDatagen, TheConfirmationWaitRestartsWithEveryNewConfirmation) {
   fs::remove_all(s.dir);
 }
 
+// A data generator that exits with an error after it delivered (issue 11: its wait for
+// confirmations timed out on a loaded host) does not take the swarm down; one that fails before
+// any agent has its data still does. The generator here is a wrapper around the real one.
+TEST(SwarmDatagen, AnErrorExitAfterDeliveringIsIgnoredAndOneBeforeIsNot) {
+  const Swarm s = make_swarm("dgexit", 3, 20, 97);
+  const auto wrapper = [&](const std::string& name, bool run_real) {
+    const fs::path p = s.dir / name;
+    std::ofstream(p) << "#!/bin/sh\n" << (run_real ? std::string("'") + FDPE_DATAGEN_BIN + "' \"$@\" || exit $?\n" : "")
+                     << "echo 'wrapper: exit 3' >&2\nexit 3\n";
+    fs::permissions(p, fs::perms::owner_all);
+    return p.string();
+  };
+  {
+    test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress", "--datagen-bin",
+                         wrapper("after.sh", true)},
+                        log_of(s, "after.out"), log_of(s, "after.err"));
+    ASSERT_EQ(swarm.wait(600), 0) << swarm.out() << swarm.err();
+    EXPECT_NE(swarm.err().find("\"event\":\"datagen_exit_ignored\""), std::string::npos) << swarm.err();
+    EXPECT_NE(swarm.out().find("exited 3 after every agent had its data (ignored)"), std::string::npos) << swarm.out();
+    expect_bit_identical_to_simulator(s);
+  }
+  {
+    test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress", "--datagen-bin",
+                         wrapper("before.sh", false)},
+                        log_of(s, "before.out"), log_of(s, "before.err"));
+    EXPECT_EQ(swarm.wait(600), 6) << swarm.out() << swarm.err();
+    EXPECT_NE(swarm.err().find("\"agents_without_data\":3"), std::string::npos) << swarm.err();
+    EXPECT_EQ(swarm.err().find("datagen_exit_ignored"), std::string::npos) << swarm.err();
+  }
+  fs::remove_all(s.dir);
+}
+
 TEST(SwarmScale, HundredAgentProcessesFinishAShortRun) {
   // K=100 real processes on this host (explicit participant ids above 90 agents). Label: long.
   // Discovery of 101 participants on 2 vCPUs (load ~250) took 167 s on 2026-12-15, and the

@@ -20,12 +20,11 @@
 
 namespace {
 
-constexpr std::size_t kMiB = std::size_t{1} << 20;
-
 TEST(RuntimeAllocator, LargeBuffersComeFromTheHeapAndStayThereWhenFreed) {
 #ifdef FDPE_SANITIZER_ALLOCATOR
   GTEST_SKIP() << "a sanitizer's allocator replaces glibc's (mallopt and mallinfo2 do not apply)";
 #else
+  constexpr std::size_t kMiB = std::size_t{1} << 20;
   // glibc's default, which the services change: a fresh 8 MiB buffer is a mapping of its own.
   {
     const std::size_t mapped_before = mallinfo2().hblkhd;
