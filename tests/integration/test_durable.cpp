@@ -447,7 +447,10 @@ TEST(Durable, AForeignReaderBeforeStartAndAReaderThatNeverAcknowledgesHoldUpNoth
 }
 
 TEST(Durable, AFloodOfForgedFutureTagsIsCountedAndTheSwarmStillFinishesExactly) {
-  const Swarm s = make_swarm("flood", 4, 1000, false, 12);
+  // 2000 epochs: the flood must reach the neighbours while they still run, with margin. With 1000
+  // it failed once in a full-suite run after the agents got faster (statuses throttled); the
+  // likely cause is a flood that arrived after most of the run.
+  const Swarm s = make_swarm("flood", 4, 2000, false, 12);
   Procs p(s);
   p.datagen();
   for (int k = 0; k < 4; ++k) p.agent(k);

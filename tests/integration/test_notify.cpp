@@ -106,7 +106,8 @@ TEST(Notify, ReadyComesOnlyAfterEveryNeighbourIsMatchedAndTheWatchdogIsPingedWhi
     ASSERT_GE(barrier, 0) << "agent " << k;
     EXPECT_GT(ready, barrier) << "agent " << k;
     EXPECT_GT(first_with(ms, "STATUS=running: run fast_diffusion (1/3), epoch 1"), ready) << "agent " << k;
-    EXPECT_GT(first_with(ms, "STATUS=running: run alg2 (3/3), epoch 299"), ready) << "agent " << k;
+    // Epoch-end statuses come at most every 100 ms, but a run's last epoch always (300 of 300).
+    EXPECT_GT(first_with(ms, "STATUS=running: run alg2 (3/3), epoch 300"), ready) << "agent " << k;
     const int finished = first_with(ms, "STATUS=finished");
     ASSERT_GT(finished, ready) << "agent " << k;
     // While computing (READY to finished: no waits but the rounds' own), pings go on.
