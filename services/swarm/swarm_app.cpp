@@ -87,18 +87,9 @@ bool permanent(int code) {
          code == runtime::kExitStopped;
 }
 
-/// The agents 0..K-1 that have said they hold their data (any state after waiting for it).
-/// Agents keep a copy in their state directory, so from then on the data generator is no longer
-/// needed.
-int agents_with_data(const dds::StatusSubscriber::StatusMap& m, int K) {
-  int n = 0;
-  for (int k = 0; k < K; ++k) {
-    const auto it = m.find(k);
-    n += it != m.end() && !it->second.state.empty() && it->second.state != "waiting_data" && it->second.state != "no_data";
-  }
-  return n;
-}
-bool every_agent_has_data(const dds::StatusSubscriber::StatusMap& m, int K) { return agents_with_data(m, K) == K; }
+/// An agent's status state after it has its data (any state after waiting for it). Agents keep a
+/// copy in their state directory, so from then on the data generator is no longer needed.
+bool has_data(const std::string& state) { return !state.empty() && state != "waiting_data" && state != "no_data"; }
 
 /// How long a data generator's error exit waits for every agent to report its data before it
 /// fails the swarm: status samples trail the generator's own view of the confirmations.
@@ -550,6 +541,43 @@ int SwarmApp::run() {
     escalate_at = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(opts_.stop_timeout_s));
     runtime::log_info("stopping", {{"reason", why}, {"running", running_count()}, {"sigkill_after_s", opts_.stop_timeout_s}});
   };
+  // An agent has its data when its status says so, or when it exited 0 (an agent already
+  // complete, resumed, exits before it publishes any status).
+  auto agents_with_data = [&] {
+    const auto& m = statuses.latest();
+    int n = 0;
+    for (int k = 0; k < K; ++k) {
+      const Child& a = children[static_cast<std::size_t>(k) + 1];
+      const auto it = m.find(k);
+      n += (!a.running && a.code == 0) || (it != m.end() && has_data(it->second.state));
+    }
+    return n;
+  };
+  // Settles a pending generator failure: ignored when every agent has its data, else (once
+  // `final`) the swarm fails.
+  auto judge_datagen = [&](bool final) {
+    Child& g = children.front();
+    const int with = agents_with_data();
+    if (with == K) {
+      runtime::log_warn("datagen_exit_ignored", {{"process", g.name},
+                                                 {"exit_code", g.code},
+                                                 {"reason", "every agent has its data (and keeps a copy in its state directory)"},
+                                                 {"log", g.log.string()},
+                                                 {"last_line", last_line(g.log)}});
+      datagen_failed_at = kNever;
+      datagen_exit_ignored = true;
+    } else if (final) {
+      runtime::log_error("process_failed", {{"process", g.name},
+                                            {"exit_code", g.code},
+                                            {"restarts", g.restarts},
+                                            {"log", g.log.string()},
+                                            {"last_line", last_line(g.log)},
+                                            {"agents_without_data", K - with}});
+      datagen_failed_at = kNever;
+      failed = true;
+      if (running_count() > 0) begin_stop("process_failed");
+    }
+  };
   // What the launcher waits for, every 10 x dds.log_interval_s (at least 10 s): the progress line
   // shows the details; this line is for logs and for runs with --no-progress.
   const auto log_interval = std::chrono::duration_cast<Clock::duration>(
@@ -628,10 +656,10 @@ int SwarmApp::run() {
       }
       const bool restartable = opts_.restart_on_failure && !permanent(c.code) && c.restarts < opts_.max_restarts;
       // The data generator gave up (for example its wait for confirmations timed out on a loaded
-      // host, issue 11) after it had delivered: if every agent reports its data, nothing is
-      // missing. Their statuses may trail the generator's own view by a moment: decided below,
-      // within kDatagenGraceS.
-      if (&c == &children.front() && !restartable) {
+      // host, issue 11) after it had delivered: if every agent has its data, nothing is missing,
+      // and a restart would only wait for confirmations again. Their statuses may trail the
+      // generator's own view by a moment: then decided below, within kDatagenGraceS.
+      if (&c == &children.front() && (!restartable || agents_with_data() == K)) {
         datagen_failed_at = now;
         continue;
       }
@@ -662,28 +690,8 @@ int SwarmApp::run() {
     }
 
     // ---- a data generator that exited with an error: does every agent have its data? ----------
-    if (datagen_failed_at != kNever && !failed && signals_seen == 0) {
-      Child& g = children.front();
-      if (every_agent_has_data(statuses.latest(), K)) {
-        runtime::log_warn("datagen_exit_ignored", {{"process", g.name},
-                                                   {"exit_code", g.code},
-                                                   {"reason", "every agent reports its data (and keeps a copy in its state directory)"},
-                                                   {"log", g.log.string()},
-                                                   {"last_line", last_line(g.log)}});
-        datagen_failed_at = kNever;
-        datagen_exit_ignored = true;
-      } else if (seconds_between(datagen_failed_at, now) > kDatagenGraceS) {
-        runtime::log_error("process_failed", {{"process", g.name},
-                                              {"exit_code", g.code},
-                                              {"restarts", g.restarts},
-                                              {"log", g.log.string()},
-                                              {"last_line", last_line(g.log)},
-                                              {"agents_without_data", K - agents_with_data(statuses.latest(), K)}});
-        datagen_failed_at = kNever;
-        failed = true;
-        begin_stop("process_failed");
-      }
-    }
+    if (datagen_failed_at != kNever && !failed && signals_seen == 0)
+      judge_datagen(seconds_between(datagen_failed_at, now) > kDatagenGraceS);
 
     // ---- progress from the status topic: recoveries, chaos, the progress line -----------------
     const auto& m = statuses.latest();
@@ -779,6 +787,9 @@ int SwarmApp::run() {
     }
   }
   if (tty) std::printf("\n");
+  // Every process is gone with the generator's failure still pending (it is often the last to
+  // exit): settle it now, counting the agents that exited 0.
+  if (datagen_failed_at != kNever && signals_seen == 0) judge_datagen(true);
 
   // ---- gather -------------------------------------------------------------------------------
   bool all_ok = true;

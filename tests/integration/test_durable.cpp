@@ -447,9 +447,9 @@ TEST(Durable, AForeignReaderBeforeStartAndAReaderThatNeverAcknowledgesHoldUpNoth
 }
 
 TEST(Durable, AFloodOfForgedFutureTagsIsCountedAndTheSwarmStillFinishesExactly) {
-  // 2000 epochs: the flood must reach the neighbours while they still run, with margin. With 1000
-  // it failed once in a full-suite run after the agents got faster (statuses throttled); the
-  // likely cause is a flood that arrived after most of the run.
+  // The forged rounds must stay in the future while the flood lasts: epochs 1800..1999 of 2000.
+  // With 500..999 of 1000, agents made faster (statuses throttled) reached epoch 500 before the
+  // flood was through, and none of it counted as outside the window (a full-suite run, twice).
   const Swarm s = make_swarm("flood", 4, 2000, false, 12);
   Procs p(s);
   p.datagen();
@@ -458,7 +458,7 @@ TEST(Durable, AFloodOfForgedFutureTagsIsCountedAndTheSwarmStillFinishesExactly) 
   // Impersonate agent 0 towards its neighbours, with far-future rounds.
   test::Process flood({FDPE_FOREIGN_BIN, "--domain", std::to_string(s.cfg.dds.domain), "--profiles",
                        s.cfg.dds.profiles_file, "--mode", "flood", "--as-agent", "0", "--count", "100000", "--liveliness-lease", std::to_string(kLease),
-                       "--from-epoch", "500", "--to-epoch", "999", "--run-id", s.cfg.swarm.run_id},
+                       "--from-epoch", "1800", "--to-epoch", "1999", "--run-id", s.cfg.swarm.run_id},
                       s.log("flood.out").string(), s.log("flood.err").string());
   EXPECT_EQ(flood.wait(300), 0) << flood.err();
   p.expect_agents_complete(600);
