@@ -122,43 +122,49 @@ Estimates network_estimates(const std::vector<LocalDataset>& datasets, const std
   return net;
 }
 
-SaddlePoint solve_saddle_point(const Estimates& est, double eta, const Eigen::VectorXd& theta_prior) {
-  using MatL = Eigen::Matrix<long double, Eigen::Dynamic, Eigen::Dynamic>;
-  using VecL = Eigen::Matrix<long double, Eigen::Dynamic, 1>;
-  const MatL A = est.A.cast<long double>(), C = est.C.cast<long double>(), U = est.U.cast<long double>();
+namespace {
+
+using MatL = Eigen::Matrix<long double, Eigen::Dynamic, Eigen::Dynamic>;
+using VecL = Eigen::Matrix<long double, Eigen::Dynamic, 1>;
+
+/// Eq. 36 in extended precision, given how to apply C^-1 (or C^+) and how to solve with H.
+template <typename ApplyCInverse, typename SolveH>
+SaddlePoint saddle_point(const Estimates& est, double eta, const Eigen::VectorXd& theta_prior, const char* who,
+                         ApplyCInverse c_inv, SolveH solve_h) {
+  const MatL A = est.A.cast<long double>(), U = est.U.cast<long double>();
   const VecL b = est.b.cast<long double>(), tp = theta_prior.cast<long double>();
-  ensure(tp.size() == A.rows(), "solve_saddle_point: theta_prior has the wrong size");
-  const Eigen::FullPivLU<MatL> Clu(C);
-  ensure(Clu.isInvertible(), "solve_saddle_point: C is singular (not enough distinct samples)");
-  const MatL CiA = Clu.solve(A);
-  const VecL Cib = Clu.solve(b);
+  ensure(tp.size() == A.rows(), std::string(who) + ": theta_prior has the wrong size");
   const long double e = eta;
-  const MatL H = A.transpose() * CiA + e * U;
-  const VecL rhs = e * (U * tp) + A.transpose() * Cib;
-  const VecL theta = Eigen::FullPivLU<MatL>(H).solve(rhs);
-  const VecL omega = Clu.solve(VecL(b - A * theta));
+  const MatL H = A.transpose() * c_inv(A) + e * U;
+  const VecL rhs = e * (U * tp) + A.transpose() * VecL(c_inv(b));
+  const VecL theta = solve_h(H, rhs);
+  const VecL omega = c_inv(VecL(b - A * theta));
   return {theta.cast<double>(), omega.cast<double>()};
 }
 
+}  // namespace
+
+SaddlePoint solve_saddle_point(const Estimates& est, double eta, const Eigen::VectorXd& theta_prior) {
+  const Eigen::FullPivLU<MatL> Clu(est.C.cast<long double>());
+  ensure(Clu.isInvertible(), "solve_saddle_point: C is singular (not enough distinct samples)");
+  return saddle_point(
+      est, eta, theta_prior, "solve_saddle_point", [&](const MatL& x) -> MatL { return Clu.solve(x); },
+      [](const MatL& H, const VecL& rhs) -> VecL { return Eigen::FullPivLU<MatL>(H).solve(rhs); });
+}
+
 SaddlePoint solve_saddle_point_pinv(const Estimates& est, double eta, const Eigen::VectorXd& theta_prior) {
-  using MatL = Eigen::Matrix<long double, Eigen::Dynamic, Eigen::Dynamic>;
-  using VecL = Eigen::Matrix<long double, Eigen::Dynamic, 1>;
-  const MatL A = est.A.cast<long double>(), C = est.C.cast<long double>(), U = est.U.cast<long double>();
-  const VecL b = est.b.cast<long double>(), tp = theta_prior.cast<long double>();
-  ensure(tp.size() == A.rows(), "solve_saddle_point_pinv: theta_prior has the wrong size");
-  Eigen::CompleteOrthogonalDecomposition<MatL> cod(C);
+  Eigen::CompleteOrthogonalDecomposition<MatL> cod(est.C.cast<long double>());
   cod.setThreshold(1e-12L);
   const MatL Cp = cod.pseudoInverse();
-  const long double e = eta;
-  const MatL H = A.transpose() * Cp * A + e * U;
-  const VecL rhs = e * (U * tp) + A.transpose() * (Cp * b);
   // H too may be singular (U = C: a feature its data neither visits nor reaches): the
   // minimum-norm solution, which is where an iteration from zero stays in those directions.
-  Eigen::CompleteOrthogonalDecomposition<MatL> hod(H);
-  hod.setThreshold(1e-12L);
-  const VecL theta = hod.solve(rhs);
-  const VecL omega = Cp * VecL(b - A * theta);
-  return {theta.cast<double>(), omega.cast<double>()};
+  return saddle_point(
+      est, eta, theta_prior, "solve_saddle_point_pinv", [&](const MatL& x) -> MatL { return Cp * x; },
+      [](const MatL& H, const VecL& rhs) -> VecL {
+        Eigen::CompleteOrthogonalDecomposition<MatL> hod(H);
+        hod.setThreshold(1e-12L);
+        return hod.solve(rhs);
+      });
 }
 
 Eigen::VectorXd full_gradient(const LocalDataset& data, const ProblemSpec& spec, const Eigen::VectorXd& psi) {

@@ -5,6 +5,7 @@ add_library(fdpe_report STATIC
   dataset.cpp
   figure.cpp
   alone.cpp
+  gnuplot_script.cpp
   agent_results.cpp
 )
 add_library(fdpe::report ALIAS fdpe_report)
