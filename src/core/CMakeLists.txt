@@ -8,6 +8,7 @@ add_library(fdpe_core STATIC
   algorithm.cpp
   stop.cpp
   runner.cpp
+  step_rule.cpp
 )
 add_library(fdpe::core ALIAS fdpe_core)
 target_include_directories(fdpe_core PUBLIC

@@ -1,0 +1,138 @@
+#include "fdpe/core/step_rule.hpp"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "fdpe/core/errors.hpp"
+
+namespace fdpe::core {
+
+namespace {
+
+double lambda_max_sym(const Eigen::MatrixXd& S) {
+  if (S.size() == 0) return 0.0;
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(S, Eigen::EigenvaluesOnly);
+  return std::max(0.0, es.eigenvalues()(es.eigenvalues().size() - 1));
+}
+
+void check_minibatch(const LocalDataset& data, int B, const char* what) {
+  ensure(B >= 1 && data.size() % B == 0, std::string(what) + ": minibatch " + std::to_string(B) +
+                                             " does not divide " + std::to_string(data.size()) + " samples");
+}
+
+/// Growth per epoch of the map e <- (I - S G_j) e, from power iterations (the geometric mean of
+/// the norm ratios over the second half, once the start vector's other components have faded).
+double epoch_growth(const LocalDataset& d, const ProblemSpec& spec, int B, double st, double so) {
+  const int M = d.M, J = d.size() / B;
+  std::vector<double> e(static_cast<std::size_t>(2 * M)), g(e.size());
+  // A fixed start with every component nonzero; theta's part zero when theta is frozen (the
+  // omega block's own map; otherwise the frozen theta would force omega without bound).
+  for (std::size_t i = 0; i < e.size(); ++i)
+    e[i] = (st == 0.0 && i < static_cast<std::size_t>(M)) ? 0.0 : 1.0 + 0.5 * std::sin(1.0 + 0.7 * static_cast<double>(i));
+  const double inv_B = 1.0 / B;
+  double log_growth = 0.0;
+  const int P = kEdgePowerIterations, counted = P - P / 2;
+  for (int p = 0; p < P; ++p) {
+    for (int j = 0; j < J; ++j) {
+      std::fill(g.begin(), g.end(), 0.0);
+      for (int l = 0; l < B; ++l) kernels::add_beta_linear(d, j * B + l, spec, e.data(), g.data());
+      for (int i = 0; i < M; ++i) e[static_cast<std::size_t>(i)] -= st * inv_B * g[static_cast<std::size_t>(i)];
+      for (int i = M; i < 2 * M; ++i) e[static_cast<std::size_t>(i)] -= so * inv_B * g[static_cast<std::size_t>(i)];
+    }
+    double nrm = 0.0;
+    for (double v : e) nrm += v * v;
+    nrm = std::sqrt(nrm);
+    if (!std::isfinite(nrm)) return std::numeric_limits<double>::infinity();
+    if (nrm == 0.0) return 0.0;
+    for (double& v : e) v /= nrm;
+    if (p >= P / 2) log_growth += std::log(nrm);
+  }
+  return std::exp(log_growth / counted);
+}
+
+/// The largest s in [lo, hi] (log bisection) with stable(s); lo if none is.
+template <typename Stable>
+double edge(double lo, double hi, Stable stable) {
+  for (int it = 0; it < kEdgeBisections; ++it) {
+    const double mid = std::sqrt(lo * hi);
+    if (stable(mid)) lo = mid;
+    else hi = mid;
+  }
+  return lo;
+}
+
+// A radius within this of 1 counts as stable: directions no sample moves (features an agent
+// never sees) keep radius 1 exactly, up to rounding.
+constexpr double kStableGrowth = 1.0 + 1e-9;
+
+}  // namespace
+
+Curvature local_curvature(const LocalDataset& data, const ProblemSpec& spec, int minibatch) {
+  check_minibatch(data, minibatch, "local_curvature");
+  const int N = data.size(), M = data.M, B = minibatch;
+  Curvature out;
+  Eigen::MatrixXd X(B, M), D(B, M);
+  Eigen::VectorXd xi(B);
+  for (int j = 0; j < N / B; ++j) {
+    for (int l = 0; l < B; ++l) {
+      const int n = j * B + l;
+      for (int i = 0; i < M; ++i) {
+        X(l, i) = data.x[static_cast<std::size_t>(n * M + i)];
+        D(l, i) = data.d[static_cast<std::size_t>(n * M + i)];
+      }
+      xi(l) = data.xi[static_cast<std::size_t>(n)];
+    }
+    // C_j = X^T X / B has the nonzero eigenvalues of G = X X^T / B (B x B).
+    const Eigen::MatrixXd G = X * X.transpose() / B;
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eg(G);
+    const double c = std::max(0.0, eg.eigenvalues()(B - 1));
+    // A_j^T C_j^+ A_j = D^T Xi P Xi D / B with P = G G^+, the projector on the range of X in R^B;
+    // its nonzero eigenvalues are those of P Xi D D^T Xi P / B.
+    const double tol = std::max(std::numeric_limits<double>::min(), c * B * 1e-13);
+    Eigen::MatrixXd P = Eigen::MatrixXd::Zero(B, B);
+    for (int l = 0; l < B; ++l)
+      if (eg.eigenvalues()(l) > tol) P += eg.eigenvectors().col(l) * eg.eigenvectors().col(l).transpose();
+    const Eigen::MatrixXd XiD = xi.asDiagonal() * D;
+    const double schur = lambda_max_sym(P * (XiD * XiD.transpose()) * P) / B;
+    const double u = spec.U == Regulariser::kIdentity ? 1.0 : c;
+    out.omega = std::max(out.omega, c);
+    out.theta = std::max(out.theta, schur + spec.eta * u);
+  }
+  return out;
+}
+
+BlockSteps local_step_edges(const LocalDataset& data, const ProblemSpec& spec, int minibatch) {
+  check_minibatch(data, minibatch, "local_step_edges");
+  const Curvature cv = local_curvature(data, spec, minibatch);
+  constexpr double kBracket = 1024.0;  // 2^10 either side of 1 / curvature
+  BlockSteps out{kNoEdge, kNoEdge};
+  if (cv.omega > 0.0)
+    out.omega = edge(1.0 / (kBracket * cv.omega), kBracket / cv.omega, [&](double s) {
+      return epoch_growth(data, spec, minibatch, 0.0, s) <= kStableGrowth;
+    });
+  const double so = out.omega < kNoEdge ? kOmegaFraction * out.omega : 0.0;
+  if (cv.theta > 0.0)
+    out.theta = edge(1.0 / (kBracket * cv.theta), kBracket / cv.theta, [&](double s) {
+      return epoch_growth(data, spec, minibatch, s, so) <= kStableGrowth;
+    });
+  return out;
+}
+
+BlockSteps min(const BlockSteps& a, const BlockSteps& b) {
+  return {std::min(a.theta, b.theta), std::min(a.omega, b.omega)};
+}
+
+BlockSteps auto_steps(const BlockSteps& e, double q) {
+  ensure(q > 0.0 && std::isfinite(q), "auto steps: q must be > 0");
+  const auto usable = [](double v) { return v > 0.0 && v < kNoEdge && std::isfinite(v); };
+  ensure(usable(e.theta) && usable(e.omega),
+         "auto steps: no agent's data has curvature in the " + std::string(usable(e.omega) ? "theta" : "omega") +
+             " block, so there is no step to derive (is every feature zero?)");
+  return {kThetaFraction * e.theta / q, kOmegaFraction * e.omega / q};
+}
+
+}  // namespace fdpe::core
