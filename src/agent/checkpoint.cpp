@@ -98,6 +98,7 @@ std::vector<std::uint8_t> encode(const AgentCheckpoint& c) {
   j["agent"] = c.agent;
   j["complete"] = c.complete;
   j["position"] = {{"run", c.position.run}, {"algorithm", json::binary(c.position.algorithm)}};
+  if (!c.position.agreed.empty()) j["position"]["agreed"] = c.position.agreed;  // CBOR doubles: exact
   json lanes = json::array();
   for (const auto& l : c.exchange.received)
     lanes.push_back({{"agent", l.agent}, {"first", l.first}, {"rounds", pack_all(l.rounds)}});
@@ -135,6 +136,7 @@ AgentCheckpoint decode_checkpoint(const std::vector<std::uint8_t>& bytes) {
     c.complete = j.at("complete").get<bool>();
     c.position.run = j.at("position").at("run").get<std::uint32_t>();
     c.position.algorithm = j.at("position").at("algorithm").get_binary();
+    if (j.at("position").contains("agreed")) c.position.agreed = j.at("position").at("agreed").get<std::vector<double>>();
     const auto& ex = j.at("exchange");
     c.exchange.sent_first = ex.at("sent_first").get<std::int64_t>();
     c.exchange.sent = unpack_all(ex.at("sent"), "exchange.sent");

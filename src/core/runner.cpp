@@ -1,5 +1,6 @@
 #include "fdpe/core/runner.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <utility>
 
@@ -45,6 +46,17 @@ AgentRunner::AgentRunner(int agent, RoundSchedule schedule, Factory factory, Nei
          "agent " + std::to_string(agent) + ": a session needs at least one run, epoch and iteration");
   ensure(options_.checkpoint_every_epochs >= 0, "checkpoint_every_epochs must be >= 0");
   ensure(static_cast<bool>(factory_), "agent " + std::to_string(agent) + ": no algorithm factory");
+  ensure(schedule_.agreement >= 0, "agent " + std::to_string(agent) + ": negative agreement rounds");
+  ensure(schedule_.agreement == 0 || !options_.agreement.empty(),
+         "agent " + std::to_string(agent) + ": agreement rounds without an agreement vector");
+  ensure(options_.agreement.empty() || static_cast<std::size_t>(options_.agreement_dim) >= options_.agreement.size(),
+         "agent " + std::to_string(agent) + ": the agreement vector does not fit the exchange's dimension");
+  for (double v : options_.agreement)
+    ensure(std::isfinite(v), "agent " + std::to_string(agent) + ": the agreement vector must be finite");
+  agreed_ = options_.agreement;
+  // Without rounds to run, the agent's own entries are the agreed ones.
+  agreement_done_ = schedule_.agreement == 0;
+  if (schedule_.agreement > 0) tag_ = schedule_.tag(0);
 }
 
 void AgentRunner::resume(RunnerPosition p) {
@@ -55,6 +67,20 @@ void AgentRunner::resume(RunnerPosition p) {
                      " of a session with " + std::to_string(schedule_.runs) + " runs");
   resume_ = std::move(p);
   tag_ = IterationTag{resume_.run, 0, 0};
+  if (schedule_.agreement > 0) {
+    if (!resume_.agreed.empty()) {
+      if (resume_.agreed.size() != options_.agreement.size())
+        throw StateError("agent " + std::to_string(agent_) + ": saved position agreed on " +
+                         std::to_string(resume_.agreed.size()) + " entries, this session agrees on " +
+                         std::to_string(options_.agreement.size()));
+      agreed_ = resume_.agreed;
+      agreement_done_ = true;
+    } else if (resume_.run == 0 && resume_.algorithm.empty()) {
+      tag_ = schedule_.tag(0);  // the agreement rounds again, from their first
+    } else {
+      throw StateError("agent " + std::to_string(agent_) + ": saved position is past the agreement rounds but holds no agreed values");
+    }
+  }
   if (!resume_.algorithm.empty()) {
     // Restore now, so that tag() (which the start barrier announces) is the saved round.
     build_run(resume_.run, resume_.algorithm);
@@ -64,7 +90,7 @@ void AgentRunner::resume(RunnerPosition p) {
 }
 
 void AgentRunner::build_run(std::uint32_t run, const std::vector<std::uint8_t>& state) {
-  alg_ = factory_(run);
+  alg_ = factory_(run, agreed_);
   algp_ = alg_.get();
   ensure(alg_ != nullptr && alg_->iterations_per_epoch() == schedule_.iterations,
          "agent " + std::to_string(agent_) + ": the algorithm of run " + std::to_string(run) +
@@ -77,10 +103,13 @@ void AgentRunner::build_run(std::uint32_t run, const std::vector<std::uint8_t>& 
 }
 
 RunnerPosition AgentRunner::position() const {
-  ensure(phase_ != RunnerPhase::kReceive, "agent " + std::to_string(agent_) + ": position() in the middle of a round");
+  ensure(phase_ != RunnerPhase::kReceive && phase_ != RunnerPhase::kAgreeReceive,
+         "agent " + std::to_string(agent_) + ": position() in the middle of a round");
   if (phase_ == RunnerPhase::kStarting) return resume_;
   RunnerPosition p;
+  if (phase_ == RunnerPhase::kAgreeSend) return p;  // run 0, not started: the rounds again
   p.run = tag_.run;
+  if (schedule_.agreement > 0) p.agreed = agreed_;
   if (between_runs_ || phase_ == RunnerPhase::kFinishing || phase_ == RunnerPhase::kDone || alg_ == nullptr) return p;
   p.algorithm = alg_->save_state();
   return p;
@@ -105,6 +134,8 @@ RunnerOutcome AgentRunner::step() {
   pending_ = false;
   switch (phase_) {
     case RunnerPhase::kStarting: return start_barrier();
+    case RunnerPhase::kAgreeSend: return agree_send();
+    case RunnerPhase::kAgreeReceive: return agree_receive();
     case RunnerPhase::kSend: return send();
     case RunnerPhase::kReceive: return receive();
     case RunnerPhase::kFinishing: return finish_barrier();
@@ -123,10 +154,37 @@ RunnerOutcome AgentRunner::start_barrier() {
   if (resume_.run == schedule_.runs) {
     first_round_ = schedule_.rounds();
     phase_ = RunnerPhase::kFinishing;
+  } else if (!agreement_done_) {
+    first_round_ = 0;
+    agree_out_.assign(static_cast<std::size_t>(options_.agreement_dim), 0.0);
+    phase_ = RunnerPhase::kAgreeSend;
   } else {
     begin_run();
   }
   resume_ = RunnerPosition{};
+  return outcome_;
+}
+
+RunnerOutcome AgentRunner::agree_send() {
+  std::copy(agreed_.begin(), agreed_.end(), agree_out_.begin());
+  exchange_->publish(tag_, agree_out_);
+  phase_ = RunnerPhase::kAgreeReceive;
+  return RunnerOutcome::kRunning;
+}
+
+RunnerOutcome AgentRunner::agree_receive() {
+  const std::vector<const double*>* nbr = nullptr;
+  const ExchangeStatus s = exchange_->collect(tag_, nbr);
+  if (s != ExchangeStatus::kOk) return not_collected(s);
+  for (const double* v : *nbr)
+    for (std::size_t i = 0; i < agreed_.size(); ++i) agreed_[i] = std::min(agreed_[i], v[i]);
+  if (++tag_.iteration < schedule_.agreement) {
+    phase_ = RunnerPhase::kAgreeSend;
+    return RunnerOutcome::kRunning;
+  }
+  agreement_done_ = true;
+  tag_ = IterationTag{0, 0, 0};
+  begin_run();
   return outcome_;
 }
 

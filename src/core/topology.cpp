@@ -19,6 +19,29 @@ std::vector<std::pair<int, int>> Graph::edges() const {
   return out;
 }
 
+int Graph::diameter() const {
+  int longest = 0;
+  std::vector<int> dist(static_cast<std::size_t>(num_agents));
+  for (int s = 0; s < num_agents; ++s) {
+    std::fill(dist.begin(), dist.end(), -1);
+    std::queue<int> q;
+    q.push(s);
+    dist[static_cast<std::size_t>(s)] = 0;
+    while (!q.empty()) {
+      const int k = q.front();
+      q.pop();
+      longest = std::max(longest, dist[static_cast<std::size_t>(k)]);
+      for (int n : neighbours[static_cast<std::size_t>(k)])
+        if (dist[static_cast<std::size_t>(n)] < 0) {
+          dist[static_cast<std::size_t>(n)] = dist[static_cast<std::size_t>(k)] + 1;
+          q.push(n);
+        }
+    }
+    for (int d : dist) ensure(d >= 0, "diameter: the graph is not connected");
+  }
+  return longest;
+}
+
 bool Graph::connected() const {
   if (num_agents <= 1) return num_agents == 1;
   std::vector<char> seen(static_cast<std::size_t>(num_agents), 0);

@@ -813,7 +813,7 @@ class Recorder : public core::RunnerObserver {
     if (p.algorithm.empty()) {
       e += " empty";
     } else if (factory_) {
-      auto alg = factory_(p.run);
+      auto alg = factory_(p.run, p.agreed);
       alg->restore_state(p.algorithm);
       e += " epoch=" + std::to_string(alg->epoch()) + " iteration=" + std::to_string(alg->iteration());
     }
@@ -1334,7 +1334,7 @@ TEST(DriverRunner, ResumeAtTheEndGoesStraightToTheEndBarrier) {
   auto rs = s.runners(net);
   Recorder rec;
   rs[0]->add_observer(rec);
-  for (auto& r : rs) r->resume(core::RunnerPosition{2, {}});
+  for (auto& r : rs) r->resume(core::RunnerPosition{2, {}, {}});
   EXPECT_EQ(rs[0]->tag(), s.schedule.tag(s.schedule.rounds()));
   ASSERT_TRUE(drive(rs));
   EXPECT_EQ(rs[0]->outcome(), RunnerOutcome::kCompleted);
@@ -1367,15 +1367,15 @@ TEST(DriverRunner, ResumeRejectsPositionsPastTheEndAndForeignStates) {
   auto fresh = [&](core::RoundSchedule schedule, int k = 0) {
     return std::make_unique<core::AgentRunner>(k, schedule, s.factory(k), net.endpoint(k));
   };
-  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{3, {}}), core::StateError);
-  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{1000, {}}), core::StateError);
-  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{2, epoch3[0].algorithm}), core::StateError);
+  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{3, {}, {}}), core::StateError);
+  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{1000, {}, {}}), core::StateError);
+  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{2, epoch3[0].algorithm, {}}), core::StateError);
   // A state whose epoch is past the end of this schedule's runs.
   EXPECT_THROW(fresh(core::RoundSchedule{2, 3, s.schedule.iterations})->resume(epoch3[0]), core::StateError);
   // Another agent's state, another algorithm's state, garbage.
   EXPECT_THROW(fresh(s.schedule, 1)->resume(epoch3[0]), core::StateError);
-  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{1, epoch3[0].algorithm}), core::StateError);
-  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{0, {1, 2, 3, 4, 5}}), core::StateError);
+  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{1, epoch3[0].algorithm, {}}), core::StateError);
+  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{0, {1, 2, 3, 4, 5}, {}}), core::StateError);
   // Valid: the state at epoch 3 of 4.
   auto ok = fresh(s.schedule);
   EXPECT_NO_THROW(ok->resume(epoch3[0]));
@@ -1399,7 +1399,7 @@ TEST(DriverRunner, ResumeAfterAPendingStartStepIsRefused) {
   EXPECT_EQ(r.step(), RunnerOutcome::kRunning);
   ASSERT_TRUE(r.pending());  // agent 1 has not arrived
   ASSERT_EQ(net.counts(0).starts, 1);
-  EXPECT_THROW(r.resume(core::RunnerPosition{1, {}}), core::InvalidArgument);
+  EXPECT_THROW(r.resume(core::RunnerPosition{1, {}, {}}), core::InvalidArgument);
 }
 
 TEST(DriverRunner, RefuseNonFiniteReportsDivergenceBeforeSending) {
@@ -1642,6 +1642,7 @@ agent::AgentCheckpoint sample_checkpoint() {
   for (int i = 0; i < 300; ++i) c.position.algorithm.push_back(static_cast<std::uint8_t>((i * 37) & 0xFF));
   c.position.algorithm[0] = 0x00;
   c.position.algorithm[1] = 0xFF;
+  c.position.agreed = {3.2005289128100006e-09, std::numeric_limits<double>::max()};
   c.exchange.sent_first = 1234567890123ll;
   c.exchange.sent = {extremes(), {1.5, -2.5}, {}};
   net::PeerProtocol::State::Lane l1;
@@ -1688,6 +1689,7 @@ void expect_same_checkpoint(const agent::AgentCheckpoint& a, const agent::AgentC
   EXPECT_EQ(a.complete, b.complete);
   EXPECT_EQ(a.position.run, b.position.run);
   EXPECT_EQ(a.position.algorithm, b.position.algorithm);
+  EXPECT_EQ(a.position.agreed, b.position.agreed);  // bit for bit (operator== on doubles, none NaN)
   EXPECT_EQ(a.exchange.sent_first, b.exchange.sent_first);
   ASSERT_EQ(a.exchange.sent.size(), b.exchange.sent.size());
   for (std::size_t i = 0; i < a.exchange.sent.size(); ++i) EXPECT_TRUE(same_bits(a.exchange.sent[i], b.exchange.sent[i])) << i;
@@ -1768,6 +1770,135 @@ TEST(DriverCheckpoint, RealRunnerPositionRoundTripsAndResumes) {
   core::AgentRunner r(0, s.schedule, s.factory(0), net.endpoint(0));
   EXPECT_NO_THROW(r.resume(d.position));
   EXPECT_EQ(r.tag(), (IterationTag{0, 1, 0}));
+}
+
+/// config/small.yaml on a path of five agents (diameter 4), Fast Diffusion with auto steps.
+config::Config auto_path_config(std::int64_t epochs) {
+  config::Config cfg = config::load_config(kConfigDir + "/small.yaml");
+  cfg.swarm.agents = 5;
+  cfg.topology.kind = "explicit";
+  cfg.topology.edges = {{0, 1}, {1, 2}, {2, 3}, {3, 4}};
+  cfg.algorithm.epochs = epochs;
+  config::RunConfig fd = run_named(cfg, "fast_diffusion");
+  fd.auto_steps = true;
+  fd.steps = core::StepSchedule{};
+  cfg.algorithm.runs = {fd};
+  return cfg;
+}
+
+std::vector<std::unique_ptr<core::AgentRunner>> agreeing_runners(const Session& s, TestNetwork& net,
+                                                                 const core::RoundSchedule& schedule,
+                                                                 std::int64_t checkpoint_every = 0) {
+  std::vector<std::unique_ptr<core::AgentRunner>> rs;
+  for (int k = 0; k < s.K(); ++k) {
+    core::AgentRunner::Options o;
+    o.checkpoint_every_epochs = checkpoint_every;
+    o.agreement = sim::agreement_of(s.sc.agent_step_edges[static_cast<std::size_t>(k)]);
+    o.agreement_dim = 6;
+    rs.push_back(std::make_unique<core::AgentRunner>(k, schedule, s.factory(k), net.endpoint(k), o));
+  }
+  return rs;
+}
+
+TEST(DriverAgreement, DiameterManyRoundsGiveEveryAgentTheMinimumAndTheSimulatorsBits) {
+  const config::Config cfg = auto_path_config(3);
+  const Session s(cfg, cfg.algorithm.runs);
+  ASSERT_EQ(sim::agreement_rounds(cfg, s.sc.net), 4);
+  core::RoundSchedule schedule = s.schedule;
+  schedule.agreement = 4;
+  TestNetwork net(s.sc.net.graph, schedule);
+  auto rs = agreeing_runners(s, net, schedule, 1);
+  Recorder rec;
+  rs[4]->add_observer(rec);
+  ASSERT_TRUE(drive(rs));
+  const std::vector<double> want = sim::agreement_of(*s.sc.step_edges);
+  const sim::RunResult ref = sim::run_simulation(s.sc, cfg, cfg.algorithm.runs[0], 0);
+  for (int k = 0; k < 5; ++k) {
+    EXPECT_EQ(rs[static_cast<std::size_t>(k)]->agreed(), want) << k;
+    const auto th = rs[static_cast<std::size_t>(k)]->algorithm()->theta();
+    for (int m = 0; m < 3; ++m) EXPECT_EQ(th(m), ref.final_theta[static_cast<std::size_t>(k)](m)) << k;
+  }
+  // 4 agreement rounds plus the run's: every round went through the exchange.
+  EXPECT_EQ(net.counts(0).publishes, 4 + 3 * s.sc.J());
+  // Checkpoints carry the agreed values; a runner resumed from one does not agree again.
+  ASSERT_FALSE(rec.checkpoints.empty());
+  EXPECT_EQ(rec.checkpoints[0].agreed, want);
+  core::AgentRunner r(4, schedule, s.factory(4), net.endpoint(4),
+                      core::AgentRunner::Options{0, false, sim::agreement_of(s.sc.agent_step_edges[4]), 6});
+  r.resume(rec.checkpoints[0]);
+  EXPECT_EQ(r.tag(), (IterationTag{0, 1, 0}));
+  EXPECT_EQ(r.agreed(), want);
+}
+
+TEST(DriverAgreement, FewerRoundsThanTheDiameterLeaveTheFarEndUninformed) {
+  // The check that the rule needs the diameter: the minimum sits at one end of the path.
+  const config::Config cfg = auto_path_config(1);
+  const Session s(cfg, cfg.algorithm.runs);
+  int owner = -1;
+  for (int k = 0; k < 5; ++k)
+    if (s.sc.agent_step_edges[static_cast<std::size_t>(k)].omega == s.sc.step_edges->omega) owner = k;
+  ASSERT_GE(owner, 0);
+  core::RoundSchedule schedule = s.schedule;
+  schedule.agreement = 1;
+  TestNetwork net(s.sc.net.graph, schedule);
+  auto rs = agreeing_runners(s, net, schedule);
+  ASSERT_TRUE(drive(rs));
+  int informed = 0;
+  for (const auto& r : rs) informed += r->agreed()[1] == s.sc.step_edges->omega ? 1 : 0;
+  EXPECT_LE(informed, 3);  // the owner and its at most two neighbours on the path
+}
+
+TEST(DriverAgreement, PositionsDuringAndAfterTheRoundsAndBadOnes) {
+  const config::Config cfg = auto_path_config(2);
+  const Session s(cfg, cfg.algorithm.runs);
+  core::RoundSchedule schedule = s.schedule;
+  schedule.agreement = 4;
+  TestNetwork net(s.sc.net.graph, schedule);
+  auto rs = agreeing_runners(s, net, schedule);
+  // Through the start barrier (it passes once every agent is there): a position before and
+  // between agreement rounds is "not started".
+  for (int i = 0; i < 10 && rs[0]->phase() == RunnerPhase::kStarting; ++i)
+    for (auto& r : rs) r->step();
+  EXPECT_EQ(rs[0]->phase(), RunnerPhase::kAgreeSend);
+  EXPECT_EQ(rs[0]->tag(), (IterationTag{0, -1, 0}));
+  const core::RunnerPosition p0 = rs[0]->position();
+  EXPECT_TRUE(p0.agreed.empty());
+  EXPECT_TRUE(p0.algorithm.empty());
+  rs[0]->step();
+  EXPECT_EQ(rs[0]->phase(), RunnerPhase::kAgreeReceive);
+  EXPECT_THROW(rs[0]->position(), core::InvalidArgument);
+  // A fresh runner resumed from "not started" agrees again, from the first round.
+  const auto opts = core::AgentRunner::Options{0, false, sim::agreement_of(s.sc.agent_step_edges[0]), 6};
+  core::AgentRunner again(0, schedule, s.factory(0), net.endpoint(0), opts);
+  again.resume(p0);
+  EXPECT_EQ(again.tag(), (IterationTag{0, -1, 0}));
+  // A state past the rounds without agreed values, or with the wrong number of them.
+  ASSERT_TRUE(drive(rs));
+  core::RunnerPosition done;
+  {
+    TestNetwork net2(s.sc.net.graph, schedule);
+    auto rs2 = agreeing_runners(s, net2, schedule, 1);
+    Recorder rec;
+    rs2[0]->add_observer(rec);
+    ASSERT_TRUE(drive(rs2));
+    done = rec.checkpoints.at(0);
+  }
+  core::RunnerPosition no_agreed = done;
+  no_agreed.agreed.clear();
+  EXPECT_THROW(core::AgentRunner(0, schedule, s.factory(0), net.endpoint(0), opts).resume(no_agreed), core::StateError);
+  core::RunnerPosition three = done;
+  three.agreed.push_back(1.0);
+  EXPECT_THROW(core::AgentRunner(0, schedule, s.factory(0), net.endpoint(0), opts).resume(three), core::StateError);
+  // Options that cannot work are refused at construction.
+  core::AgentRunner::Options bad = opts;
+  bad.agreement_dim = 1;
+  EXPECT_THROW(core::AgentRunner(0, schedule, s.factory(0), net.endpoint(0), bad), core::InvalidArgument);
+  bad = opts;
+  bad.agreement = {};
+  EXPECT_THROW(core::AgentRunner(0, schedule, s.factory(0), net.endpoint(0), bad), core::InvalidArgument);
+  bad = opts;
+  bad.agreement[0] = INFINITY;
+  EXPECT_THROW(core::AgentRunner(0, schedule, s.factory(0), net.endpoint(0), bad), core::InvalidArgument);
 }
 
 TEST(DriverCheckpoint, GarbageTruncatedAndOtherSchemasThrowStateError) {

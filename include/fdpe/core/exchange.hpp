@@ -30,28 +30,38 @@ struct IterationTag {
   }
 };
 
-/// The rounds of one session: `runs` algorithm runs of `epochs` epochs of `iterations` rounds
-/// each. Rounds are numbered 0..rounds()-1 in tag order, so that windows and retention are plain
-/// integer ranges. Every agent of a swarm has the same schedule (the config fixes it).
+/// The rounds of one session: `agreement` agreement rounds (tags {run 0, epoch -1, iteration i},
+/// AgentRunner::Options::agreement), then `runs` algorithm runs of `epochs` epochs of `iterations`
+/// rounds each. Rounds are numbered 0..rounds()-1 in tag order, so that windows and retention
+/// are plain integer ranges. Every agent of a swarm has the same schedule (the config fixes it).
 struct RoundSchedule {
   std::uint32_t runs = 1;
   std::int64_t epochs = 1;
   std::int32_t iterations = 1;  ///< J
+  std::int32_t agreement = 0;   ///< agreement rounds before run 0 (0: none)
 
-  std::int64_t rounds() const { return static_cast<std::int64_t>(runs) * epochs * iterations; }
+  std::int64_t rounds() const { return agreement + static_cast<std::int64_t>(runs) * epochs * iterations; }
   std::int64_t rounds_per_run() const { return epochs * iterations; }
   /// True when t names a round of this schedule.
   bool contains(const IterationTag& t) const {
+    if (t.epoch == -1) return t.run == 0 && t.iteration >= 0 && t.iteration < agreement;
     return t.run < runs && t.epoch >= 0 && t.epoch < epochs && t.iteration >= 0 && t.iteration < iterations;
   }
   /// The round number of t. REQUIRES contains(t).
   std::int64_t index(const IterationTag& t) const {
-    return (static_cast<std::int64_t>(t.run) * epochs + t.epoch) * iterations + t.iteration;
+    if (t.epoch == -1) return t.iteration;
+    return agreement + (static_cast<std::int64_t>(t.run) * epochs + t.epoch) * iterations + t.iteration;
   }
   /// The tag of round `index`. REQUIRES 0 <= index <= rounds() (rounds() gives the tag one past
   /// the end: run == runs, epoch 0, iteration 0).
   IterationTag tag(std::int64_t index) const {
     IterationTag t;
+    if (index < agreement) {
+      t.epoch = -1;
+      t.iteration = static_cast<std::int32_t>(index);
+      return t;
+    }
+    index -= agreement;
     const std::int64_t per_run = rounds_per_run();
     t.run = static_cast<std::uint32_t>(index / per_run);
     const std::int64_t in_run = index % per_run;

@@ -26,10 +26,15 @@ namespace fdpe::core {
 struct RunnerPosition {
   std::uint32_t run = 0;                ///< the current run; == schedule.runs once every run is done
   std::vector<std::uint8_t> algorithm;  ///< the run's AgentAlgorithm::save_state(); empty = not started
+  /// What the agreement rounds agreed on (Options::agreement); empty before they are done, or
+  /// when the session has none.
+  std::vector<double> agreed;
 };
 
 enum class RunnerPhase {
   kStarting,   ///< before the start barrier
+  kAgreeSend,     ///< an agreement round (Options::agreement); next: publish the running minimum
+  kAgreeReceive,  ///< an agreement round; next: collect the neighbours' and take the minimum
   kSend,       ///< next: local_step + publish
   kReceive,    ///< next: collect + combine
   kFinishing,  ///< every round done; next: the end barrier
@@ -72,8 +77,9 @@ class RunnerObserver {
 
 class alignas(64) AgentRunner {  // hot fields first, in one cache line
  public:
-  /// Builds the algorithm of run `run` (0-based), at epoch 0.
-  using Factory = std::function<std::unique_ptr<AgentAlgorithm>(std::uint32_t run)>;
+  /// Builds the algorithm of run `run` (0-based), at epoch 0. `agreed` is what the agreement
+  /// rounds agreed on (empty when the session has none).
+  using Factory = std::function<std::unique_ptr<AgentAlgorithm>(std::uint32_t run, const std::vector<double>& agreed)>;
 
   struct Options {
     /// on_checkpoint_due every this many epochs (and at every run end); 0 = at run ends only.
@@ -81,6 +87,16 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
     /// A vector to send with a non-finite entry is reported as a divergence of that epoch at
     /// once (a transport must not carry it). Off, the algorithm's own epoch-end check reports it.
     bool refuse_non_finite = false;
+    /// This agent's entries for the agreement rounds: before run 0, schedule.agreement rounds in
+    /// which every agent sends the entry-wise minimum of its own entries and all it has received
+    /// so far (padded to the exchange's dimension with zeros, which are not combined). After as
+    /// many rounds as the graph's diameter every agent holds the network's minimum, exactly (a
+    /// minimum does not round), which the factory receives. Finite entries only (the exchange
+    /// refuses others). Empty with schedule.agreement == 0; required otherwise.
+    std::vector<double> agreement;
+    /// The exchange's vector dimension (the agreement vector is sent padded to it); >= the
+    /// agreement's size when there are agreement rounds.
+    int agreement_dim = 0;
   };
 
   /// REQUIRES: schedule.runs >= 1, every factory product has schedule.iterations iterations per
@@ -142,6 +158,8 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   RunnerPosition position() const;
   /// What the exchange returned when it ended the session (kOk otherwise).
   ExchangeStatus exchange_status() const { return exchange_status_; }
+  /// What the agreement rounds agreed on: empty before they end (and without them).
+  const std::vector<double>& agreed() const { return agreed_; }
   /// The divergence that ended the session, if any.
   const std::optional<DivergenceError>& divergence() const { return divergence_; }
   /// Rounds this runner completed since it started (rounds before a resume position not counted).
@@ -155,6 +173,8 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   [[gnu::noinline]] RunnerOutcome not_collected(ExchangeStatus s);
   [[gnu::cold, gnu::noinline]] RunnerOutcome combine_diverged(const DivergenceError& e);
   RunnerOutcome start_barrier();
+  RunnerOutcome agree_send();
+  RunnerOutcome agree_receive();
   RunnerOutcome finish_barrier();
   void build_run(std::uint32_t run, const std::vector<std::uint8_t>& state);
   void begin_run();
@@ -193,6 +213,9 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   std::int64_t first_round_ = -1;  ///< the round the session started computing at
   bool prebuilt_ = false;          ///< resume() built and restored the first run's algorithm
   bool stepped_ = false;           ///< the start barrier was attempted (resume() is then refused)
+  std::vector<double> agreed_;     ///< the running minimum, then (once the rounds end) the agreed one
+  std::vector<double> agree_out_;  ///< the vector of the agreement round in progress (exchange dimension)
+  bool agreement_done_ = false;
 };
 
 inline RunnerOutcome AgentRunner::send() {

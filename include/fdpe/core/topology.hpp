@@ -20,6 +20,8 @@ struct Graph {
   int degree(int k) const { return static_cast<int>(neighbours.at(static_cast<std::size_t>(k)).size()); }
   std::vector<std::pair<int, int>> edges() const;  ///< (a, b) with a < b, ascending.
   bool connected() const;
+  /// The longest shortest path (hops), 0 for one agent. Throws InvalidArgument when not connected.
+  int diameter() const;
 };
 
 /// Builds a graph from an explicit edge list. Throws TopologyError on a self-loop, a duplicate
