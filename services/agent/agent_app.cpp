@@ -200,7 +200,10 @@ int AgentApp::run() {
   const std::vector<int>& neighbours = net.graph.neighbours[static_cast<std::size_t>(id)];
   const int degree = static_cast<int>(neighbours.size());
   const int J = cfg_.scenario.samples() / cfg_.algorithm.minibatch;
-  const core::RoundSchedule schedule{static_cast<std::uint32_t>(runs.size()), cfg_.algorithm.epochs, J};
+  // Auto steps: the agents agree on the network's edges first, in as many rounds as the graph's
+  // diameter (every agent knows the graph from the config).
+  const core::RoundSchedule schedule{static_cast<std::uint32_t>(runs.size()), cfg_.algorithm.epochs, J,
+                                     sim::agreement_rounds(cfg_, net)};
   // A restart replays from its newest durable checkpoint: at most two intervals old (one being
   // written in the background, one before it), one more if the newest is damaged. Neighbours
   // keep that many rounds, plus the rounds in flight.
@@ -326,6 +329,12 @@ int AgentApp::run() {
   core::AgentRunner::Options ro;
   ro.checkpoint_every_epochs = cfg_.agent.checkpoint_every_epochs;
   ro.refuse_non_finite = true;  // a non-finite vector cannot go on the wire: report the divergence now
+  if (schedule.agreement > 0) {
+    const core::BlockSteps own = core::local_step_edges(*data.data, spec, cfg_.algorithm.minibatch);
+    ro.agreement = sim::agreement_of(own);
+    ro.agreement_dim = session.dim;
+    runtime::log_info("step_edges", {{"theta", own.theta}, {"omega", own.omega}, {"agreement_rounds", schedule.agreement}});
+  }
   core::AgentRunner runner(id, schedule, sim::algorithm_factory(cfg_, runs, id, data.data, spec, net), exchange, ro);
 
   agent::ResultsRecorder recorder(runs);

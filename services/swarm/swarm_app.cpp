@@ -234,6 +234,11 @@ ResultsCheck gather_and_report(const config::Config& cfg, const sim::Scenario& s
     sim::RunResult rr;
     rr.name = cfg.algorithm.runs[r].name;
     rr.kind = cfg.algorithm.runs[r].kind;
+    // The steps the agents derive (auto: from the edges they agree on, which are the minimum of
+    // the edges this launcher computes from the same data; the bit-for-bit check confirms it).
+    const config::RunConfig& rc = cfg.algorithm.runs[r];
+    rr.steps = rc.auto_steps && sc.step_edges ? sim::resolve_steps(rc, *sc.step_edges, cfg.q()).steps : rc.steps;
+    rr.auto_steps = rc.auto_steps;
     std::size_t epochs = std::numeric_limits<std::size_t>::max();
     double rate = 0.0;
     for (const auto& a : agents) {

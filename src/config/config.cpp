@@ -599,11 +599,32 @@ void parse_runs(const Reader& r, const Field& f, std::vector<RunConfig>& runs, L
     const auto alg = m.get("algorithm");
     if (!alg) m.missing("algorithm", " (fast_diffusion, gtd2 or alg2)");
     rc.kind = r.enumeration(*alg, {"fast_diffusion", "gtd2", "alg2"}, core::parse_algorithm_kind);
-    if (!m.has("mu_theta")) m.missing("mu_theta", " (a step size > 0)");
-    if (!m.has("mu_omega")) m.missing("mu_omega", " (a step size > 0)");
-    m.read("mu_theta", rc.steps.mu_theta, Bound::kPositive);
-    m.read("mu_omega", rc.steps.mu_omega, Bound::kPositive);
-    m.read("decay", rc.steps.decay, Bound::kNonNegative);
+    if (!m.has("mu_theta")) m.missing("mu_theta", " (a step size > 0, or auto)");
+    if (!m.has("mu_omega")) m.missing("mu_omega", " (a step size > 0, or auto)");
+    const auto is_auto = [&](const char* key) {
+      const auto g = m.get(key);
+      return g && g->value.IsScalar() && g->value.Scalar() == "auto";
+    };
+    const bool auto_theta = is_auto("mu_theta"), auto_omega = is_auto("mu_omega");
+    if (auto_theta != auto_omega) {
+      const auto g = m.get(auto_theta ? "mu_omega" : "mu_theta");
+      r.fail(*g, std::string("must be auto too: mu_theta and mu_omega are auto together (") +
+                     (auto_theta ? "mu_theta" : "mu_omega") + " is auto)", squote(g->value.Scalar()));
+    }
+    rc.auto_steps = auto_theta;
+    if (rc.auto_steps) {
+      if (rc.kind != core::AlgorithmKind::kFastDiffusion)
+        r.fail(*m.get("mu_theta"), "auto is for fast_diffusion only (the baselines keep their decaying schedules)",
+               "auto");
+      if (auto g = m.get("decay")) {
+        m.read("decay", rc.steps.decay, Bound::kNonNegative);
+        if (rc.steps.decay != 0.0) r.fail(*g, "must be 0 with auto steps (they are constant)", squote(g->value.Scalar()));
+      }
+    } else {
+      m.read("mu_theta", rc.steps.mu_theta, Bound::kPositive);
+      m.read("mu_omega", rc.steps.mu_omega, Bound::kPositive);
+      m.read("decay", rc.steps.decay, Bound::kNonNegative);
+    }
     const auto name = m.get("name");
     rc.name = name ? r.nonempty_string(*name) : core::to_string(rc.kind);
     if (const auto prev = names.find(rc.name); prev != names.end()) {
@@ -991,8 +1012,8 @@ std::string canonical_text(const Config& c) {
     const std::string p = "algorithm.runs[" + num(i) + "].";
     line(p + "name", r.name);
     line(p + "algorithm", core::to_string(r.kind));
-    line(p + "mu_theta", hexf(r.steps.mu_theta));
-    line(p + "mu_omega", hexf(r.steps.mu_omega));
+    line(p + "mu_theta", r.auto_steps ? std::string("auto") : hexf(r.steps.mu_theta));
+    line(p + "mu_omega", r.auto_steps ? std::string("auto") : hexf(r.steps.mu_omega));
     line(p + "decay", hexf(r.steps.decay));
   }
   line("agent.checkpoint_every_epochs", num(c.agent.checkpoint_every_epochs));

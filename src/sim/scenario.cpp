@@ -79,7 +79,37 @@ core::ProblemSpec problem_spec(const config::Config& cfg, int M) {
   return p;
 }
 
+config::RunConfig resolve_steps(const config::RunConfig& run, const core::BlockSteps& edges, double q) {
+  if (!run.auto_steps) return run;
+  config::RunConfig r = run;
+  const core::BlockSteps mu = core::auto_steps(edges, q);
+  r.steps.mu_theta = mu.theta;
+  r.steps.mu_omega = mu.omega;
+  r.steps.decay = 0.0;
+  return r;
+}
+
+std::int32_t agreement_rounds(const config::Config& cfg, const Network& net) {
+  return needs_step_edges(cfg) ? net.graph.diameter() : 0;
+}
+
+std::vector<double> agreement_of(const core::BlockSteps& e) { return {e.theta, e.omega}; }
+
+core::BlockSteps edges_of(const std::vector<double>& agreed) {
+  core::ensure(agreed.size() == 2, "auto steps: the agreement holds " + std::to_string(agreed.size()) +
+                                       " values, not the two edges");
+  return {agreed[0], agreed[1]};
+}
+
+bool needs_step_edges(const config::Config& cfg) {
+  for (const auto& r : cfg.algorithm.runs)
+    if (r.auto_steps) return true;
+  return false;
+}
+
 core::AlgorithmParams algorithm_params(const config::Config& cfg, const config::RunConfig& run) {
+  core::ensure(run.auto_steps || (run.steps.mu_theta > 0.0 && run.steps.mu_omega > 0.0),
+               "run " + run.name + ": its steps must be > 0");
   core::AlgorithmParams a;
   a.kind = run.kind;
   a.steps = run.steps;
@@ -167,6 +197,14 @@ Scenario build_scenario(const config::Config& cfg) {
     sc.theta_o = sc.model.lqr.theta_o;
   }
   sc.empirical = core::solve_saddle_point(sc.estimates, cfg.algorithm.eta, sc.problem.theta_prior);
+  if (needs_step_edges(cfg)) {
+    core::BlockSteps e{core::kNoEdge, core::kNoEdge};
+    for (const auto& a : sc.agents) {
+      sc.agent_step_edges.push_back(core::local_step_edges(*a.data, sc.problem, sc.minibatch));
+      e = core::min(e, sc.agent_step_edges.back());
+    }
+    sc.step_edges = e;
+  }
   return sc;
 }
 

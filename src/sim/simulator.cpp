@@ -53,12 +53,22 @@ core::AgentRunner::Factory algorithm_factory(const config::Config& cfg, std::vec
                                              int agent, std::shared_ptr<const core::LocalDataset> data,
                                              core::ProblemSpec spec, const Network& net) {
   std::vector<core::AlgorithmParams> params;
-  for (const auto& r : runs) params.push_back(algorithm_params(cfg, r));
+  std::vector<char> auto_steps;
+  for (const auto& r : runs) {
+    params.push_back(algorithm_params(cfg, r));
+    auto_steps.push_back(r.auto_steps ? 1 : 0);
+  }
   const std::uint64_t seed = cfg.swarm.seed;
-  return [params = std::move(params), agent, data = std::move(data), spec = std::move(spec), &net,
-          seed](std::uint32_t run) {
+  return [params = std::move(params), auto_steps = std::move(auto_steps), agent, data = std::move(data),
+          spec = std::move(spec), &net, seed](std::uint32_t run, const std::vector<double>& agreed) {
     core::ensure(run < params.size(), "run " + std::to_string(run) + " is not a run of this session");
-    return core::make_agent_algorithm(agent, data, spec, params[run], net.graph, net.L, seed);
+    if (!auto_steps[run]) return core::make_agent_algorithm(agent, data, spec, params[run], net.graph, net.L, seed);
+    // Auto steps: from the network's edges, which the agreement rounds brought to every agent.
+    core::AlgorithmParams p = params[run];
+    const core::BlockSteps mu = core::auto_steps(edges_of(agreed), p.q);
+    p.steps.mu_theta = mu.theta;
+    p.steps.mu_omega = mu.omega;
+    return core::make_agent_algorithm(agent, data, spec, p, net.graph, net.L, seed);
   };
 }
 
@@ -92,16 +102,26 @@ RunResult run_alone(const Scenario& sc, const config::Config& cfg, const config:
   config::Config c = cfg;
   c.swarm.agents = 1;
   c.algorithm.q = cfg.q();  // the network's step scaling, not auto = 1/1
-  double f = alone_step_scale(sc, agent, cfg.algorithm.U);
+  // Auto steps: the agent's own edges decide them, as for any network of one; else the
+  // network's steps scaled to the agent's own curvature.
+  double f = run.auto_steps ? 1.0 : alone_step_scale(sc, agent, cfg.algorithm.U);
+  if (run.auto_steps) {
+    one.agent_step_edges = {core::local_step_edges(*sc.agents[k].data, sc.problem, sc.minibatch)};
+    one.step_edges = one.agent_step_edges.front();
+  }
   RunResult r;
   for (int attempt = 0;; ++attempt) {
-    config::RunConfig scaled = run;
+    // An auto run's steps are resolved here, from the agent's own edges, so that the halving
+    // applies to them; run_simulation then sees numeric steps.
+    config::RunConfig scaled = run.auto_steps ? resolve_steps(run, *one.step_edges, c.q()) : run;
+    scaled.auto_steps = false;
     scaled.steps.mu_theta *= f;
     scaled.steps.mu_omega *= f;
     r = run_simulation(one, c, scaled, 0, nullptr, stop);
     if (!r.diverged || stop.stop_requested() || attempt == kAloneHalvings) break;
     f *= 0.5;
   }
+  r.auto_steps = run.auto_steps;
   if (step_scale != nullptr) *step_scale = f;
   r.name = run.name + " (agent " + std::to_string(agent) + " alone)";
   return r;
@@ -124,24 +144,49 @@ bool detect_error_growth(RunResult& r, double growth) {
   return false;
 }
 
-RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run,
+RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run_in,
                          std::uint32_t /*run_index*/, Observer* observer, const core::StopToken& stop) {
   const auto t0 = std::chrono::steady_clock::now();
   const int K = sc.K();
-  const core::RoundSchedule schedule{1, cfg.algorithm.epochs, sc.J()};
+  // Auto steps: the agents first agree on the network's edges, in as many rounds as the graph's
+  // diameter, exactly as the DDS agents do (AgentRunner::Options::agreement).
+  core::RoundSchedule schedule{1, cfg.algorithm.epochs, sc.J()};
+  if (run_in.auto_steps) {
+    core::ensure(sc.agent_step_edges.size() == static_cast<std::size_t>(K),
+                 "run " + run_in.name + ": auto steps without the agents' edges (build_scenario computes them)");
+    schedule.agreement = sc.net.graph.diameter();
+  }
   LockstepNetwork network(sc.net);
   // One contiguous array: each round walks the runners in order twice, and the hardware prefetches
   // an array where it could not follow a hundred separate allocations.
   std::vector<core::AgentRunner> runners;
   runners.reserve(static_cast<std::size_t>(K));
-  for (int k = 0; k < K; ++k)
+  for (int k = 0; k < K; ++k) {
+    core::AgentRunner::Options o;
+    if (run_in.auto_steps) {
+      o.agreement = agreement_of(sc.agent_step_edges[static_cast<std::size_t>(k)]);
+      o.agreement_dim = 2 * sc.agents[static_cast<std::size_t>(k)].data->M;
+    }
     runners.emplace_back(k, schedule,
-                         algorithm_factory(cfg, {run}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net),
-                         network.endpoint(k));
+                         algorithm_factory(cfg, {run_in}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net),
+                         network.endpoint(k), o);
+  }
   for (auto& r : runners) r.step();  // the start barrier: immediate on a perfect network
+  while (!runners.empty() && runners.front().phase() == core::RunnerPhase::kAgreeSend) {
+    for (auto& r : runners) r.step();  // every agent publishes its running minimum,
+    for (auto& r : runners) r.step();  // then takes its neighbours'
+  }
+  config::RunConfig run = run_in;
+  if (run_in.auto_steps) {
+    for (const auto& r : runners)
+      core::ensure(r.agreed() == runners.front().agreed(), "auto steps: the agents did not agree on the edges");
+    run = resolve_steps(run_in, edges_of(runners.front().agreed()), cfg.q());
+  }
 
   RunResult res;
   res.name = run.name;
+  res.steps = run.steps;
+  res.auto_steps = run.auto_steps;
   res.kind = run.kind;
   std::vector<Eigen::VectorXd> thetas(static_cast<std::size_t>(K));
   auto record = [&](std::int64_t epoch) {

@@ -204,6 +204,30 @@ TEST(Durable, AnAgentKilledByHandAndRestartedWithTheSameCommandLineResumesFromIt
   done(s);
 }
 
+// Auto steps: the agreed edges are part of the checkpoint, so an agent killed after the
+// agreement rounds resumes with the same steps without its neighbours repeating them (they are
+// long past them); the bits are the simulator's.
+TEST(Durable, AnAutoStepsAgentKilledAfterTheAgreementResumesWithTheAgreedSteps) {
+  test::SmallSwarmOptions o(true, "  liveliness_lease_s: " + std::to_string(kLease) + "\n  rejoin_timeout_s: " +
+                                      std::to_string(kRejoin) + "\n  start_timeout_s: " + std::to_string(test::scaled(60)) +
+                                      "\n  iteration_timeout_s: " + std::to_string(test::scaled(20)) +
+                                      "\n  log_interval_s: 0.5\n");
+  o.set = {{"mu_theta", "auto"}, {"mu_omega", "auto"}};
+  const Swarm s = test::make_small_swarm("fdpe-durable", "autokill", 6, 60, 16, o);
+  ASSERT_TRUE(s.cfg.algorithm.runs.front().auto_steps);
+  Procs p(s);
+  ASSERT_TRUE(start_all_then_kill(p, 6, 2, 20));
+  p.agent(2);
+  p.expect_agents_complete(300);
+  EXPECT_TRUE(log_has(p.agent_log(2), "\"resumed_from\"")) << test::Process::slurp(p.agent_log(2).string());
+  // The restart measures its own edges again (logged), and takes the agreed ones from the
+  // checkpoint: the swarm's bits below would differ from the simulator's otherwise, and without
+  // them in the checkpoint the restart would refuse its position (StateError).
+  EXPECT_TRUE(log_has(p.agent_log(2), "\"event\":\"step_edges\""));
+  expect_bit_identical_to_simulator(s);
+  done(s);
+}
+
 TEST(Durable, AKillInTheMiddleOfACheckpointWriteFallsBackToThePreviousCheckpoint) {
   const Swarm s = make_swarm("midwrite", 5, 30, false, 3);
   Procs p(s);

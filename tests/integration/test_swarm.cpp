@@ -173,6 +173,39 @@ TEST(SwarmFiniteMdp, EveryAgentEqualsTheSimulatorForEveryAlgorithm) {
   fs::remove_all(s.dir);
 }
 
+// mu_theta: auto: the agents agree on the network's edges in diameter-many rounds over DDS
+// before run 0, and every bit equals the simulator's, which agrees the same way in memory. A
+// ring of 7 has diameter 3, so an agent's own edge is not its neighbours' minimum.
+TEST(SwarmAutoSteps, TheAgentsAgreeOnTheNetworksEdgesAndEqualTheSimulator) {
+  test::SmallSwarmOptions o;
+  o.only_fast_diffusion = true;
+  o.set = {{"mu_theta", "auto"}, {"mu_omega", "auto"}};
+  Swarm s = test::make_small_swarm("fdpe", "auto7", 7, 6, 38, o);
+  {
+    std::string text = test::Process::slurp(s.yaml.string());
+    const std::string from = "\ntopology:\n";
+    const std::size_t at = text.find(from), end = text.find("\nscenario:", at);
+    ASSERT_NE(at, std::string::npos);
+    text.replace(at, end - at,
+                 "\ntopology:\n  kind: explicit\n  edges: [[0, 1], [1, 2], [2, 3], [3, 4], [4, 5], [5, 6], [6, 0]]\n");
+    std::ofstream(s.yaml) << text;
+    s.cfg = config::load_config(s.yaml.string());
+  }
+  const auto sc = sim::build_scenario(s.cfg);
+  ASSERT_EQ(sc.net.graph.diameter(), 3);
+  // The edges differ between agents, or the agreement would be trivial.
+  int owners = 0;
+  for (const auto& e : sc.agent_step_edges) owners += e.omega == sc.step_edges->omega ? 1 : 0;
+  ASSERT_LT(owners, sc.K());
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
+                      log_of(s, "swarm.err"));
+  ASSERT_EQ(swarm.wait(600), 0) << swarm.out() << swarm.err();
+  expect_bit_identical_to_simulator(s);
+  for (int k = 0; k < 7; ++k)
+    EXPECT_TRUE(log_has((s.results() / "logs" / ("agent-" + std::to_string(k) + ".log")).string(), "\"agreement_rounds\":3")) << k;
+  fs::remove_all(s.dir);
+}
+
 TEST(SwarmStartOrder, AgentsBeforeDatagenAndDatagenBeforeAgentsGiveTheSameBits) {
   for (const bool agents_first : {true, false}) {
     SCOPED_TRACE(agents_first ? "agents first" : "datagen first");

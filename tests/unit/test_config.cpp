@@ -432,7 +432,7 @@ const BadFile kBadFiles[] = {
     {"weights-row-sum.yaml",
      "7: topology.weights of the edges of agent 0 must sum to <= 1 (the rest is its self weight) (got 1.25)"},
     {"run-missing-algorithm.yaml", "6: algorithm.runs[1].algorithm is required (fast_diffusion, gtd2 or alg2)"},
-    {"run-missing-step.yaml", "3: algorithm.runs[0].mu_omega is required (a step size > 0)"},
+    {"run-missing-step.yaml", "3: algorithm.runs[0].mu_omega is required (a step size > 0, or auto)"},
     {"run-duplicate-name.yaml",
      "10: algorithm.runs[2].name must be unique: algorithm.runs[0] has the same name (got 'fd')"},
     {"run-default-name-clash.yaml",
@@ -799,6 +799,32 @@ TEST(ConfigLimits, AnExplicitTopologyForTooManyAgentsIsRefusedWithoutAllocatingF
   EXPECT_NE(e.find("mem.yaml:2: swarm.agents must be at most 1024"), std::string::npos) << e;
 }
 
+TEST(ConfigAutoSteps, AutoParsesForFastDiffusionAndChangesTheCanonicalText) {
+  const std::string base = "algorithm:\n  runs:\n    - {algorithm: fast_diffusion, mu_theta: ";
+  const Config a = parse_config(base + "auto, mu_omega: auto}\n", "m");
+  ASSERT_EQ(a.algorithm.runs.size(), 1u);
+  EXPECT_TRUE(a.algorithm.runs[0].auto_steps);
+  EXPECT_EQ(a.algorithm.runs[0].steps.mu_theta, 0.0);
+  const Config n = parse_config(base + "1e-7, mu_omega: 1e-7}\n", "m");
+  EXPECT_FALSE(n.algorithm.runs[0].auto_steps);
+  EXPECT_NE(canonical_text(a).find("mu_theta=auto"), std::string::npos) << canonical_text(a);
+  EXPECT_NE(canonical_text(a), canonical_text(n));
+  EXPECT_EQ(parse_config(base + "auto, mu_omega: auto, decay: 0}\n", "m").algorithm.runs[0].steps.decay, 0.0);
+}
+
+TEST(ConfigAutoSteps, BadAutoIsRefusedNamingTheField) {
+  EXPECT_EQ(parse_error("algorithm:\n  runs:\n    - {algorithm: fast_diffusion, mu_theta: auto, mu_omega: 1e-7}\n"),
+            "mem.yaml:3: algorithm.runs[0].mu_omega must be auto too: mu_theta and mu_omega are auto together "
+            "(mu_theta is auto) (got '1e-7')");
+  EXPECT_EQ(parse_error("algorithm:\n  runs:\n    - {algorithm: gtd2, mu_theta: auto, mu_omega: auto}\n"),
+            "mem.yaml:3: algorithm.runs[0].mu_theta auto is for fast_diffusion only (the baselines keep their "
+            "decaying schedules) (got auto)");
+  EXPECT_EQ(parse_error("algorithm:\n  runs:\n    - {algorithm: fast_diffusion, mu_theta: auto, mu_omega: auto, "
+                        "decay: 0.1}\n"),
+            "mem.yaml:3: algorithm.runs[0].decay must be 0 with auto steps (they are constant) (got '0.1')");
+  EXPECT_EQ(parse_error("algorithm:\n  runs:\n    - {algorithm: fast_diffusion, mu_theta: automatic, mu_omega: 1}\n"),
+            "mem.yaml:3: algorithm.runs[0].mu_theta must be a number (got 'automatic')");
+}
+
 }  // namespace
 }  // namespace fdpe::config
-

@@ -291,3 +291,75 @@ TEST(SimCli, DefaultLikeRunWritesEveryOutputAndPaperPresetExitsWithTheDivergence
   for (const char* f : {".small.out", ".small.err", ".paper.out", ".paper.err", ".bad.out", ".bad.err"})
     fs::remove(out.string() + f);
 }
+
+namespace {
+config::Config auto_small(int epochs) {
+  config::Config cfg = config::load_config(kConfigDir + "/small.yaml");
+  cfg.algorithm.epochs = epochs;
+  for (auto& r : cfg.algorithm.runs)
+    if (r.kind == core::AlgorithmKind::kFastDiffusion) {
+      r.auto_steps = true;
+      r.steps = core::StepSchedule{};
+    }
+  return cfg;
+}
+}  // namespace
+
+TEST(SimAutoSteps, TheStepsComeFromTheSmallestEdgeOfAnyAgentAndConverge) {
+  const config::Config cfg = auto_small(1500);
+  const sim::Scenario sc = sim::build_scenario(cfg);
+  ASSERT_TRUE(sc.step_edges.has_value());
+  // The network's edges: the minimum over every agent's own, nothing else.
+  core::BlockSteps want{INFINITY, INFINITY};
+  int theta_from = -1, omega_from = -1;
+  for (int k = 0; k < sc.K(); ++k) {
+    const auto e = core::local_step_edges(*sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.minibatch);
+    if (e.theta < want.theta) theta_from = k;
+    if (e.omega < want.omega) omega_from = k;
+    want = core::min(want, e);
+  }
+  EXPECT_EQ(sc.step_edges->theta, want.theta);
+  EXPECT_EQ(sc.step_edges->omega, want.omega);
+  EXPECT_GE(theta_from, 0);
+  EXPECT_GE(omega_from, 0);
+  const auto r = sim::run_simulation(sc, cfg, run_named(cfg, "fast_diffusion"), 0);
+  ASSERT_FALSE(r.diverged) << r.error;
+  EXPECT_TRUE(r.auto_steps);
+  EXPECT_EQ(r.steps.mu_theta, core::kThetaFraction * want.theta / cfg.q());
+  EXPECT_EQ(r.steps.mu_omega, core::kOmegaFraction * want.omega / cfg.q());
+  // Linear convergence to theta_emp: from about 70 at epoch 0 to below 1e-9 (measured 1e-10 at
+  // epoch 1413, docs/benchmarks.md).
+  EXPECT_GT(r.curve.front().sq_emp_error, 10.0);
+  EXPECT_LT(r.curve.back().sq_emp_error, 1e-9);
+}
+
+TEST(SimAutoSteps, OnTheFiniteMdpPresetAutoConvergesAndLoneAgentsUseTheirOwnEdges) {
+  config::Config cfg = config::load_config(kConfigDir + "/mdp-regions.yaml");
+  cfg.algorithm.epochs = 120;
+  config::RunConfig run = run_named(cfg, "fast_diffusion");
+  run.auto_steps = true;
+  run.steps = core::StepSchedule{};
+  cfg.algorithm.runs = {run};
+  const sim::Scenario sc = sim::build_scenario(cfg);
+  const auto r = sim::run_simulation(sc, cfg, run, 0);
+  ASSERT_FALSE(r.diverged) << r.error;
+  EXPECT_LT(r.curve.back().sq_emp_error, 1e-8 * r.curve.front().sq_emp_error);
+  double scale = 0.0;
+  const auto alone = sim::run_alone(sc, cfg, run, 0, {}, &scale);
+  const auto own = core::local_step_edges(*sc.agents[0].data, sc.problem, sc.minibatch);
+  EXPECT_EQ(alone.steps.mu_theta, core::kThetaFraction * own.theta / cfg.q() * scale);
+  EXPECT_GE(own.theta, sc.step_edges->theta);
+}
+
+TEST(SimAutoSteps, RunsWithoutAutoDoNotPayForTheEdges) {
+  const config::Config cfg = config::load_config(kConfigDir + "/small.yaml");
+  EXPECT_FALSE(sim::build_scenario(cfg).step_edges.has_value());
+  // An auto run's algorithm cannot be built before the agents agreed on the edges.
+  const config::Config ac = auto_small(1);
+  const sim::Scenario sc = sim::build_scenario(ac);
+  const auto factory = sim::algorithm_factory(ac, {run_named(ac, "fast_diffusion")}, 0, sc.agents[0].data, sc.problem, sc.net);
+  EXPECT_THROW(factory(0, {}), core::InvalidArgument);
+  EXPECT_NE(factory(0, sim::agreement_of(*sc.step_edges)), nullptr);
+  EXPECT_EQ(sim::agreement_rounds(ac, sc.net), sc.net.graph.diameter());
+  EXPECT_EQ(sim::agreement_rounds(cfg, sc.net), 0);
+}

@@ -58,6 +58,10 @@ struct RunConfig {
   std::string name;                       ///< display name, unique (defaults to the kind's name)
   core::AlgorithmKind kind = core::AlgorithmKind::kFastDiffusion;
   core::StepSchedule steps;               ///< mu_theta > 0, mu_omega > 0, decay >= 0
+  /// `mu_theta: auto` and `mu_omega: auto` (fast_diffusion only, both or neither, decay 0):
+  /// steps.mu_* are 0 here and are derived from the data before the first iteration
+  /// (core/step_rule.hpp; sim::resolve_steps).
+  bool auto_steps = false;
 };
 
 struct AlgorithmConfig {
@@ -181,6 +185,7 @@ Config load_config(const std::string& path);
 /// (dds.profiles). Loading does not check them, so that a config can be written for another
 /// host or container. Throws ConfigError "<source>: dds.profiles <path> is not a readable file".
 void check_dds_files(const Config& cfg);
+
 /// The fields that determine the bits an agent computes and exchanges (swarm, topology,
 /// scenario, algorithm, agent.checkpoint_every_epochs), as canonical text: one "path=value" line
 /// each, doubles in hexadecimal floating point. Two agents cooperate only when these agree; a

@@ -11,6 +11,7 @@
 #include "fdpe/core/auv_lqr.hpp"
 #include "fdpe/core/finite_mdp.hpp"
 #include "fdpe/core/problem.hpp"
+#include "fdpe/core/step_rule.hpp"
 #include "fdpe/core/topology.hpp"
 
 namespace fdpe::sim {
@@ -69,6 +70,10 @@ struct Scenario {
   std::optional<core::MdpSolution> mdp;  ///< finite_mdp: v_pi, D^M and the expected A, b, C
   std::vector<LoneAgent> lone;  ///< finite_mdp: each agent's own problem (empty for auv_lqr)
   int minibatch = 1;    ///< B
+  /// When a run has auto steps: each agent's core::local_step_edges (its agreement vector), and
+  /// their minimum, the network's edges (what the agreement rounds arrive at, bit for bit).
+  std::vector<core::BlockSteps> agent_step_edges;
+  std::optional<core::BlockSteps> step_edges;
   int K() const { return net.graph.num_agents; }
   int J() const;                ///< N / B
 };
@@ -76,7 +81,19 @@ Scenario build_scenario(const config::Config& cfg);
 
 /// The problem constants (eta, U, theta_prior) for feature dimension M.
 core::ProblemSpec problem_spec(const config::Config& cfg, int M);
-/// Algorithm parameters of one run.
+/// Algorithm parameters of one run (an auto run's steps stay 0: algorithm_factory derives them
+/// from the agreed edges).
 core::AlgorithmParams algorithm_params(const config::Config& cfg, const config::RunConfig& run);
+/// The run with numeric steps: an auto run gets core::auto_steps(edges, cfg.q()) (auto_steps
+/// stays true, for the reports); any other run is returned as it is.
+config::RunConfig resolve_steps(const config::RunConfig& run, const core::BlockSteps& edges, double q);
+/// True when some run of cfg has auto steps.
+bool needs_step_edges(const config::Config& cfg);
+/// The session's agreement rounds: the graph's diameter when some run has auto steps (after
+/// that many min-combines every agent holds the network's minimum), else 0.
+std::int32_t agreement_rounds(const config::Config& cfg, const Network& net);
+/// An agent's agreement vector for its edges, and back.
+std::vector<double> agreement_of(const core::BlockSteps& edges);
+core::BlockSteps edges_of(const std::vector<double>& agreed);
 
 }  // namespace fdpe::sim

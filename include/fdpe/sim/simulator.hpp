@@ -36,6 +36,8 @@ struct RunResult {
   std::int64_t diverged_epoch = -1;
   std::string error;                        ///< divergence message
   double seconds = 0.0;                     ///< wall time of the run
+  core::StepSchedule steps;                 ///< the steps it ran with (auto steps resolved)
+  bool auto_steps = false;                  ///< they came from mu_theta: auto / mu_omega: auto
 };
 
 /// Agent `agent` alone: the same run on its own data only, a network of one (L = [1]), with the
