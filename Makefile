@@ -114,6 +114,11 @@ bench-lockstep: build
 bench-secure: build
 	@bash scripts/bench.sh $(BUILD_DIR) --secure-only
 
+# mu_theta: auto against a grid search of constant steps over the declared grid of networks
+# (docs/benchmarks.md, "Steps that need no tuning"), ~20 min on 2 cores.
+bench-steps: build
+	@python3 scripts/bench_steps.py $(BUILD_DIR) --jobs $(JOBS)
+
 # ---- fuzzing (docs/fuzzing.md) ---------------------------------------------------------------
 # A separate clang build with libFuzzer, ASan and UBSan; each fuzzer runs FUZZ_SECONDS on a copy
 # of its seed corpus in $(BUILD_FUZZ_DIR)/fuzz-runs/ and the target fails on any finding.

@@ -7,8 +7,9 @@ Writes one config per network of the declared grid below (from config/small.yaml
 Diffusion's steps set to auto and q = 1/K), runs build/tests/bench/bench_steps on each (the auto
 steps, then a coordinate search of constant steps around them, in half octaves: see its header)
 and prints the table of docs/benchmarks.md: epochs to a mean squared empirical error of 1e-10
-with auto and with the best constant pair found, and their ratio. Not part of CI: the whole grid
-takes about an hour on 2 cores (--quick: the first five networks).
+with auto (which may take 4 times the budget) and with the best constant pair found within the
+budget, and their ratio. Not part of CI: the whole grid takes about 20 minutes with --jobs 2 on 2
+cores (--quick: the first five networks).
 """
 import json
 import os
@@ -105,21 +106,23 @@ def main():
     worst = 0.0
     for name, j in rows:
         a, b = j["auto"]["outcome"], j["best"]["outcome"]
-        def cell(o):
+        def cell(o, budget):
             if o["diverged"]:
                 return "diverged"
-            return str(o["epochs"]) if o["epochs"] is not None else "not in %d (%.1e)" % (j["budget_epochs"], o["final_error"])
+            return str(o["epochs"]) if o["epochs"] is not None else "not in %d (%.1e)" % (budget, o["final_error"])
         if "ratio" in j:
             ratio = "%.2f" % j["ratio"]
             worst = max(worst, j["ratio"])
         elif a["epochs"] is None and not a["diverged"] and b["epochs"] is not None:
-            ratio = "> %.1f" % (j["budget_epochs"] / b["epochs"])
+            ratio = "> %.1f" % (j["auto_budget_epochs"] / b["epochs"])
+        elif a["epochs"] is not None and b["epochs"] is None and not a["diverged"]:
+            ratio = "< %.2f" % (a["epochs"] / j["budget_epochs"])
         else:
             ratio = "n/a"
         factors = "2^%.1f, 2^%.1f" % (j["best"]["theta_half_octaves"] / 2, j["best"]["omega_half_octaves"] / 2)
         print("| %s | %d | %d | %d | %s | %s | %s | %s | %s | %d (%d) |" % (
             name, j["agents"], j["samples"], j["minibatch"], "%g°" % j["heading_range_deg"] if "heading_range_deg" in j else "-",
-            cell(a), cell(b), factors, ratio, j["grid_runs"], j["grid_diverged"]))
+            cell(a, j["auto_budget_epochs"]), cell(b, j["budget_epochs"]), factors, ratio, j["grid_runs"], j["grid_diverged"]))
     diverged = [n for n, j in rows if j["auto"]["outcome"]["diverged"]]
     print()
     print("auto diverged on: %s" % (", ".join(diverged) if diverged else "none"))

@@ -204,10 +204,13 @@ int AgentApp::run() {
   // diameter (every agent knows the graph from the config).
   const core::RoundSchedule schedule{static_cast<std::uint32_t>(runs.size()), cfg_.algorithm.epochs, J,
                                      sim::agreement_rounds(cfg_, net)};
+  // (The first checkpoint comes after the agreement rounds: a restart before it starts them
+  // again, so they count too.)
+  const std::int64_t retention = 3 * cfg_.agent.checkpoint_every_epochs * J + 2 + schedule.agreement;
   // A restart replays from its newest durable checkpoint: at most two intervals old (one being
   // written in the background, one before it), one more if the newest is damaged. Neighbours
   // keep that many rounds, plus the rounds in flight.
-  const std::int64_t retention = 3 * cfg_.agent.checkpoint_every_epochs * J + 2;
+
   std::random_device entropy;
   const std::uint64_t incarnation = net::make_incarnation(starts_before_, static_cast<std::uint32_t>(entropy()));
   const fs::path results_path = fs::path(cfg_.output.dir) / "agents" / ("agent-" + std::to_string(id) + ".json");
@@ -329,7 +332,7 @@ int AgentApp::run() {
   core::AgentRunner::Options ro;
   ro.checkpoint_every_epochs = cfg_.agent.checkpoint_every_epochs;
   ro.refuse_non_finite = true;  // a non-finite vector cannot go on the wire: report the divergence now
-  if (schedule.agreement > 0) {
+  if (sim::needs_step_edges(cfg_)) {  // auto steps (a swarm of one agrees with itself in 0 rounds)
     const core::BlockSteps own = core::local_step_edges(*data.data, spec, cfg_.algorithm.minibatch);
     ro.agreement = sim::agreement_of(own);
     ro.agreement_dim = session.dim;

@@ -109,7 +109,7 @@ RunnerPosition AgentRunner::position() const {
   RunnerPosition p;
   if (phase_ == RunnerPhase::kAgreeSend) return p;  // run 0, not started: the rounds again
   p.run = tag_.run;
-  if (schedule_.agreement > 0) p.agreed = agreed_;
+  if (schedule_.agreement > 0 && agreement_done_) p.agreed = agreed_;  // never a partial minimum
   if (between_runs_ || phase_ == RunnerPhase::kFinishing || phase_ == RunnerPhase::kDone || alg_ == nullptr) return p;
   p.algorithm = alg_->save_state();
   return p;

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "fdpe/core/errors.hpp"
@@ -24,18 +25,25 @@ void check_minibatch(const LocalDataset& data, int B, const char* what) {
                                              " does not divide " + std::to_string(data.size()) + " samples");
 }
 
-/// Growth per epoch of the map e <- (I - S G_j) e, from power iterations (the geometric mean of
-/// the norm ratios over the second half, once the start vector's other components have faded).
-double epoch_growth(const LocalDataset& d, const ProblemSpec& spec, int B, double st, double so) {
+// A radius within this of 1 counts as stable: directions no sample moves (features an agent
+// never sees) keep radius 1 exactly, up to rounding.
+constexpr double kStableGrowth = 1.0 + 1e-9;
+
+/// Whether the map e <- (I - S G_j) e over one epoch has spectral radius <= kStableGrowth, by
+/// power iterations: the product of the norm ratios over the second half (once the start
+/// vector's other components have faded) against kStableGrowth to that power. Only +, *, / and
+/// sqrt, so the same bits whatever the libm; an overflow to infinity is growth, an underflow
+/// to 0 is decay, both correctly judged.
+bool epoch_map_stable(const LocalDataset& d, const ProblemSpec& spec, int B, double st, double so) {
   const int M = d.M, J = d.size() / B;
   std::vector<double> e(static_cast<std::size_t>(2 * M)), g(e.size());
   // A fixed start with every component nonzero; theta's part zero when theta is frozen (the
   // omega block's own map; otherwise the frozen theta would force omega without bound).
   for (std::size_t i = 0; i < e.size(); ++i)
-    e[i] = (st == 0.0 && i < static_cast<std::size_t>(M)) ? 0.0 : 1.0 + 0.5 * std::sin(1.0 + 0.7 * static_cast<double>(i));
+    e[i] = (st == 0.0 && i < static_cast<std::size_t>(M)) ? 0.0 : 1.0 + static_cast<double>((7 * i) % 11) / 22.0;
   const double inv_B = 1.0 / B;
-  double log_growth = 0.0;
-  const int P = kEdgePowerIterations, counted = P - P / 2;
+  double growth = 1.0, bound = 1.0;
+  const int P = kEdgePowerIterations;
   for (int p = 0; p < P; ++p) {
     for (int j = 0; j < J; ++j) {
       std::fill(g.begin(), g.end(), 0.0);
@@ -46,12 +54,15 @@ double epoch_growth(const LocalDataset& d, const ProblemSpec& spec, int B, doubl
     double nrm = 0.0;
     for (double v : e) nrm += v * v;
     nrm = std::sqrt(nrm);
-    if (!std::isfinite(nrm)) return std::numeric_limits<double>::infinity();
-    if (nrm == 0.0) return 0.0;
+    if (!(nrm < std::numeric_limits<double>::infinity())) return false;  // infinite or NaN: it blew up
+    if (nrm == 0.0) return true;
     for (double& v : e) v /= nrm;
-    if (p >= P / 2) log_growth += std::log(nrm);
+    if (p >= P / 2) {
+      growth *= nrm;
+      bound *= kStableGrowth;
+    }
   }
-  return std::exp(log_growth / counted);
+  return growth <= bound;
 }
 
 /// The largest s in [lo, hi] (log bisection) with stable(s); lo if none is.
@@ -64,10 +75,6 @@ double edge(double lo, double hi, Stable stable) {
   }
   return lo;
 }
-
-// A radius within this of 1 counts as stable: directions no sample moves (features an agent
-// never sees) keep radius 1 exactly, up to rounding.
-constexpr double kStableGrowth = 1.0 + 1e-9;
 
 }  // namespace
 
@@ -112,13 +119,20 @@ BlockSteps local_step_edges(const LocalDataset& data, const ProblemSpec& spec, i
   BlockSteps out{kNoEdge, kNoEdge};
   if (cv.omega > 0.0)
     out.omega = edge(1.0 / (kBracket * cv.omega), kBracket / cv.omega, [&](double s) {
-      return epoch_growth(data, spec, minibatch, 0.0, s) <= kStableGrowth;
+      return epoch_map_stable(data, spec, minibatch, 0.0, s);
     });
   const double so = out.omega < kNoEdge ? kOmegaFraction * out.omega : 0.0;
+  // theta: the larger of the epoch map's edge and 1 / curvature. With s_omega * lambda(C_j) <= 2,
+  // a single step on minibatch j (a 2 x 2 saddle per direction: curvature c of omega, coupling a)
+  // contracts for s_theta < c / a^2, which 1 / curvature bounds from below. The epoch map can
+  // show more room (rare high-curvature minibatches, as the importance weights of finite_mdp
+  // make) or less (a product of steps each contractive, as one agent's few large minibatches
+  // make: B = 10 on the AUV), and the network was stable at the larger of the two in every
+  // network we measured (docs/benchmarks.md).
   if (cv.theta > 0.0)
-    out.theta = edge(1.0 / (kBracket * cv.theta), kBracket / cv.theta, [&](double s) {
-      return epoch_growth(data, spec, minibatch, s, so) <= kStableGrowth;
-    });
+    out.theta = std::max(1.0 / cv.theta, edge(1.0 / (kBracket * cv.theta), kBracket / cv.theta, [&](double s) {
+                           return epoch_map_stable(data, spec, minibatch, s, so);
+                         }));
   return out;
 }
 
@@ -128,10 +142,12 @@ BlockSteps min(const BlockSteps& a, const BlockSteps& b) {
 
 BlockSteps auto_steps(const BlockSteps& e, double q) {
   ensure(q > 0.0 && std::isfinite(q), "auto steps: q must be > 0");
-  const auto usable = [](double v) { return v > 0.0 && v < kNoEdge && std::isfinite(v); };
-  ensure(usable(e.theta) && usable(e.omega),
-         "auto steps: no agent's data has curvature in the " + std::string(usable(e.omega) ? "theta" : "omega") +
-             " block, so there is no step to derive (is every feature zero?)");
+  for (const auto& [v, block] : {std::pair{e.theta, "theta"}, std::pair{e.omega, "omega"}}) {
+    ensure(std::isfinite(v) && v > 0.0, std::string("auto steps: the network's ") + block + " edge " +
+                                             std::to_string(v) + " is not a positive number (a neighbour sent a bad value?)");
+    ensure(v < kNoEdge, std::string("auto steps: no agent's data has curvature in the ") + block +
+                            " block, so there is no step to derive (is every feature zero?)");
+  }
   return {kThetaFraction * e.theta / q, kOmegaFraction * e.omega / q};
 }
 

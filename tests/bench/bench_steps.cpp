@@ -2,9 +2,10 @@
 //
 //   bench_steps [--target 1e-10] [--grid-octaves 4] CONFIG.yaml ...
 //
-// For each config (its first fast_diffusion run; the config's epochs are the budget): the auto
-// steps, the epochs they need to bring the network's mean squared empirical error to the target
-// (or the error after the budget), then a coordinate search over constant (mu_theta, mu_omega)
+// For each config (its first fast_diffusion run; the config's epochs are the grid's budget): the
+// auto steps, the epochs they need to bring the network's mean squared empirical error to the
+// target (within --auto-budget times the budget; else the error then), then a coordinate search
+// over constant (mu_theta, mu_omega)
 // in half octaves around the auto point (omega, then theta, then omega again) for the best
 // constant pair, and the ratio. One JSON object per config on stdout; scripts/bench_steps.py
 // writes the configs of the declared grid and prints the table (docs/benchmarks.md).
@@ -80,9 +81,13 @@ int main(int argc, char** argv) {
   std::vector<std::string> configs;
   double target = 1e-10;
   int octaves = 4;
+  int auto_budget = 4;
   app.add_option("configs", configs, "YAML configs")->required();
   app.add_option("--target", target, "squared empirical error to reach");
   app.add_option("--grid-octaves", octaves, "search this many octaves below and above the auto step");
+  app.add_option("--auto-budget", auto_budget,
+                 "the auto run may take this many times the config's epochs (so that its epochs to the target are "
+                 "measured where the grid's best needs the whole budget)");
   CLI11_PARSE(app, argc, argv);
 
   for (const std::string& path : configs) {
@@ -101,7 +106,9 @@ int main(int argc, char** argv) {
       return 2;
     }
     const config::RunConfig auto_run = sim::resolve_steps(*fd, *sc.step_edges, cfg.q());
-    const Outcome a = run_once(sc, cfg, auto_run, target);
+    config::Config auto_cfg = cfg;
+    auto_cfg.algorithm.epochs *= auto_budget;
+    const Outcome a = run_once(sc, auto_cfg, auto_run, target);
 
     // Coordinate search in half octaves around the auto point; every tried pair is kept.
     std::map<std::pair<int, int>, Outcome> tried;
@@ -140,6 +147,7 @@ int main(int argc, char** argv) {
     j["scenario"] = config::to_string(cfg.scenario.kind);
     if (cfg.scenario.kind == config::ScenarioKind::kAuvLqr) j["heading_range_deg"] = cfg.scenario.auv.heading_range_deg;
     j["budget_epochs"] = cfg.algorithm.epochs;
+    j["auto_budget_epochs"] = auto_cfg.algorithm.epochs;
     j["target"] = target;
     j["setup_seconds"] = setup_s;
     j["edges"] = {{"theta", sc.step_edges->theta}, {"omega", sc.step_edges->omega}};

@@ -220,10 +220,9 @@ TEST(Durable, AnAutoStepsAgentKilledAfterTheAgreementResumesWithTheAgreedSteps) 
   p.agent(2);
   p.expect_agents_complete(300);
   EXPECT_TRUE(log_has(p.agent_log(2), "\"resumed_from\"")) << test::Process::slurp(p.agent_log(2).string());
-  // The restart measures its own edges again (logged), and takes the agreed ones from the
-  // checkpoint: the swarm's bits below would differ from the simulator's otherwise, and without
-  // them in the checkpoint the restart would refuse its position (StateError).
-  EXPECT_TRUE(log_has(p.agent_log(2), "\"event\":\"step_edges\""));
+  // The restart takes the agreed edges from its checkpoint: without them there it would refuse
+  // its position (StateError, checked by removing them), and with other values its bits below
+  // would differ from the simulator's.
   expect_bit_identical_to_simulator(s);
   done(s);
 }

@@ -206,6 +206,20 @@ TEST(SwarmAutoSteps, TheAgentsAgreeOnTheNetworksEdgesAndEqualTheSimulator) {
   fs::remove_all(s.dir);
 }
 
+// A swarm of one: no agreement rounds (diameter 0), the agent's own edges are the network's.
+TEST(SwarmAutoSteps, ASwarmOfOneUsesItsOwnEdges) {
+  test::SmallSwarmOptions o;
+  o.only_fast_diffusion = true;
+  o.set = {{"mu_theta", "auto"}, {"mu_omega", "auto"}};
+  const Swarm s = test::make_small_swarm("fdpe", "auto1", 1, 5, 39, o);
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
+                      log_of(s, "swarm.err"));
+  ASSERT_EQ(swarm.wait(300), 0) << swarm.out() << swarm.err();
+  expect_bit_identical_to_simulator(s);
+  EXPECT_TRUE(log_has((s.results() / "logs" / "agent-0.log").string(), "\"agreement_rounds\":0"));
+  fs::remove_all(s.dir);
+}
+
 TEST(SwarmStartOrder, AgentsBeforeDatagenAndDatagenBeforeAgentsGiveTheSameBits) {
   for (const bool agents_first : {true, false}) {
     SCOPED_TRACE(agents_first ? "agents first" : "datagen first");

@@ -1830,22 +1830,33 @@ TEST(DriverAgreement, DiameterManyRoundsGiveEveryAgentTheMinimumAndTheSimulators
   EXPECT_EQ(r.agreed(), want);
 }
 
-TEST(DriverAgreement, FewerRoundsThanTheDiameterLeaveTheFarEndUninformed) {
-  // The check that the rule needs the diameter: the minimum sits at one end of the path.
+TEST(DriverAgreement, AfterRRoundsExactlyTheAgentsWithinRHopsOfTheMinimumHoldIt) {
+  // Why the rounds must number the diameter: after r rounds an agent holds the minimum exactly
+  // when an agent that owns it is at most r hops away on the path 0-1-2-3-4.
   const config::Config cfg = auto_path_config(1);
   const Session s(cfg, cfg.algorithm.runs);
-  int owner = -1;
+  std::vector<int> owners;
   for (int k = 0; k < 5; ++k)
-    if (s.sc.agent_step_edges[static_cast<std::size_t>(k)].omega == s.sc.step_edges->omega) owner = k;
-  ASSERT_GE(owner, 0);
-  core::RoundSchedule schedule = s.schedule;
-  schedule.agreement = 1;
-  TestNetwork net(s.sc.net.graph, schedule);
-  auto rs = agreeing_runners(s, net, schedule);
-  ASSERT_TRUE(drive(rs));
-  int informed = 0;
-  for (const auto& r : rs) informed += r->agreed()[1] == s.sc.step_edges->omega ? 1 : 0;
-  EXPECT_LE(informed, 3);  // the owner and its at most two neighbours on the path
+    if (s.sc.agent_step_edges[static_cast<std::size_t>(k)].omega == s.sc.step_edges->omega) owners.push_back(k);
+  ASSERT_FALSE(owners.empty());
+  int all_informed_at = -1;
+  for (int rounds = 1; rounds <= 4; ++rounds) {
+    core::RoundSchedule schedule = s.schedule;
+    schedule.agreement = rounds;
+    TestNetwork net(s.sc.net.graph, schedule);
+    auto rs = agreeing_runners(s, net, schedule);
+    ASSERT_TRUE(drive(rs));
+    int informed = 0;
+    for (int k = 0; k < 5; ++k) {
+      int hops = 5;
+      for (int o : owners) hops = std::min(hops, std::abs(o - k));
+      const bool holds = rs[static_cast<std::size_t>(k)]->agreed()[1] == s.sc.step_edges->omega;
+      EXPECT_EQ(holds, hops <= rounds) << "agent " << k << " after " << rounds << " rounds";
+      informed += holds ? 1 : 0;
+    }
+    if (informed == 5 && all_informed_at < 0) all_informed_at = rounds;
+  }
+  EXPECT_GE(all_informed_at, 1);
 }
 
 TEST(DriverAgreement, PositionsDuringAndAfterTheRoundsAndBadOnes) {

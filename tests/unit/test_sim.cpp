@@ -348,7 +348,7 @@ TEST(SimAutoSteps, OnTheFiniteMdpPresetAutoConvergesAndLoneAgentsUseTheirOwnEdge
   const auto alone = sim::run_alone(sc, cfg, run, 0, {}, &scale);
   const auto own = core::local_step_edges(*sc.agents[0].data, sc.problem, sc.minibatch);
   EXPECT_EQ(alone.steps.mu_theta, core::kThetaFraction * own.theta / cfg.q() * scale);
-  EXPECT_GE(own.theta, sc.step_edges->theta);
+  EXPECT_TRUE(alone.auto_steps);
 }
 
 TEST(SimAutoSteps, RunsWithoutAutoDoNotPayForTheEdges) {

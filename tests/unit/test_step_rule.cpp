@@ -89,7 +89,11 @@ TEST(StepRule, TheOmegaEdgeOfIdenticalSamplesIsTwoOverTheirCurvature) {
   const BlockSteps e = local_step_edges(d, ProblemSpec{}, 2);
   EXPECT_LE(e.omega * 25.0, 2.0);
   EXPECT_GT(e.omega * 25.0, 2.0 * std::pow(2.0, -20.0 / 4096.0) * 0.999);
-  EXPECT_GT(e.theta, 0.0);
+  // theta's edge is at least 1 / its curvature (here |d|^2 = |x - 0.5 x'|^2 = 2.5^2 + 4.5^2,
+  // plus eta): the rule's lower bound.
+  const Curvature cv = local_curvature(d, ProblemSpec{}, 2);
+  EXPECT_NEAR(cv.theta, 2.5 * 2.5 + 4.5 * 4.5 + ProblemSpec{}.eta, 1e-9);
+  EXPECT_GE(e.theta, 1.0 / cv.theta);
   EXPECT_TRUE(std::isfinite(e.theta));
 }
 
@@ -126,6 +130,8 @@ TEST(StepRule, AutoStepsAreFixedFractionsOfTheNetworksEdgesOverQ) {
   const double inf = std::numeric_limits<double>::infinity();
   EXPECT_THROW(auto_steps(BlockSteps{inf, 0.2}, 0.1), InvalidArgument);
   EXPECT_THROW(auto_steps(BlockSteps{0.8, 0.2}, 0.0), InvalidArgument);
+  EXPECT_THROW(auto_steps(BlockSteps{-0.8, 0.2}, 0.1), InvalidArgument);
+  EXPECT_THROW(auto_steps(BlockSteps{0.8, 0.0}, 0.1), InvalidArgument);
 }
 
 TEST(StepRule, AnAllZeroDatasetHasNoEdgeAndAMinibatchThatDoesNotDivideIsRefused) {

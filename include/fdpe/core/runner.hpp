@@ -158,7 +158,8 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   RunnerPosition position() const;
   /// What the exchange returned when it ended the session (kOk otherwise).
   ExchangeStatus exchange_status() const { return exchange_status_; }
-  /// What the agreement rounds agreed on: empty before they end (and without them).
+  /// The agent's own agreement entries, then the running minimum while the rounds go on, and
+  /// what they agreed on once they end (empty without Options::agreement).
   const std::vector<double>& agreed() const { return agreed_; }
   /// The divergence that ended the session, if any.
   const std::optional<DivergenceError>& divergence() const { return divergence_; }

@@ -13,8 +13,10 @@ namespace fdpe::core {
 /// The largest curvature of one agent's minibatches, per block of psi = [theta; omega]. With
 /// minibatch j's means A_j, C_j, U_j (fixed minibatches: samples jB .. jB+B-1):
 ///   omega = max_j lambda_max(C_j)                        the omega block's own curvature
-///   theta = max_j lambda_max(A_j^T C_j^+ A_j + eta U_j)  theta's, once omega has followed theta
-/// Both computed exactly in the minibatch's B x B sample space. They bracket the edge search.
+///   theta = max_j lambda_max(A_j^T C_j^+ A_j) + eta lambda_max(U_j)  theta's, once omega has followed
+/// omega's exactly and theta's Schur part exactly, in the minibatch's B x B sample space; with
+/// U = C the sum is an upper bound of lambda_max(A_j^T C_j^+ A_j + eta U_j) (equal for U = I).
+/// They bracket the edge search, and 1 / theta bounds theta's edge from below.
 struct Curvature {
   double theta = 0.0;
   double omega = 0.0;
@@ -31,10 +33,12 @@ struct BlockSteps {
 ///     e <- (I - S G_j) e  for the minibatches j = 0 .. J-1 in order,  S = diag(s_theta I, s_omega I),
 /// (the error dynamics of one epoch of local steps, without the network and without the
 /// variance-reduction terms). omega: the largest s_omega (theta frozen) whose map has spectral
-/// radius <= 1; theta: the largest s_theta with s_omega = kOmegaFraction * that edge. Each is
+/// radius <= 1; theta: the larger of 1 / Curvature::theta and the largest s_theta whose map,
+/// with s_omega = kOmegaFraction * omega's edge, has radius <= 1 (docs/algorithm.md says why). Each is
 /// found by bisection in log scale (kEdgeBisections halvings of [2^-10, 2^10] / curvature), the
-/// radius by kEdgePowerIterations power iterations from a fixed start: deterministic, the same
-/// bits on every machine that runs the same binary. REQUIRES minibatch divides data.size().
+/// radius by kEdgePowerIterations power iterations from a fixed start, with only +, *, / and
+/// sqrt (correctly rounded in IEEE arithmetic, no libm transcendental): the same bits on every
+/// machine that runs the same binary, whatever its libm. REQUIRES minibatch divides data.size().
 /// A block with zero curvature (no data moves it) has the edge kNoEdge.
 inline constexpr double kNoEdge = std::numeric_limits<double>::max();
 BlockSteps local_step_edges(const LocalDataset& data, const ProblemSpec& spec, int minibatch);
