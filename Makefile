@@ -7,7 +7,7 @@ CTEST_ARGS ?=
 CONFIG ?=
 
 .PHONY: deps deps-live deps-fuzz configure build demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan \
-        install compose-file bench bench-lossy bench-secure bench-lockstep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
+        install compose-file bench bench-lossy bench-secure bench-lockstep bench-steps configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
 	@bash scripts/install-deps.sh
