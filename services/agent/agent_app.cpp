@@ -204,13 +204,11 @@ int AgentApp::run() {
   // diameter (every agent knows the graph from the config).
   const core::RoundSchedule schedule{static_cast<std::uint32_t>(runs.size()), cfg_.algorithm.epochs, J,
                                      sim::agreement_rounds(cfg_, net)};
-  // (The first checkpoint comes after the agreement rounds: a restart before it starts them
-  // again, so they count too.)
-  const std::int64_t retention = 3 * cfg_.agent.checkpoint_every_epochs * J + 2 + schedule.agreement;
   // A restart replays from its newest durable checkpoint: at most two intervals old (one being
   // written in the background, one before it), one more if the newest is damaged. Neighbours
-  // keep that many rounds, plus the rounds in flight.
-
+  // keep that many rounds, plus the rounds in flight. The first checkpoint comes after the
+  // agreement rounds (a restart before it starts them again), so they count too.
+  const std::int64_t retention = 3 * cfg_.agent.checkpoint_every_epochs * J + 2 + schedule.agreement;
   std::random_device entropy;
   const std::uint64_t incarnation = net::make_incarnation(starts_before_, static_cast<std::uint32_t>(entropy()));
   const fs::path results_path = fs::path(cfg_.output.dir) / "agents" / ("agent-" + std::to_string(id) + ".json");
