@@ -2,6 +2,7 @@
 
 #include <openssl/evp.h>
 
+#include <cmath>
 #include <cstring>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
@@ -136,7 +137,11 @@ AgentCheckpoint decode_checkpoint(const std::vector<std::uint8_t>& bytes) {
     c.complete = j.at("complete").get<bool>();
     c.position.run = j.at("position").at("run").get<std::uint32_t>();
     c.position.algorithm = j.at("position").at("algorithm").get_binary();
-    if (j.at("position").contains("agreed")) c.position.agreed = j.at("position").at("agreed").get<std::vector<double>>();
+    if (j.at("position").contains("agreed")) {
+      c.position.agreed = j.at("position").at("agreed").get<std::vector<double>>();
+      for (double v : c.position.agreed)
+        if (!std::isfinite(v)) throw core::StateError("agent checkpoint: position.agreed holds a non-finite value");
+    }
     const auto& ex = j.at("exchange");
     c.exchange.sent_first = ex.at("sent_first").get<std::int64_t>();
     c.exchange.sent = unpack_all(ex.at("sent"), "exchange.sent");

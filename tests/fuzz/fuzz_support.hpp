@@ -48,6 +48,7 @@ inline const Identity& identity() {
     i.schedule.runs = static_cast<std::uint32_t>(i.cfg.algorithm.runs.size());
     i.schedule.epochs = i.cfg.algorithm.epochs;
     i.schedule.iterations = i.cfg.scenario.samples() / i.cfg.algorithm.minibatch;
+    i.schedule.agreement = 3;  // agreement rounds (mu_theta: auto): tags with epoch -1 are rounds too
     return i;
   }();
   return id;

@@ -1912,6 +1912,12 @@ TEST(DriverAgreement, PositionsDuringAndAfterTheRoundsAndBadOnes) {
   EXPECT_THROW(core::AgentRunner(0, schedule, s.factory(0), net.endpoint(0), bad), core::InvalidArgument);
 }
 
+TEST(DriverCheckpoint, ANonFiniteAgreedValueIsRefused) {
+  agent::AgentCheckpoint c = sample_checkpoint();
+  c.position.agreed = {1.0, std::numeric_limits<double>::quiet_NaN()};
+  EXPECT_THROW(agent::decode_checkpoint(agent::encode(c)), core::StateError);
+}
+
 TEST(DriverCheckpoint, GarbageTruncatedAndOtherSchemasThrowStateError) {
   expect_one_line_state_error({});
   expect_one_line_state_error({0xde, 0xad, 0xbe, 0xef, 0x00, 0x01});
