@@ -32,7 +32,7 @@ constexpr double kStableGrowth = 1.0 + 1e-9;
 /// Whether the map e <- (I - S G_j) e over one epoch has spectral radius <= kStableGrowth, by
 /// power iterations: the product of the norm ratios over the second half (once the start
 /// vector's other components have faded) against kStableGrowth to that power. Only +, *, / and
-/// sqrt, so the same bits whatever the libm; an overflow to infinity is growth, an underflow
+/// sqrt (no libm transcendental); an overflow to infinity is growth, an underflow
 /// to 0 is decay, both correctly judged.
 bool epoch_map_stable(const LocalDataset& d, const ProblemSpec& spec, int B, double st, double so) {
   const int M = d.M, J = d.size() / B;

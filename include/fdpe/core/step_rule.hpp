@@ -37,8 +37,8 @@ struct BlockSteps {
 /// with s_omega = kOmegaFraction * omega's edge, has radius <= 1 (docs/algorithm.md says why). Each is
 /// found by bisection in log scale (kEdgeBisections halvings of [2^-10, 2^10] / curvature), the
 /// radius by kEdgePowerIterations power iterations from a fixed start, with only +, *, / and
-/// sqrt (correctly rounded in IEEE arithmetic, no libm transcendental): the same bits on every
-/// machine that runs the same binary, whatever its libm. REQUIRES minibatch divides data.size().
+/// sqrt (correctly rounded in IEEE arithmetic, no libm transcendental); the bracket comes from
+/// Eigen's symmetric eigensolver on B x B matrices. Deterministic. REQUIRES minibatch divides data.size().
 /// A block with zero curvature (no data moves it) has the edge kNoEdge.
 inline constexpr double kNoEdge = std::numeric_limits<double>::max();
 BlockSteps local_step_edges(const LocalDataset& data, const ProblemSpec& spec, int minibatch);
