@@ -126,12 +126,12 @@ json run_json(const config::Config& cfg, const sim::RunResult& r) {
   json j;
   j["name"] = r.name;
   j["kind"] = core::to_string(r.kind);
-  if (r.steps.mu_theta > 0.0) {
-    j["steps"] = {{"mu_theta", r.steps.mu_theta}, {"mu_omega", r.steps.mu_omega}, {"decay", r.steps.decay}};
-    if (r.auto_steps) j["steps"]["auto"] = true;
-  } else if (const config::RunConfig* rc = find_run(cfg, r.name)) {
-    j["steps"] = {{"mu_theta", rc->steps.mu_theta}, {"mu_omega", rc->steps.mu_omega}, {"decay", rc->steps.decay}};
-    if (rc->auto_steps) j["steps"]["auto"] = true;
+  // The steps the run used (auto resolved); else its config entry's.
+  const config::RunConfig* rc = r.steps.mu_theta > 0.0 ? nullptr : find_run(cfg, r.name);
+  if (r.steps.mu_theta > 0.0 || rc != nullptr) {
+    const core::StepSchedule& st = rc != nullptr ? rc->steps : r.steps;
+    j["steps"] = {{"mu_theta", st.mu_theta}, {"mu_omega", st.mu_omega}, {"decay", st.decay}};
+    if (rc != nullptr ? rc->auto_steps : r.auto_steps) j["steps"]["auto"] = true;
   }
   j["epochs_completed"] = r.curve.empty() ? 0 : r.curve.back().epoch;
   if (r.curve.empty()) {

@@ -53,21 +53,14 @@ core::AgentRunner::Factory algorithm_factory(const config::Config& cfg, std::vec
                                              int agent, std::shared_ptr<const core::LocalDataset> data,
                                              core::ProblemSpec spec, const Network& net) {
   std::vector<core::AlgorithmParams> params;
-  std::vector<char> auto_steps;
-  for (const auto& r : runs) {
-    params.push_back(algorithm_params(cfg, r));
-    auto_steps.push_back(r.auto_steps ? 1 : 0);
-  }
+  for (const auto& r : runs) params.push_back(algorithm_params(cfg, r));
   const std::uint64_t seed = cfg.swarm.seed;
-  return [params = std::move(params), auto_steps = std::move(auto_steps), agent, data = std::move(data),
-          spec = std::move(spec), &net, seed](std::uint32_t run, const std::vector<double>& agreed) {
+  return [params = std::move(params), runs = std::move(runs), agent, data = std::move(data), spec = std::move(spec),
+          &net, seed](std::uint32_t run, const std::vector<double>& agreed) {
     core::ensure(run < params.size(), "run " + std::to_string(run) + " is not a run of this session");
-    if (!auto_steps[run]) return core::make_agent_algorithm(agent, data, spec, params[run], net.graph, net.L, seed);
-    // Auto steps: from the network's edges, which the agreement rounds brought to every agent.
     core::AlgorithmParams p = params[run];
-    const core::BlockSteps mu = core::auto_steps(edges_of(agreed), p.q);
-    p.steps.mu_theta = mu.theta;
-    p.steps.mu_omega = mu.omega;
+    // Auto steps: from the network's edges, which the agreement rounds brought to every agent.
+    if (runs[run].auto_steps) p.steps = resolve_steps(runs[run], edges_of(agreed), p.q).steps;
     return core::make_agent_algorithm(agent, data, spec, p, net.graph, net.L, seed);
   };
 }

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
+#include <array>
 #include <cmath>
 #include <limits>
 
@@ -24,6 +25,21 @@ LocalDataset random_dataset(int N, int M, std::uint64_t seed, double xi_spread) 
     for (int i = 0; i < M; ++i) d.x_next.push_back(rng.normal());
     d.r.push_back(rng.normal());
     d.xi.push_back(std::exp(xi_spread * rng.normal()));
+  }
+  d.finalize();
+  return d;
+}
+
+/// N copies of one transition (x, x', r), xi = 1, gamma 0.5, M = 2.
+LocalDataset identical_samples(int N, std::array<double, 2> x, std::array<double, 2> x_next, double r) {
+  LocalDataset d;
+  d.M = 2;
+  d.gamma = 0.5;
+  for (int n = 0; n < N; ++n) {
+    d.x.insert(d.x.end(), x.begin(), x.end());
+    d.x_next.insert(d.x_next.end(), x_next.begin(), x_next.end());
+    d.r.push_back(r);
+    d.xi.push_back(1.0);
   }
   d.finalize();
   return d;
@@ -76,16 +92,7 @@ TEST(StepRule, TheOmegaEdgeOfIdenticalSamplesIsTwoOverTheirCurvature) {
   // Every sample the same x: each step multiplies omega's error along x by (1 - s |x|^2), so the
   // epoch map is stable up to s = 2 / |x|^2 exactly. The bisection returns a stable step just
   // below it (its resolution is 20 octaves / 2^12).
-  LocalDataset d;
-  d.M = 2;
-  d.gamma = 0.5;
-  for (int n = 0; n < 8; ++n) {
-    d.x.insert(d.x.end(), {3.0, 4.0});
-    d.x_next.insert(d.x_next.end(), {1.0, -1.0});
-    d.r.push_back(1.0);
-    d.xi.push_back(1.0);
-  }
-  d.finalize();
+  const LocalDataset d = identical_samples(8, {3.0, 4.0}, {1.0, -1.0}, 1.0);
   const BlockSteps e = local_step_edges(d, ProblemSpec{}, 2);
   EXPECT_LE(e.omega * 25.0, 2.0);
   EXPECT_GT(e.omega * 25.0, 2.0 * std::pow(2.0, -20.0 / 4096.0) * 0.999);
@@ -135,16 +142,7 @@ TEST(StepRule, AutoStepsAreFixedFractionsOfTheNetworksEdgesOverQ) {
 }
 
 TEST(StepRule, AnAllZeroDatasetHasNoEdgeAndAMinibatchThatDoesNotDivideIsRefused) {
-  LocalDataset d;
-  d.M = 2;
-  d.gamma = 0.5;
-  for (int n = 0; n < 4; ++n) {
-    d.x.insert(d.x.end(), {0.0, 0.0});
-    d.x_next.insert(d.x_next.end(), {0.0, 0.0});
-    d.r.push_back(0.0);
-    d.xi.push_back(1.0);
-  }
-  d.finalize();
+  const LocalDataset d = identical_samples(4, {0.0, 0.0}, {0.0, 0.0}, 0.0);
   ProblemSpec spec;
   spec.U = Regulariser::kC;
   const BlockSteps e = local_step_edges(d, spec, 2);
