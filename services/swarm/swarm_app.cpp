@@ -289,8 +289,8 @@ ResultsCheck gather_and_report(const config::Config& cfg, const sim::Scenario& s
 
   config::Config report_cfg = cfg;
   report_cfg.output.export_dataset = false;  // fdpe-datagen already wrote dataset/
+  // The scenario gives summary.json its finite_mdp block, as fdpe-sim's; no dataset export.
   report::ReportContext ctx = report::make_report_context(report_cfg, sc);
-  ctx.scenario = nullptr;
   ctx.extra = extra;
   std::string plot_error;
   report::write_results(out, ctx, results, &plot_error);

@@ -170,6 +170,11 @@ TEST(SwarmFiniteMdp, EveryAgentEqualsTheSimulatorForEveryAlgorithm) {
   expect_bit_identical_to_simulator(s);
   expect_matched_exactly_degree(s);
   EXPECT_TRUE(fs::exists(s.dir / "results" / "dataset" / "features.csv"));
+  // summary.json carries the closed forms and each agent's own problem, as fdpe-sim's does.
+  const auto summary = nlohmann::json::parse(test::Process::slurp((s.dir / "results" / "summary.json").string()));
+  ASSERT_TRUE(summary.contains("finite_mdp")) << summary.dump().substr(0, 400);
+  EXPECT_EQ(summary["finite_mdp"]["states"], s.cfg.scenario.mdp.states);
+  EXPECT_EQ(summary["finite_mdp"]["lone_agents"].size(), 12u);
   fs::remove_all(s.dir);
 }
 
