@@ -7,7 +7,7 @@ CTEST_ARGS ?=
 CONFIG ?=
 
 .PHONY: deps deps-live deps-fuzz configure build demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan \
-        install compose-file bench bench-lossy bench-secure bench-lockstep bench-steps configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
+        install compose-file bench bench-lossy bench-secure bench-lockstep bench-steps bench-steps-sweep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
 	@bash scripts/install-deps.sh
@@ -118,6 +118,12 @@ bench-secure: build
 # (docs/benchmarks.md, "Steps that need no tuning"), ~20 min on 2 cores.
 bench-steps: build
 	@python3 scripts/bench_steps.py $(BUILD_DIR) --jobs $(JOBS)
+
+# mu_theta: auto alone on networks drawn at random inside the grid's ranges (AUV and finite-MDP),
+# the way a tester picks them: never diverge, reach 1e-10. SWEEP_SEED picks the draw; ~5 min.
+SWEEP_SEED ?= 11
+bench-steps-sweep: build
+	@python3 scripts/sweep_auto_steps.py $(BUILD_DIR) --jobs $(JOBS) --seed $(SWEEP_SEED)
 
 # ---- fuzzing (docs/fuzzing.md) ---------------------------------------------------------------
 # A separate clang build with libFuzzer, ASan and UBSan; each fuzzer runs FUZZ_SECONDS on a copy

@@ -1,6 +1,6 @@
 // mu_theta: auto / mu_omega: auto against a grid search of constant steps (issue 12, part 2).
 //
-//   bench_steps [--target 1e-10] [--grid-octaves 4] CONFIG.yaml ...
+//   bench_steps [--target 1e-10] [--grid-octaves 4] [--auto-only] CONFIG.yaml ...
 //
 // For each config (its first fast_diffusion run; the config's epochs are the grid's budget): the
 // auto steps, the epochs they need to bring the network's mean squared empirical error to the
@@ -9,6 +9,7 @@
 // in half octaves around the auto point (omega, then theta, then omega again) for the best
 // constant pair, and the ratio. One JSON object per config on stdout; scripts/bench_steps.py
 // writes the configs of the declared grid and prints the table (docs/benchmarks.md).
+// --auto-only skips the search (scripts/sweep_auto_steps.py: random networks, auto alone).
 #include <CLI/CLI.hpp>
 #include <chrono>
 #include <cmath>
@@ -16,6 +17,7 @@
 #include <iostream>
 #include <limits>
 #include <map>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -82,18 +84,28 @@ int main(int argc, char** argv) {
   double target = 1e-10;
   int octaves = 4;
   int auto_budget = 4;
+  bool auto_only = false;
   app.add_option("configs", configs, "YAML configs")->required();
   app.add_option("--target", target, "squared empirical error to reach");
   app.add_option("--grid-octaves", octaves, "search this many octaves below and above the auto step");
   app.add_option("--auto-budget", auto_budget,
                  "the auto run may take this many times the config's epochs (so that its epochs to the target are "
                  "measured where the grid's best needs the whole budget)");
+  app.add_flag("--auto-only", auto_only, "run the auto steps only (no grid search; --auto-budget still applies)");
   CLI11_PARSE(app, argc, argv);
 
   for (const std::string& path : configs) {
-    const config::Config cfg = config::load_config(path);
+    config::Config cfg;
+    std::optional<sim::Scenario> built;
     const auto t0 = std::chrono::steady_clock::now();
-    const sim::Scenario sc = sim::build_scenario(cfg);
+    try {
+      cfg = config::load_config(path);
+      built.emplace(sim::build_scenario(cfg));
+    } catch (const std::exception& e) {  // a drawn network the loader refuses (sweep_auto_steps.py)
+      std::cout << nlohmann::json{{"config", path}, {"refused", e.what()}}.dump() << std::endl;
+      continue;
+    }
+    const sim::Scenario& sc = *built;
     const double setup_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const config::RunConfig* fd = nullptr;
     for (const auto& r : cfg.algorithm.runs)
@@ -109,6 +121,23 @@ int main(int argc, char** argv) {
     config::Config auto_cfg = cfg;
     auto_cfg.algorithm.epochs *= auto_budget;
     const Outcome a = run_once(sc, auto_cfg, auto_run, target);
+    nlohmann::json j;
+    j["config"] = path;
+    j["agents"] = sc.K();
+    j["samples"] = cfg.scenario.samples();
+    j["minibatch"] = sc.minibatch;
+    j["scenario"] = config::to_string(cfg.scenario.kind);
+    if (cfg.scenario.kind == config::ScenarioKind::kAuvLqr) j["heading_range_deg"] = cfg.scenario.auv.heading_range_deg;
+    j["budget_epochs"] = cfg.algorithm.epochs;
+    j["auto_budget_epochs"] = auto_cfg.algorithm.epochs;
+    j["target"] = target;
+    j["setup_seconds"] = setup_s;
+    j["edges"] = {{"theta", sc.step_edges->theta}, {"omega", sc.step_edges->omega}};
+    j["auto"] = {{"mu_theta", auto_run.steps.mu_theta}, {"mu_omega", auto_run.steps.mu_omega}, {"outcome", to_json(a)}};
+    if (auto_only) {
+      std::cout << j.dump() << std::endl;
+      continue;
+    }
 
     // Coordinate search in half octaves around the auto point; every tried pair is kept.
     std::map<std::pair<int, int>, Outcome> tried;
@@ -139,19 +168,6 @@ int main(int argc, char** argv) {
     scan(false);
     int diverged = 0;
     for (const auto& [k, o] : tried) diverged += o.diverged ? 1 : 0;
-    nlohmann::json j;
-    j["config"] = path;
-    j["agents"] = sc.K();
-    j["samples"] = cfg.scenario.samples();
-    j["minibatch"] = sc.minibatch;
-    j["scenario"] = config::to_string(cfg.scenario.kind);
-    if (cfg.scenario.kind == config::ScenarioKind::kAuvLqr) j["heading_range_deg"] = cfg.scenario.auv.heading_range_deg;
-    j["budget_epochs"] = cfg.algorithm.epochs;
-    j["auto_budget_epochs"] = auto_cfg.algorithm.epochs;
-    j["target"] = target;
-    j["setup_seconds"] = setup_s;
-    j["edges"] = {{"theta", sc.step_edges->theta}, {"omega", sc.step_edges->omega}};
-    j["auto"] = {{"mu_theta", auto_run.steps.mu_theta}, {"mu_omega", auto_run.steps.mu_omega}, {"outcome", to_json(a)}};
     j["best"] = {{"mu_theta", auto_run.steps.mu_theta * std::pow(2.0, bt / 2.0)},
                  {"mu_omega", auto_run.steps.mu_omega * std::pow(2.0, bo / 2.0)},
                  {"theta_half_octaves", bt},
