@@ -217,6 +217,12 @@ def protocols(results, tmp):
         print("  K=2 %-8s, checkpoint every %3d epochs: %6.1f us per iteration = %.2f x half the raw reliable "
               "round trip (%.1f us), %.2f x the bare BEST_EFFORT K=2 round (%.1f us)" % (
                   proto, every, us, us / half, half, us / med(floor), med(floor)), file=sys.stderr, flush=True)
+    # Issue 11's K=2 target, against the checkpoint interval that leaves the disk out of the round
+    # (with one every epoch, each 2 ms epoch pays a file and a folder fsync: docs/benchmarks.md).
+    ratio = results["proto_k2_lockstep_checkpoint_every_100_ratio_to_half_raw_rtt"]
+    results["proto_k2_lockstep_target_met"] = ratio <= 0.8
+    print("  K=2 lockstep target (<= 0.8 x half the raw reliable round trip, checkpoint every 100 epochs): %.2f, %s" % (
+        ratio, "met" if ratio <= 0.8 else "NOT met"), file=sys.stderr, flush=True)
     if os.geteuid() != 0:
         return
     lossy_variants = (("reliable", ""), ("reliable_lossy_link", LOSSY_LINK_DDS), ("lockstep", ""))
