@@ -51,7 +51,8 @@ nlohmann::json counters_json(const net::ProtocolCounters& c, std::uint64_t trans
           {"hellos", c.hellos},
           {"rejoins", c.rejoins},
           {"retransmitted", c.retransmitted},
-          {"retransmit_timeouts", c.retransmit_timeouts}};
+          {"retransmit_timeouts", c.retransmit_timeouts},
+          {"unrepaired_timeouts", c.unrepaired_timeouts}};
 }
 
 int exit_code_of(core::RunnerOutcome o, net::PeerProtocol::Failure f) {
@@ -320,6 +321,7 @@ int AgentApp::run() {
     runtime::log_info("data_received", {{"samples", raw->size()}, {"behaviour", raw->behaviour}, {"kept_in", state_->dir().string()}});
   }
   const sim::AgentData data = sim::build_agent_data(cfg_, model, *raw);
+  raw.reset();  // converted (and kept on disk): the run needs only the features
   if (data.importance.collapsed)
     runtime::log_warn("importance_collapse", {{"effective_sample_size", data.importance.effective_sample_size},
                                               {"samples", data.data->size()}});

@@ -100,10 +100,25 @@ std::vector<std::uint8_t> encode(const AgentCheckpoint& c) {
   j["complete"] = c.complete;
   j["position"] = {{"run", c.position.run}, {"algorithm", json::binary(c.position.algorithm)}};
   if (!c.position.agreed.empty()) j["position"]["agreed"] = c.position.agreed;  // CBOR doubles: exact
+  // The retained vectors are most of a checkpoint (3 x checkpoint interval rounds per lane): each
+  // packed byte string is moved into the tree, never copied (a braced initialiser list copies).
+  std::size_t doubles = 0, vectors = c.exchange.sent.size();
+  for (const auto& v : c.exchange.sent) doubles += v.size();
   json lanes = json::array();
-  for (const auto& l : c.exchange.received)
-    lanes.push_back({{"agent", l.agent}, {"first", l.first}, {"rounds", pack_all(l.rounds)}});
-  j["exchange"] = {{"sent_first", c.exchange.sent_first}, {"sent", pack_all(c.exchange.sent)}, {"received", lanes}};
+  for (const auto& l : c.exchange.received) {
+    json lane = json::object();
+    lane["agent"] = l.agent;
+    lane["first"] = l.first;
+    lane["rounds"] = pack_all(l.rounds);
+    lanes.push_back(std::move(lane));
+    for (const auto& v : l.rounds) doubles += v.size();
+    vectors += l.rounds.size();
+  }
+  json exchange = json::object();
+  exchange["sent_first"] = c.exchange.sent_first;
+  exchange["sent"] = pack_all(c.exchange.sent);
+  exchange["received"] = std::move(lanes);
+  j["exchange"] = std::move(exchange);
   if (c.recorded.size() != c.runs.size())
     throw std::logic_error("agent checkpoint: " + std::to_string(c.runs.size()) + " runs but " +
                            std::to_string(c.recorded.size()) + " record counts");
@@ -120,7 +135,12 @@ std::vector<std::uint8_t> encode(const AgentCheckpoint& c) {
   }
   j["runs"] = runs;
   j["journal"] = {{"records", c.journal_records}, {"chain", c.journal_chain}};
-  return json::to_cbor(j);
+  // Reserved once (the doubles, their lengths and room for the rest), so that the output does
+  // not double its capacity while the tree is alive: the peak stays near twice the vectors.
+  std::vector<std::uint8_t> out;
+  out.reserve(doubles * sizeof(double) + vectors * sizeof(std::uint32_t) + c.position.algorithm.size() + 4096);
+  json::to_cbor(j, out);
+  return out;
 }
 
 AgentCheckpoint decode_checkpoint(const std::vector<std::uint8_t>& bytes) {

@@ -68,6 +68,9 @@ PeerProtocol::PeerProtocol(PeerIdentity self, std::vector<int> neighbours, int d
   core::ensure(self_.incarnation != 0, "agent " + std::to_string(self_.agent) + ": incarnation must not be 0");
   core::ensure(schedule_.rounds() > 0, "agent " + std::to_string(self_.agent) + ": empty round schedule");
   core::ensure(opt_.replay_batch >= 1 && opt_.retention >= 2, "protocol: replay_batch >= 1 and retention >= 2");
+  core::ensure(opt_.retransmit_factor > 0 && opt_.retransmit_factor_max >= opt_.retransmit_factor,
+               "protocol: 0 < retransmit_factor <= retransmit_factor_max");
+  retransmit_factor_ = opt_.retransmit_factor;
   for (std::size_t i = 0; i < neighbours_.size(); ++i) {
     core::ensure(neighbours_[i] >= 0 && neighbours_[i] != self_.agent,
                  "neighbour ids must be >= 0 and differ from the agent's own (got " + std::to_string(neighbours_[i]) +
@@ -677,13 +680,25 @@ double PeerProtocol::retransmit_timeout_s() const {
   const double shortest = *std::min_element(round_samples_.begin(), round_samples_.end());
   // dds.resend_after_s (the maximum) may be set below the 2 ms floor: it wins.
   const double lo = std::min(opt_.retransmit_min_s, opt_.retransmit_max_s);
-  return std::clamp(opt_.retransmit_factor * shortest, lo, opt_.retransmit_max_s);
+  return std::clamp(retransmit_factor_ * shortest, lo, opt_.retransmit_max_s);
 }
+
 
 void PeerProtocol::round_done(TimePoint now) {
   // The shortest recent round. A round that a neighbour's re-sent vector completed may be a
   // catch-up round (too short): not measured.
   const bool repaired = floor_ >= 0 && floor_ <= repeated_upto_;
+  // The timeout's factor (ProtocolOptions::retransmit_factor_max). A round that a re-sent vector
+  // completed saw a loss: re-send sooner. A round whose timer fired but whose vectors all came
+  // as first copies lost nothing on its way to us: it was slow (or the neighbour lacked our
+  // vector, which the re-send repaired; a loss, but its share is small next to the halving).
+  if (repaired) {
+    retransmit_factor_ = std::max(opt_.retransmit_factor, retransmit_factor_ / 2);
+  } else if (fired_) {
+    ++counters_.unrepaired_timeouts;
+    retransmit_factor_ = std::min(opt_.retransmit_factor_max, retransmit_factor_ * 1.25);
+  }
+  fired_ = false;
   if (have_round_done_ && !repaired) {
     const double sample = since(last_round_done_, now);
     if (round_samples_.size() < kRoundWindow) {
@@ -713,10 +728,12 @@ void PeerProtocol::maybe_retransmit(TimePoint now) {
     const std::int64_t from = std::max(sent_first_, sent_end() - 2);
     counters_.retransmitted += resend(from, sent_end());
     ++counters_.retransmit_timeouts;
+    fired_ = true;
     runtime::log_debug("retransmitted", {{"from", tag_json(tag_of(from))},
                                          {"rounds", sent_end() - from},
                                          {"waited_s", since(wait_since_, now)},
-                                         {"timeout_s", retransmit_interval_s_}});
+                                         {"timeout_s", retransmit_interval_s_},
+                                         {"factor", retransmit_factor_}});
     retransmit_interval_s_ = std::min(retransmit_interval_s_ * 2, opt_.retransmit_max_s);
     next_retransmit_ = now + seconds(retransmit_interval_s_);
   }
@@ -737,10 +754,12 @@ PeerProtocol::State PeerProtocol::save() const {
   s.sent_first = sent_first_;
   s.sent.assign(sent_.begin(), sent_.end());
   const std::int64_t next = floor_ + 1;  // between rounds: floor_ was collected
+  s.received.reserve(neighbours_.size());
   for (int n : neighbours_) {
     State::Lane lane;
     lane.agent = n;
     lane.first = std::max<std::int64_t>(0, next - opt_.retention);
+    lane.rounds.reserve(static_cast<std::size_t>(std::max<std::int64_t>(0, next - lane.first)));
     for (std::int64_t r = lane.first; r < next; ++r) {
       const auto* v = buffer_.find(n, r);
       lane.rounds.push_back(v != nullptr ? *v : std::vector<double>{});

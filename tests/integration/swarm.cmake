@@ -15,7 +15,8 @@ gtest_discover_tests(test_swarm TEST_FILTER "-SwarmScale.*")
 math(EXPR FDPE_SWARM_TEST_TIMEOUT "900 * ${FDPE_TEST_TIME_SCALE}")
 configure_file(${CMAKE_CURRENT_LIST_DIR}/swarm_labels.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/swarm_labels.cmake @ONLY)
 set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_BINARY_DIR}/swarm_labels.cmake)
-# The K=100 run is long on 2 cores: label it so CI (ctest -LE long) skips it; `make test-long` runs it.
+# The K=100 runs are long on 2 cores (a 20-epoch reliable run, then 200 epochs of the paper's
+# network with lockstep): label them so CI (ctest -LE long) skips them; `make test-long` runs them.
 add_test(NAME SwarmScale.HundredAgentProcesses COMMAND test_swarm --gtest_filter=SwarmScale.*)
 set_tests_properties(SwarmScale.HundredAgentProcesses PROPERTIES LABELS "long;swarm" TIMEOUT 3600)
 

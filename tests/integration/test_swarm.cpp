@@ -521,3 +521,22 @@ TEST(SwarmScale, HundredAgentProcessesFinishAShortRun) {
   std::printf("%s", swarm.out().c_str());
   fs::remove_all(s.dir);
 }
+
+// Issue 11's K=100 run: the paper's network (auv-default.yaml: K=100, N=60, B=2, r=0.2) for 200
+// epochs of Fast Diffusion with the lockstep protocol, 6000 rounds, to completion and bit for bit
+// (about 6 minutes on 2 cores since the adaptive re-send factor; 25 before). Label: long.
+TEST(SwarmScale, HundredLockstepAgentsRunThePapersNetworkFor200Epochs) {
+  test::SmallSwarmOptions o;
+  o.base = "auv-default.yaml";
+  o.only_fast_diffusion = true;
+  o.set = {{"combine_protocol", "lockstep"}, {"start_timeout_s", "600"}, {"datagen_linger_s", "600"}};
+  Swarm s = test::make_small_swarm("fdpe", "lock100", 100, 200, 62, o);
+  ASSERT_EQ(s.cfg.dds.combine_protocol, config::DdsConfig::CombineProtocol::kLockstep);
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
+                      log_of(s, "swarm.err"));
+  ASSERT_EQ(swarm.wait(3000), 0) << swarm.out() << swarm.err();
+  expect_matched_exactly_degree(s);
+  expect_bit_identical_to_simulator(s);
+  std::printf("%s", swarm.out().c_str());
+  fs::remove_all(s.dir);
+}

@@ -695,9 +695,9 @@ TEST(LockstepProtocol, TheRetransmissionTimeoutFollowsTheRoundTimeAndBacksOff) {
   EXPECT_EQ(out->at(0)[0], 90.0);
 }
 
-// Rounds longer than the initial 50 ms timeout: every round re-sends at first, and those rounds
-// are measured all the same (they are long, which a shortest-of estimator tolerates), so the
-// timeout grows to the round time instead of re-sending 50, 100, 200 ms into every round.
+// Rounds longer than the initial 50 ms timeout: the first rounds re-send, and those rounds are
+// measured all the same (they are long, which a shortest-of estimator tolerates), so the timeout
+// grows past the round time instead of re-sending 50, 100, 200 ms into every round.
 TEST(LockstepProtocol, RoundsLongerThanTheInitialTimeoutRaiseIt) {
   runtime::init_logging("test_faults", -1, "error");
   Pair p(true, true);
@@ -714,8 +714,106 @@ TEST(LockstepProtocol, RoundsLongerThanTheInitialTimeoutRaiseIt) {
     ASSERT_EQ(p.a->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
     ASSERT_EQ(p.b->collect(r, p.t, out), core::ExchangeStatus::kOk) << r;
   }
-  EXPECT_GT(p.a->counters().retransmitted, 0u);  // the first rounds did re-send
-  EXPECT_NEAR(p.a->retransmit_timeout_s(), 0.4, 1e-6);  // twice the 200 ms round
+  // Rounds 0 and 1 re-sent (once each: a looks at the time once in the wait; round 1 still had
+  // the initial timeout, as round 0 is not measured) and no re-sent vector completed them: each
+  // raised the factor by 1.25.
+  EXPECT_EQ(p.a->counters().retransmit_timeouts, 2u);
+  EXPECT_EQ(p.a->counters().unrepaired_timeouts, 2u);
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), 2.0 * 1.25 * 1.25 * 0.2, 1e-9);
+}
+
+// A CPU-bound swarm: rounds spread far beyond twice the shortest, and nothing is lost. Every
+// round whose timer fires without a loss raises the factor, until slow rounds no longer re-send;
+// it stops at retransmit_factor_max.
+TEST(LockstepProtocol, SlowRoundsWithoutLossRaiseTheFactorUpToItsMaximum) {
+  runtime::init_logging("test_faults", -1, "error");
+  Pair p(true, true);
+  p.handshake();
+  ASSERT_TRUE(p.clean_rounds(0, 32, 1.0));  // the shortest round: 1 ms
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), 0.002, 1e-9);
+  const std::vector<const double*>* out = nullptr;
+  auto slow_round = [&](std::int64_t r) {  // b's vector comes 30 ms after a's, unlost
+    p.a->publish(r, {1.0 * r, 2.0}, p.t);
+    (void)p.a->collect(r, p.t, out);
+    for (int i = 0; i < 30; ++i) {
+      p.t += Pair::ms(1);
+      (void)p.a->collect(r, p.t, out);
+    }
+    p.b->publish(r, {3.0 * r, 4.0}, p.t);
+    p.deliver();
+    return p.a->collect(r, p.t, out) == core::ExchangeStatus::kOk && p.b->collect(r, p.t, out) == core::ExchangeStatus::kOk;
+  };
+  std::int64_t r = 32;
+  std::uint64_t resends_before = 0;
+  for (; r < 60; ++r) {
+    resends_before = p.a->counters().retransmit_timeouts;
+    ASSERT_TRUE(slow_round(r)) << r;
+    if (p.a->counters().retransmit_timeouts == resends_before) break;  // the round re-sent nothing
+  }
+  // 2 ms x 1.25^n > 30 ms from n = 13 on: some 13 rounds re-sent, then none.
+  ASSERT_LT(r, 60) << "slow rounds kept re-sending";
+  EXPECT_GE(p.a->counters().unrepaired_timeouts, 12u);
+  const std::uint64_t settled = p.a->counters().retransmit_timeouts;
+  for (std::int64_t k = r + 1; k < r + 10; ++k) ASSERT_TRUE(slow_round(k));
+  EXPECT_EQ(p.a->counters().retransmit_timeouts, settled);
+  // Far slower rounds (2 s, still nothing lost): the factor climbs to its maximum and stays
+  // there; the timeout stops at dds.resend_after_s (the window of 32 now holds slow rounds only).
+  for (std::int64_t k = r + 10; k < r + 40; ++k) {
+    p.a->publish(k, {1.0, 2.0}, p.t);
+    (void)p.a->collect(k, p.t, out);
+    for (int j = 0; j < 40; ++j) {
+      p.t += Pair::ms(50);
+      (void)p.a->collect(k, p.t, out);
+    }
+    p.b->publish(k, {3.0, 4.0}, p.t);
+    p.deliver();
+    ASSERT_EQ(p.a->collect(k, p.t, out), core::ExchangeStatus::kOk) << k;
+    ASSERT_EQ(p.b->collect(k, p.t, out), core::ExchangeStatus::kOk) << k;
+  }
+  EXPECT_EQ(p.a->retransmit_factor(), net::ProtocolOptions{}.retransmit_factor_max);
+  EXPECT_EQ(p.a->retransmit_timeout_s(), net::ProtocolOptions{}.retransmit_max_s);
+}
+
+// A round that a re-sent vector completed saw a loss: the factor halves, so that the next loss
+// is repaired quickly again.
+TEST(LockstepProtocol, ARoundThatARepeatCompletedHalvesTheFactor) {
+  runtime::init_logging("test_faults", -1, "error");
+  Pair p(true, true);
+  p.handshake();
+  ASSERT_TRUE(p.clean_rounds(0, 32, 10.0));  // the shortest round: 10 ms, timeout 20 ms
+  const std::vector<const double*>* out = nullptr;
+  // Four slow rounds without loss (b 45 ms late): each fires and raises the factor.
+  for (std::int64_t r = 32; r < 36; ++r) {
+    p.t += Pair::ms(10);
+    p.a->publish(r, {1.0 * r, 2.0}, p.t);
+    (void)p.a->collect(r, p.t, out);
+    p.t += Pair::ms(45);
+    (void)p.a->collect(r, p.t, out);
+    p.b->publish(r, {3.0 * r, 4.0}, p.t);
+    p.deliver();
+    ASSERT_EQ(p.a->collect(r, p.t, out), core::ExchangeStatus::kOk);
+    ASSERT_EQ(p.b->collect(r, p.t, out), core::ExchangeStatus::kOk);
+  }
+  ASSERT_EQ(p.a->counters().unrepaired_timeouts, 4u);
+  const double raised = p.a->retransmit_timeout_s();
+  EXPECT_NEAR(raised, 2.0 * 1.25 * 1.25 * 1.25 * 1.25 * 0.010, 1e-9);
+  // Round 36: b's vector is lost; b re-sends it when its own timer fires; a completes with the
+  // repeat: the factor halves.
+  p.t += Pair::ms(10);
+  p.a->publish(36, {36.0, 2.0}, p.t);
+  p.b->publish(36, {108.0, 4.0}, p.t);
+  p.deliver(36);
+  ASSERT_EQ(p.a->collect(36, p.t, out), core::ExchangeStatus::kPending);
+  ASSERT_EQ(p.b->collect(36, p.t, out), core::ExchangeStatus::kOk);
+  p.b->publish(37, {111.0, 4.0}, p.t);
+  ASSERT_EQ(p.b->collect(37, p.t, out), core::ExchangeStatus::kPending);
+  p.t += Pair::ms(25);  // past b's timeout (20 ms), before a's (49 ms)
+  ASSERT_EQ(p.b->collect(37, p.t, out), core::ExchangeStatus::kPending);
+  p.deliver();
+  ASSERT_EQ(p.a->collect(36, p.t, out), core::ExchangeStatus::kOk);
+  EXPECT_EQ(out->at(0)[0], 108.0);
+  EXPECT_EQ(p.a->counters().unrepaired_timeouts, 4u);
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), raised / 2, 1e-9);
 }
 
 TEST(LockstepProtocol, NeighboursOnDifferentCombineProtocolsRefuseEachOtherNamingIt) {

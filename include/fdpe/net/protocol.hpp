@@ -106,8 +106,9 @@ struct ProtocolOptions {
   /// repairs every loss (RELIABLE), and nothing is re-sent unasked.
   bool lockstep = false;
   /// The retransmission timeout adapts to the measured round time (from one collected round to
-  /// the next): retransmit_factor x the shortest of the last 32 measured rounds, within these
-  /// bounds; retransmit_initial_s before the first measured round. The shortest, not a smoothed
+  /// the next): a factor (from retransmit_factor up, below) x the shortest of the last 32
+  /// measured rounds, within these bounds; retransmit_initial_s before the first measured
+  /// round. The shortest, not a smoothed
   /// mean (TCP's RFC 6298 estimator was tried first): in a lockstep swarm a loss anywhere in the
   /// neighbourhood slows every round near it, so under loss the mean round time includes the
   /// repairs, and a timeout from it grows with every loss (measured at 20% loss over 10 hosts:
@@ -117,6 +118,13 @@ struct ProtocolOptions {
   /// Rounds with a re-send of our own are measured: they are long, and leaving them out would
   /// keep the initial timeout for ever when every round is longer than it.
   double retransmit_factor = 2.0;
+  /// The factor adapts between retransmit_factor and this (docs/dds.md): a round whose timer
+  /// fired but whose vectors all came as first copies (nothing lost on the way to us: the round
+  /// was slow) multiplies it by 1.25; a round that a re-sent vector completed (a loss) halves
+  /// it. On a CPU-bound host (K=30 or 100 on 2 cores) the shortest round is an agent's compute
+  /// time, round times spread far beyond twice it, and with a fixed factor nearly every round
+  /// re-sent without any loss.
+  double retransmit_factor_max = 512.0;
   double retransmit_min_s = 0.002;
   double retransmit_max_s = 1.0;
   double retransmit_initial_s = 0.05;
@@ -137,6 +145,7 @@ struct ProtocolCounters {
   std::uint64_t rejoins = 0;            ///< neighbours seen coming back with a new incarnation
   std::uint64_t retransmitted = 0;      ///< lockstep: own vectors re-sent because a wait exceeded the timeout
   std::uint64_t retransmit_timeouts = 0;  ///< lockstep: waits that exceeded the retransmission timeout (each re-send)
+  std::uint64_t unrepaired_timeouts = 0;  ///< lockstep: rounds whose timer fired but that no re-sent vector completed
 };
 
 /// One agent's protocol endpoint.
@@ -214,6 +223,7 @@ class PeerProtocol {
   PeerPhase phase() const { return phase_; }
   /// Lockstep: the current retransmission timeout (from the measured round time), in seconds.
   double retransmit_timeout_s() const;
+  double retransmit_factor() const { return retransmit_factor_; }  ///< the adaptive factor, now
 
  private:
   struct Peer {
@@ -289,7 +299,7 @@ class PeerProtocol {
   bool hello_owed_ = false;
   bool any_hello_sent_ = false;
   TimePoint next_deadline_ = TimePoint::max();
-  // Lockstep retransmission (RFC 6298 style estimator over the round time).
+  // Lockstep retransmission: an adaptive multiple of the shortest recent round.
   static constexpr std::size_t kRoundWindow = 32;
   std::vector<double> round_samples_;  ///< the last kRoundWindow measured round times (a ring)
   std::size_t round_next_ = 0;         ///< where the next sample goes
@@ -299,6 +309,8 @@ class PeerProtocol {
   std::int64_t retransmit_round_ = -1;  ///< the wait the timer belongs to: the round collected, rounds() for the end barrier
   TimePoint next_retransmit_{};
   double retransmit_interval_s_ = 0.0;
+  double retransmit_factor_ = 0.0;       ///< the adaptive factor (ProtocolOptions::retransmit_factor_max)
+  bool fired_ = false;                   ///< the current wait's timer fired
   std::deque<std::vector<double>> sent_;  ///< own vectors of rounds [sent_first_, sent_end())
   std::int64_t sent_first_ = 0;
   State restored_;
