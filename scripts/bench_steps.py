@@ -97,7 +97,10 @@ def main():
         def one(item):
             name, path = item
             out = subprocess.run([tool, path], check=True, capture_output=True, text=True).stdout
-            return name, json.loads(out.strip().splitlines()[-1])
+            j = json.loads(out.strip().splitlines()[-1])
+            if "refused" in j:
+                raise SystemExit("bench_steps: %s: %s" % (name, j["refused"]))
+            return name, j
 
         with ThreadPoolExecutor(max_workers=jobs) as ex:
             rows = list(ex.map(one, work))

@@ -136,7 +136,7 @@ std::vector<std::uint8_t> encode(const AgentCheckpoint& c) {
   j["runs"] = runs;
   j["journal"] = {{"records", c.journal_records}, {"chain", c.journal_chain}};
   // Reserved once (the doubles, their lengths and room for the rest), so that the output does
-  // not double its capacity while the tree is alive: the peak stays near twice the vectors.
+  // not (usually) double its capacity while the tree is alive.
   std::vector<std::uint8_t> out;
   out.reserve(doubles * sizeof(double) + vectors * sizeof(std::uint32_t) + c.position.algorithm.size() + 4096);
   json::to_cbor(j, out);

@@ -677,12 +677,14 @@ core::ExchangeStatus PeerProtocol::finish(TimePoint now) {
 
 double PeerProtocol::retransmit_timeout_s() const {
   if (round_samples_.empty()) return std::min(opt_.retransmit_initial_s, opt_.retransmit_max_s);
-  const double shortest = *std::min_element(round_samples_.begin(), round_samples_.end());
+  const auto [shortest, longest] = std::minmax_element(round_samples_.begin(), round_samples_.end());
+  // Never more than twice the longest recent round: a factor raised by slow rounds that have
+  // left the window (or by a burst of short ones) must not keep a later loss waiting.
+  const double t = std::min(retransmit_factor_ * *shortest, 2.0 * *longest);
   // dds.resend_after_s (the maximum) may be set below the 2 ms floor: it wins.
   const double lo = std::min(opt_.retransmit_min_s, opt_.retransmit_max_s);
-  return std::clamp(retransmit_factor_ * shortest, lo, opt_.retransmit_max_s);
+  return std::clamp(t, lo, opt_.retransmit_max_s);
 }
-
 
 void PeerProtocol::round_done(TimePoint now) {
   // The shortest recent round. A round that a neighbour's re-sent vector completed may be a
@@ -692,6 +694,8 @@ void PeerProtocol::round_done(TimePoint now) {
   // completed saw a loss: re-send sooner. A round whose timer fired but whose vectors all came
   // as first copies lost nothing on its way to us: it was slow (or the neighbour lacked our
   // vector, which the re-send repaired; a loss, but its share is small next to the halving).
+  // Neighbours' re-sends of vectors we hold are no sign of loss here: on a CPU-bound host they
+  // come from their own slow rounds, and counting them kept every factor at 2 (measured, K=30).
   if (repaired) {
     retransmit_factor_ = std::max(opt_.retransmit_factor, retransmit_factor_ / 2);
   } else if (fired_) {

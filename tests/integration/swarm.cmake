@@ -18,7 +18,7 @@ set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${CMAKE_CURRENT_BINARY
 # The K=100 runs are long on 2 cores (a 20-epoch reliable run, then 200 epochs of the paper's
 # network with lockstep): label them so CI (ctest -LE long) skips them; `make test-long` runs them.
 add_test(NAME SwarmScale.HundredAgentProcesses COMMAND test_swarm --gtest_filter=SwarmScale.*)
-set_tests_properties(SwarmScale.HundredAgentProcesses PROPERTIES LABELS "long;swarm" TIMEOUT 3600)
+set_tests_properties(SwarmScale.HundredAgentProcesses PROPERTIES LABELS "long;swarm" TIMEOUT 7200)
 
 # Durable agents: kills, restarts, freezes, damaged checkpoints, and a foreign participant.
 add_executable(fdpe-test-foreign integration/foreign_peer.cpp)

@@ -716,10 +716,11 @@ TEST(LockstepProtocol, RoundsLongerThanTheInitialTimeoutRaiseIt) {
   }
   // Rounds 0 and 1 re-sent (once each: a looks at the time once in the wait; round 1 still had
   // the initial timeout, as round 0 is not measured) and no re-sent vector completed them: each
-  // raised the factor by 1.25.
+  // raised the factor by 1.25, to 3.125; the timeout is at most twice the longest round.
   EXPECT_EQ(p.a->counters().retransmit_timeouts, 2u);
   EXPECT_EQ(p.a->counters().unrepaired_timeouts, 2u);
-  EXPECT_NEAR(p.a->retransmit_timeout_s(), 2.0 * 1.25 * 1.25 * 0.2, 1e-9);
+  EXPECT_EQ(p.a->retransmit_factor(), 2.0 * 1.25 * 1.25);
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), 2 * 0.2, 1e-9);
 }
 
 // A CPU-bound swarm: rounds spread far beyond twice the shortest, and nothing is lost. Every
@@ -756,6 +757,8 @@ TEST(LockstepProtocol, SlowRoundsWithoutLossRaiseTheFactorUpToItsMaximum) {
   const std::uint64_t settled = p.a->counters().retransmit_timeouts;
   for (std::int64_t k = r + 1; k < r + 10; ++k) ASSERT_TRUE(slow_round(k));
   EXPECT_EQ(p.a->counters().retransmit_timeouts, settled);
+  // However high the factor, the timeout stays within twice the longest recent round (30 ms).
+  EXPECT_LE(p.a->retransmit_timeout_s(), 2 * 0.030 + 1e-9);
   // Far slower rounds (2 s, still nothing lost): the factor climbs to its maximum and stays
   // there; the timeout stops at dds.resend_after_s (the window of 32 now holds slow rounds only).
   for (std::int64_t k = r + 10; k < r + 40; ++k) {

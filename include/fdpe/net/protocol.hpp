@@ -107,8 +107,8 @@ struct ProtocolOptions {
   bool lockstep = false;
   /// The retransmission timeout adapts to the measured round time (from one collected round to
   /// the next): a factor (from retransmit_factor up, below) x the shortest of the last 32
-  /// measured rounds, within these bounds; retransmit_initial_s before the first measured
-  /// round. The shortest, not a smoothed
+  /// measured rounds, at most twice the longest of them, within these bounds;
+  /// retransmit_initial_s before the first measured round. The shortest, not a smoothed
   /// mean (TCP's RFC 6298 estimator was tried first): in a lockstep swarm a loss anywhere in the
   /// neighbourhood slows every round near it, so under loss the mean round time includes the
   /// repairs, and a timeout from it grows with every loss (measured at 20% loss over 10 hosts:
@@ -145,7 +145,7 @@ struct ProtocolCounters {
   std::uint64_t rejoins = 0;            ///< neighbours seen coming back with a new incarnation
   std::uint64_t retransmitted = 0;      ///< lockstep: own vectors re-sent because a wait exceeded the timeout
   std::uint64_t retransmit_timeouts = 0;  ///< lockstep: waits that exceeded the retransmission timeout (each re-send)
-  std::uint64_t unrepaired_timeouts = 0;  ///< lockstep: rounds whose timer fired but that no re-sent vector completed
+  std::uint64_t unrepaired_timeouts = 0;  ///< lockstep: rounds that raised the re-send factor (fired, nothing lost)
 };
 
 /// One agent's protocol endpoint.

@@ -34,8 +34,8 @@ namespace fdpe::report {
 struct ReportContext {
   /// The configuration of the run (required; must outlive the context).
   const config::Config* cfg = nullptr;
-  /// Optional full scenario; needed only for the dataset export (write_results skips dataset/
-  /// without it). Must outlive the context.
+  /// Optional full scenario: the dataset export (write_results skips dataset/ without it) and
+  /// summary.json's finite_mdp block. Must outlive the context.
   const sim::Scenario* scenario = nullptr;
   /// References: true parameters theta_o and the empirical saddle point (eq. 36). Empty = unknown.
   Eigen::VectorXd theta_o;
