@@ -35,7 +35,8 @@ topology:
                           #   averaging   1/(1 + d_k) at agent k    NOT symmetric: refused with fast_diffusion
 
 scenario:
-  kind: auv_lqr           # one heading axis of an AUV under a noisy PD controller (the only scenario)
+  kind: auv_lqr           # one heading axis of an AUV under a noisy PD controller; finite_mdp is the
+                          # other scenario (config/mdp-regions.yaml, docs/config.md "scenario.mdp")
   samples: 60             # N: transitions recorded by each agent; integer >= 1
   importance: on_policy   # importance weights xi: on_policy sets xi = 1 (the documented choice here);
                           # exact uses the Gaussian likelihood ratio, which is degenerate for this plant
@@ -65,6 +66,8 @@ algorithm:
   init: zeros             # initial iterate psi = [theta; omega]: zeros or random (normal)
   init_scale: 1.0         # std of the random initial point (init: random only); > 0
   divergence_norm: 1.0e8  # a run whose max |psi| exceeds this at an epoch end is reported diverged; > 0
+  divergence_growth: 1.0e4  # a run whose mean squared empirical error grows past this many times its
+                          # epoch-0 value is reported diverged too, even below divergence_norm; > 1
   runs:                   # the algorithms compared, each on the same data, graph and minibatch order.
                           # Steps decay per epoch e as mu(e) = mu / (1 + decay * e).
     - name: fast_diffusion        # display name, unique (default: the algorithm)
@@ -89,6 +92,7 @@ output:
   export: true            # also write each agent's dataset and the combination matrix
   plot: true              # draw figure1.png with gnuplot
   progress: true          # show a progress display on the terminal
+  alone: false            # fdpe-sim: also run each agent alone on its own data (alone.csv, alone.png)
 
 dds:                      # used by fdpe-agent, fdpe-datagen and fdpe-swarm; ignored by fdpe-sim
   domain: 0               # DDS domain id; integer 0..232
@@ -102,7 +106,10 @@ dds:                      # used by fdpe-agent, fdpe-datagen and fdpe-swarm; ign
   liveliness_lease_s: 5   # a neighbour silent this long is reported lost [s]; > 0
   heartbeat_ms: 20        # reliable writer heartbeat period [ms]; integer >= 1 (tens of ms repair
                           # losses quickly; the Fast DDS default is 3 s)
-  datagen_linger_s: 120   # the data generator waits this long for every agent to confirm its data [s]; > 0
+  combine_protocol: reliable  # reliable (RELIABLE DDS repairs losses) or lockstep (best-effort
+                          # vectors, re-sent by the protocol itself; docs/dds.md); one per swarm
+  datagen_linger_s: 120   # the data generator waits this long for the next agent to confirm its data [s]; > 0
   interfaces: loopback    # built-in transport (no profiles): loopback (this host only) or all (hosts, containers)
   discovery_servers: []   # Fast DDS Discovery Servers ("IPv4:port", entry i = server id i); [] = multicast discovery
   announce_period_s: 2    # participant announcements after the initial burst [s]; > 0
+  # security: /etc/fdpe/security   # DDS-Security: a folder from `fdpe-swarm certs`; omitted/off = none

@@ -108,4 +108,4 @@ dds:                      # used by fdpe-agent, fdpe-datagen and fdpe-swarm; ign
   liveliness_lease_s: 5   # a neighbour silent this long is reported lost [s]; > 0
   heartbeat_ms: 20        # reliable writer heartbeat period [ms]; integer >= 1 (tens of ms repair
                           # losses quickly; the Fast DDS default is 3 s)
-  datagen_linger_s: 120   # the data generator waits this long for every agent to confirm its data [s]; > 0
+  datagen_linger_s: 120   # the data generator waits this long for the next agent to confirm its data [s]; > 0

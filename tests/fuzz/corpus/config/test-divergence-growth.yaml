@@ -1,0 +1,2 @@
+algorithm:
+  divergence_growth: 1

@@ -1,0 +1,7 @@
+scenario:
+  kind: finite_mdp
+  samples: 62
+  mdp:
+    episode_length: 4
+algorithm:
+  minibatch: 2

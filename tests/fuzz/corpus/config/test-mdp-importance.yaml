@@ -1,0 +1,3 @@
+scenario:
+  kind: finite_mdp
+  importance: exact

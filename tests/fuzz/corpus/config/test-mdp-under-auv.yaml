@@ -1,0 +1,3 @@
+scenario:
+  mdp:
+    states: 24
