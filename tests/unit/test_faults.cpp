@@ -757,8 +757,8 @@ TEST(LockstepProtocol, SlowRoundsWithoutLossRaiseTheFactorUpToItsMaximum) {
   const std::uint64_t settled = p.a->counters().retransmit_timeouts;
   for (std::int64_t k = r + 1; k < r + 10; ++k) ASSERT_TRUE(slow_round(k));
   EXPECT_EQ(p.a->counters().retransmit_timeouts, settled);
-  // However high the factor, the timeout stays within twice the longest recent round (30 ms).
-  EXPECT_LE(p.a->retransmit_timeout_s(), 2 * 0.030 + 1e-9);
+  // (The cap at twice the longest round does not bind here: RoundsLongerThanTheInitialTimeout-
+  // RaiseIt checks it.)
   // Far slower rounds (2 s, still nothing lost): the factor climbs to its maximum and stays
   // there; the timeout stops at dds.resend_after_s (the window of 32 now holds slow rounds only).
   for (std::int64_t k = r + 10; k < r + 40; ++k) {
