@@ -7,7 +7,7 @@ CTEST_ARGS ?=
 CONFIG ?=
 
 .PHONY: deps deps-live deps-fuzz configure build demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan \
-        install compose-file bench bench-lossy bench-secure bench-lockstep bench-steps bench-steps-sweep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
+        install compose-file bench bench-lossy bench-secure bench-lockstep bench-memory bench-steps bench-steps-sweep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
 	@bash scripts/install-deps.sh
@@ -109,6 +109,11 @@ bench-lossy: build
 # trips, interleaved, medians of 5; as root also K=10 over 10 hosts at 20% loss. ~6 min.
 bench-lockstep: build
 	@bash scripts/bench.sh $(BUILD_DIR) --lockstep-only
+
+# Memory against N (the O(1) claim): K=2 peak RSS per agent at N = 60, 6000 and 60 000, the
+# checkpoint interval capped (agent.checkpoint_max_rounds) and uncapped, ~3 min.
+bench-memory: build
+	@bash scripts/bench.sh $(BUILD_DIR) --memory-only
 
 # DDS-Security against plain DDS: K=2 iteration time and K=10 iterations/s, ~3 min.
 bench-secure: build

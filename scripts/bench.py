@@ -24,11 +24,17 @@
    K=2 round (the lockstep floor), five interleaved rounds of all, medians; every swarm checked
    bit for bit. As root also K=10 over 10 namespaced hosts at 20% loss: reliable with the
    defaults, reliable with the lossy-link settings, lockstep; interleaved, medians of 3.
+9. (--memory-only) Memory against N (the O(1) claim): K=2 lockstep swarms at N = 60, 6000 and
+   60 000 samples per agent (B=2, 3 epochs, a checkpoint every epoch), each agent's peak RSS and
+   its newest checkpoint's size, with agent.checkpoint_max_rounds at its default and uncapped
+   (a checkpoint interval of whole epochs, J = N / 2 rounds), interleaved; every swarm checked
+   bit for bit against the simulator.
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
 """
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -43,6 +49,7 @@ LOSSY = LOSSY_ONLY or "--lossy" in sys.argv
 SECURE_ONLY = "--secure-only" in sys.argv
 SECURE = SECURE_ONLY or "--secure" in sys.argv
 LOCKSTEP_ONLY = "--lockstep-only" in sys.argv
+MEMORY_ONLY = "--memory-only" in sys.argv
 PROFILES = os.path.join(ROOT, "config", "dds", "fdpe-profiles.xml")
 
 
@@ -51,7 +58,7 @@ def run(cmd, **kw):
 
 
 def small_yaml(tmp, name, agents, epochs, domain, edges=None, only_fd=True, radius=None, q=None, base="small.yaml",
-               checkpoint_every=None, dds_extra=""):
+               checkpoint_every=None, dds_extra="", samples=None, checkpoint_max_rounds=None):
     text = open(os.path.join(ROOT, "config", base)).read()
 
     def setkey(key, value):
@@ -69,14 +76,20 @@ def small_yaml(tmp, name, agents, epochs, domain, edges=None, only_fd=True, radi
         setkey("radius", radius)
     if q is not None:
         setkey("q", q)
+    if samples is not None:
+        setkey("samples", samples)
     if edges is not None:
         text = re.sub(r"\ntopology:\n(  .*\n)+", "\ntopology:\n  kind: explicit\n  edges: %s\n" % json.dumps(edges), text)
     if only_fd:
         text = re.sub(r"\n  runs:.*?(\n\S)", "\n  runs:\n    - {name: fast_diffusion, algorithm: fast_diffusion, mu_theta: 6.0e-7, mu_omega: 2.0e-7}\\1",
                       text, flags=re.S)
     text += dds_extra  # small.yaml ends inside its dds: section
+    if checkpoint_every is not None or checkpoint_max_rounds is not None:
+        text += "agent:\n"
     if checkpoint_every is not None:
-        text += "agent:\n  checkpoint_every_epochs: %d\n" % checkpoint_every
+        text += "  checkpoint_every_epochs: %d\n" % checkpoint_every
+    if checkpoint_max_rounds is not None:
+        text += "  checkpoint_max_rounds: %d\n" % checkpoint_max_rounds
     path = os.path.join(tmp, name + ".yaml")
     open(path, "w").write(text)
     return path
@@ -246,6 +259,40 @@ def protocols(results, tmp):
           file=sys.stderr, flush=True)
 
 
+def memory(results, tmp):
+    """Section 9: an agent's peak RSS against N, the checkpoint interval capped (the default) and
+    uncapped, interleaved; the growth per added sample from N = 60."""
+    ns = (60, 6000, 60000)
+    variants = (("capped", None), ("uncapped", 2 ** 62))
+    for n in ns:
+        for label, cap in variants:
+            name = "bench-mem-%d-%s" % (n, label)
+            y = small_yaml(tmp, name, 2, 3, 225, edges=[[0, 1]], q=0.005, checkpoint_every=1, samples=n,
+                           checkpoint_max_rounds=cap, dds_extra="  combine_protocol: lockstep\n")
+            out = os.path.join(tmp, name)
+            checked_swarm(y, out, (name,))
+            rss = []
+            for f in os.listdir(os.path.join(out, "logs")):
+                if f.startswith("agent-"):
+                    for line in open(os.path.join(out, "logs", f)):
+                        if '"event":"agent_end"' in line:
+                            rss.append(json.loads(line)["max_rss_kb"])
+            ckpts = os.path.join(out, "state", "agent-0", "checkpoints")
+            newest = max((os.path.join(ckpts, f) for f in os.listdir(ckpts) if f.endswith(".bin")), key=os.path.getmtime)
+            results["mem_n%d_%s_peak_rss_kb" % (n, label)] = max(rss)
+            results["mem_n%d_%s_checkpoint_bytes" % (n, label)] = os.path.getsize(newest)
+            shutil.rmtree(out)  # the 60 000-sample folders hold tens of MB of dataset copies
+    for label, _ in variants:
+        base = results["mem_n60_%s_peak_rss_kb" % label]
+        for n in ns[1:]:
+            results["mem_n%d_%s_bytes_per_added_sample" % (n, label)] = (
+                (results["mem_n%d_%s_peak_rss_kb" % (n, label)] - base) * 1024.0 / (n - 60))
+    print("  peak RSS per agent (MB), N = %s: capped %s; uncapped %s" % (
+        ", ".join(str(n) for n in ns),
+        " / ".join("%.1f" % (results["mem_n%d_capped_peak_rss_kb" % n] / 1024) for n in ns),
+        " / ".join("%.1f" % (results["mem_n%d_uncapped_peak_rss_kb" % n] / 1024) for n in ns)), file=sys.stderr, flush=True)
+
+
 def only(section):
     """Runs one section alone (--lossy-only, --secure-only) and prints its figures."""
     results = {}
@@ -257,8 +304,8 @@ def only(section):
 
 
 def main():
-    if SECURE_ONLY or LOSSY_ONLY or LOCKSTEP_ONLY:
-        only(secure if SECURE_ONLY else lossy if LOSSY_ONLY else protocols)
+    if SECURE_ONLY or LOSSY_ONLY or LOCKSTEP_ONLY or MEMORY_ONLY:
+        only(secure if SECURE_ONLY else lossy if LOSSY_ONLY else memory if MEMORY_ONLY else protocols)
         return
     results = {}
     # 1. simulator

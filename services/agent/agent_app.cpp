@@ -208,8 +208,11 @@ int AgentApp::run() {
   // A restart replays from its newest durable checkpoint: at most two intervals old (one being
   // written in the background, one before it), one more if the newest is damaged. Neighbours
   // keep that many rounds, plus the rounds in flight. The first checkpoint comes after the
-  // agreement rounds (a restart before it starts them again), so they count too.
-  const std::int64_t retention = 3 * cfg_.agent.checkpoint_every_epochs * J + 2 + schedule.agreement;
+  // agreement rounds (a restart before it starts them again), so they count too. The interval
+  // is at most checkpoint_max_rounds, so none of this grows with N.
+  const std::int64_t checkpoint_interval =
+      core::checkpoint_interval_rounds(cfg_.agent.checkpoint_every_epochs, J, cfg_.agent.checkpoint_max_rounds);
+  const std::int64_t retention = 3 * checkpoint_interval + 2 + schedule.agreement;
   std::random_device entropy;
   const std::uint64_t incarnation = net::make_incarnation(starts_before_, static_cast<std::uint32_t>(entropy()));
   const fs::path results_path = fs::path(cfg_.output.dir) / "agents" / ("agent-" + std::to_string(id) + ".json");
@@ -224,10 +227,12 @@ int AgentApp::run() {
                           {"start", starts_before_ + 1},
                           {"state_dir", state_->dir().string()}};
   if (checkpoint_) {
-    const core::IterationTag at = checkpoint_->position.run >= schedule.runs
-                                      ? core::IterationTag{checkpoint_->position.run, 0, 0}
-                                      : core::IterationTag{checkpoint_->position.run,
-                                                           checkpoint_->runs.at(checkpoint_->position.run).epochs_completed(), 0};
+    const core::RunnerPosition& p = checkpoint_->position;
+    core::IterationTag at{p.run, 0, 0};  // a run not started (or every run done)
+    if (!p.algorithm.empty()) {
+      const auto [epoch, iteration] = core::AgentAlgorithm::saved_round(p.algorithm);  // decoded: a state
+      at = core::IterationTag{p.run, epoch, iteration};
+    }
     start["resumed_from"] = {{"checkpoint", checkpoint_generation_}, {"complete", checkpoint_->complete}, {"at", tag_json(at)}};
   }
   runtime::log_info("agent_start", start);
@@ -331,6 +336,7 @@ int AgentApp::run() {
   const core::ProblemSpec spec = sim::problem_spec(cfg_, data.data->M);
   core::AgentRunner::Options ro;
   ro.checkpoint_every_epochs = cfg_.agent.checkpoint_every_epochs;
+  ro.checkpoint_max_rounds = cfg_.agent.checkpoint_max_rounds;
   ro.refuse_non_finite = true;  // a non-finite vector cannot go on the wire: report the divergence now
   if (sim::needs_step_edges(cfg_)) {  // auto steps (a swarm of one agrees with itself in 0 rounds)
     const core::BlockSteps own = core::local_step_edges(*data.data, spec, cfg_.algorithm.minibatch);

@@ -704,10 +704,12 @@ void parse_output(const Reader& r, const Field& f, OutputConfig& o) {
 }
 
 void parse_agent(const Reader& r, const Field& f, AgentConfig& a) {
-  const Section m(r, f, {"state_dir", "checkpoint_every_epochs"});
+  const Section m(r, f, {"state_dir", "checkpoint_every_epochs", "checkpoint_max_rounds"});
   if (auto g = m.get("state_dir")) a.state_dir = r.nonempty_string(*g);
   if (auto g = m.get("checkpoint_every_epochs"))
     a.checkpoint_every_epochs = r.integer(*g, 1, std::numeric_limits<std::int64_t>::max());
+  if (auto g = m.get("checkpoint_max_rounds"))
+    a.checkpoint_max_rounds = r.integer(*g, 1, std::numeric_limits<std::int64_t>::max());
 }
 
 const std::vector<std::string> kDdsKeys = {
@@ -1017,6 +1019,7 @@ std::string canonical_text(const Config& c) {
     line(p + "decay", hexf(r.steps.decay));
   }
   line("agent.checkpoint_every_epochs", num(c.agent.checkpoint_every_epochs));
+  line("agent.checkpoint_max_rounds", num(c.agent.checkpoint_max_rounds));
   return t;
 }
 

@@ -417,6 +417,15 @@ std::vector<std::uint8_t> AgentAlgorithm::save_state() const {
   return b;
 }
 
+std::pair<std::int64_t, int> AgentAlgorithm::saved_round(const std::vector<std::uint8_t>& bytes) {
+  Reader r{bytes};
+  if (r.get<std::uint32_t>() != kStateMagic) throw StateError("not an FDPE agent state (bad magic)");
+  if (r.get<std::uint32_t>() != kStateVersion) throw StateError("unsupported agent state version");
+  r.pos += sizeof(std::uint8_t) + 3 * sizeof(std::int32_t);  // kind, agent, M, J
+  const auto epoch = r.get<std::int64_t>();
+  return {epoch, static_cast<int>(r.get<std::int32_t>())};
+}
+
 void AgentAlgorithm::restore_state(const std::vector<std::uint8_t>& bytes) {
   Reader r{bytes};
   const std::string who = "agent " + std::to_string(agent_) + " state: ";

@@ -45,6 +45,7 @@ AgentRunner::AgentRunner(int agent, RoundSchedule schedule, Factory factory, Nei
   ensure(schedule_.runs >= 1 && schedule_.epochs >= 1 && schedule_.iterations >= 1,
          "agent " + std::to_string(agent) + ": a session needs at least one run, epoch and iteration");
   ensure(options_.checkpoint_every_epochs >= 0, "checkpoint_every_epochs must be >= 0");
+  ensure(options_.checkpoint_max_rounds >= 0, "checkpoint_max_rounds must be >= 0");
   ensure(static_cast<bool>(factory_), "agent " + std::to_string(agent) + ": no algorithm factory");
   ensure(schedule_.agreement >= 0, "agent " + std::to_string(agent) + ": negative agreement rounds");
   ensure(schedule_.agreement == 0 || !options_.agreement.empty(),
@@ -53,6 +54,8 @@ AgentRunner::AgentRunner(int agent, RoundSchedule schedule, Factory factory, Nei
          "agent " + std::to_string(agent) + ": the agreement vector does not fit the exchange's dimension");
   for (double v : options_.agreement)
     ensure(std::isfinite(v), "agent " + std::to_string(agent) + ": the agreement vector must be finite");
+  checkpoint_interval_ =
+      checkpoint_interval_rounds(options_.checkpoint_every_epochs, schedule_.iterations, options_.checkpoint_max_rounds);
   agreed_ = options_.agreement;
   // Without rounds to run, the agent's own entries are the agreed ones.
   agreement_done_ = schedule_.agreement == 0;
@@ -100,6 +103,31 @@ void AgentRunner::build_run(std::uint32_t run, const std::vector<std::uint8_t>& 
   if (alg_->epoch() >= schedule_.epochs)
     throw StateError("agent " + std::to_string(agent_) + ": restored state is past the end of run " + std::to_string(run));
   tag_ = IterationTag{run, alg_->epoch(), alg_->iteration()};
+  plan_checkpoint();
+}
+
+std::int64_t checkpoint_interval_rounds(std::int64_t every_epochs, std::int32_t J, std::int64_t max_rounds) {
+  ensure(every_epochs >= 0 && J >= 1 && max_rounds >= 0, "checkpoint interval: negative epochs or rounds");
+  if (every_epochs == 0) return max_rounds;
+  // every_epochs * J, without overflowing: a cap, when there is one, is the smaller.
+  const std::int64_t cap = max_rounds > 0 ? max_rounds : INT64_MAX;
+  return every_epochs > cap / J ? cap : std::min(cap, every_epochs * J);
+}
+
+void AgentRunner::plan_checkpoint() {
+  next_checkpoint_ = iterations_;  // none inside this epoch
+  const std::int64_t c = checkpoint_interval_;
+  if (c <= 0 || c % iterations_ == 0) return;  // whole epochs: end_epoch's
+  // Rounds of the run are numbered epoch * J + iteration; one is due at every multiple of c.
+  const std::int64_t start = tag_.epoch * iterations_;
+  const std::int64_t next = ((start + tag_.iteration) / c + 1) * c;
+  if (next - start < iterations_) next_checkpoint_ = static_cast<std::int32_t>(next - start);
+}
+
+RunnerOutcome AgentRunner::checkpoint_inside_epoch() {
+  notify([this](RunnerObserver& o) { o.on_checkpoint_due(*this); });
+  plan_checkpoint();
+  return RunnerOutcome::kRunning;
 }
 
 RunnerPosition AgentRunner::position() const {
@@ -218,11 +246,11 @@ std::size_t AgentRunner::lockstep_epoch(AgentRunner* rs, std::size_t n) {
   for (std::size_t k = 0; k < n && batch; ++k) {
     const AgentRunner& r = rs[k];
     batch = r.phase_ == RunnerPhase::kSend && r.lockstep_.list != nullptr && r.lockstep_.slot != nullptr &&
-            !r.refuse_non_finite_ && r.tag_.run == at.run && r.tag_.epoch == at.epoch &&
+            !r.refuse_non_finite_ && r.next_checkpoint_ >= r.iterations_ && r.tag_.run == at.run && r.tag_.epoch == at.epoch &&
             r.tag_.iteration == at.iteration && r.iterations_ == rs[0].iterations_;
   }
   ensure(batch, "lockstep_epoch: every runner must be about to send the same round, over a lockstep exchange, "
-                "without refuse_non_finite");
+                "without refuse_non_finite or a checkpoint inside the epoch");
   struct Hot {
     AgentAlgorithm* alg;
     const double* const* slot;
@@ -268,8 +296,9 @@ RunnerOutcome AgentRunner::end_epoch() {
   ++tag_.epoch;
   notify([this](RunnerObserver& o) { o.on_epoch_end(*this); });
   if (tag_.epoch == schedule_.epochs) return end_run();
-  if (options_.checkpoint_every_epochs > 0 && tag_.epoch % options_.checkpoint_every_epochs == 0)
+  if (checkpoint_interval_ > 0 && tag_.epoch * iterations_ % checkpoint_interval_ == 0)
     notify([this](RunnerObserver& o) { o.on_checkpoint_due(*this); });
+  plan_checkpoint();
   return RunnerOutcome::kRunning;
 }
 

@@ -248,6 +248,29 @@ TEST(Durable, AKillInTheMiddleOfACheckpointWriteFallsBackToThePreviousCheckpoint
   done(s);
 }
 
+// agent.checkpoint_max_rounds below an epoch (J = 30): checkpoints every 7 rounds, between two
+// rounds of an epoch; neighbours keep 3 x 7 + 2 rounds for a restart. An agent killed right
+// after one of them became durable resumes there, mid-epoch, with the simulator's bits.
+TEST(Durable, AnAgentKilledAfterACheckpointInsideAnEpochResumesBetweenTheSameTwoRounds) {
+  const Swarm s = make_swarm("midepoch", 5, 30, false, 17, "agent:\n  checkpoint_max_rounds: 7\n");
+  ASSERT_EQ(s.cfg.agent.checkpoint_max_rounds, 7);
+  Procs p(s);
+  p.datagen();
+  for (int k = 0; k < 5; ++k)
+    // Agent 1's saves: 1 its dataset copy, then a checkpoint every 7 rounds: the 10th save is the
+    // 9th checkpoint, at round 63 = epoch 2, iteration 3; the agent dies once it is renamed.
+    p.agent(k, k == 1 ? std::vector<std::string>{"FDPE_TEST_KILL_IN_CHECKPOINT=10:after_rename"} : std::vector<std::string>{});
+  EXPECT_EQ(p.agent_proc(1).wait(120), 128 + SIGKILL) << p.agent_errs();
+  p.agent(1);
+  p.expect_agents_complete(300);
+  EXPECT_TRUE(log_has(p.agent_log(1), "\"resumed_from\":{\"at\":{\"epoch\":2,\"iteration\":3,"))
+      << test::Process::slurp(p.agent_log(1).string());
+  EXPECT_TRUE(log_has(p.agent_log(1), "\"resumed_at\":{\"epoch\":2,\"iteration\":3}"))
+      << test::Process::slurp(p.agent_log(1).string());
+  expect_bit_identical_to_simulator(s);
+  done(s);
+}
+
 TEST(Durable, AnAgentStoppedLongerThanTheLivelinessLeaseIsWaitedForAndTheSwarmFinishes) {
   const Swarm s = make_swarm("sigstop", 5, 60, false, 4);
   Procs p(s);

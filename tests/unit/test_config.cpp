@@ -521,14 +521,17 @@ TEST(ConfigAgent, StateDirAndCheckpointIntervalParse) {
   const Config d = parse_config("swarm: {agents: 2}\n", "mem.yaml");
   EXPECT_EQ(d.agent.state_dir, "");
   EXPECT_EQ(d.agent.checkpoint_every_epochs, 1);
+  EXPECT_EQ(d.agent.checkpoint_max_rounds, 1000);
   const Config c = parse_config(
       "swarm: {agents: 2}\n"
       "agent:\n"
       "  state_dir: /var/lib/fdpe/agent-{id}\n"
-      "  checkpoint_every_epochs: 25\n",
+      "  checkpoint_every_epochs: 25\n"
+      "  checkpoint_max_rounds: 64\n",
       "mem.yaml");
   EXPECT_EQ(c.agent.state_dir, "/var/lib/fdpe/agent-{id}");
   EXPECT_EQ(c.agent.checkpoint_every_epochs, 25);
+  EXPECT_EQ(c.agent.checkpoint_max_rounds, 64);
   EXPECT_EQ(parse_config("agent: {checkpoint_every_epochs: 1e3}\n", "mem.yaml").agent.checkpoint_every_epochs, 1000);
   EXPECT_EQ(parse_config("agent:\n", "mem.yaml").agent.checkpoint_every_epochs, 1);  // empty section: defaults
 }
@@ -542,10 +545,11 @@ TEST(ConfigAgent, Errors) {
             "mem.yaml:1: agent.checkpoint_every_epochs must be an integer (got 2.5)");
   EXPECT_EQ(parse_error("agent: {checkpoint_every_epochs: often}\n"),
             "mem.yaml:1: agent.checkpoint_every_epochs must be an integer (got 'often')");
+  EXPECT_EQ(parse_error("agent: {checkpoint_max_rounds: 0}\n"), "mem.yaml:1: agent.checkpoint_max_rounds must be >= 1 (got 0)");
   EXPECT_EQ(parse_error("agent:\n  state_dir: ''\n"), "mem.yaml:2: agent.state_dir must not be empty (got '')");
   EXPECT_EQ(parse_error("agent:\n  state_dir: [a]\n"), "mem.yaml:2: agent.state_dir must be a string (got a list)");
   EXPECT_EQ(parse_error("swarm: {agents: 2}\nagent:\n  checkpoint_every: 5\n"),
-            "mem.yaml:3: agent.checkpoint_every is not a known key (allowed: state_dir, checkpoint_every_epochs)");
+            "mem.yaml:3: agent.checkpoint_every is not a known key (allowed: state_dir, checkpoint_every_epochs, checkpoint_max_rounds)");
   EXPECT_EQ(parse_error("agent: 5\n"), "mem.yaml:1: agent must be a mapping (got '5')");
 }
 
@@ -752,6 +756,7 @@ TEST(ConfigCanonical, ChangesWithEveryFieldThatDeterminesTheBits) {
       // The next double after 6e-7: a change no decimal printing with fewer digits would show.
       {"algorithm.runs[0].mu_theta", "mu_theta: 6.0e-7", "mu_theta: 6.000000000000001e-7"},
       {"agent.checkpoint_every_epochs", "checkpoint_every_epochs: 2", "checkpoint_every_epochs: 3"},
+      {"agent.checkpoint_max_rounds", "checkpoint_every_epochs: 2", "checkpoint_every_epochs: 2, checkpoint_max_rounds: 7"},
   };
   for (const Change& c : changes) {
     SCOPED_TRACE(c.what);

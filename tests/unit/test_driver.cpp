@@ -1327,6 +1327,97 @@ TEST(DriverRunner, ResumeEachAlgorithmAloneMidEpoch) {
   }
 }
 
+TEST(DriverRunner, CheckpointIntervalIsEpochsCappedByRounds) {
+  EXPECT_EQ(core::checkpoint_interval_rounds(1, 30, 1000), 30);
+  EXPECT_EQ(core::checkpoint_interval_rounds(100, 30, 1000), 1000);
+  EXPECT_EQ(core::checkpoint_interval_rounds(1, 30000, 1000), 1000);  // N = 60 000, B = 2
+  EXPECT_EQ(core::checkpoint_interval_rounds(2, 30, 0), 60);          // no cap
+  EXPECT_EQ(core::checkpoint_interval_rounds(0, 30, 0), 0);           // run ends only
+  EXPECT_EQ(core::checkpoint_interval_rounds(0, 30, 7), 7);
+  EXPECT_EQ(core::checkpoint_interval_rounds(INT64_MAX / 2, 30, 0), INT64_MAX);  // no overflow
+  EXPECT_THROW(core::checkpoint_interval_rounds(-1, 30, 0), core::InvalidArgument);
+  EXPECT_THROW(core::checkpoint_interval_rounds(1, 30, -1), core::InvalidArgument);
+  const config::Config cfg = two_agent_config(2);
+  const Session s(cfg, {run_named(cfg, "gtd2")});
+  TestNetwork net(s.sc.net.graph, s.schedule);
+  core::AgentRunner::Options opt;
+  opt.checkpoint_max_rounds = -1;
+  EXPECT_THROW(core::AgentRunner(0, s.schedule, s.factory(0), net.endpoint(0), opt), core::InvalidArgument);
+}
+
+TEST(DriverRunner, ACapShorterThanAnEpochPutsCheckpointsInsideEpochsThatResumeWithTheSameBits) {
+  // J = 30 and at most 12 rounds apart: checkpoints at rounds 12, 24, ... of each run, between
+  // two rounds of an epoch, plus the run end's. A restart resumes there with the same bits.
+  const config::Config cfg = two_agent_config(3);
+  const Session s(cfg, {run_named(cfg, "fast_diffusion"), run_named(cfg, "alg2")});
+  ASSERT_EQ(s.schedule.iterations, 30);
+  core::AgentRunner::Options opt;
+  opt.checkpoint_every_epochs = 1;
+  opt.checkpoint_max_rounds = 12;
+  const auto ref = reference_thetas(s);  // no checkpoints at all: the bits do not depend on them
+  TestNetwork net(s.sc.net.graph, s.schedule);
+  auto rs = s.runners(net, opt);
+  std::vector<std::unique_ptr<Recorder>> recs;
+  for (int k = 0; k < 2; ++k) {
+    recs.push_back(std::make_unique<Recorder>(s.factory(k)));
+    rs[static_cast<std::size_t>(k)]->add_observer(*recs.back());
+  }
+  ASSERT_TRUE(drive(rs));
+  std::vector<std::string> want;
+  for (std::uint32_t run = 0; run < 2; ++run) {
+    for (int round = 12; round < 90; round += 12)
+      want.push_back("checkpoint run=" + std::to_string(run) + " epoch=" + std::to_string(round / 30) +
+                     " iteration=" + std::to_string(round % 30));
+    want.push_back("checkpoint run=" + std::to_string(run + 1) + " empty");
+  }
+  for (int k = 0; k < 2; ++k) {
+    std::vector<std::string> got;
+    for (const auto& e : recs[static_cast<std::size_t>(k)]->events)
+      if (e.rfind("checkpoint", 0) == 0) got.push_back(e);
+    EXPECT_EQ(got, want) << "agent " << k;
+    for (const auto& [run, th] : ref[static_cast<std::size_t>(k)])
+      EXPECT_TRUE(same_bits(recs[static_cast<std::size_t>(k)]->final_theta.at(run), th));
+  }
+  // Resumed from every one of them (both agents from the same checkpoint index), every later
+  // run ends with the uninterrupted session's bits.
+  for (std::size_t i = 0; i < recs[0]->checkpoints.size(); ++i) {
+    SCOPED_TRACE(want[i]);
+    TestNetwork net2(s.sc.net.graph, s.schedule);
+    auto rs2 = s.runners(net2, opt);
+    std::vector<std::unique_ptr<Recorder>> recs2;
+    for (std::size_t k = 0; k < 2; ++k) {
+      recs2.push_back(std::make_unique<Recorder>());
+      rs2[k]->add_observer(*recs2.back());
+      rs2[k]->resume(recs[k]->checkpoints[i]);
+    }
+    ASSERT_TRUE(drive(rs2));
+    for (std::size_t k = 0; k < 2; ++k) {
+      EXPECT_EQ(rs2[k]->outcome(), RunnerOutcome::kCompleted);
+      for (std::uint32_t run = recs[k]->checkpoints[i].run; run < s.schedule.runs; ++run)
+        EXPECT_TRUE(same_bits(recs2[k]->final_theta.at(run), ref[k].at(run))) << "agent " << k << " run " << run;
+    }
+  }
+  // The simulator's whole-epoch batch is refused for such runners rather than skipping their
+  // checkpoints; with a cap of whole epochs it runs.
+  for (const std::int64_t cap : {12, 60}) {
+    SCOPED_TRACE(cap);
+    sim::LockstepNetwork lnet(s.sc.net);
+    std::vector<core::AgentRunner> a;
+    a.reserve(2);
+    core::AgentRunner::Options o;
+    o.checkpoint_every_epochs = 1;
+    o.checkpoint_max_rounds = cap;
+    for (int k = 0; k < 2; ++k) a.emplace_back(k, s.schedule, s.factory(k), lnet.endpoint(k), o);
+    for (auto& r : a) r.step();  // the start barrier
+    if (cap == 12) {
+      EXPECT_THROW(core::AgentRunner::lockstep_epoch(a.data(), a.size()), core::InvalidArgument);
+    } else {
+      EXPECT_EQ(core::AgentRunner::lockstep_epoch(a.data(), a.size()), 2u);
+      EXPECT_EQ(a[0].tag(), (IterationTag{0, 1, 0}));
+    }
+  }
+}
+
 TEST(DriverRunner, ResumeAtTheEndGoesStraightToTheEndBarrier) {
   const config::Config cfg = two_agent_config(2);
   const Session s(cfg, {run_named(cfg, "gtd2"), run_named(cfg, "alg2")});

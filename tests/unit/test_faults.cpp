@@ -47,9 +47,15 @@ struct Saved {
 class Swarm {
  public:
   /// lockstep: the lockstep combine protocol (ProtocolOptions::lockstep): own vectors re-sent on
-  /// the adaptive timer. seed: for the faults' probabilities.
-  explicit Swarm(config::Config cfg, bool lockstep = false, std::uint64_t seed = 1)
-      : lockstep_(lockstep), seed_(seed), cfg_(std::move(cfg)), sc_(sim::build_scenario(cfg_)), net_(make_network()) {
+  /// the adaptive timer. seed: for the faults' probabilities. checkpoint_max_rounds: checkpoints
+  /// at most this many rounds apart (AgentRunner::Options; 0 = every epoch end only).
+  explicit Swarm(config::Config cfg, bool lockstep = false, std::uint64_t seed = 1, std::int64_t checkpoint_max_rounds = 0)
+      : lockstep_(lockstep),
+        seed_(seed),
+        max_rounds_(checkpoint_max_rounds),
+        cfg_(std::move(cfg)),
+        sc_(sim::build_scenario(cfg_)),
+        net_(make_network()) {
     const int K = sc_.K();
     runners_.resize(static_cast<std::size_t>(K));
     savers_.resize(static_cast<std::size_t>(K));
@@ -180,7 +186,9 @@ class Swarm {
     o.protocol.log_interval_s = 1e6;  // keep the test output small
     o.protocol.hello_interval_s = 0.25;
     o.protocol.resend_after_s = 0.5;
-    o.protocol.retention = 2 * sc_.J() + 2;
+    // The saves are synchronous here: a restart is at most one interval back (fdpe-agent's
+    // writer thread makes that two, and keeps three).
+    o.protocol.retention = 2 * core::checkpoint_interval_rounds(1, sc_.J(), max_rounds_) + 2;
     o.liveliness_lease_s = kLease;
     o.run_id = "faults";
     o.fingerprint = 7;
@@ -195,6 +203,7 @@ class Swarm {
     core::NeighbourExchange& ex = net_.connect(k, from ? &from->exchange : nullptr);
     core::AgentRunner::Options ro;
     ro.checkpoint_every_epochs = 1;
+    ro.checkpoint_max_rounds = max_rounds_;
     ro.refuse_non_finite = true;
     runners_[i] = std::make_unique<core::AgentRunner>(
         k, schedule(), sim::algorithm_factory(cfg_, cfg_.algorithm.runs, k, sc_.agents[i].data, sc_.problem, sc_.net),
@@ -207,6 +216,7 @@ class Swarm {
 
   bool lockstep_;
   std::uint64_t seed_;
+  std::int64_t max_rounds_;
   config::Config cfg_;
   sim::Scenario sc_;
   net::MemoryNetwork net_;
@@ -241,31 +251,61 @@ TEST_F(Faults, TheEndBarrierCompletesOnHellosAloneWhenNobodyLeaves) {
   s.expect_bit_identical_to_simulator();
 }
 
+/// Three SIGKILLs of random agents at random rounds (inside a round or between two), each down
+/// for a random time before or after the lease lapses, then restarted from its checkpoint.
+void kill_three_times_at_random(Swarm& s, core::Rng& rng) {
+  const std::int64_t total = s.schedule().rounds();
+  for (int kill = 0; kill < 3; ++kill) {
+    const int victim = static_cast<int>(rng.below(static_cast<std::uint64_t>(s.K())));
+    const std::int64_t at = static_cast<std::int64_t>(rng.below(static_cast<std::uint64_t>(total)));
+    const bool mid_round = rng.below(2) == 1;
+    const double down_s = 0.1 + 6.0 * rng.uniform01();  // before or after the lease lapses
+    ASSERT_TRUE(s.drive([&] {
+      return s.round_of(victim) >= at &&
+             (!mid_round || s.runner(victim).phase() == core::RunnerPhase::kReceive ||
+              s.runner(victim).phase() == core::RunnerPhase::kDone);
+    }));
+    if (s.runner(victim).phase() == core::RunnerPhase::kDone) continue;
+    s.kill(victim);
+    const auto t = s.net().clock().now() + std::chrono::duration_cast<net::Clock::duration>(std::chrono::duration<double>(down_s));
+    ASSERT_TRUE(s.drive([&] { return s.net().clock().now() >= t; }));
+    s.restart(victim);
+  }
+}
+
 TEST_F(Faults, RandomKillsAtRandomMomentsAlwaysEndWithTheSimulatorsBits) {
   for (std::uint64_t seed = 1; seed <= 12; ++seed) {
     SCOPED_TRACE(seed);
     core::Rng rng(seed);
     Swarm s(small_config(5, seed % 3 == 0));
-    const std::int64_t total = s.schedule().rounds();
-    for (int kill = 0; kill < 3; ++kill) {
-      const int victim = static_cast<int>(rng.below(static_cast<std::uint64_t>(s.K())));
-      const std::int64_t at = static_cast<std::int64_t>(rng.below(static_cast<std::uint64_t>(total)));
-      const bool mid_round = rng.below(2) == 1;
-      const double down_s = 0.1 + 6.0 * rng.uniform01();  // before or after the lease lapses
-      ASSERT_TRUE(s.drive([&] {
-        return s.round_of(victim) >= at &&
-               (!mid_round || s.runner(victim).phase() == core::RunnerPhase::kReceive ||
-                s.runner(victim).phase() == core::RunnerPhase::kDone);
-      }));
-      if (s.runner(victim).phase() == core::RunnerPhase::kDone) continue;
-      s.kill(victim);
-      const auto t = s.net().clock().now() + std::chrono::duration_cast<net::Clock::duration>(std::chrono::duration<double>(down_s));
-      ASSERT_TRUE(s.drive([&] { return s.net().clock().now() >= t; }));
-      s.restart(victim);
-    }
+    kill_three_times_at_random(s, rng);
     ASSERT_TRUE(s.drive());
     s.expect_bit_identical_to_simulator();
     EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
+  }
+}
+
+TEST_F(Faults, CheckpointsInsideEpochsBoundTheReplaysAndKeepTheBits) {
+  // Checkpoints every 7 rounds of 30-round epochs: restarts resume between two rounds of an
+  // epoch, and the neighbours keep only 2 x 7 + 2 rounds for them (not 2 epochs' worth).
+  for (std::uint64_t seed = 1; seed <= 8; ++seed) {
+    SCOPED_TRACE(seed);
+    core::Rng rng(seed + 100);
+    Swarm s(small_config(4, seed % 4 == 0), seed % 2 == 0, seed, 7);
+    kill_three_times_at_random(s, rng);
+    ASSERT_TRUE(s.drive());
+    s.expect_bit_identical_to_simulator();
+    EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
+    // Every agent's latest checkpoint is at a multiple of 7 rounds of its run, or at a run's
+    // start, and keeps 2 x 7 + 2 rounds of its own vectors, not 2 epochs' worth.
+    for (int k = 0; k < s.K(); ++k) {
+      EXPECT_LE(s.saved(k).exchange.sent.size(), 16u) << "agent " << k;
+      EXPECT_GE(s.saved(k).exchange.sent.size(), 8u) << "agent " << k;
+      const core::RunnerPosition& p = s.saved(k).position;
+      if (p.algorithm.empty()) continue;
+      const auto [epoch, iteration] = core::AgentAlgorithm::saved_round(p.algorithm);
+      EXPECT_EQ((epoch * s.schedule().iterations + iteration) % 7, 0) << "agent " << k;
+    }
   }
 }
 

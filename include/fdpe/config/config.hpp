@@ -98,6 +98,9 @@ struct AgentConfig {
   /// systemd's StateDirectory= points here.
   std::string state_dir;
   std::int64_t checkpoint_every_epochs = 1;  ///< >= 1: a checkpoint every this many epochs (and at every run end)
+  /// >= 1: and at most this many rounds apart, inside epochs when an epoch is longer (so that the
+  /// rounds neighbours keep for a restart do not grow with the dataset).
+  std::int64_t checkpoint_max_rounds = 1000;
 };
 
 struct DdsConfig {
@@ -187,7 +190,7 @@ Config load_config(const std::string& path);
 void check_dds_files(const Config& cfg);
 
 /// The fields that determine the bits an agent computes and exchanges (swarm, topology,
-/// scenario, algorithm, agent.checkpoint_every_epochs), as canonical text: one "path=value" line
+/// scenario, algorithm, agent.checkpoint_every_epochs and checkpoint_max_rounds), as canonical text: one "path=value" line
 /// each, doubles in hexadecimal floating point. Two agents cooperate only when these agree; a
 /// checkpoint resumes only under the same. Output folders, DDS settings and timeouts are left out.
 std::string canonical_text(const Config& cfg);

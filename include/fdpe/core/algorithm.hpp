@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "fdpe/core/problem.hpp"
@@ -84,6 +85,9 @@ class AgentAlgorithm {
   std::vector<std::uint8_t> save_state() const;
   /// Restores a state saved by the same algorithm kind, agent and dimensions; throws StateError.
   void restore_state(const std::vector<std::uint8_t>& bytes);
+  /// The (epoch, iteration) a save_state() holds, read from its header without restoring it
+  /// (for logs: where a restart resumes). Throws StateError when the bytes are not a state.
+  static std::pair<std::int64_t, int> saved_round(const std::vector<std::uint8_t>& bytes);
 
  protected:
   AgentAlgorithm(int agent, std::shared_ptr<const LocalDataset> data, ProblemSpec spec, AlgorithmParams params,

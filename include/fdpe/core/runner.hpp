@@ -68,8 +68,9 @@ class RunnerObserver {
   virtual void on_epoch_end(const AgentRunner&) {}
   /// The run ended: every epoch done, or diverged (runner.divergence() is set).
   virtual void on_run_end(const AgentRunner&) {}
-  /// A consistent point to persist position(): every Options::checkpoint_every_epochs epochs,
-  /// and after every completed run (position().run is then the next run).
+  /// A consistent point to persist position(): every checkpoint_interval_rounds() rounds of a run
+  /// (at an epoch end or, when the interval is not a whole number of epochs, between two rounds
+  /// inside an epoch), and after every completed run (position().run is then the next run).
   virtual void on_checkpoint_due(const AgentRunner&) {}
   /// The end barrier passed: the session is complete.
   virtual void on_finish(const AgentRunner&) {}
@@ -82,7 +83,8 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   using Factory = std::function<std::unique_ptr<AgentAlgorithm>(std::uint32_t run, const std::vector<double>& agreed)>;
 
   struct Options {
-    /// on_checkpoint_due every this many epochs (and at every run end); 0 = at run ends only.
+    /// on_checkpoint_due every this many epochs (and at every run end); 0 = at run ends only,
+    /// unless checkpoint_max_rounds is set.
     std::int64_t checkpoint_every_epochs = 0;
     /// A vector to send with a non-finite entry is reported as a divergence of that epoch at
     /// once (a transport must not carry it). Off, the algorithm's own epoch-end check reports it.
@@ -97,6 +99,10 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
     /// The exchange's vector dimension (the agreement vector is sent padded to it); >= the
     /// agreement's size when there are agreement rounds.
     int agreement_dim = 0;
+    /// At most this many rounds between two checkpoints (0 = no cap): with a long epoch (large
+    /// N / B) the checkpoints come inside epochs, so that what a restart must replay, and thus
+    /// what every neighbour keeps for it, does not grow with the dataset.
+    std::int64_t checkpoint_max_rounds = 0;
   };
 
   /// REQUIRES: schedule.runs >= 1, every factory product has schedule.iterations iterations per
@@ -136,7 +142,8 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   /// calls on the algorithms, the same bits), with the algorithms and neighbour lists gathered
   /// once per epoch instead of read from each runner twice per round. REQUIRES every runner in
   /// kSend at the same tag, over a lockstep exchange (NeighbourExchange::lockstep() with a
-  /// list), without Options::refuse_non_finite; throws InvalidArgument otherwise. Stops at the
+  /// list), without Options::refuse_non_finite and without a checkpoint due inside the epoch;
+  /// throws InvalidArgument otherwise. Stops at the
   /// first runner whose combine diverges, as the one-by-one loop would, and returns its index
   /// (n when none did).
   static std::size_t lockstep_epoch(AgentRunner* runners, std::size_t n);
@@ -181,6 +188,10 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   void begin_run();
   RunnerOutcome end_epoch();
   RunnerOutcome end_run();
+  /// next_checkpoint_ for the epoch of tag_: the iteration inside it at which a checkpoint is
+  /// due, or iterations_ when none is (an epoch end's own is end_epoch's).
+  void plan_checkpoint();
+  [[gnu::noinline]] RunnerOutcome checkpoint_inside_epoch();
   RunnerOutcome fail(ExchangeStatus s);
   RunnerOutcome diverged(const DivergenceError& e);
   template <typename F>
@@ -194,6 +205,7 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   NeighbourExchange::Lockstep lockstep_;  ///< the exchange's zero-copy view, if it has one
   IterationTag tag_;
   std::int32_t iterations_ = 1;  ///< schedule_.iterations
+  std::int32_t next_checkpoint_ = INT32_MAX;  ///< see plan_checkpoint
   RunnerPhase phase_ = RunnerPhase::kStarting;
   bool pending_ = false;
   bool refuse_non_finite_ = false;
@@ -217,7 +229,14 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   std::vector<double> agreed_;     ///< the running minimum, then (once the rounds end) the agreed one
   std::vector<double> agree_out_;  ///< the vector of the agreement round in progress (exchange dimension)
   bool agreement_done_ = false;
+  std::int64_t checkpoint_interval_ = 0;  ///< checkpoint_interval_rounds() of the options
 };
+
+/// The rounds from one checkpoint to the next inside a run: `every_epochs` epochs of J rounds,
+/// at most `max_rounds` when that is > 0 (and `max_rounds` alone when every_epochs is 0); 0 =
+/// at run ends only. A restart resumes at most a few such intervals back (docs/dds.md, "Bounds"),
+/// so it also sets the rounds that neighbours keep for replays.
+std::int64_t checkpoint_interval_rounds(std::int64_t every_epochs, std::int32_t J, std::int64_t max_rounds);
 
 inline RunnerOutcome AgentRunner::send() {
   if (phase_ != RunnerPhase::kSend) out_of_turn("send()");
@@ -245,7 +264,8 @@ inline RunnerOutcome AgentRunner::receive() {
     return combine_diverged(e);
   }
   phase_ = RunnerPhase::kSend;
-  if (++tag_.iteration < iterations_) return RunnerOutcome::kRunning;
+  if (++tag_.iteration < iterations_)
+    return tag_.iteration != next_checkpoint_ ? RunnerOutcome::kRunning : checkpoint_inside_epoch();
   return end_epoch();
 }
 
