@@ -25,8 +25,8 @@
    bit for bit. As root also K=10 over 10 namespaced hosts at 20% loss: reliable with the
    defaults, reliable with the lossy-link settings, lockstep; interleaved, medians of 3.
 9. (--memory-only) Memory against N (the O(1) claim): K=2 lockstep swarms at N = 60, 6000 and
-   60 000 samples per agent (B=2, 3 epochs, a checkpoint every epoch), each agent's peak RSS and
-   its newest checkpoint's size, with agent.checkpoint_max_rounds at its default and uncapped
+   60 000 samples per agent (B=2, 3 epochs, a checkpoint every epoch), each agent's peak RSS, its
+   RSS at the end of the run and its largest checkpoint's size, with agent.checkpoint_max_rounds at its default and uncapped
    (a checkpoint interval of whole epochs, J = N / 2 rounds), interleaved; every swarm checked
    bit for bit against the simulator.
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
@@ -271,26 +271,32 @@ def memory(results, tmp):
                            checkpoint_max_rounds=cap, dds_extra="  combine_protocol: lockstep\n")
             out = os.path.join(tmp, name)
             checked_swarm(y, out, (name,))
-            rss = []
+            rss, end = [], []
             for f in os.listdir(os.path.join(out, "logs")):
                 if f.startswith("agent-"):
                     for line in open(os.path.join(out, "logs", f)):
                         if '"event":"agent_end"' in line:
                             rss.append(json.loads(line)["max_rss_kb"])
+                            end.append(json.loads(line)["rss_kb"])
             ckpts = os.path.join(out, "state", "agent-0", "checkpoints")
-            newest = max((os.path.join(ckpts, f) for f in os.listdir(ckpts) if f.endswith(".bin")), key=os.path.getmtime)
+            # The largest generation kept: a periodic one (the newest is the small "complete" one).
+            largest = max(os.path.getsize(os.path.join(ckpts, f)) for f in os.listdir(ckpts) if f.endswith(".bin"))
             results["mem_n%d_%s_peak_rss_kb" % (n, label)] = max(rss)
-            results["mem_n%d_%s_checkpoint_bytes" % (n, label)] = os.path.getsize(newest)
+            results["mem_n%d_%s_end_rss_kb" % (n, label)] = max(end)
+            results["mem_n%d_%s_checkpoint_bytes" % (n, label)] = largest
             shutil.rmtree(out)  # the 60 000-sample folders hold tens of MB of dataset copies
     for label, _ in variants:
-        base = results["mem_n60_%s_peak_rss_kb" % label]
-        for n in ns[1:]:
-            results["mem_n%d_%s_bytes_per_added_sample" % (n, label)] = (
-                (results["mem_n%d_%s_peak_rss_kb" % (n, label)] - base) * 1024.0 / (n - 60))
-    print("  peak RSS per agent (MB), N = %s: capped %s; uncapped %s" % (
-        ", ".join(str(n) for n in ns),
-        " / ".join("%.1f" % (results["mem_n%d_capped_peak_rss_kb" % n] / 1024) for n in ns),
-        " / ".join("%.1f" % (results["mem_n%d_uncapped_peak_rss_kb" % n] / 1024) for n in ns)), file=sys.stderr, flush=True)
+        for what in ("peak", "end"):
+            base = results["mem_n60_%s_%s_rss_kb" % (label, what)]
+            for n in ns[1:]:
+                results["mem_n%d_%s_%s_bytes_per_added_sample" % (n, label, what)] = (
+                    (results["mem_n%d_%s_%s_rss_kb" % (n, label, what)] - base) * 1024.0 / (n - 60))
+    for what in ("peak", "end"):
+        print("  %s RSS per agent (MB), N = %s: capped %s; uncapped %s" % (
+            what, ", ".join(str(n) for n in ns),
+            " / ".join("%.1f" % (results["mem_n%d_capped_%s_rss_kb" % (n, what)] / 1024) for n in ns),
+            " / ".join("%.1f" % (results["mem_n%d_uncapped_%s_rss_kb" % (n, what)] / 1024) for n in ns)),
+            file=sys.stderr, flush=True)
 
 
 def only(section):

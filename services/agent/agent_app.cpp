@@ -1,7 +1,5 @@
 #include "agent_app.hpp"
 
-#include <sys/resource.h>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -17,6 +15,7 @@
 #include "fdpe/dds/status.hpp"
 #include "fdpe/dds/trajectory.hpp"
 #include "fdpe/report/agent_results.hpp"
+#include "fdpe/runtime/allocator.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/notify.hpp"
@@ -311,8 +310,10 @@ int AgentApp::run() {
   if (!problem.empty()) runtime::log_warn("data_copy_unusable", {{"detail", problem}, {"action", "waiting for fdpe-datagen"}});
   if (!raw) {
     say("waiting_data", nullptr);
-    dds::TrajectorySubscriber trajectories(participant, dcfg, cfg_.swarm.run_id, id);
-    raw = trajectories.wait_for(id, dcfg.start_timeout_s, stop_.token());
+    {
+      dds::TrajectorySubscriber trajectories(participant, dcfg, cfg_.swarm.run_id, id);
+      raw = trajectories.wait_for(id, dcfg.start_timeout_s, stop_.token());
+    }  // the reader goes, and with it Fast DDS's copy of the sample, before the dataset is saved
     if (!raw) {
       if (stop_.stop_requested()) return finish(runtime::kExitStopped);
       runtime::log_error("timeout", {{"for", "trajectory"},
@@ -322,11 +323,16 @@ int AgentApp::run() {
       say("no_data", nullptr);
       return finish(runtime::kExitTimeout);
     }
-    state_->save_data(agent::DataCopy{fingerprint_, cfg_.swarm.run_id, *raw});  // before confirming
+    agent::DataCopy copy{fingerprint_, cfg_.swarm.run_id, std::move(*raw)};  // moved in and out: no copy
+    state_->save_data(copy);  // before confirming
+    raw = std::move(copy.data);
     runtime::log_info("data_received", {{"samples", raw->size()}, {"behaviour", raw->behaviour}, {"kept_in", state_->dir().string()}});
   }
   const sim::AgentData data = sim::build_agent_data(cfg_, model, *raw);
   raw.reset();  // converted (and kept on disk): the run needs only the features
+  // The load's buffers (the DDS sample, its decoding, the copy's encoding) are free now; give
+  // them back rather than keep them resident for the whole run (docs/benchmarks.md, "Memory").
+  runtime::release_freed_memory();
   if (data.importance.collapsed)
     runtime::log_warn("importance_collapse", {{"effective_sample_size", data.importance.effective_sample_size},
                                               {"samples", data.data->size()}});
@@ -432,12 +438,11 @@ int AgentApp::run() {
   results.exit_code = exit_code;
   report::write_agent_results(results_path, results);
   say(exit_code == runtime::kExitOk ? "done" : exit_code == runtime::kExitStopped ? "stopped" : "failed", &runner);
-  rusage ru{};
-  getrusage(RUSAGE_SELF, &ru);
   nlohmann::json end = counters_json(exchange.protocol().counters(), exchange.transport_rejected());
   end["exit_code"] = exit_code;
   end["outcome"] = core::to_string(outcome);
-  end["max_rss_kb"] = ru.ru_maxrss;
+  end["max_rss_kb"] = runtime::peak_resident_kb();  // the peak: the dataset's load, usually
+  end["rss_kb"] = runtime::resident_kb();            // at the end: what the run itself held
   end["results"] = results_path.string();
   end["checkpoints"] = writer.written();
   end["checkpoint_wait_seconds"] = writer.wait_seconds();

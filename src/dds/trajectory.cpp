@@ -278,8 +278,11 @@ std::optional<core::RawDataset> TrajectorySubscriber::wait_for(int agent, double
   const core::StopCallback wake(stop, [&m] { detail::notify_under_lock(m.box.mu, m.box.cv); });
   for (;;) {
     m.drain();
-    auto it = m.got.find(agent);
-    if (it != m.got.end()) return it->second;
+    if (auto it = m.got.find(agent); it != m.got.end()) {
+      core::RawDataset d = std::move(it->second);  // moved, not copied: N samples of 6 doubles
+      m.got.erase(it);
+      return d;
+    }
     if (stop.stop_requested()) return std::nullopt;
     const auto now = Clock::now();
     const double waited = std::chrono::duration<double>(now - start).count();

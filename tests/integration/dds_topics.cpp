@@ -385,7 +385,9 @@ TEST(DdsTrajectory, LateJoinerGetsItsOwnValidTrajectoryOnly) {
   auto got = mine.wait_for(1, 30);
   ASSERT_TRUE(got.has_value());
   expect_same(dataset(1, 60), *got);
-  EXPECT_EQ(mine.received().size(), 1u);  // the content filter kept the others away
+  // wait_for handed agent 1's over (moved out, not kept twice); the content filter kept the
+  // others away, or they would be here.
+  EXPECT_TRUE(mine.received().empty());
   EXPECT_THROW(mine.wait_for(2, 1), fdpe::core::InvalidArgument);
 
   fdpe::dds::TrajectorySubscriber all(agent1, cfg, "run-t");

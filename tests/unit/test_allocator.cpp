@@ -4,8 +4,14 @@
 #include <gtest/gtest.h>
 #include <malloc.h>
 
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <string>
 
 #include "fdpe/runtime/allocator.hpp"
 
@@ -19,6 +25,54 @@
 #endif
 
 namespace {
+
+// Started again by RuntimePeakResident below with FDPE_PEAK_RESIDENT_CHILD set: reports its
+// peak_resident_kb() and ru_maxrss on stdout and exits before any test runs.
+const bool kReportsAsChild = [] {
+  if (std::getenv("FDPE_PEAK_RESIDENT_CHILD") == nullptr) return false;
+  rusage ru{};
+  getrusage(RUSAGE_SELF, &ru);
+  std::printf("%lld %ld\n", static_cast<long long>(fdpe::runtime::peak_resident_kb()), ru.ru_maxrss);
+  std::fflush(stdout);
+  _exit(0);
+}();
+
+TEST(RuntimePeakResident, IsTheProcesssOwnNotItsLaunchersAtTheFork) {
+  // This process holds 160 MiB, then forks and execs itself: the child's own peak is a test
+  // binary's few MB, whatever the kernel carries over into ru_maxrss (at least 160 MiB on Linux).
+  constexpr std::size_t kHeld = std::size_t{160} << 20;
+  char* held = static_cast<char*>(std::malloc(kHeld));
+  ASSERT_NE(held, nullptr);
+  std::memset(held, 1, kHeld);
+  EXPECT_GE(fdpe::runtime::peak_resident_kb(), static_cast<std::int64_t>(kHeld >> 10));
+  EXPECT_GE(fdpe::runtime::resident_kb(), static_cast<std::int64_t>(kHeld >> 10));
+  EXPECT_LE(fdpe::runtime::resident_kb(), fdpe::runtime::peak_resident_kb());
+  int out[2];
+  ASSERT_EQ(pipe(out), 0);
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    dup2(out[1], STDOUT_FILENO);
+    setenv("FDPE_PEAK_RESIDENT_CHILD", "1", 1);
+    execl("/proc/self/exe", "test_allocator", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  close(out[1]);
+  char buf[128] = {};
+  const ssize_t n = read(out[0], buf, sizeof buf - 1);
+  close(out[0]);
+  int status = 0;
+  ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
+  ASSERT_GT(n, 0);
+  long long own = 0;
+  long carried = 0;
+  ASSERT_EQ(std::sscanf(buf, "%lld %ld", &own, &carried), 2) << buf;
+  EXPECT_GT(own, 0);
+  EXPECT_LT(own, static_cast<long long>(kHeld >> 11)) << "the child's peak includes its launcher's (ru_maxrss " << carried << " kB)";
+  std::printf("child: peak_resident_kb %lld kB, ru_maxrss %ld kB\n", own, carried);
+  std::free(held);
+}
 
 TEST(RuntimeAllocator, LargeBuffersComeFromTheHeapAndStayThereWhenFreed) {
 #ifdef FDPE_SANITIZER_ALLOCATOR

@@ -59,10 +59,11 @@ class TrajectorySubscriber {
   /// of another run_id, with inconsistent sizes or non-finite values (RawDataset::validate()),
   /// are rejected with a "sample_rejected" log line; a later valid sample still counts. Logs
   /// {"event":"waiting","for":"trajectory","agent":...} every log_interval_s. Returns nullopt on
-  /// timeout or when *stop becomes true. Requires agent == only_agent when only_agent >= 0.
+  /// timeout or when *stop becomes true. Requires agent == only_agent when only_agent >= 0. The
+  /// dataset is handed over: received() no longer holds it (an agent keeps one copy, not two).
   std::optional<core::RawDataset> wait_for(int agent, double timeout_s, const core::StopToken& stop = {});
 
-  /// The valid trajectories received so far, by agent (non-blocking).
+  /// The valid trajectories received so far and not handed over by wait_for, by agent (non-blocking).
   std::map<int, core::RawDataset> received();
   /// Number of samples rejected so far.
   std::uint64_t rejected() const;

@@ -11,6 +11,7 @@
 // that made an encode 35-85 x slower than its copies (bench_checkpoint), and the lockstep round
 // beside it 3-6 x slower for the few epochs a checkpoint lasted.
 #include <cstddef>
+#include <cstdint>
 
 namespace fdpe::runtime {
 
@@ -25,5 +26,20 @@ inline constexpr std::size_t kTrimThreshold = std::size_t{64} << 20;
 /// if glibc refused a value. Call it once, first thing in main() (runtime::run_service does).
 /// Thread safety: safe at any time (mallopt locks), but meant for start-up.
 bool keep_freed_memory();
+
+/// Gives the free memory of every heap back to the kernel (malloc_trim): once, after a large
+/// transient such as the dataset's load, whose buffers keep_freed_memory() would otherwise keep
+/// resident (some of them in a Fast DDS thread's arena, which the agent's thread never reuses).
+void release_freed_memory();
+
+/// The process's own peak resident set in KiB: VmHWM of /proc/self/status (getrusage's
+/// ru_maxrss where that is unreadable). Not ru_maxrss first: Linux carries the peak of the image
+/// a process replaced at exec over into it, so for a process that fdpe-swarm, systemd or a shell
+/// forked and exec'd, ru_maxrss is at least its launcher's resident size at the fork (fdpe-swarm
+/// holds every agent's dataset for its comparison: 86 MB against an agent's own 53 MB at
+/// N = 60 000).
+std::int64_t peak_resident_kb();
+/// The process's resident set now in KiB (VmRSS), or -1 where /proc is unreadable.
+std::int64_t resident_kb();
 
 }  // namespace fdpe::runtime
