@@ -126,6 +126,11 @@ PeerProtocol& MemoryNetwork::protocol(int k) {
   return ep->protocol();
 }
 
+void MemoryNetwork::lose_liveliness(int observer, int k) {
+  core::ensure(connected(k), "memory network: agent " + std::to_string(k) + " is not running");
+  events_.push_back(Event{clock_.now(), observer, k, endpoints_[static_cast<std::size_t>(k)]->protocol().identity().incarnation, false});
+}
+
 void MemoryNetwork::hang(int k) {
   core::ensure(connected(k), "memory network: agent " + std::to_string(k) + " is not running");
   frozen_until_[static_cast<std::size_t>(k)] = TimePoint::max();

@@ -399,12 +399,18 @@ core::ExchangeStatus PeerProtocol::check_lost(const std::vector<int>& who, TimeP
       return give_up(core::ExchangeStatus::kPeerLost, n, p.cause, now);
     }
     if (p.incarnation != 0 && (!p.alive || p.left)) {
-      const TimePoint until = p.lost_since + seconds(opt_.rejoin_timeout_s);
+      // Liveliness is Fast DDS's view of the neighbour, and on a starved host it can lapse and,
+      // seen from one reader, not come back while the neighbour's messages still arrive (K=100
+      // on 2 cores, 2026-12-24). A neighbour we keep hearing from lives: for a liveliness loss
+      // the rejoin timeout counts from its last message. One that left has no endpoints to send.
+      const TimePoint from = p.left ? p.lost_since : std::max(p.lost_since, p.last_heard);
+      const TimePoint until = from + seconds(opt_.rejoin_timeout_s);
       if (now >= until) {
         runtime::log_error("exchange_failed", {{"for", waiting_for},
                                                {"peer_lost", n},
                                                {"reason", p.left ? "left" : "liveliness_lost"},
                                                {"lost_s", since(p.lost_since, now)},
+                                               {"silent_s", since(p.last_heard, now)},
                                                {"rejoin_timeout_s", opt_.rejoin_timeout_s}});
         return give_up(core::ExchangeStatus::kPeerLost, n, -1, now);
       }

@@ -418,6 +418,28 @@ TEST_F(Faults, AFreezeShorterThanTheLeaseIsNothingAndALongerOneIsARecoveredLoss)
   }
 }
 
+TEST_F(Faults, ALivelinessLapseThatNeverRecoversWhileMessagesArriveIsNotALoss) {
+  // Fast DDS's liveliness of agent 5 lapses as one neighbour sees it and never comes back,
+  // while 5 runs on and its vectors arrive. Time passes as the rounds go (half a second per
+  // round, so the session outlasts the rejoin timeout several times over): the neighbour must
+  // not give 5 up, since it keeps hearing from it.
+  for (const bool lockstep : {false, true}) {
+    SCOPED_TRACE(lockstep ? "lockstep" : "reliable");
+    Swarm s(small_config(3), lockstep);
+    const int observer = s.net().protocol(5).neighbours().front();
+    ASSERT_TRUE(s.drive([&] { return s.round_of(observer) >= 5; }));
+    s.net().lose_liveliness(observer, 5);
+    const std::int64_t rounds = s.schedule().rounds();
+    for (std::int64_t r = 6; r <= rounds; ++r) {
+      ASSERT_TRUE(s.drive([&] { return s.round_of(observer) >= r; })) << r;
+      s.net().clock().advance_to(s.net().clock().now() + std::chrono::milliseconds(500));
+    }
+    ASSERT_GT(0.5 * static_cast<double>(rounds - 6), 3 * kRejoin);
+    ASSERT_TRUE(s.drive());
+    s.expect_bit_identical_to_simulator();
+  }
+}
+
 TEST_F(Faults, AHungNeighbourIsReportedAfterTheSilenceTimeout) {
   Swarm s(small_config(4));
   ASSERT_TRUE(s.drive([&] { return s.round_of(7) >= 30; }));

@@ -85,6 +85,9 @@ class MemoryNetwork {
   /// SIGSTOP of agent k for `seconds`: the test does not step it meanwhile; messages to it wait;
   /// if longer than the lease its neighbours see it lost, then back (the same incarnation).
   void freeze(int k, double seconds);
+  /// Agent k's liveliness lapses as `observer` sees it, now, and never comes back, while k runs
+  /// and its messages still arrive (Fast DDS on a starved host: seen at K=100 on 2 cores).
+  void lose_liveliness(int observer, int k);
   /// A clean exit of agent k (its endpoints removed): neighbours see it leave at once.
   void leave(int k);
   /// Agent k's thread hangs while its process lives: the test does not step it, nothing comes
