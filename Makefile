@@ -111,7 +111,7 @@ bench-lockstep: build
 	@bash scripts/bench.sh $(BUILD_DIR) --lockstep-only
 
 # Memory against N (the O(1) claim): K=2 peak RSS per agent at N = 60, 6000 and 60 000, the
-# checkpoint interval capped (agent.checkpoint_max_rounds) and uncapped, ~3 min.
+# checkpoint interval capped (agent.checkpoint_max_rounds) and uncapped, about a minute.
 bench-memory: build
 	@bash scripts/bench.sh $(BUILD_DIR) --memory-only
 

@@ -215,8 +215,9 @@ def protocols(results, tmp):
         floor.append(pingpong("raw-symmetric", extra=["--best-effort"]))
         for proto, every in variants:
             name = "bench-proto-k2-%s-%d-%d" % (proto, every, rep)
+            # The cap lifted to the interval itself: every 100 epochs means 3000 rounds here.
             y = small_yaml(tmp, name, 2, K2_EPOCHS, 220, edges=[[0, 1]], q=0.005, checkpoint_every=every,
-                           dds_extra="  combine_protocol: %s\n" % proto)
+                           checkpoint_max_rounds=every * 30, dds_extra="  combine_protocol: %s\n" % proto)
             rates[(proto, every)].append(checked_swarm(y, os.path.join(tmp, name), (name,)))
     half = med(raw) / 2
     results["proto_raw_pingpong_rtt_median_us"] = med(raw)
@@ -359,7 +360,7 @@ def main():
         for i in range(3):
             for every, into in ((1, with_ckpt), (100000, without)):
                 name = "bench-ckpt-%d-%d" % (every, i)
-                y = small_yaml(tmp, name, 10, 300, 222, checkpoint_every=every)
+                y = small_yaml(tmp, name, 10, 300, 222, checkpoint_every=every, checkpoint_max_rounds=every * 30)
                 summary, _, _ = swarm(y, os.path.join(tmp, name))
                 into.append(summary["extra"]["iterations_per_s"]["fast_diffusion"])
         med = lambda v: sorted(v)[len(v) // 2]

@@ -211,7 +211,9 @@ int AgentApp::run() {
   // is at most checkpoint_max_rounds, so none of this grows with N.
   const std::int64_t checkpoint_interval =
       core::checkpoint_interval_rounds(cfg_.agent.checkpoint_every_epochs, J, cfg_.agent.checkpoint_max_rounds);
-  const std::int64_t retention = 3 * checkpoint_interval + 2 + schedule.agreement;
+  // (Saturated: more rounds than the session has are never asked for.)
+  const std::int64_t retention =
+      std::min<std::int64_t>(checkpoint_interval, schedule.rounds()) * 3 + 2 + schedule.agreement;
   std::random_device entropy;
   const std::uint64_t incarnation = net::make_incarnation(starts_before_, static_cast<std::uint32_t>(entropy()));
   const fs::path results_path = fs::path(cfg_.output.dir) / "agents" / ("agent-" + std::to_string(id) + ".json");
@@ -227,12 +229,16 @@ int AgentApp::run() {
                           {"state_dir", state_->dir().string()}};
   if (checkpoint_) {
     const core::RunnerPosition& p = checkpoint_->position;
-    core::IterationTag at{p.run, 0, 0};  // a run not started (or every run done)
+    nlohmann::json at = tag_json(core::IterationTag{p.run, 0, 0});  // a run not started (or every run done)
     if (!p.algorithm.empty()) {
-      const auto [epoch, iteration] = core::AgentAlgorithm::saved_round(p.algorithm);  // decoded: a state
-      at = core::IterationTag{p.run, epoch, iteration};
+      try {
+        const auto [epoch, iteration] = core::AgentAlgorithm::saved_round(p.algorithm);
+        at = tag_json(core::IterationTag{p.run, epoch, iteration});
+      } catch (const core::StateError&) {
+        at = nullptr;  // resume() below refuses it, saying why
+      }
     }
-    start["resumed_from"] = {{"checkpoint", checkpoint_generation_}, {"complete", checkpoint_->complete}, {"at", tag_json(at)}};
+    start["resumed_from"] = {{"checkpoint", checkpoint_generation_}, {"complete", checkpoint_->complete}, {"at", at}};
   }
   runtime::log_info("agent_start", start);
 

@@ -140,6 +140,7 @@ void EpochLogger::on_run_start(const core::AgentRunner& r) {
   if (r.resumed()) f["resumed_at"] = {{"epoch", r.tag().epoch}, {"iteration", r.tag().iteration}};
   runtime::log_info("run_start", f);
   last_ = Clock::now();
+  first_iteration_ = r.resumed() ? r.tag().iteration : 0;
 }
 
 void EpochLogger::on_epoch_end(const core::AgentRunner& r) {
@@ -151,7 +152,7 @@ void EpochLogger::on_epoch_end(const core::AgentRunner& r) {
   nlohmann::json line = {{"run", runs_.at(r.run_index()).name},
                          {"epoch", r.tag().run == r.run_index() ? r.tag().epoch : r.schedule().epochs},
                          {"theta", theta},
-                         {"iterations_per_s", dt > 0 ? r.schedule().iterations / dt : 0.0},
+                         {"iterations_per_s", dt > 0 ? (r.schedule().iterations - first_iteration_) / dt : 0.0},
                          // E and the run's index on every line: a monitor that starts reading in
                          // the middle (journalctl -f, docker logs --tail) has no run_start line.
                          {"epochs", r.schedule().epochs},
@@ -163,6 +164,7 @@ void EpochLogger::on_epoch_end(const core::AgentRunner& r) {
     line["sq_emp_error"] = sq_emp_error_;
   }
   runtime::log_info("epoch", line);
+  first_iteration_ = 0;
 }
 
 void EpochLogger::on_run_end(const core::AgentRunner& r) {

@@ -1019,7 +1019,11 @@ std::string canonical_text(const Config& c) {
     line(p + "decay", hexf(r.steps.decay));
   }
   line("agent.checkpoint_every_epochs", num(c.agent.checkpoint_every_epochs));
-  line("agent.checkpoint_max_rounds", num(c.agent.checkpoint_max_rounds));
+  // The cap only where it binds: where it does not, the checkpoints (and the retention) are what
+  // they were before it existed, and so are the fingerprints (state directories stay valid).
+  const std::int32_t J = std::max(1, c.scenario.samples() / std::max(1, c.algorithm.minibatch));
+  const std::int64_t every = c.agent.checkpoint_every_epochs;
+  if (every > c.agent.checkpoint_max_rounds / J) line("agent.checkpoint_max_rounds", num(c.agent.checkpoint_max_rounds));
   return t;
 }
 

@@ -1,7 +1,8 @@
 // What a checkpoint costs the agent (issue 11): building the AgentCheckpoint from the exchange's
 // retention window, encoding it, and writing it durably (runtime::CheckpointStore: SHA-256,
-// write, fsync, rename). The retention window is 3 x checkpoint_every_epochs x J + 2 rounds of
-// (1 + degree) vectors, so a checkpoint every 100 epochs at J = 30 carries 9002 rounds.
+// write, fsync, rename). The retention window is 3C + 2 rounds of (1 + degree) vectors, C the
+// rounds between checkpoints (checkpoint_every_epochs x J, at most agent.checkpoint_max_rounds),
+// so a checkpoint every 100 epochs at J = 30 with the cap lifted carries 9002 rounds.
 //
 //   build/tests/bench/bench_checkpoint [--keep-freed-memory] --benchmark_repetitions=3
 //

@@ -385,9 +385,10 @@ TEST(DdsTrajectory, LateJoinerGetsItsOwnValidTrajectoryOnly) {
   auto got = mine.wait_for(1, 30);
   ASSERT_TRUE(got.has_value());
   expect_same(dataset(1, 60), *got);
-  // wait_for handed agent 1's over (moved out, not kept twice); the content filter kept the
-  // others away, or they would be here.
+  // wait_for handed agent 1's over (moved out, not kept twice). The content filter kept the
+  // others away: without it they would arrive and be rejected (other_agent, wrong_run_id).
   EXPECT_TRUE(mine.received().empty());
+  EXPECT_EQ(mine.rejected(), 0u);
   EXPECT_THROW(mine.wait_for(2, 1), fdpe::core::InvalidArgument);
 
   fdpe::dds::TrajectorySubscriber all(agent1, cfg, "run-t");

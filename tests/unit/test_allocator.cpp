@@ -53,8 +53,9 @@ TEST(RuntimePeakResident, IsTheProcesssOwnNotItsLaunchersAtTheFork) {
   ASSERT_GE(pid, 0);
   if (pid == 0) {
     dup2(out[1], STDOUT_FILENO);
-    setenv("FDPE_PEAK_RESIDENT_CHILD", "1", 1);
-    execl("/proc/self/exe", "test_allocator", static_cast<char*>(nullptr));
+    char env[] = "FDPE_PEAK_RESIDENT_CHILD=1";
+    char* const envp[] = {env, nullptr};
+    execle("/proc/self/exe", "test_allocator", static_cast<char*>(nullptr), envp);
     _exit(127);
   }
   close(out[1]);

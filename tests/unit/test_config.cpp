@@ -763,6 +763,13 @@ TEST(ConfigCanonical, ChangesWithEveryFieldThatDeterminesTheBits) {
     const Config changed = parse_config(replaced(kCanonicalBase, c.from, c.to), "a.yaml");
     EXPECT_NE(canonical_text(changed), base);
   }
+  // A cap that does not bind (2 epochs of J = 30 rounds is below it) changes nothing, so neither
+  // the fingerprint: state directories and swarms from before the cap existed stay valid.
+  EXPECT_EQ(canonical_text(parse_config(replaced(kCanonicalBase, "checkpoint_every_epochs: 2",
+                                                 "checkpoint_every_epochs: 2, checkpoint_max_rounds: 60"),
+                                        "a.yaml")),
+            base);
+  EXPECT_EQ(base.find("checkpoint_max_rounds"), std::string::npos) << base;
   // The mu_theta change really is one double further.
   const Config a = parse_config(kCanonicalBase, "a.yaml");
   const Config b = parse_config(replaced(kCanonicalBase, "mu_theta: 6.0e-7", "mu_theta: 6.000000000000001e-7"), "a.yaml");

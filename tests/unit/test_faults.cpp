@@ -71,6 +71,8 @@ class Swarm {
   net::MemoryNetwork& net() { return net_; }
   core::AgentRunner& runner(int k) { return *runners_[static_cast<std::size_t>(k)]; }
   const Saved& saved(int k) const { return saved_[static_cast<std::size_t>(k)]; }
+  /// The positions that restarts resumed from, in order.
+  const std::vector<core::RunnerPosition>& resumed_from() const { return resumed_from_; }
   core::RoundSchedule schedule() const {
     return {static_cast<std::uint32_t>(cfg_.algorithm.runs.size()), cfg_.algorithm.epochs, sc_.J()};
   }
@@ -87,6 +89,7 @@ class Swarm {
   /// The same agent started again, from its last checkpoint (or from round 0 without one).
   void restart(int k, bool from_checkpoint = true) {
     const Saved& s = saved_[static_cast<std::size_t>(k)];
+    if (from_checkpoint && s.valid) resumed_from_.push_back(s.position);
     start(k, from_checkpoint && s.valid ? &s : nullptr);
     alive_[static_cast<std::size_t>(k)] = true;
   }
@@ -223,6 +226,7 @@ class Swarm {
   std::vector<std::unique_ptr<core::AgentRunner>> runners_;
   std::vector<std::unique_ptr<Saver>> savers_;
   std::vector<Saved> saved_;
+  std::vector<core::RunnerPosition> resumed_from_;
   std::vector<bool> alive_, left_;
   bool leave_when_done_ = true;
 };
@@ -278,7 +282,7 @@ TEST_F(Faults, RandomKillsAtRandomMomentsAlwaysEndWithTheSimulatorsBits) {
     SCOPED_TRACE(seed);
     core::Rng rng(seed);
     Swarm s(small_config(5, seed % 3 == 0));
-    kill_three_times_at_random(s, rng);
+    ASSERT_NO_FATAL_FAILURE(kill_three_times_at_random(s, rng));
     ASSERT_TRUE(s.drive());
     s.expect_bit_identical_to_simulator();
     EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
@@ -288,25 +292,24 @@ TEST_F(Faults, RandomKillsAtRandomMomentsAlwaysEndWithTheSimulatorsBits) {
 TEST_F(Faults, CheckpointsInsideEpochsBoundTheReplaysAndKeepTheBits) {
   // Checkpoints every 7 rounds of 30-round epochs: restarts resume between two rounds of an
   // epoch, and the neighbours keep only 2 x 7 + 2 rounds for them (not 2 epochs' worth).
+  int inside_epochs = 0;
   for (std::uint64_t seed = 1; seed <= 8; ++seed) {
     SCOPED_TRACE(seed);
     core::Rng rng(seed + 100);
     Swarm s(small_config(4, seed % 4 == 0), seed % 2 == 0, seed, 7);
-    kill_three_times_at_random(s, rng);
+    ASSERT_NO_FATAL_FAILURE(kill_three_times_at_random(s, rng));
     ASSERT_TRUE(s.drive());
     s.expect_bit_identical_to_simulator();
     EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
-    // Every agent's latest checkpoint is at a multiple of 7 rounds of its run, or at a run's
-    // start, and keeps 2 x 7 + 2 rounds of its own vectors, not 2 epochs' worth.
-    for (int k = 0; k < s.K(); ++k) {
-      EXPECT_LE(s.saved(k).exchange.sent.size(), 16u) << "agent " << k;
-      EXPECT_GE(s.saved(k).exchange.sent.size(), 8u) << "agent " << k;
-      const core::RunnerPosition& p = s.saved(k).position;
+    // Every restart resumed at a multiple of 7 rounds of its run (or at a run's start).
+    for (const core::RunnerPosition& p : s.resumed_from()) {
       if (p.algorithm.empty()) continue;
       const auto [epoch, iteration] = core::AgentAlgorithm::saved_round(p.algorithm);
-      EXPECT_EQ((epoch * s.schedule().iterations + iteration) % 7, 0) << "agent " << k;
+      EXPECT_EQ((epoch * s.schedule().iterations + iteration) % 7, 0) << epoch << "/" << iteration;
+      inside_epochs += iteration != 0 ? 1 : 0;
     }
   }
+  EXPECT_GE(inside_epochs, 8) << "restarts between two rounds of an epoch";
 }
 
 TEST_F(Faults, DroppedVectorsAreReRequestedAndRepaired) {

@@ -64,6 +64,7 @@ class EpochLogger final : public core::RunnerObserver {
   std::function<std::optional<References>()> source_;
   std::optional<References> refs_;
   std::chrono::steady_clock::time_point last_;
+  int first_iteration_ = 0;  ///< where the epoch in progress started: > 0 after a resume inside it
   double sq_error_, sq_emp_error_;
 };
 

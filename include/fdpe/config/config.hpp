@@ -98,8 +98,8 @@ struct AgentConfig {
   /// systemd's StateDirectory= points here.
   std::string state_dir;
   std::int64_t checkpoint_every_epochs = 1;  ///< >= 1: a checkpoint every this many epochs (and at every run end)
-  /// >= 1: and at most this many rounds apart, inside epochs when an epoch is longer (so that the
-  /// rounds neighbours keep for a restart do not grow with the dataset).
+  /// >= 1: and at most this many rounds apart, inside epochs when checkpoint_every_epochs x J is
+  /// longer (so that the rounds neighbours keep for a restart do not grow with the dataset).
   std::int64_t checkpoint_max_rounds = 1000;
 };
 
