@@ -280,7 +280,8 @@ def memory(results, tmp):
                             rss.append(json.loads(line)["max_rss_kb"])
                             end.append(json.loads(line)["rss_kb"])
             ckpts = os.path.join(out, "state", "agent-0", "checkpoints")
-            # The largest generation kept: a periodic one (the newest is the small "complete" one).
+            # The largest generation kept: the run end's, the retention window without the algorithm's
+            # state (the newest is the small "complete" one).
             largest = max(os.path.getsize(os.path.join(ckpts, f)) for f in os.listdir(ckpts) if f.endswith(".bin"))
             results["mem_n%d_%s_peak_rss_kb" % (n, label)] = max(rss)
             results["mem_n%d_%s_end_rss_kb" % (n, label)] = max(end)
@@ -293,7 +294,7 @@ def memory(results, tmp):
                 results["mem_n%d_%s_%s_bytes_per_added_sample" % (n, label, what)] = (
                     (results["mem_n%d_%s_%s_rss_kb" % (n, label, what)] - base) * 1024.0 / (n - 60))
     for what in ("peak", "end"):
-        print("  %s RSS per agent (MB), N = %s: capped %s; uncapped %s" % (
+        print("  %s RSS per agent (MiB), N = %s: capped %s; uncapped %s" % (
             what, ", ".join(str(n) for n in ns),
             " / ".join("%.1f" % (results["mem_n%d_capped_%s_rss_kb" % (n, what)] / 1024) for n in ns),
             " / ".join("%.1f" % (results["mem_n%d_uncapped_%s_rss_kb" % (n, what)] / 1024) for n in ns)),

@@ -190,9 +190,9 @@ Config load_config(const std::string& path);
 void check_dds_files(const Config& cfg);
 
 /// The fields that determine the bits an agent computes and exchanges (swarm, topology,
-/// scenario, algorithm, agent.checkpoint_every_epochs and checkpoint_max_rounds), as canonical text: one "path=value" line
-/// each, doubles in hexadecimal floating point. Two agents cooperate only when these agree; a
-/// checkpoint resumes only under the same. Output folders, DDS settings and timeouts are left out.
+/// scenario, algorithm, agent.checkpoint_every_epochs, and agent.checkpoint_max_rounds where it
+/// binds), as canonical text: one "path=value" line each, doubles in hexadecimal floating
+/// point. Two agents cooperate only when these agree; a checkpoint resumes only under the same. Output folders, DDS settings and timeouts are left out.
 std::string canonical_text(const Config& cfg);
 /// agent.state_dir for agent `id`, with "{id}" replaced and the default applied.
 std::string state_dir_of(const Config& cfg, int id);

@@ -36,8 +36,7 @@ void release_freed_memory();
 /// ru_maxrss where that is unreadable). Not ru_maxrss first: Linux carries the peak of the image
 /// a process replaced at exec over into it, so for a process that fdpe-swarm, systemd or a shell
 /// forked and exec'd, ru_maxrss is at least its launcher's resident size at the fork (fdpe-swarm
-/// holds every agent's dataset for its comparison: 86 MB against an agent's own 53 MB at
-/// N = 60 000).
+/// held 84 MiB when it started the agents, against an agent's own 52 MiB at N = 60 000).
 std::int64_t peak_resident_kb();
 /// The process's resident set now in KiB (VmRSS), or -1 where /proc is unreadable.
 std::int64_t resident_kb();
