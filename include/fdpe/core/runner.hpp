@@ -143,9 +143,8 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   /// once per epoch instead of read from each runner twice per round. REQUIRES every runner in
   /// kSend at the same tag, over a lockstep exchange (NeighbourExchange::lockstep() with a
   /// list), without Options::refuse_non_finite and without a checkpoint due inside the epoch;
-  /// throws InvalidArgument otherwise. Stops at the
-  /// first runner whose combine diverges, as the one-by-one loop would, and returns its index
-  /// (n when none did).
+  /// throws InvalidArgument otherwise. Stops at the first runner whose combine diverges, as the
+  /// one-by-one loop would, and returns its index (n when none did).
   static std::size_t lockstep_epoch(AgentRunner* runners, std::size_t n);
 
   RunnerPhase phase() const { return phase_; }
