@@ -393,6 +393,27 @@ struct Reader {
     return v;
   }
 };
+/// The fields save_state() writes before the RNG state, in that order.
+struct StateHeader {
+  std::uint8_t kind = 0;
+  std::int32_t agent = 0, M = 0, J = 0;
+  std::int64_t epoch = 0;
+  std::int32_t iteration = 0;
+};
+/// Reads them after checking the magic and the version; `who` prefixes the errors.
+StateHeader read_header(Reader& r, const std::string& who) {
+  if (r.get<std::uint32_t>() != kStateMagic) throw StateError(who + "not an FDPE agent state (bad magic)");
+  const auto version = r.get<std::uint32_t>();
+  if (version != kStateVersion) throw StateError(who + "unsupported version " + std::to_string(version));
+  StateHeader h;
+  h.kind = r.get<std::uint8_t>();
+  h.agent = r.get<std::int32_t>();
+  h.M = r.get<std::int32_t>();
+  h.J = r.get<std::int32_t>();
+  h.epoch = r.get<std::int64_t>();
+  h.iteration = r.get<std::int32_t>();
+  return h;
+}
 }  // namespace
 
 std::vector<std::uint8_t> AgentAlgorithm::save_state() const {
@@ -419,28 +440,22 @@ std::vector<std::uint8_t> AgentAlgorithm::save_state() const {
 
 std::pair<std::int64_t, int> AgentAlgorithm::saved_round(const std::vector<std::uint8_t>& bytes) {
   Reader r{bytes};
-  if (r.get<std::uint32_t>() != kStateMagic) throw StateError("not an FDPE agent state (bad magic)");
-  if (r.get<std::uint32_t>() != kStateVersion) throw StateError("unsupported agent state version");
-  r.pos += sizeof(std::uint8_t) + 3 * sizeof(std::int32_t);  // kind, agent, M, J
-  const auto epoch = r.get<std::int64_t>();
-  return {epoch, static_cast<int>(r.get<std::int32_t>())};
+  const StateHeader h = read_header(r, "agent state: ");
+  return {h.epoch, h.iteration};
 }
 
 void AgentAlgorithm::restore_state(const std::vector<std::uint8_t>& bytes) {
   Reader r{bytes};
   const std::string who = "agent " + std::to_string(agent_) + " state: ";
-  if (r.get<std::uint32_t>() != kStateMagic) throw StateError(who + "not an FDPE agent state (bad magic)");
-  const auto version = r.get<std::uint32_t>();
-  if (version != kStateVersion) throw StateError(who + "unsupported version " + std::to_string(version));
-  const auto kind = r.get<std::uint8_t>();
-  if (kind != static_cast<std::uint8_t>(params_.kind))
-    throw StateError(who + "saved by algorithm " + to_string(static_cast<AlgorithmKind>(kind)) + ", not " +
+  const StateHeader h = read_header(r, who);
+  if (h.kind != static_cast<std::uint8_t>(params_.kind))
+    throw StateError(who + "saved by algorithm " + to_string(static_cast<AlgorithmKind>(h.kind)) + ", not " +
                      to_string(params_.kind));
-  if (r.get<std::int32_t>() != agent_) throw StateError(who + "saved by another agent");
-  if (r.get<std::int32_t>() != M_ || r.get<std::int32_t>() != J_)
+  if (h.agent != agent_) throw StateError(who + "saved by another agent");
+  if (h.M != M_ || h.J != J_)
     throw StateError(who + "feature dimension or minibatch count differs from this configuration");
-  const auto epoch = r.get<std::int64_t>();
-  const auto iteration = r.get<std::int32_t>();
+  const std::int64_t epoch = h.epoch;
+  const std::int32_t iteration = h.iteration;
   if (epoch < 0 || iteration < 0 || iteration >= J_) throw StateError(who + "epoch/iteration out of range");
   Rng::State s;
   for (auto& w : s) w = r.get<std::uint64_t>();
