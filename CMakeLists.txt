@@ -93,6 +93,7 @@ set(FDPE_SOURCE_DIR ${CMAKE_CURRENT_SOURCE_DIR})
 
 add_subdirectory(src/core)
 add_subdirectory(src/config)
+add_subdirectory(src/problem)
 add_subdirectory(src/sim)
 add_subdirectory(src/report)
 add_subdirectory(src/runtime)

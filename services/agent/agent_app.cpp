@@ -21,8 +21,7 @@
 #include "fdpe/runtime/notify.hpp"
 #include "fdpe/runtime/teardown.hpp"
 #include "fdpe/security/security.hpp"
-#include "fdpe/sim/scenario.hpp"
-#include "fdpe/sim/simulator.hpp"
+#include "fdpe/problem/scenario.hpp"
 
 namespace fdpe::services {
 
@@ -195,15 +194,15 @@ int AgentApp::run() {
   const auto& dcfg = cfg_.dds;
   const auto& runs = cfg_.algorithm.runs;
   // Everything but the data is derived from the config, exactly as the simulator does.
-  const sim::Network net = sim::build_network(cfg_);
-  const sim::Model model = sim::build_model(cfg_);
+  const problem::Network net = problem::build_network(cfg_);
+  const problem::Model model = problem::build_model(cfg_);
   const std::vector<int>& neighbours = net.graph.neighbours[static_cast<std::size_t>(id)];
   const int degree = static_cast<int>(neighbours.size());
   const int J = cfg_.scenario.samples() / cfg_.algorithm.minibatch;
   // Auto steps: the agents agree on the network's edges first, in as many rounds as the graph's
   // diameter (every agent knows the graph from the config).
   const core::RoundSchedule schedule{static_cast<std::uint32_t>(runs.size()), cfg_.algorithm.epochs, J,
-                                     sim::agreement_rounds(cfg_, net)};
+                                     problem::agreement_rounds(cfg_, net)};
   // A restart replays from its newest durable checkpoint: at most two intervals old (one being
   // written in the background, one before it), one more if the newest is damaged. Neighbours
   // keep that many rounds, plus the rounds in flight. The first checkpoint comes after the
@@ -303,17 +302,17 @@ int AgentApp::run() {
   };
 
   // ---- data: its own copy, else from the data generator (then kept) ----------------------------
-  std::string problem;
+  std::string copy_problem;
   std::optional<core::RawDataset> raw;
-  if (auto copy = state_->load_data(&problem)) {
+  if (auto copy = state_->load_data(&copy_problem)) {
     if (copy->fingerprint == fingerprint_ && copy->run_id == cfg_.swarm.run_id && copy->data.agent == id) {
       raw = std::move(copy->data);
       runtime::log_info("data_loaded", {{"source", "state_dir"}, {"samples", raw->size()}});
     } else {
-      problem = "the dataset copy belongs to another run or configuration";
+      copy_problem = "the dataset copy belongs to another run or configuration";
     }
   }
-  if (!problem.empty()) runtime::log_warn("data_copy_unusable", {{"detail", problem}, {"action", "waiting for fdpe-datagen"}});
+  if (!copy_problem.empty()) runtime::log_warn("data_copy_unusable", {{"detail", copy_problem}, {"action", "waiting for fdpe-datagen"}});
   if (!raw) {
     say("waiting_data", nullptr);
     {
@@ -334,7 +333,7 @@ int AgentApp::run() {
     raw = std::move(copy.data);
     runtime::log_info("data_received", {{"samples", raw->size()}, {"behaviour", raw->behaviour}, {"kept_in", state_->dir().string()}});
   }
-  const sim::AgentData data = sim::build_agent_data(cfg_, model, *raw);
+  const problem::AgentData data = problem::build_agent_data(cfg_, model, *raw);
   raw.reset();  // converted (and kept on disk): the run needs only the features
   // The load's buffers (the DDS sample, its decoding, the copy's encoding) are free now; give
   // them back rather than keep them resident for the whole run (docs/benchmarks.md, "Memory").
@@ -345,18 +344,18 @@ int AgentApp::run() {
   say("data_received", nullptr);
 
   // ---- the runner and its observers -----------------------------------------------------------
-  const core::ProblemSpec spec = sim::problem_spec(cfg_, data.data->M);
+  const core::ProblemSpec spec = problem::problem_spec(cfg_, data.data->M);
   core::AgentRunner::Options ro;
   ro.checkpoint_every_epochs = cfg_.agent.checkpoint_every_epochs;
   ro.checkpoint_max_rounds = cfg_.agent.checkpoint_max_rounds;
   ro.refuse_non_finite = true;  // a non-finite vector cannot go on the wire: report the divergence now
-  if (sim::needs_step_edges(cfg_)) {  // auto steps (a swarm of one agrees with itself in 0 rounds)
+  if (problem::needs_step_edges(cfg_)) {  // auto steps (a swarm of one agrees with itself in 0 rounds)
     const core::BlockSteps own = core::local_step_edges(*data.data, spec, cfg_.algorithm.minibatch);
-    ro.agreement = sim::agreement_of(own);
+    ro.agreement = problem::agreement_of(own);
     ro.agreement_dim = session.dim;
     runtime::log_info("step_edges", {{"theta", own.theta}, {"omega", own.omega}, {"agreement_rounds", schedule.agreement}});
   }
-  core::AgentRunner runner(id, schedule, sim::algorithm_factory(cfg_, runs, id, data.data, spec, net), exchange, ro);
+  core::AgentRunner runner(id, schedule, problem::algorithm_factory(cfg_, runs, id, data.data, spec, net), exchange, ro);
 
   agent::ResultsRecorder recorder(runs);
   // The data generator's references, kept in the state directory on first receipt: an agent

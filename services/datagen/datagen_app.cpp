@@ -16,7 +16,7 @@
 #include "fdpe/runtime/notify.hpp"
 #include "fdpe/runtime/teardown.hpp"
 #include "fdpe/security/security.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 
 namespace fdpe::services {
 
@@ -37,7 +37,7 @@ DatagenApp::DatagenApp(config::Config cfg, DatagenOptions opts) : cfg_(std::move
 
 int DatagenApp::run() {
   const auto& dcfg = cfg_.dds;
-  const sim::Scenario sc = sim::build_scenario(cfg_);
+  const problem::Scenario sc = problem::build_scenario(cfg_);
   const int K = sc.K();
   runtime::log_info("scenario", {{"config", cfg_.source},
                                  {"run_id", cfg_.swarm.run_id},

@@ -11,7 +11,7 @@
 #include "fdpe/report/report.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
 namespace fdpe::services {
@@ -27,7 +27,7 @@ class ProgressObserver final : public sim::Observer {
     every_ = std::max<std::int64_t>(1, epochs / 20);
     runtime::log_info("run_start", {{"algorithm", run.name}, {"epochs", epochs}});
   }
-  void on_epoch(const config::RunConfig& run, const sim::EpochMetrics& m) override {
+  void on_epoch(const config::RunConfig& run, const problem::EpochMetrics& m) override {
     if (!enabled_) return;
     const auto now = std::chrono::steady_clock::now();
     if (tty_) {
@@ -45,7 +45,7 @@ class ProgressObserver final : public sim::Observer {
                                   {"disagreement", m.disagreement}});
     }
   }
-  void on_run_end(const sim::RunResult& r) override {
+  void on_run_end(const problem::RunResult& r) override {
     if (tty_ && enabled_) std::fprintf(stderr, "\n");
     nlohmann::json f = {{"algorithm", r.name},
                         {"epochs", r.curve.empty() ? 0 : r.curve.back().epoch},
@@ -98,7 +98,7 @@ SimApp::SimApp(config::Config cfg, SimOptions opts) : cfg_(std::move(cfg)), opts
 
 int SimApp::run() {
   const auto t0 = std::chrono::steady_clock::now();
-  const sim::Scenario sc = sim::build_scenario(cfg_);
+  const problem::Scenario sc = problem::build_scenario(cfg_);
   runtime::log_info("scenario", {{"config", cfg_.source},
                                  {"agents", sc.K()},
                                  {"edges", sc.net.graph.edges().size()},
@@ -118,7 +118,7 @@ int SimApp::run() {
                                                            : "the behaviour policies are far from the target policy; "
                                                              "narrow scenario.mdp.behaviour_min..behaviour_max"}});
   ProgressObserver progress(cfg_.output.progress);
-  std::vector<sim::RunResult> results;
+  std::vector<problem::RunResult> results;
   bool diverged = false, stopped = false;
   for (std::size_t i = 0; i < cfg_.algorithm.runs.size() && !stopped; ++i) {
     results.push_back(sim::run_simulation(sc, cfg_, cfg_.algorithm.runs[i], static_cast<std::uint32_t>(i), &progress,

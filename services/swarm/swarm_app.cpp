@@ -30,7 +30,7 @@
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/subprocess.hpp"
 #include "fdpe/security/security.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
 namespace fdpe::services {
@@ -188,7 +188,7 @@ struct ResultsCheck {
 /// curves, final_theta.csv, Figure 1) and prints the summary table under `title`. `strict`
 /// (fdpe-swarm check, results from elsewhere): every file must be of this run_id, say exit code 0
 /// and hold every configured run with all its epochs.
-ResultsCheck gather_and_report(const config::Config& cfg, const sim::Scenario& sc, const fs::path& out, bool compare,
+ResultsCheck gather_and_report(const config::Config& cfg, const problem::Scenario& sc, const fs::path& out, bool compare,
                                bool all_ok, nlohmann::json extra, const std::string& title, bool strict) {
   const int K = cfg.swarm.agents;
   ResultsCheck out_check;
@@ -224,20 +224,20 @@ ResultsCheck gather_and_report(const config::Config& cfg, const sim::Scenario& s
       out_check.all_read = false;
     }
   }
-  std::vector<sim::RunResult> results;
+  std::vector<problem::RunResult> results;
   std::vector<std::size_t> result_run;  // results[i] is configured run result_run[i]
   int matched_ok = 0;
   for (const auto& a : agents)
     matched_ok += (a && a->degree >= 0 && a->writer_matched == a->degree && a->reader_matched == a->degree) ? 1 : 0;
   extra["agents_matched_exactly_their_degree"] = matched_ok;
   for (std::size_t r = 0; r < cfg.algorithm.runs.size(); ++r) {
-    sim::RunResult rr;
+    problem::RunResult rr;
     rr.name = cfg.algorithm.runs[r].name;
     rr.kind = cfg.algorithm.runs[r].kind;
     // The steps the agents derive (auto: from the edges they agree on, which are the minimum of
     // the edges this launcher computes from the same data; the bit-for-bit check confirms it).
     const config::RunConfig& rc = cfg.algorithm.runs[r];
-    rr.steps = rc.auto_steps && sc.step_edges ? sim::resolve_steps(rc, *sc.step_edges, cfg.q()).steps : rc.steps;
+    rr.steps = rc.auto_steps && sc.step_edges ? problem::resolve_steps(rc, *sc.step_edges, cfg.q()).steps : rc.steps;
     rr.auto_steps = rc.auto_steps;
     std::size_t epochs = std::numeric_limits<std::size_t>::max();
     double rate = 0.0;
@@ -257,13 +257,13 @@ ResultsCheck gather_and_report(const config::Config& cfg, const sim::Scenario& s
       std::vector<Eigen::VectorXd> th;
       for (const auto& a : agents) th.push_back(Eigen::Map<const Eigen::VectorXd>(a->runs[r].theta_per_epoch[e].data(),
                                                                                   static_cast<Eigen::Index>(a->runs[r].theta_per_epoch[e].size())));
-      rr.curve.push_back(sim::epoch_metrics(static_cast<std::int64_t>(e), th, sc.theta_o, sc.empirical.theta));
+      rr.curve.push_back(problem::epoch_metrics(static_cast<std::int64_t>(e), th, sc.theta_o, sc.empirical.theta));
     }
     for (const auto& a : agents) {
       const auto& th = a->runs[r].theta_per_epoch[epochs - 1];
       rr.final_theta.push_back(Eigen::Map<const Eigen::VectorXd>(th.data(), static_cast<Eigen::Index>(th.size())));
     }
-    sim::detect_error_growth(rr, cfg.algorithm.divergence_growth);
+    problem::detect_error_growth(rr, cfg.algorithm.divergence_growth);
     extra["iterations_per_s"][rr.name] = rate;
     results.push_back(std::move(rr));
     result_run.push_back(r);
@@ -350,7 +350,7 @@ int SwarmApp::run() {
   // has stopped its processes and removed its hosts: writes then fail with EPIPE instead.
   ::signal(SIGPIPE, SIG_IGN);
   const int K = cfg_.swarm.agents;
-  const sim::Scenario sc = sim::build_scenario(cfg_);  // validates the config before anything starts
+  const problem::Scenario sc = problem::build_scenario(cfg_);  // validates the config before anything starts
   const fs::path out = cfg_.output.dir;
   const fs::path logs = out / "logs";
   const std::string agent_bin = find_binary(opts_.agent_bin, "fdpe-agent", "agent");  // before touching `out`
@@ -862,7 +862,7 @@ int SwarmApp::run() {
 }
 
 int check_results(const config::Config& cfg, const std::string& results_dir) {
-  const sim::Scenario sc = sim::build_scenario(cfg);
+  const problem::Scenario sc = problem::build_scenario(cfg);
   nlohmann::json extra;
   extra["launcher"] = "fdpe-swarm check";
   char title[200];

@@ -65,7 +65,7 @@ std::string transitions_csv(const std::vector<core::RawDataset>& raw) {
   return out;
 }
 
-std::string features_csv(const std::vector<sim::AgentData>& agents, int M) {
+std::string features_csv(const std::vector<problem::AgentData>& agents, int M) {
   std::string out = "agent,n";
   for (int i = 0; i < M; ++i) out += ",x_" + std::to_string(i);
   for (int i = 0; i < M; ++i) out += ",x_next_" + std::to_string(i);
@@ -140,7 +140,7 @@ std::string matrix_csv(const Eigen::MatrixXd& L) {
 }  // namespace
 
 std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& dir, const config::Config& cfg,
-                                                  const sim::Scenario& sc) {
+                                                  const problem::Scenario& sc) {
   if (sc.agents.empty() || !sc.agents.front().data)
     throw std::invalid_argument("export_dataset: the scenario has no agent data");
   const std::filesystem::path ds = dir / "dataset";

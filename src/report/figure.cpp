@@ -50,7 +50,7 @@ std::vector<std::pair<double, double>> node_positions(const core::Graph& g) {
   return p;
 }
 
-std::string build_and_write(const fs::path& dir, const ReportContext& ctx, const std::vector<sim::RunResult>& runs,
+std::string build_and_write(const fs::path& dir, const ReportContext& ctx, const std::vector<problem::RunResult>& runs,
                             const PlotOptions& opts, fs::path* script_out) {
   detail::ensure_directory(dir);
   const config::Config* cfg = ctx.cfg;
@@ -87,8 +87,8 @@ std::string build_and_write(const fs::path& dir, const ReportContext& ctx, const
   std::vector<Series> err, emp;
   for (std::size_t i = 0; i < runs.size(); ++i) {
     const std::string stem = "figure1_run" + std::to_string(i);
-    err.push_back(write_series(dir / (stem + "_sq_error.dat"), runs[i], &sim::EpochMetrics::sq_error));
-    emp.push_back(write_series(dir / (stem + "_sq_emp_error.dat"), runs[i], &sim::EpochMetrics::sq_emp_error));
+    err.push_back(write_series(dir / (stem + "_sq_error.dat"), runs[i], &problem::EpochMetrics::sq_error));
+    emp.push_back(write_series(dir / (stem + "_sq_emp_error.dat"), runs[i], &problem::EpochMetrics::sq_emp_error));
   }
   double gap = NAN;
   if (ctx.theta_o.size() > 0 && ctx.theta_o.size() == ctx.theta_emp.size())
@@ -147,7 +147,7 @@ std::string build_and_write(const fs::path& dir, const ReportContext& ctx, const
   {
     std::map<core::AlgorithmKind, int> seen;
     for (std::size_t i = 0; i < runs.size(); ++i) {
-      const sim::RunResult& r = runs[i];
+      const problem::RunResult& r = runs[i];
       style[i] = "lw 2 dt " + std::to_string(1 + seen[r.kind]++) + " lc rgb '" + colour_of(r.kind) + "'";
       label[i] = r.name;
       if (r.diverged) label[i] += " (diverged, epoch " + std::to_string(r.diverged_epoch) + ")";
@@ -236,7 +236,7 @@ std::string build_and_write(const fs::path& dir, const ReportContext& ctx, const
 
 }  // namespace
 
-bool plot_figure1(const fs::path& out_dir, const ReportContext& ctx, const std::vector<sim::RunResult>& runs,
+bool plot_figure1(const fs::path& out_dir, const ReportContext& ctx, const std::vector<problem::RunResult>& runs,
                   std::string* message, const PlotOptions& opts) {
   auto fail = [&](const std::string& m) {
     if (message != nullptr) *message = "figure1: " + m;

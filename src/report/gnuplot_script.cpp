@@ -29,7 +29,7 @@ std::string png_preamble(int width, int height, const std::string& png_name) {
   return s.str();
 }
 
-Series write_series(const std::filesystem::path& file, const sim::RunResult& r, double sim::EpochMetrics::*field) {
+Series write_series(const std::filesystem::path& file, const problem::RunResult& r, double problem::EpochMetrics::*field) {
   Series s;
   s.file = file;
   std::string out = "# epoch value (" + r.name + ")\n";

@@ -3,7 +3,7 @@
 #include <filesystem>
 #include <string>
 
-#include "fdpe/sim/simulator.hpp"
+#include "fdpe/problem/results.hpp"
 
 namespace fdpe::report::detail {
 
@@ -22,7 +22,7 @@ struct Series {
   std::size_t points = 0;
   double last_epoch = 0.0, last_value = 0.0;
 };
-Series write_series(const std::filesystem::path& file, const sim::RunResult& r, double sim::EpochMetrics::*field);
+Series write_series(const std::filesystem::path& file, const problem::RunResult& r, double problem::EpochMetrics::*field);
 
 /// Runs gnuplot in `dir` (the scripts name their files relative to the results folder, so the
 /// folder stays relocatable). Returns "" on success, else what went wrong (runtime::run_gnuplot).

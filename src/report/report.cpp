@@ -31,7 +31,7 @@ const config::RunConfig* find_run(const config::Config& cfg, const std::string& 
 }
 
 /// finite_mdp: the closed forms and each agent's own problem (docs/outputs.md).
-json finite_mdp_json(const sim::Scenario& sc) {
+json finite_mdp_json(const problem::Scenario& sc) {
   const core::MdpSolution& m = *sc.mdp;
   json lone = json::array();
   for (const auto& a : sc.lone) {
@@ -122,7 +122,7 @@ json topology_json(const config::Config& cfg, const std::optional<core::Graph>& 
   return j;
 }
 
-json run_json(const config::Config& cfg, const sim::RunResult& r) {
+json run_json(const config::Config& cfg, const problem::RunResult& r) {
   json j;
   j["name"] = r.name;
   j["kind"] = core::to_string(r.kind);
@@ -192,7 +192,7 @@ std::string sanitise(const std::string& name) {
 
 }  // namespace
 
-ReportContext make_report_context(const config::Config& cfg, const sim::Scenario& sc) {
+ReportContext make_report_context(const config::Config& cfg, const problem::Scenario& sc) {
   ReportContext ctx;
   ctx.cfg = &cfg;
   ctx.scenario = &sc;
@@ -207,7 +207,7 @@ ReportContext make_report_context(const config::Config& cfg, const sim::Scenario
   return ctx;
 }
 
-void write_curve_csv(const std::filesystem::path& path, const sim::RunResult& r) {
+void write_curve_csv(const std::filesystem::path& path, const problem::RunResult& r) {
   std::string out = "epoch,sq_error,sq_emp_error,disagreement\n";
   out.reserve(out.size() + r.curve.size() * 80);
   for (const auto& m : r.curve) {
@@ -223,7 +223,7 @@ void write_curve_csv(const std::filesystem::path& path, const sim::RunResult& r)
   detail::write_file(path, out);
 }
 
-void write_final_thetas_csv(const std::filesystem::path& path, const std::vector<sim::RunResult>& runs) {
+void write_final_thetas_csv(const std::filesystem::path& path, const std::vector<problem::RunResult>& runs) {
   Eigen::Index M = -1;
   for (const auto& r : runs)
     for (const auto& t : r.final_theta)
@@ -257,7 +257,7 @@ void write_final_thetas_csv(const std::filesystem::path& path, const std::vector
   detail::write_file(path, out);
 }
 
-nlohmann::json summary_json(const ReportContext& ctx, const std::vector<sim::RunResult>& runs,
+nlohmann::json summary_json(const ReportContext& ctx, const std::vector<problem::RunResult>& runs,
                             const std::vector<std::string>& curve_files) {
   if (ctx.cfg == nullptr) throw std::invalid_argument("summary_json: ReportContext::cfg is required");
   const config::Config& cfg = *ctx.cfg;
@@ -304,12 +304,12 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<sim::Run
 }
 
 void write_summary_json(const std::filesystem::path& path, const ReportContext& ctx,
-                        const std::vector<sim::RunResult>& runs, const std::vector<std::string>& curve_files) {
+                        const std::vector<problem::RunResult>& runs, const std::vector<std::string>& curve_files) {
   detail::write_file(path, summary_json(ctx, runs, curve_files).dump(2) + "\n");
 }
 
 std::vector<std::filesystem::path> write_results(const std::filesystem::path& dir, const ReportContext& ctx,
-                                                 const std::vector<sim::RunResult>& runs, std::string* plot_error) {
+                                                 const std::vector<problem::RunResult>& runs, std::string* plot_error) {
   if (ctx.cfg == nullptr) throw std::invalid_argument("write_results: ReportContext::cfg is required");
   if (plot_error != nullptr) plot_error->clear();
   std::vector<std::filesystem::path> written;

@@ -21,7 +21,7 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 
 namespace fdpe::security {
 
@@ -411,7 +411,7 @@ GenerateReport generate(const config::Config& cfg, const fs::path& dir, const Ge
     if (std::find(all.begin(), all.end(), id) == all.end())
       throw std::invalid_argument("no identity '" + id + "' in this swarm (agent-0 .. agent-" +
                                   std::to_string(cfg.swarm.agents - 1) + ", datagen, monitor)");
-  const sim::Network net = sim::build_network(cfg);
+  const problem::Network net = problem::build_network(cfg);
   const std::time_t now = std::time(nullptr);
   const std::time_t from = opts.not_before != 0 ? opts.not_before : now - kClockSkewSeconds;
   std::time_t until = from + opts.days * kSecondsPerDay;

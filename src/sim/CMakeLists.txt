@@ -1,8 +1,7 @@
-# fdpe_sim: scenario construction and the in-process network simulator.
+# fdpe_sim: the in-process network simulator (K runners against a perfect lockstep exchange).
 add_library(fdpe_sim STATIC
-  scenario.cpp
   simulator.cpp
 )
 add_library(fdpe::sim ALIAS fdpe_sim)
 target_include_directories(fdpe_sim PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>)
-target_link_libraries(fdpe_sim PUBLIC fdpe_core fdpe_config PRIVATE fdpe_flags)
+target_link_libraries(fdpe_sim PUBLIC fdpe_problem PRIVATE fdpe_flags)

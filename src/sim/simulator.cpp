@@ -9,27 +9,8 @@
 
 namespace fdpe::sim {
 
-EpochMetrics epoch_metrics(std::int64_t epoch, const std::vector<Eigen::VectorXd>& thetas,
-                           const Eigen::VectorXd& theta_o, const Eigen::VectorXd& theta_emp) {
-  EpochMetrics m;
-  m.epoch = epoch;
-  if (thetas.empty()) return m;
-  Eigen::VectorXd mean = Eigen::VectorXd::Zero(thetas.front().size());
-  for (const auto& t : thetas) mean += t;
-  mean /= static_cast<double>(thetas.size());
-  for (const auto& t : thetas) {
-    m.sq_error += (t - theta_o).squaredNorm();
-    m.sq_emp_error += (t - theta_emp).squaredNorm();
-    m.disagreement += (t - mean).squaredNorm();
-  }
-  const double K = static_cast<double>(thetas.size());
-  m.sq_error /= K;
-  m.sq_emp_error /= K;
-  m.disagreement /= K;
-  return m;
-}
 
-LockstepNetwork::LockstepNetwork(const Network& net) {
+LockstepNetwork::LockstepNetwork(const problem::Network& net) {
   const auto K = static_cast<std::size_t>(net.graph.num_agents);
   neighbours_ = net.graph.neighbours;
   slots_.assign(K, nullptr);
@@ -49,38 +30,13 @@ void LockstepNetwork::repoint(std::size_t k, const double* phi) {
   for (const auto& [reader, index] : readers_[k]) lists_[reader][index] = phi;
 }
 
-core::AgentRunner::Factory algorithm_factory(const config::Config& cfg, std::vector<config::RunConfig> runs,
-                                             int agent, std::shared_ptr<const core::LocalDataset> data,
-                                             core::ProblemSpec spec, const Network& net) {
-  std::vector<core::AlgorithmParams> params;
-  for (const auto& r : runs) params.push_back(algorithm_params(cfg, r));
-  const std::uint64_t seed = cfg.swarm.seed;
-  return [params = std::move(params), runs = std::move(runs), agent, data = std::move(data), spec = std::move(spec),
-          &net, seed](std::uint32_t run, const std::vector<double>& agreed) {
-    core::ensure(run < params.size(), "run " + std::to_string(run) + " is not a run of this session");
-    core::AlgorithmParams p = params[run];
-    // Auto steps: from the network's edges, which the agreement rounds brought to every agent.
-    if (runs[run].auto_steps) p.steps = resolve_steps(runs[run], edges_of(agreed), p.q).steps;
-    return core::make_agent_algorithm(agent, data, spec, p, net.graph, net.L, seed);
-  };
-}
 
-double alone_step_scale(const Scenario& sc, int agent, core::Regulariser U) {
-  const core::Estimates own = core::local_estimates(*sc.agents[static_cast<std::size_t>(agent)].data, U);
-  const core::Estimates& net = sc.estimates;
-  const double w = net.weight > 0 ? net.weight : 1.0;
-  const Eigen::JacobiSVD<Eigen::MatrixXd> sC(net.C / w), sA(net.A / w), oC(own.C), oA(own.A);
-  double f = 1.0;
-  if (oC.singularValues()(0) > 0) f = std::min(f, sC.singularValues()(0) / oC.singularValues()(0));
-  if (oA.singularValues()(0) > 0) f = std::min(f, sA.singularValues()(0) / oA.singularValues()(0));
-  return f;
-}
 
-RunResult run_alone(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run, int agent,
+problem::RunResult run_alone(const problem::Scenario& sc, const config::Config& cfg, const config::RunConfig& run, int agent,
                     const core::StopToken& stop, double* step_scale) {
   core::ensure(agent >= 0 && agent < sc.K(), "run_alone: no agent " + std::to_string(agent));
   const auto k = static_cast<std::size_t>(agent);
-  Scenario one;
+  problem::Scenario one;
   one.net.graph = core::graph_from_edges(1, {});
   one.net.L = Eigen::MatrixXd::Identity(1, 1);
   one.model = sc.model;
@@ -97,16 +53,16 @@ RunResult run_alone(const Scenario& sc, const config::Config& cfg, const config:
   c.algorithm.q = cfg.q();  // the network's step scaling, not auto = 1/1
   // Auto steps: the agent's own edges decide them, as for any network of one; else the
   // network's steps scaled to the agent's own curvature.
-  double f = run.auto_steps ? 1.0 : alone_step_scale(sc, agent, cfg.algorithm.U);
+  double f = run.auto_steps ? 1.0 : problem::alone_step_scale(sc, agent, cfg.algorithm.U);
   if (run.auto_steps) {
     one.agent_step_edges = {core::local_step_edges(*sc.agents[k].data, sc.problem, sc.minibatch)};
     one.step_edges = one.agent_step_edges.front();
   }
-  RunResult r;
+  problem::RunResult r;
   for (int attempt = 0;; ++attempt) {
     // An auto run's steps are resolved here, from the agent's own edges, so that the halving
     // applies to them; run_simulation then sees numeric steps.
-    config::RunConfig scaled = run.auto_steps ? resolve_steps(run, *one.step_edges, c.q()) : run;
+    config::RunConfig scaled = run.auto_steps ? problem::resolve_steps(run, *one.step_edges, c.q()) : run;
     scaled.auto_steps = false;
     scaled.steps.mu_theta *= f;
     scaled.steps.mu_omega *= f;
@@ -120,24 +76,8 @@ RunResult run_alone(const Scenario& sc, const config::Config& cfg, const config:
   return r;
 }
 
-bool detect_error_growth(RunResult& r, double growth) {
-  if (r.diverged || r.curve.empty() || !(r.curve.front().sq_emp_error > 0.0)) return false;
-  const double first = r.curve.front().sq_emp_error;
-  for (const EpochMetrics& m : r.curve) {
-    if (!(m.sq_emp_error > growth * first)) continue;
-    std::ostringstream why;
-    why << std::setprecision(3) << core::to_string(r.kind) << " diverged: its mean squared empirical error grew from " << first
-        << " at epoch 0 to " << m.sq_emp_error << " at epoch " << m.epoch << ", more than algorithm.divergence_growth = "
-        << growth << " times";
-    r.diverged = true;
-    r.diverged_epoch = m.epoch;
-    r.error = why.str();
-    return true;
-  }
-  return false;
-}
 
-RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const config::RunConfig& run_in,
+problem::RunResult run_simulation(const problem::Scenario& sc, const config::Config& cfg, const config::RunConfig& run_in,
                          std::uint32_t /*run_index*/, Observer* observer, const core::StopToken& stop) {
   const auto t0 = std::chrono::steady_clock::now();
   const int K = sc.K();
@@ -146,7 +86,7 @@ RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const co
   core::RoundSchedule schedule{1, cfg.algorithm.epochs, sc.J()};
   if (run_in.auto_steps) {
     core::ensure(sc.agent_step_edges.size() == static_cast<std::size_t>(K),
-                 "run " + run_in.name + ": auto steps without the agents' edges (build_scenario computes them)");
+                 "run " + run_in.name + ": auto steps without the agents' edges (problem::build_scenario computes them)");
     schedule.agreement = sc.net.graph.diameter();
   }
   LockstepNetwork network(sc.net);
@@ -157,11 +97,11 @@ RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const co
   for (int k = 0; k < K; ++k) {
     core::AgentRunner::Options o;
     if (run_in.auto_steps) {
-      o.agreement = agreement_of(sc.agent_step_edges[static_cast<std::size_t>(k)]);
+      o.agreement = problem::agreement_of(sc.agent_step_edges[static_cast<std::size_t>(k)]);
       o.agreement_dim = 2 * sc.agents[static_cast<std::size_t>(k)].data->M;
     }
     runners.emplace_back(k, schedule,
-                         algorithm_factory(cfg, {run_in}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net),
+                         problem::algorithm_factory(cfg, {run_in}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net),
                          network.endpoint(k), o);
   }
   for (auto& r : runners) r.step();  // the start barrier: immediate on a perfect network
@@ -173,10 +113,10 @@ RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const co
   if (run_in.auto_steps) {
     for (const auto& r : runners)
       core::ensure(r.agreed() == runners.front().agreed(), "auto steps: the agents did not agree on the edges");
-    run = resolve_steps(run_in, edges_of(runners.front().agreed()), cfg.q());
+    run = problem::resolve_steps(run_in, problem::edges_of(runners.front().agreed()), cfg.q());
   }
 
-  RunResult res;
+  problem::RunResult res;
   res.name = run.name;
   res.steps = run.steps;
   res.auto_steps = run.auto_steps;
@@ -184,7 +124,7 @@ RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const co
   std::vector<Eigen::VectorXd> thetas(static_cast<std::size_t>(K));
   auto record = [&](std::int64_t epoch) {
     for (int k = 0; k < K; ++k) thetas[static_cast<std::size_t>(k)] = runners[static_cast<std::size_t>(k)].algorithm()->theta();
-    res.curve.push_back(epoch_metrics(epoch, thetas, sc.theta_o, sc.empirical.theta));
+    res.curve.push_back(problem::epoch_metrics(epoch, thetas, sc.theta_o, sc.empirical.theta));
     if (observer) observer->on_epoch(run, res.curve.back());
   };
   if (observer) observer->on_run_start(run, cfg.algorithm.epochs);
@@ -206,7 +146,7 @@ RunResult run_simulation(const Scenario& sc, const config::Config& cfg, const co
   if (!res.diverged && !stop.stop_requested())
     for (auto& r : runners) r.step();  // the end barrier: immediate too
   for (const auto& r : runners) res.final_theta.emplace_back(r.algorithm()->theta());
-  detect_error_growth(res, cfg.algorithm.divergence_growth);
+  problem::detect_error_growth(res, cfg.algorithm.divergence_growth);
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (observer) observer->on_run_end(res);
   return res;

@@ -4,13 +4,13 @@
 #include <benchmark/benchmark.h>
 
 #include "fdpe/config/config.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
 namespace {
 
-const fdpe::sim::Scenario& paper_scenario() {
-  static const fdpe::sim::Scenario sc = fdpe::sim::build_scenario(fdpe::config::default_config());
+const fdpe::problem::Scenario& paper_scenario() {
+  static const fdpe::problem::Scenario sc = fdpe::problem::build_scenario(fdpe::config::default_config());
   return sc;
 }
 
@@ -35,7 +35,7 @@ void BM_AgentIteration(benchmark::State& state) {
   // One agent's local_step + combine with its real neighbour count, vectors already delivered.
   const auto& sc = paper_scenario();
   const auto cfg = fdpe::config::default_config();
-  const auto params = fdpe::sim::algorithm_params(cfg, cfg.algorithm.runs.front());
+  const auto params = fdpe::problem::algorithm_params(cfg, cfg.algorithm.runs.front());
   auto alg = fdpe::core::make_agent_algorithm(0, sc.agents[0].data, sc.problem, params, sc.net.graph, sc.net.L,
                                               cfg.swarm.seed);
   std::vector<std::vector<double>> nbr_vecs(alg->neighbours().size(), std::vector<double>(6, 0.0));

@@ -24,7 +24,7 @@
 
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/step_rule.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
 using namespace fdpe;
@@ -47,7 +47,7 @@ struct Outcome {
 class StopAtTarget final : public sim::Observer {
  public:
   StopAtTarget(const core::StopSource& src, double target) : src_(src), target_(target) {}
-  void on_epoch(const config::RunConfig&, const sim::EpochMetrics& m) override {
+  void on_epoch(const config::RunConfig&, const problem::EpochMetrics& m) override {
     if (reached < 0 && m.epoch > 0 && m.sq_emp_error <= target_) {
       reached = m.epoch;
       src_.request_stop();
@@ -60,10 +60,10 @@ class StopAtTarget final : public sim::Observer {
   double target_;
 };
 
-Outcome run_once(const sim::Scenario& sc, const config::Config& cfg, config::RunConfig run, double target) {
+Outcome run_once(const problem::Scenario& sc, const config::Config& cfg, config::RunConfig run, double target) {
   core::StopSource src;
   StopAtTarget obs(src, target);
-  const sim::RunResult r = sim::run_simulation(sc, cfg, run, 0, &obs, src.token());
+  const problem::RunResult r = sim::run_simulation(sc, cfg, run, 0, &obs, src.token());
   Outcome o;
   o.diverged = r.diverged;
   o.epochs = r.diverged ? -1 : obs.reached;
@@ -96,16 +96,16 @@ int main(int argc, char** argv) {
 
   for (const std::string& path : configs) {
     config::Config cfg;
-    std::optional<sim::Scenario> built;
+    std::optional<problem::Scenario> built;
     const auto t0 = std::chrono::steady_clock::now();
     try {
       cfg = config::load_config(path);
-      built.emplace(sim::build_scenario(cfg));
+      built.emplace(problem::build_scenario(cfg));
     } catch (const std::exception& e) {  // a drawn network the loader refuses (sweep_auto_steps.py)
       std::cout << nlohmann::json{{"config", path}, {"refused", e.what()}}.dump() << std::endl;
       continue;
     }
-    const sim::Scenario& sc = *built;
+    const problem::Scenario& sc = *built;
     const double setup_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const config::RunConfig* fd = nullptr;
     for (const auto& r : cfg.algorithm.runs)
@@ -117,7 +117,7 @@ int main(int argc, char** argv) {
       std::cerr << path << ": its first fast_diffusion run must have auto steps\n";
       return 2;
     }
-    const config::RunConfig auto_run = sim::resolve_steps(*fd, *sc.step_edges, cfg.q());
+    const config::RunConfig auto_run = problem::resolve_steps(*fd, *sc.step_edges, cfg.q());
     config::Config auto_cfg = cfg;
     auto_cfg.algorithm.epochs *= auto_budget;
     const Outcome a = run_once(sc, auto_cfg, auto_run, target);

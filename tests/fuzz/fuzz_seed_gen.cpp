@@ -26,7 +26,7 @@
 #include "fdpe/net/memory_network.hpp"
 #include "fdpe/runtime/checkpoint_store.hpp"
 #include "fdpe/runtime/durable_file.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 #include "fdpePubSubTypes.h"
 #include "fuzz_support.hpp"
@@ -83,7 +83,7 @@ std::vector<std::uint8_t> checkpoint_file(const fs::path& scratch, const std::ve
 
 struct Session {
   config::Config cfg;
-  sim::Scenario sc;
+  problem::Scenario sc;
   core::RoundSchedule schedule;
 };
 
@@ -95,7 +95,7 @@ int run(const fs::path& out) {
   Session s;
   s.cfg = config::default_config();
   s.cfg.algorithm.epochs = kEpochs;
-  s.sc = sim::build_scenario(s.cfg);
+  s.sc = problem::build_scenario(s.cfg);
   s.schedule = core::RoundSchedule{static_cast<std::uint32_t>(s.cfg.algorithm.runs.size()), kEpochs, s.sc.J()};
   const std::uint64_t fingerprint = agent::fingerprint_of(config::canonical_text(s.cfg));
   net::MemoryNetwork::Options options;
@@ -107,7 +107,7 @@ int run(const fs::path& out) {
   for (int k = 0; k < s.sc.K(); ++k)
     runners.push_back(std::make_unique<core::AgentRunner>(
         k, s.schedule,
-        sim::algorithm_factory(s.cfg, s.cfg.algorithm.runs, k, s.sc.agents[static_cast<std::size_t>(k)].data,
+        problem::algorithm_factory(s.cfg, s.cfg.algorithm.runs, k, s.sc.agents[static_cast<std::size_t>(k)].data,
                                s.sc.problem, s.sc.net),
         net.connect(k)));
   const fs::path journal_file = scratch / "results.journal";

@@ -24,7 +24,7 @@
 #include "fdpe/config/config.hpp"
 #include "fdpe/report/agent_results.hpp"
 #include "fdpe/report/report.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
 using namespace fdpe;
@@ -510,7 +510,7 @@ TEST(Durable, AFloodOfForgedFutureTagsIsCountedAndTheSwarmStillFinishesExactly) 
   p.expect_agents_complete(600);
   expect_bit_identical_to_simulator(s);
   // The neighbours of agent 0 counted what fell outside the window, and logged it sparingly.
-  const auto net = sim::build_network(s.cfg);
+  const auto net = problem::build_network(s.cfg);
   std::uint64_t outside = 0;
   for (int n : net.graph.neighbours[0]) {
     const auto res = report::read_agent_results(s.results() / "agents" / ("agent-" + std::to_string(n) + ".json"));

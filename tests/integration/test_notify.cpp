@@ -15,7 +15,7 @@
 #include "../support/notify_socket.hpp"
 #include "../support/process.hpp"
 #include "../support/small_swarm.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 
 using namespace fdpe;
 namespace fs = std::filesystem;
@@ -61,7 +61,7 @@ TEST(Notify, ReadyComesOnlyAfterEveryNeighbourIsMatchedAndTheWatchdogIsPingedWhi
                                         {false, "  start_timeout_s: 60\n  log_interval_s: 0.5\n"});
   test::NotifySocket sock(s.dir / "notify.sock");
   const auto env = notify_env(sock);
-  const auto net = sim::build_network(s.cfg);
+  const auto net = problem::build_network(s.cfg);
   const int held = 3;  // started last: its neighbours cannot pass the start barrier before it
   const auto& waiting = net.graph.neighbours[held];
   ASSERT_FALSE(waiting.empty());

@@ -14,7 +14,7 @@
 #include <string>
 #include <vector>
 
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "../support/process.hpp"
 #include "../support/small_swarm.hpp"
 
@@ -119,7 +119,7 @@ TEST(Security, CertsWritesPrivateKeysOnlyTheOwnerReadsAndPermissionsFromTheTopol
     EXPECT_TRUE(fs::exists(d / id / "cert.pem")) << id;
     EXPECT_TRUE(fs::exists(d / id / "permissions.p7s")) << id;
   }
-  const auto net = fdpe::sim::build_network(s.cfg);
+  const auto net = fdpe::problem::build_network(s.cfg);
   const std::string p2 = slurp(d / "agent-2" / "permissions.xml");
   EXPECT_NE(p2.find("<subject_name>CN=agent-2,O=FDPE</subject_name>"), std::string::npos) << p2;
   // Publishes in agent.2 only; subscribes exactly to its neighbours' partitions.
@@ -155,7 +155,7 @@ TEST(Security, ASecureSwarmMatchesTheSimulatorAndOutsidersNeitherReadNorWrite) {
   test::Process plain(foreign(s, {"--mode", "reader", "--ignore-incarnation", kMadeUp}), s.log("plain.out").string(),
                       s.log("plain.err").string());
   // agent-5 of the other CA may read its neighbours' partitions (its own permissions allow it).
-  const auto net = fdpe::sim::build_network(s.cfg);
+  const auto net = fdpe::problem::build_network(s.cfg);
   const std::string from = "agent." + std::to_string(net.graph.neighbours[5].at(0));
   test::Process alien(foreign(s, {"--mode", "reader", "--security", other.string(), "--identity", "agent-5",
                                   "--read-partition", from}),
@@ -240,7 +240,7 @@ TEST(Security, ACompromisedAgentIsConfinedToItsPartitionAndItsForgeriesAreRefuse
   status.signal(SIGTERM);
   EXPECT_EQ(status.wait(60), 0) << status.err();
   // Every neighbour of agent 3 refused what it got, by reason.
-  const auto net = fdpe::sim::build_network(s.cfg);
+  const auto net = fdpe::problem::build_network(s.cfg);
   std::string logs;
   for (int n : net.graph.neighbours[3]) logs += slurp(s.results() / "logs" / ("agent-" + std::to_string(n) + ".log"));
   EXPECT_NE(logs.find("\"reason\":\"sender_mismatch\""), std::string::npos) << logs.substr(0, 4000);

@@ -15,7 +15,7 @@
 #include "../support/small_swarm.hpp"
 #include "fdpe/config/config.hpp"
 #include "fdpe/report/report.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
 using namespace fdpe;
@@ -38,7 +38,7 @@ nlohmann::json agent_results(const Swarm& s, int k) {
 using test::expect_bit_identical_to_simulator;
 
 void expect_matched_exactly_degree(const Swarm& s) {
-  const auto net = sim::build_network(s.cfg);
+  const auto net = problem::build_network(s.cfg);
   for (int k = 0; k < s.cfg.swarm.agents; ++k) {
     const auto j = agent_results(s, k);
     EXPECT_EQ(j["degree"].get<int>(), net.graph.degree(k));
@@ -196,7 +196,7 @@ TEST(SwarmAutoSteps, TheAgentsAgreeOnTheNetworksEdgesAndEqualTheSimulator) {
     std::ofstream(s.yaml) << text;
     s.cfg = config::load_config(s.yaml.string());
   }
-  const auto sc = sim::build_scenario(s.cfg);
+  const auto sc = problem::build_scenario(s.cfg);
   ASSERT_EQ(sc.net.graph.diameter(), 3);
   // The edges differ between agents, or the agreement would be trivial.
   int owners = 0;
@@ -399,7 +399,7 @@ TEST(SwarmDivergence, AnAgentWhoseVectorOverflowsReportsDivergenceWithItsExitCod
   std::ofstream(s.yaml) << text;
   s.cfg = config::load_config(s.yaml.string());
   ASSERT_EQ(s.cfg.algorithm.runs.size(), 1u);
-  const auto ref = sim::run_simulation(sim::build_scenario(s.cfg), s.cfg, s.cfg.algorithm.runs[0], 0);
+  const auto ref = sim::run_simulation(problem::build_scenario(s.cfg), s.cfg, s.cfg.algorithm.runs[0], 0);
   ASSERT_TRUE(ref.diverged);
   test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
                       log_of(s, "swarm.err"));

@@ -16,7 +16,7 @@
 #include "fdpe/config/config.hpp"
 #include "fdpe/report/agent_results.hpp"
 #include "fdpe/report/report.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 #include "process.hpp"
 
@@ -79,7 +79,7 @@ inline SmallSwarm make_small_swarm(const std::string& prefix, const std::string&
 /// Every agent's results file holds, for every run, all the epochs and the simulator's final
 /// theta bit for bit.
 inline void expect_bit_identical_to_simulator(const SmallSwarm& s) {
-  const auto sc = sim::build_scenario(s.cfg);
+  const auto sc = problem::build_scenario(s.cfg);
   for (std::size_t r = 0; r < s.cfg.algorithm.runs.size(); ++r) {
     const auto ref = sim::run_simulation(sc, s.cfg, s.cfg.algorithm.runs[r], static_cast<std::uint32_t>(r));
     ASSERT_FALSE(ref.diverged);

@@ -8,7 +8,7 @@ else()
 endif()
 
 add_executable(test_report unit/test_report.cpp)
-target_link_libraries(test_report PRIVATE fdpe_report GTest::gtest_main fdpe_flags)
+target_link_libraries(test_report PRIVATE fdpe_report fdpe_sim GTest::gtest_main fdpe_flags)
 target_compile_definitions(test_report PRIVATE
   FDPE_TEST_PYTHON3="${FDPE_TEST_PYTHON3}"
   FDPE_CHECK_THETA_EMP_SCRIPT="${FDPE_SOURCE_DIR}/scripts/check_theta_emp.py"

@@ -38,7 +38,7 @@
 #include "fdpe/net/round_buffer.hpp"
 #include "fdpe/report/agent_results.hpp"
 #include "fdpe/report/report.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
 using namespace fdpe;
@@ -751,16 +751,16 @@ config::Config two_agent_config(std::int64_t epochs) {
 /// Everything a test needs to build the runners of a session.
 struct Session {
   config::Config cfg;
-  sim::Scenario sc;
+  problem::Scenario sc;
   std::vector<config::RunConfig> runs;
   core::RoundSchedule schedule;
   Session(config::Config c, std::vector<config::RunConfig> r)
-      : cfg(std::move(c)), sc(sim::build_scenario(cfg)), runs(std::move(r)) {
+      : cfg(std::move(c)), sc(problem::build_scenario(cfg)), runs(std::move(r)) {
     schedule = core::RoundSchedule{static_cast<std::uint32_t>(runs.size()), cfg.algorithm.epochs, sc.J()};
   }
   int K() const { return sc.K(); }
   core::AgentRunner::Factory factory(int k) const {
-    return sim::algorithm_factory(cfg, runs, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net);
+    return problem::algorithm_factory(cfg, runs, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net);
   }
   std::vector<std::unique_ptr<core::AgentRunner>> runners(TestNetwork& net, core::AgentRunner::Options o = {}) const {
     std::vector<std::unique_ptr<core::AgentRunner>> rs;
@@ -1582,13 +1582,13 @@ TEST(DriverRunner, RefuseNonFiniteReportsDivergenceBeforeSending) {
 TEST(DriverSimulator, RunSimulationEqualsHandSteppedRunnersOverLockstepNetwork) {
   config::Config cfg = config::load_config(kConfigDir + "/small.yaml");
   cfg.algorithm.epochs = 4;
-  const sim::Scenario sc = sim::build_scenario(cfg);
+  const problem::Scenario sc = problem::build_scenario(cfg);
   const int K = sc.K();
   ASSERT_EQ(K, 10);
   for (std::uint32_t i = 0; i < cfg.algorithm.runs.size(); ++i) {
     const config::RunConfig& run = cfg.algorithm.runs[i];
     SCOPED_TRACE(run.name);
-    const sim::RunResult ref = sim::run_simulation(sc, cfg, run, i);
+    const problem::RunResult ref = sim::run_simulation(sc, cfg, run, i);
     ASSERT_FALSE(ref.diverged) << ref.error;
     ASSERT_EQ(ref.final_theta.size(), static_cast<std::size_t>(K));
 
@@ -1598,7 +1598,7 @@ TEST(DriverSimulator, RunSimulationEqualsHandSteppedRunnersOverLockstepNetwork) 
     for (int k = 0; k < K; ++k)
       rs.push_back(std::make_unique<core::AgentRunner>(
           k, schedule,
-          sim::algorithm_factory(cfg, {run}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net),
+          problem::algorithm_factory(cfg, {run}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net),
           network.endpoint(k)));
     // Lockstep by phases: every runner takes the same step, round by round.
     for (long guard = 0; guard < 1'000'000; ++guard) {
@@ -1631,7 +1631,7 @@ TEST(DriverSimulator, LockstepEpochIsSendsThenReceivesOneByOneAlsoWhenAnAgentDiv
     cfg.algorithm.epochs = 6;
     config::RunConfig run = cfg.algorithm.runs.at(0);
     if (diverging) run.steps.mu_theta *= 1e7;  // blows up within a few epochs
-    const sim::Scenario sc = sim::build_scenario(cfg);
+    const problem::Scenario sc = problem::build_scenario(cfg);
     const int K = sc.K();
     const core::RoundSchedule schedule{1, cfg.algorithm.epochs, sc.J()};
     sim::LockstepNetwork net_a(sc.net), net_b(sc.net);
@@ -1639,7 +1639,7 @@ TEST(DriverSimulator, LockstepEpochIsSendsThenReceivesOneByOneAlsoWhenAnAgentDiv
     a.reserve(K);
     b.reserve(K);
     for (int k = 0; k < K; ++k) {
-      const auto f = sim::algorithm_factory(cfg, {run}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net);
+      const auto f = problem::algorithm_factory(cfg, {run}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net);
       a.emplace_back(k, schedule, f, net_a.endpoint(k));
       b.emplace_back(k, schedule, f, net_b.endpoint(k));
     }
@@ -1679,7 +1679,7 @@ TEST(DriverSimulator, InterleavedSteppingOverACopyingNetworkGivesTheSameBits) {
   config::Config cfg = config::load_config(kConfigDir + "/small.yaml");
   cfg.algorithm.epochs = 3;
   const Session s(cfg, {run_named(cfg, "fast_diffusion")});
-  const sim::RunResult ref = sim::run_simulation(s.sc, cfg, s.runs[0], 0);
+  const problem::RunResult ref = sim::run_simulation(s.sc, cfg, s.runs[0], 0);
   TestNetwork net(s.sc.net.graph, s.schedule);
   auto rs = s.runners(net);
   // Step in reverse agent order, agent k three times per pass, to be far from lockstep.
@@ -1884,7 +1884,7 @@ std::vector<std::unique_ptr<core::AgentRunner>> agreeing_runners(const Session& 
   for (int k = 0; k < s.K(); ++k) {
     core::AgentRunner::Options o;
     o.checkpoint_every_epochs = checkpoint_every;
-    o.agreement = sim::agreement_of(s.sc.agent_step_edges[static_cast<std::size_t>(k)]);
+    o.agreement = problem::agreement_of(s.sc.agent_step_edges[static_cast<std::size_t>(k)]);
     o.agreement_dim = 6;
     rs.push_back(std::make_unique<core::AgentRunner>(k, schedule, s.factory(k), net.endpoint(k), o));
   }
@@ -1894,7 +1894,7 @@ std::vector<std::unique_ptr<core::AgentRunner>> agreeing_runners(const Session& 
 TEST(DriverAgreement, DiameterManyRoundsGiveEveryAgentTheMinimumAndTheSimulatorsBits) {
   const config::Config cfg = auto_path_config(3);
   const Session s(cfg, cfg.algorithm.runs);
-  ASSERT_EQ(sim::agreement_rounds(cfg, s.sc.net), 4);
+  ASSERT_EQ(problem::agreement_rounds(cfg, s.sc.net), 4);
   core::RoundSchedule schedule = s.schedule;
   schedule.agreement = 4;
   TestNetwork net(s.sc.net.graph, schedule);
@@ -1902,8 +1902,8 @@ TEST(DriverAgreement, DiameterManyRoundsGiveEveryAgentTheMinimumAndTheSimulators
   Recorder rec;
   rs[4]->add_observer(rec);
   ASSERT_TRUE(drive(rs));
-  const std::vector<double> want = sim::agreement_of(*s.sc.step_edges);
-  const sim::RunResult ref = sim::run_simulation(s.sc, cfg, cfg.algorithm.runs[0], 0);
+  const std::vector<double> want = problem::agreement_of(*s.sc.step_edges);
+  const problem::RunResult ref = sim::run_simulation(s.sc, cfg, cfg.algorithm.runs[0], 0);
   for (int k = 0; k < 5; ++k) {
     EXPECT_EQ(rs[static_cast<std::size_t>(k)]->agreed(), want) << k;
     const auto th = rs[static_cast<std::size_t>(k)]->algorithm()->theta();
@@ -1915,7 +1915,7 @@ TEST(DriverAgreement, DiameterManyRoundsGiveEveryAgentTheMinimumAndTheSimulators
   ASSERT_FALSE(rec.checkpoints.empty());
   EXPECT_EQ(rec.checkpoints[0].agreed, want);
   core::AgentRunner r(4, schedule, s.factory(4), net.endpoint(4),
-                      core::AgentRunner::Options{0, false, sim::agreement_of(s.sc.agent_step_edges[4]), 6});
+                      core::AgentRunner::Options{0, false, problem::agreement_of(s.sc.agent_step_edges[4]), 6});
   r.resume(rec.checkpoints[0]);
   EXPECT_EQ(r.tag(), (IterationTag{0, 1, 0}));
   EXPECT_EQ(r.agreed(), want);
@@ -1970,7 +1970,7 @@ TEST(DriverAgreement, PositionsDuringAndAfterTheRoundsAndBadOnes) {
   EXPECT_EQ(rs[0]->phase(), RunnerPhase::kAgreeReceive);
   EXPECT_THROW(rs[0]->position(), core::InvalidArgument);
   // A fresh runner resumed from "not started" agrees again, from the first round.
-  const auto opts = core::AgentRunner::Options{0, false, sim::agreement_of(s.sc.agent_step_edges[0]), 6};
+  const auto opts = core::AgentRunner::Options{0, false, problem::agreement_of(s.sc.agent_step_edges[0]), 6};
   core::AgentRunner again(0, schedule, s.factory(0), net.endpoint(0), opts);
   again.resume(p0);
   EXPECT_EQ(again.tag(), (IterationTag{0, -1, 0}));
@@ -2068,7 +2068,7 @@ TEST(DriverCheckpoint, GarbageTruncatedAndOtherSchemasThrowStateError) {
 
 TEST(DriverCheckpoint, DataCopyRoundTrip) {
   const config::Config cfg = two_agent_config(1);
-  const sim::Scenario sc = sim::build_scenario(cfg);
+  const problem::Scenario sc = problem::build_scenario(cfg);
   agent::DataCopy d;
   d.fingerprint = 0x8000000000000001ull;
   d.run_id = "small";

@@ -16,7 +16,7 @@
 #include "fdpe/core/runner.hpp"
 #include "fdpe/net/memory_network.hpp"
 #include "fdpe/runtime/log.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
 using namespace fdpe;
@@ -54,7 +54,7 @@ class Swarm {
         seed_(seed),
         max_rounds_(checkpoint_max_rounds),
         cfg_(std::move(cfg)),
-        sc_(sim::build_scenario(cfg_)),
+        sc_(problem::build_scenario(cfg_)),
         net_(make_network()) {
     const int K = sc_.K();
     runners_.resize(static_cast<std::size_t>(K));
@@ -209,7 +209,7 @@ class Swarm {
     ro.checkpoint_max_rounds = max_rounds_;
     ro.refuse_non_finite = true;
     runners_[i] = std::make_unique<core::AgentRunner>(
-        k, schedule(), sim::algorithm_factory(cfg_, cfg_.algorithm.runs, k, sc_.agents[i].data, sc_.problem, sc_.net),
+        k, schedule(), problem::algorithm_factory(cfg_, cfg_.algorithm.runs, k, sc_.agents[i].data, sc_.problem, sc_.net),
         ex, ro);
     savers_[i] = std::make_unique<Saver>(*this, k);
     runners_[i]->add_observer(*savers_[i]);
@@ -221,7 +221,7 @@ class Swarm {
   std::uint64_t seed_;
   std::int64_t max_rounds_;
   config::Config cfg_;
-  sim::Scenario sc_;
+  problem::Scenario sc_;
   net::MemoryNetwork net_;
   std::vector<std::unique_ptr<core::AgentRunner>> runners_;
   std::vector<std::unique_ptr<Saver>> savers_;

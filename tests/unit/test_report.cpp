@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "fdpe/report/report.hpp"
+#include "fdpe/sim/simulator.hpp"
 
 namespace fs = std::filesystem;
 using fdpe::report::double_hex;
@@ -123,9 +124,9 @@ fdpe::config::Config small_config(bool ring) {
 }
 
 // Hand-made runs with awkward doubles, one of them diverged.
-std::vector<fdpe::sim::RunResult> fake_runs(int K, int M) {
+std::vector<fdpe::problem::RunResult> fake_runs(int K, int M) {
   using fdpe::core::AlgorithmKind;
-  std::vector<fdpe::sim::RunResult> runs(3);
+  std::vector<fdpe::problem::RunResult> runs(3);
   const AlgorithmKind kinds[] = {AlgorithmKind::kFastDiffusion, AlgorithmKind::kGtd2, AlgorithmKind::kAlg2};
   const char* names[] = {"fast_diffusion", "gtd2", "alg2"};
   for (int r = 0; r < 3; ++r) {
@@ -134,7 +135,7 @@ std::vector<fdpe::sim::RunResult> fake_runs(int K, int M) {
     run.kind = kinds[r];
     run.seconds = 0.25 * (r + 1);
     for (int e = 0; e <= 40; ++e) {
-      fdpe::sim::EpochMetrics m;
+      fdpe::problem::EpochMetrics m;
       m.epoch = e;
       m.sq_error = 10.0 * std::exp(-0.1 * (r + 1) * e) + 1.0 / 3.0 * r;
       m.sq_emp_error = 7.0 * std::exp(-0.4 * e / (r + 1)) + 1e-300 * r;
@@ -178,20 +179,20 @@ TEST(ReportHex, BitPatternsRoundTrip) {
 
 TEST(ReportCsv, CurveRoundTripsBitForBit) {
   TempDir tmp;
-  fdpe::sim::RunResult r;
+  fdpe::problem::RunResult r;
   r.name = "fd";
   const double vals[] = {0.1, 1.0 / 3.0, 5e-324, 1e-300, 123456789.123456789, -0.0, 2.0 / 3.0e10,
                          std::nextafter(1.0, 2.0)};
   std::int64_t e = 0;
   for (double v : vals) {
-    fdpe::sim::EpochMetrics m;
+    fdpe::problem::EpochMetrics m;
     m.epoch = e++;
     m.sq_error = v;
     m.sq_emp_error = v * 7.0;
     m.disagreement = std::sqrt(std::abs(v));
     r.curve.push_back(m);
   }
-  fdpe::sim::EpochMetrics nan_row;
+  fdpe::problem::EpochMetrics nan_row;
   nan_row.epoch = e;
   nan_row.sq_error = std::numeric_limits<double>::quiet_NaN();
   nan_row.sq_emp_error = std::numeric_limits<double>::infinity();
@@ -335,7 +336,7 @@ TEST(ReportSummary, CarriesConfigReferencesAndRuns) {
 
 TEST(ReportSummary, FromScenarioHasLqrAndImportance) {
   const auto cfg = small_config(true);
-  const auto sc = fdpe::sim::build_scenario(cfg);
+  const auto sc = fdpe::problem::build_scenario(cfg);
   const auto ctx = fdpe::report::make_report_context(cfg, sc);
   TempDir tmp;
   fdpe::report::write_summary_json(tmp.path() / "summary.json", ctx, {});
@@ -360,7 +361,7 @@ TEST(ReportSummary, FromScenarioHasLqrAndImportance) {
 TEST(ReportDataset, ExportHasDocumentedShapesAndExactValues) {
   TempDir tmp;
   const auto cfg = small_config(true);
-  const auto sc = fdpe::sim::build_scenario(cfg);
+  const auto sc = fdpe::problem::build_scenario(cfg);
   const auto files = fdpe::report::export_dataset(tmp.path(), cfg, sc);
   const fs::path ds = tmp.path() / "dataset";
   for (const char* f : {"transitions.csv", "features.csv", "behaviour.csv", "topology.csv", "combination_matrix.csv",
@@ -450,7 +451,7 @@ TEST(ReportDataset, ExportHasDocumentedShapesAndExactValues) {
 TEST(ReportDataset, GeneratedGraphExportsPositions) {
   TempDir tmp;
   const auto cfg = small_config(false);
-  const auto sc = fdpe::sim::build_scenario(cfg);
+  const auto sc = fdpe::problem::build_scenario(cfg);
   fdpe::report::export_dataset(tmp.path(), cfg, sc);
   const Table pos = read_csv(tmp.path() / "dataset" / "positions.csv");
   ASSERT_EQ(pos.size(), 6u);
@@ -464,7 +465,7 @@ TEST(ReportDataset, GeneratedGraphExportsPositions) {
 TEST(ReportCheckScript, AgreesOnRingTopology) {
   TempDir tmp;
   const auto cfg = small_config(true);
-  const auto sc = fdpe::sim::build_scenario(cfg);
+  const auto sc = fdpe::problem::build_scenario(cfg);
   fdpe::report::export_dataset(tmp.path(), cfg, sc);
   EXPECT_EQ(run_check_script(tmp.path()), 0);
 }
@@ -474,7 +475,7 @@ TEST(ReportCheckScript, AgreesOnRandomGeometricWithUEqualsC) {
   auto cfg = small_config(false);
   cfg.algorithm.U = fdpe::core::Regulariser::kC;
   cfg.algorithm.theta_prior = {-1.0, 0.5, 0.25};
-  const auto sc = fdpe::sim::build_scenario(cfg);
+  const auto sc = fdpe::problem::build_scenario(cfg);
   fdpe::report::export_dataset(tmp.path(), cfg, sc);
   EXPECT_EQ(run_check_script(tmp.path() / "dataset", "--quiet"), 0);
 }
@@ -491,7 +492,7 @@ TEST(ReportCheckScript, AgreesOnAFiniteMdpWithRandomFeaturesAndUEqualsC) {
   cfg.scenario.mdp.regions = 4;
   cfg.algorithm.U = fdpe::core::Regulariser::kC;
   cfg.algorithm.q = 0.05;
-  const auto sc = fdpe::sim::build_scenario(cfg);
+  const auto sc = fdpe::problem::build_scenario(cfg);
   fdpe::report::export_dataset(tmp.path(), cfg, sc);
   const json meta = read_json(tmp.path() / "dataset" / "meta.json");
   EXPECT_EQ(meta["scenario"], "finite_mdp");
@@ -504,7 +505,7 @@ TEST(ReportCheckScript, AgreesOnAFiniteMdpWithRandomFeaturesAndUEqualsC) {
 TEST(ReportCheckScript, DetectsATamperedThetaEmp) {
   TempDir tmp;
   const auto cfg = small_config(true);
-  const auto sc = fdpe::sim::build_scenario(cfg);
+  const auto sc = fdpe::problem::build_scenario(cfg);
   fdpe::report::export_dataset(tmp.path(), cfg, sc);
   const fs::path mp = tmp.path() / "dataset" / "meta.json";
   json meta = read_json(mp);
@@ -548,7 +549,7 @@ TEST(ReportFigure, PlotsDivergedAndDegenerateRuns) {
   auto runs = fake_runs(5, 3);
   runs[1].curve[3].sq_emp_error = 0.0;  // dropped on the log axis
   runs[1].curve[4].sq_emp_error = std::numeric_limits<double>::quiet_NaN();
-  fdpe::sim::RunResult empty;  // nothing plottable at all
+  fdpe::problem::RunResult empty;  // nothing plottable at all
   empty.name = "empty run";
   empty.kind = fdpe::core::AlgorithmKind::kGtd2;
   runs.push_back(empty);
@@ -570,8 +571,8 @@ TEST(ReportResults, WritesTheWholeFolder) {
   TempDir tmp;
   auto cfg = small_config(false);
   cfg.algorithm.epochs = 4;
-  const auto sc = fdpe::sim::build_scenario(cfg);
-  std::vector<fdpe::sim::RunResult> runs;
+  const auto sc = fdpe::problem::build_scenario(cfg);
+  std::vector<fdpe::problem::RunResult> runs;
   for (std::uint32_t i = 0; i < cfg.algorithm.runs.size(); ++i)
     runs.push_back(fdpe::sim::run_simulation(sc, cfg, cfg.algorithm.runs[i], i));
   runs[2].name = "alg2 / variant";  // not a file name as it stands

@@ -12,7 +12,7 @@
 
 #include "../support/process.hpp"
 #include "fdpe/config/config.hpp"
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
 using namespace fdpe;
@@ -30,7 +30,7 @@ config::RunConfig run_named(const config::Config& c, const std::string& name) {
 
 TEST(Simulator, SmallPresetFastDiffusionConvergesLinearlyWithConsensusAndBaselinesLag) {
   const auto cfg = config::load_config(kConfigDir + "/small.yaml");
-  const auto sc = sim::build_scenario(cfg);
+  const auto sc = problem::build_scenario(cfg);
   const auto fd = sim::run_simulation(sc, cfg, run_named(cfg, "fast_diffusion"), 0);
   const auto gtd2 = sim::run_simulation(sc, cfg, run_named(cfg, "gtd2"), 1);
   const auto alg2 = sim::run_simulation(sc, cfg, run_named(cfg, "alg2"), 2);
@@ -53,7 +53,7 @@ TEST(Simulator, SmallPresetFastDiffusionConvergesLinearlyWithConsensusAndBaselin
 TEST(Simulator, PaperPresetDivergenceIsDetected) {
   auto cfg = config::load_config(kConfigDir + "/auv-paper.yaml");
   cfg.algorithm.epochs = 300;
-  const auto sc = sim::build_scenario(cfg);
+  const auto sc = problem::build_scenario(cfg);
   const auto fd = sim::run_simulation(sc, cfg, run_named(cfg, "fast_diffusion"), 0);
   ASSERT_TRUE(fd.diverged);
   EXPECT_GE(fd.diverged_epoch, 0);
@@ -63,25 +63,25 @@ TEST(Simulator, PaperPresetDivergenceIsDetected) {
 }
 
 TEST(Simulator, ErrorGrowthMarksTheFirstEpochAboveTheFactor) {
-  sim::RunResult r;
+  problem::RunResult r;
   r.kind = core::AlgorithmKind::kGtd2;
   for (double e : {50.0, 60.0, 4e5, 6e5, 1e9}) {
-    sim::EpochMetrics m;
+    problem::EpochMetrics m;
     m.epoch = static_cast<std::int64_t>(r.curve.size());
     m.sq_emp_error = e;
     r.curve.push_back(m);
   }
-  sim::RunResult kept = r;
-  EXPECT_FALSE(sim::detect_error_growth(kept, 1e8));  // 1e9 < 1e8 x 50
+  problem::RunResult kept = r;
+  EXPECT_FALSE(problem::detect_error_growth(kept, 1e8));  // 1e9 < 1e8 x 50
   EXPECT_FALSE(kept.diverged);
-  ASSERT_TRUE(sim::detect_error_growth(r, 1e4));  // 4e5 < 5e5 < 6e5
+  ASSERT_TRUE(problem::detect_error_growth(r, 1e4));  // 4e5 < 5e5 < 6e5
   EXPECT_TRUE(r.diverged);
   EXPECT_EQ(r.diverged_epoch, 3);
   EXPECT_EQ(r.error,
             "gtd2 diverged: its mean squared empirical error grew from 50 at epoch 0 to 6e+05 at epoch 3, more than "
             "algorithm.divergence_growth = 1e+04 times");
   EXPECT_EQ(r.curve.size(), 5u);  // the curve stays whole
-  EXPECT_FALSE(sim::detect_error_growth(r, 1e4)) << "already diverged";
+  EXPECT_FALSE(problem::detect_error_growth(r, 1e4)) << "already diverged";
 }
 
 TEST(Simulator, ARunWhoseErrorExplodesBelowTheNormBoundIsReportedDiverged) {
@@ -89,7 +89,7 @@ TEST(Simulator, ARunWhoseErrorExplodesBelowTheNormBoundIsReportedDiverged) {
   // epochs run, while the error grows by many orders of magnitude.
   auto cfg = config::load_config(kConfigDir + "/auv-paper.yaml");
   cfg.algorithm.epochs = 300;
-  const auto sc = sim::build_scenario(cfg);
+  const auto sc = problem::build_scenario(cfg);
   const auto by_norm = sim::run_simulation(sc, cfg, run_named(cfg, "fast_diffusion"), 0);
   ASSERT_TRUE(by_norm.diverged);
   ASSERT_EQ(by_norm.error.find("divergence_growth"), std::string::npos) << "the norm bound fires first by default";
@@ -107,7 +107,7 @@ TEST(Simulator, ARunWhoseErrorExplodesBelowTheNormBoundIsReportedDiverged) {
 TEST(Simulator, MdpRegionsTheNetworkConvergesWhereNoAgentAloneCan) {
   auto cfg = config::load_config(kConfigDir + "/mdp-regions.yaml");
   cfg.algorithm.epochs = 60;
-  const auto sc = sim::build_scenario(cfg);
+  const auto sc = problem::build_scenario(cfg);
   ASSERT_TRUE(sc.mdp.has_value());
   EXPECT_LT(sc.mdp->bellman_residual, 1e-12);
   // The network: linear convergence to theta_emp, and theta_emp close to theta_o.
@@ -151,9 +151,9 @@ TEST(Simulator, ALoneRunThatDivergesIsRunAgainWithHalfTheStep) {
   cfg.scenario.mdp.states = 90;
   cfg.scenario.mdp.features = 15;
   cfg.scenario.mdp.regions = 5;
-  const auto sc = sim::build_scenario(cfg);
+  const auto sc = problem::build_scenario(cfg);
   const auto run = run_named(cfg, "fast_diffusion");
-  const double first = sim::alone_step_scale(sc, 0, cfg.algorithm.U);
+  const double first = problem::alone_step_scale(sc, 0, cfg.algorithm.U);
   double used = 0.0;
   const auto alone = sim::run_alone(sc, cfg, run, 0, {}, &used);
   EXPECT_FALSE(alone.diverged) << alone.error;
@@ -165,7 +165,7 @@ TEST(Simulator, AFiniteMdpWhoseDataMissesFeaturesIsRefusedWithTheStatesNobodyVis
   cfg.swarm.agents = 3;  // regions 3..5 have no agent
   cfg.topology.radius = 1.5;
   try {
-    sim::build_scenario(cfg);
+    problem::build_scenario(cfg);
     FAIL() << "built";
   } catch (const core::InvalidArgument& e) {
     const std::string m = e.what();
@@ -178,10 +178,10 @@ TEST(Simulator, SameSeedSameBitsDifferentSeedDifferentBits) {
   auto cfg = config::load_config(kConfigDir + "/small.yaml");
   cfg.algorithm.epochs = 20;
   const auto run = run_named(cfg, "fast_diffusion");
-  const auto a = sim::run_simulation(sim::build_scenario(cfg), cfg, run, 0);
-  const auto b = sim::run_simulation(sim::build_scenario(cfg), cfg, run, 0);
+  const auto a = sim::run_simulation(problem::build_scenario(cfg), cfg, run, 0);
+  const auto b = sim::run_simulation(problem::build_scenario(cfg), cfg, run, 0);
   cfg.swarm.seed += 1;
-  const auto c = sim::run_simulation(sim::build_scenario(cfg), cfg, run, 0);
+  const auto c = sim::run_simulation(problem::build_scenario(cfg), cfg, run, 0);
   for (std::size_t k = 0; k < a.final_theta.size(); ++k) {
     for (int m = 0; m < 3; ++m) {
       EXPECT_EQ(std::memcmp(&a.final_theta[k](m), &b.final_theta[k](m), sizeof(double)), 0);
@@ -192,17 +192,17 @@ TEST(Simulator, SameSeedSameBitsDifferentSeedDifferentBits) {
 
 TEST(Simulator, TopologySeedChoosesTheGraphAloneAndDefaultsToTheSwarmSeed) {
   auto cfg = config::load_config(kConfigDir + "/small.yaml");
-  const auto base = sim::build_network(cfg);
+  const auto base = problem::build_network(cfg);
   cfg.topology.seed = cfg.swarm.seed;  // explicit default: the same graph
-  EXPECT_EQ(sim::build_network(cfg).graph.neighbours, base.graph.neighbours);
-  EXPECT_EQ(sim::build_network(cfg).graph.positions, base.graph.positions);
+  EXPECT_EQ(problem::build_network(cfg).graph.neighbours, base.graph.neighbours);
+  EXPECT_EQ(problem::build_network(cfg).graph.positions, base.graph.positions);
   cfg.topology.seed = cfg.swarm.seed + 1;  // another graph ...
-  EXPECT_NE(sim::build_network(cfg).graph.positions, base.graph.positions);
+  EXPECT_NE(problem::build_network(cfg).graph.positions, base.graph.positions);
   // ... while swarm.seed alone still decides the data: same transitions with either graph.
   cfg.algorithm.epochs = 1;
-  const auto a = sim::build_scenario(cfg);
+  const auto a = problem::build_scenario(cfg);
   cfg.topology.seed.reset();
-  const auto b = sim::build_scenario(cfg);
+  const auto b = problem::build_scenario(cfg);
   ASSERT_EQ(a.raw.size(), b.raw.size());
   for (std::size_t k = 0; k < a.raw.size(); ++k) EXPECT_EQ(a.raw[k].rewards, b.raw[k].rewards) << "agent " << k;
 }
@@ -212,7 +212,7 @@ TEST(Simulator, TopologyErrorsAreOneLine) {
   cfg.topology.radius = 0.01;
   cfg.topology.max_attempts = 3;
   try {
-    sim::build_scenario(cfg);
+    problem::build_scenario(cfg);
     FAIL();
   } catch (const core::TopologyError& e) {
     EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos);
@@ -307,7 +307,7 @@ config::Config auto_small(int epochs) {
 
 TEST(SimAutoSteps, TheStepsComeFromTheSmallestEdgeOfAnyAgentAndConverge) {
   const config::Config cfg = auto_small(1500);
-  const sim::Scenario sc = sim::build_scenario(cfg);
+  const problem::Scenario sc = problem::build_scenario(cfg);
   ASSERT_TRUE(sc.step_edges.has_value());
   // The network's edges: the minimum over every agent's own, nothing else.
   core::BlockSteps want{INFINITY, INFINITY};
@@ -340,7 +340,7 @@ TEST(SimAutoSteps, OnTheFiniteMdpPresetAutoConvergesAndLoneAgentsUseTheirOwnEdge
   run.auto_steps = true;
   run.steps = core::StepSchedule{};
   cfg.algorithm.runs = {run};
-  const sim::Scenario sc = sim::build_scenario(cfg);
+  const problem::Scenario sc = problem::build_scenario(cfg);
   const auto r = sim::run_simulation(sc, cfg, run, 0);
   ASSERT_FALSE(r.diverged) << r.error;
   EXPECT_LT(r.curve.back().sq_emp_error, 1e-8 * r.curve.front().sq_emp_error);
@@ -353,13 +353,13 @@ TEST(SimAutoSteps, OnTheFiniteMdpPresetAutoConvergesAndLoneAgentsUseTheirOwnEdge
 
 TEST(SimAutoSteps, RunsWithoutAutoDoNotPayForTheEdges) {
   const config::Config cfg = config::load_config(kConfigDir + "/small.yaml");
-  EXPECT_FALSE(sim::build_scenario(cfg).step_edges.has_value());
+  EXPECT_FALSE(problem::build_scenario(cfg).step_edges.has_value());
   // An auto run's algorithm cannot be built before the agents agreed on the edges.
   const config::Config ac = auto_small(1);
-  const sim::Scenario sc = sim::build_scenario(ac);
-  const auto factory = sim::algorithm_factory(ac, {run_named(ac, "fast_diffusion")}, 0, sc.agents[0].data, sc.problem, sc.net);
+  const problem::Scenario sc = problem::build_scenario(ac);
+  const auto factory = problem::algorithm_factory(ac, {run_named(ac, "fast_diffusion")}, 0, sc.agents[0].data, sc.problem, sc.net);
   EXPECT_THROW(factory(0, {}), core::InvalidArgument);
-  EXPECT_NE(factory(0, sim::agreement_of(*sc.step_edges)), nullptr);
-  EXPECT_EQ(sim::agreement_rounds(ac, sc.net), sc.net.graph.diameter());
-  EXPECT_EQ(sim::agreement_rounds(cfg, sc.net), 0);
+  EXPECT_NE(factory(0, problem::agreement_of(*sc.step_edges)), nullptr);
+  EXPECT_EQ(problem::agreement_rounds(ac, sc.net), sc.net.graph.diameter());
+  EXPECT_EQ(problem::agreement_rounds(cfg, sc.net), 0);
 }

@@ -45,7 +45,7 @@ std::string to_string(ScenarioKind k);  ///< "auv_lqr" | "finite_mdp"
 struct ScenarioConfig {
   ScenarioKind kind = ScenarioKind::kAuvLqr;
   core::AuvParams auv;                    ///< auv_lqr; `samples` holds N for every kind (samples())
-  core::FiniteMdpParams mdp;              ///< finite_mdp; its `samples` is ignored: sim::build_model uses samples()
+  core::FiniteMdpParams mdp;              ///< finite_mdp; its `samples` is ignored: problem::build_model uses samples()
   core::ImportanceMode importance = core::ImportanceMode::kOnPolicy;
   double ess_warn_fraction = 0.1;         ///< warn when ESS < fraction * N (exact mode), in (0, 1]
   int samples() const { return auv.samples; }  ///< N, transitions per agent
@@ -60,7 +60,7 @@ struct RunConfig {
   core::StepSchedule steps;               ///< mu_theta > 0, mu_omega > 0, decay >= 0
   /// `mu_theta: auto` and `mu_omega: auto` (fast_diffusion only, both or neither, decay 0):
   /// steps.mu_* are 0 here and are derived from the data before the first iteration
-  /// (core/step_rule.hpp; sim::resolve_steps).
+  /// (core/step_rule.hpp; problem::resolve_steps).
   bool auto_steps = false;
 };
 
@@ -75,7 +75,7 @@ struct AlgorithmConfig {
   double init_scale = 1.0;
   double divergence_norm = 1e8;           ///< > 0
   /// > 1. A run whose mean squared empirical error at an epoch end exceeds this many times its
-  /// value at epoch 0 is reported diverged (sim::detect_error_growth), even while every iterate
+  /// value at epoch 0 is reported diverged (problem::detect_error_growth), even while every iterate
   /// stays below divergence_norm. A verdict on the recorded curve: the agents do not use it, so it
   /// is not part of the configuration's canonical text.
   double divergence_growth = 1e4;

@@ -22,8 +22,8 @@
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/auv_lqr.hpp"
 #include "fdpe/core/topology.hpp"
-#include "fdpe/sim/scenario.hpp"
-#include "fdpe/sim/simulator.hpp"
+#include "fdpe/problem/scenario.hpp"
+#include "fdpe/problem/results.hpp"
 
 namespace fdpe::report {
 
@@ -36,7 +36,7 @@ struct ReportContext {
   const config::Config* cfg = nullptr;
   /// Optional full scenario: the dataset export (write_results skips dataset/ without it) and
   /// summary.json's finite_mdp block. Must outlive the context.
-  const sim::Scenario* scenario = nullptr;
+  const problem::Scenario* scenario = nullptr;
   /// References: true parameters theta_o and the empirical saddle point (eq. 36). Empty = unknown.
   Eigen::VectorXd theta_o;
   Eigen::VectorXd theta_emp;
@@ -55,32 +55,32 @@ struct ReportContext {
 };
 
 /// A context with every field taken from an in-process scenario (which must outlive it).
-ReportContext make_report_context(const config::Config& cfg, const sim::Scenario& sc);
+ReportContext make_report_context(const config::Config& cfg, const problem::Scenario& sc);
 
 /// Writes `epoch,sq_error,sq_emp_error,disagreement`, one row per EpochMetrics of r.curve, doubles
 /// as %.17g (they parse back to the same bits). Throws std::runtime_error naming the path.
-void write_curve_csv(const std::filesystem::path& path, const sim::RunResult& r);
+void write_curve_csv(const std::filesystem::path& path, const problem::RunResult& r);
 
 /// Writes `algorithm,agent,theta_0..theta_{M-1},hex_0..hex_{M-1}`: one row per run and agent, in
 /// the order given; theta as %.17g and hex as the 16 lowercase hex digits of the IEEE-754 bit
 /// pattern. M is taken from the first non-empty final_theta; a run whose thetas have another size
 /// throws std::invalid_argument. Throws std::runtime_error naming the path on I/O failure.
-void write_final_thetas_csv(const std::filesystem::path& path, const std::vector<sim::RunResult>& runs);
+void write_final_thetas_csv(const std::filesystem::path& path, const std::vector<problem::RunResult>& runs);
 
 /// The summary as JSON (the contents of summary.json; see docs/outputs.md). Requires ctx.cfg.
 /// `curve_files`, when given, has one relative path per run and is recorded as runs[i].curve_file.
-nlohmann::json summary_json(const ReportContext& ctx, const std::vector<sim::RunResult>& runs,
+nlohmann::json summary_json(const ReportContext& ctx, const std::vector<problem::RunResult>& runs,
                             const std::vector<std::string>& curve_files = {});
 
 /// Writes summary_json(ctx, runs, curve_files) to path, indented. Throws std::runtime_error.
 void write_summary_json(const std::filesystem::path& path, const ReportContext& ctx,
-                        const std::vector<sim::RunResult>& runs, const std::vector<std::string>& curve_files = {});
+                        const std::vector<problem::RunResult>& runs, const std::vector<std::string>& curve_files = {});
 
 /// Writes dir/dataset/: transitions.csv, features.csv, behaviour.csv, topology.csv,
 /// positions.csv (generated graphs only), combination_matrix.csv and meta.json. Creates the
 /// directories. Returns the files written. Throws std::runtime_error naming the path.
 std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& dir, const config::Config& cfg,
-                                                  const sim::Scenario& sc);
+                                                  const problem::Scenario& sc);
 
 /// Options of plot_figure1.
 struct PlotOptions {
@@ -98,7 +98,7 @@ struct PlotOptions {
 /// else png. Blocks until gnuplot exits.
 /// Returns false with *message set (when message is not null) when gnuplot is missing or fails;
 /// never throws.
-bool plot_figure1(const std::filesystem::path& dir, const ReportContext& ctx, const std::vector<sim::RunResult>& runs,
+bool plot_figure1(const std::filesystem::path& dir, const ReportContext& ctx, const std::vector<problem::RunResult>& runs,
                   std::string* message = nullptr, const PlotOptions& opts = {});
 
 /// Writes the whole results folder: creates dir, then curves/<run>.csv per run, final_theta.csv,
@@ -109,7 +109,7 @@ bool plot_figure1(const std::filesystem::path& dir, const ReportContext& ctx, co
 /// replaced by '_' (and a numeric suffix when two names collide). Throws std::runtime_error on
 /// I/O failure.
 std::vector<std::filesystem::path> write_results(const std::filesystem::path& dir, const ReportContext& ctx,
-                                                 const std::vector<sim::RunResult>& runs,
+                                                 const std::vector<problem::RunResult>& runs,
                                                  std::string* plot_error = nullptr);
 
 /// The 16 lowercase hex digits of the bit pattern of v.
@@ -122,8 +122,8 @@ std::string format_double(double v);
 /// fdpe-sim's lone-agent comparison (output.alone): the network's run and each agent's run on
 /// its own data (sim::run_alone), agent k's at position k.
 struct AloneComparison {
-  const sim::RunResult* network = nullptr;
-  std::vector<sim::RunResult> alone;
+  const problem::RunResult* network = nullptr;
+  std::vector<problem::RunResult> alone;
   std::vector<double> step_scale;  ///< the factor each lone run used (sim::run_alone)
 };
 /// One agent's row: its data's reach (finite_mdp only, else -1), its own A_k and C_k, and the
@@ -138,7 +138,7 @@ struct AloneRow {
   /// ||theta_k - theta_o||^2 of its own regularised problem's solution (core::solve_saddle_point_pinv)
   double own_solution_sq_error = NAN;
 };
-std::vector<AloneRow> alone_rows(const sim::Scenario& sc, const config::Config& cfg, const AloneComparison& c);
+std::vector<AloneRow> alone_rows(const problem::Scenario& sc, const config::Config& cfg, const AloneComparison& c);
 /// alone.csv: one row per agent (docs/outputs.md); cond_C, cond_A are max/min (inf if singular).
 void write_alone_csv(const std::filesystem::path& path, const std::vector<AloneRow>& rows);
 /// The rows for summary.json ("extra": {"alone": [...]}), non-finite values as null.

@@ -1,20 +1,24 @@
 #pragma once
-// Builds everything a network run needs from a Config, deterministically from the seed.
-// The simulator, the data generator and the agents all call these, so they agree bit for bit.
+// The problem a network run solves, from a Config: the graph, the scenario's model, each agent's
+// data in feature space, the network's estimates and references, and the algorithm factory.
+// The simulator, the data generator, the agents and the report all use these (none of them
+// needs the simulator to know what problem it runs), so they agree bit for bit.
 #include <Eigen/Dense>
 #include <memory>
 #include <optional>
+#include <string>
 #include <vector>
 
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/algorithm.hpp"
 #include "fdpe/core/auv_lqr.hpp"
 #include "fdpe/core/finite_mdp.hpp"
+#include "fdpe/core/runner.hpp"
 #include "fdpe/core/problem.hpp"
 #include "fdpe/core/step_rule.hpp"
 #include "fdpe/core/topology.hpp"
 
-namespace fdpe::sim {
+namespace fdpe::problem {
 
 /// The network: graph and combination matrix L, validated for the configured runs.
 struct Network {
@@ -96,4 +100,17 @@ std::int32_t agreement_rounds(const config::Config& cfg, const Network& net);
 std::vector<double> agreement_of(const core::BlockSteps& edges);
 core::BlockSteps edges_of(const std::vector<double>& agreed);
 
-}  // namespace fdpe::sim
+/// Agent `agent`'s algorithm factory for AgentRunner: run i of the session is runs[i]. Shared
+/// by the simulator and fdpe-agent, so that both build exactly the same objects. `net` must
+/// outlive the factory.
+core::AgentRunner::Factory algorithm_factory(const config::Config& cfg, std::vector<config::RunConfig> runs,
+                                             int agent, std::shared_ptr<const core::LocalDataset> data,
+                                             core::ProblemSpec spec, const Network& net);
+
+/// The factor run_alone applies to the steps: min(1, ||C|| / ||C_k||, ||A|| / ||A_k||) with the
+/// network's C and A per unit of tau (spectral norms). An agent's own curvature is larger than
+/// the network's average where its data is concentrated on few features, and the network's steps
+/// would make it diverge: the comparison is then about the problem, not about the step.
+double alone_step_scale(const Scenario& sc, int agent, core::Regulariser U);
+
+}  // namespace fdpe::problem

@@ -1,11 +1,11 @@
-#include "fdpe/sim/scenario.hpp"
+#include "fdpe/problem/scenario.hpp"
 
 #include <algorithm>
 #include <cmath>
 
 #include "fdpe/core/errors.hpp"
 
-namespace fdpe::sim {
+namespace fdpe::problem {
 
 namespace {
 bool any_fast_diffusion(const config::Config& cfg) {
@@ -208,4 +208,31 @@ Scenario build_scenario(const config::Config& cfg) {
   return sc;
 }
 
-}  // namespace fdpe::sim
+core::AgentRunner::Factory algorithm_factory(const config::Config& cfg, std::vector<config::RunConfig> runs,
+                                             int agent, std::shared_ptr<const core::LocalDataset> data,
+                                             core::ProblemSpec spec, const Network& net) {
+  std::vector<core::AlgorithmParams> params;
+  for (const auto& r : runs) params.push_back(algorithm_params(cfg, r));
+  const std::uint64_t seed = cfg.swarm.seed;
+  return [params = std::move(params), runs = std::move(runs), agent, data = std::move(data), spec = std::move(spec),
+          &net, seed](std::uint32_t run, const std::vector<double>& agreed) {
+    core::ensure(run < params.size(), "run " + std::to_string(run) + " is not a run of this session");
+    core::AlgorithmParams p = params[run];
+    // Auto steps: from the network's edges, which the agreement rounds brought to every agent.
+    if (runs[run].auto_steps) p.steps = resolve_steps(runs[run], edges_of(agreed), p.q).steps;
+    return core::make_agent_algorithm(agent, data, spec, p, net.graph, net.L, seed);
+  };
+}
+
+double alone_step_scale(const Scenario& sc, int agent, core::Regulariser U) {
+  const core::Estimates own = core::local_estimates(*sc.agents[static_cast<std::size_t>(agent)].data, U);
+  const core::Estimates& net = sc.estimates;
+  const double w = net.weight > 0 ? net.weight : 1.0;
+  const Eigen::JacobiSVD<Eigen::MatrixXd> sC(net.C / w), sA(net.A / w), oC(own.C), oA(own.A);
+  double f = 1.0;
+  if (oC.singularValues()(0) > 0) f = std::min(f, sC.singularValues()(0) / oC.singularValues()(0));
+  if (oA.singularValues()(0) > 0) f = std::min(f, sA.singularValues()(0) / oA.singularValues()(0));
+  return f;
+}
+
+}  // namespace fdpe::problem
