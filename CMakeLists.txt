@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.25)
-project(fdpe VERSION 0.1.0 LANGUAGES CXX)
+project(fdpe VERSION 0.1.0 LANGUAGES C CXX)  # C: FindHDF5 test-compiles a C program
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -88,6 +88,7 @@ find_package(spdlog REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(OpenSSL REQUIRED)
+find_package(HDF5 REQUIRED COMPONENTS C)  # scenario.kind dataset: HDF5 logs (Debian: libhdf5-dev)
 
 set(FDPE_SOURCE_DIR ${CMAKE_CURRENT_SOURCE_DIR})
 

@@ -22,10 +22,11 @@ PACKAGES=(
   libyaml-cpp-dev libspdlog-dev libfmt-dev
   libcli11-dev nlohmann-json3-dev
   libssl-dev
+  libhdf5-dev  # scenario.kind dataset: HDF5 logs (Minari layout)
   libsystemd-dev systemd
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   gnuplot-nox
-  python3
+  python3 python3-numpy python3-h5py  # the dataset tests write their logs with h5py and check theta with numpy
   procps iproute2 nftables  # network namespaces as hosts, packet loss (fdpe-swarm up --hosts, tests)
   docker-compose  # `docker-compose config` checks the generated compose files (no engine needed)
 )

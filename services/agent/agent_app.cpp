@@ -198,7 +198,7 @@ int AgentApp::run() {
   const problem::Model model = problem::build_model(cfg_);
   const std::vector<int>& neighbours = net.graph.neighbours[static_cast<std::size_t>(id)];
   const int degree = static_cast<int>(neighbours.size());
-  const int J = cfg_.scenario.samples() / cfg_.algorithm.minibatch;
+  const int J = cfg_.iterations_per_epoch();
   // Auto steps: the agents agree on the network's edges first, in as many rounds as the graph's
   // diameter (every agent knows the graph from the config).
   const core::RoundSchedule schedule{static_cast<std::uint32_t>(runs.size()), cfg_.algorithm.epochs, J,
@@ -350,7 +350,7 @@ int AgentApp::run() {
   ro.checkpoint_max_rounds = cfg_.agent.checkpoint_max_rounds;
   ro.refuse_non_finite = true;  // a non-finite vector cannot go on the wire: report the divergence now
   if (problem::needs_step_edges(cfg_)) {  // auto steps (a swarm of one agrees with itself in 0 rounds)
-    const core::BlockSteps own = core::local_step_edges(*data.data, spec, cfg_.algorithm.minibatch);
+    const core::BlockSteps own = core::local_step_edges(*data.data, spec, cfg_.iterations_per_epoch());
     ro.agreement = problem::agreement_of(own);
     ro.agreement_dim = session.dim;
     runtime::log_info("step_edges", {{"theta", own.theta}, {"omega", own.omega}, {"agreement_rounds", schedule.agreement}});

@@ -103,6 +103,7 @@ int SimApp::run() {
                                  {"agents", sc.K()},
                                  {"edges", sc.net.graph.edges().size()},
                                  {"samples", sc.agents.front().data->size()},
+                                 {"condition_number", sc.conditioning.condition_number()},
                                  {"iterations_per_epoch", sc.J()},
                                  {"theta_o", std::vector<double>(sc.theta_o.data(), sc.theta_o.data() + sc.theta_o.size())},
                                  {"theta_emp", std::vector<double>(sc.empirical.theta.data(),
@@ -161,9 +162,17 @@ int SimApp::run() {
   }
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-  std::printf("FDPE simulator: K=%d agents, N=%d samples, J=%d iterations/epoch, %zu edges (%s)\n", sc.K(),
-              sc.agents.front().data->size(), sc.J(), sc.net.graph.edges().size(), cfg_.source.c_str());
-  std::printf("  ||theta_emp - theta_o||^2 = %.3e\n", (sc.empirical.theta - sc.theta_o).squaredNorm());
+  int n_min = sc.agents.front().data->size(), n_max = n_min;
+  for (const auto& a : sc.agents) n_min = std::min(n_min, a.data->size()), n_max = std::max(n_max, a.data->size());
+  const std::string n_text = n_min == n_max ? std::to_string(n_min) : std::to_string(n_min) + ".." + std::to_string(n_max);
+  std::printf("FDPE simulator: K=%d agents, N=%s samples, J=%d iterations/epoch, %zu edges (%s)\n", sc.K(),
+              n_text.c_str(), sc.J(), sc.net.graph.edges().size(), cfg_.source.c_str());
+  if (sc.has_theta_o())
+    std::printf("  ||theta_emp - theta_o||^2 = %.3e\n", (sc.empirical.theta - sc.theta_o).squaredNorm());
+  else
+    std::printf("  no theta_o (logged data: the true value is unknown); theta_emp from every agent's file, condition "
+                "number %.3e\n",
+                sc.conditioning.condition_number());
   std::printf("  %-16s %8s %14s %14s %14s %9s\n", "algorithm", "epochs", "sq_emp_error", "sq_error", "disagreement",
               "seconds");
   for (const auto& r : results) {

@@ -96,6 +96,7 @@ std::vector<std::uint8_t> encode(const AgentCheckpoint& c) {
   j["schema"] = kCheckpointSchema;
   j["fingerprint"] = c.fingerprint;
   j["run_id"] = c.run_id;
+  if (!c.data_digest.empty()) j["data_digest"] = c.data_digest;
   j["agent"] = c.agent;
   j["complete"] = c.complete;
   j["position"] = {{"run", c.position.run}, {"algorithm", json::binary(c.position.algorithm)}};
@@ -153,6 +154,7 @@ AgentCheckpoint decode_checkpoint(const std::vector<std::uint8_t>& bytes) {
     AgentCheckpoint c;
     c.fingerprint = j.at("fingerprint").get<std::uint64_t>();
     c.run_id = j.at("run_id").get<std::string>();
+    if (j.contains("data_digest")) c.data_digest = j.at("data_digest").get<std::string>();
     c.agent = j.at("agent").get<int>();
     c.complete = j.at("complete").get<bool>();
     c.position.run = j.at("position").at("run").get<std::uint32_t>();

@@ -381,7 +381,7 @@ const std::vector<std::string> kTopLevelKeys = {"swarm", "topology", "scenario",
 
 /// Locations kept for the checks that span sections.
 struct Locations {
-  std::optional<Field> rule, samples, minibatch, runs, agents;
+  std::optional<Field> rule, samples, minibatch, runs, agents, iterations, scenario, dataset;
   std::optional<int> first_fast_diffusion_run;
 };
 
@@ -551,10 +551,249 @@ void parse_mdp(const Reader& r, const Field& f, core::FiniteMdpParams& p) {
   }
 }
 
-void parse_scenario(const Reader& r, const Field& f, ScenarioConfig& s, Locations& loc) {
-  const Section m(r, f, {"kind", "samples", "importance", "ess_warn_fraction", "auv", "mdp"});
-  if (auto g = m.get("kind"))
-    s.kind = r.choice(*g, {"auv_lqr", "finite_mdp"}) == "auv_lqr" ? ScenarioKind::kAuvLqr : ScenarioKind::kFiniteMdp;
+/// A list of column names: a list of strings, or one string, where "x_{0..11}" stands for
+/// x_0, x_1, ..., x_11 (any text around one {a..b} range, a <= b).
+std::vector<std::string> column_list(const Reader& r, const Field& f) {
+  std::vector<std::string> out;
+  auto expand = [&](const Field& e, const std::string& s) {
+    const auto open = s.find('{');
+    if (open == std::string::npos) {
+      if (s.empty()) r.fail(e, "must be a column name", "''");
+      out.push_back(s);
+      return;
+    }
+    const auto dots = s.find("..", open), close = s.find('}', open);
+    int a = 0, b = 0;
+    const bool ok = dots != std::string::npos && close != std::string::npos && dots < close &&
+                    std::from_chars(s.data() + open + 1, s.data() + dots, a).ptr == s.data() + dots &&
+                    std::from_chars(s.data() + dots + 2, s.data() + close, b).ptr == s.data() + close && a >= 0 &&
+                    a <= b && b - a < 100000;
+    if (!ok) r.fail(e, "must be a column name or a range such as x_{0..11}", squote(s));
+    for (int i = a; i <= b; ++i) out.push_back(s.substr(0, open) + std::to_string(i) + s.substr(close + 1));
+  };
+  if (f.value.IsScalar()) {
+    expand(f, r.string(f));
+  } else {
+    for (const Field& e : r.list(f, "a list of column names")) expand(e, r.string(e));
+    if (out.empty()) r.fail(f, "must name at least one column", describe(f.value));
+  }
+  return out;
+}
+
+/// A matrix as a list of rows of numbers (all rows the same length).
+Eigen::MatrixXd number_matrix(const Reader& r, const Field& f) {
+  const std::vector<Field> rows = r.list(f, "a list of rows (lists of numbers)");
+  if (rows.empty()) r.fail(f, "must be a non-empty list of rows", describe(f.value));
+  std::vector<std::vector<double>> v;
+  for (const Field& row : rows) {
+    std::vector<double> vals;
+    if (row.value.IsScalar()) {
+      vals.push_back(r.number(row, Bound::kAny));  // a 1 x 1 matrix may be written as [v]
+    } else {
+      for (const Field& e : r.list(row, "a list of numbers")) vals.push_back(r.number(e, Bound::kAny));
+    }
+    if (!v.empty() && vals.size() != v.front().size())
+      r.fail(row, "must have as many entries as the first row (" + std::to_string(v.front().size()) + ")",
+             std::to_string(vals.size()) + " entries");
+    if (vals.empty()) r.fail(row, "must not be empty", "an empty list");
+    v.push_back(std::move(vals));
+  }
+  Eigen::MatrixXd m(static_cast<Eigen::Index>(v.size()), static_cast<Eigen::Index>(v.front().size()));
+  for (std::size_t i = 0; i < v.size(); ++i)
+    for (std::size_t j = 0; j < v[i].size(); ++j) m(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) = v[i][j];
+  return m;
+}
+
+void parse_features(const Reader& r, const Field& f, core::FeatureSpec& s) {
+  const Section m(r, f, {"kind", "degree", "bias", "grid", "width", "states"});
+  const auto kind = m.get("kind");
+  if (!kind) m.missing("kind", " (quadratic, polynomial, rbf, tiles, one_hot or columns)");
+  s.kind = r.enumeration(*kind, {"quadratic", "polynomial", "rbf", "tiles", "one_hot", "columns"}, core::parse_feature_kind);
+  const std::string k = core::to_string(s.kind);
+  auto only = [&](const char* key, std::initializer_list<core::FeatureKind> kinds) {
+    const auto g = m.get(key);
+    if (!g) return false;
+    for (auto kk : kinds)
+      if (kk == s.kind) return true;
+    r.fail(g->key_line, g->path, "is not a parameter of the " + k + " features", k);
+  };
+  if (only("degree", {core::FeatureKind::kPolynomial})) s.degree = r.int32(*m.get("degree"), 1, core::kMaxStateDim);
+  if (only("bias", {core::FeatureKind::kPolynomial, core::FeatureKind::kRbf})) s.bias = r.boolean(*m.get("bias"));
+  if (only("width", {core::FeatureKind::kRbf})) s.width = r.number(*m.get("width"), Bound::kPositive);
+  if (only("states", {core::FeatureKind::kOneHot})) s.states = r.int32(*m.get("states"), 1);
+  if (only("grid", {core::FeatureKind::kRbf, core::FeatureKind::kTiles})) {
+    for (const Field& e : r.list(*m.get("grid"), "a list of [low, high, count], one per state dimension")) {
+      const std::vector<Field> v = r.list(e, "a triple [low, high, count]");
+      if (v.size() != 3) r.fail(e, "must be a triple [low, high, count]", std::to_string(v.size()) + " entries");
+      core::GridAxis a;
+      a.low = r.number(v[0], Bound::kAny);
+      a.high = r.number(v[1], Bound::kAny);
+      a.count = r.int32(v[2], 1);
+      if (!(a.low < a.high)) r.fail(e, "must have low < high", format_double(a.low) + ", " + format_double(a.high));
+      s.grid.push_back(a);
+    }
+  }
+  if (s.kind == core::FeatureKind::kRbf || s.kind == core::FeatureKind::kTiles) {
+    if (!m.has("grid")) m.missing("grid", " for " + k + " features (one [low, high, count] per state dimension)");
+  }
+  if (s.kind == core::FeatureKind::kRbf && !m.has("width")) m.missing("width", " for rbf features (> 0, in the state's units)");
+  if (s.kind == core::FeatureKind::kOneHot && !m.has("states")) m.missing("states", " for one_hot features (the number of discrete states)");
+}
+
+void parse_target_policy(const Reader& r, const Field& f, core::TargetPolicy& p) {
+  const Section m(r, f, {"kind", "gain", "offset", "covariance", "probabilities"});
+  const auto kind = m.get("kind");
+  if (!kind) m.missing("kind", " (linear_gaussian or tabular)");
+  const std::string k = r.choice(*kind, {"linear_gaussian", "tabular"});
+  p.kind = k == "tabular" ? core::TargetPolicy::Kind::kTabular : core::TargetPolicy::Kind::kLinearGaussian;
+  auto only = [&](const char* key, core::TargetPolicy::Kind want) {
+    const auto g = m.get(key);
+    if (g && p.kind != want) r.fail(g->key_line, g->path, "is not a parameter of a " + k + " target policy", k);
+    if (!g && p.kind == want) m.missing(key, " for a " + k + " target policy");
+    return g;
+  };
+  if (auto g = only("gain", core::TargetPolicy::Kind::kLinearGaussian)) p.gain = number_matrix(r, *g);
+  if (auto g = only("offset", core::TargetPolicy::Kind::kLinearGaussian)) {
+    const std::vector<Field> v = r.list(*g, "a list of numbers, one per action dimension");
+    p.offset.resize(static_cast<Eigen::Index>(v.size()));
+    for (std::size_t i = 0; i < v.size(); ++i) p.offset(static_cast<Eigen::Index>(i)) = r.number(v[i], Bound::kAny);
+  }
+  if (auto g = only("covariance", core::TargetPolicy::Kind::kLinearGaussian)) p.covariance = number_matrix(r, *g);
+  if (auto g = only("probabilities", core::TargetPolicy::Kind::kTabular)) p.probabilities = number_matrix(r, *g);
+}
+
+const std::vector<std::string> kDatasetKeys = {
+    "path",      "format",     "agent_column", "state",          "action",      "next_state", "reward",
+    "terminal",  "truncated",  "state_dim",    "action_dim",     "weights",     "behaviour_prob", "target_prob",
+    "log_ratio", "xi",         "actions",      "target_policy",  "x",           "x_next",     "gamma"};
+
+void parse_dataset(const Reader& r, const Field& f, DatasetConfig& d, const std::optional<std::filesystem::path>& base_dir,
+                   Locations& loc) {
+  const Section m(r, f, kDatasetKeys);
+  loc.dataset = f;
+  const auto path = m.get("path");
+  if (!path) m.missing("path", " (the agent's log file, e.g. data/agent-{id}.csv)");
+  d.path = r.nonempty_string(*path);
+  if (std::filesystem::path(d.path).is_relative() && base_dir) d.path = (*base_dir / d.path).lexically_normal().string();
+  if (auto g = m.get("format")) {
+    d.format = r.choice(*g, {"csv", "hdf5"}) == "csv" ? DatasetConfig::Format::kCsv : DatasetConfig::Format::kHdf5;
+  } else {
+    const std::string ext = std::filesystem::path(d.path).extension().string();
+    if (ext == ".csv")
+      d.format = DatasetConfig::Format::kCsv;
+    else if (ext == ".h5" || ext == ".hdf5")
+      d.format = DatasetConfig::Format::kHdf5;
+    else
+      r.fail(*path, "has no .csv, .h5 or .hdf5 extension: say which it is with scenario.dataset.format (csv or hdf5)",
+             squote(path->value.Scalar()));
+  }
+  const bool csv = d.format == DatasetConfig::Format::kCsv;
+  const char* const csv_only[] = {"agent_column", "state", "action", "next_state", "reward", "terminal", "truncated", "x", "x_next"};
+  for (const char* key : csv_only) {
+    if (auto g = m.get(key); g && !csv)
+      r.fail(g->key_line, g->path, "is a CSV column: an HDF5 file has the Minari episode layout (docs/datasets.md)", "hdf5");
+  }
+  if (auto g = m.get("agent_column")) d.agent_column = r.nonempty_string(*g);
+  if (auto g = m.get("state")) d.state = column_list(r, *g);
+  if (auto g = m.get("action")) d.action = column_list(r, *g);
+  if (auto g = m.get("next_state")) d.next_state = column_list(r, *g);
+  if (auto g = m.get("reward")) d.reward = r.nonempty_string(*g);
+  if (auto g = m.get("terminal")) d.terminal = r.nonempty_string(*g);
+  if (auto g = m.get("truncated")) d.truncated = r.nonempty_string(*g);
+  if (auto g = m.get("x")) d.x = column_list(r, *g);
+  if (auto g = m.get("x_next")) d.x_next = column_list(r, *g);
+  if (auto g = m.get("weights"))
+    d.weights = r.enumeration(*g, {"probabilities", "log_ratio", "xi", "on_policy"}, core::parse_weight_source);
+  for (const auto& [key, out] : std::vector<std::pair<const char*, std::string*>>{
+           {"behaviour_prob", &d.behaviour_prob}, {"target_prob", &d.target_prob}, {"log_ratio", &d.log_ratio}, {"xi", &d.xi}})
+    if (auto g = m.get(key)) *out = r.nonempty_string(*g);
+  if (auto g = m.get("actions")) d.discrete_actions = r.choice(*g, {"discrete", "continuous"}) == "discrete";
+  if (auto g = m.get("target_policy")) parse_target_policy(r, *g, d.target_policy);
+  const auto gamma = m.get("gamma");
+  if (!gamma) m.missing("gamma", " (the discount factor, in (0, 1))");
+  d.gamma = r.number(*gamma, Bound::kOpenUnit);
+  if (auto g = m.get("state_dim")) d.state_dim = r.int32(*g, 1, core::kMaxStateDim);
+  if (auto g = m.get("action_dim")) d.action_dim = r.int32(*g, 1, core::kMaxStateDim);
+
+  // What the weights need, and the dimensions.
+  const bool target = d.target_policy.kind != core::TargetPolicy::Kind::kNone;
+  if (target && d.weights != core::WeightSource::kProbabilities)
+    r.fail(m.get("target_policy")->key_line, m.child_path("target_policy"),
+           "is only used with scenario.dataset.weights: probabilities", core::to_string(d.weights));
+  if (csv) {
+    auto dims_of = [&](const char* key, const std::vector<std::string>& cols, int& dim) {
+      if (cols.empty()) return;
+      if (dim != 0 && dim != static_cast<int>(cols.size()))
+        r.fail(m.get(std::string(key) + "_dim")->line, m.child_path(std::string(key) + "_dim"),
+               "must match the " + std::to_string(cols.size()) + " columns of scenario.dataset." + key, std::to_string(dim));
+      dim = static_cast<int>(cols.size());
+    };
+    dims_of("state", d.state, d.state_dim);
+    dims_of("action", d.action, d.action_dim);
+    if (!d.state.empty() && d.next_state.size() != d.state.size()) {
+      const auto g = m.get("next_state");
+      if (!g) m.missing("next_state", " (the columns of s', as many as scenario.dataset.state)");
+      r.fail(*g, "must name as many columns as scenario.dataset.state (" + std::to_string(d.state.size()) + ")",
+             std::to_string(d.next_state.size()) + " columns");
+    }
+    if (d.state.empty() && !d.next_state.empty()) m.missing("state", " (the columns of s, as many as scenario.dataset.next_state)");
+    if (target && d.state.empty()) m.missing("state", " (the target policy reads s)");
+    if (target && d.action.empty()) m.missing("action", " (the target policy reads a)");
+  } else {
+    if (d.state_dim == 0) m.missing("state_dim", " for an HDF5 file (the dimension of its observations)");
+    if (target && d.action_dim == 0) m.missing("action_dim", " for an HDF5 file with a target policy (the dimension of its actions)");
+  }
+}
+
+void parse_scenario(const Reader& r, const Field& f, ScenarioConfig& s, Locations& loc,
+                    const std::optional<std::filesystem::path>& base_dir) {
+  const Section m(r, f, {"kind", "samples", "importance", "ess_warn_fraction", "auv", "mdp", "dataset", "features"});
+  if (auto g = m.get("kind")) {
+    const std::string k = r.choice(*g, {"auv_lqr", "finite_mdp", "dataset"});
+    s.kind = k == "auv_lqr" ? ScenarioKind::kAuvLqr : k == "finite_mdp" ? ScenarioKind::kFiniteMdp : ScenarioKind::kDataset;
+  }
+  loc.scenario = f;
+  if (s.kind == ScenarioKind::kDataset) {
+    if (auto g = m.get("samples"))
+      r.fail(g->key_line, g->path, "is not used by scenario.kind dataset: each agent has the transitions of its file", "dataset");
+    const auto ds = m.get("dataset");
+    if (!ds) m.missing("dataset", " when scenario.kind is dataset (scenario.dataset.path, gamma, the columns)");
+    const auto fe = m.get("features");
+    if (!fe) m.missing("features", " when scenario.kind is dataset (scenario.features.kind: quadratic, polynomial, rbf, tiles, one_hot or columns)");
+    parse_features(r, *fe, s.dataset.features);
+    parse_dataset(r, *ds, s.dataset, base_dir, loc);
+    auto& d = s.dataset;
+    const bool columns = d.features.kind == core::FeatureKind::kColumns;
+    if (columns) {
+      if (d.format != DatasetConfig::Format::kCsv)
+        r.fail(fe->line, "scenario.features.kind", "columns is read from CSV files (x and x' as columns)", "hdf5");
+      if (d.x.empty()) r.fail(ds->key_line, "scenario.dataset.x", "is required with columns features (the columns of x)");
+      if (d.x_next.size() != d.x.size())
+        r.fail(ds->key_line, "scenario.dataset.x_next",
+               "must name as many columns as scenario.dataset.x (" + std::to_string(d.x.size()) + ")",
+               std::to_string(d.x_next.size()) + " columns");
+      d.features.columns = static_cast<int>(d.x.size());
+    } else {
+      if (!d.x.empty() || !d.x_next.empty())
+        r.fail(ds->key_line, "scenario.dataset.x", "is only used with scenario.features.kind: columns",
+               core::to_string(d.features.kind));
+      if (d.format == DatasetConfig::Format::kCsv && d.state.empty())
+        r.fail(ds->key_line, "scenario.dataset.state", "is required: the columns of s, that the features map");
+      d.features.state_dim = d.state_dim;
+    }
+    try {
+      (void)core::feature_dim(d.features, kMaxFeatures);
+    } catch (const core::InvalidArgument& e) {
+      const std::string what = e.what();
+      r.fail(fe->line, "scenario." + what.substr(0, what.find(' ')), what.substr(what.find(' ') + 1));
+    }
+    for (const char* key : {"auv", "mdp", "importance"})
+      if (auto g = m.get(key)) r.fail(g->key_line, g->path, "is not used by scenario.kind dataset", "dataset");
+    m.read("ess_warn_fraction", s.ess_warn_fraction, Bound::kUnitHalfOpen);
+    return;
+  }
+  for (const char* key : {"dataset", "features"})
+    if (auto g = m.get(key)) r.fail(g->key_line, g->path, "is only allowed when scenario.kind is dataset", to_string(s.kind));
   if (auto g = m.get("samples")) {
     s.auv.samples = r.int32(*g, 1);
     loc.samples = g;
@@ -643,12 +882,28 @@ void parse_runs(const Reader& r, const Field& f, std::vector<RunConfig>& runs, L
 
 void parse_algorithm(const Reader& r, const Field& f, const ScenarioConfig& sc, AlgorithmConfig& a, Locations& loc) {
   const Section m(
-      r, f, {"epochs", "minibatch", "eta", "U", "theta_prior", "q", "init", "init_scale", "divergence_norm",
+      r, f, {"epochs", "minibatch", "iterations", "eta", "U", "theta_prior", "q", "init", "init_scale", "divergence_norm",
                     "divergence_growth", "runs"});
   if (auto g = m.get("epochs")) a.epochs = r.integer(*g, 1, std::numeric_limits<std::int64_t>::max());
   if (auto g = m.get("minibatch")) {
+    if (sc.kind == ScenarioKind::kDataset)
+      r.fail(g->key_line, g->path,
+             "is not used by scenario.kind dataset: the agents' logs differ in length, so an epoch is given as "
+             "algorithm.iterations minibatches instead",
+             "dataset");
     a.minibatch = r.int32(*g, 1);
     loc.minibatch = g;
+  }
+  if (auto g = m.get("iterations")) {
+    if (sc.kind != ScenarioKind::kDataset)
+      r.fail(g->key_line, g->path, "is only used by scenario.kind dataset (" + to_string(sc.kind) +
+                                       " has J = scenario.samples / algorithm.minibatch)",
+             to_string(sc.kind));
+    a.iterations = r.int32(*g, 1);
+    loc.iterations = g;
+  } else if (sc.kind == ScenarioKind::kDataset) {
+    m.missing("iterations", " for scenario.kind dataset: J, the minibatches of an epoch (the same on every agent; "
+                            "an agent with N transitions splits them into J minibatches of about N / J)");
   }
   m.read("eta", a.eta, Bound::kPositive);
   if (auto g = m.get("U")) a.U = r.enumeration(*g, {"identity", "C"}, core::parse_regulariser);
@@ -788,7 +1043,40 @@ void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optiona
   }
 }
 
+void cross_check_generated(const Reader& r, const Config& cfg, const Locations& loc);
+
 void cross_check(const Reader& r, const Config& cfg, const Locations& loc) {
+  const int K = cfg.swarm.agents;
+  if (cfg.scenario.kind == ScenarioKind::kDataset) {
+    if (K > kMaxAgents)
+      r.fail(loc.agents ? loc.agents->line : 1, "swarm.agents",
+             "must be at most " + std::to_string(kMaxAgents) + ": the DDS topics hold " + std::to_string(kMaxAgents) + " agents",
+             std::to_string(K));
+    const auto& d = cfg.scenario.dataset;
+    if (dataset_is_fleet_file(cfg) && d.format == DatasetConfig::Format::kCsv && d.agent_column.empty() && K > 1)
+      r.fail(loc.dataset->key_line, "scenario.dataset.agent_column",
+             "is required for a fleet file (scenario.dataset.path has no {id}): the column naming each row's agent",
+             squote(d.path));
+    if (dataset_is_fleet_file(cfg) && d.format == DatasetConfig::Format::kHdf5 && K > 1)
+      r.fail(loc.dataset->key_line, "scenario.dataset.path",
+             "must hold {id} for HDF5 logs: one file per agent (a fleet file is CSV only)", squote(d.path));
+  } else {
+    cross_check_generated(r, cfg, loc);
+  }
+  if (cfg.topology.rule == core::CombinationRule::kAveraging && cfg.topology.weights.empty() &&
+      loc.first_fast_diffusion_run) {
+    const std::string run =
+        loc.runs ? "a fast_diffusion run (algorithm.runs[" + std::to_string(*loc.first_fast_diffusion_run) + "])"
+                 : "the default runs, which include fast_diffusion";
+    r.fail(*loc.rule,
+           "must not be averaging with " + run +
+               ": averaging rule is not symmetric; fast_diffusion needs a symmetric combination matrix",
+           "averaging");
+  }
+}
+
+/// The sizes of the generated scenarios (auv_lqr, finite_mdp): N and B.
+void cross_check_generated(const Reader& r, const Config& cfg, const Locations& loc) {
   const int N = cfg.scenario.samples();
   const int B = cfg.algorithm.minibatch;
   // Sizes the DDS messages cannot carry, refused here rather than by a failed write or a
@@ -815,16 +1103,6 @@ void cross_check(const Reader& r, const Config& cfg, const Locations& loc) {
     const Field& at = loc.minibatch ? *loc.minibatch : *loc.samples;
     r.fail(at.line, "algorithm.minibatch", "must divide scenario.samples",
            "minibatch " + std::to_string(B) + ", samples " + std::to_string(N));
-  }
-  if (cfg.topology.rule == core::CombinationRule::kAveraging && cfg.topology.weights.empty() &&
-      loc.first_fast_diffusion_run) {
-    const std::string run =
-        loc.runs ? "a fast_diffusion run (algorithm.runs[" + std::to_string(*loc.first_fast_diffusion_run) + "])"
-                 : "the default runs, which include fast_diffusion";
-    r.fail(*loc.rule,
-           "must not be averaging with " + run +
-               ": averaging rule is not symmetric; fast_diffusion needs a symmetric combination matrix",
-           "averaging");
   }
 }
 
@@ -921,7 +1199,7 @@ Config parse_impl(const std::string& text, const std::string& source,
     Locations loc;
     if (auto f = m.get("swarm")) parse_swarm(r, *f, cfg.swarm, loc);
     if (auto f = m.get("topology")) parse_topology(r, *f, cfg.swarm.agents, cfg.topology, loc);
-    if (auto f = m.get("scenario")) parse_scenario(r, *f, cfg.scenario, loc);
+    if (auto f = m.get("scenario")) parse_scenario(r, *f, cfg.scenario, loc, base_dir);
     Field no_algorithm;
     no_algorithm.path = "algorithm";
     parse_algorithm(r, m.get("algorithm").value_or(no_algorithm), cfg.scenario, cfg.algorithm, loc);
@@ -986,6 +1264,54 @@ std::string canonical_text(const Config& c) {
              {"r_action", a.r_action}, {"gamma", a.gamma}, {"y_d", a.y_d}, {"gain_sigma", a.gain_sigma},
              {"noise_sigma", a.noise_sigma}, {"heading_range_deg", a.heading_range_deg}})
       line(std::string("scenario.auv.") + k, hexf(v));
+  } else if (sc.kind == ScenarioKind::kDataset) {
+    // What turns each agent's file into its bits (the file itself enters its checkpoint as a
+    // digest; the path is left out, so that robots may keep their logs where they like).
+    const auto& d = sc.dataset;
+    auto cols = [&](const std::string& key, const std::vector<std::string>& v) {
+      for (std::size_t i = 0; i < v.size(); ++i) line("scenario.dataset." + key + "[" + num(i) + "]", v[i]);
+    };
+    line("scenario.dataset.format", d.format == DatasetConfig::Format::kCsv ? "csv" : "hdf5");
+    line("scenario.dataset.agent_column", d.agent_column);
+    cols("state", d.state);
+    cols("action", d.action);
+    cols("next_state", d.next_state);
+    line("scenario.dataset.reward", d.reward);
+    line("scenario.dataset.terminal", d.terminal);
+    line("scenario.dataset.truncated", d.truncated);
+    line("scenario.dataset.state_dim", num(d.state_dim));
+    line("scenario.dataset.action_dim", num(d.action_dim));
+    line("scenario.dataset.weights", core::to_string(d.weights));
+    line("scenario.dataset.behaviour_prob", d.behaviour_prob);
+    line("scenario.dataset.target_prob", d.target_prob);
+    line("scenario.dataset.log_ratio", d.log_ratio);
+    line("scenario.dataset.xi", d.xi);
+    line("scenario.dataset.actions", d.discrete_actions ? "discrete" : "continuous");
+    cols("x", d.x);
+    cols("x_next", d.x_next);
+    line("scenario.dataset.gamma", hexf(d.gamma));
+    const auto& tp = d.target_policy;
+    line("scenario.dataset.target_policy.kind", core::to_string(tp.kind));
+    auto mat = [&](const std::string& key, const Eigen::MatrixXd& m) {
+      for (Eigen::Index i = 0; i < m.rows(); ++i)
+        for (Eigen::Index j = 0; j < m.cols(); ++j)
+          line("scenario.dataset.target_policy." + key + "[" + num(i) + "][" + num(j) + "]", hexf(m(i, j)));
+    };
+    mat("gain", tp.gain);
+    mat("offset", tp.offset);
+    mat("covariance", tp.covariance);
+    mat("probabilities", tp.probabilities);
+    const auto& fs = d.features;
+    line("scenario.features.kind", core::to_string(fs.kind));
+    line("scenario.features.state_dim", num(fs.state_dim));
+    line("scenario.features.degree", num(fs.degree));
+    line("scenario.features.bias", num(fs.bias ? 1 : 0));
+    for (std::size_t i = 0; i < fs.grid.size(); ++i)
+      line("scenario.features.grid[" + num(i) + "]",
+           hexf(fs.grid[i].low) + "," + hexf(fs.grid[i].high) + "," + num(fs.grid[i].count));
+    line("scenario.features.width", hexf(fs.width));
+    line("scenario.features.states", num(fs.states));
+    line("scenario.features.columns", num(fs.columns));
   } else {
     const auto& p = sc.mdp;
     for (const auto& [k, v] : std::vector<std::pair<const char*, int>>{
@@ -997,11 +1323,16 @@ std::string canonical_text(const Config& c) {
              {"behaviour_min", p.behaviour_min}, {"behaviour_max", p.behaviour_max}, {"reward_scale", p.reward_scale}})
       line(std::string("scenario.mdp.") + k, hexf(v));
   }
-  line("scenario.samples", num(a.samples));
-  line("scenario.importance", num(static_cast<int>(sc.importance)));
   const auto& al = c.algorithm;
+  if (sc.kind != ScenarioKind::kDataset) {
+    line("scenario.samples", num(a.samples));
+    line("scenario.importance", num(static_cast<int>(sc.importance)));
+  }
   line("algorithm.epochs", num(al.epochs));
-  line("algorithm.minibatch", num(al.minibatch));
+  if (sc.kind == ScenarioKind::kDataset)
+    line("algorithm.iterations", num(al.iterations));
+  else
+    line("algorithm.minibatch", num(al.minibatch));
   line("algorithm.eta", hexf(al.eta));
   line("algorithm.U", num(static_cast<int>(al.U)));
   for (std::size_t i = 0; i < al.theta_prior.size(); ++i) line("algorithm.theta_prior[" + num(i) + "]", hexf(al.theta_prior[i]));
@@ -1021,7 +1352,7 @@ std::string canonical_text(const Config& c) {
   line("agent.checkpoint_every_epochs", num(c.agent.checkpoint_every_epochs));
   // The cap only where it binds: where it does not, the checkpoints (and the retention) are what
   // they were before it existed, and so are the fingerprints (state directories stay valid).
-  const std::int32_t J = std::max(1, c.scenario.samples() / std::max(1, c.algorithm.minibatch));
+  const std::int32_t J = std::max(1, c.iterations_per_epoch());
   const std::int64_t every = c.agent.checkpoint_every_epochs;
   if (every > c.agent.checkpoint_max_rounds / J) line("agent.checkpoint_max_rounds", num(c.agent.checkpoint_max_rounds));
   return t;
@@ -1057,9 +1388,30 @@ std::string state_dir_of(const Config& cfg, int id) {
   return d;
 }
 
-std::string to_string(ScenarioKind k) { return k == ScenarioKind::kAuvLqr ? "auv_lqr" : "finite_mdp"; }
+std::string to_string(ScenarioKind k) {
+  return k == ScenarioKind::kAuvLqr ? "auv_lqr" : k == ScenarioKind::kFiniteMdp ? "finite_mdp" : "dataset";
+}
 
-int ScenarioConfig::features() const { return kind == ScenarioKind::kAuvLqr ? kAuvFeatures : mdp.features; }
+int ScenarioConfig::features() const {
+  switch (kind) {
+    case ScenarioKind::kAuvLqr: return kAuvFeatures;
+    case ScenarioKind::kFiniteMdp: return mdp.features;
+    case ScenarioKind::kDataset: return core::feature_dim(dataset.features, kMaxFeatures);
+  }
+  return 0;
+}
+
+namespace {
+const std::string kIdKey = "{id}";
+}  // namespace
+
+std::string dataset_path_of(const Config& cfg, int id) {
+  std::string d = cfg.scenario.dataset.path;
+  for (auto pos = d.find(kIdKey); pos != std::string::npos; pos = d.find(kIdKey, pos)) d.replace(pos, kIdKey.size(), std::to_string(id));
+  return d;
+}
+
+bool dataset_is_fleet_file(const Config& cfg) { return cfg.scenario.dataset.path.find(kIdKey) == std::string::npos; }
 
 Eigen::VectorXd Config::theta_prior(int M) const {
   core::ensure(M > 0, "Config::theta_prior: feature dimension must be > 0 (got " + std::to_string(M) + ")");

@@ -4,6 +4,9 @@ add_library(fdpe_core STATIC
   topology.cpp
   problem.cpp
   auv_lqr.cpp
+  features.cpp
+  importance.cpp
+  logged.cpp
   finite_mdp.cpp
   algorithm.cpp
   stop.cpp

@@ -96,9 +96,16 @@ AgentAlgorithm::AgentAlgorithm(int agent, std::shared_ptr<const LocalDataset> da
   const auto stride = static_cast<std::size_t>(data_->stride()), N = static_cast<std::size_t>(N_);
   require(data_->packed.size() == N * stride && data_->paired.size() == 2 * N * stride,
           [] { return std::string("dataset not finalized"); });
-  require(B_ > 0 && N_ % B_ == 0, [&] {
-    return "minibatch size B=" + std::to_string(B_) + " does not divide N=" + std::to_string(N_);
-  });
+  if (params_.iterations > 0) {
+    require(params_.iterations <= N_, [&] {
+      return "has N=" + std::to_string(N_) + " samples, fewer than the " + std::to_string(params_.iterations) +
+             " minibatches of an epoch (algorithm.iterations): every minibatch needs a sample";
+    });
+  } else {
+    require(B_ > 0 && N_ % B_ == 0, [&] {
+      return "minibatch size B=" + std::to_string(B_) + " does not divide N=" + std::to_string(N_);
+    });
+  }
   require(spec_.theta_prior.size() == M_, [&] {
     return "theta_prior has " + std::to_string(spec_.theta_prior.size()) + " entries, expected " +
            std::to_string(M_);
@@ -108,8 +115,11 @@ AgentAlgorithm::AgentAlgorithm(int agent, std::shared_ptr<const LocalDataset> da
               std::is_sorted(weights_.ids.begin(), weights_.ids.end()) &&
               std::count(weights_.ids.begin(), weights_.ids.end(), agent) == 1,
           [] { return std::string("combine weights must list ascending ids including the agent itself once"); });
-  J_ = N_ / B_;
-  inv_B_ = 1.0 / B_;
+  const Minibatches mb(N_, params_.iterations > 0 ? params_.iterations : N_ / B_);
+  J_ = mb.J;
+  B_ = mb.base;
+  extra_ = mb.extra;
+  inv_B_ = 1.0 / mb.mean_size();  // 1 / B exactly when J divides N
   inv_N_ = 1.0 / N_;
   neighbours_ = weights_.neighbours();
   self_pos_ = static_cast<std::size_t>(std::find(weights_.ids.begin(), weights_.ids.end(), agent) - weights_.ids.begin());
@@ -261,10 +271,10 @@ const std::vector<double>& FastDiffusion::local_t() {
   if (epoch_ > 0) {
     const double* g = g_.data();
     for_each_index<FM>(M, [&](int p) { dl[p] = load_pair(psi + 2 * p) - load_pair(snap + 2 * p); });
-    detail::minibatch_sums<FM, U, true>(*data_, first_sample(), B_, spec_, psi, dl, full, v, as_pairs(work_));
+    detail::minibatch_sums<FM, U, true>(*data_, first_sample(), batch_size(), spec_, psi, dl, full, v, as_pairs(work_));
     for_each_index<FM>(M, [&](int p) { v[p] = load_pair(g + 2 * p) + v[p] * invB; });
   } else {
-    detail::minibatch_sums<FM, U, false>(*data_, first_sample(), B_, spec_, psi, nullptr, full, nullptr,
+    detail::minibatch_sums<FM, U, false>(*data_, first_sample(), batch_size(), spec_, psi, nullptr, full, nullptr,
                                          as_pairs(work_));
     for_each_index<FM>(M, [&](int p) { v[p] = full[p] * invB; });
   }
@@ -308,7 +318,7 @@ const std::vector<double>& DiffusionGtd2::local_t() {
   begin_local();
   f64x2 grad_local[FM > 0 ? FM : 1];
   f64x2* grad = FM > 0 ? grad_local : as_pairs(tmp_);
-  detail::minibatch_gradient<FM, U>(*data_, first_sample(), B_, inv_B_, spec_, psi_.data(), grad, as_pairs(work_));
+  detail::minibatch_gradient<FM, U>(*data_, first_sample(), batch_size(), inv_B_, spec_, psi_.data(), grad, as_pairs(work_));
   gradient_step<FM>(M_, steps_.data(), psi_.data(), grad, out_.data());
   return out_;
 }
@@ -349,7 +359,7 @@ void Alg2::combine_t(const std::vector<const double*>& nbr) {
   f64x2* grad = FM > 0 ? grad_local : as_pairs(tmp_);
   double* psi = psi_.data();
   weighted_sum<FM>(out_.data(), nbr, psi);
-  detail::minibatch_gradient<FM, U>(*data_, first_sample(), B_, inv_B_, spec_, psi, grad, as_pairs(work_));
+  detail::minibatch_gradient<FM, U>(*data_, first_sample(), batch_size(), inv_B_, spec_, psi, grad, as_pairs(work_));
   gradient_step<FM>(M_, steps_.data(), psi, grad, psi);
   advance();
 }

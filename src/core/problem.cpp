@@ -7,6 +7,15 @@
 
 namespace fdpe::core {
 
+Minibatches::Minibatches(int n, int j) : N(n), J(j) {
+  if (!(j >= 1 && j <= n))
+    throw InvalidArgument("an epoch of " + std::to_string(j) + " minibatches needs between 1 and N samples, and this agent has N = " +
+                          std::to_string(n));
+  base = n / j;
+  extra = n % j;
+}
+
+
 namespace {
 bool all_finite(const std::vector<double>& v) {
   for (double x : v)

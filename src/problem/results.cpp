@@ -1,6 +1,7 @@
 #include "fdpe/problem/results.hpp"
 
 #include <iomanip>
+#include <limits>
 #include <sstream>
 
 namespace fdpe::problem {
@@ -13,9 +14,13 @@ EpochMetrics epoch_metrics(std::int64_t epoch, const std::vector<Eigen::VectorXd
   Eigen::VectorXd mean = Eigen::VectorXd::Zero(thetas.front().size());
   for (const auto& t : thetas) mean += t;
   mean /= static_cast<double>(thetas.size());
+  // No theta_o (logged data): sq_error is NaN, "unknown", never a distance to a made-up vector.
+  const bool have_o = theta_o.size() > 0, have_emp = theta_emp.size() > 0;
+  if (!have_o) m.sq_error = std::numeric_limits<double>::quiet_NaN();
+  if (!have_emp) m.sq_emp_error = std::numeric_limits<double>::quiet_NaN();
   for (const auto& t : thetas) {
-    m.sq_error += (t - theta_o).squaredNorm();
-    m.sq_emp_error += (t - theta_emp).squaredNorm();
+    if (have_o) m.sq_error += (t - theta_o).squaredNorm();
+    if (have_emp) m.sq_emp_error += (t - theta_emp).squaredNorm();
     m.disagreement += (t - mean).squaredNorm();
   }
   const double K = static_cast<double>(thetas.size());

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "fdpe/core/errors.hpp"
+#include "fdpe/problem/dataset.hpp"
 
 namespace fdpe::problem {
 
@@ -47,6 +48,38 @@ LoneAgent lone_agent(const core::FiniteMdp& mdp, const core::RawDataset& raw, co
     a.features_seen += any ? 1 : 0;
   }
   return a;
+}
+/// dataset: an agent's own problem (no states: its features' reach only).
+LoneAgent lone_agent(const core::LocalDataset& data, core::Regulariser U) {
+  LoneAgent a;
+  a.agent = data.agent;
+  a.states_seen = -1;
+  a.conditioning = core::conditioning(core::local_estimates(data, U));
+  for (int i = 0; i < data.M; ++i) {
+    bool any = false;
+    for (int n = 0; n < data.size() && !any; ++n) any = data.x[static_cast<std::size_t>(n) * data.M + i] != 0.0;
+    a.features_seen += any ? 1 : 0;
+  }
+  return a;
+}
+
+/// dataset: the network's C must be invertible (some feature no agent's log reaches, else).
+void check_well_posed(const Scenario& sc) {
+  const core::Conditioning& c = sc.conditioning.estimates;
+  if (c.max_eig_C > 0 && c.min_eig_C > 1e-12 * c.max_eig_C) return;
+  std::string unseen;
+  int count = 0;
+  const int M = static_cast<int>(sc.problem.theta_prior.size());
+  for (int i = 0; i < M; ++i) {
+    bool reached = false;
+    for (const auto& a : sc.agents)
+      for (int n = 0; n < a.data->size() && !reached; ++n) reached = a.data->x[static_cast<std::size_t>(n) * M + i] != 0.0;
+    if (!reached && ++count <= 8) unseen += (unseen.empty() ? "" : ", ") + std::to_string(i);
+  }
+  throw core::InvalidArgument(
+      "the network's logs do not identify the problem: C = sum_k tau_k C_k has rank " + std::to_string(c.rank_C) + " of " +
+      std::to_string(M) + (count > 0 ? " (features no agent's log reaches: " + unseen + (count > 8 ? ", ..." : "") + ")" : "") +
+      "; choose features that the logged states reach (scenario.features)");
 }
 }  // namespace
 
@@ -114,6 +147,7 @@ core::AlgorithmParams algorithm_params(const config::Config& cfg, const config::
   a.kind = run.kind;
   a.steps = run.steps;
   a.minibatch = cfg.algorithm.minibatch;
+  a.iterations = cfg.iterations_per_epoch();
   a.q = cfg.q();
   a.init = cfg.algorithm.init;
   a.init_scale = cfg.algorithm.init_scale;
@@ -121,19 +155,51 @@ core::AlgorithmParams algorithm_params(const config::Config& cfg, const config::
   return a;
 }
 
-int Model::features() const { return mdp ? mdp->M() : static_cast<int>(lqr.theta_o.size()); }
+int Model::features() const {
+  if (kind == config::ScenarioKind::kDataset) return dataset_features;
+  return mdp ? mdp->M() : static_cast<int>(lqr.theta_o.size());
+}
 
 Model build_model(const config::Config& cfg) {
   Model m;
   m.kind = cfg.scenario.kind;
   if (m.kind == config::ScenarioKind::kAuvLqr) {
     m.lqr = core::solve_auv_lqr(cfg.scenario.auv);
+  } else if (m.kind == config::ScenarioKind::kDataset) {
+    m.dataset_features = cfg.scenario.features();
   } else {
     core::FiniteMdpParams p = cfg.scenario.mdp;
     p.samples = cfg.scenario.samples();  // N has one home (scenario.samples), whoever built the Config
     m.mdp = std::make_shared<const core::FiniteMdp>(core::make_finite_mdp(p, cfg.swarm.seed));
   }
   return m;
+}
+
+AgentData load_agent_data(const config::Config& cfg, int id, LogInfo* info) {
+  LoadedLog l = load_agent_log(cfg, id);
+  AgentData a;
+  a.importance = l.importance;
+  a.data = std::make_shared<core::LocalDataset>(std::move(l.data));
+  if (info != nullptr) {
+    info->file = std::move(l.file);
+    info->digest = std::move(l.digest);
+    info->summary = l.summary;
+    info->episodes = l.episodes;
+  }
+  return a;
+}
+
+NetworkConditioning network_conditioning(const core::Estimates& est, double eta) {
+  NetworkConditioning c;
+  c.estimates = core::conditioning(est);
+  // H = A^T C^+ A + eta U, symmetric (C and U are); its eigenvalues, in double (for the report).
+  const Eigen::MatrixXd Cp = est.C.completeOrthogonalDecomposition().pseudoInverse();
+  Eigen::MatrixXd H = est.A.transpose() * Cp * est.A + eta * est.U;
+  H = 0.5 * (H + H.transpose());
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(H, Eigen::EigenvaluesOnly);
+  c.min_eig_H = es.eigenvalues().minCoeff();
+  c.max_eig_H = es.eigenvalues().maxCoeff();
+  return c;
 }
 
 core::RawDataset generate_dataset(const config::Config& cfg, const Model& model, int agent) {
@@ -163,24 +229,34 @@ AgentData build_agent_data(const config::Config& cfg, const Model& model, const 
   return a;
 }
 
-int Scenario::J() const { return agents.empty() ? 0 : agents.front().data->size() / minibatch; }
-
 Scenario build_scenario(const config::Config& cfg) {
   Scenario sc;
   sc.net = build_network(cfg);
   sc.model = build_model(cfg);
   const int K = cfg.swarm.agents;
-  sc.raw.reserve(static_cast<std::size_t>(K));
+  const bool logged = cfg.scenario.kind == config::ScenarioKind::kDataset;
   sc.agents.reserve(static_cast<std::size_t>(K));
-  for (int k = 0; k < K; ++k) {
-    sc.raw.push_back(generate_dataset(cfg, sc.model, k));
-    sc.agents.push_back(build_agent_data(cfg, sc.model, sc.raw.back()));
+  if (logged) {
+    sc.logs.resize(static_cast<std::size_t>(K));
+    for (int k = 0; k < K; ++k) sc.agents.push_back(load_agent_data(cfg, k, &sc.logs[static_cast<std::size_t>(k)]));
+  } else {
+    sc.raw.reserve(static_cast<std::size_t>(K));
+    for (int k = 0; k < K; ++k) {
+      sc.raw.push_back(generate_dataset(cfg, sc.model, k));
+      sc.agents.push_back(build_agent_data(cfg, sc.model, sc.raw.back()));
+    }
   }
   const int M = sc.agents.front().data->M;
   sc.problem = problem_spec(cfg, M);
-  sc.minibatch = cfg.algorithm.minibatch;
+  sc.iterations = cfg.iterations_per_epoch();
   const int J = sc.J();
   core::ensure(J > 0, "algorithm.minibatch does not divide scenario.samples");
+  for (int k = 0; k < K && logged; ++k)
+    if (sc.agents[static_cast<std::size_t>(k)].data->size() < J)
+      throw DatasetError(sc.logs[static_cast<std::size_t>(k)].file + ": agent " + std::to_string(k) + " has " +
+                         std::to_string(sc.agents[static_cast<std::size_t>(k)].data->size()) +
+                         " transitions, fewer than the " + std::to_string(J) +
+                         " minibatches of an epoch (algorithm.iterations): every minibatch needs one");
   std::vector<core::LocalDataset> ds;
   ds.reserve(static_cast<std::size_t>(K));
   for (const auto& a : sc.agents) ds.push_back(*a.data);
@@ -193,14 +269,18 @@ Scenario build_scenario(const config::Config& cfg) {
     sc.theta_o = sc.mdp->theta_o;
     for (int k = 0; k < K; ++k) sc.lone.push_back(lone_agent(*sc.model.mdp, sc.raw[static_cast<std::size_t>(k)],
                                                              ds[static_cast<std::size_t>(k)], cfg.algorithm.U));
+  } else if (logged) {
+    for (int k = 0; k < K; ++k) sc.lone.push_back(lone_agent(ds[static_cast<std::size_t>(k)], cfg.algorithm.U));
   } else {
     sc.theta_o = sc.model.lqr.theta_o;
   }
+  sc.conditioning = network_conditioning(sc.estimates, cfg.algorithm.eta);
+  if (logged) check_well_posed(sc);
   sc.empirical = core::solve_saddle_point(sc.estimates, cfg.algorithm.eta, sc.problem.theta_prior);
   if (needs_step_edges(cfg)) {
     core::BlockSteps e{core::kNoEdge, core::kNoEdge};
     for (const auto& a : sc.agents) {
-      sc.agent_step_edges.push_back(core::local_step_edges(*a.data, sc.problem, sc.minibatch));
+      sc.agent_step_edges.push_back(core::local_step_edges(*a.data, sc.problem, sc.J()));
       e = core::min(e, sc.agent_step_edges.back());
     }
     sc.step_edges = e;

@@ -15,6 +15,8 @@ using json = nlohmann::json;
 
 std::vector<AloneRow> alone_rows(const problem::Scenario& sc, const config::Config& cfg, const AloneComparison& c) {
   std::vector<AloneRow> rows;
+  // Logged data has no theta_o: those distances are NaN (unknown), the ones to theta_emp remain.
+  const auto to_o = [&](const Eigen::VectorXd& t) { return sc.has_theta_o() ? (t - sc.theta_o).squaredNorm() : NAN; };
   for (std::size_t k = 0; k < c.alone.size(); ++k) {
     AloneRow r;
     r.agent = static_cast<int>(k);
@@ -26,16 +28,16 @@ std::vector<AloneRow> alone_rows(const problem::Scenario& sc, const config::Conf
     const core::Estimates own = core::local_estimates(*sc.agents[k].data, cfg.algorithm.U);
     if (k >= sc.lone.size()) r.conditioning = core::conditioning(own);
     r.own_solution_sq_error =
-        (core::solve_saddle_point_pinv(own, cfg.algorithm.eta, sc.problem.theta_prior).theta - sc.theta_o).squaredNorm();
+        to_o(core::solve_saddle_point_pinv(own, cfg.algorithm.eta, sc.problem.theta_prior).theta);
     r.step_scale = k < c.step_scale.size() ? c.step_scale[k] : problem::alone_step_scale(sc, static_cast<int>(k), cfg.algorithm.U);
     const problem::RunResult& a = c.alone[k];
     r.diverged = a.diverged;
     if (!a.final_theta.empty()) {
-      r.alone_sq_error = (a.final_theta.front() - sc.theta_o).squaredNorm();
+      r.alone_sq_error = to_o(a.final_theta.front());
       r.alone_sq_emp_error = (a.final_theta.front() - sc.empirical.theta).squaredNorm();
     }
     if (c.network != nullptr && k < c.network->final_theta.size())
-      r.network_sq_error = (c.network->final_theta[k] - sc.theta_o).squaredNorm();
+      r.network_sq_error = to_o(c.network->final_theta[k]);
     rows.push_back(r);
   }
   return rows;

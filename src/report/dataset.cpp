@@ -154,9 +154,12 @@ std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& d
     written.push_back(ds / name);
   };
 
-  put("transitions.csv", transitions_csv(sc.raw));
+  // Logged data (scenario.kind dataset) has no generated trajectories: its transitions are the
+  // agents' own files; the features and weights computed from them are exported.
+  const bool generated = !sc.raw.empty();
+  if (generated) put("transitions.csv", transitions_csv(sc.raw));
   put("features.csv", features_csv(sc.agents, M));
-  put("behaviour.csv", behaviour_csv(sc.raw));
+  if (generated) put("behaviour.csv", behaviour_csv(sc.raw));
   put("topology.csv", topology_csv(sc.net.graph));
   const bool has_positions = !sc.net.graph.positions.empty();
   if (has_positions) put("positions.csv", positions_csv(sc.net.graph));
@@ -180,7 +183,8 @@ std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& d
   meta["eta"] = sc.problem.eta;
   meta["eta_text"] = format_double(sc.problem.eta);
   meta["U"] = sc.problem.U == core::Regulariser::kIdentity ? "identity" : "C";
-  meta["importance"] = cfg.scenario.kind == config::ScenarioKind::kFiniteMdp || cfg.scenario.importance == core::ImportanceMode::kExact
+  meta["importance"] = cfg.scenario.kind == config::ScenarioKind::kDataset ? core::to_string(cfg.scenario.dataset.weights)
+                       : cfg.scenario.kind == config::ScenarioKind::kFiniteMdp || cfg.scenario.importance == core::ImportanceMode::kExact
                            ? "exact"
                            : "on_policy";
   meta["q"] = cfg.q();
@@ -213,14 +217,15 @@ std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& d
                           {"reward", detail::json_numbers(m.reward)},
                           {"target_right", detail::json_numbers(m.target_right)},
                           {"X", detail::json_matrix(m.X)}};
-  } else {
+  } else if (sc.model.kind == config::ScenarioKind::kAuvLqr) {
     meta["lqr"] = {{"p_star", sc.model.lqr.p}, {"d_star", sc.model.lqr.d}};
   }
   meta["topology"] = {{"kind", cfg.topology.kind},
                       {"rule", cfg.topology.weights.empty() ? core::to_string(cfg.topology.rule)
                                                             : std::string("explicit_weights")},
                       {"edges", sc.net.graph.edges().size()}};
-  json files = json::array({"transitions.csv", "features.csv", "behaviour.csv", "topology.csv"});
+  json files = generated ? json::array({"transitions.csv", "features.csv", "behaviour.csv", "topology.csv"})
+                         : json::array({"features.csv", "topology.csv"});
   if (has_positions) files.push_back("positions.csv");
   files.push_back("combination_matrix.csv");
   meta["files"] = std::move(files);

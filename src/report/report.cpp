@@ -55,6 +55,43 @@ json finite_mdp_json(const problem::Scenario& sc) {
           {"lone_agents", std::move(lone)}};
 }
 
+json finite_or_null(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+/// The network problem's conditioning: what limits how exactly theta_emp (and the iterations'
+/// limit) can be known in double precision.
+json conditioning_json(const problem::NetworkConditioning& c) {
+  const auto& e = c.estimates;
+  return {{"condition_number", finite_or_null(c.condition_number())},
+          {"min_eig_H", c.min_eig_H},
+          {"max_eig_H", c.max_eig_H},
+          {"rank_C", e.rank_C},
+          {"cond_C", finite_or_null(e.min_eig_C > 0 ? e.max_eig_C / e.min_eig_C : INFINITY)},
+          {"cond_A", finite_or_null(e.min_sv_A > 0 ? e.max_sv_A / e.min_sv_A : INFINITY)}};
+}
+
+/// scenario.kind dataset: each agent's file, as read.
+json dataset_json(const config::Config& cfg, const problem::Scenario& sc) {
+  const auto& d = cfg.scenario.dataset;
+  json files = json::array();
+  for (std::size_t k = 0; k < sc.logs.size(); ++k) {
+    const auto& l = sc.logs[k];
+    files.push_back({{"agent", k},
+                     {"file", l.file},
+                     {"digest", l.digest},
+                     {"transitions", l.summary.transitions},
+                     {"terminal", l.summary.terminal},
+                     {"truncated", l.summary.truncated},
+                     {"zero_weight", l.summary.zero_weight},
+                     {"episodes", l.episodes}});
+  }
+  return {{"format", d.format == config::DatasetConfig::Format::kCsv ? "csv" : "hdf5"},
+          {"features", core::to_string(d.features.kind)},
+          {"M", cfg.scenario.features()},
+          {"weights", core::to_string(d.weights)},
+          {"target_policy", core::to_string(d.target_policy.kind)},
+          {"files", std::move(files)}};
+}
+
 json lqr_json(const core::LqrSolution& l) {
   json j;
   j["p_star"] = l.p;
@@ -269,9 +306,10 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<problem:
   j["config_source"] = cfg.source;
   j["scenario"] = config::to_string(cfg.scenario.kind);
   j["K"] = cfg.swarm.agents;
-  j["N"] = N;
-  j["B"] = B;
-  j["J"] = ctx.J > 0 ? ctx.J : (B > 0 ? N / B : 0);
+  const bool logged = cfg.scenario.kind == config::ScenarioKind::kDataset;
+  j["N"] = logged ? json(nullptr) : json(N);  // dataset: each agent's N is its log's (dataset.files)
+  j["B"] = logged ? json(nullptr) : json(B);
+  j["J"] = ctx.J > 0 ? ctx.J : cfg.iterations_per_epoch();
   j["M"] = ctx.theta_o.size() > 0 ? ctx.theta_o.size() : ctx.theta_emp.size();
   j["epochs"] = cfg.algorithm.epochs;
   j["seed"] = cfg.swarm.seed;
@@ -280,11 +318,18 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<problem:
   j["U"] = regulariser_name(cfg.algorithm.U);
   j["q"] = cfg.q();
   j["topology"] = topology_json(cfg, ctx.graph);
-  j["theta_o"] = detail::json_numbers(ctx.theta_o);
-  j["theta_emp"] = detail::json_numbers(ctx.theta_emp);
-  j["omega_emp"] = detail::json_numbers(ctx.omega_emp);
-  j["theta_o_hex"] = detail::json_hexes(ctx.theta_o);
-  j["theta_emp_hex"] = detail::json_hexes(ctx.theta_emp);
+  // A reference the data does not give is null, never a made-up vector: logged data has no
+  // theta_o, and theta_emp only where one process could read every agent's file.
+  auto vec_or_null = [](const Eigen::VectorXd& v) { return v.size() > 0 ? detail::json_numbers(v) : json(nullptr); };
+  auto hex_or_null = [](const Eigen::VectorXd& v) { return v.size() > 0 ? detail::json_hexes(v) : json(nullptr); };
+  j["theta_o"] = vec_or_null(ctx.theta_o);
+  j["theta_emp"] = vec_or_null(ctx.theta_emp);
+  j["omega_emp"] = vec_or_null(ctx.omega_emp);
+  j["theta_o_hex"] = hex_or_null(ctx.theta_o);
+  j["theta_emp_hex"] = hex_or_null(ctx.theta_emp);
+  j["references"] = ctx.theta_emp.size() == 0 ? "none: no process read every agent's data"
+                    : ctx.theta_o.size() == 0 ? "theta_emp only: logged data has no true theta_o"
+                                              : "theta_o and theta_emp";
   if (ctx.theta_o.size() > 0 && ctx.theta_o.size() == ctx.theta_emp.size())
     j["emp_gap_sq"] = number_or_null((ctx.theta_emp - ctx.theta_o).squaredNorm());
   else
@@ -298,6 +343,8 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<problem:
   j["runs"] = std::move(rs);
   j["lqr"] = ctx.lqr ? lqr_json(*ctx.lqr) : json(nullptr);
   if (ctx.scenario != nullptr && ctx.scenario->mdp) j["finite_mdp"] = finite_mdp_json(*ctx.scenario);
+  if (ctx.scenario != nullptr) j["problem"] = conditioning_json(ctx.scenario->conditioning);
+  if (ctx.scenario != nullptr && logged) j["dataset"] = dataset_json(cfg, *ctx.scenario);
   j["importance"] = importance_json(cfg, ctx.importance);
   if (!ctx.extra.is_null()) j["extra"] = ctx.extra;
   return j;

@@ -173,6 +173,30 @@ Subprocess Subprocess::spawn(const SpawnOptions& opts) {
   return p;
 }
 
+Subprocess Subprocess::fork_call(const std::string& name, const std::function<int()>& fn) {
+  const pid_t pid = ::fork();
+  if (pid < 0) throw_errno(errno, "cannot start " + name);
+  if (pid == 0) {
+    sigset_t none;
+    sigemptyset(&none);
+    ::sigprocmask(SIG_SETMASK, &none, nullptr);
+    for (int s : {SIGINT, SIGTERM, SIGCHLD, SIGPIPE, SIGUSR1, SIGUSR2}) ::signal(s, SIG_DFL);
+    int code = 1;
+    try {
+      code = fn();
+    } catch (...) {
+      code = 1;
+    }
+    ::_exit(code);
+  }
+  Subprocess p;
+  p.pid_ = pid;
+  p.pidfd_ = open_pidfd(pid);
+  p.kill_on_destroy_ = true;
+  p.name_ = name;
+  return p;
+}
+
 Subprocess::~Subprocess() { dispose(); }
 
 Subprocess::Subprocess(Subprocess&& other) noexcept

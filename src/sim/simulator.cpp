@@ -47,7 +47,7 @@ problem::RunResult run_alone(const problem::Scenario& sc, const config::Config& 
   one.estimates = sc.estimates;
   one.empirical = sc.empirical;
   one.theta_o = sc.theta_o;
-  one.minibatch = sc.minibatch;
+  one.iterations = sc.iterations;
   config::Config c = cfg;
   c.swarm.agents = 1;
   c.algorithm.q = cfg.q();  // the network's step scaling, not auto = 1/1
@@ -55,7 +55,7 @@ problem::RunResult run_alone(const problem::Scenario& sc, const config::Config& 
   // network's steps scaled to the agent's own curvature.
   double f = run.auto_steps ? 1.0 : problem::alone_step_scale(sc, agent, cfg.algorithm.U);
   if (run.auto_steps) {
-    one.agent_step_edges = {core::local_step_edges(*sc.agents[k].data, sc.problem, sc.minibatch)};
+    one.agent_step_edges = {core::local_step_edges(*sc.agents[k].data, sc.problem, sc.J())};
     one.step_edges = one.agent_step_edges.front();
   }
   problem::RunResult r;

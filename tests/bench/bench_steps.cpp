@@ -125,7 +125,7 @@ int main(int argc, char** argv) {
     j["config"] = path;
     j["agents"] = sc.K();
     j["samples"] = cfg.scenario.samples();
-    j["minibatch"] = sc.minibatch;
+    j["minibatch"] = cfg.algorithm.minibatch;
     j["scenario"] = config::to_string(cfg.scenario.kind);
     if (cfg.scenario.kind == config::ScenarioKind::kAuvLqr) j["heading_range_deg"] = cfg.scenario.auv.heading_range_deg;
     j["budget_epochs"] = cfg.algorithm.epochs;

@@ -455,7 +455,7 @@ const BadFile kBadFiles[] = {
     {"inertia.yaml",
      "3: scenario.auv.I_z must be greater than scenario.auv.N_rdot (the effective inertia I_z - N_rdot must be > 0) "
      "(got I_z 0.5, N_rdot 0.7)"},
-    {"scenario-kind.yaml", "2: scenario.kind must be one of auv_lqr, finite_mdp (got 'cartpole')"},
+    {"scenario-kind.yaml", "2: scenario.kind must be one of auv_lqr, finite_mdp, dataset (got 'cartpole')"},
     {"mdp-tiles.yaml", "5: scenario.mdp.features must divide scenario.mdp.states for tiles (got features 5, states 24)"},
     {"mdp-under-auv.yaml", "3: scenario.mdp is only allowed when scenario.kind is finite_mdp (got auv_lqr)"},
     {"mdp-importance.yaml",

@@ -313,7 +313,7 @@ TEST(SimAutoSteps, TheStepsComeFromTheSmallestEdgeOfAnyAgentAndConverge) {
   core::BlockSteps want{INFINITY, INFINITY};
   int theta_from = -1, omega_from = -1;
   for (int k = 0; k < sc.K(); ++k) {
-    const auto e = core::local_step_edges(*sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.minibatch);
+    const auto e = core::local_step_edges(*sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.J());
     if (e.theta < want.theta) theta_from = k;
     if (e.omega < want.omega) omega_from = k;
     want = core::min(want, e);
@@ -346,7 +346,7 @@ TEST(SimAutoSteps, OnTheFiniteMdpPresetAutoConvergesAndLoneAgentsUseTheirOwnEdge
   EXPECT_LT(r.curve.back().sq_emp_error, 1e-8 * r.curve.front().sq_emp_error);
   double scale = 0.0;
   const auto alone = sim::run_alone(sc, cfg, run, 0, {}, &scale);
-  const auto own = core::local_step_edges(*sc.agents[0].data, sc.problem, sc.minibatch);
+  const auto own = core::local_step_edges(*sc.agents[0].data, sc.problem, sc.J());
   EXPECT_EQ(alone.steps.mu_theta, core::kThetaFraction * own.theta / cfg.q() * scale);
   EXPECT_TRUE(alone.auto_steps);
 }

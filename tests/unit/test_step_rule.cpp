@@ -55,22 +55,27 @@ Eigen::MatrixXd rows(const std::vector<double>& v, int first, int count, int M) 
 }  // namespace
 
 TEST(StepRule, CurvatureIsTheLargestMinibatchEigenvalueOfCAndOfTheSchurComplement) {
-  for (int B : {1, 2, 3}) {
+  // N = 12 in J = 12, 6, 4 minibatches (B = 1, 2, 3), and N = 13 in J = 4 (ragged: 4, 3, 3, 3
+  // samples, each weighing J / N).
+  for (const auto& [N, J] : std::vector<std::pair<int, int>>{{12, 12}, {12, 6}, {12, 4}, {13, 4}}) {
     for (Regulariser U : {Regulariser::kIdentity, Regulariser::kC}) {
-      const int N = 12, M = 4;
-      const LocalDataset d = random_dataset(N, M, 7 + static_cast<std::uint64_t>(B), 0.5);
+      const int M = 4;
+      const LocalDataset d = random_dataset(N, M, 7 + static_cast<std::uint64_t>(N / J), 0.5);
       ProblemSpec spec;
       spec.eta = 0.3;
       spec.U = U;
+      const Minibatches mb(N, J);
+      const double w = static_cast<double>(J) / N;
       double want_c = 0.0, want_t = 0.0;
-      for (int j = 0; j < N / B; ++j) {
-        // Dense M x M means of minibatch j.
-        const Eigen::MatrixXd X = rows(d.x, j * B, B, M), D = rows(d.d, j * B, B, M);
+      for (int j = 0; j < J; ++j) {
+        // Dense M x M sample-weighted means of minibatch j.
+        const int first = mb.first(j), B = mb.size(j);
+        const Eigen::MatrixXd X = rows(d.x, first, B, M), D = rows(d.d, first, B, M);
         Eigen::MatrixXd A = Eigen::MatrixXd::Zero(M, M), C = Eigen::MatrixXd::Zero(M, M);
         for (int l = 0; l < B; ++l) {
-          const double xi = d.xi[static_cast<std::size_t>(j * B + l)];
-          A += xi * X.row(l).transpose() * D.row(l) / B;
-          C += X.row(l).transpose() * X.row(l) / B;
+          const double xi = d.xi[static_cast<std::size_t>(first + l)];
+          A += w * xi * X.row(l).transpose() * D.row(l);
+          C += w * X.row(l).transpose() * X.row(l);
         }
         const Eigen::MatrixXd Cp = C.completeOrthogonalDecomposition().pseudoInverse();
         const Eigen::MatrixXd Uj = U == Regulariser::kIdentity ? Eigen::MatrixXd::Identity(M, M) : C;
@@ -81,9 +86,9 @@ TEST(StepRule, CurvatureIsTheLargestMinibatchEigenvalueOfCAndOfTheSchurComplemen
         want_c = std::max(want_c, c);
         want_t = std::max(want_t, s + spec.eta * u);
       }
-      const Curvature got = local_curvature(d, spec, B);
-      EXPECT_NEAR(got.omega, want_c, 1e-10 * want_c) << "B=" << B;
-      EXPECT_NEAR(got.theta, want_t, 1e-9 * want_t) << "B=" << B;
+      const Curvature got = local_curvature(d, spec, J);
+      EXPECT_NEAR(got.omega, want_c, 1e-10 * want_c) << "N=" << N << " J=" << J;
+      EXPECT_NEAR(got.theta, want_t, 1e-9 * want_t) << "N=" << N << " J=" << J;
     }
   }
 }
@@ -93,12 +98,12 @@ TEST(StepRule, TheOmegaEdgeOfIdenticalSamplesIsTwoOverTheirCurvature) {
   // epoch map is stable up to s = 2 / |x|^2 exactly. The bisection returns a stable step just
   // below it (its resolution is 20 octaves / 2^12).
   const LocalDataset d = identical_samples(8, {3.0, 4.0}, {1.0, -1.0}, 1.0);
-  const BlockSteps e = local_step_edges(d, ProblemSpec{}, 2);
+  const BlockSteps e = local_step_edges(d, ProblemSpec{}, 4);
   EXPECT_LE(e.omega * 25.0, 2.0);
   EXPECT_GT(e.omega * 25.0, 2.0 * std::pow(2.0, -20.0 / 4096.0) * 0.999);
   // theta's edge is at least 1 / its curvature (here |d|^2 = |x - 0.5 x'|^2 = 2.5^2 + 4.5^2,
   // plus eta): the rule's lower bound.
-  const Curvature cv = local_curvature(d, ProblemSpec{}, 2);
+  const Curvature cv = local_curvature(d, ProblemSpec{}, 4);
   EXPECT_NEAR(cv.theta, 2.5 * 2.5 + 4.5 * 4.5 + ProblemSpec{}.eta, 1e-9);
   EXPECT_GE(e.theta, 1.0 / cv.theta);
   EXPECT_TRUE(std::isfinite(e.theta));
@@ -109,7 +114,7 @@ TEST(StepRule, EdgesAreStableStepsAndTwiceThemAreNot) {
   // the omega block stays bounded; at twice the edge it grows.
   const LocalDataset d = random_dataset(40, 3, 11, 0.3);
   ProblemSpec spec;
-  const BlockSteps e = local_step_edges(d, spec, 2);
+  const BlockSteps e = local_step_edges(d, spec, 20);
   auto run = [&](double so) {
     std::vector<double> err(6, 0.0), g(6);
     err[3] = err[4] = err[5] = 1.0;
@@ -141,7 +146,7 @@ TEST(StepRule, AutoStepsAreFixedFractionsOfTheNetworksEdgesOverQ) {
   EXPECT_THROW(auto_steps(BlockSteps{0.8, 0.0}, 0.1), InvalidArgument);
 }
 
-TEST(StepRule, AnAllZeroDatasetHasNoEdgeAndAMinibatchThatDoesNotDivideIsRefused) {
+TEST(StepRule, AnAllZeroDatasetHasNoEdgeAndMoreMinibatchesThanSamplesAreRefused) {
   const LocalDataset d = identical_samples(4, {0.0, 0.0}, {0.0, 0.0}, 0.0);
   ProblemSpec spec;
   spec.U = Regulariser::kC;
@@ -149,5 +154,6 @@ TEST(StepRule, AnAllZeroDatasetHasNoEdgeAndAMinibatchThatDoesNotDivideIsRefused)
   EXPECT_EQ(e.omega, kNoEdge);  // finite, so that it can travel in the agreement rounds
   EXPECT_EQ(e.theta, kNoEdge);
   EXPECT_THROW(auto_steps(e, 0.1), InvalidArgument);
-  EXPECT_THROW(local_step_edges(d, spec, 3), InvalidArgument);
+  EXPECT_THROW(local_step_edges(d, spec, 5), InvalidArgument);
+  EXPECT_THROW(local_step_edges(d, spec, 0), InvalidArgument);
 }

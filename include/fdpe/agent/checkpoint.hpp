@@ -19,6 +19,9 @@ struct AgentCheckpoint {
   std::uint64_t fingerprint = 0;  ///< of the configuration (config::canonical_text)
   std::string run_id;
   int agent = -1;
+  /// scenario.kind dataset: problem::log_digest of the agent's log (its data is its file's, not
+  /// the configuration's, so the fingerprint alone cannot tell an edited file); empty otherwise.
+  std::string data_digest;
   bool complete = false;          ///< the end barrier passed: nothing is left to do
   core::RunnerPosition position;  ///< run and algorithm state (RNG streams, epoch, iteration, iterates)
   net::PeerProtocol::State exchange;  ///< own and received vectors of the retention window

@@ -2,6 +2,7 @@
 // FDPE configuration: one YAML file drives both the simulator (fdpe-sim) and the DDS swarm
 // (fdpe-agent, fdpe-datagen, fdpe-swarm). This header holds plain structs with their defaults;
 // the loader is the only code in FDPE that sees YAML. Field reference: docs/config.md.
+#include <algorithm>
 #include <cstdint>
 #include <optional>
 #include <stdexcept>
@@ -11,7 +12,9 @@
 
 #include "fdpe/core/algorithm.hpp"
 #include "fdpe/core/auv_lqr.hpp"
+#include "fdpe/core/features.hpp"
 #include "fdpe/core/finite_mdp.hpp"
+#include "fdpe/core/importance.hpp"
 #include "fdpe/core/problem.hpp"
 #include "fdpe/core/topology.hpp"
 
@@ -39,18 +42,61 @@ struct TopologyConfig {
   std::vector<double> weights;            ///< explicit, optional: one weight per edge (else `rule`)
 };
 
-enum class ScenarioKind { kAuvLqr, kFiniteMdp };
-std::string to_string(ScenarioKind k);  ///< "auv_lqr" | "finite_mdp"
+enum class ScenarioKind { kAuvLqr, kFiniteMdp, kDataset };
+std::string to_string(ScenarioKind k);  ///< "auv_lqr" | "finite_mdp" | "dataset"
+
+/// scenario.dataset (kind: dataset; docs/datasets.md): each agent's logged transitions, read from
+/// a file on its own host. Column names are CSV header names; HDF5 files have the Minari episode
+/// layout, where the probability names are datasets under infos/.
+struct DatasetConfig {
+  /// The file, "{id}" replaced by the agent id (as agent.state_dir); relative to the config's
+  /// folder. Without "{id}" it is a fleet file: every agent reads it and takes the rows whose
+  /// agent_column names it. Not part of the fingerprint: each agent's data enters its checkpoint
+  /// through a digest instead.
+  std::string path;
+  enum class Format { kCsv, kHdf5 };
+  Format format = Format::kCsv;  ///< from `format`, else the extension (.csv; .h5, .hdf5)
+  /// CSV: the column with each row's agent id. Required for a fleet file; optional in a per-agent
+  /// file (each row must then name this agent).
+  std::string agent_column;
+  std::vector<std::string> state, action, next_state;  ///< CSV columns of s, a, s'
+  std::string reward = "reward";
+  std::string terminal;   ///< CSV column (HDF5: terminations); empty = no terminal transitions
+  std::string truncated;  ///< CSV column (HDF5: truncations); empty = none
+  int state_dim = 0;      ///< the state's dimension (CSV: the state columns; HDF5: required)
+  int action_dim = 0;     ///< the action's dimension (CSV: the action columns; HDF5: required)
+  /// Where the importance weights xi = pi(a|s) / mu(a|s) come from: behaviour_prob and
+  /// target_prob columns (or behaviour_prob and target_policy), a log_ratio column, a xi column,
+  /// or none (on_policy: xi = 1).
+  core::WeightSource weights = core::WeightSource::kProbabilities;
+  std::string behaviour_prob = "behaviour_prob";
+  std::string target_prob = "target_prob";
+  std::string log_ratio = "log_ratio";
+  std::string xi = "xi";
+  /// Discrete actions: mu and pi are probabilities (> 1 is refused). Continuous: densities.
+  bool discrete_actions = true;
+  /// The target policy pi, instead of a target_prob column (weights: probabilities).
+  core::TargetPolicy target_policy;
+  std::vector<std::string> x, x_next;  ///< CSV columns of x and x' (features.kind: columns)
+  double gamma = 0.0;                  ///< the discount, in (0, 1); required
+  core::FeatureSpec features;          ///< scenario.features (state_dim set from the data's)
+};
 
 struct ScenarioConfig {
   ScenarioKind kind = ScenarioKind::kAuvLqr;
   core::AuvParams auv;                    ///< auv_lqr; `samples` holds N for every kind (samples())
   core::FiniteMdpParams mdp;              ///< finite_mdp; its `samples` is ignored: problem::build_model uses samples()
+  DatasetConfig dataset;                  ///< dataset
   core::ImportanceMode importance = core::ImportanceMode::kOnPolicy;
   double ess_warn_fraction = 0.1;         ///< warn when ESS < fraction * N (exact mode), in (0, 1]
-  int samples() const { return auv.samples; }  ///< N, transitions per agent
-  double gamma() const { return kind == ScenarioKind::kAuvLqr ? auv.gamma : mdp.gamma; }
-  /// The feature dimension M: 3 for auv_lqr, scenario.mdp.features for finite_mdp.
+  /// N, transitions per agent: auv_lqr and finite_mdp (every agent the same); 0 for dataset,
+  /// where each agent's N is that of its file.
+  int samples() const { return kind == ScenarioKind::kDataset ? 0 : auv.samples; }
+  double gamma() const {
+    return kind == ScenarioKind::kAuvLqr ? auv.gamma : kind == ScenarioKind::kFiniteMdp ? mdp.gamma : dataset.gamma;
+  }
+  /// The feature dimension M: 3 for auv_lqr, scenario.mdp.features for finite_mdp, that of
+  /// scenario.features for dataset.
   int features() const;
 };
 
@@ -66,7 +112,11 @@ struct RunConfig {
 
 struct AlgorithmConfig {
   std::int64_t epochs = 2000;             ///< >= 1
-  int minibatch = 2;                      ///< B >= 1, must divide scenario.samples
+  int minibatch = 2;                      ///< B >= 1, must divide scenario.samples (not for dataset)
+  /// J, the minibatches of an epoch (dataset only, required there: the agents' N differ, and an
+  /// epoch is J rounds of the whole network); each agent splits its N_k transitions into J
+  /// minibatches of floor(N_k/J) or floor(N_k/J) + 1 (core::Minibatches).
+  int iterations = 0;
   double eta = 1e-4;                      ///< > 0
   core::Regulariser U = core::Regulariser::kIdentity;
   std::vector<double> theta_prior;        ///< empty = zeros; else M entries (M=3 for auv_lqr)
@@ -158,6 +208,11 @@ struct Config {
 
   /// q_k for every agent: algorithm.q or 1/K.
   double q() const { return algorithm.q ? *algorithm.q : 1.0 / swarm.agents; }
+  /// J, the rounds of an epoch: algorithm.iterations for dataset, else samples / minibatch.
+  int iterations_per_epoch() const {
+    return scenario.kind == ScenarioKind::kDataset ? algorithm.iterations
+                                                   : scenario.samples() / std::max(1, algorithm.minibatch);
+  }
   /// theta_prior as a vector of M entries (zeros when not given).
   Eigen::VectorXd theta_prior(int M) const;
 };
@@ -165,7 +220,7 @@ struct Config {
 /// Sizes a config may have, checked when it loads (file:line), because the DDS wire types bound
 /// them (idl/fdpe.idl; src/dds checks these against its own bounds at compile time).
 inline constexpr int kMaxAgents = 1024;              ///< instances of the keyed status/trajectory topics
-inline constexpr int kMaxSamples = 100000;           ///< a trajectory holds <= 200000 states, 2 per transition
+inline constexpr int kMaxSamples = 100000;           ///< a trajectory holds <= 200000 states, 2 per transition (not for dataset: the file is local)
 inline constexpr std::size_t kMaxRunIdLength = 64;   ///< string<64> run_id
 inline constexpr int kMaxFeatures = core::kMaxMdpFeatures;  ///< M: a combine vector holds 2M <= 1024 values
 
@@ -196,6 +251,10 @@ void check_dds_files(const Config& cfg);
 std::string canonical_text(const Config& cfg);
 /// agent.state_dir for agent `id`, with "{id}" replaced and the default applied.
 std::string state_dir_of(const Config& cfg, int id);
+/// scenario.dataset.path for agent `id`, with "{id}" replaced (a fleet file's path as it is).
+std::string dataset_path_of(const Config& cfg, int id);
+/// True when scenario.dataset.path has no "{id}": one file holds every agent's rows.
+bool dataset_is_fleet_file(const Config& cfg);
 /// The built-in default (config/auv-default.yaml as embedded at build time).
 Config default_config();
 /// The embedded text of the default config.

@@ -38,7 +38,10 @@ enum class InitialPoint { kZeros, kRandom };
 struct AlgorithmParams {
   AlgorithmKind kind = AlgorithmKind::kFastDiffusion;
   StepSchedule steps;
-  int minibatch = 2;          ///< B; must divide N
+  int minibatch = 2;          ///< B; must divide N (used when iterations is 0)
+  /// J, the minibatches per epoch, the same for every agent; 0 = N / minibatch. With J given the
+  /// agent's N samples split into J minibatches of floor(N/J) or floor(N/J) + 1 (core::Minibatches).
+  int iterations = 0;
   double q = 0.0;             ///< q_k, the agent's step scaling (default 1/K, chosen by the caller)
   InitialPoint init = InitialPoint::kZeros;
   double init_scale = 1.0;    ///< std of the random initial point
@@ -111,8 +114,12 @@ class AgentAlgorithm {
   /// (call order, neighbour count) and ends with advance.
   void begin_local();
   void begin_combine(const std::vector<const double*>& nbr) const;
-  /// The first sample of this iteration's minibatch, sigma(i) * B.
-  int first_sample() const { return static_cast<int>(perm_[static_cast<std::size_t>(iteration_)]) * B_; }
+  /// The first sample and the size of this iteration's minibatch sigma(i) (core::Minibatches).
+  int first_sample() const {
+    const int j = static_cast<int>(perm_[static_cast<std::size_t>(iteration_)]);
+    return j * B_ + (j < extra_ ? j : extra_);
+  }
+  int batch_size() const { return B_ + (static_cast<int>(perm_[static_cast<std::size_t>(iteration_)]) < extra_ ? 1 : 0); }
   /// out = sum_i w_i * vec_i over ids in ascending order; own vector is `own`.
   template <int FM>
   void weighted_sum(const double* own, const std::vector<const double*>& nbr, double* out);
@@ -126,14 +133,15 @@ class AgentAlgorithm {
   int M_;
   int N_;
   int J_;
-  int B_;
+  int B_;          ///< floor(N / J): every minibatch's size, or the smaller of the two
+  int extra_ = 0;  ///< N mod J: the first extra_ minibatches hold B_ + 1 samples
   std::shared_ptr<const LocalDataset> data_;
   ProblemSpec spec_;
   AlgorithmParams params_;
   CombineWeights weights_;
   std::vector<int> neighbours_;
   std::size_t self_pos_ = 0;  ///< index of the agent itself in weights_.ids
-  double inv_B_ = 0.0, inv_N_ = 0.0;
+  double inv_B_ = 0.0, inv_N_ = 0.0;  ///< 1 / (N / J) (the samples' weight in a minibatch) and 1 / N
   Rng perm_rng_;
   std::vector<std::uint32_t> perm_;
   std::int64_t epoch_ = 0;
@@ -197,7 +205,8 @@ class Alg2 final : public AgentAlgorithm {
 bool uses_exact_diffusion(AlgorithmKind k);
 
 /// Builds agent k's algorithm for the network (graph, L): derives its CombineWeights with the
-/// transform the kind needs. Throws InvalidArgument when B does not divide N.
+/// transform the kind needs. Throws InvalidArgument when params.iterations is 0 and B does not
+/// divide N, or when N < params.iterations.
 std::unique_ptr<AgentAlgorithm> make_agent_algorithm(int agent, std::shared_ptr<const LocalDataset> data,
                                                      const ProblemSpec& spec, const AlgorithmParams& params,
                                                      const Graph& graph, const Eigen::MatrixXd& L,

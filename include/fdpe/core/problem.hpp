@@ -55,6 +55,24 @@ struct LocalDataset {
   void finalize();
 };
 
+/// How an agent's N samples split into the J minibatches of an epoch. J is the same for every
+/// agent (an epoch is J rounds of the network), N need not be: the first N mod J minibatches hold
+/// floor(N/J) + 1 samples, the others floor(N/J), in sample order. Every sample of a minibatch
+/// weighs 1 / mean_size() = J / N in its gradient estimate (sample-weighted), so that the J
+/// estimates of an epoch sum to J times the agent's mean, whatever the sizes. When J divides N
+/// this is the paper's fixed B = N / J, bit for bit (1 / mean_size() is then 1 / B exactly).
+struct Minibatches {
+  int N = 0, J = 0;
+  int base = 0;   ///< floor(N / J)
+  int extra = 0;  ///< N mod J: the minibatches with one sample more
+  Minibatches() = default;
+  /// REQUIRES 1 <= J <= N; throws InvalidArgument otherwise.
+  Minibatches(int N, int J);
+  int first(int j) const { return j * base + (j < extra ? j : extra); }
+  int size(int j) const { return base + (j < extra ? 1 : 0); }
+  double mean_size() const { return static_cast<double>(N) / static_cast<double>(J); }
+};
+
 enum class Regulariser { kIdentity, kC };  ///< U = I or U = C
 Regulariser parse_regulariser(const std::string& s);  ///< "identity" | "C"
 

@@ -11,7 +11,8 @@
 namespace fdpe::core {
 
 /// The largest curvature of one agent's minibatches, per block of psi = [theta; omega]. With
-/// minibatch j's means A_j, C_j, U_j (fixed minibatches: samples jB .. jB+B-1):
+/// minibatch j's sample-weighted means A_j, C_j, U_j (the J fixed minibatches of
+/// core::Minibatches, each sample weighing J / N as in the algorithms):
 ///   omega = max_j lambda_max(C_j)                        the omega block's own curvature
 ///   theta = max_j lambda_max(A_j^T C_j^+ A_j) + eta lambda_max(U_j)  theta's, once omega has followed
 /// omega's exactly and theta's Schur part exactly, in the minibatch's B x B sample space; with
@@ -21,7 +22,7 @@ struct Curvature {
   double theta = 0.0;
   double omega = 0.0;
 };
-Curvature local_curvature(const LocalDataset& data, const ProblemSpec& spec, int minibatch);
+Curvature local_curvature(const LocalDataset& data, const ProblemSpec& spec, int iterations);
 
 /// Effective per-iteration steps s = q * mu, per block.
 struct BlockSteps {
@@ -38,10 +39,11 @@ struct BlockSteps {
 /// found by bisection in log scale (kEdgeBisections halvings of [2^-10, 2^10] / curvature), the
 /// radius by kEdgePowerIterations power iterations from a fixed start, with only +, *, / and
 /// sqrt (correctly rounded in IEEE arithmetic, no libm transcendental); the bracket comes from
-/// Eigen's symmetric eigensolver on B x B matrices. Deterministic. REQUIRES minibatch divides data.size().
+/// Eigen's symmetric eigensolver on B x B matrices. Deterministic. `iterations` is J, the
+/// minibatches per epoch; throws InvalidArgument unless 1 <= J <= data.size().
 /// A block with zero curvature (no data moves it) has the edge kNoEdge.
 inline constexpr double kNoEdge = std::numeric_limits<double>::max();
-BlockSteps local_step_edges(const LocalDataset& data, const ProblemSpec& spec, int minibatch);
+BlockSteps local_step_edges(const LocalDataset& data, const ProblemSpec& spec, int iterations);
 
 /// Entry-wise minimum: what the network agrees on.
 BlockSteps min(const BlockSteps& a, const BlockSteps& b);

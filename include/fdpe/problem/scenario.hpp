@@ -4,6 +4,7 @@
 // The simulator, the data generator, the agents and the report all use these (none of them
 // needs the simulator to know what problem it runs), so they agree bit for bit.
 #include <Eigen/Dense>
+#include <cmath>
 #include <memory>
 #include <optional>
 #include <string>
@@ -13,6 +14,7 @@
 #include "fdpe/core/algorithm.hpp"
 #include "fdpe/core/auv_lqr.hpp"
 #include "fdpe/core/finite_mdp.hpp"
+#include "fdpe/core/logged.hpp"
 #include "fdpe/core/runner.hpp"
 #include "fdpe/core/problem.hpp"
 #include "fdpe/core/step_rule.hpp"
@@ -36,6 +38,7 @@ struct Model {
   config::ScenarioKind kind = config::ScenarioKind::kAuvLqr;
   core::LqrSolution lqr;                       ///< auv_lqr only
   std::shared_ptr<const core::FiniteMdp> mdp;  ///< finite_mdp only
+  int dataset_features = 0;                    ///< dataset only: M of scenario.features
   int features() const;                        ///< M
 };
 Model build_model(const config::Config& cfg);
@@ -49,6 +52,26 @@ struct AgentData {
   core::ImportanceDiagnostics importance;
 };
 AgentData build_agent_data(const config::Config& cfg, const Model& model, const core::RawDataset& raw);
+
+/// scenario.kind dataset: what an agent's log was (problem::load_agent_log).
+struct LogInfo {
+  std::string file;
+  std::string digest;        ///< problem::log_digest
+  core::LogSummary summary;  ///< transitions, terminal, truncated, zero weights
+  std::size_t episodes = 0;  ///< HDF5
+};
+/// scenario.kind dataset: agent `id`'s data from its own file (features and weights computed
+/// here), and what the file was. Throws problem::DatasetError (one line: file, row, column).
+AgentData load_agent_data(const config::Config& cfg, int id, LogInfo* info = nullptr);
+
+/// How well posed the network's problem is: the eigenvalues of its C, the singular values of its
+/// A, and the condition number of the matrix H = A^T C^-1 A + eta U that theta_emp solves with.
+struct NetworkConditioning {
+  core::Conditioning estimates;  ///< of the network's A and C
+  double min_eig_H = 0.0, max_eig_H = 0.0;
+  double condition_number() const { return min_eig_H > 0 ? max_eig_H / min_eig_H : INFINITY; }
+};
+NetworkConditioning network_conditioning(const core::Estimates& est, double eta);
 
 /// finite_mdp: how one agent's own empirical problem compares with the network's.
 struct LoneAgent {
@@ -72,14 +95,19 @@ struct Scenario {
   core::SaddlePoint empirical;  ///< theta_emp, omega_emp (eq. 36)
   Eigen::VectorXd theta_o;      ///< true value parameters (AUV: [W11, W22, 2 W12]; MDP: eq. 11 under D^M)
   std::optional<core::MdpSolution> mdp;  ///< finite_mdp: v_pi, D^M and the expected A, b, C
-  std::vector<LoneAgent> lone;  ///< finite_mdp: each agent's own problem (empty for auv_lqr)
-  int minibatch = 1;    ///< B
+  std::vector<LoneAgent> lone;  ///< finite_mdp and dataset: each agent's own problem (empty for auv_lqr)
+  std::vector<LogInfo> logs;    ///< dataset: each agent's file
+  NetworkConditioning conditioning;  ///< of the network's problem
+  int iterations = 1;   ///< J, the minibatches of an epoch (config::Config::iterations_per_epoch)
   /// When a run has auto steps: each agent's core::local_step_edges (its agreement vector), and
   /// their minimum, the network's edges (what the agreement rounds arrive at, bit for bit).
   std::vector<core::BlockSteps> agent_step_edges;
   std::optional<core::BlockSteps> step_edges;
   int K() const { return net.graph.num_agents; }
-  int J() const;                ///< N / B
+  int J() const { return iterations; }
+  /// The references the data allows: theta_o is empty for dataset (no model; the logs' true
+  /// value is unknown), theta_emp is the network's empirical saddle point.
+  bool has_theta_o() const { return theta_o.size() > 0; }
 };
 Scenario build_scenario(const config::Config& cfg);
 

@@ -7,6 +7,7 @@
 // signal number for a child that a signal terminated (what a shell reports as $?).
 #include <sys/types.h>
 
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -75,6 +76,15 @@ class Subprocess {
   /// one line: "cannot start <argv0>: <strerror>", or "cannot start <argv0>: <path>: <strerror>"
   /// for a redirection. No child is left behind on any error.
   static Subprocess spawn(const SpawnOptions& opts);
+
+  /// Runs fn in a forked child of this process (no exec), for work that must not be able to take
+  /// the caller down: a library that may crash on hostile input. The child starts with the signal
+  /// set-up of SpawnOptions::reset_signals, runs fn and exits with its return value (1 when it
+  /// throws; it never returns into the caller's code). `name` names it in messages.
+  /// REQUIRES: the child needs nothing another thread holds (locks, half-written state): only
+  /// what fn touches itself. glibc's malloc is safe to use in it.
+  /// Throws std::system_error when fork fails.
+  static Subprocess fork_call(const std::string& name, const std::function<int()>& fn);
 
   ~Subprocess();  ///< kill_on_destroy and still running: SIGKILL, then reap. Never throws.
   Subprocess(Subprocess&& other) noexcept;
