@@ -1,6 +1,8 @@
 #include "agent_app.hpp"
 
 #include <algorithm>
+#include <chrono>
+#include <optional>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -21,6 +23,7 @@
 #include "fdpe/runtime/notify.hpp"
 #include "fdpe/runtime/teardown.hpp"
 #include "fdpe/security/security.hpp"
+#include "fdpe/problem/dataset.hpp"
 #include "fdpe/problem/scenario.hpp"
 
 namespace fdpe::services {
@@ -241,6 +244,38 @@ int AgentApp::run() {
   }
   runtime::log_info("agent_start", start);
 
+  // ---- logged data (scenario.kind dataset): the agent's own file, read before DDS starts -------
+  // (an HDF5 file is read in a forked child, which is safest before Fast DDS's threads exist).
+  std::optional<problem::AgentData> logged;
+  std::string data_digest;
+  if (cfg_.scenario.kind == config::ScenarioKind::kDataset) {
+    const auto t0 = std::chrono::steady_clock::now();
+    problem::LogInfo info;
+    logged = problem::load_agent_data(cfg_, id, &info);
+    data_digest = info.digest;
+    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    runtime::log_info("data_loaded", {{"source", "file"},
+                                      {"file", info.file},
+                                      {"samples", logged->data->size()},
+                                      {"episodes", info.episodes},
+                                      {"terminal", info.summary.terminal},
+                                      {"truncated", info.summary.truncated},
+                                      {"zero_weight", info.summary.zero_weight},
+                                      {"effective_sample_size", logged->importance.effective_sample_size},
+                                      {"digest", info.digest},
+                                      {"seconds", secs}});
+    if (logged->data->size() < J)
+      throw problem::DatasetError(info.file + ": has " + std::to_string(logged->data->size()) +
+                                  " transitions, fewer than the " + std::to_string(J) +
+                                  " minibatches of an epoch (algorithm.iterations): every minibatch needs one");
+    // The checkpoint's data must be this file's: an edited log does not resume the old session.
+    if (checkpoint_ && checkpoint_->data_digest != data_digest)
+      throw config::ConfigError(state_->dir().string() + " holds a checkpoint of other data: " + info.file +
+                                " now digests to " + data_digest.substr(0, 16) + "..., the checkpoint's data to " +
+                                (checkpoint_->data_digest.empty() ? std::string("(none)") : checkpoint_->data_digest.substr(0, 16) + "...") +
+                                " (the file changed): refusing to resume; --fresh discards the checkpoint and starts over");
+  }
+
   report::AgentResults results;
   results.agent = id;
   results.run_id = cfg_.swarm.run_id;
@@ -301,10 +336,12 @@ int AgentApp::run() {
     runtime::notify::status(status_line(st, runs, r != nullptr));
   };
 
-  // ---- data: its own copy, else from the data generator (then kept) ----------------------------
+  // ---- data: its log, or its own copy, else from the data generator (then kept) ------------------
   std::string copy_problem;
   std::optional<core::RawDataset> raw;
-  if (auto copy = state_->load_data(&copy_problem)) {
+  if (logged) {
+    // read above, before DDS
+  } else if (auto copy = state_->load_data(&copy_problem)) {
     if (copy->fingerprint == fingerprint_ && copy->run_id == cfg_.swarm.run_id && copy->data.agent == id) {
       raw = std::move(copy->data);
       runtime::log_info("data_loaded", {{"source", "state_dir"}, {"samples", raw->size()}});
@@ -313,7 +350,7 @@ int AgentApp::run() {
     }
   }
   if (!copy_problem.empty()) runtime::log_warn("data_copy_unusable", {{"detail", copy_problem}, {"action", "waiting for fdpe-datagen"}});
-  if (!raw) {
+  if (!raw && !logged) {
     say("waiting_data", nullptr);
     {
       dds::TrajectorySubscriber trajectories(participant, dcfg, cfg_.swarm.run_id, id);
@@ -333,7 +370,8 @@ int AgentApp::run() {
     raw = std::move(copy.data);
     runtime::log_info("data_received", {{"samples", raw->size()}, {"behaviour", raw->behaviour}, {"kept_in", state_->dir().string()}});
   }
-  const problem::AgentData data = problem::build_agent_data(cfg_, model, *raw);
+  const problem::AgentData data = logged ? std::move(*logged) : problem::build_agent_data(cfg_, model, *raw);
+  logged.reset();
   raw.reset();  // converted (and kept on disk): the run needs only the features
   // The load's buffers (the DDS sample, its decoding, the copy's encoding) are free now; give
   // them back rather than keep them resident for the whole run (docs/benchmarks.md, "Memory").
@@ -384,6 +422,7 @@ int AgentApp::run() {
     c.fingerprint = fingerprint_;
     c.run_id = cfg_.swarm.run_id;
     c.agent = id;
+    c.data_digest = data_digest;
     c.position = r.position();
     c.exchange = exchange.save();
     c.runs = recorder.summary(&c.recorded);
@@ -417,6 +456,7 @@ int AgentApp::run() {
     done.fingerprint = fingerprint_;
     done.run_id = cfg_.swarm.run_id;
     done.agent = id;
+    done.data_digest = data_digest;
     done.complete = true;
     done.position = runner.position();
     done.runs = recorder.summary(&done.recorded);

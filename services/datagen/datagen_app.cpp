@@ -31,6 +31,11 @@ bool confirmed(const dds::AgentStatus& s) {
 }  // namespace
 
 DatagenApp::DatagenApp(config::Config cfg, DatagenOptions opts) : cfg_(std::move(cfg)), opts_(std::move(opts)) {
+  // Logged data stays on the robot that logged it: each agent reads its own file, and no process
+  // gathers them to serve over the network (docs/datasets.md).
+  if (cfg_.scenario.kind == config::ScenarioKind::kDataset)
+    throw config::ConfigError(cfg_.source + ": scenario.kind dataset needs no fdpe-datagen: each fdpe-agent reads its own "
+                              "log (scenario.dataset.path) on its own host; start the agents alone");
   if (!opts_.results_dir.empty()) cfg_.output.dir = opts_.results_dir;
   config::check_dds_files(cfg_);
 }

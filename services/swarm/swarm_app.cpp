@@ -30,6 +30,7 @@
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/subprocess.hpp"
 #include "fdpe/security/security.hpp"
+#include "fdpe/problem/dataset.hpp"
 #include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 
@@ -288,7 +289,8 @@ ResultsCheck gather_and_report(const config::Config& cfg, const problem::Scenari
   }
 
   config::Config report_cfg = cfg;
-  report_cfg.output.export_dataset = false;  // fdpe-datagen already wrote dataset/
+  // fdpe-datagen already wrote dataset/; logged data (dataset) is the agents' own files.
+  report_cfg.output.export_dataset = false;
   // The scenario gives summary.json its finite_mdp block, as fdpe-sim's; no dataset export.
   report::ReportContext ctx = report::make_report_context(report_cfg, sc);
   ctx.extra = extra;
@@ -354,7 +356,10 @@ int SwarmApp::run() {
   const fs::path out = cfg_.output.dir;
   const fs::path logs = out / "logs";
   const std::string agent_bin = find_binary(opts_.agent_bin, "fdpe-agent", "agent");  // before touching `out`
-  const std::string datagen_bin = find_binary(opts_.datagen_bin, "fdpe-datagen", "datagen");
+  // Logged data (scenario.kind dataset): every agent reads its own file; there is no generator.
+  const bool has_datagen = cfg_.scenario.kind != config::ScenarioKind::kDataset;
+  const std::size_t first_agent = has_datagen ? 1 : 0;  // children[first_agent + k] is agent k
+  const std::string datagen_bin = has_datagen ? find_binary(opts_.datagen_bin, "fdpe-datagen", "datagen") : std::string();
   fs::create_directories(logs);
   // The launcher's own lines (kills, restarts, failures) beside the agents' logs, so that the
   // logs folder tells the whole story (fdpe-monitor reads it).
@@ -389,7 +394,7 @@ int SwarmApp::run() {
 
   std::vector<Child> children;
   std::vector<std::string> common = {"--config", opts_.config_path, "--out", out.string()};
-  {
+  if (has_datagen) {
     Child c;
     c.name = "fdpe-datagen";
     if (lab) c.host = lab->station();
@@ -502,8 +507,8 @@ int SwarmApp::run() {
                                       {"agents_per_host", opts_.hosts > 0 ? (K + opts_.hosts - 1) / opts_.hosts : K},
                                       {"discovery_servers_run_here", servers.size()},
                                       {"chaos_kills", opts_.chaos_kills}});
-  std::printf("fdpe-swarm: started fdpe-datagen and %d agents on DDS domain %d (logs in %s/)\n", K, cfg_.dds.domain,
-              logs.c_str());
+  std::printf("fdpe-swarm: started %s%d agents on DDS domain %d (logs in %s/)\n", has_datagen ? "fdpe-datagen and " : "", K,
+              cfg_.dds.domain, logs.c_str());
   std::fflush(stdout);
 
   // On the station when there are hosts: the participant's sockets and threads are made there.
@@ -552,7 +557,7 @@ int SwarmApp::run() {
     const auto& m = statuses.latest();
     int n = 0;
     for (int k = 0; k < K; ++k) {
-      const Child& a = children[static_cast<std::size_t>(k) + 1];
+      const Child& a = children[first_agent + static_cast<std::size_t>(k)];
       const auto it = m.find(k);
       n += (!a.running && a.code == 0) || (it != m.end() && has_data(it->second.state));
     }
@@ -664,7 +669,7 @@ int SwarmApp::run() {
       // host, issue 11) after it had delivered: if every agent has its data, nothing is missing,
       // and a restart would only wait for confirmations again. Their statuses may trail the
       // generator's own view by a moment: then decided below, within kDatagenGraceS.
-      if (&c == &children.front() && (!restartable || agents_with_data() == K)) {
+      if (has_datagen && &c == &children.front() && (!restartable || agents_with_data() == K)) {
         datagen_failed_at = now;
         continue;
       }
@@ -709,7 +714,7 @@ int SwarmApp::run() {
         if (it != last_progress.end() && p == it->second.first + 1) epoch_s[k] = seconds_between(it->second.second, now);
         last_progress[k] = {p, now};
       }
-      Child& c = children[static_cast<std::size_t>(k) + 1];
+      Child& c = children[first_agent + static_cast<std::size_t>(k)];
       c.incarnation = s.incarnation;
       if (c.died_at && c.running && s.incarnation != c.dead_incarnation && p > c.progress_at_death &&
           s.state != "waiting_data") {
@@ -724,7 +729,7 @@ int SwarmApp::run() {
     }
     if (escalate_at == kNever && next_kill < plan.kills.size() && waiting_recovery < 0) {
       const auto& kill = plan.kills[next_kill];
-      Child& victim = children[static_cast<std::size_t>(kill.agent) + 1];
+      Child& victim = children[first_agent + static_cast<std::size_t>(kill.agent)];
       const auto it = last_progress.find(kill.agent);
       if (kill_at == kNever && victim.running && it != last_progress.end() && it->second.first >= kill.at_progress &&
           it->second.first < total_progress) {
@@ -801,7 +806,7 @@ int SwarmApp::run() {
   bool child_failed = false;  // a failure of its own, not a stop the launcher asked for
   for (const auto& c : children)
     if (c.code != 0 && !(c.server && servers_stopped)) {
-      if (&c == &children.front() && datagen_exit_ignored) {
+      if (has_datagen && &c == &children.front() && datagen_exit_ignored) {
         std::printf("  %s exited %d after every agent had its data (ignored); last log line: %s\n", c.name.c_str(), c.code,
                     last_line(c.log).c_str());
         continue;
@@ -830,7 +835,7 @@ int SwarmApp::run() {
     if (c.agent >= 0) extra["seconds_lost"][c.name] = c.lost_s;
   }
   char title[160];
-  std::snprintf(title, sizeof title, "FDPE swarm: %d agent processes + fdpe-datagen", K);
+  std::snprintf(title, sizeof title, "FDPE swarm: %d agent processes%s", K, has_datagen ? " + fdpe-datagen" : " (each reading its own log)");
   const ResultsCheck checked =
       gather_and_report(cfg_, sc, out, opts_.compare_with_simulator, all_ok, extra, title, /*strict=*/false);
   all_ok = all_ok && checked.all_read;
@@ -862,12 +867,25 @@ int SwarmApp::run() {
 }
 
 int check_results(const config::Config& cfg, const std::string& results_dir) {
-  const problem::Scenario sc = problem::build_scenario(cfg);
+  // Logged data lives on the robots: where this host cannot read every agent's file, there is no
+  // reference (theta_emp) and no simulation to compare with, and the report says so.
+  std::optional<problem::Scenario> with_data;
+  std::string no_reference;
+  try {
+    with_data = problem::build_scenario(cfg);
+  } catch (const problem::DatasetError& e) {
+    if (cfg.scenario.kind != config::ScenarioKind::kDataset) throw;
+    no_reference = e.what();
+    runtime::log_warn("no_reference", {{"reason", no_reference}, {"consequence", "no theta_emp, no bit check against fdpe-sim"}});
+    std::printf("  no reference: this host cannot read every agent's log (%s)\n", no_reference.c_str());
+  }
+  const problem::Scenario sc = with_data ? std::move(*with_data) : problem::network_only(cfg);
   nlohmann::json extra;
   extra["launcher"] = "fdpe-swarm check";
+  if (!no_reference.empty()) extra["no_reference"] = no_reference;
   char title[200];
   std::snprintf(title, sizeof title, "FDPE swarm results in %s: %d agents", results_dir.c_str(), cfg.swarm.agents);
-  const ResultsCheck c = gather_and_report(cfg, sc, results_dir, true, true, extra, title, /*strict=*/true);
+  const ResultsCheck c = gather_and_report(cfg, sc, results_dir, no_reference.empty(), true, extra, title, /*strict=*/true);
   std::printf("Report in %s/ (summary.json, final_theta.csv, curves/%s)\n", results_dir.c_str(),
               c.plot_error.empty() && cfg.output.plot ? ", figure1.png" : "");
   std::fflush(stdout);

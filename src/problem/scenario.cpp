@@ -229,6 +229,16 @@ AgentData build_agent_data(const config::Config& cfg, const Model& model, const 
   return a;
 }
 
+Scenario network_only(const config::Config& cfg) {
+  Scenario sc;
+  sc.net = build_network(cfg);
+  sc.model = build_model(cfg);
+  sc.problem = problem_spec(cfg, sc.model.features());
+  sc.iterations = cfg.iterations_per_epoch();
+  sc.tau.assign(static_cast<std::size_t>(cfg.swarm.agents), cfg.q() * sc.iterations);
+  return sc;
+}
+
 Scenario build_scenario(const config::Config& cfg) {
   Scenario sc;
   sc.net = build_network(cfg);

@@ -343,7 +343,7 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<problem:
   j["runs"] = std::move(rs);
   j["lqr"] = ctx.lqr ? lqr_json(*ctx.lqr) : json(nullptr);
   if (ctx.scenario != nullptr && ctx.scenario->mdp) j["finite_mdp"] = finite_mdp_json(*ctx.scenario);
-  if (ctx.scenario != nullptr) j["problem"] = conditioning_json(ctx.scenario->conditioning);
+  if (ctx.scenario != nullptr && !ctx.scenario->agents.empty()) j["problem"] = conditioning_json(ctx.scenario->conditioning);
   if (ctx.scenario != nullptr && logged) j["dataset"] = dataset_json(cfg, *ctx.scenario);
   j["importance"] = importance_json(cfg, ctx.importance);
   if (!ctx.extra.is_null()) j["extra"] = ctx.extra;

@@ -110,6 +110,9 @@ struct Scenario {
   bool has_theta_o() const { return theta_o.size() > 0; }
 };
 Scenario build_scenario(const config::Config& cfg);
+/// The parts of a Scenario the configuration alone gives (network, model, problem constants, J),
+/// without any agent's data: for reports on a host that cannot read the agents' logs.
+Scenario network_only(const config::Config& cfg);
 
 /// The problem constants (eta, U, theta_prior) for feature dimension M.
 core::ProblemSpec problem_spec(const config::Config& cfg, int M);
