@@ -12,9 +12,10 @@ namespace fdpe::core {
 
 namespace {
 
+/// A value in a message: ten digits tell a user which value it is.
 std::string show(double v) {
   char buf[40];
-  std::snprintf(buf, sizeof buf, "%.17g", v);
+  std::snprintf(buf, sizeof buf, "%.10g", v);
   return buf;
 }
 
