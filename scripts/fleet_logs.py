@@ -40,7 +40,8 @@ The MDP: a slippery corridor
   corridor is cut into R regions of (nearly) equal length (``--regions``, default R = K):
   region j holds the states floor(j S / R) .. floor((j+1) S / R) - 1. Robot k starts every
   episode at a state drawn uniformly from region k mod R, so each robot sees mostly its own
-  part of the corridor, and no robot alone sees all of it when episodes are short.
+  part of the corridor: with short episodes no robot alone visits every state (with the
+  defaults each robot visits 10 to 16 of the 20), while the fleet together does.
 * Behaviour policies. Robot k acts with its own policy mu_k: mu_k(right | s) is drawn once per
   state, uniformly in [0.15, 0.85], and mu_k(left | s) = 1 - mu_k(right | s). Each logged step
   records behaviour_prob = mu_k(a_t | s_t), the probability of the action actually taken.
@@ -94,11 +95,14 @@ robot-<k>.h5   (``--format hdf5`` or ``both``): robot k's log in the Minari epis
         attributes id (int64, the episode number) and total_steps (int64, T), as Minari writes.
     The bool datasets are numpy bool arrays, which h5py stores as an HDF5 enum over int8
     (FALSE = 0, TRUE = 1); FDPE also accepts integers there. The root also has the attributes
-    total_episodes and total_steps (int64; informative, FDPE does not read them). Datasets are
-    stored contiguous (Minari's are chunked; a reader sees no difference).
+    total_episodes and total_steps (int64; informative, FDPE does not read them). Links and
+    attributes are tracked in creation order (as Minari's track_order=True; h5py still lists
+    episode_10 before episode_2), datasets are stored contiguous (Minari's are chunked; a reader
+    sees no difference), and no object timestamps are stored, so the bytes depend only on the
+    options.
 
-robot-<k>.csv  (``--format csv`` or ``both``): the same steps, one row per step, in episode
-    order, with the header
+robot-<k>.csv  (``--format csv`` or ``both``): the same steps (with ``both``, exactly those of
+    robot-<k>.h5), one row per step, in episode order, with the header
         agent,state,action,reward,next_state,terminal,truncated,behaviour_prob
     agent is k; state, action and next_state are integers (next_state is S or S+1 on a terminal
     row); terminal and truncated are 0/1; reward and behaviour_prob are written with Python's
@@ -108,7 +112,8 @@ robot-<k>.csv  (``--format csv`` or ``both``): the same steps, one row per step,
 fleet.yaml     an FDPE config for these logs: scenario.kind dataset, one_hot features over S
     states, path robot-{id}.h5 (FDPE replaces {id} by the agent id, and reads the path relative
     to the config's folder), the target policy as a tabular S x 2 table [pi(left|s), pi(right|s)]
-    (written with repr(), so it reads back exactly), gamma, and a fast_diffusion run. With
+    (written with repr(), so it reads back exactly), gamma, a random geometric network and a
+    fast_diffusion run (each agent alone too: output.alone). With
     ``--format csv`` it reads robot-{id}.csv and names the CSV columns; with ``--format both``,
     fleet.yaml reads the HDF5 files and fleet-csv.yaml the CSV files.
 
@@ -123,9 +128,11 @@ After writing, one line per robot: its transitions, episodes, terminated (crash,
 truncated episodes.
 
 --self-check generates fleets in a temporary folder and checks (PASS/FAIL lines, exit status 1
-on any failure): (a) each robot's visit frequencies, read back from its CSV, against d_k;
-(b) a tabular off-policy LSTD estimate of v_pi from the pooled CSV logs against v_pi, both
-within 5 standard errors; (c) the HDF5 files read back with h5py with the shapes, dtypes and
+on any failure): (a) each robot's visit frequencies, read back from its CSV, against d_k
+(per state; the states expected fewer than 200 visits pooled into one bin), with standard
+errors from the independent episodes; (b) a tabular off-policy LSTD estimate of v_pi
+(importance weights pi/mu, no bootstrap on terminal steps) from the pooled CSV logs against
+v_pi, with sandwich standard errors; both within 5 standard errors; (c) the HDF5 files read back with h5py with the shapes, dtypes and
 attributes above, and hold exactly the steps of the CSV files; (d) the same options give
 byte-identical files.
 """
@@ -251,7 +258,7 @@ def simulate_robot(corridor, robot, seed, episodes, lo, hi, min_len, max_len):
     length = np.zeros(E, dtype=np.int64)
     for t in range(max_len):
         u, v = rng.random(E), rng.random(E)  # drawn for every episode: a fixed consumption order
-        here = np.where(running, s, 0)       # finished episodes sit at a terminal index: park them
+        here = np.where(running, s, 0)       # finished episodes: park them at 0, their steps are dropped
         right = u < mu_right[here]
         a = right.astype(np.int64)
         step = np.where(right, 1, -1)
@@ -270,8 +277,7 @@ def simulate_robot(corridor, robot, seed, episodes, lo, hi, min_len, max_len):
     term = terminal & mask
     trunc = last & ~terminal
     first = np.concatenate(([0], np.cumsum(length))).astype(np.int64)
-    st = state[mask]
-    return RobotLog(robot, st, action[mask], corridor.reward_into[next_state[mask]], next_state[mask],
+    return RobotLog(robot, state[mask], action[mask], corridor.reward_into[next_state[mask]], next_state[mask],
                     term[mask], trunc[mask], prob[mask], first, mu_right)
 
 
@@ -309,14 +315,32 @@ class Fleet:
 
 # ---- writers ------------------------------------------------------------------------------------
 
+_ORDER = h5py.h5p.CRT_ORDER_TRACKED | h5py.h5p.CRT_ORDER_INDEXED
+
+
+def _no_times(plist):
+    """A creation property list that lists links and attributes in creation order (as Minari's
+    track_order=True) and stores no timestamps (so the same logs give the same bytes)."""
+    plist.set_link_creation_order(_ORDER)
+    plist.set_attr_creation_order(_ORDER)
+    plist.set_obj_track_times(False)
+    return plist
+
+
+def _new_group(parent, name):
+    gid = h5py.h5g.create(parent.id, name.encode(), gcpl=_no_times(h5py.h5p.create(h5py.h5p.GROUP_CREATE)))
+    return h5py.Group(gid)
+
+
 def write_hdf5(log, path):
     """robot-<k>.h5 in the Minari episode layout (module docstring)."""
-    with h5py.File(path, "w", track_order=True) as f:
+    fcpl = _no_times(h5py.h5p.create(h5py.h5p.FILE_CREATE))
+    with h5py.File(h5py.h5f.create(os.fsencode(path), h5py.h5f.ACC_TRUNC, fcpl=fcpl)) as f:
         f.attrs["total_episodes"] = np.int64(log.episodes)
         f.attrs["total_steps"] = np.int64(log.transitions)
         for e in range(log.episodes):
             a, b = int(log.first[e]), int(log.first[e + 1])
-            g = f.create_group(f"episode_{e}")
+            g = _new_group(f, f"episode_{e}")
             g.attrs["id"] = np.int64(e)
             g.attrs["total_steps"] = np.int64(b - a)
             obs = np.append(log.state[a:b], log.next_state[b - 1]).astype(np.float64).reshape(-1, 1)
@@ -325,7 +349,7 @@ def write_hdf5(log, path):
             g.create_dataset("rewards", data=log.reward[a:b].astype(np.float64))
             g.create_dataset("terminations", data=log.terminal[a:b].astype(np.bool_))
             g.create_dataset("truncations", data=log.truncated[a:b].astype(np.bool_))
-            infos = g.create_group("infos")
+            infos = _new_group(g, "infos")
             infos.create_dataset("behaviour_prob", data=np.append(np.nan, log.prob[a:b]).astype(np.float64))
 
 
@@ -406,8 +430,8 @@ def write_fleet(fleet, out, fmt, command, quiet=False):
             f.write(fleet_yaml(fleet, kind, command))
     written.append(os.path.join(out, "truth.json"))
     with open(written[-1], "w", encoding="ascii", newline="\n") as f:
-        json.dump(fleet.truth(), f, indent=1)
-        f.write("\n")
+        # One key a line, its value compact; json writes floats with repr() (exact).
+        f.write("{\n" + ",\n".join(f" {json.dumps(k)}: {json.dumps(v)}" for k, v in fleet.truth().items()) + "\n}\n")
     if not quiet:
         for log in fleet.logs:
             ends = log.next_state[log.first[1:] - 1]
@@ -435,12 +459,18 @@ def episodes_of(cols):
     return np.concatenate(([0], np.cumsum(ends)[:-1])).astype(np.int64), int(ends.sum()), bool(ends[-1])
 
 
+RARE = 200  # (a): states expected fewer visits than this are pooled
+
+
 class Checker:
+    """Prints PASS/FAIL lines and counts them."""
+
     def __init__(self):
-        self.failed = 0
+        self.checks = self.failed = 0
 
     def report(self, ok, what):
         print(f"{'PASS' if ok else 'FAIL'} {what}")
+        self.checks += 1
         self.failed += not ok
 
 
@@ -454,14 +484,23 @@ def check_visitation(chk, fleet, out, z_max):
         counts = np.bincount(ep * S + s, minlength=n_ep * S).reshape(n_ep, S)  # c_e(s)
         length = counts.sum(axis=1)                                           # L_e
         d = np.array(truth["visitation"][k])
-        # Under the model E[c_e(s) - d(s) L_e] = 0, episodes independent: a z-score per state.
-        z = counts - d[None, :] * length[:, None]
-        se = z.std(axis=0, ddof=1) / math.sqrt(n_ep)
-        score = np.abs(z.mean(axis=0)) / np.maximum(se, 1e-300)
         freq = counts.sum(axis=0) / length.sum()
-        ok = closed and n_ep == fleet.opts.episodes and bool(np.all(score <= z_max))
+        # Under the model E[c_e(B) - d(B) L_e] = 0 for any set of states B, and the episodes are
+        # independent: a z-score per bin B, with the standard error of the episodes' values. The
+        # states expected fewer than RARE visits are pooled into one bin (a sample standard error
+        # from a handful of visits understates the spread); a rare bin is not tested.
+        rare = d * len(s) < RARE
+        bins = [np.array([j]) for j in np.flatnonzero(~rare)]
+        if d[rare].sum() * len(s) >= RARE:
+            bins.append(np.flatnonzero(rare))
+        score = []
+        for b in bins:
+            z = counts[:, b].sum(axis=1) - d[b].sum() * length
+            score.append(abs(z.mean()) / max(z.std(ddof=1) / math.sqrt(n_ep), 1e-300))
+        ok = closed and n_ep == fleet.opts.episodes and max(score) <= z_max
+        note = f", {int(rare.sum())} rare state(s) pooled" if rare.any() else ""
         chk.report(ok, f"(a) robot-{k} visitation: {len(s)} steps, {n_ep} episodes; max |freq - d_k| = "
-                       f"{np.max(np.abs(freq - d)):.2e}, max z = {score.max():.2f} (<= {z_max})")
+                       f"{np.max(np.abs(freq - d)):.2e}, max z = {max(score):.2f} (<= {z_max}) over {len(bins)} bins{note}")
 
 
 def check_lstd(chk, fleet, out, z_max):
@@ -570,7 +609,8 @@ def check_outputs(chk, fleet, out, again):
     problems = []
     for name, path_line, has_dims in (("fleet.yaml", "path: robot-{id}.h5", True),
                                       ("fleet-csv.yaml", "path: robot-{id}.csv", False)):
-        text = open(os.path.join(out, name), encoding="ascii").read()
+        with open(os.path.join(out, name), encoding="ascii") as f:
+            text = f.read()
         prob_line = [ln for ln in text.splitlines() if ln.strip().startswith("probabilities:")]
         table = json.loads(prob_line[0].split(":", 1)[1]) if len(prob_line) == 1 else None
         if path_line not in text:
@@ -583,6 +623,14 @@ def check_outputs(chk, fleet, out, again):
             problems.append(f"{name}: target probabilities do not read back exactly")
     chk.report(not problems, "(d) fleet.yaml (HDF5) and fleet-csv.yaml (CSV): {id} paths, the files' keys, "
                              "the target table reads back exactly" + ("" if not problems else ": " + "; ".join(problems)))
+
+
+def guarded(chk, label, check, *args):
+    """Runs a check; an exception (a missing dataset, an unreadable file) is a FAIL, not a crash."""
+    try:
+        check(*args)
+    except Exception as e:  # noqa: BLE001 -- any error of a check is its failure
+        chk.report(False, f"{label} {check.__name__}: {type(e).__name__}: {e}")
 
 
 def self_check():
@@ -599,17 +647,20 @@ def self_check():
         print(f"fleet: {big.robots} robots, {big.states} states, {big.episodes} episodes each "
               f"({sum(truth['transitions_per_robot'])} steps; {sum(truth['terminated_per_robot'])} terminated, "
               f"{sum(truth['truncated_per_robot'])} truncated), gamma {big.gamma}, slip {big.slip}, seed {big.seed}")
-        check_visitation(chk, fleet, out, z_max)
-        check_lstd(chk, fleet, out, z_max)
+        guarded(chk, "(a)", check_visitation, chk, fleet, out, z_max)
+        guarded(chk, "(b)", check_lstd, chk, fleet, out, z_max)
 
         small = options(robots=3, states=8, episodes=300, seed=11, format="both", regions=2)
         fleet = Fleet(small)
         out, again = os.path.join(tmp, "small"), os.path.join(tmp, "small-again")
         write_fleet(fleet, out, "both", "fleet_logs.py --self-check", quiet=True)
         write_fleet(Fleet(small), again, "both", "fleet_logs.py --self-check", quiet=True)
-        check_hdf5(chk, fleet, out)
-        check_outputs(chk, fleet, out, again)
-    print(f"{'FAIL' if chk.failed else 'PASS'}: {chk.failed} of the checks failed ({time.monotonic() - start:.1f} s)")
+        print(f"fleet: {small.robots} robots, {small.states} states, {small.episodes} episodes each, "
+              f"{fleet.regions} regions, seed {small.seed}, format both (written twice)")
+        guarded(chk, "(c)", check_hdf5, chk, fleet, out)
+        guarded(chk, "(d)", check_outputs, chk, fleet, out, again)
+    verdict = f"FAIL: {chk.failed} of {chk.checks} checks failed" if chk.failed else f"PASS: all {chk.checks} checks passed"
+    print(f"{verdict} ({time.monotonic() - start:.1f} s)")
     return 1 if chk.failed else 0
 
 
@@ -629,8 +680,8 @@ def validate(o, fail):
         fail("--states must be >= 2")
     if o.episodes < 1:
         fail("--episodes must be >= 1")
-    if o.seed < 0:
-        fail("--seed must be >= 0 (it is also FDPE's swarm.seed)")
+    if not 0 <= o.seed < 2**64:
+        fail("--seed must be in 0 .. 2^64-1 (it is also FDPE's swarm.seed, a uint64)")
     if not 0.0 < o.gamma < 1.0:
         fail("--gamma must be in (0, 1)")
     if not 0.0 <= o.slip < 1.0:
@@ -644,12 +695,21 @@ def validate(o, fail):
         fail(f"--regions (default: --robots) must be in 1..--states, got {regions}")
 
 
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows the defaults, except for options without one (None) and flags."""
+
+    def _get_help_string(self, action):
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(
         description="Write per-robot off-policy logs of a slippery corridor MDP in FDPE's dataset layout "
                     "(Minari-style HDF5 and/or CSV), an FDPE config, and the closed-form truth. "
                     "The module docstring documents the MDP and the files.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=_Help)
     ap.add_argument("--out", metavar="DIR", help="output folder (created if missing; its files are overwritten)")
     ap.add_argument("--robots", type=int, default=DEFAULTS["robots"], metavar="K", help="number of robots (FDPE agents)")
     ap.add_argument("--states", type=int, default=DEFAULTS["states"], metavar="S", help="non-terminal states")
@@ -658,13 +718,13 @@ def main(argv=None):
                     help="robot k draws from np.random.default_rng([N, k]); also the config's swarm.seed")
     ap.add_argument("--format", choices=("hdf5", "csv", "both"), default=DEFAULTS["format"], help="log file format")
     ap.add_argument("--gamma", type=float, default=DEFAULTS["gamma"], metavar="G", help="discount")
-    ap.add_argument("--slip", type=float, default=DEFAULTS["slip"], help="probability that an action moves the other way")
-    ap.add_argument("--step-reward", type=float, default=DEFAULTS["step_reward"],
+    ap.add_argument("--slip", type=float, default=DEFAULTS["slip"], metavar="P", help="probability that an action moves the other way")
+    ap.add_argument("--step-reward", type=float, default=DEFAULTS["step_reward"], metavar="R",
                     help="reward of a step that enters no terminal state")
-    ap.add_argument("--min-len", type=int, default=DEFAULTS["min_len"], help="shortest episode time limit T_max")
-    ap.add_argument("--max-len", type=int, default=DEFAULTS["max_len"], help="longest episode time limit T_max")
+    ap.add_argument("--min-len", type=int, default=DEFAULTS["min_len"], metavar="T", help="shortest episode time limit T_max")
+    ap.add_argument("--max-len", type=int, default=DEFAULTS["max_len"], metavar="T", help="longest episode time limit T_max")
     ap.add_argument("--regions", type=int, default=None, metavar="R",
-                    help="start regions; robot k starts in region k mod R (default: K)")
+                    help="start regions; robot k starts in region k mod R (default: K, one per robot)")
     ap.add_argument("--quiet", action="store_true", help="do not print the per-robot lines")
     ap.add_argument("--self-check", action="store_true",
                     help="check the generator and the closed forms on fleets in a temporary folder, then exit "
