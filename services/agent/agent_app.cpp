@@ -307,7 +307,9 @@ int AgentApp::run() {
   dds::ExchangeSession session;
   session.agent = id;
   session.neighbours = neighbours;
-  session.dim = 2 * model.features();
+  // Under the stopping rule every vector carries the vote's entries after its 2M.
+  const bool voting = cfg_.algorithm.tolerance > 0;
+  session.dim = 2 * model.features() + (voting ? core::kVoteEntries : 0);
   session.run_id = cfg_.swarm.run_id;
   session.incarnation = incarnation;
   session.fingerprint = fingerprint_;
@@ -387,6 +389,8 @@ int AgentApp::run() {
   ro.checkpoint_every_epochs = cfg_.agent.checkpoint_every_epochs;
   ro.checkpoint_max_rounds = cfg_.agent.checkpoint_max_rounds;
   ro.refuse_non_finite = true;  // a non-finite vector cannot go on the wire: report the divergence now
+  ro.tolerance = cfg_.algorithm.tolerance;
+  ro.vote_rounds = voting ? net.graph.diameter() : 0;
   if (problem::needs_step_edges(cfg_)) {  // auto steps (a swarm of one agrees with itself in 0 rounds)
     const core::BlockSteps own = core::local_step_edges(*data.data, spec, cfg_.iterations_per_epoch());
     ro.agreement = problem::agreement_of(own);

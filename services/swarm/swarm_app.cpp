@@ -214,11 +214,14 @@ ResultsCheck gather_and_report(const config::Config& cfg, const problem::Scenari
     else if (a.runs.size() != cfg.algorithm.runs.size())
       problem = "has " + std::to_string(a.runs.size()) + " runs, the config " + std::to_string(cfg.algorithm.runs.size());
     else
-      for (std::size_t r = 0; r < a.runs.size() && problem.empty(); ++r)
-        if (a.runs[r].name != cfg.algorithm.runs[r].name || a.runs[r].epochs_completed() != cfg.algorithm.epochs)
+      for (std::size_t r = 0; r < a.runs.size() && problem.empty(); ++r) {
+        // A run the stopping rule ended early has its stopping epoch's epochs.
+        const std::int64_t want = a.runs[r].stopped_epoch >= 0 ? a.runs[r].stopped_epoch : cfg.algorithm.epochs;
+        if (a.runs[r].name != cfg.algorithm.runs[r].name || a.runs[r].epochs_completed() != want)
           problem = "run " + std::to_string(r) + " is " + a.runs[r].name + " with " +
                     std::to_string(a.runs[r].epochs_completed()) + " epochs, the config's " +
-                    cfg.algorithm.runs[r].name + " has " + std::to_string(cfg.algorithm.epochs);
+                    cfg.algorithm.runs[r].name + " has " + std::to_string(want);
+      }
     if (!problem.empty()) {
       std::printf("  agent %d: its results file %s\n", k, problem.c_str());
       all_ok = false;
@@ -249,6 +252,12 @@ ResultsCheck gather_and_report(const config::Config& cfg, const problem::Scenari
       }
       const auto& ar = a->runs[r];
       epochs = std::min(epochs, ar.theta_per_epoch.size());
+      if (&a == &agents.front()) {  // every agent votes the same: agent 0 speaks for the run
+        rr.stopped_epoch = ar.stopped_epoch;
+        rr.votes_decided = std::isfinite(ar.last_change);
+        rr.last_change = ar.last_change;
+        rr.last_agree = ar.last_agree;
+      }
       rr.diverged = rr.diverged || ar.diverged;
       if (ar.diverged && rr.error.empty()) rr.error = ar.error;
       rate += ar.iterations_per_s() / K;

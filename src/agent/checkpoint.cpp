@@ -101,6 +101,14 @@ std::vector<std::uint8_t> encode(const AgentCheckpoint& c) {
   j["complete"] = c.complete;
   j["position"] = {{"run", c.position.run}, {"algorithm", json::binary(c.position.algorithm)}};
   if (!c.position.agreed.empty()) j["position"]["agreed"] = c.position.agreed;  // CBOR doubles: exact
+  // The stopping rule: the runs' epochs decided so far and the vote in flight (only when used,
+  // so that a checkpoint without them is what it was before they existed).
+  if (!c.position.run_epochs.empty()) j["position"]["run_epochs"] = c.position.run_epochs;
+  if (!c.position.vote.prev_theta.empty()) {
+    const core::VoteState& v = c.position.vote;
+    j["position"]["vote"] = {{"in_flight", v.in_flight}, {"first_round", v.first_round}, {"change", v.change},
+                             {"agree", v.agree}, {"prev_theta", pack(v.prev_theta)}};
+  }
   // The retained vectors are most of a checkpoint (3 x checkpoint interval rounds per lane): each
   // packed byte string is moved into the tree, never copied (a braced initialiser list copies).
   std::size_t doubles = 0, vectors = c.exchange.sent.size();
@@ -132,7 +140,10 @@ std::vector<std::uint8_t> encode(const AgentCheckpoint& c) {
                     {"diverged", r.diverged},
                     {"error", r.error},
                     {"seconds", r.seconds},
-                    {"iterations", r.iterations}});
+                    {"iterations", r.iterations},
+                    {"stopped_epoch", r.stopped_epoch},
+                    {"last_change", r.last_change},     // CBOR doubles: exact, NaN included
+                    {"last_agree", r.last_agree}});
   }
   j["runs"] = runs;
   j["journal"] = {{"records", c.journal_records}, {"chain", c.journal_chain}};
@@ -164,6 +175,19 @@ AgentCheckpoint decode_checkpoint(const std::vector<std::uint8_t>& bytes) {
       for (double v : c.position.agreed)
         if (!std::isfinite(v)) throw core::StateError("agent checkpoint: position.agreed holds a non-finite value");
     }
+    if (j.at("position").contains("run_epochs"))
+      c.position.run_epochs = j.at("position").at("run_epochs").get<std::vector<std::int64_t>>();
+    if (j.at("position").contains("vote")) {
+      const auto& v = j.at("position").at("vote");
+      core::VoteState& s = c.position.vote;
+      s.in_flight = v.at("in_flight").get<bool>();
+      s.first_round = v.at("first_round").get<std::int64_t>();
+      s.change = v.at("change").get<double>();
+      s.agree = v.at("agree").get<double>();
+      s.prev_theta = unpack(v.at("prev_theta"), "position.vote.prev_theta");
+      if (!std::isfinite(s.change) || !std::isfinite(s.agree) || s.first_round < 0)
+        throw core::StateError("agent checkpoint: position.vote holds a non-finite value or a negative round");
+    }
     const auto& ex = j.at("exchange");
     c.exchange.sent_first = ex.at("sent_first").get<std::int64_t>();
     c.exchange.sent = unpack_all(ex.at("sent"), "exchange.sent");
@@ -183,6 +207,9 @@ AgentCheckpoint decode_checkpoint(const std::vector<std::uint8_t>& bytes) {
       rr.error = r.at("error").get<std::string>();
       rr.seconds = r.at("seconds").get<double>();
       rr.iterations = r.at("iterations").get<std::int64_t>();
+      if (r.contains("stopped_epoch")) rr.stopped_epoch = r.at("stopped_epoch").get<std::int64_t>();
+      if (r.contains("last_change") && r.at("last_change").is_number()) rr.last_change = r.at("last_change").get<double>();
+      if (r.contains("last_agree") && r.at("last_agree").is_number()) rr.last_agree = r.at("last_agree").get<double>();
       c.runs.push_back(std::move(rr));
     }
     c.journal_records = j.at("journal").at("records").get<std::uint64_t>();

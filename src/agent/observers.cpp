@@ -66,6 +66,8 @@ void ResultsRecorder::on_run_start(const core::AgentRunner& r) {
     rec.error.clear();
     rec.seconds = 0.0;
     rec.iterations = 0;
+    rec.stopped_epoch = -1;
+    rec.last_change = rec.last_agree = std::nan("");
   }
   since_ = Clock::now();
 }
@@ -93,6 +95,13 @@ void ResultsRecorder::on_run_end(const core::AgentRunner& r) {
   since_.reset();
 }
 
+void ResultsRecorder::on_vote(const core::AgentRunner& r) {
+  auto& rec = runs_.at(r.last_vote().run);
+  rec.last_change = r.last_vote().change;
+  rec.last_agree = r.last_vote().agree;
+  if (r.last_vote().stop) rec.stopped_epoch = r.last_vote().stop_epochs;
+}
+
 std::vector<report::AgentRunResult> ResultsRecorder::snapshot() const {
   auto out = runs_;
   if (since_) out.at(current_).seconds += std::chrono::duration<double>(Clock::now() - *since_).count();
@@ -111,6 +120,9 @@ std::vector<report::AgentRunResult> ResultsRecorder::summary(std::vector<std::ui
     s.error = r.error;
     s.seconds = r.seconds;
     s.iterations = r.iterations;
+    s.stopped_epoch = r.stopped_epoch;
+    s.last_change = r.last_change;
+    s.last_agree = r.last_agree;
     out.push_back(std::move(s));
     recorded->push_back(r.theta_per_epoch.size());
   }
@@ -150,7 +162,7 @@ void EpochLogger::on_epoch_end(const core::AgentRunner& r) {
   last_ = now;
   const std::vector<double> theta = theta_of(r);
   nlohmann::json line = {{"run", runs_.at(r.run_index()).name},
-                         {"epoch", r.tag().run == r.run_index() ? r.tag().epoch : r.schedule().epochs},
+                         {"epoch", r.tag().run == r.run_index() ? r.tag().epoch : r.schedule().epochs_of(r.run_index())},
                          {"theta", theta},
                          {"iterations_per_s", dt > 0 ? (r.schedule().iterations - first_iteration_) / dt : 0.0},
                          // E and the run's index on every line: a monitor that starts reading in
@@ -163,8 +175,28 @@ void EpochLogger::on_epoch_end(const core::AgentRunner& r) {
     line["sq_error"] = sq_error_;
     line["sq_emp_error"] = sq_emp_error_;
   }
+  if (vote_) {
+    // What the agents can measure without a reference: the network's largest relative change
+    // over an epoch and its largest relative disagreement, at the last vote.
+    line["change"] = vote_->change;
+    line["disagreement"] = vote_->agree;
+    line["vote_epoch"] = vote_->epoch;
+    vote_.reset();
+  }
   runtime::log_info("epoch", line);
   first_iteration_ = 0;
+}
+
+void EpochLogger::on_vote(const core::AgentRunner& r) {
+  vote_ = r.last_vote();
+  const core::VoteResult& v = *vote_;
+  if (v.stop)
+    runtime::log_info("run_stopping", {{"run", runs_.at(v.run).name},
+                                       {"vote_epoch", v.epoch},
+                                       {"change", v.change},
+                                       {"disagreement", v.agree},
+                                       {"ends_after_epochs", v.stop_epochs},
+                                       {"epochs_cap", r.schedule().epochs}});
 }
 
 void EpochLogger::on_run_end(const core::AgentRunner& r) {
@@ -175,7 +207,7 @@ void EpochLogger::on_run_end(const core::AgentRunner& r) {
     return;
   }
   runtime::log_info("run_end", {{"run", run.name},
-                                {"epochs", r.schedule().epochs},
+                                {"epochs", r.schedule().epochs_of(r.run_index())},
                                 {"final_theta", theta},
                                 {"final_theta_hex", hexes(theta)}});
 }

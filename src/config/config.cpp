@@ -883,7 +883,7 @@ void parse_runs(const Reader& r, const Field& f, std::vector<RunConfig>& runs, L
 void parse_algorithm(const Reader& r, const Field& f, const ScenarioConfig& sc, AlgorithmConfig& a, Locations& loc) {
   const Section m(
       r, f, {"epochs", "minibatch", "iterations", "eta", "U", "theta_prior", "q", "init", "init_scale", "divergence_norm",
-                    "divergence_growth", "runs"});
+                    "divergence_growth", "tolerance", "runs"});
   if (auto g = m.get("epochs")) a.epochs = r.integer(*g, 1, std::numeric_limits<std::int64_t>::max());
   if (auto g = m.get("minibatch")) {
     if (sc.kind == ScenarioKind::kDataset)
@@ -946,6 +946,24 @@ void parse_algorithm(const Reader& r, const Field& f, const ScenarioConfig& sc, 
   } else {
     a.runs = default_runs();
     loc.first_fast_diffusion_run = 0;
+  }
+  if (auto g = m.get("tolerance")) {
+    a.tolerance = r.number(*g, Bound::kPositive);
+    // With decaying steps the iterates slow down whether or not they converge: a small change
+    // then says nothing. Constant steps only.
+    for (std::size_t i = 0; i < a.runs.size(); ++i)
+      if (a.runs[i].steps.decay != 0.0)
+        r.fail(*g, "needs constant steps, but algorithm.runs[" + std::to_string(i) + "] (" + a.runs[i].name +
+                       ") decays its steps (decay " + format_double(a.runs[i].steps.decay) +
+                       "): with decaying steps a small change is not convergence; give that run decay: 0 or drop "
+                       "algorithm.tolerance",
+               format_double(a.tolerance));
+    const int M = sc.features();
+    if (2 * M + core::kVoteEntries > 2 * kMaxFeatures)
+      r.fail(*g, "needs M <= " + std::to_string(kMaxFeatures - 1) + " features: its votes travel in " +
+                     std::to_string(core::kVoteEntries) + " more entries of the combine vector (2M + 2 <= " +
+                     std::to_string(2 * kMaxFeatures) + ")",
+             std::to_string(M) + " features");
   }
 }
 
@@ -1340,6 +1358,7 @@ std::string canonical_text(const Config& c) {
   line("algorithm.init", num(static_cast<int>(al.init)));
   line("algorithm.init_scale", hexf(al.init_scale));
   line("algorithm.divergence_norm", hexf(al.divergence_norm));
+  if (al.tolerance > 0) line("algorithm.tolerance", hexf(al.tolerance));  // only when set: older fingerprints stay
   for (std::size_t i = 0; i < al.runs.size(); ++i) {
     const auto& r = al.runs[i];
     const std::string p = "algorithm.runs[" + num(i) + "].";

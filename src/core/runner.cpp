@@ -54,6 +54,9 @@ AgentRunner::AgentRunner(int agent, RoundSchedule schedule, Factory factory, Nei
          "agent " + std::to_string(agent) + ": the agreement vector does not fit the exchange's dimension");
   for (double v : options_.agreement)
     ensure(std::isfinite(v), "agent " + std::to_string(agent) + ": the agreement vector must be finite");
+  ensure(std::isfinite(options_.tolerance) && options_.tolerance >= 0.0 && options_.vote_rounds >= 0,
+         "agent " + std::to_string(agent) + ": the stopping rule needs a tolerance >= 0 and vote_rounds >= 0");
+  voting_ = options_.tolerance > 0.0;
   checkpoint_interval_ =
       checkpoint_interval_rounds(options_.checkpoint_every_epochs, schedule_.iterations, options_.checkpoint_max_rounds);
   agreed_ = options_.agreement;
@@ -84,11 +87,31 @@ void AgentRunner::resume(RunnerPosition p) {
       throw StateError("agent " + std::to_string(agent_) + ": saved position is past the agreement rounds but holds no agreed values");
     }
   }
+  if (!resume_.run_epochs.empty()) {
+    if (resume_.run_epochs.size() != schedule_.runs)
+      throw StateError("agent " + std::to_string(agent_) + ": saved position has the epochs of " +
+                       std::to_string(resume_.run_epochs.size()) + " runs, this session " + std::to_string(schedule_.runs));
+    for (std::uint32_t r = 0; r < schedule_.runs; ++r) {
+      const std::int64_t e = resume_.run_epochs[r];
+      if (e < 1 || e > schedule_.epochs)
+        throw StateError("agent " + std::to_string(agent_) + ": saved position ends run " + std::to_string(r) + " after " +
+                         std::to_string(e) + " epochs, outside 1.." + std::to_string(schedule_.epochs));
+      schedule_.end_run_at(r, e);
+      if (e < schedule_.epochs) exchange_->end_run_at(r, e);  // the exchange numbers rounds as we do
+    }
+  }
   if (!resume_.algorithm.empty()) {
     // Restore now, so that tag() (which the start barrier announces) is the saved round.
     build_run(resume_.run, resume_.algorithm);
     resume_.algorithm.clear();
     prebuilt_ = true;
+    if (voting_) {
+      if (!resume_.vote.prev_theta.empty() && resume_.vote.prev_theta.size() != static_cast<std::size_t>(alg_->dim() / 2))
+        throw StateError("agent " + std::to_string(agent_) + ": saved vote has " +
+                         std::to_string(resume_.vote.prev_theta.size()) + " entries of theta, this run " +
+                         std::to_string(alg_->dim() / 2));
+      if (!resume_.vote.prev_theta.empty()) vote_ = resume_.vote;
+    }
   }
 }
 
@@ -100,10 +123,108 @@ void AgentRunner::build_run(std::uint32_t run, const std::vector<std::uint8_t>& 
              " does not have the schedule's " + std::to_string(schedule_.iterations) + " iterations per epoch");
   resumed_run_ = !state.empty();
   if (resumed_run_) alg_->restore_state(state);
-  if (alg_->epoch() >= schedule_.epochs)
+  if (alg_->epoch() >= schedule_.epochs_of(run))
     throw StateError("agent " + std::to_string(agent_) + ": restored state is past the end of run " + std::to_string(run));
   tag_ = IterationTag{run, alg_->epoch(), alg_->iteration()};
+  if (voting_) vote_reset();
   plan_checkpoint();
+}
+
+// ---- the stopping rule ------------------------------------------------------------------------
+
+namespace {
+/// |a - b| / |a| over the first n entries (|a - b| when a = 0).
+double relative_distance(const double* a, const double* b, std::size_t n) {
+  double d = 0.0, s = 0.0;
+  for (std::size_t i = 0; i < n; ++i) {
+    d += (a[i] - b[i]) * (a[i] - b[i]);
+    s += a[i] * a[i];
+  }
+  return s > 0.0 ? std::sqrt(d) / std::sqrt(s) : std::sqrt(d);
+}
+}  // namespace
+
+void AgentRunner::vote_reset() {
+  vote_ = VoteState{};
+  const auto th = alg_->theta();
+  vote_.prev_theta.assign(th.data(), th.data() + th.size());
+  own_agree_ = 0.0;
+  vote_out_.assign(static_cast<std::size_t>(alg_->dim() + kVoteEntries), 0.0);
+}
+
+void AgentRunner::vote_send(const std::vector<double>& phi) {
+  std::copy(phi.begin(), phi.end(), vote_out_.begin());
+  double* entries = vote_out_.data() + phi.size();
+  entries[0] = entries[1] = 0.0;
+  if (vote_.in_flight) {
+    const std::int64_t round = schedule_.index(tag_);
+    if (round >= vote_.first_round && round < vote_.first_round + options_.vote_rounds) {
+      entries[0] = vote_.change;
+      entries[1] = vote_.agree;
+    }
+  }
+  exchange_->publish(tag_, vote_out_);
+}
+
+void AgentRunner::vote_receive(const std::vector<const double*>& nbr) {
+  const std::size_t n2 = static_cast<std::size_t>(alg_->dim()), M = n2 / 2;
+  if (vote_.in_flight) {
+    const std::int64_t round = schedule_.index(tag_);
+    const std::int64_t last = vote_.first_round + options_.vote_rounds - 1;
+    if (round >= vote_.first_round && round <= last) {
+      for (const double* v : nbr) {
+        vote_.change = std::max(vote_.change, v[n2]);
+        vote_.agree = std::max(vote_.agree, v[n2 + 1]);
+      }
+      if (round == last) {
+        last_vote_ = VoteResult{};
+        last_vote_.run = tag_.run;
+        last_vote_.epoch = schedule_.tag(vote_.first_round).epoch;
+        last_vote_.change = vote_.change;
+        last_vote_.agree = vote_.agree;
+        last_vote_.stop = vote_.change <= options_.tolerance && vote_.agree <= options_.tolerance;
+        vote_.in_flight = false;
+        if (last_vote_.stop) {
+          // The run ends with the epoch in progress: every agent decides at this round.
+          last_vote_.stop_epochs = tag_.epoch + 1;
+          if (last_vote_.stop_epochs < schedule_.epochs_of(tag_.run)) {
+            schedule_.end_run_at(tag_.run, last_vote_.stop_epochs);
+            exchange_->end_run_at(tag_.run, last_vote_.stop_epochs);
+          }
+        }
+        notify([this](RunnerObserver& o) { o.on_vote(*this); });
+      }
+    }
+  }
+  // The disagreement of the epoch's last round: what the next vote, at this epoch's end, carries.
+  if (tag_.iteration + 1 == iterations_) {
+    double worst = 0.0;
+    for (const double* v : nbr) worst = std::max(worst, relative_distance(vote_out_.data(), v, M));
+    own_agree_ = worst;
+  }
+}
+
+void AgentRunner::vote_start() {
+  // Every epoch end: this agent's change over the epoch; a vote starts when none is in flight.
+  const auto th = alg_->theta();
+  const double change = relative_distance(th.data(), vote_.prev_theta.data(), static_cast<std::size_t>(th.size()));
+  vote_.prev_theta.assign(th.data(), th.data() + th.size());
+  if (vote_.in_flight || tag_.epoch < 1 || tag_.epoch >= schedule_.epochs_of(tag_.run)) return;
+  vote_.in_flight = true;
+  vote_.first_round = schedule_.index(tag_);
+  vote_.change = change;
+  vote_.agree = own_agree_;
+  if (options_.vote_rounds > 0) return;
+  // A single agent (no rounds to vote in): its own values decide, and the run ends here.
+  last_vote_ = VoteResult{tag_.run, tag_.epoch, change, own_agree_, false, 0};
+  last_vote_.stop = change <= options_.tolerance && own_agree_ <= options_.tolerance;
+  vote_.in_flight = false;
+  if (last_vote_.stop) {
+    last_vote_.stop_epochs = tag_.epoch;
+    schedule_.end_run_at(tag_.run, tag_.epoch);
+    exchange_->end_run_at(tag_.run, tag_.epoch);
+  }
+  notify([this](RunnerObserver& o) { o.on_vote(*this); });
 }
 
 std::int64_t checkpoint_interval_rounds(std::int64_t every_epochs, std::int32_t J, std::int64_t max_rounds) {
@@ -138,8 +259,10 @@ RunnerPosition AgentRunner::position() const {
   if (phase_ == RunnerPhase::kAgreeSend) return p;  // run 0, not started: the rounds again
   p.run = tag_.run;
   if (schedule_.agreement > 0 && agreement_done_) p.agreed = agreed_;  // never a partial minimum
+  p.run_epochs = schedule_.run_epochs;
   if (between_runs_ || phase_ == RunnerPhase::kFinishing || phase_ == RunnerPhase::kDone || alg_ == nullptr) return p;
   p.algorithm = alg_->save_state();
+  if (voting_) p.vote = vote_;
   return p;
 }
 
@@ -246,11 +369,11 @@ std::size_t AgentRunner::lockstep_epoch(AgentRunner* rs, std::size_t n) {
   for (std::size_t k = 0; k < n && batch; ++k) {
     const AgentRunner& r = rs[k];
     batch = r.phase_ == RunnerPhase::kSend && r.lockstep_.list != nullptr && r.lockstep_.slot != nullptr &&
-            !r.refuse_non_finite_ && r.next_checkpoint_ >= r.iterations_ && r.tag_.run == at.run && r.tag_.epoch == at.epoch &&
+            !r.refuse_non_finite_ && !r.voting_ && r.next_checkpoint_ >= r.iterations_ && r.tag_.run == at.run && r.tag_.epoch == at.epoch &&
             r.tag_.iteration == at.iteration && r.iterations_ == rs[0].iterations_;
   }
   ensure(batch, "lockstep_epoch: every runner must be about to send the same round, over a lockstep exchange, "
-                "without refuse_non_finite or a checkpoint inside the epoch");
+                "without refuse_non_finite, the stopping rule or a checkpoint inside the epoch");
   struct Hot {
     AgentAlgorithm* alg;
     const double* const* slot;
@@ -295,7 +418,8 @@ RunnerOutcome AgentRunner::end_epoch() {
   tag_.iteration = 0;
   ++tag_.epoch;
   notify([this](RunnerObserver& o) { o.on_epoch_end(*this); });
-  if (tag_.epoch == schedule_.epochs) return end_run();
+  if (voting_) vote_start();  // before the checkpoint below, which then holds the vote
+  if (tag_.epoch == schedule_.epochs_of(tag_.run)) return end_run();
   if (checkpoint_interval_ > 0 && tag_.epoch * iterations_ % checkpoint_interval_ == 0)
     notify([this](RunnerObserver& o) { o.on_checkpoint_due(*this); });
   plan_checkpoint();

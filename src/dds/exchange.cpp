@@ -273,6 +273,7 @@ void DdsNeighbourExchange::Impl::destroy_entities() {
 void DdsNeighbourExchange::Impl::send(const net::PeerMessage& m) {
   out.agent(m.agent);
   out.run_id(m.run_id);
+  out.round(m.round);
   out.run(m.tag.run);
   out.epoch(m.tag.epoch);
   out.iteration(m.tag.iteration);
@@ -534,6 +535,12 @@ core::ExchangeStatus DdsNeighbourExchange::start(const core::IterationTag& resum
   const bool secure = !m.p.identity.empty();
   return m.wait_reannouncing([&](net::TimePoint now) { return m.protocol.start(r, now); }, [&] { return !secure; }, 60.0,
                               "neighbour_handshake");
+}
+
+void DdsNeighbourExchange::end_run_at(std::uint32_t run, std::int64_t epochs) {
+  auto& m = *impl_;
+  m.session.schedule.end_run_at(run, epochs);
+  m.protocol.end_run_at(run, epochs);
 }
 
 void DdsNeighbourExchange::publish(const core::IterationTag& tag, const std::vector<double>& phi) {

@@ -47,6 +47,7 @@ bool from_wire(wire::CombineMessage& w, net::PeerMessage& out) {
   out.agent = w.agent();
   out.run_id = w.run_id().to_string();
   out.incarnation = w.incarnation();
+  out.round = w.round();
   out.tag = core::IterationTag{w.run(), w.epoch(), w.iteration()};
   out.phi = std::move(w.phi());
   out.fingerprint = w.fingerprint();

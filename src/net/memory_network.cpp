@@ -12,6 +12,7 @@ class MemoryNetwork::Endpoint final : public core::NeighbourExchange, public Pee
   Endpoint(MemoryNetwork& net, int k, std::uint64_t incarnation, const PeerProtocol::State* restored)
       : net_(net),
         k_(k),
+        schedule_(net.schedule_),
         protocol_(PeerIdentity{k, net.options_.run_id, incarnation, net.options_.fingerprint},
                   net.graph_.neighbours[static_cast<std::size_t>(k)], net.dim_, net.schedule_, net.options_.protocol,
                   *this) {
@@ -28,29 +29,34 @@ class MemoryNetwork::Endpoint final : public core::NeighbourExchange, public Pee
     return protocol_.start(index(resume), net_.clock_.now());
   }
   void publish(const core::IterationTag& tag, const std::vector<double>& phi) override {
-    protocol_.publish(net_.schedule_.index(tag), phi, net_.clock_.now());
+    protocol_.publish(schedule_.index(tag), phi, net_.clock_.now());
   }
   core::ExchangeStatus collect(const core::IterationTag& tag, const std::vector<const double*>*& out) override {
     net_.deliver(k_);
-    floor_ = net_.schedule_.index(tag);
+    floor_ = schedule_.index(tag);
     return protocol_.collect(floor_, net_.clock_.now(), out);
   }
   core::ExchangeStatus finish() override {
     net_.deliver(k_);
-    floor_ = net_.schedule_.rounds();
+    floor_ = schedule_.rounds();
     return protocol_.finish(net_.clock_.now());
   }
   void abandon() override { protocol_.abandon(-1, net_.clock_.now()); }
+  void end_run_at(std::uint32_t run, std::int64_t epochs) override {
+    schedule_.end_run_at(run, epochs);
+    protocol_.end_run_at(run, epochs);
+  }
 
   PeerProtocol& protocol() { return protocol_; }
   std::int64_t floor() const { return floor_; }
 
  private:
   std::int64_t index(const core::IterationTag& t) const {
-    return t.run >= net_.schedule_.runs ? net_.schedule_.rounds() : net_.schedule_.index(t);
+    return t.run >= schedule_.runs ? schedule_.rounds() : schedule_.index(t);
   }
   MemoryNetwork& net_;
   int k_;
+  core::RoundSchedule schedule_;  ///< this agent's: the runs that stopped early, as it knows them
   PeerProtocol protocol_;
   std::int64_t floor_ = -1;
 };
@@ -149,7 +155,7 @@ void MemoryNetwork::route(int from, const PeerMessage& m) {
     Envelope env{to, {}, -1, TimePoint::max()};
     for (auto& f : faults_) {
       if (f.count <= 0 || f.kind != m.kind || (f.from >= 0 && f.from != from) || (f.to >= 0 && f.to != to)) continue;
-      if (f.round >= 0 && (m.kind != MessageKind::kVector || schedule_.index(m.tag) != f.round)) continue;
+      if (f.round >= 0 && (m.kind != MessageKind::kVector || m.round != f.round)) continue;
       if (f.probability < 1.0 && !(rng_.uniform01() < f.probability)) continue;
       --f.count;
       switch (f.action) {

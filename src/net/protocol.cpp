@@ -83,6 +83,12 @@ PeerProtocol::PeerProtocol(PeerIdentity self, std::vector<int> neighbours, int d
 
 core::IterationTag PeerProtocol::tag_of(std::int64_t round) const { return schedule_.tag(round); }
 
+void PeerProtocol::end_run_at(std::uint32_t run, std::int64_t epochs) {
+  const std::int64_t before = schedule_.rounds();
+  schedule_.end_run_at(run, epochs);
+  runtime::log_debug("run_ends_early", {{"run", run}, {"epochs", epochs}, {"rounds", schedule_.rounds()}, {"before", before}});
+}
+
 PeerProtocol::Peer* PeerProtocol::peer(int agent) {
   const auto it = std::lower_bound(neighbours_.begin(), neighbours_.end(), agent);
   if (it == neighbours_.end() || *it != agent) return nullptr;
@@ -159,10 +165,13 @@ void PeerProtocol::adopt(Peer& p, std::uint64_t incarnation, TimePoint now) {
 
 void PeerProtocol::on_vector(Peer& p, const PeerMessage& m, TimePoint now) {
   (void)now;
-  if (!schedule_.contains(m.tag)) return reject("bad_tag", m);
+  // The round number is the one on the message (the tag is for people): a neighbour that knows
+  // of a run that stopped early, which this agent has not decided yet (it is catching up after a
+  // restart), numbers its rounds as this agent will.
+  if (!(m.round >= 0 && m.round < schedule_.rounds())) return reject("bad_round", m);
   if (m.phi.size() != static_cast<std::size_t>(dim_)) return reject("wrong_length", m);
   if (!all_finite(m.phi)) return reject("non_finite", m);
-  const std::int64_t round = schedule_.index(m.tag);
+  const std::int64_t round = m.round;
   const Admission a = buffer_.offer(p.agent, round, m.phi.data(), m.phi.size());
   if (a == Admission::kAccepted || a == Admission::kDuplicate) p.latest = std::max(p.latest, round);
   switch (a) {
@@ -221,7 +230,7 @@ void PeerProtocol::on_hello(Peer& p, const PeerMessage& m, TimePoint now) {
   const PeerPhase before = p.phase;
   p.phase = m.phase;
   p.cause = m.cause;
-  p.position = m.tag.run >= schedule_.runs ? schedule_.rounds() : (schedule_.contains(m.tag) ? schedule_.index(m.tag) : -1);
+  p.position = m.round >= 0 && m.round <= schedule_.rounds() ? m.round : -1;
   bool listed = false;
   for (const auto& r : m.heard) {
     if (r.agent != self_.agent || r.incarnation != self_.incarnation) continue;
@@ -248,8 +257,8 @@ void PeerProtocol::on_hello(Peer& p, const PeerMessage& m, TimePoint now) {
 
 void PeerProtocol::on_resend(Peer& p, const PeerMessage& m, TimePoint now) {
   if (m.target != self_.agent && m.target != -1) return;
-  if (!schedule_.contains(m.tag)) return reject("bad_tag", m);
-  const std::int64_t from = schedule_.index(m.tag);
+  if (!(m.round >= 0 && m.round < schedule_.rounds())) return reject("bad_round", m);
+  const std::int64_t from = m.round;
   // A repeated request for the same rounds within half a hello interval is answered once.
   if (from == p.last_served && now - p.last_served_at < seconds(opt_.hello_interval_s / 2)) return;
   replay(p, from, now);
@@ -279,6 +288,7 @@ std::uint64_t PeerProtocol::resend(std::int64_t from, std::int64_t end) {
   v.incarnation = self_.incarnation;
   v.repeat = true;
   for (std::int64_t r = from; r < end; ++r) {
+    v.round = r;
     v.tag = tag_of(r);
     v.phi = sent_[static_cast<std::size_t>(r - sent_first_)];
     transport_.send(v);
@@ -327,7 +337,8 @@ void PeerProtocol::send_hello(TimePoint now) {
   h.cause = phase_ == PeerPhase::kFailed ? lost_agent_ : -1;
   h.lockstep = opt_.lockstep;
   // Position: the next round this agent will publish (it published every round before it).
-  h.tag = tag_of(std::clamp<std::int64_t>(started_ ? sent_end() : 0, 0, schedule_.rounds()));
+  h.round = std::clamp<std::int64_t>(started_ ? sent_end() : 0, 0, schedule_.rounds());
+  h.tag = tag_of(h.round);
   for (const auto& p : peers_)
     if (p.incarnation != 0) h.heard.push_back(PeerRef{p.agent, p.incarnation, p.phase});
   transport_.send(h);
@@ -532,6 +543,7 @@ void PeerProtocol::publish(std::int64_t round, const std::vector<double>& phi, T
   v.agent = self_.agent;
   v.run_id = self_.run_id;
   v.incarnation = self_.incarnation;
+  v.round = round;
   v.tag = tag_of(round);
   v.phi = phi;
   transport_.send(v);
@@ -595,6 +607,7 @@ core::ExchangeStatus PeerProtocol::collect(std::int64_t round, TimePoint now, co
       r.run_id = self_.run_id;
       r.incarnation = self_.incarnation;
       r.target = n;
+      r.round = round;
       r.tag = tag_of(round);
       transport_.send(r);
       ++counters_.resend_requests;

@@ -1,5 +1,6 @@
 #include "fdpe/report/agent_results.hpp"
 
+#include <cmath>
 #include <fstream>
 #include <stdexcept>
 
@@ -31,6 +32,9 @@ void to_json(nlohmann::json& j, const AgentRunResult& r) {
   j["seconds"] = r.seconds;
   j["iterations"] = r.iterations;
   j["iterations_per_s"] = r.iterations_per_s();
+  j["stopped_epoch"] = r.stopped_epoch >= 0 ? nlohmann::json(r.stopped_epoch) : nlohmann::json(nullptr);
+  j["last_change"] = std::isfinite(r.last_change) ? nlohmann::json(r.last_change) : nlohmann::json(nullptr);
+  j["last_disagreement"] = std::isfinite(r.last_agree) ? nlohmann::json(r.last_agree) : nlohmann::json(nullptr);
   if (!r.theta_per_epoch.empty()) {
     j["final_theta"] = r.theta_per_epoch.back();
     j["final_theta_hex"] = hexes(r.theta_per_epoch.back());
@@ -47,6 +51,13 @@ void from_json(const nlohmann::json& j, AgentRunResult& r) {
   r.error = j.at("error").get<std::string>();
   r.seconds = j.at("seconds").get<double>();
   r.iterations = j.at("iterations").get<std::int64_t>();
+  const auto opt = [&](const char* key, auto fallback) {
+    const auto it = j.find(key);
+    return it == j.end() || it->is_null() ? fallback : it->get<decltype(fallback)>();
+  };
+  r.stopped_epoch = opt("stopped_epoch", std::int64_t{-1});
+  r.last_change = opt("last_change", std::numeric_limits<double>::quiet_NaN());
+  r.last_agree = opt("last_disagreement", std::numeric_limits<double>::quiet_NaN());
   r.theta_per_epoch.clear();
   for (const auto& th : j.at("theta_hex_per_epoch")) r.theta_per_epoch.push_back(from_hexes(th));
 }

@@ -180,6 +180,14 @@ json run_json(const config::Config& cfg, const problem::RunResult& r) {
                   {"sq_emp_error", number_or_null(m.sq_emp_error)},
                   {"disagreement", number_or_null(m.disagreement)}};
   }
+  if (cfg.algorithm.tolerance > 0) {
+    // The stopping rule: where the run stopped, and what the agents could measure at the last vote.
+    j["stopping"] = {{"tolerance", cfg.algorithm.tolerance},
+                     {"stopped", r.stopped_epoch >= 0},
+                     {"stopped_epoch", r.stopped_epoch >= 0 ? json(r.stopped_epoch) : json(nullptr)},
+                     {"last_change", r.votes_decided ? number_or_null(r.last_change) : json(nullptr)},
+                     {"last_disagreement", r.votes_decided ? number_or_null(r.last_agree) : json(nullptr)}};
+  }
   j["diverged"] = r.diverged;
   j["diverged_epoch"] = r.diverged ? json(r.diverged_epoch) : json(nullptr);
   j["error"] = r.error.empty() ? json(nullptr) : json(r.error);

@@ -94,12 +94,17 @@ problem::RunResult run_simulation(const problem::Scenario& sc, const config::Con
   // an array where it could not follow a hundred separate allocations.
   std::vector<core::AgentRunner> runners;
   runners.reserve(static_cast<std::size_t>(K));
+  // The stopping rule (algorithm.tolerance): votes over as many rounds as the graph's diameter,
+  // in extra entries of every vector, exactly as the DDS agents vote.
+  const bool voting = cfg.algorithm.tolerance > 0;
   for (int k = 0; k < K; ++k) {
     core::AgentRunner::Options o;
     if (run_in.auto_steps) {
       o.agreement = problem::agreement_of(sc.agent_step_edges[static_cast<std::size_t>(k)]);
-      o.agreement_dim = 2 * sc.agents[static_cast<std::size_t>(k)].data->M;
+      o.agreement_dim = 2 * sc.agents[static_cast<std::size_t>(k)].data->M + (voting ? core::kVoteEntries : 0);
     }
+    o.tolerance = cfg.algorithm.tolerance;
+    o.vote_rounds = voting ? sc.net.graph.diameter() : 0;
     runners.emplace_back(k, schedule,
                          problem::algorithm_factory(cfg, {run_in}, k, sc.agents[static_cast<std::size_t>(k)].data, sc.problem, sc.net),
                          network.endpoint(k), o);
@@ -129,12 +134,22 @@ problem::RunResult run_simulation(const problem::Scenario& sc, const config::Con
   };
   if (observer) observer->on_run_start(run, cfg.algorithm.epochs);
   record(0);
+  // One epoch of rounds, every agent in lockstep: all sends, then all receives, per round.
+  // Like an exception in the round, a divergence stops at the first agent in id order: the
+  // later agents keep their pre-combine state in final_theta. With votes, round by round (the
+  // batched epoch has no vote entries); the run ends when a vote stops it.
+  auto vote_epoch = [&]() -> std::size_t {
+    do {
+      for (auto& r : runners) r.send();
+      for (std::size_t k = 0; k < runners.size(); ++k)
+        if (runners[k].receive() == core::RunnerOutcome::kDiverged) return k;
+    } while (runners.front().phase() == core::RunnerPhase::kSend && runners.front().tag().iteration != 0);
+    return runners.size();
+  };
   for (std::int64_t e = 0; e < cfg.algorithm.epochs && !res.diverged; ++e) {
     if (stop.stop_requested()) break;
-    // One epoch of rounds, every agent in lockstep: all sends, then all receives, per round.
-    // Like an exception in the round, a divergence stops at the first agent in id order: the
-    // later agents keep their pre-combine state in final_theta.
-    const std::size_t d = core::AgentRunner::lockstep_epoch(runners.data(), runners.size());
+    if (runners.front().phase() != core::RunnerPhase::kSend) break;  // a vote ended the run
+    const std::size_t d = voting ? vote_epoch() : core::AgentRunner::lockstep_epoch(runners.data(), runners.size());
     if (d < runners.size()) {
       const core::AgentRunner& r = runners[d];
       res.diverged = true;
@@ -146,6 +161,13 @@ problem::RunResult run_simulation(const problem::Scenario& sc, const config::Con
   if (!res.diverged && !stop.stop_requested())
     for (auto& r : runners) r.step();  // the end barrier: immediate too
   for (const auto& r : runners) res.final_theta.emplace_back(r.algorithm()->theta());
+  if (voting) {
+    const core::AgentRunner& r0 = runners.front();
+    res.votes_decided = r0.last_vote().epoch > 0;
+    res.last_change = r0.last_vote().change;
+    res.last_agree = r0.last_vote().agree;
+    if (r0.last_vote().stop && !res.diverged) res.stopped_epoch = r0.last_vote().stop_epochs;
+  }
   problem::detect_error_growth(res, cfg.algorithm.divergence_growth);
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (observer) observer->on_run_end(res);

@@ -86,11 +86,15 @@ class FakeNeighbour {
     return fdpe::dds::detail::wait_logged(
         signals_, none, timeout_s, 0, {}, [&] { return signals_.writer_matched >= 1; }, [] {});
   }
+  /// The round number is what the receiver reads; the fakes number rounds as the tests' sessions
+  /// do (one run of one epoch: the round is the iteration, kRoundsPerEpoch per epoch past it).
+  static constexpr std::int64_t kRoundsPerEpoch = 1000;
   static fdpe::wire::CombineMessage message(int agent, const std::string& run_id, std::uint64_t incarnation,
                                             const IterationTag& t) {
     fdpe::wire::CombineMessage m;
     m.agent(agent);
     m.run_id(run_id);
+    m.round(t.epoch * kRoundsPerEpoch + t.iteration);
     m.run(t.run);
     m.epoch(t.epoch);
     m.iteration(t.iteration);
@@ -325,6 +329,7 @@ TEST(DdsWire, CdrRoundTripKeepsEveryBitOfEveryField) {
   EXPECT_TRUE(same_bits(m.phi(), back.phi()));
   EXPECT_EQ(back.agent(), 3);
   EXPECT_EQ(back.run_id().to_string(), "run-x");
+  EXPECT_EQ(back.round(), 7 * FakeNeighbour::kRoundsPerEpoch + 29);
   EXPECT_EQ(back.run(), 2u);
   EXPECT_EQ(back.epoch(), 7);
   EXPECT_EQ(back.iteration(), 29);

@@ -245,6 +245,7 @@ int main(int argc, char** argv) {
     m.run(0);
     m.epoch(from_epoch + (i / 30) % std::max(1, to_epoch - from_epoch + 1));  // far in the future
     m.iteration(i % 30);
+    m.round(m.epoch() * 30 + m.iteration());  // what receivers number by (J = 30 in the tests' swarms)
     w.writer->write(&m);
   }
   // Delivered before the writer goes (a deleted writer's unsent samples are lost); the receivers

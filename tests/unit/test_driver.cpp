@@ -1425,7 +1425,7 @@ TEST(DriverRunner, ResumeAtTheEndGoesStraightToTheEndBarrier) {
   auto rs = s.runners(net);
   Recorder rec;
   rs[0]->add_observer(rec);
-  for (auto& r : rs) r->resume(core::RunnerPosition{2, {}, {}});
+  for (auto& r : rs) r->resume(core::RunnerPosition{2, {}, {}, {}, {}});
   EXPECT_EQ(rs[0]->tag(), s.schedule.tag(s.schedule.rounds()));
   ASSERT_TRUE(drive(rs));
   EXPECT_EQ(rs[0]->outcome(), RunnerOutcome::kCompleted);
@@ -1458,15 +1458,15 @@ TEST(DriverRunner, ResumeRejectsPositionsPastTheEndAndForeignStates) {
   auto fresh = [&](core::RoundSchedule schedule, int k = 0) {
     return std::make_unique<core::AgentRunner>(k, schedule, s.factory(k), net.endpoint(k));
   };
-  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{3, {}, {}}), core::StateError);
-  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{1000, {}, {}}), core::StateError);
-  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{2, epoch3[0].algorithm, {}}), core::StateError);
+  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{3, {}, {}, {}, {}}), core::StateError);
+  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{1000, {}, {}, {}, {}}), core::StateError);
+  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{2, epoch3[0].algorithm, {}, {}, {}}), core::StateError);
   // A state whose epoch is past the end of this schedule's runs.
   EXPECT_THROW(fresh(core::RoundSchedule{2, 3, s.schedule.iterations})->resume(epoch3[0]), core::StateError);
   // Another agent's state, another algorithm's state, garbage.
   EXPECT_THROW(fresh(s.schedule, 1)->resume(epoch3[0]), core::StateError);
-  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{1, epoch3[0].algorithm, {}}), core::StateError);
-  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{0, {1, 2, 3, 4, 5}, {}}), core::StateError);
+  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{1, epoch3[0].algorithm, {}, {}, {}}), core::StateError);
+  EXPECT_THROW(fresh(s.schedule)->resume(core::RunnerPosition{0, {1, 2, 3, 4, 5}, {}, {}, {}}), core::StateError);
   // Valid: the state at epoch 3 of 4.
   auto ok = fresh(s.schedule);
   EXPECT_NO_THROW(ok->resume(epoch3[0]));
@@ -1490,7 +1490,7 @@ TEST(DriverRunner, ResumeAfterAPendingStartStepIsRefused) {
   EXPECT_EQ(r.step(), RunnerOutcome::kRunning);
   ASSERT_TRUE(r.pending());  // agent 1 has not arrived
   ASSERT_EQ(net.counts(0).starts, 1);
-  EXPECT_THROW(r.resume(core::RunnerPosition{1, {}, {}}), core::InvalidArgument);
+  EXPECT_THROW(r.resume(core::RunnerPosition{1, {}, {}, {}, {}}), core::InvalidArgument);
 }
 
 TEST(DriverRunner, RefuseNonFiniteReportsDivergenceBeforeSending) {

@@ -32,6 +32,7 @@ class ResultsRecorder final : public core::RunnerObserver {
   void on_run_start(const core::AgentRunner& r) override;
   void on_epoch_end(const core::AgentRunner& r) override;
   void on_run_end(const core::AgentRunner& r) override;
+  void on_vote(const core::AgentRunner& r) override;
   /// The records so far; the running run's seconds include the time until now.
   std::vector<report::AgentRunResult> snapshot() const;
   /// What a checkpoint stores: snapshot() without the thetas (they are in the journal), and
@@ -55,6 +56,8 @@ class EpochLogger final : public core::RunnerObserver {
   void on_run_start(const core::AgentRunner& r) override;
   void on_epoch_end(const core::AgentRunner& r) override;
   void on_run_end(const core::AgentRunner& r) override;
+  /// A decided vote: its values go on the next epoch line; a stop is logged as run_stopping.
+  void on_vote(const core::AgentRunner& r) override;
   /// Squared distances of the last logged theta to the references (NaN until they are known).
   double sq_error() const { return sq_error_; }
   double sq_emp_error() const { return sq_emp_error_; }
@@ -66,6 +69,7 @@ class EpochLogger final : public core::RunnerObserver {
   std::chrono::steady_clock::time_point last_;
   int first_iteration_ = 0;  ///< where the epoch in progress started: > 0 after a resume inside it
   double sq_error_, sq_emp_error_;
+  std::optional<core::VoteResult> vote_;  ///< decided since the last epoch line
 };
 
 /// Publishes the agent's status at every state change, and at epoch ends at most every

@@ -15,6 +15,7 @@
 #include "fdpe/core/features.hpp"
 #include "fdpe/core/finite_mdp.hpp"
 #include "fdpe/core/importance.hpp"
+#include "fdpe/core/runner.hpp"
 #include "fdpe/core/problem.hpp"
 #include "fdpe/core/topology.hpp"
 
@@ -129,6 +130,12 @@ struct AlgorithmConfig {
   /// stays below divergence_norm. A verdict on the recorded curve: the agents do not use it, so it
   /// is not part of the configuration's canonical text.
   double divergence_growth = 1e4;
+  /// > 0; 0 = off (the default): the stopping rule (docs/algorithm.md, "Stopping with no centre").
+  /// A run ends before `epochs` once, at some epoch end, every agent's relative change over the
+  /// epoch and its relative disagreement with its neighbours are both <= tolerance, which the
+  /// agents find out together in a vote (core::AgentRunner::Options::tolerance). Constant steps
+  /// only (every run's decay 0). Part of the canonical text when set.
+  double tolerance = 0.0;
   std::vector<RunConfig> runs;            ///< at least one; default: the three algorithms
 };
 

@@ -31,26 +31,53 @@ struct IterationTag {
 };
 
 /// The rounds of one session: `agreement` agreement rounds (tags {run 0, epoch -1, iteration i},
-/// AgentRunner::Options::agreement), then `runs` algorithm runs of `epochs` epochs of `iterations`
-/// rounds each. Rounds are numbered 0..rounds()-1 in tag order, so that windows and retention
-/// are plain integer ranges. Every agent of a swarm has the same schedule (the config fixes it).
+/// AgentRunner::Options::agreement), then `runs` algorithm runs of up to `epochs` epochs of
+/// `iterations` rounds each. A run may end early (algorithm.tolerance: the agents vote to stop,
+/// and every agent learns the same decision at the same round): its epochs are then
+/// `run_epochs[run]`. Rounds are numbered 0..rounds()-1 in tag order, densely (a run that ended
+/// early leaves no gap), so that windows and retention are plain integer ranges. Every agent of a
+/// swarm has the same schedule: the config fixes it, and the stops are decided identically.
 struct RoundSchedule {
+  RoundSchedule() = default;
+  RoundSchedule(std::uint32_t runs_, std::int64_t epochs_, std::int32_t iterations_, std::int32_t agreement_ = 0)
+      : runs(runs_), epochs(epochs_), iterations(iterations_), agreement(agreement_) {}
   std::uint32_t runs = 1;
-  std::int64_t epochs = 1;
+  std::int64_t epochs = 1;      ///< the cap of every run (algorithm.epochs)
   std::int32_t iterations = 1;  ///< J
   std::int32_t agreement = 0;   ///< agreement rounds before run 0 (0: none)
+  /// Per run, its epochs when it ended (or will end) before the cap; empty = every run runs to
+  /// the cap. Set through end_run_at().
+  std::vector<std::int64_t> run_epochs;
 
-  std::int64_t rounds() const { return agreement + static_cast<std::int64_t>(runs) * epochs * iterations; }
+  /// The epochs run `run` has (the cap, unless it stops early).
+  std::int64_t epochs_of(std::uint32_t run) const {
+    return run < run_epochs.size() ? run_epochs[run] : epochs;
+  }
+  /// Run `run` ends after `e` epochs (1 <= e <= the cap; only ever shortens a run).
+  void end_run_at(std::uint32_t run, std::int64_t e) {
+    if (run_epochs.size() < runs) run_epochs.resize(runs, epochs);
+    if (run < runs && e >= 1 && e < run_epochs[run]) run_epochs[run] = e;
+  }
+  std::int64_t rounds() const {
+    if (run_epochs.empty()) return agreement + static_cast<std::int64_t>(runs) * epochs * iterations;
+    std::int64_t n = agreement;
+    for (std::uint32_t r = 0; r < runs; ++r) n += epochs_of(r) * iterations;
+    return n;
+  }
   std::int64_t rounds_per_run() const { return epochs * iterations; }
   /// True when t names a round of this schedule.
   bool contains(const IterationTag& t) const {
     if (t.epoch == -1) return t.run == 0 && t.iteration >= 0 && t.iteration < agreement;
-    return t.run < runs && t.epoch >= 0 && t.epoch < epochs && t.iteration >= 0 && t.iteration < iterations;
+    return t.run < runs && t.epoch >= 0 && t.epoch < epochs_of(t.run) && t.iteration >= 0 && t.iteration < iterations;
   }
   /// The round number of t. REQUIRES contains(t).
   std::int64_t index(const IterationTag& t) const {
     if (t.epoch == -1) return t.iteration;
-    return agreement + (static_cast<std::int64_t>(t.run) * epochs + t.epoch) * iterations + t.iteration;
+    if (run_epochs.empty())
+      return agreement + (static_cast<std::int64_t>(t.run) * epochs + t.epoch) * iterations + t.iteration;
+    std::int64_t base = agreement;
+    for (std::uint32_t r = 0; r < t.run; ++r) base += epochs_of(r) * iterations;
+    return base + t.epoch * iterations + t.iteration;
   }
   /// The tag of round `index`. REQUIRES 0 <= index <= rounds() (rounds() gives the tag one past
   /// the end: run == runs, epoch 0, iteration 0).
@@ -62,11 +89,20 @@ struct RoundSchedule {
       return t;
     }
     index -= agreement;
-    const std::int64_t per_run = rounds_per_run();
-    t.run = static_cast<std::uint32_t>(index / per_run);
-    const std::int64_t in_run = index % per_run;
-    t.epoch = in_run / iterations;
-    t.iteration = static_cast<std::int32_t>(in_run % iterations);
+    if (run_epochs.empty()) {
+      const std::int64_t per_run = rounds_per_run();
+      t.run = static_cast<std::uint32_t>(index / per_run);
+      const std::int64_t in_run = index % per_run;
+      t.epoch = in_run / iterations;
+      t.iteration = static_cast<std::int32_t>(in_run % iterations);
+      return t;
+    }
+    std::uint32_t r = 0;
+    while (r < runs && index >= epochs_of(r) * iterations) index -= epochs_of(r++) * iterations;
+    t.run = r;
+    if (r == runs) return t;  // one past the end
+    t.epoch = index / iterations;
+    t.iteration = static_cast<std::int32_t>(index % iterations);
     return t;
   }
 };
@@ -111,6 +147,11 @@ class NeighbourExchange {
   /// This agent stops for good for a reason of its own (it diverged): tells the neighbours not to
   /// wait for it. Failures the exchange itself reported are announced already.
   virtual void abandon() {}
+  /// The agents decided that run `run` ends after `epochs` epochs, before its cap (a vote,
+  /// algorithm.tolerance): the rounds after it are numbered from there (RoundSchedule::
+  /// end_run_at). Called by the driver the moment it knows, which every agent does at the same
+  /// round. Exchanges that number rounds must follow; the default (a perfect network) ignores it.
+  virtual void end_run_at(std::uint32_t /*run*/, std::int64_t /*epochs*/) {}
 
   /// A zero-copy lockstep exchange (the simulator's) can let its driver skip the calls of a round:
   /// publishing the buffer it published last time changes nothing, and collect() would return

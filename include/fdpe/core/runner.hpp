@@ -22,6 +22,30 @@
 
 namespace fdpe::core {
 
+/// The stopping rule's vote in progress (AgentRunner::Options::tolerance; docs/algorithm.md,
+/// "Stopping with no centre").
+struct VoteState {
+  bool in_flight = false;
+  std::int64_t first_round = 0;  ///< the round number of the vote's first round
+  double change = 0.0;           ///< the running network maximum of the relative change
+  double agree = 0.0;            ///< ... and of the relative disagreement
+  std::vector<double> prev_theta;  ///< theta at the last epoch end (the next vote's change is from it)
+  bool operator==(const VoteState& o) const {
+    return in_flight == o.in_flight && first_round == o.first_round && change == o.change && agree == o.agree &&
+           prev_theta == o.prev_theta;
+  }
+};
+
+/// What a decided vote found (RunnerObserver::on_vote).
+struct VoteResult {
+  std::uint32_t run = 0;
+  std::int64_t epoch = 0;   ///< the epoch end whose iterates it judged (epochs done then)
+  double change = 0.0;      ///< network max of |theta_k(e) - theta_k(e-1)| / |theta_k(e)|
+  double agree = 0.0;       ///< network max of max_n |theta(phi_n) - theta(phi_k)| / |theta(phi_k)|
+  bool stop = false;        ///< both <= tolerance
+  std::int64_t stop_epochs = 0;  ///< stop: the run ends after this many epochs
+};
+
 /// Where a session stands between rounds: what a checkpoint records of the driver.
 struct RunnerPosition {
   std::uint32_t run = 0;                ///< the current run; == schedule.runs once every run is done
@@ -29,6 +53,10 @@ struct RunnerPosition {
   /// What the agreement rounds agreed on (Options::agreement); empty before they are done, or
   /// when the session has none.
   std::vector<double> agreed;
+  /// The stopping rule (Options::tolerance): the runs' epochs decided so far (RoundSchedule::
+  /// run_epochs; empty = none stopped early) and the current run's vote.
+  std::vector<std::int64_t> run_epochs;
+  VoteState vote;
 };
 
 enum class RunnerPhase {
@@ -74,7 +102,15 @@ class RunnerObserver {
   virtual void on_checkpoint_due(const AgentRunner&) {}
   /// The end barrier passed: the session is complete.
   virtual void on_finish(const AgentRunner&) {}
+  /// A vote of the stopping rule was decided (runner.last_vote()); when it stops the run, the run
+  /// ends at the end of the epoch in progress (every agent at the same round).
+  virtual void on_vote(const AgentRunner&) {}
 };
+
+/// The combine vector's entries after the algorithm's 2M under the stopping rule: the running
+/// network maxima of the vote in progress (relative change, relative disagreement), 0 outside a
+/// vote. Neighbours' algorithms read only the first 2M.
+inline constexpr int kVoteEntries = 2;
 
 class alignas(64) AgentRunner {  // hot fields first, in one cache line
  public:
@@ -103,6 +139,18 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
     /// N / B) the checkpoints come inside epochs, so that what a restart must replay, and thus
     /// what every neighbour keeps for it, does not grow with the dataset.
     std::int64_t checkpoint_max_rounds = 0;
+    /// The stopping rule (algorithm.tolerance; 0 = off; docs/algorithm.md, "Stopping with no
+    /// centre"). At an epoch end with no vote in progress, every agent measures its relative
+    /// change (|theta(e) - theta(e-1)| / |theta(e)|) and disagreement (the largest |theta(phi_n)
+    /// - theta(phi_k)| / |theta(phi_k)| over its neighbours n, of the epoch's last round), and
+    /// the network takes their maxima in vote_rounds rounds, carried in kVoteEntries extra
+    /// entries of every combine vector (a maximum does not round: every agent holds the same
+    /// bits). When both are <= tolerance, the run ends at the end of the epoch in which the vote
+    /// ends; else the next vote starts at the next epoch end. The exchange's dimension is then
+    /// the algorithm's + kVoteEntries. Votes start from the end of epoch 1.
+    double tolerance = 0.0;
+    /// Rounds a vote takes: the graph's diameter (0 for a single agent: it decides at once).
+    std::int32_t vote_rounds = 0;
   };
 
   /// REQUIRES: schedule.runs >= 1, every factory product has schedule.iterations iterations per
@@ -171,6 +219,10 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   const std::optional<DivergenceError>& divergence() const { return divergence_; }
   /// Rounds this runner completed since it started (rounds before a resume position not counted).
   std::int64_t rounds_done() const;
+  /// The last decided vote (Options::tolerance), for observers.
+  const VoteResult& last_vote() const { return last_vote_; }
+  /// The current vote's state (in flight or not).
+  const VoteState& vote() const { return vote_; }
 
  private:
   // The rare paths of send() and receive(), out of line so that the inline hot path is a few
@@ -179,6 +231,11 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   [[gnu::cold, gnu::noinline]] RunnerOutcome refuse_non_finite();
   [[gnu::noinline]] RunnerOutcome not_collected(ExchangeStatus s);
   [[gnu::cold, gnu::noinline]] RunnerOutcome combine_diverged(const DivergenceError& e);
+  // The stopping rule's parts of a round (Options::tolerance), out of line.
+  [[gnu::noinline]] void vote_send(const std::vector<double>& phi);
+  [[gnu::noinline]] void vote_receive(const std::vector<const double*>& nbr);
+  void vote_start();
+  void vote_reset();
   RunnerOutcome start_barrier();
   RunnerOutcome agree_send();
   RunnerOutcome agree_receive();
@@ -229,6 +286,12 @@ class alignas(64) AgentRunner {  // hot fields first, in one cache line
   std::vector<double> agree_out_;  ///< the vector of the agreement round in progress (exchange dimension)
   bool agreement_done_ = false;
   std::int64_t checkpoint_interval_ = 0;  ///< checkpoint_interval_rounds() of the options
+  // The stopping rule (Options::tolerance).
+  bool voting_ = false;
+  std::vector<double> vote_out_;  ///< phi and the vote entries: what is published
+  VoteState vote_;
+  double own_agree_ = 0.0;        ///< this agent's disagreement in the epoch's last round
+  VoteResult last_vote_;
 };
 
 /// The rounds from one checkpoint to the next inside a run: `every_epochs` epochs of J rounds,
@@ -244,6 +307,11 @@ inline RunnerOutcome AgentRunner::send() {
     for (double v : phi)
       if (!(v - v == 0.0)) return refuse_non_finite();  // NaN or infinite
   }
+  if (voting_) {
+    vote_send(phi);
+    phase_ = RunnerPhase::kReceive;
+    return RunnerOutcome::kRunning;
+  }
   // A lockstep exchange needs the call only when the buffer changed (in practice: once).
   if (lockstep_.slot == nullptr || *lockstep_.slot != phi.data()) exchange_->publish(tag_, phi);
   phase_ = RunnerPhase::kReceive;
@@ -257,6 +325,7 @@ inline RunnerOutcome AgentRunner::receive() {
     const ExchangeStatus s = exchange_->collect(tag_, nbr);
     if (s != ExchangeStatus::kOk) return not_collected(s);
   }
+  if (voting_) vote_receive(*nbr);
   try {
     algp_->combine(*nbr);
   } catch (const DivergenceError& e) {

@@ -67,6 +67,7 @@ class DdsNeighbourExchange final : public core::NeighbourExchange {
   core::ExchangeStatus collect(const core::IterationTag& tag, const std::vector<const double*>*& out) override;
   core::ExchangeStatus finish() override;
   void abandon() override;
+  void end_run_at(std::uint32_t run, std::int64_t epochs) override;
 
   /// The exchange part of a checkpoint. save(): between rounds; restore(): before start().
   net::PeerProtocol::State save() const;

@@ -56,7 +56,11 @@ struct PeerMessage {
   int agent = -1;                 ///< the sender
   std::string run_id;             ///< the swarm's run_id; other runs are rejected
   std::uint64_t incarnation = 0;  ///< the sender process: a restart has a larger one
-  core::IterationTag tag;         ///< vector: its round; hello: the sender's position; resend: the first round wanted
+  /// vector: its round; hello: the sender's position (the next round it will publish; its
+  /// schedule's rounds() once finished); resend: the first round wanted. The receiver numbers by
+  /// this (core::RoundSchedule::index): the tag names the same round for people and logs.
+  std::int64_t round = -1;
+  core::IterationTag tag;
   std::vector<double> phi;        ///< vector: 2M entries
   std::uint64_t fingerprint = 0;  ///< hello: the sender's configuration fingerprint
   PeerPhase phase = PeerPhase::kStarting;  ///< hello
@@ -185,6 +189,9 @@ class PeerProtocol {
   /// This agent stops for good (diverged, or failed because of `cause`, -1 for itself): tells the
   /// neighbours, so that they stop waiting for it.
   void abandon(int cause, TimePoint now);
+  /// Run `run` ends after `epochs` epochs (the stopping rule decided it): the rounds after it are
+  /// numbered from there (core::RoundSchedule::end_run_at).
+  void end_run_at(std::uint32_t run, std::int64_t epochs);
 
   /// The latest time at which the agent should call again if nothing arrives (a timeout, a
   /// re-announcement or a re-request falls due). TimePoint::max() when nothing is scheduled.

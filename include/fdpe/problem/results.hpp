@@ -4,6 +4,7 @@
 // files; the report writes it. A results model, not a simulator type.
 #include <Eigen/Dense>
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -35,6 +36,13 @@ struct RunResult {
   double seconds = 0.0;                     ///< wall time of the run
   core::StepSchedule steps;                 ///< the steps it ran with (auto steps resolved)
   bool auto_steps = false;                  ///< they came from mu_theta: auto / mu_omega: auto
+  /// The stopping rule (algorithm.tolerance): the run ended after this many epochs, before
+  /// algorithm.epochs (-1: it ran to the cap, or no tolerance).
+  std::int64_t stopped_epoch = -1;
+  /// The last vote's network maxima of the relative change and disagreement (NaN: no vote yet).
+  bool votes_decided = false;
+  double last_change = std::numeric_limits<double>::quiet_NaN();
+  double last_agree = std::numeric_limits<double>::quiet_NaN();
 };
 
 /// The growth rule of algorithm.divergence_growth: a run not already diverged whose mean squared

@@ -4,6 +4,7 @@
 // Every theta travels as IEEE-754 hex as well as decimal, so that the launcher compares bits.
 #include <cstdint>
 #include <filesystem>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -21,6 +22,11 @@ struct AgentRunResult {
   std::string error;          ///< the divergence message
   double seconds = 0.0;       ///< wall time spent in the run, summed over the agent's restarts
   std::int64_t iterations = 0;  ///< rounds computed, summed over restarts (replayed ones counted again)
+  /// The stopping rule (algorithm.tolerance): the run ended after this many epochs (-1: it did
+  /// not stop early), and the last decided vote's network maxima (NaN: none yet).
+  std::int64_t stopped_epoch = -1;
+  double last_change = std::numeric_limits<double>::quiet_NaN();
+  double last_agree = std::numeric_limits<double>::quiet_NaN();
   std::int64_t epochs_completed() const {
     return theta_per_epoch.empty() ? 0 : static_cast<std::int64_t>(theta_per_epoch.size()) - 1;
   }
