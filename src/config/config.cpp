@@ -743,6 +743,20 @@ void parse_dataset(const Reader& r, const Field& f, DatasetConfig& d, const std:
     if (d.state_dim == 0) m.missing("state_dim", " for an HDF5 file (the dimension of its observations)");
     if (target && d.action_dim == 0) m.missing("action_dim", " for an HDF5 file with a target policy (the dimension of its actions)");
   }
+  if (target) {
+    // Shapes, symmetry, a positive definite covariance, probability rows: refused here, at the
+    // policy's line, rather than by the first agent that reads a log.
+    try {
+      (void)core::TargetLogDensity(d.target_policy, d.state_dim, d.action_dim);
+    } catch (const core::InvalidArgument& e) {
+      const std::string what = e.what();
+      const auto g = m.get("target_policy");
+      r.fail(g->line, "scenario.dataset." + what.substr(0, what.find(' ')), what.substr(what.find(' ') + 1));
+    }
+    if (d.target_policy.kind == core::TargetPolicy::Kind::kLinearGaussian && d.discrete_actions)
+      r.fail(m.get("target_policy")->line, "scenario.dataset.actions",
+             "must be continuous with a linear_gaussian target policy (its pi(a|s) is a density)", "discrete");
+  }
 }
 
 void parse_scenario(const Reader& r, const Field& f, ScenarioConfig& s, Locations& loc,
@@ -1074,10 +1088,11 @@ void cross_check(const Reader& r, const Config& cfg, const Locations& loc) {
     if (dataset_is_fleet_file(cfg) && d.format == DatasetConfig::Format::kCsv && d.agent_column.empty() && K > 1)
       r.fail(loc.dataset->key_line, "scenario.dataset.agent_column",
              "is required for a fleet file (scenario.dataset.path has no {id}): the column naming each row's agent",
-             squote(d.path));
+             squote(std::filesystem::path(d.path).filename().string()));
     if (dataset_is_fleet_file(cfg) && d.format == DatasetConfig::Format::kHdf5 && K > 1)
       r.fail(loc.dataset->key_line, "scenario.dataset.path",
-             "must hold {id} for HDF5 logs: one file per agent (a fleet file is CSV only)", squote(d.path));
+             "must hold {id} for HDF5 logs: one file per agent (a fleet file is CSV only)",
+             squote(std::filesystem::path(d.path).filename().string()));
   } else {
     cross_check_generated(r, cfg, loc);
   }

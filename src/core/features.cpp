@@ -129,8 +129,8 @@ int feature_dim(const FeatureSpec& s, int max_features) {
       break;
   }
   if (M > cap)
-    throw InvalidArgument("features." + to_string(s.kind) + " gives more than " + std::to_string(cap) +
-                          " features: a combine vector holds 2M <= " + std::to_string(2 * cap) + " values");
+    throw InvalidArgument("features.kind " + to_string(s.kind) + " gives more than " + std::to_string(cap) +
+                          " features here: a combine vector holds 2M <= " + std::to_string(2 * cap) + " values");
   return static_cast<int>(M);
 }
 

@@ -1,6 +1,7 @@
 #include "fdpe/core/importance.hpp"
 
 #include <cmath>
+#include <cstdio>
 #include <limits>
 
 #include "fdpe/core/errors.hpp"
@@ -35,6 +36,11 @@ std::string to_string(TargetPolicy::Kind k) {
 }
 
 namespace {
+std::string num(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.10g", v);
+  return buf;
+}
 std::string dims(Eigen::Index r, Eigen::Index c) { return std::to_string(r) + " x " + std::to_string(c); }
 }  // namespace
 
@@ -81,11 +87,11 @@ TargetLogDensity::TargetLogDensity(const TargetPolicy& p, int state_dim, int act
         const double v = p.probabilities(s, a);
         if (!(v >= 0.0 && v <= 1.0))
           throw InvalidArgument(at + "probabilities[" + std::to_string(s) + "][" + std::to_string(a) +
-                                "] must be a probability in [0, 1], got " + std::to_string(v));
+                                "] must be a probability in [0, 1], got " + num(v));
         sum += v;
       }
       if (!(std::abs(sum - 1.0) <= 1e-9))
-        throw InvalidArgument(at + "probabilities[" + std::to_string(s) + "] must sum to 1, got " + std::to_string(sum));
+        throw InvalidArgument(at + "probabilities[" + std::to_string(s) + "] must sum to 1, got " + num(sum));
     }
   } else {
     throw InvalidArgument(at + "kind must be linear_gaussian or tabular");

@@ -49,10 +49,13 @@ class Swarm {
   /// lockstep: the lockstep combine protocol (ProtocolOptions::lockstep): own vectors re-sent on
   /// the adaptive timer. seed: for the faults' probabilities. checkpoint_max_rounds: checkpoints
   /// at most this many rounds apart (AgentRunner::Options; 0 = every epoch end only).
-  explicit Swarm(config::Config cfg, bool lockstep = false, std::uint64_t seed = 1, std::int64_t checkpoint_max_rounds = 0)
+  /// retention: the rounds neighbours keep (0 = what the checkpoint interval needs).
+  explicit Swarm(config::Config cfg, bool lockstep = false, std::uint64_t seed = 1, std::int64_t checkpoint_max_rounds = 0,
+                 std::int64_t retention = 0)
       : lockstep_(lockstep),
         seed_(seed),
         max_rounds_(checkpoint_max_rounds),
+        retention_(retention),
         cfg_(std::move(cfg)),
         sc_(problem::build_scenario(cfg_)),
         net_(make_network()) {
@@ -60,6 +63,7 @@ class Swarm {
     runners_.resize(static_cast<std::size_t>(K));
     savers_.resize(static_cast<std::size_t>(K));
     saved_.resize(static_cast<std::size_t>(K));
+    history_.resize(static_cast<std::size_t>(K));
     alive_.assign(static_cast<std::size_t>(K), true);
     left_.assign(static_cast<std::size_t>(K), false);
     for (int k = 0; k < K; ++k) start(k, nullptr);
@@ -76,9 +80,20 @@ class Swarm {
   core::RoundSchedule schedule() const {
     return {static_cast<std::uint32_t>(cfg_.algorithm.runs.size()), cfg_.algorithm.epochs, sc_.J()};
   }
+  /// Agent k's round, numbered as it knows the schedule (the runs it saw stop early included).
   std::int64_t round_of(int k) {
     const auto& t = runner(k).tag();
-    return t.run >= schedule().runs ? schedule().rounds() : schedule().index(t);
+    const core::RoundSchedule& sch = runner(k).schedule();
+    return t.run >= sch.runs ? sch.rounds() : sch.index(t);
+  }
+  /// Every checkpoint agent k wrote, oldest first.
+  const std::vector<Saved>& history(int k) const { return history_[static_cast<std::size_t>(k)]; }
+  /// Agent k started again from an older checkpoint than its last (fdpe-agent's writer thread
+  /// can leave the newest one unwritten).
+  void restart_from(int k, const Saved& s) {
+    resumed_from_.push_back(s.position);
+    start(k, &s);
+    alive_[static_cast<std::size_t>(k)] = true;
   }
 
   /// SIGKILL of agent k: its runner is gone, its neighbours see it lost after the lease.
@@ -138,6 +153,14 @@ class Swarm {
 
   /// Final theta of every agent equals the lockstep simulator's, bit for bit, for every run.
   void expect_bit_identical_to_simulator() {
+    // The stopping rule: every agent ended every run where the simulator's run stopped.
+    if (cfg_.algorithm.tolerance > 0)
+      for (std::size_t r = 0; r < cfg_.algorithm.runs.size(); ++r) {
+        const auto ref = sim::run_simulation(sc_, cfg_, cfg_.algorithm.runs[r], static_cast<std::uint32_t>(r));
+        const std::int64_t epochs = ref.stopped_epoch >= 0 ? ref.stopped_epoch : cfg_.algorithm.epochs;
+        for (int k = 0; k < K(); ++k)
+          EXPECT_EQ(runner(k).schedule().epochs_of(static_cast<std::uint32_t>(r)), epochs) << "agent " << k << " run " << r;
+      }
     // The simulator runs one run at a time; the swarm ran them in sequence: compare the last run.
     const auto& last = cfg_.algorithm.runs.back();
     const auto ref = sim::run_simulation(sc_, cfg_, last, static_cast<std::uint32_t>(cfg_.algorithm.runs.size() - 1));
@@ -170,6 +193,7 @@ class Swarm {
       out.position = r.position();
       out.exchange = s_.net_.protocol(k_).save();
       out.valid = true;
+      if (s_.keep_history_) s_.history_[static_cast<std::size_t>(k_)].push_back(out);
     }
     void on_run_end(const core::AgentRunner& r) override {
       if (r.run_index() + 1 == r.schedule().runs) s_.saved_[static_cast<std::size_t>(k_)].final_theta = r.algorithm()->theta();
@@ -191,14 +215,16 @@ class Swarm {
     o.protocol.resend_after_s = 0.5;
     // The saves are synchronous here: a restart is at most one interval back (fdpe-agent's
     // writer thread makes that two, and keeps three).
-    o.protocol.retention = 2 * core::checkpoint_interval_rounds(1, sc_.J(), max_rounds_) + 2;
+    o.protocol.retention = retention_ > 0 ? retention_ : 2 * core::checkpoint_interval_rounds(1, sc_.J(), max_rounds_) + 2;
     o.liveliness_lease_s = kLease;
     o.run_id = "faults";
     o.fingerprint = 7;
     o.protocol.lockstep = lockstep_;
     o.protocol.retransmit_max_s = o.protocol.resend_after_s;
     o.seed = seed_;
-    return net::MemoryNetwork(sc_.net.graph, 2 * sc_.problem.theta_prior.size(), schedule(), o);
+    // Under the stopping rule the vectors carry the vote's entries too.
+    const int dim = 2 * static_cast<int>(sc_.problem.theta_prior.size()) + (cfg_.algorithm.tolerance > 0 ? core::kVoteEntries : 0);
+    return net::MemoryNetwork(sc_.net.graph, dim, schedule(), o);
   }
 
   void start(int k, const Saved* from) {
@@ -208,6 +234,8 @@ class Swarm {
     ro.checkpoint_every_epochs = 1;
     ro.checkpoint_max_rounds = max_rounds_;
     ro.refuse_non_finite = true;
+    ro.tolerance = cfg_.algorithm.tolerance;
+    ro.vote_rounds = cfg_.algorithm.tolerance > 0 ? sc_.net.graph.diameter() : 0;
     runners_[i] = std::make_unique<core::AgentRunner>(
         k, schedule(), problem::algorithm_factory(cfg_, cfg_.algorithm.runs, k, sc_.agents[i].data, sc_.problem, sc_.net),
         ex, ro);
@@ -220,15 +248,20 @@ class Swarm {
   bool lockstep_;
   std::uint64_t seed_;
   std::int64_t max_rounds_;
+  std::int64_t retention_;
   config::Config cfg_;
   problem::Scenario sc_;
   net::MemoryNetwork net_;
   std::vector<std::unique_ptr<core::AgentRunner>> runners_;
   std::vector<std::unique_ptr<Saver>> savers_;
   std::vector<Saved> saved_;
+  std::vector<std::vector<Saved>> history_;
   std::vector<core::RunnerPosition> resumed_from_;
   std::vector<bool> alive_, left_;
   bool leave_when_done_ = true;
+
+ public:
+  bool keep_history_ = false;  ///< history(k) records every checkpoint (memory: tests that need it)
 };
 
 class Faults : public ::testing::Test {
@@ -513,6 +546,93 @@ namespace {
 // A checkpoint's exchange state comes back from a file. restore() refuses rounds outside the
 // schedule, before start() adds counts to them: a sent_first near 2^63 would overflow
 // sent_first + sent.size() (found reading the code fuzz_checkpoint runs, docs/fuzzing.md).
+// ---- the stopping rule (algorithm.tolerance) -------------------------------------------------
+
+config::Config stopping_config() {
+  // Two Fast Diffusion runs that the votes stop near epoch 190 of 1000.
+  auto cfg = small_config(1000, true);
+  cfg.algorithm.tolerance = 1e-3;
+  cfg.algorithm.runs.resize(2);
+  cfg.algorithm.runs[1] = cfg.algorithm.runs[0];
+  cfg.algorithm.runs[1].name = "fd2";
+  cfg.algorithm.runs[1].steps.mu_theta = 3e-7;
+  return cfg;
+}
+
+TEST_F(Faults, TheStoppingRuleEndsEveryRunOfEveryAgentAtTheSimulatorsRoundWithItsBits) {
+  Swarm s(stopping_config());
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+  for (std::uint32_t r = 0; r < 2; ++r) {
+    EXPECT_LT(s.runner(0).schedule().epochs_of(r), 1000) << "run " << r << " stopped early";
+    EXPECT_GT(s.runner(0).schedule().epochs_of(r), 1);
+  }
+}
+
+TEST_F(Faults, KillsDuringVotesResumeToTheSameStops) {
+  // Checkpoints every 7 rounds: restarts resume inside votes (a vote takes the diameter's rounds
+  // after every epoch end), also between the decision of a stop and the end of its epoch.
+  const config::Config cfg = stopping_config();
+  int in_vote = 0, resumed_in_vote = 0;
+  for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+    SCOPED_TRACE(seed);
+    core::Rng rng(seed + 300);
+    Swarm s(cfg, seed % 2 == 0, seed, 7);
+    // Kill near the first run's stop, where the deciding votes are.
+    const auto ref = sim::run_simulation(problem::build_scenario(cfg), cfg, cfg.algorithm.runs[0], 0);
+    ASSERT_GE(ref.stopped_epoch, 3);
+    const std::int64_t J = s.schedule().iterations;
+    const auto votes = static_cast<std::uint64_t>(problem::build_network(cfg).graph.diameter());
+    for (int kill = 0; kill < 3; ++kill) {
+      const int victim = static_cast<int>(rng.below(static_cast<std::uint64_t>(s.K())));
+      // Inside a vote (the first `diameter` rounds of an epoch) of one of the last three epochs.
+      const std::int64_t at = (ref.stopped_epoch - 3 + static_cast<std::int64_t>(rng.below(3))) * J +
+                              static_cast<std::int64_t>(rng.below(votes));
+      ASSERT_TRUE(s.drive([&] { return s.round_of(victim) >= at || s.runner(victim).phase() == core::RunnerPhase::kDone; }));
+      if (s.runner(victim).phase() == core::RunnerPhase::kDone) continue;
+      in_vote += s.runner(victim).vote().in_flight ? 1 : 0;
+      s.kill(victim);
+      const auto t = s.net().clock().now() + std::chrono::duration_cast<net::Clock::duration>(std::chrono::duration<double>(3.0));
+      ASSERT_TRUE(s.drive([&] { return s.net().clock().now() >= t; }));
+      s.restart(victim);
+    }
+    ASSERT_TRUE(s.drive());
+    s.expect_bit_identical_to_simulator();
+    EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
+    for (const auto& p : s.resumed_from()) resumed_in_vote += p.vote.in_flight ? 1 : 0;
+  }
+  EXPECT_GE(in_vote, 6) << "kills while a vote was in flight";
+  EXPECT_GE(resumed_in_vote, 1) << "restarts from a checkpoint taken inside a vote";
+}
+
+TEST_F(Faults, ARestartFromBeforeAStopCatchesUpWithNeighboursThatHaveNumberedRoundsPastIt) {
+  // Agent 2 is killed in the second run, and restarted from a checkpoint taken before the first
+  // run's stop was decided: it does not know the stop, its neighbours number their rounds past
+  // it. It replays, decides the same stop at the same round, and goes on with their numbering.
+  Swarm s(stopping_config(), false, 1, 7, 3 * 30 + 2);
+  s.keep_history_ = true;
+  const auto ref = sim::run_simulation(problem::build_scenario(stopping_config()), stopping_config(),
+                                       stopping_config().algorithm.runs[0], 0);
+  ASSERT_GE(ref.stopped_epoch, 2);
+  const std::int64_t J = s.schedule().iterations, end0 = ref.stopped_epoch * J;
+  ASSERT_TRUE(s.drive([&] { return s.round_of(2) >= end0 + 5; }));
+  ASSERT_EQ(s.runner(2).tag().run, 1u);
+  // Its newest checkpoint that predates the stop's decision (no run_epochs known yet).
+  const Saved* before = nullptr;
+  for (const Saved& sv : s.history(2))
+    if (sv.position.run == 0 && sv.position.run_epochs.empty() && !sv.position.algorithm.empty()) before = &sv;
+  ASSERT_NE(before, nullptr);
+  const auto [epoch, iteration] = core::AgentAlgorithm::saved_round(before->position.algorithm);
+  EXPECT_GE(epoch * J + iteration, end0 - 2 * J) << "recent enough for the neighbours' retention";
+  s.kill(2);
+  const auto t = s.net().clock().now() + std::chrono::seconds(3);
+  ASSERT_TRUE(s.drive([&] { return s.net().clock().now() >= t; }));
+  s.restart_from(2, *before);
+  ASSERT_TRUE(s.drive());
+  s.expect_bit_identical_to_simulator();
+  EXPECT_EQ(s.total(&net::ProtocolCounters::replay_mismatches), 0u);
+}
+
 TEST(FaultsRestore, AnExchangeStateOutsideTheScheduleIsRefused) {
   struct NullTransport final : net::PeerTransport {
     void send(const net::PeerMessage&) override {}

@@ -363,3 +363,61 @@ TEST(SimAutoSteps, RunsWithoutAutoDoNotPayForTheEdges) {
   EXPECT_EQ(problem::agreement_rounds(ac, sc.net), sc.net.graph.diameter());
   EXPECT_EQ(problem::agreement_rounds(cfg, sc.net), 0);
 }
+
+// ---- the stopping rule (algorithm.tolerance) -------------------------------------------------
+
+TEST(StoppingRule, AStoppedRunIsTheSameRunCutAtItsStoppingEpochBitForBit) {
+  // The votes ride in extra entries of the vectors and change nothing of the maths: a run that
+  // stopped at epoch E equals, bit for bit, the same run without tolerance for E epochs.
+  auto cfg = config::load_config(kConfigDir + "/small.yaml");
+  cfg.algorithm.runs.resize(1);
+  cfg.algorithm.tolerance = 1e-4;
+  const auto sc = problem::build_scenario(cfg);
+  const auto stopped = sim::run_simulation(sc, cfg, cfg.algorithm.runs[0], 0);
+  ASSERT_GT(stopped.stopped_epoch, 1);
+  ASSERT_LT(stopped.stopped_epoch, cfg.algorithm.epochs);
+  EXPECT_EQ(stopped.curve.back().epoch, stopped.stopped_epoch);
+  EXPECT_LE(stopped.last_change, 1e-4);
+  EXPECT_LE(stopped.last_agree, 1e-4);
+  auto cut = cfg;
+  cut.algorithm.tolerance = 0;
+  cut.algorithm.epochs = stopped.stopped_epoch;
+  const auto plain = sim::run_simulation(sc, cut, cut.algorithm.runs[0], 0);
+  ASSERT_EQ(plain.final_theta.size(), stopped.final_theta.size());
+  for (std::size_t k = 0; k < plain.final_theta.size(); ++k)
+    for (Eigen::Index i = 0; i < plain.final_theta[k].size(); ++i)
+      EXPECT_EQ(std::memcmp(&plain.final_theta[k](i), &stopped.final_theta[k](i), sizeof(double)), 0) << k;
+  // The vote before the deciding one did not stop it: its values were above the tolerance at the
+  // epoch before (the curve of the cut run, one epoch shorter, ends with a larger change).
+  auto tiny = cfg;
+  tiny.algorithm.tolerance = 1e-300;  // never met: the votes run to the cap and stop nothing
+  tiny.algorithm.epochs = 50;
+  cut.algorithm.epochs = 50;
+  const auto voted = sim::run_simulation(sc, tiny, tiny.algorithm.runs[0], 0);
+  const auto unvoted = sim::run_simulation(sc, cut, cut.algorithm.runs[0], 0);
+  EXPECT_EQ(voted.stopped_epoch, -1);
+  for (std::size_t k = 0; k < voted.final_theta.size(); ++k)
+    EXPECT_EQ(std::memcmp(voted.final_theta[k].data(), unvoted.final_theta[k].data(), 3 * sizeof(double)), 0);
+}
+
+TEST(StoppingRule, ASingleAgentDecidesAloneAtTheEpochEndItMeetsTheTolerance) {
+  auto cfg = config::load_config(kConfigDir + "/small.yaml");
+  cfg.swarm.agents = 1;
+  cfg.algorithm.runs.resize(1);
+  cfg.algorithm.tolerance = 1e-4;
+  cfg.algorithm.q = 0.003;  // an agent alone has its own (larger) curvature
+  const auto sc = problem::build_scenario(cfg);
+  ASSERT_EQ(sc.net.graph.diameter(), 0);
+  const auto r = sim::run_simulation(sc, cfg, cfg.algorithm.runs[0], 0);
+  ASSERT_GT(r.stopped_epoch, 1);
+  EXPECT_LE(r.last_change, 1e-4);
+  // It stopped at the first epoch end whose change met the tolerance: one epoch less did not.
+  auto cut = cfg;
+  cut.algorithm.tolerance = 0;
+  cut.algorithm.epochs = r.stopped_epoch - 1;
+  const auto before = sim::run_simulation(sc, cut, cut.algorithm.runs[0], 0);
+  cut.algorithm.epochs = r.stopped_epoch - 2;
+  const auto before2 = sim::run_simulation(sc, cut, cut.algorithm.runs[0], 0);
+  const double change = (before.final_theta[0] - before2.final_theta[0]).norm() / before.final_theta[0].norm();
+  EXPECT_GT(change, 1e-4);
+}
