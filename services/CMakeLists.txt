@@ -1,14 +1,14 @@
 # Thin mains. Each subdirectory builds one executable.
 include(GNUInstallDirs)
-foreach(svc sim agent datagen swarm monitor)
+foreach(svc sim value agent datagen swarm monitor)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${svc}/CMakeLists.txt)
-    if(svc STREQUAL "sim" OR FDPE_BUILD_DDS)
+    if(svc STREQUAL "sim" OR svc STREQUAL "value" OR FDPE_BUILD_DDS)
       add_subdirectory(${svc})
     endif()
   endif()
 endforeach()
 
-foreach(exe fdpe-sim fdpe-agent fdpe-datagen fdpe-swarm fdpe-monitor)
+foreach(exe fdpe-sim fdpe-value fdpe-agent fdpe-datagen fdpe-swarm fdpe-monitor)
   if(TARGET ${exe})
     install(TARGETS ${exe} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
   endif()

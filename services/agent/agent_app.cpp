@@ -17,6 +17,7 @@
 #include "fdpe/dds/status.hpp"
 #include "fdpe/dds/trajectory.hpp"
 #include "fdpe/report/agent_results.hpp"
+#include "fdpe/report/value_file.hpp"
 #include "fdpe/runtime/allocator.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
@@ -137,7 +138,7 @@ AgentApp::AgentApp(config::Config cfg, AgentOptions opts) : cfg_(std::move(cfg))
       if (std::find(opts_.only.begin(), opts_.only.end(), r.name) != opts_.only.end()) kept.push_back(r);
     cfg_.algorithm.runs = kept;
   }
-  fingerprint_ = agent::fingerprint_of(config::canonical_text(cfg_));
+  fingerprint_ = config::fingerprint_of(config::canonical_text(cfg_));
 
   // ---- the state directory: lock, count this start, load the newest usable checkpoint ----------
   const fs::path dir = config::state_dir_of(cfg_, opts_.id);
@@ -191,6 +192,24 @@ AgentApp::AgentApp(config::Config cfg, AgentOptions opts) : cfg_(std::move(cfg))
 }
 
 AgentApp::~AgentApp() = default;
+
+void AgentApp::write_value(const std::vector<report::AgentRunResult>& runs) const {
+  report::ValueFunction v = report::value_function(cfg_, fingerprint_, opts_.id);
+  for (const auto& r : runs) {
+    if (r.theta_per_epoch.empty()) continue;
+    report::ValueRun vr;
+    vr.name = r.name;
+    vr.kind = r.kind;
+    vr.epochs = r.epochs_completed();
+    vr.stopped_epoch = r.stopped_epoch;
+    vr.diverged = r.diverged;
+    vr.theta = r.theta_per_epoch.back();
+    v.runs.push_back(std::move(vr));
+  }
+  const fs::path path = fs::path(cfg_.output.dir) / "agents" / ("agent-" + std::to_string(opts_.id) + ".value.json");
+  report::write_value_file(path, v);
+  runtime::log_info("value_written", {{"file", path.string()}, {"runs", v.runs.size()}});
+}
 
 int AgentApp::run() {
   const int id = opts_.id;
@@ -287,6 +306,7 @@ int AgentApp::run() {
     results.runs = checkpoint_->runs;
     results.exit_code = runtime::kExitOk;
     report::write_agent_results(results_path, results);
+    if (cfg_.scenario.kind == config::ScenarioKind::kDataset) write_value(results.runs);
     runtime::log_info("already_complete", {{"checkpoint", checkpoint_generation_}, {"results", results_path.string()}});
     runtime::notify::ready("complete (checkpoint " + std::to_string(checkpoint_generation_) + "); nothing to do");
     return runtime::kExitOk;
@@ -486,6 +506,8 @@ int AgentApp::run() {
   results.runs = recorder.snapshot();
   results.exit_code = exit_code;
   report::write_agent_results(results_path, results);
+  if (exit_code == runtime::kExitOk && cfg_.scenario.kind == config::ScenarioKind::kDataset)
+    write_value(results.runs);
   say(exit_code == runtime::kExitOk ? "done" : exit_code == runtime::kExitStopped ? "stopped" : "failed", &runner);
   nlohmann::json end = counters_json(exchange.protocol().counters(), exchange.transport_rejected());
   end["exit_code"] = exit_code;

@@ -12,6 +12,7 @@
 #include "fdpe/agent/state.hpp"
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/stop.hpp"
+#include "fdpe/report/agent_results.hpp"
 
 namespace fdpe::services {
 
@@ -41,6 +42,10 @@ class AgentApp {
   void stop() { stop_.request_stop(); }
 
  private:
+  /// scenario.kind dataset: agents/agent-<id>.value.json, the runs' final thetas as a value
+  /// function (report/value_file.hpp).
+  void write_value(const std::vector<report::AgentRunResult>& runs) const;
+
   config::Config cfg_;
   AgentOptions opts_;
   core::StopSource stop_;

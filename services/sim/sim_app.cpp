@@ -9,6 +9,7 @@
 
 #include "fdpe/core/errors.hpp"
 #include "fdpe/report/report.hpp"
+#include "fdpe/report/value_file.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/problem/scenario.hpp"
@@ -149,7 +150,13 @@ int SimApp::run() {
     alone_rows = report::alone_rows(sc, cfg_, alone);
     ctx.extra["alone"] = report::alone_json(alone_rows);
   }
-  const auto files = report::write_results(cfg_.output.dir, ctx, results, &plot_error);
+  auto files = report::write_results(cfg_.output.dir, ctx, results, &plot_error);
+  if (cfg_.scenario.kind == config::ScenarioKind::kDataset) {
+    // The answer as a value function anyone can evaluate (fdpe-value, docs/outputs.md).
+    const auto path = std::filesystem::path(cfg_.output.dir) / "value.json";
+    report::write_value_file(path, report::network_value_function(cfg_, results));
+    files.push_back(path);
+  }
   if (!plot_error.empty()) runtime::log_warn("plot_failed", {{"error", plot_error}});
   if (!alone_rows.empty()) {
     report::write_alone_csv(std::filesystem::path(cfg_.output.dir) / "alone.csv", alone_rows);

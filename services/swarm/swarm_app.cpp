@@ -26,6 +26,7 @@
 #include "fdpe/netlab/netlab.hpp"
 #include "fdpe/report/agent_results.hpp"
 #include "fdpe/report/report.hpp"
+#include "fdpe/report/value_file.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/subprocess.hpp"
@@ -306,6 +307,8 @@ ResultsCheck gather_and_report(const config::Config& cfg, const problem::Scenari
   std::string plot_error;
   report::write_results(out, ctx, results, &plot_error);
   if (!plot_error.empty()) runtime::log_warn("plot_failed", {{"error", plot_error}});
+  if (cfg.scenario.kind == config::ScenarioKind::kDataset && !results.empty())
+    report::write_value_file(out / "value.json", report::network_value_function(cfg, results));
 
   std::printf("%s, %zu edges; %d/%d writers matched exactly their degree\n", title.c_str(),
               sc.net.graph.edges().size(), matched_ok, K);

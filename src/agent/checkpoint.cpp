@@ -260,14 +260,5 @@ DataCopy decode_data_copy(const std::vector<std::uint8_t>& bytes) {
   });
 }
 
-std::uint64_t fingerprint_of(const std::string& canonical_text) {
-  unsigned char md[EVP_MAX_MD_SIZE];
-  unsigned int len = 0;
-  if (EVP_Digest(canonical_text.data(), canonical_text.size(), md, &len, EVP_sha256(), nullptr) != 1 || len < 8)
-    throw std::runtime_error("SHA-256 of the configuration failed (OpenSSL)");
-  std::uint64_t f = 0;
-  for (int i = 0; i < 8; ++i) f = (f << 8) | md[i];
-  return f;
-}
 
 }  // namespace fdpe::agent

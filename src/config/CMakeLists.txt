@@ -42,5 +42,5 @@ add_library(fdpe::config ALIAS fdpe_config)
 target_include_directories(fdpe_config PUBLIC
   $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:include>)
-target_link_libraries(fdpe_config PUBLIC fdpe_core PRIVATE yaml-cpp fdpe_flags)
+target_link_libraries(fdpe_config PUBLIC fdpe_core PRIVATE yaml-cpp OpenSSL::Crypto fdpe_flags)
 set_target_properties(fdpe_config PROPERTIES POSITION_INDEPENDENT_CODE ON)

@@ -2,6 +2,7 @@
 // "<source>:<line>: <field.path> <problem> (got <value>)"; lines are 1-based.
 #include "fdpe/config/config.hpp"
 
+#include <openssl/evp.h>
 #include <unistd.h>
 #include <yaml-cpp/eventhandler.h>
 #include <yaml-cpp/yaml.h>
@@ -1391,6 +1392,18 @@ std::string canonical_text(const Config& c) {
   if (every > c.agent.checkpoint_max_rounds / J) line("agent.checkpoint_max_rounds", num(c.agent.checkpoint_max_rounds));
   return t;
 }
+
+std::uint64_t fingerprint_of(const std::string& canonical_text) {
+  unsigned char md[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  if (EVP_Digest(canonical_text.data(), canonical_text.size(), md, &len, EVP_sha256(), nullptr) != 1 || len < 8)
+    throw std::runtime_error("SHA-256 of the configuration failed (OpenSSL)");
+  std::uint64_t f = 0;
+  for (int i = 0; i < 8; ++i) f = (f << 8) | md[i];
+  return f;
+}
+
+std::uint64_t fingerprint(const Config& cfg) { return fingerprint_of(canonical_text(cfg)); }
 
 MemoryEstimate estimate_memory(int agents, int samples, int features) {
   // Per transition: the raw sample (2 states, action, reward, 2 next states) and the feature

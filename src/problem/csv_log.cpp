@@ -1,7 +1,10 @@
 // The CSV log reader (problem/dataset.hpp). Built for speed as well as for messages: a line is
 // split once into field spans, only the columns the layout reads are parsed, and numbers go
 // through std::from_chars (exact, no locale).
+#include <algorithm>
+#include <cerrno>
 #include <charconv>
+#include <fstream>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -325,6 +328,55 @@ AgentLog CsvLogParser::finish() {
     throw DatasetError(s.file + ": has a header but no rows");
   }
   return std::move(s.log);
+}
+
+CsvColumns read_csv_columns(const std::string& path, const std::vector<std::string>& names) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw DatasetError(path + ": cannot read (" + std::strerror(errno) + ")");
+  CsvColumns out;
+  std::string line;
+  std::uint64_t no = 0;
+  std::vector<Span> fields;
+  std::vector<int> at;  // header index of names[i]
+  std::size_t width = 0;
+  while (std::getline(in, line)) {
+    ++no;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.find_first_not_of(" \t") == std::string::npos) continue;
+    split(line.data(), line.size(), fields);
+    if (at.empty()) {
+      std::vector<std::string> header;
+      for (const Span& f : fields) {
+        const Span s = trim(f);
+        header.emplace_back(s.p, s.n);
+      }
+      for (const auto& n : names) {
+        const auto it = std::find(header.begin(), header.end(), n);
+        if (it == header.end()) {
+          std::string have;
+          for (const auto& h : header) have += (have.empty() ? "" : ", ") + h;
+          throw DatasetError(path + ":" + std::to_string(no) + ": no column '" + n + "'; the header has: " + have);
+        }
+        at.push_back(static_cast<int>(it - header.begin()));
+      }
+      width = header.size();
+      continue;
+    }
+    if (fields.size() != width)
+      throw DatasetError(path + ":" + std::to_string(no) + ": has " + std::to_string(fields.size()) + " fields, the header " +
+                         std::to_string(width) + " (a ragged row)");
+    for (std::size_t i = 0; i < at.size(); ++i) {
+      double v = 0.0;
+      const Span s = fields[static_cast<std::size_t>(at[i])];
+      if (!parse_double(s, v) || !std::isfinite(v))
+        throw DatasetError(path + ":" + std::to_string(no) + ": column " + names[i] + ": is not a finite number (got " +
+                           shown(trim(s)) + ")");
+      out.values.push_back(v);
+    }
+    out.lines.push_back(no);
+  }
+  if (at.empty() && !names.empty()) throw DatasetError(path + ": is empty (no header line, no rows)");
+  return out;
 }
 
 }  // namespace fdpe::problem

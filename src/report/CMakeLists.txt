@@ -7,6 +7,7 @@ add_library(fdpe_report STATIC
   alone.cpp
   gnuplot_script.cpp
   agent_results.cpp
+  value_file.cpp
 )
 add_library(fdpe::report ALIAS fdpe_report)
 target_include_directories(fdpe_report PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>)

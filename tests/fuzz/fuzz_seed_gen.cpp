@@ -97,7 +97,7 @@ int run(const fs::path& out) {
   s.cfg.algorithm.epochs = kEpochs;
   s.sc = problem::build_scenario(s.cfg);
   s.schedule = core::RoundSchedule{static_cast<std::uint32_t>(s.cfg.algorithm.runs.size()), kEpochs, s.sc.J()};
-  const std::uint64_t fingerprint = agent::fingerprint_of(config::canonical_text(s.cfg));
+  const std::uint64_t fingerprint = config::fingerprint_of(config::canonical_text(s.cfg));
   net::MemoryNetwork::Options options;
   options.run_id = s.cfg.swarm.run_id;
   options.fingerprint = fingerprint;

@@ -44,7 +44,7 @@ inline const Identity& identity() {
     i.self.agent = kAgent;
     i.self.run_id = i.cfg.swarm.run_id;
     i.self.incarnation = net::make_incarnation(1, 0);
-    i.self.fingerprint = agent::fingerprint_of(config::canonical_text(i.cfg));
+    i.self.fingerprint = config::fingerprint_of(config::canonical_text(i.cfg));
     i.schedule.runs = static_cast<std::uint32_t>(i.cfg.algorithm.runs.size());
     i.schedule.epochs = i.cfg.algorithm.epochs;
     i.schedule.iterations = i.cfg.scenario.samples() / i.cfg.algorithm.minibatch;

@@ -2101,20 +2101,20 @@ TEST(DriverCheckpoint, DataCopyRoundTrip) {
 
 TEST(DriverCheckpoint, FingerprintIsStableAndDiffersForDifferentTexts) {
   // The first 8 bytes of SHA-256, big-endian: known digests.
-  EXPECT_EQ(agent::fingerprint_of(""), 0xe3b0c44298fc1c14ull);
-  EXPECT_EQ(agent::fingerprint_of("abc"), 0xba7816bf8f01cfeaull);
+  EXPECT_EQ(config::fingerprint_of(""), 0xe3b0c44298fc1c14ull);
+  EXPECT_EQ(config::fingerprint_of("abc"), 0xba7816bf8f01cfeaull);
   const config::Config a = config::load_config(kConfigDir + "/small.yaml");
   const config::Config b = config::load_config(kConfigDir + "/small.yaml");
   const std::string text = config::canonical_text(a);
-  EXPECT_EQ(agent::fingerprint_of(text), agent::fingerprint_of(config::canonical_text(b)));
-  EXPECT_EQ(agent::fingerprint_of(text), agent::fingerprint_of(text));
+  EXPECT_EQ(config::fingerprint_of(text), config::fingerprint_of(config::canonical_text(b)));
+  EXPECT_EQ(config::fingerprint_of(text), config::fingerprint_of(text));
   std::string changed = text;
   changed.back() = changed.back() == 'x' ? 'y' : 'x';
-  EXPECT_NE(agent::fingerprint_of(text), agent::fingerprint_of(changed));
-  EXPECT_NE(agent::fingerprint_of(text), agent::fingerprint_of(text + "\n"));
+  EXPECT_NE(config::fingerprint_of(text), config::fingerprint_of(changed));
+  EXPECT_NE(config::fingerprint_of(text), config::fingerprint_of(text + "\n"));
   config::Config c = a;
   c.swarm.seed += 1;
-  EXPECT_NE(agent::fingerprint_of(text), agent::fingerprint_of(config::canonical_text(c)));
+  EXPECT_NE(config::fingerprint_of(text), config::fingerprint_of(config::canonical_text(c)));
 }
 
 // =============================================================================================

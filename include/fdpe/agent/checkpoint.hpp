@@ -48,7 +48,4 @@ struct DataCopy {
 std::vector<std::uint8_t> encode(const DataCopy& d);
 DataCopy decode_data_copy(const std::vector<std::uint8_t>& bytes);
 
-/// The configuration fingerprint: the first 8 bytes of the SHA-256 of config::canonical_text.
-std::uint64_t fingerprint_of(const std::string& canonical_text);
-
 }  // namespace fdpe::agent

@@ -256,6 +256,10 @@ void check_dds_files(const Config& cfg);
 /// binds), as canonical text: one "path=value" line each, doubles in hexadecimal floating
 /// point. Two agents cooperate only when these agree; a checkpoint resumes only under the same. Output folders, DDS settings and timeouts are left out.
 std::string canonical_text(const Config& cfg);
+/// The configuration fingerprint: the first 8 bytes of the SHA-256 of a canonical text, big-endian.
+std::uint64_t fingerprint_of(const std::string& canonical_text);
+/// fingerprint_of(canonical_text(cfg)): what agents compare in their handshake and checkpoints.
+std::uint64_t fingerprint(const Config& cfg);
 /// agent.state_dir for agent `id`, with "{id}" replaced and the default applied.
 std::string state_dir_of(const Config& cfg, int id);
 /// scenario.dataset.path for agent `id`, with "{id}" replaced (a fleet file's path as it is).

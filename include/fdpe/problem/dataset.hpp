@@ -90,6 +90,16 @@ class CsvLogParser {
   std::unique_ptr<Impl> impl_;
 };
 
+/// Named numeric columns of a CSV file with a header (fdpe-value's states): rows x names,
+/// row-major, and each row's line. Parsed as the logs are (exact, quotes, \r\n, empty lines).
+/// Throws DatasetError naming the file, the line and the column.
+struct CsvColumns {
+  std::vector<double> values;
+  std::vector<std::uint64_t> lines;
+  std::size_t rows() const { return lines.size(); }
+};
+CsvColumns read_csv_columns(const std::string& path, const std::vector<std::string>& names);
+
 /// Reads agent `id`'s log (scenario.dataset of cfg: its own file, or its rows of a fleet file).
 /// Throws DatasetError: a missing or unreadable file, a missing column, a ragged row, a value
 /// that is not a number, an empty file, a per-agent file whose agent column names another agent,
