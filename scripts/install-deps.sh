@@ -26,7 +26,7 @@ PACKAGES=(
   libsystemd-dev systemd
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   gnuplot-nox
-  python3 python3-numpy python3-h5py  # the dataset tests write their logs with h5py and check theta with numpy
+  python3 python3-numpy python3-h5py python3-yaml  # the dataset tests: logs written with h5py, theta checked with numpy
   procps iproute2 nftables  # network namespaces as hosts, packet loss (fdpe-swarm up --hosts, tests)
   docker-compose  # `docker-compose config` checks the generated compose files (no engine needed)
 )

@@ -260,6 +260,7 @@ int AgentApp::run() {
       }
     }
     start["resumed_from"] = {{"checkpoint", checkpoint_generation_}, {"complete", checkpoint_->complete}, {"at", at}};
+    if (cfg_.algorithm.tolerance > 0) start["resumed_from"]["vote_in_flight"] = p.vote.in_flight;
   }
   runtime::log_info("agent_start", start);
 
@@ -289,7 +290,7 @@ int AgentApp::run() {
                                   " minibatches of an epoch (algorithm.iterations): every minibatch needs one");
     // The checkpoint's data must be this file's: an edited log does not resume the old session.
     if (checkpoint_ && checkpoint_->data_digest != data_digest)
-      throw config::ConfigError(state_->dir().string() + " holds a checkpoint of other data: " + info.file +
+      throw problem::DatasetError(state_->dir().string() + " holds a checkpoint of other data: " + info.file +
                                 " now digests to " + data_digest.substr(0, 16) + "..., the checkpoint's data to " +
                                 (checkpoint_->data_digest.empty() ? std::string("(none)") : checkpoint_->data_digest.substr(0, 16) + "...") +
                                 " (the file changed): refusing to resume; --fresh discards the checkpoint and starts over");

@@ -6,6 +6,7 @@
 #include <iostream>
 
 #include "fdpe/config/config.hpp"
+#include "fdpe/problem/dataset.hpp"
 #include "fdpe/core/errors.hpp"
 #include "fdpe/deploy/deploy.hpp"
 #include "fdpe/runtime/cli.hpp"
@@ -165,6 +166,9 @@ int main(int argc, char** argv) {
     services::SwarmApp app(config::load_config(opts.config_path), opts);
     return app.run();
   } catch (const config::ConfigError& e) {
+    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
+    return runtime::kExitBadConfig;
+  } catch (const problem::DatasetError& e) {  // names its own file, line and column
     std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
     return runtime::kExitBadConfig;
   } catch (const core::Error& e) {

@@ -71,3 +71,15 @@ set_tests_properties(${netlab_tests} PROPERTIES LABELS "integration;hosts" TIMEO
 # DDS-Security: certificates from `fdpe-swarm certs`, a secure swarm, outsiders and a compromised
 # agent (fdpe-test-foreign with agent 3's credentials), refused credentials.
 fdpe_process_test(test_security "integration;swarm;security" 1800)
+
+# scenario.kind dataset as users meet it: fleets of logs written by scripts/fleet_logs.py (h5py,
+# CSV), swarms and fdpe-sim with the same bits, the files' theta recomputed outside
+# (scripts/check_dataset_theta.py), the stopping rule through a kill, bad logs, edited logs.
+set(FDPE_PYTHON3 /usr/bin/python3 CACHE FILEPATH "Debian's python3, with python3-numpy and python3-h5py (the dataset tests)")
+fdpe_process_test(test_datasets "integration;swarm;datasets" 900)
+target_compile_definitions(test_datasets PRIVATE
+  FDPE_SIM_BIN="$<TARGET_FILE:fdpe-sim>"
+  FDPE_VALUE_BIN="$<TARGET_FILE:fdpe-value>"
+  FDPE_PYTHON3="${FDPE_PYTHON3}"
+  FDPE_SCRIPTS_DIR="${FDPE_SOURCE_DIR}/scripts")
+add_dependencies(test_datasets fdpe-sim fdpe-value)

@@ -87,7 +87,9 @@ inline void expect_bit_identical_to_simulator(const SmallSwarm& s) {
       const auto res = report::read_agent_results(s.agent_results(k));
       ASSERT_GT(res.runs.size(), r);
       ASSERT_EQ(res.runs[r].name, s.cfg.algorithm.runs[r].name);
-      ASSERT_EQ(res.runs[r].epochs_completed(), s.cfg.algorithm.epochs) << "agent " << k;
+      // A run the stopping rule ended early has the simulator's stopping epoch.
+      ASSERT_EQ(res.runs[r].epochs_completed(), ref.stopped_epoch >= 0 ? ref.stopped_epoch : s.cfg.algorithm.epochs)
+          << "agent " << k;
       const auto& th = res.runs[r].theta_per_epoch.back();
       ASSERT_EQ(static_cast<Eigen::Index>(th.size()), ref.final_theta[static_cast<std::size_t>(k)].size());
       for (int m = 0; m < static_cast<int>(th.size()); ++m)
