@@ -6,7 +6,7 @@ JOBS ?= $(shell nproc)
 CTEST_ARGS ?=
 CONFIG ?=
 
-.PHONY: deps deps-live deps-fuzz configure build demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan \
+.PHONY: deps deps-live deps-fuzz configure build demo fleet-demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan \
         install compose-file bench bench-lossy bench-secure bench-lockstep bench-memory bench-steps bench-steps-sweep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
@@ -31,6 +31,13 @@ build: configure
 DEMO_CONFIG ?= config/swarm-demo.yaml
 demo: build
 	@$(BUILD_DIR)/services/swarm/fdpe-swarm up $(if $(CONFIG),$(CONFIG),$(DEMO_CONFIG))
+
+# The worked example of logged data (docs/datasets.md): six robots' HDF5 logs written by
+# scripts/fleet_logs.py, a new controller evaluated by a DDS swarm (one fdpe-agent per robot, each
+# reading only its own file) and in fdpe-sim with each robot alone; prints V(s) of the network,
+# of each robot and the closed-form v_pi, writes results/fleet-demo/fleet-demo.png. About 3 min.
+fleet-demo: build
+	@/usr/bin/python3 scripts/fleet_demo.py $(BUILD_DIR) results/fleet-demo
 
 # The in-process simulator on the embedded default (the paper's K=100 scenario, 2000 epochs):
 # reproduces Figure 1 in a few seconds.
@@ -138,7 +145,7 @@ BUILD_FUZZ_DIR ?= build-fuzz
 FUZZ_SECONDS ?= 120
 FUZZ_SMOKE_SECONDS ?= 15
 FUZZ_JOBS ?= $(JOBS)
-FUZZERS ?= config wire checkpoint checkpoint_file journal
+FUZZERS ?= config wire checkpoint checkpoint_file journal csv_log
 
 configure-fuzz: deps deps-fuzz
 	@CC=clang CXX=clang++ cmake -S . -B $(BUILD_FUZZ_DIR) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFDPE_BUILD_FUZZERS=ON \

@@ -160,6 +160,12 @@ int SimApp::run() {
   if (!plot_error.empty()) runtime::log_warn("plot_failed", {{"error", plot_error}});
   if (!alone_rows.empty()) {
     report::write_alone_csv(std::filesystem::path(cfg_.output.dir) / "alone.csv", alone_rows);
+    // Each agent's own answer (its theta alone), as final_theta.csv holds the network's.
+    problem::RunResult lone;
+    lone.name = alone.network->name + " alone";
+    for (const auto& a : alone.alone)
+      if (!a.final_theta.empty()) lone.final_theta.push_back(a.final_theta.front());
+    report::write_final_thetas_csv(std::filesystem::path(cfg_.output.dir) / "alone_theta.csv", {lone});
     std::string alone_error;
     if (cfg_.output.plot &&
         !report::plot_alone(cfg_.output.dir, alone,
@@ -189,14 +195,15 @@ int SimApp::run() {
     if (r.diverged) std::printf("    %s\n", r.error.c_str());
   }
   if (!alone_rows.empty()) {
-    std::printf("  each agent alone (%s on its own data, %lld epochs), against theta_o:\n", alone.network->name.c_str(),
-                static_cast<long long>(cfg_.algorithm.epochs));
+    std::printf("  each agent alone (%s on its own data, %lld epochs), against theta_o%s:\n", alone.network->name.c_str(),
+                static_cast<long long>(cfg_.algorithm.epochs),
+                sc.has_theta_o() ? "" : " (none for logged data: alone_theta.csv holds each agent's own theta)");
     std::printf("  %5s %8s %9s %7s %10s %10s %12s %14s %11s %14s %14s\n", "agent", "states", "features", "rank C",
                 "cond C", "cond A", "own problem", "own solution", "step scale", "alone sq_error", "network's");
     for (const auto& r : alone_rows) {
       const auto& c = r.conditioning;
       std::printf("  %5d %8d %9d %4d/%-2lld %10.2e %10.2e %12s %14.4e %11.3f %14.4e %14.4e%s\n", r.agent, r.states_seen,
-                  r.features_seen, c.rank_C, static_cast<long long>(sc.theta_o.size()),
+                  r.features_seen, c.rank_C, static_cast<long long>(sc.problem.theta_prior.size()),
                   c.min_eig_C > 0 ? c.max_eig_C / c.min_eig_C : INFINITY, c.min_sv_A > 0 ? c.max_sv_A / c.min_sv_A : INFINITY,
                   c.well_posed() ? "well-posed" : "ill-posed", r.own_solution_sq_error, r.step_scale, r.alone_sq_error,
                   r.network_sq_error, r.diverged ? "  DIVERGED" : "");

@@ -40,7 +40,7 @@ problem::RunResult run_alone(const problem::Scenario& sc, const config::Config& 
   one.net.graph = core::graph_from_edges(1, {});
   one.net.L = Eigen::MatrixXd::Identity(1, 1);
   one.model = sc.model;
-  one.raw = {sc.raw[k]};
+  if (k < sc.raw.size()) one.raw = {sc.raw[k]};  // logged data (kind dataset) has no raw trajectories
   one.agents = {sc.agents[k]};
   one.tau = {sc.tau[k]};
   one.problem = sc.problem;
