@@ -137,6 +137,28 @@ struct CsvLogParser::Impl {
   std::vector<Span> fields;
   AgentLog log;
   std::size_t other_agents = 0;  ///< fleet: rows of other agents skipped
+  std::size_t expected_bytes = 0;  ///< the file's size, when known: the columns are reserved from it
+
+  /// Room for the rows a file of expected_bytes holds, judged by the first row's length (at most
+  /// one row per two bytes a field: a reservation only takes address space until it is written,
+  /// so a short first row costs no resident memory).
+  void reserve(std::size_t row_bytes) {
+    if (expected_bytes == 0 || row_bytes == 0 || layout.fleet) return;
+    const std::size_t rows = std::min(expected_bytes / row_bytes + 16, expected_bytes / (2 * std::max<std::size_t>(1, slots.size())) + 16);
+    core::LoggedData& d = log.data;
+    const std::size_t sd = static_cast<std::size_t>(d.state_dim), ad = static_cast<std::size_t>(d.action_dim),
+                      m = static_cast<std::size_t>(d.columns);
+    d.rewards.reserve(rows);
+    d.states.reserve(rows * sd);
+    d.next_states.reserve(rows * sd);
+    d.actions.reserve(rows * ad);
+    d.x.reserve(rows * m);
+    d.x_next.reserve(rows * m);
+    for (auto* v : {&d.behaviour_prob, &d.target_prob, &d.log_ratio, &d.xi}) v->reserve(rows);
+    d.terminal.reserve(rows);
+    d.truncated.reserve(rows);
+    log.origin.lines.reserve(rows);
+  }
 
   [[noreturn]] void fail(const std::string& msg) const {
     throw DatasetError(file + ":" + std::to_string(line) + ": " + msg);
@@ -226,6 +248,7 @@ struct CsvLogParser::Impl {
                       m = static_cast<std::size_t>(d.columns);
     // Grow every column read by one row (the slots then write their entries in place).
     const std::size_t row = d.rewards.size();
+    if (row == 0) reserve(n + 1);
     d.rewards.push_back(0.0);
     if (sd) d.states.resize((row + 1) * sd), d.next_states.resize((row + 1) * sd);
     if (ad) d.actions.resize((row + 1) * ad);
@@ -287,6 +310,8 @@ CsvLogParser::CsvLogParser(CsvLayout layout, std::string file) : impl_(std::make
 }
 
 CsvLogParser::~CsvLogParser() = default;
+
+void CsvLogParser::expect_bytes(std::size_t n) { impl_->expected_bytes = n; }
 
 void CsvLogParser::feed(const char* data, std::size_t n) {
   Impl& s = *impl_;

@@ -1,6 +1,7 @@
 #include "fdpe/problem/dataset.hpp"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <openssl/evp.h>
 #include <unistd.h>
 
@@ -77,6 +78,8 @@ AgentLog read_csv_file(const std::string& path, CsvLayout layout) {
   } closer{fd};
   ::posix_fadvise(fd, 0, 0, POSIX_FADV_SEQUENTIAL);
   CsvLogParser parser(std::move(layout), path);
+  struct stat st {};
+  if (::fstat(fd, &st) == 0 && st.st_size > 0) parser.expect_bytes(static_cast<std::size_t>(st.st_size));
   constexpr std::size_t kChunk = 1 << 20;
   std::unique_ptr<char[]> buf(new char[kChunk]);
   while (true) {

@@ -13,12 +13,15 @@
 #include <fcntl.h>
 #include <hdf5.h>
 #include <poll.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <cstring>
+#include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -77,58 +80,83 @@ struct Id {
 };
 
 constexpr hsize_t kMaxValues = hsize_t{1} << 31;  // per dataset: beyond this a header is corrupt
+constexpr std::uint64_t kCoreVfdBytes = std::uint64_t{512} << 20;
 
-struct Shape {
-  int rank = 0;
-  hsize_t rows = 0, cols = 1;
-};
 
-class EpisodeReader {
+/// One opened dataset of an episode: its shape, and its values read in one call.
+class Dataset {
  public:
-  EpisodeReader(hid_t group, std::string where) : g_(group), where_(std::move(where)) {}
-
-  bool has(const char* name) const { return H5Lexists(g_, name, H5P_DEFAULT) > 0; }
-
-  Shape shape(const char* name, bool allow_enum) {
-    if (!has(name)) refuse("has no dataset '" + std::string(name) + "'");
-    H5O_info_t info;
-    if (H5Oget_info_by_name(g_, name, &info, H5P_DEFAULT) < 0 || info.type != H5O_TYPE_DATASET)
-      refuse(std::string(name) + " is not a dataset (a group: a dict or tuple space? flatten it into one array)");
-    Id d(H5Dopen2(g_, name, H5P_DEFAULT), H5Dclose);
-    if (!d) refuse("cannot open dataset " + std::string(name));
-    Id type(H5Dget_type(d.id), H5Tclose);
-    const H5T_class_t cls = type ? H5Tget_class(type.id) : H5T_NO_CLASS;
-    if (!(cls == H5T_FLOAT || cls == H5T_INTEGER || (allow_enum && cls == H5T_ENUM)))
-      refuse(std::string(name) + " holds no numbers (HDF5 type class " + std::to_string(static_cast<int>(cls)) + ")");
-    Id space(H5Dget_space(d.id), H5Sclose);
-    const int rank = space ? H5Sget_simple_extent_ndims(space.id) : -1;
-    if (rank < 1 || rank > 2) refuse(std::string(name) + " has rank " + std::to_string(rank) + ", expected 1 or 2");
+  /// Opens `name` in `group` (a path such as infos/mu). A missing one is refused with `missing`
+  /// (what it is for); the look-ups behind the messages run only when the open failed.
+  Dataset(hid_t group, const char* name, bool allow_enum, const std::string& where, hid_t dxpl,
+          const std::string& missing = "")
+      : name_(name), where_(where), dxpl_(dxpl) {
+    id_ = H5Dopen2(group, name, H5P_DEFAULT);
+    if (id_ < 0) {
+      if (!exists(group, name)) throw Refusal{where_ + ": has no dataset '" + name_ + "'" + missing};
+      H5O_info_t info;
+      if (H5Oget_info_by_name(group, name, &info, H5P_DEFAULT) >= 0 && info.type != H5O_TYPE_DATASET)
+        refuse("is not a dataset (a group: a dict or tuple space? flatten it into one array)");
+      refuse("cannot be opened (truncated or corrupted)");
+    }
+    type_ = H5Dget_type(id_);
+    cls_ = type_ >= 0 ? H5Tget_class(type_) : H5T_NO_CLASS;
+    if (!(cls_ == H5T_FLOAT || cls_ == H5T_INTEGER || (allow_enum && cls_ == H5T_ENUM)))
+      refuse("holds no numbers (HDF5 type class " + std::to_string(static_cast<int>(cls_)) + ")");
+    const hid_t space = H5Dget_space(id_);
+    const int rank = space >= 0 ? H5Sget_simple_extent_ndims(space) : -1;
     hsize_t dims[2] = {0, 1};
-    if (H5Sget_simple_extent_dims(space.id, dims, nullptr) < 0) refuse("cannot read the shape of " + std::string(name));
-    Shape s;
-    s.rank = rank;
-    s.rows = dims[0];
-    s.cols = rank == 2 ? dims[1] : 1;
-    if (s.rows > kMaxValues || s.cols > kMaxValues || s.rows * s.cols > kMaxValues)
-      refuse(std::string(name) + " claims " + std::to_string(s.rows) + " x " + std::to_string(s.cols) +
-             " values: the file is corrupted");
-    return s;
+    const bool ok = rank >= 1 && rank <= 2 && H5Sget_simple_extent_dims(space, dims, nullptr) >= 0;
+    if (space >= 0) H5Sclose(space);
+    if (!ok) refuse("has rank " + std::to_string(rank) + ", expected 1 or 2");
+    rows = dims[0];
+    cols = rank == 2 ? dims[1] : 1;
+    if (rows > kMaxValues || cols > kMaxValues || rows * cols > kMaxValues)
+      refuse("claims " + std::to_string(rows) + " x " + std::to_string(cols) + " values: the file is corrupted");
   }
-
-  template <typename T>
-  std::vector<T> read(const char* name, hid_t mem_type, std::size_t count) {
-    std::vector<T> v(count);
-    Id d(H5Dopen2(g_, name, H5P_DEFAULT), H5Dclose);
-    if (!d || (count > 0 && H5Dread(d.id, mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()) < 0))
-      refuse("cannot read " + std::string(name) + " (truncated or corrupted data)");
-    return v;
+  Dataset(const Dataset&) = delete;
+  Dataset& operator=(const Dataset&) = delete;
+  ~Dataset() {
+    if (type_ >= 0) H5Tclose(type_);
+    if (id_ >= 0) H5Dclose(id_);
   }
+  /// All values as doubles (the library converts integers and float32 exactly).
+  std::vector<double> doubles() { return read<double>(H5T_NATIVE_DOUBLE); }
+  /// 0/1 flags: an enum of one byte (h5py's booleans) is read as it is stored, with no
+  /// conversion (HDF5 would allocate and clear a 1 MB conversion buffer per read); integers are
+  /// converted.
+  std::vector<std::uint8_t> flags() {
+    if (cls_ == H5T_ENUM && H5Tget_size(type_) == 1) {
+      const hid_t native = H5Tget_native_type(type_, H5T_DIR_ASCEND);
+      auto v = read<std::uint8_t>(native);
+      H5Tclose(native);
+      return v;
+    }
+    return read<std::uint8_t>(H5T_NATIVE_UINT8);
+  }
+  hsize_t rows = 0, cols = 1;
 
-  [[noreturn]] void refuse(const std::string& what) const { throw Refusal{where_ + ": " + what}; }
+  [[noreturn]] void refuse(const std::string& what) const { throw Refusal{where_ + ": " + name_ + " " + what}; }
 
  private:
-  hid_t g_;
-  std::string where_;
+  /// Whether every link of the path exists (H5Lexists wants each parent to exist).
+  static bool exists(hid_t group, const std::string& path) {
+    for (std::size_t at = path.find('/'); ; at = path.find('/', at + 1)) {
+      if (H5Lexists(group, path.substr(0, at).c_str(), H5P_DEFAULT) <= 0) return false;
+      if (at == std::string::npos) return true;
+    }
+  }
+  template <typename T>
+  std::vector<T> read(hid_t mem_type) {
+    std::vector<T> v(static_cast<std::size_t>(rows * cols));
+    const herr_t rc = v.empty() ? 0 : H5Dread(id_, mem_type, H5S_ALL, H5S_ALL, dxpl_, v.data());
+    if (rc < 0) refuse("cannot be read (truncated or corrupted data)");
+    return v;
+  }
+  std::string name_, where_;
+  hid_t dxpl_;
+  hid_t id_ = -1, type_ = -1;
+  H5T_class_t cls_ = H5T_NO_CLASS;
 };
 
 herr_t collect_link(hid_t, const char* name, const H5L_info_t*, void* out) {
@@ -161,56 +189,62 @@ int child_main(const Hdf5Request& rq, int fd) {
   try {
     H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
     if (H5Fis_hdf5(rq.path.c_str()) <= 0) throw Refusal{"is not an HDF5 file (or it is truncated)"};
-    Id file(H5Fopen(rq.path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
+    // A file of up to kCoreVfdBytes is read into the child's memory at once (the core driver):
+    // HDF5's per-dataset reads then cost no system call (a third faster with 100-step episodes).
+    Id fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
+    struct stat st {};
+    if (::stat(rq.path.c_str(), &st) == 0 && static_cast<std::uint64_t>(st.st_size) <= kCoreVfdBytes)
+      H5Pset_fapl_core(fapl.id, 1 << 20, 0);
+    Id file(H5Fopen(rq.path.c_str(), H5F_ACC_RDONLY, fapl.id), H5Fclose);
     if (!file) throw Refusal{"cannot be opened as HDF5 (truncated or corrupted)"};
     const auto eps = episodes_of(file.id);
+    // One transfer list for every read, with a type-conversion buffer sized for an episode (the
+    // default, 1 MB, is allocated and cleared by every converting read).
+    Id dxpl(H5Pcreate(H5P_DATASET_XFER), H5Pclose);
+    H5Pset_buffer(dxpl.id, 1 << 16, nullptr, nullptr);
     if (eps.empty()) throw Refusal{"holds no episode_<n> groups: not the Minari episode layout (docs/datasets.md)"};
     for (const auto& [num, name] : eps) {
       Id g(H5Gopen2(file.id, name.c_str(), H5P_DEFAULT), H5Gclose);
       if (!g) throw Refusal{name + ": is not a group"};
-      EpisodeReader ep(g.id, name);
-      const Shape rw = ep.shape("rewards", false);
-      if (rw.cols != 1) ep.refuse("rewards must be one value per step, got " + std::to_string(rw.cols) + " columns");
+      Dataset rw(g.id, "rewards", false, name, dxpl.id);
+      if (rw.cols != 1) rw.refuse("must be one value per step, got " + std::to_string(rw.cols) + " columns");
       const hsize_t T = rw.rows;
-      const Shape ob = ep.shape("observations", false);
+      Dataset ob(g.id, "observations", false, name, dxpl.id);
       if (ob.rows != T + 1)
-        ep.refuse("observations has " + std::to_string(ob.rows) + " rows for " + std::to_string(T) +
+        ob.refuse("has " + std::to_string(ob.rows) + " rows for " + std::to_string(T) +
                   " rewards: the Minari layout stores T + 1 (the last is s' of the last step)");
       if (static_cast<int>(ob.cols) != rq.state_dim)
-        ep.refuse("observations has " + std::to_string(ob.cols) + " columns, scenario.dataset.state_dim is " +
-                  std::to_string(rq.state_dim));
+        ob.refuse("has " + std::to_string(ob.cols) + " columns, scenario.dataset.state_dim is " + std::to_string(rq.state_dim));
+      // Actions are read when present (the digest covers them), required by a target policy.
+      std::optional<Dataset> ac;
       int ad = 0;
-      if (ep.has("actions")) {
-        const Shape ac = ep.shape("actions", false);
-        if (ac.rows != T) ep.refuse("actions has " + std::to_string(ac.rows) + " rows for " + std::to_string(T) + " steps");
-        ad = static_cast<int>(ac.cols);
+      if (rq.action_dim > 0 || H5Lexists(g.id, "actions", H5P_DEFAULT) > 0) {
+        ac.emplace(g.id, "actions", false, name, dxpl.id, " (the target policy reads them)");
+        if (ac->rows != T) ac->refuse("has " + std::to_string(ac->rows) + " rows for " + std::to_string(T) + " steps");
+        ad = static_cast<int>(ac->cols);
         if (rq.action_dim > 0 && ad != rq.action_dim)
-          ep.refuse("actions has " + std::to_string(ad) + " columns, scenario.dataset.action_dim is " + std::to_string(rq.action_dim));
-      } else if (rq.action_dim > 0) {
-        ep.refuse("has no dataset 'actions' (the target policy reads them)");
+          ac->refuse("has " + std::to_string(ad) + " columns, scenario.dataset.action_dim is " + std::to_string(rq.action_dim));
       }
-      for (const char* flag : {"terminations", "truncations"}) {
-        const Shape f = ep.shape(flag, true);
-        if (f.rows != T || f.cols != 1)
-          ep.refuse(std::string(flag) + " has " + std::to_string(f.rows) + " values for " + std::to_string(T) + " steps");
-      }
-      std::vector<hsize_t> info_rows;
-      for (const auto& n : rq.infos) {
-        const std::string path = "infos/" + n;
-        if (!ep.has("infos") || !ep.has(path.c_str()))
-          ep.refuse("has no dataset '" + path + "' (scenario.dataset." + rq.info_keys[&n - rq.infos.data()] + ")");
-        const Shape s = ep.shape(path.c_str(), false);
+      Dataset te(g.id, "terminations", true, name, dxpl.id);
+      Dataset tr(g.id, "truncations", true, name, dxpl.id);
+      for (const Dataset* f : {&te, &tr})
+        if (f->rows != T || f->cols != 1)
+          f->refuse("has " + std::to_string(f->rows) + " values for " + std::to_string(T) + " steps");
+      std::vector<std::unique_ptr<Dataset>> infos;
+      for (std::size_t i = 0; i < rq.infos.size(); ++i) {
+        const std::string path = "infos/" + rq.infos[i];
+        infos.push_back(std::make_unique<Dataset>(g.id, path.c_str(), false, name, dxpl.id,
+                                                  " (scenario.dataset." + rq.info_keys[i] + ")"));
+        const Dataset& s = *infos.back();
         if ((s.rows != T && s.rows != T + 1) || s.cols != 1)
-          ep.refuse(path + " has " + std::to_string(s.rows) + " values for " + std::to_string(T) +
-                    " steps: expected T, or T + 1 with the reset's info first");
-        info_rows.push_back(s.rows);
+          s.refuse("has " + std::to_string(s.rows) + " values for " + std::to_string(T) +
+                   " steps: expected T, or T + 1 with the reset's info first");
       }
-      const auto obs = ep.read<double>("observations", H5T_NATIVE_DOUBLE, static_cast<std::size_t>(ob.rows * ob.cols));
-      const auto act = ad > 0 ? ep.read<double>("actions", H5T_NATIVE_DOUBLE, static_cast<std::size_t>(T) * static_cast<std::size_t>(ad))
-                              : std::vector<double>();
-      const auto rew = ep.read<double>("rewards", H5T_NATIVE_DOUBLE, static_cast<std::size_t>(T));
-      const auto term = ep.read<std::uint8_t>("terminations", H5T_NATIVE_UINT8, static_cast<std::size_t>(T));
-      const auto trunc = ep.read<std::uint8_t>("truncations", H5T_NATIVE_UINT8, static_cast<std::size_t>(T));
+      const auto obs = ob.doubles();
+      const auto act = ac ? ac->doubles() : std::vector<double>();
+      const auto rew = rw.doubles();
+      const auto term = te.flags();
+      const auto trunc = tr.flags();
       w.put('E');
       w.text(name);
       w.put(static_cast<std::uint64_t>(T));
@@ -220,10 +254,9 @@ int child_main(const Hdf5Request& rq, int fd) {
       w.bytes(rew.data(), rew.size() * sizeof(double));
       w.bytes(term.data(), term.size());
       w.bytes(trunc.data(), trunc.size());
-      for (std::size_t i = 0; i < rq.infos.size(); ++i) {
-        const std::string path = "infos/" + rq.infos[i];
-        const auto v = ep.read<double>(path.c_str(), H5T_NATIVE_DOUBLE, static_cast<std::size_t>(info_rows[i]));
-        const std::size_t skip = info_rows[i] == T + 1 ? 1 : 0;  // Minari: entry t + 1 is step t's
+      for (auto& d : infos) {
+        const auto v = d->doubles();
+        const std::size_t skip = d->rows == T + 1 ? 1 : 0;  // Minari: entry t + 1 is step t's
         w.bytes(v.data() + skip, static_cast<std::size_t>(T) * sizeof(double));
       }
     }

@@ -6,3 +6,6 @@ target_link_libraries(bench_checkpoint PRIVATE fdpe_agent fdpe_runtime benchmark
 # The auto-step benchmark (not CI): scripts/bench_steps.py runs it over the declared grid.
 add_executable(bench_steps bench_steps.cpp)
 target_link_libraries(bench_steps PRIVATE fdpe_sim fdpe_config nlohmann_json::nlohmann_json CLI11::CLI11 fdpe_flags)
+# Loading a robot's log (make bench-load, docs/benchmarks.md): 10^6 transitions from CSV and HDF5.
+add_executable(bench_load bench_load.cpp)
+target_link_libraries(bench_load PRIVATE fdpe_problem fdpe_config hdf5::hdf5 nlohmann_json::nlohmann_json CLI11::CLI11 fdpe_flags)

@@ -82,6 +82,9 @@ class CsvLogParser {
   CsvLogParser(const CsvLogParser&) = delete;
   CsvLogParser& operator=(const CsvLogParser&) = delete;
   void feed(const char* data, std::size_t n);
+  /// The file's size, when known: the columns are reserved for about as many rows at once (an
+  /// estimate from the first row), instead of growing.
+  void expect_bytes(std::size_t n);
   /// The rows taken; refuses a file without a header or without any row for this agent.
   AgentLog finish();
 
