@@ -43,6 +43,34 @@ void probability(double v, std::size_t n, const char* field, bool discrete, bool
                           "); if the actions are continuous and these are densities, set scenario.dataset.actions: continuous");
 }
 
+/// Every product the gradient forms from one sample (x x', x d', xi x d', xi r x, with
+/// d = x - gamma x') must be finite: a row whose features are finite but whose products overflow
+/// would turn the estimate into inf or NaN with nothing to say which row it was.
+void check_magnitudes(const LocalDataset& out, bool columns) {
+  const std::size_t N = out.r.size(), m = static_cast<std::size_t>(out.M);
+  const char* s_field = columns ? "x" : "state";
+  const char* s_next_field = columns ? "x_next" : "next_state";
+  for (std::size_t n = 0; n < N; ++n) {
+    double ax = 0.0, ad = 0.0;
+    for (std::size_t i = 0; i < m; ++i) {
+      const double x = out.x[n * m + i], xn = out.x_next[n * m + i];
+      if (!std::isfinite(x)) throw SampleError(n, s_field, "gives a feature that overflows (" + show(x) + ")");
+      if (!std::isfinite(xn)) throw SampleError(n, s_next_field, "gives a feature that overflows (" + show(xn) + ")");
+      ax = std::max(ax, std::fabs(x));
+      ad = std::max(ad, std::fabs(x - out.gamma * xn));
+    }
+    const double w = std::max(1.0, out.xi[n]), big = std::max({ax, ad, 1.0});
+    if (!std::isfinite(big * w * big))
+      throw SampleError(n, ad > ax ? s_next_field : s_field,
+                        "gives features too large for the estimate (largest |x| " + show(ax) + ", |x - gamma x'| " +
+                            show(ad) + ", xi " + show(out.xi[n]) + "): their products overflow");
+    if (!std::isfinite(out.xi[n] * out.r[n] * std::max(ax, 1.0)))
+      throw SampleError(n, "reward",
+                        "times its importance weight overflows (reward " + show(out.r[n]) + ", xi " +
+                            show(out.xi[n]) + ", largest |x| " + show(ax) + ")");
+  }
+}
+
 }  // namespace
 
 LocalDataset to_local_dataset(LoggedData&& log, const LogConversion& c, ImportanceDiagnostics* diag, LogSummary* summary) {
@@ -222,6 +250,7 @@ LocalDataset to_local_dataset(LoggedData&& log, const LogConversion& c, Importan
   }
   release(log.terminal);
   release(log.truncated);
+  check_magnitudes(out, columns);
   out.finalize();
   if (diag) *diag = dg;
   if (summary) *summary = sum;

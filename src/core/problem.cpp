@@ -52,6 +52,7 @@ void LocalDataset::finalize() {
          where(agent) + "feature dataset has a non-finite value");
   d.resize(N * m);
   for (std::size_t i = 0; i < N * m; ++i) d[i] = x[i] - gamma * x_next[i];
+  ensure(all_finite(d), where(agent) + "feature dataset overflows in x - gamma x'");
   const std::size_t st = 2 * m + 2;
   packed.resize(N * st);
   for (std::size_t n = 0; n < N; ++n) {
@@ -65,13 +66,16 @@ void LocalDataset::finalize() {
   // xi_n r_n is the product the gradient forms anyway (same operands, same bits); its partner is
   // +0 because the other lane computes a - 0 = a (see kernels.hpp).
   paired.resize(2 * N * st);
+  bool wr_finite = true;
   for (std::size_t n = 0; n < N; ++n) {
     const double* src = &packed[n * st];
     double* dst = &paired[2 * n * st];
     for (std::size_t i = 0; i < 2 * m + 1; ++i) dst[2 * i] = dst[2 * i + 1] = src[i];
     dst[2 * (2 * m + 1)] = xi[n] * r[n];
+    wr_finite = wr_finite && std::isfinite(dst[2 * (2 * m + 1)]);
     dst[2 * (2 * m + 1) + 1] = 0.0;
   }
+  ensure(wr_finite, where(agent) + "feature dataset overflows in xi r");
 }
 
 Regulariser parse_regulariser(const std::string& s) {

@@ -86,7 +86,10 @@ void split(const char* p, std::size_t n, std::vector<Span>& out) {
 
 bool parse_double(Span s, double& v) {
   s = trim(s);
-  if (s.n > 0 && s.p[0] == '+') ++s.p, --s.n;
+  if (s.n > 0 && s.p[0] == '+') {
+    ++s.p, --s.n;
+    if (s.n > 0 && s.p[0] == '-') return false;  // "+-1" is not a number
+  }
   if (s.n == 0) return false;
   const auto r = std::from_chars(s.p, s.p + s.n, v);
   if (r.ptr != s.p + s.n) return false;

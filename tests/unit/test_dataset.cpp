@@ -376,6 +376,16 @@ TEST(CsvLog, BadFilesAreRefusedWithTheFileTheLineAndTheColumn) {
                 "densities, set scenario.dataset.actions: continuous");
   EXPECT_EQ(error_for(std::string(kCsvHeader) + "0.5,1,0,1,0.6,1.1,maybe,0,0.5,0.5\n"),
             f + ":2: column done: is not a flag (0/1 or true/false; got 'maybe')");
+  EXPECT_EQ(error_for(std::string(kCsvHeader) + "+-0.5,1,0,1,0.6,1.1,0,0,0.5,0.5\n"),
+            f + ":2: column y: is not a number (got '+-0.5')");
+  // Finite values whose features or products overflow name their row too (found by fuzz_csv_log).
+  EXPECT_EQ(error_for(std::string(kCsvHeader) + row + "1e200,1,0,1,0.6,1.1,0,0,0.5,0.5\n"),
+            f + ":3: column y,z: gives a feature that overflows (inf)");
+  EXPECT_EQ(error_for(std::string(kCsvHeader) + row + "1e100,1,0,1,0.6,1.1,0,0,0.5,0.5\n"),
+            f + ":3: column y,z: gives features too large for the estimate (largest |x| 1e+200, |x - gamma x'| "
+                "1e+200, xi 1): their products overflow");
+  EXPECT_EQ(error_for(std::string(kCsvHeader) + row + "0.5,1,0,1e300,0.6,1.1,0,0,1e-200,1\n"),
+            f + ":3: column r: times its importance weight overflows (reward 1e+300, xi 1e+200, largest |x| 1)");
   std::filesystem::remove(f);
   EXPECT_EQ(dataset_error([&] { problem::load_agent_log(cfg, 0); }),
             f + ": cannot read the dataset file (No such file or directory)");
