@@ -26,8 +26,9 @@ target_include_directories(fuzz_wire PRIVATE ${FDPE_SOURCE_DIR}/src/dds)
 fdpe_add_fuzzer(checkpoint LIBS fdpe_agent fdpe_net)
 fdpe_add_fuzzer(checkpoint_file LIBS fdpe_agent fdpe_runtime)
 fdpe_add_fuzzer(journal LIBS fdpe_agent fdpe_runtime)
+fdpe_add_fuzzer(csv_log LIBS fdpe_problem fdpe_runtime fdpe_core fdpe_config)
 
-# fuzz_seed_gen writes the seed corpora (real configs, samples, checkpoints, a journal) into
+# fuzz_seed_gen writes the seed corpora (samples, checkpoints, a journal, CSV logs) into
 # tests/fuzz/corpus; tests/fuzz/make_corpus.sh runs it. Not a fuzzer: it has its own main.
 add_executable(fuzz_seed_gen fuzz_seed_gen.cpp)
 target_link_libraries(fuzz_seed_gen PRIVATE fdpe_sim fdpe_agent fdpe_dds fdpe_idl fdpe_net fdpe_config

@@ -4,6 +4,10 @@
 //   checkpoint/       agent checkpoint and dataset copy payloads (CBOR)
 //   checkpoint_file/  the same as the files CheckpointStore writes
 //   journal/          results journals with the count and chain their checkpoint names
+//   csv_log/          CSV logs for fuzz_csv_log's two layouts (fuzz_support.hpp): hand-written
+//                     ones with every form the reader takes (quotes, CRLF, blank lines, flags,
+//                     NaN and infinities) or refuses, and the session's own transitions and
+//                     features as %.17g text; each is checked to be taken or refused as it says
 // The session is the built-in default configuration shortened to kEpochs epochs, run in process
 // over net::MemoryNetwork (the agents' real PeerProtocol, in memory); agent 0 records its results
 // and is checkpointed as fdpe-agent does it.
@@ -22,10 +26,12 @@
 #include "fdpe/agent/checkpoint.hpp"
 #include "fdpe/agent/journal.hpp"
 #include "fdpe/agent/observers.hpp"
+#include "fdpe/core/logged.hpp"
 #include "fdpe/core/runner.hpp"
 #include "fdpe/net/memory_network.hpp"
 #include "fdpe/runtime/checkpoint_store.hpp"
 #include "fdpe/runtime/durable_file.hpp"
+#include "fdpe/problem/dataset.hpp"
 #include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
 #include "fdpePubSubTypes.h"
@@ -79,6 +85,145 @@ std::vector<std::uint8_t> checkpoint_file(const fs::path& scratch, const std::ve
   runtime::CheckpointStore store(scratch, 1);
   const std::uint64_t g = store.save(payload);
   return runtime::read_file(scratch / runtime::checkpoint_file_name(g));
+}
+
+// ---- csv_log/ ----------------------------------------------------------------------------------
+
+/// What a CSV seed is meant to reach with one of fuzz_csv_log's layouts.
+enum class CsvExpect { kConverts, kConversionRefuses, kParserRefuses };
+
+const char* to_string(CsvExpect e) {
+  return e == CsvExpect::kConverts ? "converts" : e == CsvExpect::kConversionRefuses ? "is refused by the conversion"
+                                                                                        : "is refused by the parser";
+}
+
+CsvExpect csv_outcome(const problem::CsvLayout& layout, const core::LogConversion& conv, const std::string& text) {
+  problem::AgentLog log;
+  try {
+    problem::CsvLogParser p(layout, "seed.csv");
+    p.feed(text.data(), text.size());
+    log = p.finish();
+  } catch (const problem::DatasetError&) {
+    return CsvExpect::kParserRefuses;
+  }
+  try {
+    (void)core::to_local_dataset(std::move(log.data), conv);
+  } catch (const core::InvalidArgument&) {
+    return CsvExpect::kConversionRefuses;
+  }
+  return CsvExpect::kConverts;
+}
+
+/// A fuzz_csv_log input: the split byte (fuzz_csv_log.cpp), then the file. Throws when the file
+/// does not reach what `fleet` and `columns` say with the fuzzer's two layouts.
+void write_csv_seed(const fs::path& file, std::uint8_t split, const std::string& text, CsvExpect fleet,
+                    CsvExpect columns) {
+  const CsvExpect got_fleet = csv_outcome(fuzz::csv_fleet_layout(), fuzz::csv_fleet_conversion(), text);
+  const CsvExpect got_columns = csv_outcome(fuzz::csv_columns_layout(), fuzz::csv_columns_conversion(), text);
+  if (got_fleet != fleet || got_columns != columns)
+    throw std::runtime_error(file.filename().string() + ": with the fleet layout it " + to_string(got_fleet) +
+                             " (meant: " + to_string(fleet) + "), with the columns layout it " + to_string(got_columns) +
+                             " (meant: " + to_string(columns) + ")");
+  std::vector<std::uint8_t> b{split};
+  b.insert(b.end(), text.begin(), text.end());
+  write(file, b);
+}
+
+std::string g17(double v) {
+  char buf[40];
+  std::snprintf(buf, sizeof buf, "%.17g", v);
+  return buf;
+}
+
+void write_csv_seeds(const fs::path& dir, const std::vector<core::RawDataset>& raw, const core::LocalDataset& features) {
+  using E = CsvExpect;
+  // A fleet file: agents 0 to 2 interleaved, quoted names and fields, an ignored column with a
+  // quoted comma and "", flags in every accepted form.
+  write_csv_seed(dir / "fleet-quoted.csv", 0x00,
+                 "\"agent\",\"y\",\"z\",\"a\",\"y2\",\"z2\",\"r\",\"done\",\"cut\",\"mu\",\"pi\",note\n"
+                 "0,0.5,-0.25,1,0.5,-0.2,1.0,0,0,0.5,0.5,\"a, b\"\n"
+                 "1,\"0.125\",-1.5e-3,0,0.1,0.2,-2,false,true,0.25,1,\"say \"\"hi\"\"\"\n"
+                 "2,1,2,1,3,4,5,TRUE,False,1,0,\n"
+                 "1,+3.5,\"-0\",1,2.5,-0.5,0.75,1,0,0.75,0.5,x\n"
+                 "1.0,-0.5,0.25,0,-0.4,0.3,0.0,0.0,1.0,1,0,\"\"\n",
+                 E::kConverts, E::kParserRefuses);
+  // CRLF line ends, blank and whitespace-only lines, padded fields, no newline at the end; fed
+  // in pieces of 6 bytes, so that \r and \n fall into different pieces.
+  write_csv_seed(dir / "crlf-blank-lines.csv", 0x85,
+                 "agent,y,z,a,y2,z2,r,done,cut,mu,pi\r\n"
+                 "\r\n"
+                 "1, 0.1 ,\t0.2,1,0.3,0.4,1e-3,0,0,0.5,0.5\r\n"
+                 "   \t\r\n"
+                 "\n"
+                 "1,-1E2,2.5e+1,0,1,2,3,1,0,0.125,1\r\n"
+                 "1,0,0,1,0,0,0,0,1,1,0.25",
+                 E::kConverts, E::kParserRefuses);
+  // Parsed as numbers, refused by the conversion: NaN, infinities, an overflow (1e999), with
+  // extremes that are valid (1e308, the smallest subnormal).
+  write_csv_seed(dir / "nan-inf.csv", 0x40,
+                 "agent,y,z,a,y2,z2,r,done,cut,mu,pi\n"
+                 "1,1e308,4.9406564584124654e-324,1,-0,0,1,0,0,1,1\n"
+                 "1,nan,0,1,0,0,1,0,0,0.5,0.5\n"
+                 "1,0,inf,1,0,-infinity,NaN,0,0,0.5,0.5\n"
+                 "1,0,0,1,0,0,1e999,0,0,0.5,-INF\n",
+                 E::kConversionRefuses, E::kParserRefuses);
+  // Weights whose log is 700 or more: mu the smallest subnormal under pi = 1 (log xi = 744), and
+  // a xi column of 1e308 (709); both refused by the conversion.
+  write_csv_seed(dir / "weights-overflow.csv", 0x83,
+                 "agent,y,z,a,y2,z2,r,done,cut,mu,pi\n"
+                 "1,0,0,1,0,0,1,0,0,0.5,0.5\n"
+                 "1,0,0,1,0,0,1,0,0,4.9406564584124654e-324,1\n",
+                 E::kConversionRefuses, E::kParserRefuses);
+  write_csv_seed(dir / "columns-xi-overflow.csv", 0x30,
+                 "x_0,x_1,x_2,x_next_0,x_next_1,x_next_2,r,xi\n"
+                 "1,0,0,0,0,0,1,1\n"
+                 "1,0,0,0,0,0,1,1e308\n",
+                 E::kParserRefuses, E::kConversionRefuses);
+  // A ragged row (one field short) after a good one.
+  write_csv_seed(dir / "ragged-row.csv", 0x20,
+                 "agent,y,z,a,y2,z2,r,done,cut,mu,pi\n"
+                 "1,0,0,1,0,0,1,0,0,0.5,0.5\n"
+                 "1,0,0,1,0,0,1,0,0,0.5\n",
+                 E::kParserRefuses, E::kParserRefuses);
+  // A header and no rows; and a fleet file without rows of agent 1.
+  write_csv_seed(dir / "header-only.csv", 0x7f, "agent,y,z,a,y2,z2,r,done,cut,mu,pi\r\n\r\n", E::kParserRefuses,
+                 E::kParserRefuses);
+  write_csv_seed(dir / "fleet-other-agents.csv", 0x81,
+                 "agent,y,z,a,y2,z2,r,done,cut,mu,pi\n"
+                 "0,0,0,1,0,0,1,0,0,0.5,0.5\n"
+                 "2,0,0,1,0,0,1,0,0,0.5,0.5\n",
+                 E::kParserRefuses, E::kParserRefuses);
+  // Precomputed features, agent 0's own file (features.csv's columns), with a zero weight.
+  write_csv_seed(dir / "columns.csv", 0x10,
+                 "agent,n,x_0,x_1,x_2,x_next_0,x_next_1,x_next_2,r,xi\n"
+                 "0,0,1,0.25,-0.5,0.9,0.2,-0.4,1,1\n"
+                 "0,1,\"0.5\",0,0,0,0,0,-1,0\n"
+                 "0,2,2,4,8,1.5,3,6,0.5,2.5\r\n",
+                 E::kParserRefuses, E::kConverts);
+
+  // The session's own data: agents 0 to 2's first transitions in a fleet file (continuous
+  // actions; mu and pi are made up), and agent 0's features as the export writes features.csv.
+  std::string fleet = "agent,n,y,z,a,r,y2,z2,done,cut,mu,pi\n";
+  for (std::size_t k = 0; k < 3 && k < raw.size(); ++k) {
+    const core::RawDataset& d = raw[k];
+    for (int n = 0; n < 3 && n < d.size(); ++n) {
+      const auto i = static_cast<std::size_t>(n);
+      fleet += std::to_string(d.agent) + "," + std::to_string(n) + "," + g17(d.states[2 * i]) + "," +
+               g17(d.states[2 * i + 1]) + "," + g17(d.actions[i]) + "," + g17(d.rewards[i]) + "," +
+               g17(d.next_states[2 * i]) + "," + g17(d.next_states[2 * i + 1]) + ",0," + (n == 2 ? "1" : "0") +
+               ",0.5,0.25\n";
+    }
+  }
+  write_csv_seed(dir / "session-fleet.csv", 0x8f, fleet, E::kConverts, E::kParserRefuses);
+  std::string cols = "agent,n,x_0,x_1,x_2,x_next_0,x_next_1,x_next_2,r,xi\n";
+  const auto M = static_cast<std::size_t>(features.M);
+  for (std::size_t n = 0; n < 4 && n < static_cast<std::size_t>(features.size()); ++n) {
+    cols += std::to_string(features.agent) + "," + std::to_string(n);
+    for (std::size_t i = 0; i < M; ++i) cols += "," + g17(features.x[n * M + i]);
+    for (std::size_t i = 0; i < M; ++i) cols += "," + g17(features.x_next[n * M + i]);
+    cols += "," + g17(features.r[n]) + "," + g17(features.xi[n]) + "\n";
+  }
+  write_csv_seed(dir / "session-features.csv", 0x00, cols, E::kParserRefuses, E::kConverts);
 }
 
 struct Session {
@@ -268,6 +413,9 @@ int run(const fs::path& out) {
   ref.theta_emp(vec(s.sc.empirical.theta));
   ref.omega_emp(vec(s.sc.empirical.omega));
   write(out / "wire" / "reference.cdr", serialize<wire::ReferencePubSubType>(ref));
+
+  // ---- csv_log/ --------------------------------------------------------------------------------
+  write_csv_seeds(out / "csv_log", s.sc.raw, *s.sc.agents[0].data);
 
   fs::remove_all(scratch);
   return 0;

@@ -1,6 +1,7 @@
 #pragma once
 // Shared by the fuzzers and fuzz_seed_gen (docs/fuzzing.md): the receiving agent the wire and
 // checkpoint fuzzers feed, so that the seeds fuzz_seed_gen writes are samples that agent accepts,
+// the CSV layouts and conversions fuzz_csv_log reads its inputs with (the same for its seeds),
 // and quiet logging. Header-only; every fuzzer is one translation unit plus this.
 #include <cstdint>
 #include <cstdlib>
@@ -14,6 +15,7 @@
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/exchange.hpp"
 #include "fdpe/net/protocol.hpp"
+#include "fdpe/problem/dataset.hpp"
 #include "fdpe/runtime/log.hpp"
 
 namespace fdpe::fuzz {
@@ -59,6 +61,62 @@ class NullTransport final : public net::PeerTransport {
  public:
   void send(const net::PeerMessage&) override {}
 };
+
+/// fuzz_csv_log's first layout: a fleet file read as agent 1, with a column for every role of
+/// the probabilities mode (scenario.dataset, config.hpp).
+inline problem::CsvLayout csv_fleet_layout() {
+  problem::CsvLayout L;
+  L.agent = 1;
+  L.agent_column = "agent";
+  L.fleet = true;
+  L.state = {"y", "z"};
+  L.action = {"a"};
+  L.next_state = {"y2", "z2"};
+  L.reward = "r";
+  L.terminal = "done";
+  L.truncated = "cut";
+  L.behaviour_prob = "mu";
+  L.target_prob = "pi";
+  return L;
+}
+/// Its conversion: quadratic features of [y, z], gamma 0.9, weights pi / mu, discrete actions.
+inline core::LogConversion csv_fleet_conversion() {
+  core::LogConversion c;
+  c.features.kind = core::FeatureKind::kQuadratic;
+  c.features.state_dim = 2;
+  c.gamma = 0.9;
+  c.weights = core::WeightSource::kProbabilities;
+  c.discrete_actions = true;
+  return c;
+}
+/// The second layout: precomputed features, as the export's features.csv has them
+/// (agent,n,x_0..x_2,x_next_0..x_next_2,r,xi), in agent 0's own file (rows of another agent are
+/// refused).
+inline problem::CsvLayout csv_columns_layout() {
+  problem::CsvLayout L;
+  L.agent = 0;
+  L.agent_column = "agent";
+  L.fleet = false;
+  L.x = {"x_0", "x_1", "x_2"};
+  L.x_next = {"x_next_0", "x_next_1", "x_next_2"};
+  L.reward = "r";
+  L.xi = "xi";
+  return L;
+}
+/// Its conversion: the columns as features, xi taken as it is.
+inline core::LogConversion csv_columns_conversion() {
+  core::LogConversion c;
+  c.features.kind = core::FeatureKind::kColumns;
+  c.features.columns = 3;
+  c.gamma = 0.9;
+  c.weights = core::WeightSource::kXi;
+  return c;
+}
+/// The state columns fuzz_csv_log reads with problem::read_csv_columns (fdpe-value's reader).
+inline const std::vector<std::string>& csv_value_columns() {
+  static const std::vector<std::string> names{"y", "z"};
+  return names;
+}
 
 /// Once per process: only errors reach stderr (a rejected sample logs a warning, and libFuzzer
 /// runs millions of them), as JSON.

@@ -2,7 +2,8 @@
 # Regenerates the seed corpora in tests/fuzz/corpus/ (docs/fuzzing.md); `make fuzz-corpus` runs
 # it after building the fuzz build. Usage: tests/fuzz/make_corpus.sh <fuzz build dir>
 #   config/  the repository's configurations: config/*.yaml and the loader tests' tests/data/config
-#   the rest fuzz_seed_gen writes from a real in-process session (see fuzz_seed_gen.cpp)
+#   the rest fuzz_seed_gen writes: from a real in-process session, and (csv_log/) CSV logs that
+#   the CSV reader takes or refuses where each says (see fuzz_seed_gen.cpp)
 # Each folder is emptied first, so the corpus is exactly what this script writes, except the
 # inputs of past findings (regression-*, docs/fuzzing.md), which are kept as they are.
 set -euo pipefail
@@ -12,7 +13,7 @@ ROOT=$(cd "$HERE/../.." && pwd)
 CORPUS="$HERE/corpus"
 KEEP=$(mktemp -d)
 trap 'rm -rf "$KEEP"' EXIT
-for d in config wire checkpoint checkpoint_file journal; do
+for d in config wire checkpoint checkpoint_file journal csv_log; do
   mkdir -p "$KEEP/$d"
   find "$CORPUS/$d" -maxdepth 1 -name 'regression-*' -exec cp -p {} "$KEEP/$d/" \; 2>/dev/null || true
   rm -rf "${CORPUS:?}/$d"

@@ -1,0 +1,8 @@
+scenario:
+  kind: dataset
+  features: {kind: quadratic}
+  dataset:
+    path: a-{id}.csv
+    state: [y, z]
+    next_state: [y2, z2]
+algorithm: {iterations: 5}

@@ -1,0 +1,4 @@
+scenario:
+  kind: dataset
+  features: {kind: quadratic}
+  dataset: {path: "a-{id}.csv", state: [y, z], next_state: [y2, z2], gamma: 0.9}

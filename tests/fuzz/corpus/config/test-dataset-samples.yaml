@@ -1,0 +1,3 @@
+scenario:
+  kind: dataset
+  samples: 60

@@ -1,0 +1,2 @@
+algorithm:
+  iterations: 30

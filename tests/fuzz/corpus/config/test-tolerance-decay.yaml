@@ -1,0 +1,2 @@
+algorithm:
+  tolerance: 1.0e-6
