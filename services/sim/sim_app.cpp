@@ -134,6 +134,7 @@ int SimApp::run() {
   for (std::size_t i = 0; i < results.size() && cfg_.output.alone && !stopped; ++i) {
     if (cfg_.algorithm.runs[i].kind != core::AlgorithmKind::kFastDiffusion) continue;
     alone.network = &results[i];
+    alone.against_theta_o = sc.has_theta_o();
     for (int k = 0; k < sc.K() && !stopped; ++k) {
       double scale = 1.0;
       alone.alone.push_back(sim::run_alone(sc, cfg_, cfg_.algorithm.runs[i], k, stop_.token(), &scale));

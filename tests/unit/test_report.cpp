@@ -567,6 +567,27 @@ TEST(ReportFigure, PlotsDivergedAndDegenerateRuns) {
   EXPECT_TRUE(fs::exists(d2 / "figure1.png"));
 }
 
+// Logged data has no theta_o (every sq_error is NaN): alone.png draws the distance to theta_emp.
+TEST(ReportFigure, AloneWithoutThetaOIsDrawnAgainstThetaEmp) {
+  TempDir tmp;
+  auto runs = fake_runs(5, 3);
+  for (auto& r : runs)
+    for (auto& m : r.curve) m.sq_error = std::numeric_limits<double>::quiet_NaN();
+  fdpe::report::AloneComparison c;
+  c.network = &runs[0];
+  c.alone = {runs[0], runs[0]};
+  std::string msg;
+  EXPECT_FALSE(fdpe::report::plot_alone(tmp.path() / "o", c, "t", &msg));
+  if (msg.find("not found") != std::string::npos) GTEST_SKIP() << msg;
+  EXPECT_EQ(msg, "alone.png: no curve has a positive finite error to draw");
+  c.against_theta_o = false;
+  ASSERT_TRUE(fdpe::report::plot_alone(tmp.path() / "emp", c, "t", &msg)) << msg;
+  EXPECT_GT(fs::file_size(tmp.path() / "emp" / "alone.png"), 1000u);
+  std::ifstream gp(tmp.path() / "emp" / "alone.gp");
+  const std::string script((std::istreambuf_iterator<char>(gp)), std::istreambuf_iterator<char>());
+  EXPECT_NE(script.find("θ_{emp}"), std::string::npos) << script;
+}
+
 TEST(ReportResults, WritesTheWholeFolder) {
   TempDir tmp;
   auto cfg = small_config(false);

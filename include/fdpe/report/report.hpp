@@ -125,6 +125,9 @@ struct AloneComparison {
   const problem::RunResult* network = nullptr;
   std::vector<problem::RunResult> alone;
   std::vector<double> step_scale;  ///< the factor each lone run used (sim::run_alone)
+  /// False for logged data (no theta_o): alone.png then draws ||theta - theta_emp||^2, the
+  /// distance to the network's solution from every agent's data.
+  bool against_theta_o = true;
 };
 /// One agent's row: its data's reach (finite_mdp only, else -1), its own A_k and C_k, and the
 /// final squared distance to theta_o of its lone theta and of its theta in the network.
@@ -143,8 +146,9 @@ std::vector<AloneRow> alone_rows(const problem::Scenario& sc, const config::Conf
 void write_alone_csv(const std::filesystem::path& path, const std::vector<AloneRow>& rows);
 /// The rows for summary.json ("extra": {"alone": [...]}), non-finite values as null.
 nlohmann::json alone_json(const std::vector<AloneRow>& rows);
-/// dir/alone.png (and alone.gp, alone_*.dat, alone.log): ||theta - theta_o||^2 per epoch of the
-/// network (mean over agents) and of each agent alone, log y. Returns false with one line in
+/// dir/alone.png (and alone.gp, alone_*.dat, alone.log): ||theta - theta_o||^2 (or
+/// ||theta - theta_emp||^2, see AloneComparison) per epoch of the network (mean over agents)
+/// and of each agent alone, log y. Returns false with one line in
 /// *message when gnuplot fails; never throws.
 bool plot_alone(const std::filesystem::path& dir, const AloneComparison& c, const std::string& title,
                 std::string* message, const PlotOptions& opts = {});
