@@ -71,22 +71,10 @@ void check_magnitudes(const LocalDataset& out, bool columns) {
   }
 }
 
-}  // namespace
-
-LocalDataset to_local_dataset(LoggedData&& log, const LogConversion& c, ImportanceDiagnostics* diag, LogSummary* summary) {
-  const std::size_t N = log.size();
-  if (N == 0) throw InvalidArgument("the log holds no transitions");
-  FeatureSpec fs = c.features;
-  const bool columns = fs.kind == FeatureKind::kColumns;
-  if (columns)
-    fs.columns = log.columns;
-  else
-    fs.state_dim = log.state_dim;
-  const int M = feature_dim(fs, kMaxMdpFeatures);
-  const auto m = static_cast<std::size_t>(M), sd = static_cast<std::size_t>(log.state_dim),
-             ad = static_cast<std::size_t>(log.action_dim);
-  const bool target_policy = c.weights == WeightSource::kProbabilities && c.target != nullptr &&
-                             c.target->kind != TargetPolicy::Kind::kNone;
+/// The columns the conversion reads are there, with the log's length.
+void require_columns(const LoggedData& log, const LogConversion& c, std::size_t m, bool columns, bool target_policy) {
+  const std::size_t N = log.size(), sd = static_cast<std::size_t>(log.state_dim),
+                    ad = static_cast<std::size_t>(log.action_dim);
   if (columns) {
     need(log.x.size() == N * m, "x");
     need(log.x_next.size() == N * m, "x_next");
@@ -110,9 +98,12 @@ LocalDataset to_local_dataset(LoggedData&& log, const LogConversion& c, Importan
     case WeightSource::kXi: need(log.xi.size() == N, "xi"); break;
     case WeightSource::kOnPolicy: break;
   }
+}
 
+/// The episode flags, checked and counted.
+LogSummary count_flags(const LoggedData& log) {
   LogSummary sum;
-  sum.transitions = N;
+  sum.transitions = log.size();
   for (const auto* flags : {&log.terminal, &log.truncated}) {
     const char* field = flags == &log.terminal ? "terminal" : "truncated";
     for (std::size_t n = 0; n < flags->size(); ++n) {
@@ -121,15 +112,14 @@ LocalDataset to_local_dataset(LoggedData&& log, const LogConversion& c, Importan
       (flags == &log.terminal ? sum.terminal : sum.truncated) += f;
     }
   }
+  return sum;
+}
 
-  LocalDataset out;
-  out.agent = log.agent;
-  out.M = M;
-  out.gamma = c.gamma;
-  for (std::size_t n = 0; n < N; ++n) finite(log.rewards[n], n, "reward");
-  out.r = std::move(log.rewards);
-
-  // ---- importance weights, in log space ---------------------------------------------------------
+/// log xi per sample, from the probabilities (or the target policy), a log-ratio or a xi
+/// column; empty on-policy. Every refusal names its sample.
+std::vector<double> log_weights(const LoggedData& log, std::size_t N, const LogConversion& c, bool target_policy) {
+  const std::size_t sd = static_cast<std::size_t>(log.state_dim),
+                    ad = static_cast<std::size_t>(log.action_dim);
   std::vector<double> lx;
   if (c.weights != WeightSource::kOnPolicy) lx.resize(N);
   switch (c.weights) {
@@ -179,6 +169,12 @@ LocalDataset to_local_dataset(LoggedData&& log, const LogConversion& c, Importan
       break;
     case WeightSource::kOnPolicy: break;
   }
+  return lx;
+}
+
+/// xi = exp(log xi) (a xi column as it is) into out.xi, and the diagnostics of the weights.
+ImportanceDiagnostics importance_weights(const std::vector<double>& lx, const LoggedData& log, std::size_t N,
+                                         const LogConversion& c, LocalDataset& out, LogSummary& sum) {
   ImportanceDiagnostics dg;
   if (lx.empty()) {
     out.xi.assign(N, 1.0);
@@ -208,14 +204,13 @@ LocalDataset to_local_dataset(LoggedData&& log, const LogConversion& c, Importan
     }
   }
   dg.collapsed = dg.effective_sample_size < c.ess_warn_fraction * static_cast<double>(N);
-  release(lx);
-  release(log.behaviour_prob);
-  release(log.target_prob);
-  release(log.log_ratio);
-  release(log.xi);
-  release(log.actions);
+  return dg;
+}
 
-  // ---- features of s and s'; x' = 0 where the transition is terminal ----------------------------
+/// x and x' into out (x' = 0 where the transition is terminal): the log's own columns, or the
+/// feature map of s and s'. The log's columns are released as they are consumed.
+void features(LoggedData& log, std::size_t N, const FeatureSpec& fs, bool columns, LocalDataset& out) {
+  const std::size_t m = static_cast<std::size_t>(out.M), sd = static_cast<std::size_t>(log.state_dim);
   auto terminal = [&](std::size_t n) { return !log.terminal.empty() && log.terminal[n] != 0; };
   if (columns) {
     for (std::size_t n = 0; n < N; ++n) {
@@ -248,6 +243,44 @@ LocalDataset to_local_dataset(LoggedData&& log, const LogConversion& c, Importan
     release(log.states);
     release(log.next_states);
   }
+}
+
+}  // namespace
+
+LocalDataset to_local_dataset(LoggedData&& log, const LogConversion& c, ImportanceDiagnostics* diag, LogSummary* summary) {
+  const std::size_t N = log.size();
+  if (N == 0) throw InvalidArgument("the log holds no transitions");
+  FeatureSpec fs = c.features;
+  const bool columns = fs.kind == FeatureKind::kColumns;
+  if (columns)
+    fs.columns = log.columns;
+  else
+    fs.state_dim = log.state_dim;
+  const int M = feature_dim(fs, kMaxMdpFeatures);
+  const bool target_policy = c.weights == WeightSource::kProbabilities && c.target != nullptr &&
+                             c.target->kind != TargetPolicy::Kind::kNone;
+  require_columns(log, c, static_cast<std::size_t>(M), columns, target_policy);
+  LogSummary sum = count_flags(log);
+
+  LocalDataset out;
+  out.agent = log.agent;
+  out.M = M;
+  out.gamma = c.gamma;
+  for (std::size_t n = 0; n < N; ++n) finite(log.rewards[n], n, "reward");
+  out.r = std::move(log.rewards);
+
+  // Importance weights, in log space; then the columns only they read are released. (The log's
+  // rewards are out.r now: the helpers take N, not log.size().)
+  std::vector<double> lx = log_weights(log, N, c, target_policy);
+  const ImportanceDiagnostics dg = importance_weights(lx, log, N, c, out, sum);
+  release(lx);
+  release(log.behaviour_prob);
+  release(log.target_prob);
+  release(log.log_ratio);
+  release(log.xi);
+  release(log.actions);
+
+  features(log, N, fs, columns, out);
   release(log.terminal);
   release(log.truncated);
   check_magnitudes(out, columns);
