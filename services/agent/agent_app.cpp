@@ -211,6 +211,67 @@ void AgentApp::write_value(const std::vector<report::AgentRunResult>& runs) cons
   runtime::log_info("value_written", {{"file", path.string()}, {"runs", v.runs.size()}});
 }
 
+/// The agent_start line: who, where, and the checkpoint it resumes from.
+void AgentApp::log_start(const std::vector<int>& neighbours, std::uint64_t incarnation) const {
+  nlohmann::json start = {{"config", cfg_.source},
+                          {"run_id", cfg_.swarm.run_id},
+                          {"agents", cfg_.swarm.agents},
+                          {"neighbours", neighbours},
+                          {"domain", cfg_.dds.domain},
+                          {"runs", cfg_.algorithm.runs.size()},
+                          {"incarnation", incarnation},
+                          {"start", starts_before_ + 1},
+                          {"state_dir", state_->dir().string()}};
+  if (checkpoint_) {
+    const core::RunnerPosition& p = checkpoint_->position;
+    nlohmann::json at = tag_json(core::IterationTag{p.run, 0, 0});  // a run not started (or every run done)
+    if (!p.algorithm.empty()) {
+      try {
+        const auto [epoch, iteration] = core::AgentAlgorithm::saved_round(p.algorithm);
+        at = tag_json(core::IterationTag{p.run, epoch, iteration});
+      } catch (const core::StateError&) {
+        at = nullptr;  // resume() below refuses it, saying why
+      }
+    }
+    start["resumed_from"] = {{"checkpoint", checkpoint_generation_}, {"complete", checkpoint_->complete}, {"at", at}};
+    if (cfg_.algorithm.tolerance > 0) start["resumed_from"]["vote_in_flight"] = p.vote.in_flight;
+  }
+  runtime::log_info("agent_start", start);
+}
+
+/// scenario.kind dataset: the agent's own log, loaded and converted (nullopt for the generated
+/// kinds). Throws DatasetError for a bad file, too few transitions for an epoch, or a checkpoint
+/// of other data.
+std::optional<problem::AgentData> AgentApp::load_log(int J, std::string* digest) const {
+  if (cfg_.scenario.kind != config::ScenarioKind::kDataset) return std::nullopt;
+  const auto t0 = std::chrono::steady_clock::now();
+  problem::LogInfo info;
+  std::optional<problem::AgentData> logged = problem::load_agent_data(cfg_, opts_.id, &info);
+  *digest = info.digest;
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  runtime::log_info("data_loaded", {{"source", "file"},
+                                    {"file", info.file},
+                                    {"samples", logged->data->size()},
+                                    {"episodes", info.episodes},
+                                    {"terminal", info.summary.terminal},
+                                    {"truncated", info.summary.truncated},
+                                    {"zero_weight", info.summary.zero_weight},
+                                    {"effective_sample_size", logged->importance.effective_sample_size},
+                                    {"digest", info.digest},
+                                    {"seconds", secs}});
+  if (logged->data->size() < J)
+    throw problem::DatasetError(info.file + ": has " + std::to_string(logged->data->size()) +
+                                " transitions, fewer than the " + std::to_string(J) +
+                                " minibatches of an epoch (algorithm.iterations): every minibatch needs one");
+  // The checkpoint's data must be this file's: an edited log does not resume the old session.
+  if (checkpoint_ && checkpoint_->data_digest != info.digest)
+    throw problem::DatasetError(state_->dir().string() + " holds a checkpoint of other data: " + info.file +
+                                " now digests to " + info.digest.substr(0, 16) + "..., the checkpoint's data to " +
+                                (checkpoint_->data_digest.empty() ? std::string("(none)") : checkpoint_->data_digest.substr(0, 16) + "...") +
+                                " (the file changed): refusing to resume; --fresh discards the checkpoint and starts over");
+  return logged;
+}
+
 int AgentApp::run() {
   const int id = opts_.id;
   const auto& dcfg = cfg_.dds;
@@ -239,62 +300,12 @@ int AgentApp::run() {
   const std::uint64_t incarnation = net::make_incarnation(starts_before_, static_cast<std::uint32_t>(entropy()));
   const fs::path results_path = fs::path(cfg_.output.dir) / "agents" / ("agent-" + std::to_string(id) + ".json");
 
-  nlohmann::json start = {{"config", cfg_.source},
-                          {"run_id", cfg_.swarm.run_id},
-                          {"agents", cfg_.swarm.agents},
-                          {"neighbours", neighbours},
-                          {"domain", dcfg.domain},
-                          {"runs", runs.size()},
-                          {"incarnation", incarnation},
-                          {"start", starts_before_ + 1},
-                          {"state_dir", state_->dir().string()}};
-  if (checkpoint_) {
-    const core::RunnerPosition& p = checkpoint_->position;
-    nlohmann::json at = tag_json(core::IterationTag{p.run, 0, 0});  // a run not started (or every run done)
-    if (!p.algorithm.empty()) {
-      try {
-        const auto [epoch, iteration] = core::AgentAlgorithm::saved_round(p.algorithm);
-        at = tag_json(core::IterationTag{p.run, epoch, iteration});
-      } catch (const core::StateError&) {
-        at = nullptr;  // resume() below refuses it, saying why
-      }
-    }
-    start["resumed_from"] = {{"checkpoint", checkpoint_generation_}, {"complete", checkpoint_->complete}, {"at", at}};
-    if (cfg_.algorithm.tolerance > 0) start["resumed_from"]["vote_in_flight"] = p.vote.in_flight;
-  }
-  runtime::log_info("agent_start", start);
+  log_start(neighbours, incarnation);
 
   // ---- logged data (scenario.kind dataset): the agent's own file, read before DDS starts -------
   // (an HDF5 file is read in a forked child, which is safest before Fast DDS's threads exist).
-  std::optional<problem::AgentData> logged;
   std::string data_digest;
-  if (cfg_.scenario.kind == config::ScenarioKind::kDataset) {
-    const auto t0 = std::chrono::steady_clock::now();
-    problem::LogInfo info;
-    logged = problem::load_agent_data(cfg_, id, &info);
-    data_digest = info.digest;
-    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    runtime::log_info("data_loaded", {{"source", "file"},
-                                      {"file", info.file},
-                                      {"samples", logged->data->size()},
-                                      {"episodes", info.episodes},
-                                      {"terminal", info.summary.terminal},
-                                      {"truncated", info.summary.truncated},
-                                      {"zero_weight", info.summary.zero_weight},
-                                      {"effective_sample_size", logged->importance.effective_sample_size},
-                                      {"digest", info.digest},
-                                      {"seconds", secs}});
-    if (logged->data->size() < J)
-      throw problem::DatasetError(info.file + ": has " + std::to_string(logged->data->size()) +
-                                  " transitions, fewer than the " + std::to_string(J) +
-                                  " minibatches of an epoch (algorithm.iterations): every minibatch needs one");
-    // The checkpoint's data must be this file's: an edited log does not resume the old session.
-    if (checkpoint_ && checkpoint_->data_digest != data_digest)
-      throw problem::DatasetError(state_->dir().string() + " holds a checkpoint of other data: " + info.file +
-                                " now digests to " + data_digest.substr(0, 16) + "..., the checkpoint's data to " +
-                                (checkpoint_->data_digest.empty() ? std::string("(none)") : checkpoint_->data_digest.substr(0, 16) + "...") +
-                                " (the file changed): refusing to resume; --fresh discards the checkpoint and starts over");
-  }
+  std::optional<problem::AgentData> logged = load_log(J, &data_digest);
 
   report::AgentResults results;
   results.agent = id;
@@ -442,19 +453,21 @@ int AgentApp::run() {
     say(state, r);
   });
   agent::CheckpointWriter writer(*state_);
-  agent::Checkpointer checkpointer(writer, [&](const core::AgentRunner& r) {
+  auto checkpoint_of = [&](const core::AgentRunner& r, bool complete) {
     agent::AgentCheckpoint c;
     c.fingerprint = fingerprint_;
     c.run_id = cfg_.swarm.run_id;
     c.agent = id;
     c.data_digest = data_digest;
+    c.complete = complete;
     c.position = r.position();
-    c.exchange = exchange.save();
+    if (!complete) c.exchange = exchange.save();
     c.runs = recorder.summary(&c.recorded);
     c.journal_records = state_->journal().records();
     c.journal_chain = state_->journal().chain();
     return c;
-  });
+  };
+  agent::Checkpointer checkpointer(writer, [&](const core::AgentRunner& r) { return checkpoint_of(r, false); });
   MatchedAtStart matched(exchange);
   ReadyNotifier ready(runs);
   for (core::RunnerObserver* o :
@@ -477,17 +490,7 @@ int AgentApp::run() {
   const int exit_code = exit_code_of(outcome, exchange.protocol().failure());
   writer.flush();  // the checkpoints submitted so far are durable (or this throws)
   if (outcome == core::RunnerOutcome::kCompleted) {
-    agent::AgentCheckpoint done;
-    done.fingerprint = fingerprint_;
-    done.run_id = cfg_.swarm.run_id;
-    done.agent = id;
-    done.data_digest = data_digest;
-    done.complete = true;
-    done.position = runner.position();
-    done.runs = recorder.summary(&done.recorded);
-    done.journal_records = state_->journal().records();
-    done.journal_chain = state_->journal().chain();
-    writer.submit(std::move(done));
+    writer.submit(checkpoint_of(runner, true));
     writer.flush();
   } else if (outcome != core::RunnerOutcome::kStopped && outcome != core::RunnerOutcome::kDiverged) {
     const int lost = exchange.protocol().lost_agent();

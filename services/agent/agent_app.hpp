@@ -12,6 +12,7 @@
 #include "fdpe/agent/state.hpp"
 #include "fdpe/config/config.hpp"
 #include "fdpe/core/stop.hpp"
+#include "fdpe/problem/scenario.hpp"
 #include "fdpe/report/agent_results.hpp"
 
 namespace fdpe::services {
@@ -45,6 +46,8 @@ class AgentApp {
   /// scenario.kind dataset: agents/agent-<id>.value.json, the runs' final thetas as a value
   /// function (report/value_file.hpp).
   void write_value(const std::vector<report::AgentRunResult>& runs) const;
+  void log_start(const std::vector<int>& neighbours, std::uint64_t incarnation) const;
+  std::optional<problem::AgentData> load_log(int J, std::string* digest) const;
 
   config::Config cfg_;
   AgentOptions opts_;
