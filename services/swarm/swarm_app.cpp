@@ -721,12 +721,16 @@ int SwarmApp::run() {
       if (k < 0 || k >= K) continue;
       const std::int64_t p = (s.state == "done" || s.state == "finished") ? total_progress
                                                                          : static_cast<std::int64_t>(s.run) * E + s.epoch;
+      Child& c = children[first_agent + static_cast<std::size_t>(k)];
       auto it = last_progress.find(k);
       if (it == last_progress.end() || it->second.first != p) {
-        if (it != last_progress.end() && p == it->second.first + 1) epoch_s[k] = seconds_between(it->second.second, now);
+        // The epoch's duration: the mean since the last change, within one incarnation (not
+        // across a kill and its restart, and not only when statuses come one epoch apart: a
+        // stale figure would delay the next chaos kill past the end of the session).
+        if (it != last_progress.end() && p > it->second.first && s.incarnation == c.incarnation)
+          epoch_s[k] = seconds_between(it->second.second, now) / static_cast<double>(p - it->second.first);
         last_progress[k] = {p, now};
       }
-      Child& c = children[first_agent + static_cast<std::size_t>(k)];
       c.incarnation = s.incarnation;
       if (c.died_at && c.running && s.incarnation != c.dead_incarnation && p > c.progress_at_death &&
           s.state != "waiting_data") {
