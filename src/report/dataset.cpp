@@ -172,9 +172,18 @@ std::vector<std::filesystem::path> export_dataset(const std::filesystem::path& d
   if (cfg.topology.kind == "random_geometric") meta["topology_seed"] = cfg.topology.seed.value_or(cfg.swarm.seed);
   meta["scenario"] = config::to_string(cfg.scenario.kind);
   meta["K"] = K;
-  meta["N"] = d0.size();
+  const bool logged = cfg.scenario.kind == config::ScenarioKind::kDataset;
+  if (logged) {
+    // Each agent's N is its log's; the minibatch size varies with it (J is the common count).
+    meta["N"] = nullptr;
+    json n = json::array();
+    for (const auto& a : sc.agents) n.push_back(a.data->size());
+    meta["N_per_agent"] = std::move(n);
+  } else {
+    meta["N"] = d0.size();
+  }
   meta["M"] = M;
-  meta["B"] = cfg.algorithm.minibatch;
+  meta["B"] = logged ? json(nullptr) : json(cfg.algorithm.minibatch);
   meta["J"] = sc.J();
   meta["state_dim"] = sc.raw.empty() ? 0 : sc.raw.front().state_dim;
   meta["action_dim"] = sc.raw.empty() ? 0 : sc.raw.front().action_dim;

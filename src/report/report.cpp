@@ -107,14 +107,20 @@ json lqr_json(const core::LqrSolution& l) {
   return j;
 }
 
-json importance_json(const config::Config& cfg, const std::vector<core::ImportanceDiagnostics>& diags) {
+/// `sizes`: each agent's N where the agents' N differ (logged data), else empty (all N).
+json importance_json(const config::Config& cfg, const std::vector<core::ImportanceDiagnostics>& diags,
+                     const std::vector<std::size_t>& sizes) {
   json j;
-  j["mode"] = cfg.scenario.kind == config::ScenarioKind::kFiniteMdp ? std::string("exact") : importance_name(cfg.scenario.importance);
+  const bool logged = cfg.scenario.kind == config::ScenarioKind::kDataset;
+  j["mode"] = logged                                                ? core::to_string(cfg.scenario.dataset.weights)
+              : cfg.scenario.kind == config::ScenarioKind::kFiniteMdp ? std::string("exact")
+                                                                      : importance_name(cfg.scenario.importance);
   j["ess_warn_fraction"] = cfg.scenario.ess_warn_fraction;
   j["agents"] = diags.size();
   if (diags.empty()) return j;
   double min_log = std::numeric_limits<double>::infinity(), max_log = -min_log;
   double ess_min = std::numeric_limits<double>::infinity(), ess_max = -ess_min, ess_sum = 0.0;
+  double fraction_min = std::numeric_limits<double>::infinity();  // min_k ESS_k / N_k
   json collapsed = json::array();
   for (std::size_t k = 0; k < diags.size(); ++k) {
     const auto& d = diags[k];
@@ -123,6 +129,8 @@ json importance_json(const config::Config& cfg, const std::vector<core::Importan
     ess_min = std::min(ess_min, d.effective_sample_size);
     ess_max = std::max(ess_max, d.effective_sample_size);
     ess_sum += d.effective_sample_size;
+    const double n = k < sizes.size() ? static_cast<double>(sizes[k]) : static_cast<double>(cfg.scenario.samples());
+    if (n > 0) fraction_min = std::min(fraction_min, d.effective_sample_size / n);
     if (d.collapsed) collapsed.push_back(k);
   }
   j["min_log_xi"] = number_or_null(min_log);
@@ -130,8 +138,7 @@ json importance_json(const config::Config& cfg, const std::vector<core::Importan
   j["ess"] = {{"min", number_or_null(ess_min)},
               {"mean", number_or_null(ess_sum / static_cast<double>(diags.size()))},
               {"max", number_or_null(ess_max)}};
-  const int N = cfg.scenario.samples();
-  j["ess_min_fraction"] = N > 0 ? number_or_null(ess_min / N) : json(nullptr);
+  j["ess_min_fraction"] = number_or_null(fraction_min);
   j["collapsed_agents"] = std::move(collapsed);
   return j;
 }
@@ -318,7 +325,8 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<problem:
   j["N"] = logged ? json(nullptr) : json(N);  // dataset: each agent's N is its log's (dataset.files)
   j["B"] = logged ? json(nullptr) : json(B);
   j["J"] = ctx.J > 0 ? ctx.J : cfg.iterations_per_epoch();
-  j["M"] = ctx.theta_o.size() > 0 ? ctx.theta_o.size() : ctx.theta_emp.size();
+  j["M"] = ctx.theta_o.size() > 0 ? ctx.theta_o.size() : ctx.theta_emp.size() > 0 ? ctx.theta_emp.size()
+                                                                                 : static_cast<Eigen::Index>(cfg.scenario.features());
   j["epochs"] = cfg.algorithm.epochs;
   j["seed"] = cfg.swarm.seed;
   j["gamma"] = cfg.scenario.gamma();
@@ -353,7 +361,10 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<problem:
   if (ctx.scenario != nullptr && ctx.scenario->mdp) j["finite_mdp"] = finite_mdp_json(*ctx.scenario);
   if (ctx.scenario != nullptr && !ctx.scenario->agents.empty()) j["problem"] = conditioning_json(ctx.scenario->conditioning);
   if (ctx.scenario != nullptr && logged) j["dataset"] = dataset_json(cfg, *ctx.scenario);
-  j["importance"] = importance_json(cfg, ctx.importance);
+  std::vector<std::size_t> sizes;
+  if (ctx.scenario != nullptr && logged)
+    for (const auto& a : ctx.scenario->agents) sizes.push_back(static_cast<std::size_t>(a.data->size()));
+  j["importance"] = importance_json(cfg, ctx.importance, sizes);
   if (!ctx.extra.is_null()) j["extra"] = ctx.extra;
   return j;
 }

@@ -160,6 +160,15 @@ TEST(Datasets, TheSimulatorReachesTheThetaOfTheFilesToOneInABillionAndFdpeValueE
   const Ran c = run(d, "check", {kPython, kScripts + "/check_dataset_theta.py", "--runs-too", f.csv_yaml.string(), res.string()},
                     test::scaled(120));
   EXPECT_EQ(c.code, 0) << c.out << c.err;
+  // Each agent's own N: meta.json and summary.json say so, and the weights' mode is the logs'.
+  const auto meta = nlohmann::json::parse(slurp(res / "dataset" / "meta.json"));
+  const auto sum = summary(res);
+  EXPECT_TRUE(meta["N"].is_null() && meta["B"].is_null() && sum["N"].is_null());
+  ASSERT_EQ(meta["N_per_agent"].size(), 4u);
+  for (std::size_t k = 0; k < 4; ++k)
+    EXPECT_EQ(meta["N_per_agent"][k], sum["dataset"]["files"][k]["transitions"]) << "agent " << k;
+  EXPECT_EQ(sum["importance"]["mode"], "probabilities");
+  EXPECT_TRUE(sum["importance"]["ess_min_fraction"].is_number());
   // fdpe-value: V(s) = theta_s for one-hot features, for every state.
   std::string states = "state\n";
   for (int s8 = 0; s8 < 8; ++s8) states += std::to_string(s8) + "\n";
