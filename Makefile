@@ -7,7 +7,7 @@ CTEST_ARGS ?=
 CONFIG ?=
 
 .PHONY: deps deps-live deps-fuzz configure build demo fleet-demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan \
-        install compose-file bench bench-lossy bench-secure bench-lockstep bench-memory bench-steps bench-steps-sweep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
+        install compose-file bench bench-lossy bench-secure bench-lockstep bench-memory bench-load bench-steps bench-steps-sweep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
 	@bash scripts/install-deps.sh
@@ -35,7 +35,7 @@ demo: build
 # The worked example of logged data (docs/datasets.md): six robots' HDF5 logs written by
 # scripts/fleet_logs.py, a new controller evaluated by a DDS swarm (one fdpe-agent per robot, each
 # reading only its own file) and in fdpe-sim with each robot alone; prints V(s) of the network,
-# of each robot and the closed-form v_pi, writes results/fleet-demo/fleet-demo.png. About 3 min.
+# of each robot and the closed-form v_pi, writes results/fleet-demo/fleet-demo.png (docs/benchmarks.md has its duration).
 fleet-demo: build
 	@/usr/bin/python3 scripts/fleet_demo.py $(BUILD_DIR) results/fleet-demo
 
@@ -121,6 +121,14 @@ bench-lockstep: build
 # checkpoint interval capped (agent.checkpoint_max_rounds) and uncapped, about a minute.
 bench-memory: build
 	@bash scripts/bench.sh $(BUILD_DIR) --memory-only
+
+# Loading a robot's log (scenario.kind dataset): 10^6 transitions from CSV and from HDF5 (the
+# Minari layout), episodes of 100 and of 1000 steps, medians of 5 interleaved loads, each in a
+# fresh process; time and peak memory. ~2 min. JSON lines in $(BUILD_DIR)/bench/load-*.json.
+bench-load: build
+	@mkdir -p $(BUILD_DIR)/bench
+	@for T in 100 1000; do $(BUILD_DIR)/tests/bench/bench_load --episode $$T --repeat 5 --dir $(BUILD_DIR)/bench/load-files \
+	  > $(BUILD_DIR)/bench/load-$$T.json && tail -1 $(BUILD_DIR)/bench/load-$$T.json; done
 
 # DDS-Security against plain DDS: K=2 iteration time and K=10 iterations/s, ~3 min.
 bench-secure: build
