@@ -24,7 +24,12 @@ case $kind in
     # StatisticsReaderImpl::StatisticsReaderImpl() allocates (64 bytes) with a sized delete of
     # 56 bytes in RTPSReader::~RTPSReader(), on every DataReader deletion; both frames are in
     # libfastrtps.so.2.9, and this ASan has no suppression for that check, only the flag.
-    export ASAN_OPTIONS="detect_leaks=1:new_delete_type_mismatch=0:check_initialization_order=1:strict_init_order=1:$common"
+    # allocator_may_return_null=1: libhdf5 allocates sizes it reads from a corrupted file (in
+    # H5C_protect, 0xc000000000b0 bytes for one of Hdf5Log.BadFilesAreRefused...'s mutations);
+    # glibc's malloc returns NULL for them and libhdf5 reports an error, which is how the reading
+    # child refuses the file. ASan's default aborts the child instead. With the flag ASan's
+    # malloc returns NULL as glibc's does; every other report stays on.
+    export ASAN_OPTIONS="detect_leaks=1:new_delete_type_mismatch=0:allocator_may_return_null=1:check_initialization_order=1:strict_init_order=1:$common"
     export LSAN_OPTIONS="suppressions=$supp/lsan.supp:print_suppressions=0"
     export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:$common"
     ;;
@@ -37,7 +42,17 @@ esac
 rc=0
 (cd "$build" && ctest --output-on-failure --no-tests=error "$@") || rc=$?
 shopt -s nullglob
-found=("$reports"/*)
+# With allocator_may_return_null a refused allocation is only a warning, and the process got
+# NULL as it would without ASan (the libhdf5 case above): a report of nothing else is not a
+# finding. It is still printed.
+found=()
+for f in "$reports"/*; do
+  if [ -s "$f" ] && ! grep -qvE '^(==[^=]+)+==WARNING: AddressSanitizer failed to allocate 0x[0-9a-f]+ bytes$' "$f"; then
+    echo "sanitized-ctest: $(basename "$f"): only refused allocations (allocator_may_return_null): $(head -1 "$f")" >&2
+    continue
+  fi
+  found+=("$f")
+done
 if [ ${#found[@]} -gt 0 ]; then
   echo "sanitized-ctest: ${#found[@]} sanitizer report(s) in $reports:" >&2
   for f in "${found[@]}"; do
