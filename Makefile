@@ -6,7 +6,7 @@ JOBS ?= $(shell nproc)
 CTEST_ARGS ?=
 CONFIG ?=
 
-.PHONY: deps deps-live deps-fuzz configure build demo fleet-demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan \
+.PHONY: deps deps-live deps-fuzz configure build demo fleet-demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan secure-starts \
         install compose-file bench bench-lossy bench-secure bench-lockstep bench-memory bench-load bench-steps bench-steps-sweep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
@@ -130,9 +130,14 @@ bench-load: build
 	@for T in 100 1000; do $(BUILD_DIR)/tests/bench/bench_load --episode $$T --repeat 5 --dir $(BUILD_DIR)/bench/load-files \
 	  > $(BUILD_DIR)/bench/load-$$T.json && tail -1 $(BUILD_DIR)/bench/load-$$T.json; done
 
-# DDS-Security against plain DDS: K=2 iteration time and K=10 iterations/s, ~3 min.
+# DDS-Security against plain DDS, both combine protocols: K=2 iteration time and K=10 iterations/s, ~6 min.
 bench-secure: build
 	@bash scripts/bench.sh $(BUILD_DIR) --secure-only
+
+# Secure discovery across hosts (root: network namespaces): a secure 10-agent swarm over
+# --hosts 10 started 20 times in a row, each must end bit-identical (docs/security.md). ~12 min.
+secure-starts: build
+	@bash scripts/secure-starts.sh $(BUILD_DIR) 20
 
 # mu_theta: auto against a grid search of constant steps over the declared grid of networks
 # (docs/benchmarks.md, "Steps that need no tuning"), ~20 min on 2 cores.

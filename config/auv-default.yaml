@@ -112,4 +112,5 @@ dds:                      # used by fdpe-agent, fdpe-datagen and fdpe-swarm; ign
   interfaces: loopback    # built-in transport (no profiles): loopback (this host only) or all (hosts, containers)
   discovery_servers: []   # Fast DDS Discovery Servers ("IPv4:port", entry i = server id i); [] = multicast discovery
   announce_period_s: 2    # participant announcements after the initial burst [s]; > 0
-  # security: /etc/fdpe/security   # DDS-Security: a folder from `fdpe-swarm certs`; omitted/off = none
+  # security: /etc/fdpe/security   # DDS-Security: a folder from `fdpe-swarm certs`, or off; omitted = this host only
+  # peers: [192.168.10.11]          # unicast discovery to these hosts (needed by security off the host)

@@ -49,6 +49,10 @@ dds:                      # used by the DDS swarm only
   domain: 0               # DDS domain id, 0..232 (tests pick their own)
   profiles: dds/fdpe-profiles.xml  # Fast DDS XML profiles, relative to this file's folder
   participant_profile: fdpe_participant_lan  # every interface: the hosts' eth0, not only loopback
+  # Traffic leaves each host, so a security decision is required (docs/security.md). off suits
+  # fdpe-swarm up --hosts, whose hosts are namespaces of this machine; on robots, run
+  # `fdpe-swarm certs hosts.yaml DIR` and set security: DIR.
+  security: off
   # Lossy links (docs/networks.md): repair a lost combine vector within a few ms, and announce
   # participants every second so that a peer whose first announcements were lost is found soon.
   heartbeat_ms: 5

@@ -22,3 +22,4 @@ dds:
   domain: 0
   profiles: /etc/fdpe/dds/fdpe-profiles.xml
   participant_profile: fdpe_participant_lan  # containers talk over the bridge, not loopback
+  security: off  # a decision is required off the host (docs/security.md); a demo on one machine's bridge

@@ -16,7 +16,7 @@
    with the default dds settings and with the lossy-link ones of docs/networks.md, interleaved in
    one session; each run checked bit for bit against the simulator.
 7. (--secure, or --secure-only) DDS-Security (docs/security.md): K=2 iteration time and K=10
-   iterations/s per agent, secure against not, interleaved, medians of 3 runs each, every run
+   iterations/s per agent, both combine protocols, secure against not, interleaved, medians of 3 runs each, every run
    checked bit for bit against the simulator.
 8. The combine protocols (dds.combine_protocol, docs/dds.md), always; --lockstep-only alone: the
    K=2 swarm iteration time with reliable and with lockstep, with a checkpoint every epoch and
@@ -150,34 +150,38 @@ def lossy(results, tmp):
 
 def secure(results, tmp):
     """Section 7: fast_diffusion, K=2 (one edge, 60 epochs = 1800 rounds) and K=10 (30 epochs),
-    with dds.security on and off, alternating; medians of 3."""
+    both combine protocols, with dds.security on and off, alternating; medians of 3."""
     swarm_bin = os.path.join(BUILD, "services", "swarm", "fdpe-swarm")
-    for k, epochs, edges in ((2, 60, [[0, 1]]), (10, 30, None)):
-        rates = {"plain": [], "secure": []}
-        for rep in range(3):
+    for protocol in ("reliable", "lockstep"):
+        # The reliable keys keep their names of before the lockstep rows existed.
+        prefix = "secure" if protocol == "reliable" else "secure_lockstep"
+        for k, epochs, edges in ((2, 60, [[0, 1]]), (10, 30, None)):
+            rates = {"plain": [], "secure": []}
+            for rep in range(3):
+                for label in ("plain", "secure"):
+                    name = "bench-sec-%s-k%d-%s-%d" % (protocol, k, label, rep)
+                    certs = os.path.join(tmp, name + "-certs")
+                    extra = "  combine_protocol: %s\n" % protocol
+                    extra += ("  security: %s\n" % certs) if label == "secure" else ""
+                    y = small_yaml(tmp, name, k, epochs, 225, edges=edges, dds_extra=extra)
+                    if label == "secure":
+                        run([swarm_bin, "certs", y, certs])
+                    p = subprocess.run([swarm_bin, "up", y, "--no-progress"], capture_output=True, text=True)
+                    summary = json.load(open(os.path.join(tmp, name, "summary.json")))
+                    same = p.returncode == 0 and summary["extra"]["bit_identical_to_simulator"]["fast_diffusion"]
+                    if not same:
+                        raise SystemExit("secure bench: %s did not end bit-identical (exit %d)" % (name, p.returncode))
+                    rates[label].append(summary["extra"]["iterations_per_s"]["fast_diffusion"])
             for label in ("plain", "secure"):
-                name = "bench-sec-k%d-%s-%d" % (k, label, rep)
-                certs = os.path.join(tmp, name + "-certs")
-                extra = ("  security: %s\n" % certs) if label == "secure" else ""
-                y = small_yaml(tmp, name, k, epochs, 225, edges=edges, dds_extra=extra)
-                if label == "secure":
-                    run([swarm_bin, "certs", y, certs])
-                p = subprocess.run([swarm_bin, "up", y, "--no-progress"], capture_output=True, text=True)
-                summary = json.load(open(os.path.join(tmp, name, "summary.json")))
-                same = p.returncode == 0 and summary["extra"]["bit_identical_to_simulator"]["fast_diffusion"]
-                if not same:
-                    raise SystemExit("secure bench: %s did not end bit-identical (exit %d)" % (name, p.returncode))
-                rates[label].append(summary["extra"]["iterations_per_s"]["fast_diffusion"])
-        for label in ("plain", "secure"):
-            r = sorted(rates[label])[1]
-            results["secure_k%d_%s_iterations_per_s_per_agent" % (k, label)] = r
-            if k == 2:
-                results["secure_k2_%s_iteration_us" % label] = 1e6 / r
-        plain = results["secure_k%d_plain_iterations_per_s_per_agent" % k]
-        sec = results["secure_k%d_secure_iterations_per_s_per_agent" % k]
-        results["secure_k%d_slowdown" % k] = plain / sec
-        print("  K=%d: %6.0f iterations/s per agent plain, %6.0f secure (x%.2f slower)" % (k, plain, sec, plain / sec),
-              file=sys.stderr, flush=True)
+                r = sorted(rates[label])[1]
+                results["%s_k%d_%s_iterations_per_s_per_agent" % (prefix, k, label)] = r
+                if k == 2:
+                    results["%s_k2_%s_iteration_us" % (prefix, label)] = 1e6 / r
+            plain = results["%s_k%d_plain_iterations_per_s_per_agent" % (prefix, k)]
+            sec = results["%s_k%d_secure_iterations_per_s_per_agent" % (prefix, k)]
+            results["%s_k%d_slowdown" % (prefix, k)] = plain / sec
+            print("  %-8s K=%d: %6.0f iterations/s per agent plain, %6.0f secure (x%.2f slower)" % (
+                protocol, k, plain, sec, plain / sec), file=sys.stderr, flush=True)
 
 
 def pingpong(path, pin=False, extra=()):

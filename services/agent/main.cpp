@@ -1,5 +1,7 @@
 // fdpe-agent: one agent of the swarm, as a daemon. See `fdpe-agent --help` and docs/operations.md.
 #include <memory>
+#include <utility>
+#include <vector>
 
 #include "agent_app.hpp"
 #include "fdpe/config/config.hpp"
@@ -21,6 +23,8 @@ int main(int argc, char** argv) {
   cli.add_option("-i,--id", opts.id, "this agent's id, 0..K-1")->required();
   cli.add_option("--participant-id", opts.participant_id, "fixed RTPS participant id (needed above ~100 per host)");
   cli.add_option("--only", opts.only, "run only these runs (by name)")->delimiter(',');
+  std::vector<std::string> peers;
+  cli.add_option("--peers", peers, "unicast discovery to these hosts' IPv4 addresses (overrides dds.peers)")->delimiter(',');
   cli.add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
   cli.add_option("--state-dir", opts.state_dir, "checkpoints and dataset copy (overrides agent.state_dir)");
   cli.add_flag("--fresh", opts.fresh, "discard this agent's checkpoints and dataset copy, start at round 0");
@@ -28,6 +32,8 @@ int main(int argc, char** argv) {
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   runtime::init_logging("fdpe-agent", opts.id, log_level, log_format);
   return runtime::run_service("fdpe-agent", [&] {
-    return std::make_unique<services::AgentApp>(config::load_config(config_path), opts);
+    config::Config cfg = config::load_config(config_path);
+    if (!peers.empty()) config::override_peers(cfg, peers);
+    return std::make_unique<services::AgentApp>(std::move(cfg), opts);
   });
 }

@@ -1,5 +1,7 @@
 // fdpe-datagen: generates and serves every agent's LQR trajectories. See docs/operations.md.
 #include <memory>
+#include <utility>
+#include <vector>
 
 #include "datagen_app.hpp"
 #include "fdpe/config/config.hpp"
@@ -16,12 +18,16 @@ int main(int argc, char** argv) {
   services::DatagenOptions opts;
   cli.add_option("-c,--config", config_path, "swarm YAML config")->required();
   cli.add_option("--participant-id", opts.participant_id, "fixed RTPS participant id");
+  std::vector<std::string> peers;
+  cli.add_option("--peers", peers, "unicast discovery to these hosts' IPv4 addresses (overrides dds.peers)")->delimiter(',');
   cli.add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
   cli.add_flag("--serve", opts.linger_forever, "keep serving late joiners until SIGTERM");
   runtime::add_log_level_option(cli, log_level, log_format);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   runtime::init_logging("fdpe-datagen", -1, log_level, log_format);
   return runtime::run_service("fdpe-datagen", [&] {
-    return std::make_unique<services::DatagenApp>(config::load_config(config_path), opts);
+    config::Config cfg = config::load_config(config_path);
+    if (!peers.empty()) config::override_peers(cfg, peers);
+    return std::make_unique<services::DatagenApp>(std::move(cfg), opts);
   });
 }

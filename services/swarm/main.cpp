@@ -8,6 +8,7 @@
 #include "fdpe/config/config.hpp"
 #include "fdpe/problem/dataset.hpp"
 #include "fdpe/core/errors.hpp"
+#include "fdpe/dds/participant.hpp"
 #include "fdpe/deploy/deploy.hpp"
 #include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
@@ -83,12 +84,21 @@ int main(int argc, char** argv) {
   auto* certs = cli.add_subcommand("certs", "write DDS-Security certificates, governance and per-participant permissions "
                                             "for this swarm into DIR (set dds.security: DIR; docs/security.md)");
   certs->add_option("config", ct_config, "the swarm's YAML config (domain, agents, topology)")->required();
-  certs->add_option("dir", ct_dir, "folder to write (created; its CAs are reused when present)")->required();
+  certs->add_option("dir", ct_dir, "the folder to deploy (created; its CAs are reused when present)")->required();
+  std::string ct_ca;
+  certs->add_option("--ca", ct_ca, "the offline CA folder: the CA keys and the records of issued and revoked "
+                                   "certificates (default DIR-ca); keep it off the robots");
   certs->add_option("--days", ct.days, "validity of the issued certificates and permissions (default 365)")
       ->check(CLI::Range(1L, 36500L));
   certs->add_option("--only", ct.only, "issue only these identities (agent-<k>, datagen, monitor), with the folder's CAs")
       ->delimiter(',');
   certs->add_option("--not-before", ct_start, "start of the validity, UTC YYYY-MM-DDTHH:MM:SSZ (default: an hour ago)");
+  certs->add_option("--revoke", ct.revoke, "revoke every certificate of these identities and write DIR/identity_crl.pem "
+                                           "(issues none)")
+      ->delimiter(',');
+  certs->add_flag("--renew-crl", ct.renew_crl, "only re-sign DIR/identity_crl.pem with a new expiry (issues none)");
+  certs->add_option("--crl-days", ct.crl_days, "validity of the CRL written (default 30): renew it before then")
+      ->check(CLI::Range(1L, 3650L));
 
   runtime::add_log_level_option(cli, log_level, log_format);
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
@@ -100,6 +110,7 @@ int main(int argc, char** argv) {
     }
     if (*systemd) {
       const auto cfg = config::load_config(sd_config);
+      dds::check_security_decision(cfg.dds);  // the units' agents would refuse to start
       const std::string path = sd_config_path.empty() ? fs::absolute(sd_config).lexically_normal().string() : sd_config_path;
       for (const auto& [name, text] : deploy::systemd_units(cfg, path)) {
         const fs::path f = fs::path(sd_dir) / name;
@@ -120,11 +131,20 @@ int main(int argc, char** argv) {
           throw config::ConfigError("--not-before: '" + ct_start + "' is not a UTC time YYYY-MM-DDTHH:MM:SSZ");
         ct.not_before = timegm(&tm);
       }
+      ct.ca_dir = ct_ca;
       const auto rep = security::generate(cfg, ct_dir, ct);
-      std::printf("%s %s: %zu files (%s), identities: %s\n", rep.created_cas ? "created" : "updated", ct_dir.c_str(),
-                  rep.written.size(), rep.created_cas ? "new CAs" : "its CAs reused",
-                  ct.only.empty() ? "all" : CLI::detail::join(ct.only, ",").c_str());
-      std::printf("private keys are mode 0600; the CA keys in %s/private are not needed by any process\n", ct_dir.c_str());
+      if (!rep.revoked.empty())
+        std::printf("revoked %s\n", CLI::detail::join(rep.revoked, ",").c_str());
+      else if (!ct.renew_crl)
+        std::printf("%s %s: %zu files (%s), identities: %s\n", rep.created_cas ? "created" : "updated", ct_dir.c_str(),
+                    rep.written.size(), rep.created_cas ? "new CAs" : "its CAs reused",
+                    ct.only.empty() ? "all" : CLI::detail::join(ct.only, ",").c_str());
+      if (rep.crl_next_update != 0)
+        std::printf("%s/identity_crl.pem expires %s: copy it to every robot's folder and restart them; renew it before "
+                    "then with --renew-crl\n",
+                    ct_dir.c_str(), security::format_utc(rep.crl_next_update).c_str());
+      std::printf("deploy %s (no CA key inside); keep the offline CA folder %s off the robots\n", ct_dir.c_str(),
+                  rep.ca_dir.c_str());
       return runtime::kExitOk;
     }
     if (*compose) {

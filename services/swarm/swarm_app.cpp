@@ -352,6 +352,8 @@ SwarmApp::SwarmApp(config::Config cfg, SwarmOptions opts) : cfg_(std::move(cfg))
                                    : "dds.participant_profile " + d.participant_profile +
                                          " is loopback-only: use fdpe_participant_lan"));
   }
+  // No DDS traffic leaves the host without a security decision (docs/security.md).
+  dds::check_security_decision(cfg_.dds, opts_.hosts > 0 ? "fdpe-swarm up --hosts " + std::to_string(opts_.hosts) : "");
   for (int a : opts_.chaos_agents)
     if (a < 0 || a >= cfg_.swarm.agents)
       throw config::ConfigError("--chaos-agents: " + std::to_string(a) + " is not an agent of this swarm (0.." +
@@ -406,6 +408,16 @@ int SwarmApp::run() {
 
   std::vector<Child> children;
   std::vector<std::string> common = {"--config", opts_.config_path, "--out", out.string()};
+  // Secure discovery across the hosts is unicast to every host's address (docs/security.md),
+  // unless the config chose its peers or servers.
+  if (lab && cfg_.dds.security == config::DdsConfig::Security::kOn && cfg_.dds.peers.empty() &&
+      cfg_.dds.discovery_servers.empty()) {
+    std::string list = netlab::Lab::station_address();
+    for (int h = 0; h < opts_.hosts; ++h) list += "," + netlab::Lab::address(h);
+    std::stringstream in(list);
+    for (std::string a; std::getline(in, a, ',');) cfg_.dds.peers.push_back(a);
+    common.insert(common.end(), {"--peers", list});
+  }
   if (has_datagen) {
     Child c;
     c.name = "fdpe-datagen";

@@ -1004,7 +1004,7 @@ const std::vector<std::string> kDdsKeys = {
     "domain",           "profiles",         "participant_profile", "start_timeout_s", "iteration_timeout_s",
     "end_timeout_s",    "rejoin_timeout_s", "hello_interval_s",    "resend_after_s",  "log_interval_s",
     "liveliness_lease_s", "heartbeat_ms",   "datagen_linger_s",    "interfaces",      "discovery_servers",
-    "announce_period_s", "security",         "combine_protocol"};
+    "announce_period_s", "security",         "peers",         "combine_protocol"};
 
 /// "a.b.c.d" or "a.b.c.d:port" (what a Discovery Server listens on).
 bool valid_server_address(const std::string& s) {
@@ -1063,16 +1063,35 @@ void parse_dds(const Reader& r, const Field& f, DdsConfig& d, const std::optiona
     }
   }
   m.read("announce_period_s", d.announce_period_s, Bound::kPositive);
+  if (auto g = m.get("peers")) {
+    d.peers.clear();
+    for (const Field& e : r.list(*g, "a list of the IPv4 addresses of the swarm's hosts")) {
+      const std::string a = r.string(e);
+      if (!valid_server_address(a) || a.find(':') != std::string::npos)
+        r.fail(e, "must be an IPv4 address (every participant id of the host is tried)", squote(a));
+      d.peers.push_back(a);
+    }
+    if (!d.peers.empty() && !d.discovery_servers.empty())
+      r.fail(*g, "cannot be combined with dds.discovery_servers (two discovery modes): keep one", "");
+  }
   if (auto g = m.get("security")) {
-    // A folder from `fdpe-swarm certs`; "" or off = no security. Relative to the YAML's folder.
+    // A folder from `fdpe-swarm certs`, relative to the YAML's folder; or off, asked for.
     const std::string v = r.string(*g);
-    d.security_dir = v == "off" ? std::string() : v;
-    const std::filesystem::path p(d.security_dir);
-    if (!d.security_dir.empty() && p.is_relative() && base_dir) d.security_dir = (*base_dir / p).lexically_normal().string();
+    if (v.empty())
+      r.fail(*g, "is empty: give the folder written by `fdpe-swarm certs CONFIG DIR`, or off to run without "
+                 "DDS-Security (docs/security.md)", "\"\"");
+    if (v == "off") {
+      d.security = DdsConfig::Security::kOff;
+      d.security_dir.clear();
+    } else {
+      d.security = DdsConfig::Security::kOn;
+      const std::filesystem::path p(v);
+      d.security_dir = p.is_relative() && base_dir ? (*base_dir / p).lexically_normal().string() : v;
+    }
     // fast-discovery-server has no identity: the agents would refuse it (docs/security.md).
-    if (!d.security_dir.empty() && !d.discovery_servers.empty())
+    if (d.security == DdsConfig::Security::kOn && !d.discovery_servers.empty())
       r.fail(*g, "cannot be combined with dds.discovery_servers in this release (the servers have no DDS-Security "
-                 "identity; docs/security.md)", squote(v));
+                 "identity; list the hosts in dds.peers instead; docs/security.md)", squote(v));
   }
 }
 
@@ -1471,6 +1490,15 @@ Eigen::VectorXd Config::theta_prior(int M) const {
 
 Config parse_config(const std::string& yaml_text, const std::string& source) {
   return parse_impl(yaml_text, source, std::nullopt);
+}
+
+void override_peers(Config& cfg, const std::vector<std::string>& peers) {
+  for (const auto& a : peers)
+    if (!valid_server_address(a) || a.find(':') != std::string::npos)
+      throw ConfigError("--peers: '" + a + "' must be an IPv4 address (every participant id of the host is tried)");
+  if (!peers.empty() && !cfg.dds.discovery_servers.empty())
+    throw ConfigError("--peers cannot be combined with dds.discovery_servers of " + cfg.source + " (two discovery modes)");
+  cfg.dds.peers = peers;
 }
 
 void check_dds_files(const Config& cfg) {

@@ -166,14 +166,70 @@ std::optional<RemoteWriter> DiscoveryListener::find(const fdds::InstanceHandle_t
 
 namespace {
 
+/// Whether every transport of `qos` is UDPv4 limited to 127.0.0.1: the built-in QoS on
+/// dds.interfaces: loopback, or an XML profile such as fdpe_participant. Nothing else keeps the
+/// traffic on the host (the builtin transports, shared memory aside, listen everywhere).
+bool loopback_only(const fdds::DomainParticipantQos& qos) {
+  bool loopback = !qos.transport().use_builtin_transports && !qos.transport().user_transports.empty();
+  for (const auto& t : qos.transport().user_transports) {
+    auto udp = std::dynamic_pointer_cast<eprosima::fastdds::rtps::UDPv4TransportDescriptor>(t);
+    loopback = loopback && udp && udp->interfaceWhiteList.size() == 1 && udp->interfaceWhiteList[0] == "127.0.0.1";
+  }
+  return loopback;
+}
+
+/// Where this participant's traffic can go beyond the host, "" when nowhere: for the one line
+/// that refuses a swarm with no security decision.
+std::string leaves_the_host(const fdds::DomainParticipantQos& qos, const config::DdsConfig& cfg) {
+  if (!loopback_only(qos))
+    return cfg.profiles_file.empty() && std::getenv("FASTRTPS_DEFAULT_PROFILES_FILE") == nullptr
+               ? std::string("dds.interfaces is all")
+               : "participant profile " + cfg.participant_profile + " is not limited to 127.0.0.1";
+  auto remote = [](const std::string& a) { return a.compare(0, 4, "127.") != 0; };
+  for (const auto& a : cfg.discovery_servers)
+    if (remote(a)) return "dds.discovery_servers lists " + a;
+  for (const auto& a : cfg.peers)
+    if (remote(a)) return "dds.peers lists " + a;
+  return {};
+}
+
+/// Unicast discovery: metatraffic on one unicast socket (`own`: 127.0.0.1, or 0.0.0.0 for every
+/// interface of the host), no multicast, and announcements to every participant id 0..range-1
+/// of each of `addresses`. Returns the description the dds_participant line carries.
+std::string use_unicast_discovery(fdds::DomainParticipantQos& qos, const std::string& own,
+                                  const std::vector<std::string>& addresses, int range) {
+  auto& b = qos.wire_protocol().builtin;
+  eprosima::fastrtps::rtps::Locator_t self;
+  eprosima::fastrtps::rtps::IPLocator::setIPv4(self, own);
+  b.metatrafficUnicastLocatorList.clear();
+  b.metatrafficUnicastLocatorList.push_back(self);
+  b.metatrafficMulticastLocatorList.clear();
+  b.initialPeersList.clear();
+  std::string list;
+  for (const auto& a : addresses) {
+    eprosima::fastrtps::rtps::Locator_t peer;
+    if (!eprosima::fastrtps::rtps::IPLocator::setIPv4(peer, a))
+      throw std::runtime_error("dds.peers: Fast DDS cannot use the address " + a);
+    b.initialPeersList.push_back(peer);
+    list += (list.empty() ? "" : ",") + a;
+  }
+  for (auto& t : qos.transport().user_transports)
+    if (auto udp = std::dynamic_pointer_cast<eprosima::fastdds::rtps::UDPv4TransportDescriptor>(t)) {
+      auto copy = std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>(*udp);
+      copy->maxInitialPeersRange = static_cast<std::uint32_t>(range);
+      t = copy;
+    }
+  return "unicast to " + list + ", participant ids 0.." + std::to_string(range - 1);
+}
+
 /// Turns on the three builtin plugins for `identity`'s files in cfg.security_dir, after checking
 /// them. Returns the dds_security log fields.
 nlohmann::json apply_security(fdds::DomainParticipantQos& qos, const config::DdsConfig& cfg, const std::string& name,
-                              const std::string& identity, int participant_id) {
+                              const std::string& identity) {
   if (identity.empty())
     throw std::runtime_error("dds.security is set but participant '" + name + "' has no security identity");
   const security::Files f = security::files_of(cfg.security_dir, identity);
-  const security::Checked c = security::check_participant(f, std::time(nullptr));
+  const security::Checked c = security::check_participant(f, std::time(nullptr), cfg.domain);
   for (const auto& w : c.warnings) runtime::log_warn("dds_security_warning", {{"identity", identity}, {"problem", w}});
   auto file = [](const std::filesystem::path& p) { return "file://" + std::filesystem::absolute(p).lexically_normal().string(); };
   auto& props = qos.properties().properties();
@@ -182,67 +238,24 @@ nlohmann::json apply_security(fdds::DomainParticipantQos& qos, const config::Dds
   set("dds.sec.auth.builtin.PKI-DH.identity_ca", file(f.identity_ca));
   set("dds.sec.auth.builtin.PKI-DH.identity_certificate", file(f.certificate));
   set("dds.sec.auth.builtin.PKI-DH.private_key", file(f.private_key));
+  // Read once, when the participant is created: a new CRL takes effect at the next restart.
+  if (c.crl_next_update != 0) set("dds.sec.auth.builtin.PKI-DH.identity_crl", file(f.crl));
   set("dds.sec.access.plugin", "builtin.Access-Permissions");
   set("dds.sec.access.builtin.Access-Permissions.permissions_ca", file(f.permissions_ca));
   set("dds.sec.access.builtin.Access-Permissions.governance", file(f.governance));
   set("dds.sec.access.builtin.Access-Permissions.permissions", file(f.permissions));
   set("dds.sec.crypto.plugin", "builtin.AES-GCM-GMAC");
-  // Fast DDS 2.9.1 races when two receive threads (multicast and unicast metatraffic) process
-  // discovery at once under security: SecurityManager::match_builtin_endpoints fills one shared
-  // temporary proxy (fixed in 2.9.2, eProsima/Fast-DDS#3373), and a pair of participants then
-  // never finishes its authentication handshake (measured: 10 agents, 3 starts in 4 stalled).
-  // So secure participants discover over one unicast socket: on one host the loopback ports of
-  // every participant id in use; across hosts, Discovery Servers (unicast already).
-  std::string discovery = "unicast";
-  // Loopback only: the built-in QoS on dds.interfaces: loopback, or a profile whose every
-  // transport is UDPv4 limited to 127.0.0.1 (fdpe_participant); a LAN profile is left alone.
-  bool loopback = !qos.transport().use_builtin_transports && !qos.transport().user_transports.empty();
-  for (const auto& t : qos.transport().user_transports) {
-    auto udp = std::dynamic_pointer_cast<eprosima::fastdds::rtps::UDPv4TransportDescriptor>(t);
-    loopback = loopback && udp && udp->interfaceWhiteList.size() == 1 && udp->interfaceWhiteList[0] == "127.0.0.1";
-  }
-  if (cfg.discovery_servers.empty()) {
-    if (loopback) {
-      auto& b = qos.wire_protocol().builtin;
-      eprosima::fastrtps::rtps::Locator_t loopback;
-      eprosima::fastrtps::rtps::IPLocator::setIPv4(loopback, 127, 0, 0, 1);
-      b.metatrafficUnicastLocatorList.clear();
-      b.metatrafficUnicastLocatorList.push_back(loopback);
-      b.metatrafficMulticastLocatorList.clear();
-      b.initialPeersList.clear();
-      b.initialPeersList.push_back(loopback);
-      const int range = (cfg.local_participants > 0 ? cfg.local_participants : 32) + std::max(participant_id, 0);
-      for (auto& t : qos.transport().user_transports)
-        if (auto udp = std::dynamic_pointer_cast<eprosima::fastdds::rtps::UDPv4TransportDescriptor>(t)) {
-          auto copy = std::make_shared<eprosima::fastdds::rtps::UDPv4TransportDescriptor>(*udp);
-          copy->maxInitialPeersRange = static_cast<std::uint32_t>(range);
-          t = copy;
-        }
-      discovery = "loopback unicast, participant ids 0.." + std::to_string(range - 1);
-    } else {
-      discovery = "multicast";
-      runtime::log_warn("dds_security_multicast_discovery",
-                        {{"identity", identity},
-                         {"problem", "Fast DDS 2.9.1 can stall authentication when discovery arrives on multicast and "
-                                     "unicast at once (eProsima/Fast-DDS#3373)"},
-                         {"remedy", "set dds.discovery_servers (docs/security.md)"}});
-    }
-  }
-  return {{"identity", identity}, {"subject", c.subject}, {"certificate_expires", security::format_utc(c.not_after)},
-          {"folder", cfg.security_dir}, {"discovery", discovery}};
+  nlohmann::json out = {{"identity", identity},
+                        {"subject", c.subject},
+                        {"certificate_expires", security::format_utc(c.not_after)},
+                        {"folder", cfg.security_dir}};
+  if (c.crl_next_update != 0) out["crl_next_update"] = security::format_utc(c.crl_next_update);
+  return out;
 }
 
-}  // namespace
-
-Participant::Participant(const config::DdsConfig& cfg, const std::string& name, int participant_id,
-                         const std::string& identity)
-    : impl_(std::make_unique<Impl>()) {
-  impl_->cfg = cfg;
-  impl_->name = name;
-  install_log_bridge();
-  if (cfg.domain < 0 || cfg.domain > 232)
-    throw std::runtime_error("dds.domain must be in 0..232 (got " + std::to_string(cfg.domain) + ")");
-
+/// The participant QoS of `cfg` before discovery and security (docs/dds.md, "QoS source"), and
+/// where it came from.
+fdds::DomainParticipantQos participant_qos(const config::DdsConfig& cfg, std::string& source, bool& profiles_loaded) {
   auto* factory = fdds::DomainParticipantFactory::get_instance();
   fdds::DomainParticipantQos qos;
   const char* env = std::getenv("FASTRTPS_DEFAULT_PROFILES_FILE");
@@ -255,8 +268,8 @@ Participant::Participant(const config::DdsConfig& cfg, const std::string& name, 
     if (factory->get_participant_qos_from_profile(cfg.participant_profile, qos) != ReturnCode_t::RETCODE_OK)
       throw std::runtime_error("DDS profiles file " + cfg.profiles_file + " has no participant profile '" +
                                cfg.participant_profile + "'");
-    impl_->qos_source = cfg.profiles_file;
-    impl_->profiles_loaded = true;
+    source = cfg.profiles_file;
+    profiles_loaded = true;
   } else if (env != nullptr && *env != '\0') {
     if (factory->load_profiles() != ReturnCode_t::RETCODE_OK)
       throw std::runtime_error(std::string("cannot load DDS profiles from $FASTRTPS_DEFAULT_PROFILES_FILE=") + env);
@@ -266,22 +279,81 @@ Participant::Participant(const config::DdsConfig& cfg, const std::string& name, 
                                                 {"using", "the file's default participant profile"}});
       qos = factory->get_default_participant_qos();
     }
-    impl_->qos_source = std::string("$FASTRTPS_DEFAULT_PROFILES_FILE=") + env;
-    impl_->profiles_loaded = true;
+    source = std::string("$FASTRTPS_DEFAULT_PROFILES_FILE=") + env;
+    profiles_loaded = true;
   } else {
     qos = detail::builtin_participant_qos(cfg);
-    impl_->qos_source = "built-in";
+    source = "built-in";
   }
-  const std::string discovery = detail::apply_discovery(qos, cfg);
-  nlohmann::json sec = "off";
-  if (!cfg.security_dir.empty()) {
-    sec = apply_security(qos, cfg, name, identity, participant_id);
+  return qos;
+}
+
+[[noreturn]] void throw_no_decision(const std::string& away) {
+  throw SecurityDecisionError("DDS traffic can leave this host (" + away +
+                              ") and dds.security is not set: make certificates with `fdpe-swarm certs CONFIG DIR` and "
+                              "set dds.security: DIR, or set dds.security: off to run without DDS-Security "
+                              "(docs/security.md)");
+}
+
+/// Discovery and the security decision (docs/security.md). Returns the discovery description.
+/// Fast DDS 2.9.1 races when two receive threads (multicast and unicast metatraffic) process
+/// discovery at once under security: SecurityManager::match_builtin_endpoints fills one shared
+/// temporary proxy (fixed in 2.9.2, eProsima/Fast-DDS#3373), and a pair of participants then
+/// never finishes its authentication handshake (measured: 10 agents, 3 starts in 4 stalled). So
+/// secure participants discover over one unicast socket: on one host the loopback ports of every
+/// participant id in use; across hosts, every participant id of the hosts in dds.peers.
+std::string choose_discovery(fdds::DomainParticipantQos& qos, const config::DdsConfig& cfg, int participant_id) {
+  using S = config::DdsConfig::Security;
+  const std::string away = leaves_the_host(qos, cfg);
+  if (cfg.security == S::kUnset && !away.empty()) throw_no_decision(away);
+  if (cfg.security == S::kOff)
+    runtime::log_warn("dds_security_off", {{"problem", "dds.security is off: any process that joins DDS domain " +
+                                                           std::to_string(cfg.domain) + " can read and forge this swarm's data"},
+                                           {"leaves_host", away.empty() ? std::string("no") : away},
+                                           {"remedy", "fdpe-swarm certs CONFIG DIR, then dds.security: DIR (docs/security.md)"}});
+  const int range = (cfg.local_participants > 0 ? cfg.local_participants : 32) + std::max(participant_id, 0);
+  if (!cfg.peers.empty()) return use_unicast_discovery(qos, "0.0.0.0", cfg.peers, range);
+  if (cfg.security != S::kOn || !cfg.discovery_servers.empty()) return detail::apply_discovery(qos, cfg);
+  if (away.empty()) return "loopback " + use_unicast_discovery(qos, "127.0.0.1", {"127.0.0.1"}, range);
+  throw SecurityDecisionError(
+      "dds.security over multicast discovery stalls authentication in Fast DDS 2.9.1 (eProsima/Fast-DDS#3373): list "
+      "the IPv4 addresses of the swarm's hosts in dds.peers (fdpe-swarm up --hosts and compose do it for you; "
+      "docs/security.md)");
+}
+
+}  // namespace
+
+void check_security_decision(const config::DdsConfig& cfg, const std::string& away_anyway) {
+  if (cfg.security != config::DdsConfig::Security::kUnset) return;
+  if (!away_anyway.empty()) throw_no_decision(away_anyway);
+  install_log_bridge();
+  std::string source;
+  bool loaded = false;
+  const fdds::DomainParticipantQos qos = participant_qos(cfg, source, loaded);
+  const std::string away = leaves_the_host(qos, cfg);
+  if (!away.empty()) throw_no_decision(away);
+}
+
+Participant::Participant(const config::DdsConfig& cfg, const std::string& name, int participant_id,
+                         const std::string& identity)
+    : impl_(std::make_unique<Impl>()) {
+  impl_->cfg = cfg;
+  impl_->name = name;
+  install_log_bridge();
+  if (cfg.domain < 0 || cfg.domain > 232)
+    throw std::runtime_error("dds.domain must be in 0..232 (got " + std::to_string(cfg.domain) + ")");
+
+  fdds::DomainParticipantQos qos = participant_qos(cfg, impl_->qos_source, impl_->profiles_loaded);
+  const std::string discovery = choose_discovery(qos, cfg, participant_id);
+  nlohmann::json sec = cfg.security == config::DdsConfig::Security::kOff ? "off" : "unset";
+  if (cfg.security == config::DdsConfig::Security::kOn) {
+    sec = apply_security(qos, cfg, name, identity);
     impl_->identity = identity;
   }
   qos.name(name);
   if (participant_id >= 0) qos.wire_protocol().participant_id = participant_id;
 
-  impl_->participant = factory->create_participant(static_cast<fdds::DomainId_t>(cfg.domain), qos,
+  impl_->participant = fdds::DomainParticipantFactory::get_instance()->create_participant(static_cast<fdds::DomainId_t>(cfg.domain), qos,
                                                    &impl_->discovery, fdds::StatusMask::none());
   if (impl_->participant == nullptr) {
     fdds::Log::Flush();
@@ -311,7 +383,7 @@ const std::string& Participant::name() const { return impl_->name; }
 int Participant::domain() const { return impl_->cfg.domain; }
 const std::string& Participant::qos_source() const { return impl_->qos_source; }
 const config::DdsConfig& Participant::config() const { return impl_->cfg; }
-bool Participant::secure() const { return !impl_->cfg.security_dir.empty(); }
+bool Participant::secure() const { return impl_->cfg.security == config::DdsConfig::Security::kOn; }
 void Participant::set_keepalive(double period_s, std::function<void()> ping) {
   impl_->keepalive.set(period_s, std::move(ping));
 }

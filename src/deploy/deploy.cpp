@@ -127,6 +127,11 @@ std::string compose_file(const config::Config& cfg, const ComposeOptions& o) {
                               " cannot reach other containers (" +
                               (profile == "fdpe_participant" ? "loopback only" : "shared memory and loopback") +
                               "); use fdpe_participant_lan (UDP on every interface) for compose");
+  // Containers talk over a bridge: no swarm there without a security decision (docs/security.md).
+  if (cfg.dds.security == config::DdsConfig::Security::kUnset)
+    throw config::ConfigError(cfg.source + ": compose containers talk over a network and dds.security is not set: make "
+                              "certificates with `fdpe-swarm certs CONFIG DIR` and set dds.security: DIR, or set "
+                              "dds.security: off to run without DDS-Security (docs/security.md)");
   if (o.config_mount.empty()) throw config::ConfigError("compose: the config's path on the Docker host is empty");
   if (o.max_restarts < 1)  // Docker reads on-failure:0 as "no limit"
     throw config::ConfigError("compose: --max-restarts must be >= 1 (got " + std::to_string(o.max_restarts) + ")");

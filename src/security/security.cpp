@@ -321,6 +321,7 @@ Files files_of(const fs::path& dir, const std::string& identity) {
   f.certificate = dir / identity / "cert.pem";
   f.private_key = dir / identity / "key.pem";
   f.permissions = dir / identity / "permissions.p7s";
+  f.crl = dir / "identity_crl.pem";
   return f;
 }
 
@@ -403,31 +404,131 @@ std::string permissions_xml(const config::Config& cfg, const std::string& identi
          "</dds>\n";
 }
 
+fs::path default_ca_dir(const fs::path& dir) {
+  const fs::path d = dir.lexically_normal();
+  const fs::path base = d.filename().empty() ? d.parent_path() : d;
+  return base.parent_path() / (base.filename().string() + "-ca");
+}
+
+namespace {
+
+/// The serial number of `c` in upper-case hex.
+std::string serial_hex(X509* c) {
+  BIGNUM* bn = ASN1_INTEGER_to_BN(X509_get0_serialNumber(c), nullptr);
+  char* hex = bn ? BN_bn2hex(bn) : nullptr;
+  BN_free(bn);
+  if (hex == nullptr) fail("cannot read a serial number");
+  std::string out(hex);
+  OPENSSL_free(hex);
+  return out;
+}
+
+/// One line of the offline CA folder's issued.tsv or revoked.tsv: serial, identity, time.
+struct Record {
+  std::string serial, identity, when;
+};
+std::vector<Record> read_records(const fs::path& p) {
+  std::vector<Record> out;
+  std::error_code ec;
+  if (!fs::exists(p, ec)) return out;
+  std::istringstream in(read_file(p));
+  int line = 0;
+  for (std::string l; std::getline(in, l);) {
+    ++line;
+    if (l.empty() || l[0] == '#') continue;
+    std::istringstream f(l);
+    Record r;
+    if (!std::getline(f, r.serial, '\t') || !std::getline(f, r.identity, '\t') || !std::getline(f, r.when) ||
+        r.serial.find_first_not_of("0123456789ABCDEF") != std::string::npos)
+      throw std::runtime_error(p.string() + ":" + std::to_string(line) + ": not a line `SERIAL<tab>IDENTITY<tab>TIME`");
+    out.push_back(r);
+  }
+  return out;
+}
+std::string records_text(const char* header, const std::vector<Record>& rs) {
+  std::string out = std::string("# ") + header + "\n";
+  for (const auto& r : rs) out += r.serial + "\t" + r.identity + "\t" + r.when + "\n";
+  return out;
+}
+
+using Crl = std::unique_ptr<X509_CRL, Deleter<X509_CRL, X509_CRL_free>>;
+
+/// The identity CA's CRL of `revoked`, valid [now - skew, now + days).
+std::string crl_pem(const std::vector<Record>& revoked, X509* ca, EVP_PKEY* ca_key, std::time_t now, long days) {
+  Crl crl(X509_CRL_new());
+  if (!crl || X509_CRL_set_version(crl.get(), 1) != 1 || X509_CRL_set_issuer_name(crl.get(), X509_get_subject_name(ca)) != 1)
+    fail("cannot create a CRL");
+  auto set_time = [&](int (*setter)(X509_CRL*, const ASN1_TIME*), std::time_t t) {
+    ASN1_TIME* a = ASN1_TIME_set(nullptr, t);
+    const int ok = a ? setter(crl.get(), a) : 0;
+    ASN1_TIME_free(a);
+    if (ok != 1) fail("cannot set the CRL's validity");
+  };
+  set_time(X509_CRL_set1_lastUpdate, now - kClockSkewSeconds);
+  set_time(X509_CRL_set1_nextUpdate, now + days * kSecondsPerDay);
+  for (const auto& r : revoked) {
+    BIGNUM* bn = nullptr;
+    if (BN_hex2bn(&bn, r.serial.c_str()) == 0) fail("cannot read the serial " + r.serial);
+    ASN1_INTEGER* sn = BN_to_ASN1_INTEGER(bn, nullptr);
+    BN_free(bn);
+    std::tm tm{};
+    const std::time_t when = strptime(r.when.c_str(), "%Y-%m-%dT%H:%M:%SZ", &tm) ? timegm(&tm) : now;
+    ASN1_TIME* at = ASN1_TIME_set(nullptr, when);
+    X509_REVOKED* rev = X509_REVOKED_new();
+    const bool ok = sn && at && rev && X509_REVOKED_set_serialNumber(rev, sn) == 1 && X509_REVOKED_set_revocationDate(rev, at) == 1 &&
+                    X509_CRL_add0_revoked(crl.get(), rev) == 1;
+    ASN1_INTEGER_free(sn);
+    ASN1_TIME_free(at);
+    if (!ok) {
+      X509_REVOKED_free(rev);
+      fail("cannot add " + r.serial + " to the CRL");
+    }
+  }
+  if (X509_CRL_sort(crl.get()) != 1 || X509_CRL_sign(crl.get(), ca_key, EVP_sha256()) <= 0) fail("cannot sign the CRL");
+  Bio b(BIO_new(BIO_s_mem()));
+  if (!b || PEM_write_bio_X509_CRL(b.get(), crl.get()) != 1) fail("cannot encode the CRL");
+  return bio_text(b.get());
+}
+
+}  // namespace
+
 GenerateReport generate(const config::Config& cfg, const fs::path& dir, const GenerateOptions& opts) {
   if (opts.days < 1) throw std::invalid_argument("certificates must be valid for at least 1 day (got " + std::to_string(opts.days) + ")");
+  if (opts.crl_days < 1) throw std::invalid_argument("the CRL must be valid for at least 1 day (got " + std::to_string(opts.crl_days) + ")");
   const std::vector<std::string> all = identities(cfg);
-  std::vector<std::string> issue_for = opts.only.empty() ? all : opts.only;
-  for (const auto& id : issue_for)
-    if (std::find(all.begin(), all.end(), id) == all.end())
-      throw std::invalid_argument("no identity '" + id + "' in this swarm (agent-0 .. agent-" +
-                                  std::to_string(cfg.swarm.agents - 1) + ", datagen, monitor)");
+  const bool issuing = opts.revoke.empty() && !opts.renew_crl;
+  if (!issuing && !opts.only.empty()) throw std::invalid_argument("--only issues certificates; --revoke and --renew-crl issue none");
+  std::vector<std::string> issue_for = !issuing ? std::vector<std::string>{} : opts.only.empty() ? all : opts.only;
+  for (const auto* list : std::initializer_list<const std::vector<std::string>*>{&issue_for, &opts.revoke})
+    for (const auto& id : *list)
+      if (std::find(all.begin(), all.end(), id) == all.end())
+        throw std::invalid_argument("no identity '" + id + "' in this swarm (agent-0 .. agent-" +
+                                    std::to_string(cfg.swarm.agents - 1) + ", datagen, monitor)");
+  const fs::path ca_dir = opts.ca_dir.empty() ? default_ca_dir(dir) : opts.ca_dir;
+  std::error_code ec;
+  if (fs::exists(dir / "private", ec))
+    throw std::runtime_error(dir.string() + "/private holds CA keys inside the deployed folder (the layout before the "
+                             "offline CA): move them out with `mv " + (dir / "private").string() + "/*.key.pem " +
+                             ca_dir.string() + "/ && rmdir " + (dir / "private").string() + "` (mkdir -m 700 " +
+                             ca_dir.string() + " first), then run again");
   const problem::Network net = problem::build_network(cfg);
   const std::time_t now = std::time(nullptr);
   const std::time_t from = opts.not_before != 0 ? opts.not_before : now - kClockSkewSeconds;
   std::time_t until = from + opts.days * kSecondsPerDay;
 
   GenerateReport rep;
+  rep.ca_dir = ca_dir;
   make_dir(dir, 0755);
-  make_dir(dir / "private", 0700, true);
+  make_dir(ca_dir, 0700, true);
   const fs::path ica = dir / "identity_ca.pem", pca = dir / "permissions_ca.pem";
-  const fs::path ica_key = dir / "private" / "identity_ca.key.pem", pca_key = dir / "private" / "permissions_ca.key.pem";
+  const fs::path ica_key = ca_dir / "identity_ca.key.pem", pca_key = ca_dir / "permissions_ca.key.pem";
+  const fs::path issued_file = ca_dir / "issued.tsv", revoked_file = ca_dir / "revoked.tsv";
   auto put = [&](const fs::path& p, const std::string& text, mode_t mode) {
     write_file(p, text, mode);
     rep.written.push_back(p);
   };
   Cert id_ca, perm_ca;
   Key id_ca_key, perm_ca_key;
-  std::error_code ec;
   int present = 0;
   std::string missing;
   for (const fs::path* f : {&ica, &ica_key, &pca, &pca_key}) {
@@ -437,18 +538,21 @@ GenerateReport generate(const config::Config& cfg, const fs::path& dir, const Ge
       missing += (missing.empty() ? "" : ", ") + f->string();
   }
   if (present != 0 && present != 4)
-    throw std::runtime_error(dir.string() + " holds only part of its CAs (missing " + missing +
-                             "): put the CA keys back to issue with them; new CAs would orphan every deployed "
-                             "identity, so none are made over old ones");
+    throw std::runtime_error(dir.string() + " and its offline CA folder " + ca_dir.string() + " hold only part of the CAs (missing " +
+                             missing + "): bring the offline CA folder back (--ca DIR) to issue with it; new CAs would "
+                             "orphan every deployed identity, so none are made over old ones");
   if (present == 4) {
     id_ca = load_cert(ica);
     id_ca_key = load_key(ica_key);
     perm_ca = load_cert(pca);
     perm_ca_key = load_key(pca_key);
+    if (X509_check_private_key(id_ca.get(), id_ca_key.get()) != 1 || X509_check_private_key(perm_ca.get(), perm_ca_key.get()) != 1)
+      throw std::runtime_error(ca_dir.string() + ": its CA keys are not the keys of the CAs in " + dir.string() +
+                               " (the offline folder of another swarm?)");
   } else {
-    if (!opts.only.empty())
-      throw std::runtime_error(dir.string() + " holds no CAs (identity_ca.pem, permissions_ca.pem and private/*.key.pem): "
-                               "issue every identity first, without --only");
+    if (!issuing || !opts.only.empty())
+      throw std::runtime_error(dir.string() + " holds no CAs (identity_ca.pem, permissions_ca.pem, and their keys in " +
+                               ca_dir.string() + "): issue every identity first, without --only, --revoke or --renew-crl");
     rep.created_cas = true;
     id_ca_key = new_p256_key();
     id_ca = issue(id_ca_key.get(), "FDPE identity CA", true, now - kClockSkewSeconds, kCaDays, nullptr, nullptr);
@@ -459,11 +563,15 @@ GenerateReport generate(const config::Config& cfg, const fs::path& dir, const Ge
     put(ica, cert_pem(id_ca.get()), 0644);
     put(pca, cert_pem(perm_ca.get()), 0644);
   }
-  // No identity outlives its CA.
-  until = std::min(until, asn1_to_time(X509_get0_notAfter(id_ca.get())));
-  const std::string gov = governance_xml(cfg);
-  put(dir / "governance.xml", gov, 0644);
-  put(dir / "governance.p7s", smime_sign(gov, perm_ca.get(), perm_ca_key.get()), 0644);
+  std::vector<Record> issued = read_records(issued_file);
+  std::vector<Record> revoked = read_records(revoked_file);
+  if (issuing) {
+    // No identity outlives its CA.
+    until = std::min(until, asn1_to_time(X509_get0_notAfter(id_ca.get())));
+    const std::string gov = governance_xml(cfg);
+    put(dir / "governance.xml", gov, 0644);
+    put(dir / "governance.p7s", smime_sign(gov, perm_ca.get(), perm_ca_key.get()), 0644);
+  }
   for (const auto& id : issue_for) {
     const Files f = files_of(dir, id);
     make_dir(f.certificate.parent_path(), 0755);
@@ -480,6 +588,29 @@ GenerateReport generate(const config::Config& cfg, const fs::path& dir, const Ge
     put(f.certificate, cert_pem(cert.get()), 0644);
     put(f.permissions.parent_path() / "permissions.xml", perm, 0644);
     put(f.permissions, smime_sign(perm, perm_ca.get(), perm_ca_key.get()), 0644);
+    issued.push_back({serial_hex(cert.get()), id, format_utc(now)});
+  }
+  // Revocation: every certificate ever issued to the identity (renewals included), and the one
+  // deployed now (folders issued before issued.tsv existed).
+  for (const auto& id : opts.revoke) {
+    std::vector<std::string> serials;
+    for (const auto& r : issued)
+      if (r.identity == id) serials.push_back(r.serial);
+    if (fs::exists(files_of(dir, id).certificate, ec)) serials.push_back(serial_hex(load_cert(files_of(dir, id).certificate).get()));
+    if (serials.empty()) throw std::runtime_error("no certificate of " + id + " is known in " + issued_file.string() + " or " + dir.string());
+    for (const auto& sn : serials)
+      if (std::none_of(revoked.begin(), revoked.end(), [&](const Record& r) { return r.serial == sn; }))
+        revoked.push_back({sn, id, format_utc(now)});
+    rep.revoked.push_back(id);
+  }
+  if (!issue_for.empty()) put(issued_file, records_text("certificates issued by this CA: serial, identity, time", issued), 0600);
+  if (!opts.revoke.empty()) put(revoked_file, records_text("revoked certificates: serial, identity, time", revoked), 0600);
+  if (opts.renew_crl && revoked.empty())
+    throw std::runtime_error(revoked_file.string() + " lists no revoked certificate: there is no CRL to renew");
+  // The CRL is re-signed by every run once something is revoked: its nextUpdate moves on.
+  if (!revoked.empty()) {
+    put(dir / "identity_crl.pem", crl_pem(revoked, id_ca.get(), id_ca_key.get(), now, opts.crl_days), 0644);
+    rep.crl_next_update = now + opts.crl_days * kSecondsPerDay;
   }
   return rep;
 }
@@ -488,12 +619,12 @@ std::string format_utc(std::time_t t) { return xml_time(t) + "Z"; }
 
 
 namespace {
-Checked check_files(const Files& f, std::time_t now);
+Checked check_files(const Files& f, std::time_t now, int domain);
 }
 
-Checked check_participant(const Files& f, std::time_t now) {
+Checked check_participant(const Files& f, std::time_t now, int domain) {
   try {
-    return check_files(f, now);
+    return check_files(f, now, domain);
   } catch (const CredentialsError&) {
     throw;
   } catch (const std::runtime_error& e) {
@@ -502,7 +633,34 @@ Checked check_participant(const Files& f, std::time_t now) {
 }
 
 namespace {
-Checked check_files(const Files& f, std::time_t now) {
+/// The identity CRL next to the CAs: signed by the identity CA, current at `now`, and not listing
+/// `cert`. Fast DDS checks every remote certificate against it (X509_V_FLAG_CRL_CHECK), so an
+/// expired CRL would fail every handshake: refused here with the file named.
+void check_crl(const Files& f, X509* ca, X509* cert, std::time_t now, Checked& out) {
+  const std::string text = read_file(f.crl);
+  Bio b = mem_bio(text);
+  Crl crl(PEM_read_bio_X509_CRL(b.get(), nullptr, nullptr, nullptr));
+  if (!crl) fail(f.crl.string() + ": not a PEM CRL");
+  if (X509_CRL_verify(crl.get(), X509_get0_pubkey(ca)) != 1)
+    fail(f.crl.string() + ": its signature does not verify against the identity CA " + f.identity_ca.string() +
+         " (signed by another CA, or altered)");
+  const ASN1_TIME* next = X509_CRL_get0_nextUpdate(crl.get());
+  out.crl_next_update = next ? asn1_to_time(next) : 0;
+  if (now < asn1_to_time(X509_CRL_get0_lastUpdate(crl.get())))
+    throw std::runtime_error(f.crl.string() + ": CRL not valid before " + format_utc(asn1_to_time(X509_CRL_get0_lastUpdate(crl.get()))) +
+                             " (is this host's clock behind?)");
+  if (next && now > out.crl_next_update)
+    throw std::runtime_error(f.crl.string() + ": CRL expired on " + format_utc(out.crl_next_update) +
+                             ", so every handshake would fail: renew it with `fdpe-swarm certs CONFIG DIR --renew-crl` "
+                             "on the offline CA and deploy it");
+  X509_REVOKED* rev = nullptr;
+  if (X509_CRL_get0_by_cert(crl.get(), &rev, cert) == 1)
+    throw std::runtime_error(f.certificate.string() + ": certificate revoked on " +
+                             format_utc(asn1_to_time(X509_REVOKED_get0_revocationDate(rev))) + " (listed in " +
+                             f.crl.string() + "); a new identity needs `fdpe-swarm certs CONFIG DIR --only <identity>`");
+}
+
+Checked check_files(const Files& f, std::time_t now, int domain) {
   for (const fs::path* p : {&f.identity_ca, &f.permissions_ca, &f.governance, &f.certificate, &f.private_key, &f.permissions})
     if (::access(p->c_str(), R_OK) != 0)
       throw std::runtime_error(p->string() + ": cannot read (" + std::strerror(errno) +
@@ -544,8 +702,13 @@ Checked check_files(const Files& f, std::time_t now) {
                              return std::string(m);
                            }() +
                            "); chmod 600 it");
+  std::error_code ec;
+  if (fs::exists(f.crl, ec)) check_crl(f, ca.get(), cert.get(), now, out);
   const Cert pca = load_cert(f.permissions_ca);
-  smime_verify(f.governance, pca.get(), f.permissions_ca);
+  const std::string gov = smime_verify(f.governance, pca.get(), f.permissions_ca);
+  if (domain >= 0 && gov.find("<id>" + std::to_string(domain) + "</id>") == std::string::npos)
+    throw std::runtime_error(f.governance.string() + ": has no rule for DDS domain " + std::to_string(domain) +
+                             " (written for another domain): run `fdpe-swarm certs CONFIG DIR` again for this config");
   const std::string perm = smime_verify(f.permissions, pca.get(), f.permissions_ca);
   if (perm.find("<subject_name>" + out.subject + "</subject_name>") == std::string::npos)
     throw std::runtime_error(f.permissions.string() + ": grants nothing to " + out.subject +

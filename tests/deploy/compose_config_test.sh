@@ -22,6 +22,10 @@ mkdir -p "$T/cfg" && cp -r "$SRC/config/dds" "$T/cfg/"
 sed 's/^  profiles: dds\/fdpe-profiles.xml.*/  profiles: dds\/fdpe-profiles.xml\n  participant_profile: fdpe_participant_lan/' \
   "$SRC/config/swarm-demo.yaml" > "$T/cfg/demo.yaml"
 grep -q "participant_profile: fdpe_participant_lan" "$T/cfg/demo.yaml" || fail "config/swarm-demo.yaml has no dds.profiles line to edit"
+# Containers talk over a bridge: with dds.security unset, compose is refused with one line.
+if "$SWARM" compose "$T/cfg/demo.yaml" > /dev/null 2> "$T/err"; then fail "compose without a security decision"; fi
+[ "$(wc -l < "$T/err")" = 1 ] && grep -q "dds.security is not set" "$T/err" || fail "unexpected refusal: $(cat "$T/err")"
+echo "  security: off" >> "$T/cfg/demo.yaml"
 if "$SWARM" compose "$T/cfg/demo.yaml" -o "$T/demo/compose.yaml" 2> "$T/err"; then fail "wrote into a missing folder"; fi
 grep -q "cannot write $T/demo/compose.yaml" "$T/err" || fail "unexpected error: $(cat "$T/err")"
 mkdir -p "$T/demo"

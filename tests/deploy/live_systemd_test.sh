@@ -80,7 +80,7 @@ cat >> "$R/etc/fdpe/swarm.yaml" << 'EOF'
   liveliness_lease_s: 3
 EOF
 # Two hosts talk over their eth0: the profile with UDP on every interface.
-[ "$HOSTS" = 2 ] && echo "  participant_profile: fdpe_participant_lan" >> "$R/etc/fdpe/swarm.yaml"
+[ "$HOSTS" = 2 ] && printf '  participant_profile: fdpe_participant_lan\n  security: off\n' >> "$R/etc/fdpe/swarm.yaml"
 grep -q "^  agents: 5$" "$R/etc/fdpe/swarm.yaml" && grep -q "^  domain: $DOMAIN$" "$R/etc/fdpe/swarm.yaml" ||
   fail "config/small.yaml changed shape: cannot edit agents/domain"
 "$BUILD/services/swarm/fdpe-swarm" systemd "$R/etc/fdpe/swarm.yaml" "$R/etc/systemd/system" \

@@ -497,6 +497,57 @@ TEST(DdsStatus, LatestPerAgentAndWaitUntil) {
   EXPECT_FALSE(sub.wait_until([](const auto&) { return false; }, 30, stop.token()));
 }
 
+// Without security too, a status counts only from a writer bound to the agent it claims (its
+// partition agent.<k>): a writer in another agent's partition, or in a partition that names no
+// agent, speaks for nobody (a writer in no partition never matches the agent.* readers).
+// fdpe-datagen counts confirmations from these statuses (docs/security.md, threat model).
+TEST(DdsStatus, AStatusFromAWriterNotBoundToItsAgentIsRejected) {
+  auto cfg = test_config();
+  fdpe::dds::Participant mon(cfg, "generator");
+  fdpe::dds::StatusSubscriber sub(mon, cfg, "run-f");
+  fdpe::dds::Participant forger(cfg, "forger");
+  auto& fi = forger.impl();
+  std::vector<fdds::Publisher*> pubs;
+  std::vector<fdds::DataWriter*> writers;
+  for (const std::string part : {"agent.2", "agent.x"}) {
+    fdds::PublisherQos pq;
+    pq.partition().push_back(part.c_str());
+    pubs.push_back(fi.participant->create_publisher(pq));
+    writers.push_back(pubs.back()->create_datawriter(fi.topic(Endpoint::kStatus),
+                                                     fdpe::dds::detail::builtin_writer_qos(Endpoint::kStatus)));
+    ASSERT_NE(writers.back(), nullptr);
+  }
+  fdpe::dds::StatusPublisher real(forger, cfg, 1);
+  fdpe::dds::AgentStatus ok;
+  ok.agent = 1;
+  ok.run_id = "run-f";
+  ok.state = "running";
+  // Matched first (the reader's discovery of each writer), then written and acknowledged: the
+  // forgeries are in the reader's queue before the real status is looked for.
+  fdds::PublicationMatchedStatus st;
+  ASSERT_TRUE(fdpe::test::wait_until([&] {
+    for (auto* w : writers)
+      if (w->get_publication_matched_status(st) != fdpe::dds::detail::ReturnCode_t::RETCODE_OK || st.current_count < 1) return false;
+    return true;
+  }, 30));
+  fdpe::wire::AgentStatus forged;
+  forged.agent(5);
+  forged.run_id("run-f");
+  forged.state("failed");
+  for (auto* w : writers) {
+    ASSERT_TRUE(w->write(&forged));
+    ASSERT_EQ(w->wait_for_acknowledgments(eprosima::fastrtps::Duration_t(30, 0)), fdpe::dds::detail::ReturnCode_t::RETCODE_OK);
+  }
+  real.publish(ok);
+  ASSERT_TRUE(sub.wait_until([](const auto& m) { return m.count(1) > 0; }, 30, {}, "agent_1"));
+  EXPECT_EQ(sub.latest().count(5), 0u);
+  EXPECT_EQ(sub.latest().size(), 1u);
+  for (std::size_t i = 0; i < writers.size(); ++i) {
+    pubs[i]->delete_datawriter(writers[i]);
+    fi.participant->delete_publisher(pubs[i]);
+  }
+}
+
 TEST(DdsReference, LatestAndLateJoiner) {
   auto cfg = test_config();
   fdpe::dds::Participant gen(cfg, "datagen");

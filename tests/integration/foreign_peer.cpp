@@ -135,6 +135,7 @@ int main(int argc, char** argv) {
   app.add_option("--from-epoch", from_epoch, "forged tags cycle through epochs [from, to] of run 0");
   app.add_option("--to-epoch", to_epoch);
   CLI11_PARSE(app, argc, argv);
+  if (!cfg.security_dir.empty()) cfg.security = fdpe::config::DdsConfig::Security::kOn;
   fdpe::runtime::init_logging("fdpe-test-foreign", -1, "warn");
   // Signals first, before Fast DDS starts threads (they must inherit the blocked mask).
   fdpe::core::StopSource stop;

@@ -59,10 +59,17 @@ add_executable(test_hosts integration/test_hosts.cpp)
 target_link_libraries(test_hosts PRIVATE fdpe_sim fdpe_report fdpe_runtime GTest::gtest_main nlohmann_json::nlohmann_json fdpe_flags)
 target_compile_definitions(test_hosts PRIVATE
   FDPE_CONFIG_DIR="${FDPE_SOURCE_DIR}/config"
+  FDPE_AGENT_BIN="$<TARGET_FILE:fdpe-agent>"
   FDPE_SWARM_BIN="$<TARGET_FILE:fdpe-swarm>")
 add_dependencies(test_hosts fdpe-agent fdpe-datagen fdpe-swarm)
 gtest_add_tests(TARGET test_hosts TEST_LIST hosts_tests)
 set_tests_properties(${hosts_tests} PROPERTIES LABELS "integration;hosts" TIMEOUT 900)
+# The secure ones also carry the security label (ctest -L security).
+foreach(t IN LISTS hosts_tests)
+  if(t MATCHES "^SecureHosts\\.")
+    set_tests_properties(${t} PROPERTIES LABELS "integration;hosts;security")
+  endif()
+endforeach()
 add_executable(test_netlab integration/test_netlab.cpp)
 target_link_libraries(test_netlab PRIVATE fdpe_netlab fdpe_runtime GTest::gtest_main fdpe_flags)
 gtest_add_tests(TARGET test_netlab TEST_LIST netlab_tests)

@@ -26,7 +26,8 @@ using Swarm = test::SmallSwarm;
 /// small.yaml with K agents and E epochs on every interface (the hosts' eth0), plus `dds`.
 Swarm make_swarm(const std::string& name, int K, int epochs, int salt, bool only_fd, const std::string& dds = "") {
   return test::make_small_swarm("fdpe-hosts", name, K, epochs, salt,
-                                {only_fd, "  participant_profile: fdpe_participant_lan\n" + dds});
+                                {only_fd, "  participant_profile: fdpe_participant_lan\n" +
+                                              std::string(dds.find("security:") == std::string::npos ? "  security: off\n" : "") + dds});
 }
 
 bool installed(const std::string& prog) {
@@ -135,6 +136,76 @@ TEST(Hosts, AConfigOnLoopbackIsRefusedWithTheFieldToSet) {
                      "loopback-only: use fdpe_participant_lan"),
             std::string::npos)
       << out;
+  done(s);
+}
+
+// DDS traffic between hosts needs a security decision (docs/security.md): with dds.security
+// unset the launcher refuses, in one line and before it makes any host; `off` is asked for and
+// every process warns once.
+TEST(Hosts, WithoutASecurityDecisionTheLauncherRefusesInOneLine) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = test::make_small_swarm("fdpe-hosts", "undecided", 4, 2, 20, {true, "  participant_profile: fdpe_participant_lan\n"});
+  test::Process p({FDPE_SWARM_BIN, "up", s.yaml.string(), "--hosts", "2", "--no-progress"}, s.log("swarm.out").string(),
+                  s.log("swarm.err").string());
+  const pid_t pid = p.pid();
+  EXPECT_EQ(p.wait(120), 2) << p.err();
+  EXPECT_EQ(count_of(p.err(), "\n"), 1) << p.err();
+  EXPECT_NE(p.err().find("DDS traffic can leave this host (fdpe-swarm up --hosts 2) and dds.security is not set: make "
+                         "certificates with `fdpe-swarm certs CONFIG DIR`"),
+            std::string::npos)
+      << p.err();
+  EXPECT_EQ(p.out().find("hosts_created"), std::string::npos) << p.out();
+  EXPECT_TRUE(lab_namespaces(pid).empty());
+  // The agent itself refuses as well (a LAN profile, no launcher).
+  test::Process a({FDPE_AGENT_BIN, "--config", s.yaml.string(), "--id", "0"}, s.log("agent.out").string(),
+                  s.log("agent.err").string());
+  EXPECT_EQ(a.wait(120), 2) << a.err();
+  EXPECT_NE(a.err().find("participant profile fdpe_participant_lan is not limited to 127.0.0.1) and dds.security is not set"),
+            std::string::npos)
+      << a.err();
+  done(s);
+}
+
+namespace {
+/// make_swarm with dds.security on, its certificates written by `fdpe-swarm certs`.
+Swarm make_secure_swarm(const std::string& name, int K, int epochs, int salt, const std::string& dds = "") {
+  const fs::path certs = fs::temp_directory_path() / ("fdpe-hosts-" + name + "-" + std::to_string(getpid())) / "certs";
+  Swarm s = make_swarm(name, K, epochs, salt, true, "  security: " + certs.string() + "\n" + dds);
+  test::Process c({FDPE_SWARM_BIN, "certs", s.yaml.string(), certs.string()}, s.log("certs.out").string(),
+                  s.log("certs.err").string());
+  EXPECT_EQ(c.wait(120), 0) << c.err();
+  return s;
+}
+}  // namespace
+
+// Secure discovery across hosts (docs/security.md): the launcher gives every participant the
+// hosts' addresses, and discovery is unicast to them. Multicast between the hosts is dropped, so
+// the swarm can only have started that way.
+TEST(SecureHosts, TenAgentsOnTenHostsDiscoverOverUnicastWithoutMulticastAndMatchTheSimulator) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = make_secure_swarm("secure10", 10, 20, 21);
+  std::string out;
+  ASSERT_EQ(up(s, {"--hosts", "10", "--drop-multicast"}, &out), 0) << out;
+  test::expect_bit_identical_to_simulator(s);
+  for (int k = 0; k < 10; ++k) {
+    const std::string log = test::Process::slurp((s.results() / "logs" / ("agent-" + std::to_string(k) + ".log")).string());
+    EXPECT_NE(log.find("\"discovery\":\"unicast to 10.77.0.254,10.77.0.1,"), std::string::npos) << k;
+    EXPECT_NE(log.find("\"subject\":\"CN=agent-" + std::to_string(k) + ",O=FDPE\""), std::string::npos) << k;
+  }
+  done(s);
+}
+
+// Lockstep under security: best-effort vectors, 20% loss on every host and an agent SIGKILLed
+// and restarted; the simulator's bits.
+TEST(SecureHosts, LockstepAtTwentyPercentLossThroughAKillMatchesTheSimulator) {
+  REQUIRE_NAMESPACES();
+  const Swarm s = make_secure_swarm("securels", 10, 22, 22, "  combine_protocol: lockstep\n  heartbeat_ms: 5\n  announce_period_s: 1\n");
+  std::string out;
+  ASSERT_EQ(up(s, {"--hosts", "10", "--loss", "20", "--restart", "on-failure", "--chaos-kills", "1", "--chaos-seed", "5"}, &out), 0)
+      << out;
+  test::expect_bit_identical_to_simulator(s);
+  EXPECT_EQ(count_of(out, "\"event\":\"chaos_kill\""), 1) << out;
+  EXPECT_EQ(count_of(out, "\"event\":\"recovered\""), 1) << out;
   done(s);
 }
 

@@ -9,7 +9,9 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <map>
 #include <memory>
+#include <fstream>
 #include <regex>
 #include <string>
 #include <vector>
@@ -111,9 +113,17 @@ TEST(Security, CertsWritesPrivateKeysOnlyTheOwnerReadsAndPermissionsFromTheTopol
     EXPECT_EQ(::stat(p.c_str(), &st), 0) << p;
     return st.st_mode & 07777;
   };
-  EXPECT_EQ(mode(d / "private"), 0700u);
-  EXPECT_EQ(mode(d / "private" / "identity_ca.key.pem"), 0600u);
-  EXPECT_EQ(mode(d / "private" / "permissions_ca.key.pem"), 0600u);
+  // The CA keys live in the offline folder beside it, never in what is deployed.
+  const fs::path offline = d.parent_path() / (d.filename().string() + "-ca");
+  EXPECT_EQ(mode(offline), 0700u);
+  EXPECT_EQ(mode(offline / "identity_ca.key.pem"), 0600u);
+  EXPECT_EQ(mode(offline / "permissions_ca.key.pem"), 0600u);
+  EXPECT_EQ(mode(offline / "issued.tsv"), 0600u);
+  for (const auto& e : fs::recursive_directory_iterator(d))
+    if (e.path().filename() == "key.pem")
+      EXPECT_EQ(e.path().parent_path().parent_path(), d) << e.path();
+    else
+      EXPECT_EQ(e.path().string().find(".key.pem"), std::string::npos) << e.path();
   for (const std::string id : {"agent-0", "agent-4", "datagen", "monitor"}) {
     EXPECT_EQ(mode(d / id / "key.pem"), 0600u) << id;
     EXPECT_TRUE(fs::exists(d / id / "cert.pem")) << id;
@@ -283,5 +293,124 @@ TEST(Security, PermissionsOfAnotherCaAndAnExpiredCertificateAreRefusedWithTheFil
   EXPECT_NE(out2.find((d / "agent-3" / "cert.pem").string() + ": certificate expired on 2020-01-02T00:00:00Z"),
             std::string::npos)
       << out2;
+  done(s);
+}
+
+// Revocation (docs/security.md, "Revoking a robot"): agent 3's robot is lost. The offline CA
+// revokes it; its neighbours restart on the new CRL. Agent 3 restarted from a folder holding the
+// CRL refuses itself with one line; from a stale folder (a robot the CRL never reached) it is
+// refused by its neighbours' handshakes, which say why, and they report it lost and end with
+// exit 3 (the graph is fixed). A CRL past its nextUpdate, or a governance of another domain, is
+// refused before DDS with the file named.
+TEST(Security, ARevokedAgentIsRefusedAndItsNeighboursReportItLost) {
+  const Swarm s = test::make_small_swarm(
+      "fdpe-sec", "revoke", 4, 100000, 44,
+      {true, "  security: " + (fs::temp_directory_path() / ("fdpe-sec-revoke-" + std::to_string(getpid())) / "certs").string() +
+                 "\n  start_timeout_s: " + std::to_string(test::scaled(60)) + "\n  rejoin_timeout_s: 10\n"
+                 "  liveliness_lease_s: 2\n  log_interval_s: 1\n"});
+  const fs::path d = certs_dir(s);
+  ASSERT_EQ(certs(s, d), 0);
+  const fs::path stale = d.parent_path() / "stale";
+  fs::copy(d, stale, fs::copy_options::recursive);
+  const fs::path stale_yaml = s.dir / "stale.yaml";
+  {
+    std::string text = slurp(s.yaml);
+    const auto at = text.find("  security: " + d.string());
+    ASSERT_NE(at, std::string::npos);
+    text.replace(at, ("  security: " + d.string()).size(), "  security: " + stale.string());
+    std::ofstream(stale_yaml) << text;
+  }
+  const auto net = fdpe::problem::build_network(s.cfg);
+  const std::vector<int> nb = net.graph.neighbours[3];
+  ASSERT_FALSE(nb.empty());
+  std::map<std::string, int> starts;
+  auto start = [&](const std::string& name, std::vector<std::string> argv) {
+    const int n = ++starts[name];
+    return std::make_unique<test::Process>(argv, s.log(name + "." + std::to_string(n) + ".out").string(),
+                                           s.log(name + "." + std::to_string(n) + ".err").string());
+  };
+  auto agent = [&](int k, const fs::path& yaml) {
+    return start("agent-" + std::to_string(k), {FDPE_AGENT_BIN, "--config", yaml.string(), "--id", std::to_string(k)});
+  };
+  std::map<int, std::unique_ptr<test::Process>> a;
+  auto datagen = start("datagen", {FDPE_DATAGEN_BIN, "--config", s.yaml.string()});
+  for (int k = 0; k < 4; ++k) a[k] = agent(k, s.yaml);
+  struct Stop {
+    std::map<int, std::unique_ptr<test::Process>>& a;
+    std::unique_ptr<test::Process>& datagen;
+    ~Stop() {
+      for (auto& [k, p] : a)
+        if (p && p->running()) p->signal(SIGKILL);
+      if (datagen && datagen->running()) datagen->signal(SIGKILL);
+    }
+  } stop{a, datagen};
+  ASSERT_TRUE(test::wait_until([&] { return slurp(s.log("agent-3.1.err")).find("\"event\":\"epoch\"") != std::string::npos; }, 120))
+      << slurp(s.log("agent-3.1.err"));
+  std::string err;
+  ASSERT_EQ(certs(s, d, {"--revoke", "agent-3", "--crl-days", "2"}, &err), 0) << err;
+  ASSERT_TRUE(fs::exists(d / "identity_crl.pem"));
+  a[3]->signal(SIGKILL);
+  a[3]->wait(30);
+  for (int k : nb) {
+    a[k]->signal(SIGTERM);
+    EXPECT_EQ(a[k]->wait(60), 5);
+    a[k] = agent(k, s.yaml);
+  }
+  // From the folder that holds the CRL, agent 3 refuses itself before DDS.
+  auto self = agent(3, s.yaml);
+  EXPECT_EQ(self->wait(60), 2);
+  EXPECT_NE(self->err().find((d / "agent-3" / "cert.pem").string() + ": certificate revoked on "), std::string::npos)
+      << self->err();
+  // From the stale folder it starts, and its neighbours refuse it.
+  a[3] = agent(3, stale_yaml);
+  for (int k : nb) {
+    const std::string log = "agent-" + std::to_string(k) + ".2.err";
+    EXPECT_EQ(a[k]->wait(120), 3) << slurp(s.log(log)).substr(0, 4000);
+    const std::string text = slurp(s.log(log));
+    EXPECT_NE(text.find("certificate revoked"), std::string::npos) << "neighbour " << k << " did not say why";
+    EXPECT_NE(text.find("\"event\":\"participant_refused\""), std::string::npos) << "neighbour " << k;
+    EXPECT_NE(text.find("\"crl_next_update\""), std::string::npos) << "neighbour " << k << " did not load the CRL";
+  }
+  EXPECT_EQ(slurp(s.log("agent-3.2.err")).find("\"event\":\"epoch\""), std::string::npos);
+  for (auto& [k, p] : a)
+    if (p->running()) p->signal(SIGTERM);
+  for (auto& [k, p] : a) p->wait(60);
+  if (datagen->running()) datagen->signal(SIGTERM);
+  datagen->wait(60);
+
+  // A CRL past its nextUpdate would break every handshake: refused with the file named. So is a
+  // governance written for another DDS domain.
+  ASSERT_EQ(certs(s, d, {"--renew-crl", "--crl-days", "1"}), 0);
+  const fs::path old_crl = s.dir / "crl-copy.pem";
+  fs::copy_file(d / "identity_crl.pem", old_crl);
+  auto expect_refused = [&](const std::string& name, const std::string& needle) {
+    test::Process p({FDPE_AGENT_BIN, "--config", s.yaml.string(), "--id", "1"}, s.log(name + ".out").string(),
+                    s.log(name + ".err").string());
+    EXPECT_EQ(p.wait(60), 2) << name;
+    EXPECT_NE(p.err().find(needle), std::string::npos) << name << ": " << p.err();
+  };
+  {
+    // An expired CRL is made by the CA as of a date in the past: --not-before does not apply to
+    // CRLs, so the test signs one with openssl from the offline CA (as an operator might).
+    const fs::path offline = d.parent_path() / "certs-ca";
+    const std::string cnf = (s.dir / "ca.cnf").string();
+    std::ofstream(cnf) << "[ca]\ndefault_ca=x\n[x]\ndatabase=" << (s.dir / "index.txt").string()
+                       << "\ndefault_md=sha256\ncrlnumber=" << (s.dir / "crlnumber").string() << "\n";
+    std::ofstream(s.dir / "index.txt") << "";
+    std::ofstream(s.dir / "crlnumber") << "01\n";
+    const std::string cmd = "openssl ca -config " + cnf + " -gencrl -crl_lastupdate 20200101000000Z -crl_nextupdate "
+                            "20200102000000Z -keyfile " + (offline / "identity_ca.key.pem").string() + " -cert " +
+                            (d / "identity_ca.pem").string() + " -out " + (d / "identity_crl.pem").string() +
+                            " > " + s.log("openssl").string() + " 2>&1";
+    ASSERT_EQ(std::system(cmd.c_str()), 0) << slurp(s.log("openssl"));
+  }
+  expect_refused("expired-crl", (d / "identity_crl.pem").string() + ": CRL expired on 2020-01-02T00:00:00Z");
+  fs::copy_file(old_crl, d / "identity_crl.pem", fs::copy_options::overwrite_existing);
+  {
+    std::string text = slurp(s.yaml);
+    const std::regex dom("\n  domain: [0-9]+");
+    std::ofstream(s.yaml) << std::regex_replace(text, dom, "\n  domain: 231", std::regex_constants::format_first_only);
+  }
+  expect_refused("other-domain", (d / "governance.p7s").string() + ": has no rule for DDS domain 231");
   done(s);
 }

@@ -816,10 +816,18 @@ TEST(ConfigCanonical, ChangesWithEveryFieldThatDeterminesTheBits) {
   EXPECT_EQ(canonical_text(s), base);
 }
 
-TEST(ConfigDds, SecurityIsOffByDefaultOrAFolderResolvedAgainstTheFile) {
+TEST(ConfigDds, SecurityIsUnsetOffOrAFolderResolvedAgainstTheFile) {
+  using S = fdpe::config::DdsConfig::Security;
+  EXPECT_EQ(parse_config("swarm: {agents: 3}\n", "mem.yaml").dds.security, S::kUnset);
   EXPECT_EQ(parse_config("swarm: {agents: 3}\n", "mem.yaml").dds.security_dir, "");
-  EXPECT_EQ(parse_config("dds: {security: 'off'}\n", "mem.yaml").dds.security_dir, "");
-  EXPECT_EQ(parse_config("dds: {security: /etc/fdpe/security}\n", "mem.yaml").dds.security_dir, "/etc/fdpe/security");
+  EXPECT_EQ(parse_config("dds: {security: 'off'}\n", "mem.yaml").dds.security, S::kOff);
+  EXPECT_EQ(parse_config("dds: {security: off}\n", "mem.yaml").dds.security_dir, "");
+  const auto on = parse_config("dds: {security: /etc/fdpe/security}\n", "mem.yaml").dds;
+  EXPECT_EQ(on.security, S::kOn);
+  EXPECT_EQ(on.security_dir, "/etc/fdpe/security");
+  EXPECT_EQ(parse_error("dds:\n  security: \"\"\n"),
+            "mem.yaml:2: dds.security is empty: give the folder written by `fdpe-swarm certs CONFIG DIR`, or off to run "
+            "without DDS-Security (docs/security.md) (got \"\")");
   // The participants of one host that secure (unicast) discovery must reach: agents + spares.
   EXPECT_EQ(parse_config("swarm: {agents: 3}\n", "mem.yaml").dds.local_participants, 3 + fdpe::config::kSpareParticipants);
   const std::string dir =
@@ -830,7 +838,21 @@ TEST(ConfigDds, SecurityIsOffByDefaultOrAFolderResolvedAgainstTheFile) {
   std::filesystem::remove_all(dir);
   EXPECT_EQ(parse_error("dds:\n  discovery_servers: [\"127.0.0.1\"]\n  security: certs\n"),
             "mem.yaml:3: dds.security cannot be combined with dds.discovery_servers in this release (the servers have "
-            "no DDS-Security identity; docs/security.md) (got 'certs')");
+            "no DDS-Security identity; list the hosts in dds.peers instead; docs/security.md) (got 'certs')");
+}
+
+TEST(ConfigDds, PeersAreIpv4AddressesAndNotServers) {
+  EXPECT_EQ(parse_config("dds: {peers: [10.0.0.1, 10.0.0.2]}\n", "mem.yaml").dds.peers,
+            (std::vector<std::string>{"10.0.0.1", "10.0.0.2"}));
+  EXPECT_EQ(parse_error("dds:\n  peers: [10.0.0.1, robot-3]\n"),
+            "mem.yaml:2: dds.peers[1] must be an IPv4 address (every participant id of the host is tried) (got 'robot-3')");
+  EXPECT_NE(parse_error("dds:\n  peers: [10.0.0.1:7400]\n").find("must be an IPv4 address"), std::string::npos);
+  EXPECT_NE(parse_error("dds:\n  discovery_servers: [\"10.0.0.9\"]\n  peers: [10.0.0.1]\n").find("two discovery modes"),
+            std::string::npos);
+  auto cfg = parse_config("swarm: {agents: 3}\n", "mem.yaml");
+  fdpe::config::override_peers(cfg, {"10.77.0.1", "10.77.0.254"});
+  EXPECT_EQ(cfg.dds.peers.size(), 2u);
+  EXPECT_THROW(fdpe::config::override_peers(cfg, {"10.77.0.1:9"}), fdpe::config::ConfigError);
 }
 
 // fuzz_config found it (tests/fuzz): an explicit topology for 1.7e9 agents allocated 13 GB for

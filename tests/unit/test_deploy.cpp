@@ -229,6 +229,15 @@ TEST(DeployCompose, ALoopbackOrSharedMemoryProfileIsRefusedWithTheFieldNamed) {
     }
   }
   cfg.dds.participant_profile = "fdpe_participant_lan";
+  // Containers talk over a bridge: no compose file without a security decision.
+  try {
+    deploy::compose_file(cfg, o);
+    FAIL() << "compose without dds.security";
+  } catch (const config::ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("dds.security is not set"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("fdpe-swarm certs"), std::string::npos) << e.what();
+  }
+  cfg.dds.security = config::DdsConfig::Security::kOff;
   EXPECT_NO_THROW(deploy::compose_file(cfg, o));
   o.max_restarts = 0;  // Docker's "no limit"
   EXPECT_THROW(deploy::compose_file(cfg, o), config::ConfigError);

@@ -192,10 +192,19 @@ struct DdsConfig {
   /// Participant announcements (SPDP) every this long after the initial burst; a peer missed
   /// at first (a restart, a lost announcement) is found within about one period.
   double announce_period_s = 2.0;
-  /// DDS-Security (docs/security.md): a folder written by `fdpe-swarm certs`, holding the CAs,
-  /// the signed governance and each participant's certificate, key and signed permissions.
-  /// Empty = off (YAML: omitted, "" or off). Relative paths are relative to the YAML's folder.
-  std::string security_dir;
+  /// DDS-Security (docs/security.md), a decision in three states. kOn: security_dir is a folder
+  /// written by `fdpe-swarm certs` (the CA certificates, the signed governance and one folder
+  /// per identity); relative paths are relative to the YAML's folder. kOff (YAML `off`): plain
+  /// DDS, asked for, and every participant warns. kUnset (omitted): plain DDS on one host only;
+  /// a participant whose traffic can leave the host refuses to start (dds::Participant).
+  enum class Security { kUnset, kOff, kOn };
+  Security security = Security::kUnset;
+  std::string security_dir;  ///< kOn only; empty otherwise
+  /// Unicast discovery (docs/security.md): the IPv4 addresses of the hosts where this swarm's
+  /// participants run. When set, participants announce themselves to every participant id of
+  /// every listed address and use no multicast; required where multicast is unwanted or, under
+  /// DDS-Security, unreliable (Fast DDS 2.9.1, eProsima/Fast-DDS#3373). Empty = multicast.
+  std::vector<std::string> peers;
   /// Derived, not read from YAML: the most participants of this swarm on one host (agents,
   /// datagen, the launcher's monitor, and kSpareParticipants for monitors and tools). The
   /// loader sets it to swarm.agents + kSpareParticipants; 0 = unknown (fdpe_dds assumes 32).
@@ -250,6 +259,10 @@ Config load_config(const std::string& path);
 /// (dds.profiles). Loading does not check them, so that a config can be written for another
 /// host or container. Throws ConfigError "<source>: dds.profiles <path> is not a readable file".
 void check_dds_files(const Config& cfg);
+/// `--peers A,B` of fdpe-agent and fdpe-datagen (fdpe-swarm up --hosts passes its hosts):
+/// replaces dds.peers. Throws ConfigError naming an entry that is not an IPv4 address, or when
+/// the config also lists Discovery Servers.
+void override_peers(Config& cfg, const std::vector<std::string>& peers);
 
 /// The fields that determine the bits an agent computes and exchanges (swarm, topology,
 /// scenario, algorithm, agent.checkpoint_every_epochs, and agent.checkpoint_max_rounds where it

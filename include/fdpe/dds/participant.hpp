@@ -7,8 +7,22 @@
 #include <string>
 
 #include "fdpe/config/config.hpp"
+#include "fdpe/core/errors.hpp"
 
 namespace fdpe::dds {
+
+/// A participant whose traffic can leave the host with dds.security unset, or DDS-Security over
+/// multicast discovery: a configuration error (services exit 2), before the domain is joined.
+class SecurityDecisionError : public core::Error {
+ public:
+  using core::Error::Error;
+};
+
+/// Throws SecurityDecisionError, before any participant exists, when dds.security is unset and
+/// the traffic of a participant of `cfg` could leave the host, or when `away_anyway` (a reason
+/// the caller knows, e.g. "--hosts 10") is not empty. For launchers and generators: the same
+/// rule as the participant's.
+void check_security_decision(const config::DdsConfig& cfg, const std::string& away_anyway = {});
 
 /// RAII DomainParticipant.
 ///
@@ -32,6 +46,11 @@ class Participant {
   /// With cfg.security_dir set, the participant authenticates as `identity` (security::
   /// identities(): "agent-3", "datagen", "monitor") with the PKI-DH, Access-Permissions and
   /// AES-GCM-GMAC plugins; its files are checked first (security::check_participant()).
+  /// Discovery: unicast to every participant id of cfg.peers when set; under security with no
+  /// peers, unicast over loopback on one host. Throws SecurityDecisionError when dds.security
+  /// is unset and the traffic can leave the host (a transport not limited to 127.0.0.1, or a
+  /// remote server or peer), or when security would use multicast discovery; logs
+  /// dds_security_off when it is off.
   /// Throws std::runtime_error with a one-line message (unreadable profiles file, unknown
   /// profile, a security file missing, expired or signed by another CA, no identity given,
   /// participant creation failure such as ports exhausted).

@@ -10,8 +10,10 @@
 //   DIR/governance.p7s (+ governance.xml)          the domain's governance, signed
 //   DIR/<identity>/cert.pem, key.pem (0600)        one identity per participant
 //   DIR/<identity>/permissions.p7s (+ .xml)        its permissions, signed
-//   DIR/private/identity_ca.key.pem, permissions_ca.key.pem (0600, folder 0700): the CA keys;
-//                                                  no process reads them, keep them off robots
+//   DIR/identity_crl.pem                          revoked identities (once one is revoked)
+// and, apart from what is deployed, the offline CA folder CA (default DIR-ca, mode 0700):
+//   CA/identity_ca.key.pem, permissions_ca.key.pem (0600)  the CA keys: no process reads them
+//   CA/issued.tsv, CA/revoked.tsv                  every certificate issued, and those revoked
 // Identities: "agent-<k>" for agent k, "datagen", "monitor" (fdpe-monitor and the launcher's
 // own status reader). Certificate subject "O=FDPE, CN=<identity>".
 //
@@ -39,6 +41,7 @@ std::string subject_rfc2253(const std::string& identity);
 struct Files {
   std::filesystem::path identity_ca, permissions_ca, governance;
   std::filesystem::path certificate, private_key, permissions;
+  std::filesystem::path crl;  ///< identity_crl.pem: optional (used when present)
 };
 /// The files of `identity` under `dir` (paths only; nothing is read).
 Files files_of(const std::filesystem::path& dir, const std::string& identity);
@@ -68,17 +71,32 @@ struct GenerateOptions {
   std::time_t not_before = 0; ///< 0 = now (minus one hour for clocks a little behind)
   /// Issue only these identities (renewal of some robots, with the existing CAs); empty = all.
   std::vector<std::string> only;
+  /// The offline CA folder (the CA keys and the records); empty = default_ca_dir(dir).
+  std::filesystem::path ca_dir;
+  /// Revoke every certificate ever issued to these identities and write the CRL; issues none.
+  std::vector<std::string> revoke;
+  /// Only re-sign the CRL with a new nextUpdate (the revocations stay); issues none.
+  bool renew_crl = false;
+  long crl_days = 30;  ///< the CRL's validity (its nextUpdate), from now
 };
 struct GenerateReport {
   bool created_cas = false;                  ///< false: the folder's CAs were reused
+  std::filesystem::path ca_dir;              ///< the offline CA folder used
+  std::vector<std::string> revoked;          ///< identities revoked by this run
+  std::time_t crl_next_update = 0;           ///< when the CRL written must be renewed; 0 = none written
   std::vector<std::filesystem::path> written;
 };
-/// `fdpe-swarm certs`: writes the folder layout above for `cfg` into `dir` (created). The CAs
-/// (10 years) are created unless both exist already, and then reused, so that certificates can
-/// be renewed one identity at a time; the governance is always rewritten and re-signed. Keys are
-/// written with mode 0600 (folder private/ 0700). Throws std::runtime_error naming the file or
-/// the OpenSSL step that failed, std::invalid_argument for an unknown identity in `only` or a
-/// days value < 1.
+/// The offline CA folder's default: DIR's sibling "<DIR>-ca".
+std::filesystem::path default_ca_dir(const std::filesystem::path& dir);
+/// `fdpe-swarm certs`: writes the folder layout above for `cfg` into `dir` (created) and the CA
+/// folder. The CAs (10 years) are created unless both exist already (certificates in `dir`,
+/// keys in the CA folder), and then reused, so that certificates can be renewed one identity at
+/// a time; the governance is rewritten and re-signed whenever identities are issued. Once any
+/// identity is revoked, every run re-signs identity_crl.pem (nextUpdate = now + crl_days). Keys
+/// are written with mode 0600 (the CA folder 0700). Refuses a `dir` that still holds the CA keys
+/// in private/ (the older layout), naming the move. Throws std::runtime_error naming the file or
+/// the OpenSSL step that failed, std::invalid_argument for an unknown identity or a days value
+/// < 1.
 GenerateReport generate(const config::Config& cfg, const std::filesystem::path& dir, const GenerateOptions& opts);
 
 /// A participant's security files are missing, unreadable, expired, not yet valid, or signed by
@@ -93,13 +111,16 @@ struct Checked {
   std::string subject;       ///< the certificate's subject, RFC 2253
   std::time_t not_after = 0;
   std::vector<std::string> warnings;  ///< e.g. a private key readable by group or others
+  std::time_t crl_next_update = 0;    ///< the CRL's nextUpdate; 0 = no CRL
 };
 /// Checks `f` before a participant is created, at time `now`: every file is readable; the
 /// certificate parses, is within its validity and verifies against the identity CA; the key is
 /// the certificate's; the governance and permissions verify (S/MIME) against the permissions
-/// CA. Throws CredentialsError with one line naming the file and the reason, e.g.
+/// CA, and the governance has a rule for `domain` (unless < 0); a CRL, when present, verifies
+/// against the identity CA, is current, and does not list the certificate. Throws
+/// CredentialsError with one line naming the file and the reason, e.g.
 /// "DIR/agent-3/cert.pem: certificate expired on 2020-01-02T00:00:00Z".
-Checked check_participant(const Files& f, std::time_t now);
+Checked check_participant(const Files& f, std::time_t now, int domain = -1);
 
 /// "2020-01-02T00:00:00Z".
 std::string format_utc(std::time_t t);
