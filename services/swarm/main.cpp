@@ -96,6 +96,9 @@ int main(int argc, char** argv) {
   certs->add_option("--revoke", ct.revoke, "revoke every certificate of these identities and write DIR/identity_crl.pem "
                                            "(issues none)")
       ->delimiter(',');
+  std::string ct_passphrase;
+  certs->add_option("--passphrase-file", ct_passphrase, "encrypt the identities' private keys with the passphrase in "
+                                                        "this file (its first line); the participants then need it");
   certs->add_flag("--renew-crl", ct.renew_crl, "only re-sign DIR/identity_crl.pem with a new expiry (issues none)");
   certs->add_option("--crl-days", ct.crl_days, "validity of the CRL written (default 30): renew it before then")
       ->check(CLI::Range(1L, 3650L));
@@ -132,6 +135,14 @@ int main(int argc, char** argv) {
         ct.not_before = timegm(&tm);
       }
       ct.ca_dir = ct_ca;
+      if (!ct_passphrase.empty()) {
+        std::ifstream pf(ct_passphrase);
+        if (!pf || !std::getline(pf, ct.passphrase))
+          throw config::ConfigError("--passphrase-file: cannot read " + ct_passphrase);
+        if (!ct.passphrase.empty() && ct.passphrase.back() == '\r') ct.passphrase.pop_back();
+        if (ct.passphrase.size() < 8)
+          throw config::ConfigError("--passphrase-file: the passphrase in " + ct_passphrase + " has fewer than 8 characters");
+      }
       const auto rep = security::generate(cfg, ct_dir, ct);
       if (!rep.revoked.empty())
         std::printf("revoked %s\n", CLI::detail::join(rep.revoked, ",").c_str());

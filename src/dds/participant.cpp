@@ -228,7 +228,8 @@ nlohmann::json apply_security(fdds::DomainParticipantQos& qos, const config::Dds
                               const std::string& identity) {
   if (identity.empty())
     throw std::runtime_error("dds.security is set but participant '" + name + "' has no security identity");
-  const security::Files f = security::files_of(cfg.security_dir, identity);
+  security::Files f = security::files_of(cfg.security_dir, identity);
+  f.passphrase_file = security::passphrase_file_from_environment();
   const security::Checked c = security::check_participant(f, std::time(nullptr), cfg.domain);
   for (const auto& w : c.warnings) runtime::log_warn("dds_security_warning", {{"identity", identity}, {"problem", w}});
   auto file = [](const std::filesystem::path& p) { return "file://" + std::filesystem::absolute(p).lexically_normal().string(); };
@@ -238,6 +239,7 @@ nlohmann::json apply_security(fdds::DomainParticipantQos& qos, const config::Dds
   set("dds.sec.auth.builtin.PKI-DH.identity_ca", file(f.identity_ca));
   set("dds.sec.auth.builtin.PKI-DH.identity_certificate", file(f.certificate));
   set("dds.sec.auth.builtin.PKI-DH.private_key", file(f.private_key));
+  if (!c.key_passphrase.empty()) set("dds.sec.auth.builtin.PKI-DH.password", c.key_passphrase);
   // Read once, when the participant is created: a new CRL takes effect at the next restart.
   if (c.crl_next_update != 0) set("dds.sec.auth.builtin.PKI-DH.identity_crl", file(f.crl));
   set("dds.sec.access.plugin", "builtin.Access-Permissions");

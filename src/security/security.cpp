@@ -15,6 +15,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <memory>
@@ -133,9 +134,13 @@ Key new_p256_key() {
   return k;
 }
 
-std::string key_pem(EVP_PKEY* k) {
+/// PEM (PKCS#8) of `k`, encrypted with AES-256-CBC under `passphrase` unless it is empty.
+std::string key_pem(EVP_PKEY* k, const std::string& passphrase = {}) {
   Bio b(BIO_new(BIO_s_mem()));
-  if (!b || PEM_write_bio_PrivateKey(b.get(), k, nullptr, nullptr, 0, nullptr, nullptr) != 1) fail("cannot encode a key");
+  const EVP_CIPHER* cipher = passphrase.empty() ? nullptr : EVP_aes_256_cbc();
+  auto* pass = passphrase.empty() ? nullptr : reinterpret_cast<unsigned char*>(const_cast<char*>(passphrase.data()));
+  if (!b || PEM_write_bio_PrivateKey(b.get(), k, cipher, pass, static_cast<int>(passphrase.size()), nullptr, nullptr) != 1)
+    fail("cannot encode a key");
   return bio_text(b.get());
 }
 
@@ -153,10 +158,26 @@ Cert load_cert(const fs::path& p) {
   return c;
 }
 
-Key load_key(const fs::path& p) {
+/// The key in `p`, decrypted with `passphrase` when it is encrypted. Never prompts.
+Key load_key(const fs::path& p, const std::string* passphrase = nullptr, const std::string& passphrase_from = {}) {
   const std::string text = read_file(p);
+  const bool encrypted = text.find("-----BEGIN ENCRYPTED PRIVATE KEY-----") != std::string::npos ||
+                         text.find("Proc-Type: 4,ENCRYPTED") != std::string::npos;
+  if (encrypted && passphrase == nullptr)
+    throw std::runtime_error(p.string() + ": the key is encrypted and no passphrase was given (systemd: "
+                             "LoadCredential=fdpe-key-passphrase:FILE; otherwise $FDPE_KEY_PASSPHRASE_FILE; docs/security.md)");
   Bio b = mem_bio(text);
-  Key k(PEM_read_bio_PrivateKey(b.get(), nullptr, nullptr, nullptr));
+  auto cb = [](char* buf, int size, int, void* u) -> int {
+    const auto* pw = static_cast<const std::string*>(u);
+    if (pw == nullptr || static_cast<int>(pw->size()) > size) return -1;
+    std::memcpy(buf, pw->data(), pw->size());
+    return static_cast<int>(pw->size());
+  };
+  Key k(PEM_read_bio_PrivateKey(b.get(), nullptr, cb, const_cast<std::string*>(passphrase)));
+  if (!k && encrypted) {
+    ssl_error();  // the queue holds OpenSSL's "bad decrypt"
+    throw std::runtime_error(p.string() + ": cannot decrypt the key with the passphrase of " + passphrase_from);
+  }
   if (!k) fail(p.string() + ": not a PEM private key");
   return k;
 }
@@ -404,6 +425,16 @@ std::string permissions_xml(const config::Config& cfg, const std::string& identi
          "</dds>\n";
 }
 
+fs::path passphrase_file_from_environment() {
+  if (const char* f = std::getenv("FDPE_KEY_PASSPHRASE_FILE"); f != nullptr && *f != '\0') return f;
+  if (const char* d = std::getenv("CREDENTIALS_DIRECTORY"); d != nullptr && *d != '\0') {
+    const fs::path p = fs::path(d) / "fdpe-key-passphrase";
+    std::error_code ec;
+    if (fs::exists(p, ec)) return p;
+  }
+  return {};
+}
+
 fs::path default_ca_dir(const fs::path& dir) {
   const fs::path d = dir.lexically_normal();
   const fs::path base = d.filename().empty() ? d.parent_path() : d;
@@ -584,7 +615,7 @@ GenerateReport generate(const config::Config& cfg, const fs::path& dir, const Ge
     // the window is widened by the largest time-zone offset so that no host sees it shifted
     // inside the certificate's, which stays exact.
     const std::string perm = permissions_xml(cfg, id, neighbours, from - kTimeZoneSlackSeconds, until + kTimeZoneSlackSeconds);
-    put(f.private_key, key_pem(key.get()), 0600);
+    put(f.private_key, key_pem(key.get(), opts.passphrase), 0600);
     put(f.certificate, cert_pem(cert.get()), 0644);
     put(f.permissions.parent_path() / "permissions.xml", perm, 0644);
     put(f.permissions, smime_sign(perm, perm_ca.get(), perm_ca_key.get()), 0644);
@@ -690,7 +721,14 @@ Checked check_files(const Files& f, std::time_t now, int domain) {
       throw std::runtime_error(f.certificate.string() + ": does not verify against the identity CA " + f.identity_ca.string() +
                                " (" + X509_verify_cert_error_string(X509_STORE_CTX_get_error(ctx.get())) + ")");
   }
-  const Key key = load_key(f.private_key);
+  if (!f.passphrase_file.empty()) {
+    std::string pw = read_file(f.passphrase_file);
+    pw = pw.substr(0, pw.find('\n'));  // the first line
+    if (!pw.empty() && pw.back() == '\r') pw.pop_back();
+    if (pw.empty()) throw std::runtime_error(f.passphrase_file.string() + ": the passphrase is empty");
+    out.key_passphrase = std::move(pw);
+  }
+  const Key key = load_key(f.private_key, f.passphrase_file.empty() ? nullptr : &out.key_passphrase, f.passphrase_file.string());
   if (X509_check_private_key(cert.get(), key.get()) != 1)
     fail(f.private_key.string() + ": is not the key of " + f.certificate.string());
   struct stat st {};

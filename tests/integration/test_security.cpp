@@ -414,3 +414,41 @@ TEST(Security, ARevokedAgentIsRefusedAndItsNeighboursReportItLost) {
   expect_refused("other-domain", (d / "governance.p7s").string() + ": has no rule for DDS domain 231");
   done(s);
 }
+
+// A private key may carry a passphrase (PKI-DH `password`). The participant reads it from
+// $CREDENTIALS_DIRECTORY/fdpe-key-passphrase, which systemd's LoadCredential= fills, or from
+// $FDPE_KEY_PASSPHRASE_FILE. Without it, or with a wrong one, it refuses with one line; with it,
+// a whole swarm (agents, generator, the launcher's monitor) authenticates and ends bit-identical.
+TEST(Security, AnEncryptedKeyNeedsItsPassphraseFromACredentialOrAFile) {
+  const Swarm s = make_swarm("passphrase", 4, 3, 45);
+  const fs::path d = certs_dir(s);
+  const fs::path pass = s.dir / "passphrase";
+  std::ofstream(pass) << "correct horse battery staple\n";
+  ASSERT_EQ(certs(s, d, {"--passphrase-file", pass.string()}), 0);
+  EXPECT_NE(slurp(d / "agent-1" / "key.pem").find("-----BEGIN ENCRYPTED PRIVATE KEY-----"), std::string::npos);
+  auto agent1 = [&](const std::string& name, const std::vector<std::string>& env) {
+    test::Process p({FDPE_AGENT_BIN, "--config", s.yaml.string(), "--id", "1"}, s.log(name + ".out").string(),
+                    s.log(name + ".err").string(), env);
+    const int rc = p.wait(120);
+    return std::make_pair(rc, p.err());
+  };
+  const auto [rc1, err1] = agent1("no-passphrase", {});
+  EXPECT_EQ(rc1, 2) << err1;
+  EXPECT_NE(err1.find((d / "agent-1" / "key.pem").string() + ": the key is encrypted and no passphrase was given"),
+            std::string::npos)
+      << err1;
+  const fs::path creds = s.dir / "credentials";
+  fs::create_directories(creds);
+  std::ofstream(creds / "fdpe-key-passphrase") << "wrong horse\n";
+  const auto [rc2, err2] = agent1("wrong-passphrase", {"CREDENTIALS_DIRECTORY=" + creds.string()});
+  EXPECT_EQ(rc2, 2) << err2;
+  EXPECT_NE(err2.find("cannot decrypt the key with the passphrase of " + (creds / "fdpe-key-passphrase").string()),
+            std::string::npos)
+      << err2;
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, s.log("swarm.out").string(),
+                      s.log("swarm.err").string(), {"FDPE_KEY_PASSPHRASE_FILE=" + pass.string()});
+  const StopSwarm stop_swarm{swarm};
+  ASSERT_EQ(swarm.wait(600), 0) << swarm.out() << swarm.err();
+  test::expect_bit_identical_to_simulator(s);
+  done(s);
+}

@@ -42,7 +42,12 @@ struct Files {
   std::filesystem::path identity_ca, permissions_ca, governance;
   std::filesystem::path certificate, private_key, permissions;
   std::filesystem::path crl;  ///< identity_crl.pem: optional (used when present)
+  /// The private key's passphrase (first line of the file); empty path = the key is not encrypted.
+  std::filesystem::path passphrase_file;
 };
+/// Where a participant finds its key's passphrase: $FDPE_KEY_PASSPHRASE_FILE when set, else
+/// $CREDENTIALS_DIRECTORY/fdpe-key-passphrase when it exists (systemd LoadCredential=), else "".
+std::filesystem::path passphrase_file_from_environment();
 /// The files of `identity` under `dir` (paths only; nothing is read).
 Files files_of(const std::filesystem::path& dir, const std::string& identity);
 
@@ -78,6 +83,8 @@ struct GenerateOptions {
   /// Only re-sign the CRL with a new nextUpdate (the revocations stay); issues none.
   bool renew_crl = false;
   long crl_days = 30;  ///< the CRL's validity (its nextUpdate), from now
+  /// Encrypt the identities' private keys with this passphrase (AES-256-CBC, PKCS#8); empty = not.
+  std::string passphrase;
 };
 struct GenerateReport {
   bool created_cas = false;                  ///< false: the folder's CAs were reused
@@ -112,6 +119,7 @@ struct Checked {
   std::time_t not_after = 0;
   std::vector<std::string> warnings;  ///< e.g. a private key readable by group or others
   std::time_t crl_next_update = 0;    ///< the CRL's nextUpdate; 0 = no CRL
+  std::string key_passphrase;         ///< read from Files::passphrase_file, for Fast DDS's PKI-DH `password`
 };
 /// Checks `f` before a participant is created, at time `now`: every file is readable; the
 /// certificate parses, is within its validity and verifies against the identity CA; the key is
