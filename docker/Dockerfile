@@ -15,7 +15,7 @@ RUN cmake -S /src -B /build -DCMAKE_BUILD_TYPE=Release -DCMAKE_INSTALL_PREFIX=/u
 FROM debian:12
 RUN apt-get update -qq \
  && apt-get install -y --no-install-recommends -qq \
-      libfastrtps2.9 libfastcdr1 libyaml-cpp0.7 libspdlog1.10 libfmt9 libssl3 libsystemd0 \
+      libfastrtps2.9 libfastcdr1 libyaml-cpp0.7 libspdlog1.10 libfmt9 libssl3 libsystemd0 libhdf5-103-1 \
  && rm -rf /var/lib/apt/lists/* \
  && useradd --system --uid 10001 --user-group --home-dir /var/lib/fdpe --no-create-home fdpe \
  && install -d -o fdpe -g fdpe -m 0750 /var/lib/fdpe

@@ -42,18 +42,20 @@ wait_for() {
 }
 
 # A cache entry built once: CACHE_DIR/NAME, with the stamp CACHE_DIR/NAME.done written last.
-# begin_cached_build NAME CACHE_DIR sets CACHE, OUT, STAMP and START, and exits 0 (saying so)
-# when the entry is there; otherwise it removes the leftovers of an interrupted build and makes
+# begin_cached_build NAME CACHE_DIR [KEY] sets CACHE, OUT, STAMP and START, and exits 0 (saying
+# so) when the entry is there and its stamp holds KEY (what the entry was built from, e.g. its
+# package list: a changed list rebuilds it); otherwise it removes the leftovers of an interrupted build and makes
 # TMP, a temporary folder beside OUT that the EXIT trap removes (unmounting what is still
 # mounted under it). end_cached_build renames TMP to OUT and writes the stamp. Uses the caller's
 # `die`.
 begin_cached_build() {
   local name=$1 old
+  KEY=${3:-}
   mkdir -p "$2" || die "cannot create cache dir $2"
   CACHE=$(cd "$2" && pwd)
   OUT="$CACHE/$name"
   STAMP="$CACHE/$name.done"
-  if [ -e "$STAMP" ] && [ -d "$OUT" ]; then
+  if [ -e "$STAMP" ] && [ -d "$OUT" ] && [ "$(cat "$STAMP")" = "$KEY" ]; then
     echo "$name rootfs cached: $OUT"
     exit 0
   fi
@@ -72,6 +74,6 @@ begin_cached_build() {
 end_cached_build() {
   mv -T "$TMP" "$OUT" || die "cannot rename $TMP to $OUT"
   trap - EXIT
-  touch "$STAMP"
+  printf '%s' "$KEY" > "$STAMP"
   echo "$(basename "$OUT") rootfs built in $((SECONDS - START)) s: $OUT ($(du -sh --one-file-system "$OUT" | cut -f1))"
 }

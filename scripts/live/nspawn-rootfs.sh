@@ -12,7 +12,7 @@ set -euo pipefail
 PACKAGES=(
   systemd systemd-sysv dbus
   libfastrtps2.9 libfastcdr1 libyaml-cpp0.7 libspdlog1.10 libfmt9 libssl3 libsystemd0
-  libtinyxml2-9 libfoonathan-memory0.7.2 libsqlite3-0
+  libtinyxml2-9 libfoonathan-memory0.7.2 libsqlite3-0 libhdf5-103-1
   procps iproute2
 )
 
@@ -25,7 +25,7 @@ HERE=$(cd "$(dirname "$0")" && pwd)
 # umount_below, remove_tree, begin_cached_build, end_cached_build
 source "$HERE/lib.sh"
 # On any exit before the rename, the trap unmounts /proc and /dev and drops the half rootfs.
-begin_cached_build nspawn "$1"
+begin_cached_build nspawn "$1" "${PACKAGES[*]}"
 "$HERE/base-rootfs.sh" "$CACHE" || die "base rootfs (scripts/live/base-rootfs.sh) failed"
 cp -a "$CACHE/minbase/." "$TMP/" || die "cannot copy $CACHE/minbase to $TMP"
 

@@ -521,6 +521,60 @@ std::string crl_pem(const std::vector<Record>& revoked, X509* ca, EVP_PKEY* ca_k
   return bio_text(b.get());
 }
 
+/// The two CAs and their keys.
+struct Cas {
+  Cert id, perm;
+  Key id_key, perm_key;
+};
+
+/// The CAs of `dir` (certificates) and `ca_dir` (keys), or new ones when neither holds any and
+/// `may_create`. Refuses a partial set, and keys that are not the certificates'.
+Cas load_or_create_cas(const fs::path& dir, const fs::path& ca_dir, bool may_create, std::time_t now, GenerateReport& rep) {
+  const fs::path ica = dir / "identity_ca.pem", pca = dir / "permissions_ca.pem";
+  const fs::path ica_key = ca_dir / "identity_ca.key.pem", pca_key = ca_dir / "permissions_ca.key.pem";
+  auto put = [&](const fs::path& p, const std::string& text, mode_t mode) {
+    write_file(p, text, mode);
+    rep.written.push_back(p);
+  };
+  std::error_code ec;
+  int present = 0;
+  std::string missing;
+  for (const fs::path* f : {&ica, &ica_key, &pca, &pca_key}) {
+    if (fs::exists(*f, ec))
+      ++present;
+    else
+      missing += (missing.empty() ? "" : ", ") + f->string();
+  }
+  if (present != 0 && present != 4)
+    throw std::runtime_error(dir.string() + " and its offline CA folder " + ca_dir.string() + " hold only part of the CAs (missing " +
+                             missing + "): bring the offline CA folder back (--ca DIR) to issue with it; new CAs would "
+                             "orphan every deployed identity, so none are made over old ones");
+  Cas c;
+  if (present == 4) {
+    c.id = load_cert(ica);
+    c.id_key = load_key(ica_key);
+    c.perm = load_cert(pca);
+    c.perm_key = load_key(pca_key);
+    if (X509_check_private_key(c.id.get(), c.id_key.get()) != 1 || X509_check_private_key(c.perm.get(), c.perm_key.get()) != 1)
+      throw std::runtime_error(ca_dir.string() + ": its CA keys are not the keys of the CAs in " + dir.string() +
+                               " (the offline folder of another swarm?)");
+    return c;
+  }
+  if (!may_create)
+    throw std::runtime_error(dir.string() + " holds no CAs (identity_ca.pem, permissions_ca.pem, and their keys in " +
+                             ca_dir.string() + "): issue every identity first, without --only, --revoke or --renew-crl");
+  rep.created_cas = true;
+  c.id_key = new_p256_key();
+  c.id = issue(c.id_key.get(), "FDPE identity CA", true, now - kClockSkewSeconds, kCaDays, nullptr, nullptr);
+  c.perm_key = new_p256_key();
+  c.perm = issue(c.perm_key.get(), "FDPE permissions CA", true, now - kClockSkewSeconds, kCaDays, nullptr, nullptr);
+  put(ica_key, key_pem(c.id_key.get()), 0600);
+  put(pca_key, key_pem(c.perm_key.get()), 0600);
+  put(ica, cert_pem(c.id.get()), 0644);
+  put(pca, cert_pem(c.perm.get()), 0644);
+  return c;
+}
+
 }  // namespace
 
 GenerateReport generate(const config::Config& cfg, const fs::path& dir, const GenerateOptions& opts) {
@@ -551,49 +605,16 @@ GenerateReport generate(const config::Config& cfg, const fs::path& dir, const Ge
   rep.ca_dir = ca_dir;
   make_dir(dir, 0755);
   make_dir(ca_dir, 0700, true);
-  const fs::path ica = dir / "identity_ca.pem", pca = dir / "permissions_ca.pem";
-  const fs::path ica_key = ca_dir / "identity_ca.key.pem", pca_key = ca_dir / "permissions_ca.key.pem";
   const fs::path issued_file = ca_dir / "issued.tsv", revoked_file = ca_dir / "revoked.tsv";
   auto put = [&](const fs::path& p, const std::string& text, mode_t mode) {
     write_file(p, text, mode);
     rep.written.push_back(p);
   };
-  Cert id_ca, perm_ca;
-  Key id_ca_key, perm_ca_key;
-  int present = 0;
-  std::string missing;
-  for (const fs::path* f : {&ica, &ica_key, &pca, &pca_key}) {
-    if (fs::exists(*f, ec))
-      ++present;
-    else
-      missing += (missing.empty() ? "" : ", ") + f->string();
-  }
-  if (present != 0 && present != 4)
-    throw std::runtime_error(dir.string() + " and its offline CA folder " + ca_dir.string() + " hold only part of the CAs (missing " +
-                             missing + "): bring the offline CA folder back (--ca DIR) to issue with it; new CAs would "
-                             "orphan every deployed identity, so none are made over old ones");
-  if (present == 4) {
-    id_ca = load_cert(ica);
-    id_ca_key = load_key(ica_key);
-    perm_ca = load_cert(pca);
-    perm_ca_key = load_key(pca_key);
-    if (X509_check_private_key(id_ca.get(), id_ca_key.get()) != 1 || X509_check_private_key(perm_ca.get(), perm_ca_key.get()) != 1)
-      throw std::runtime_error(ca_dir.string() + ": its CA keys are not the keys of the CAs in " + dir.string() +
-                               " (the offline folder of another swarm?)");
-  } else {
-    if (!issuing || !opts.only.empty())
-      throw std::runtime_error(dir.string() + " holds no CAs (identity_ca.pem, permissions_ca.pem, and their keys in " +
-                               ca_dir.string() + "): issue every identity first, without --only, --revoke or --renew-crl");
-    rep.created_cas = true;
-    id_ca_key = new_p256_key();
-    id_ca = issue(id_ca_key.get(), "FDPE identity CA", true, now - kClockSkewSeconds, kCaDays, nullptr, nullptr);
-    perm_ca_key = new_p256_key();
-    perm_ca = issue(perm_ca_key.get(), "FDPE permissions CA", true, now - kClockSkewSeconds, kCaDays, nullptr, nullptr);
-    put(ica_key, key_pem(id_ca_key.get()), 0600);
-    put(pca_key, key_pem(perm_ca_key.get()), 0600);
-    put(ica, cert_pem(id_ca.get()), 0644);
-    put(pca, cert_pem(perm_ca.get()), 0644);
-  }
+  const Cas cas = load_or_create_cas(dir, ca_dir, issuing && opts.only.empty(), now, rep);
+  const Cert& id_ca = cas.id;
+  const Cert& perm_ca = cas.perm;
+  const Key& id_ca_key = cas.id_key;
+  const Key& perm_ca_key = cas.perm_key;
   std::vector<Record> issued = read_records(issued_file);
   std::vector<Record> revoked = read_records(revoked_file);
   if (issuing) {
