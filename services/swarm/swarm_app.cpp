@@ -352,8 +352,6 @@ SwarmApp::SwarmApp(config::Config cfg, SwarmOptions opts) : cfg_(std::move(cfg))
                                    : "dds.participant_profile " + d.participant_profile +
                                          " is loopback-only: use fdpe_participant_lan"));
   }
-  // No DDS traffic leaves the host without a security decision (docs/security.md).
-  dds::check_security_decision(cfg_.dds, opts_.hosts > 0 ? "fdpe-swarm up --hosts " + std::to_string(opts_.hosts) : "");
   for (int a : opts_.chaos_agents)
     if (a < 0 || a >= cfg_.swarm.agents)
       throw config::ConfigError("--chaos-agents: " + std::to_string(a) + " is not an agent of this swarm (0.." +
@@ -362,6 +360,9 @@ SwarmApp::SwarmApp(config::Config cfg, SwarmOptions opts) : cfg_(std::move(cfg))
 
 int SwarmApp::run() {
   SignalFd signals;  // before any thread exists
+  // No DDS traffic leaves the host without a security decision (docs/security.md): checked
+  // before any host or process exists (Fast DDS may start threads: after the signal mask).
+  dds::check_security_decision(cfg_.dds, opts_.hosts > 0 ? "fdpe-swarm up --hosts " + std::to_string(opts_.hosts) : "");
   // A reader of our output that goes away (a closed pipe) must not kill the launcher before it
   // has stopped its processes and removed its hosts: writes then fail with EPIPE instead.
   ::signal(SIGPIPE, SIG_IGN);

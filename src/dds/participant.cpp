@@ -313,9 +313,11 @@ std::string choose_discovery(fdds::DomainParticipantQos& qos, const config::DdsC
                                                            std::to_string(cfg.domain) + " can read and forge this swarm's data"},
                                            {"leaves_host", away.empty() ? std::string("no") : away},
                                            {"remedy", "fdpe-swarm certs CONFIG DIR, then dds.security: DIR (docs/security.md)"}});
+  // The announcement period over the profile's, and Discovery Servers when listed.
+  const std::string described = detail::apply_discovery(qos, cfg);
   const int range = (cfg.local_participants > 0 ? cfg.local_participants : 32) + std::max(participant_id, 0);
   if (!cfg.peers.empty()) return use_unicast_discovery(qos, "0.0.0.0", cfg.peers, range);
-  if (cfg.security != S::kOn || !cfg.discovery_servers.empty()) return detail::apply_discovery(qos, cfg);
+  if (cfg.security != S::kOn || !cfg.discovery_servers.empty()) return described;
   if (away.empty()) return "loopback " + use_unicast_discovery(qos, "127.0.0.1", {"127.0.0.1"}, range);
   throw SecurityDecisionError(
       "dds.security over multicast discovery stalls authentication in Fast DDS 2.9.1 (eProsima/Fast-DDS#3373): list "
