@@ -59,7 +59,10 @@ int main(int argc, char** argv) {
   auto* check = cli.add_subcommand("check", "compare the results folder of a swarm run by systemd or compose with "
                                             "fdpe-sim, bit for bit, and write its report there");
   check->add_option("config", check_config, "the swarm's YAML config")->required();
-  check->add_option("results", check_results, "its results folder (holding agents/agent-<k>.json)")->required();
+  check->add_option("results", check_results, "its results folder (holding agents/agent-<k>.json), where the report goes")->required();
+  std::vector<std::string> check_more;
+  check->add_option("more", check_more, "more results folders to gather agents/agent-<k>.* from first (systemd: "
+                                        "/var/lib/fdpe/agent-*/results)");
 
   std::string sd_config, sd_dir, sd_config_path;
   auto* systemd = cli.add_subcommand("systemd", "write fdpe-swarm.target (fdpe-datagen + all K agents) and unit drop-ins "
@@ -109,7 +112,7 @@ int main(int argc, char** argv) {
   try {
     if (*check) {
       runtime::init_logging("fdpe-swarm", -1, log_level, log_format);
-      return services::check_results(config::load_config(check_config), check_results);
+      return services::check_results(config::load_config(check_config), check_results, check_more);
     }
     if (*systemd) {
       const auto cfg = config::load_config(sd_config);

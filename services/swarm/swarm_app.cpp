@@ -895,7 +895,32 @@ int SwarmApp::run() {
   return identical ? runtime::kExitOk : runtime::kExitError;
 }
 
-int check_results(const config::Config& cfg, const std::string& results_dir) {
+namespace {
+/// Copies agents/agent-<k>.* of each folder in `from` into <into>/agents/, for the agents whose
+/// results file `into` lacks: each agent of a systemd swarm writes its own folder
+/// (/var/lib/fdpe/agent-<k>/results), readable by root and that agent alone.
+void gather_agent_files(int K, const fs::path& into, const std::vector<std::string>& from) {
+  fs::create_directories(into / "agents");
+  for (int k = 0; k < K; ++k) {
+    const std::string base = "agent-" + std::to_string(k);
+    if (fs::exists(into / "agents" / (base + ".json"))) continue;
+    for (const auto& dir : from) {
+      const fs::path src = fs::path(dir) / "agents";
+      if (!fs::exists(src / (base + ".json"))) continue;
+      for (const auto& e : fs::directory_iterator(src)) {
+        const std::string name = e.path().filename().string();
+        if (name == base + ".json" || name.rfind(base + ".", 0) == 0)
+          fs::copy_file(e.path(), into / "agents" / name, fs::copy_options::overwrite_existing);
+      }
+      runtime::log_info("results_gathered", {{"agent", k}, {"from", src.string()}});
+      break;
+    }
+  }
+}
+}  // namespace
+
+int check_results(const config::Config& cfg, const std::string& results_dir, const std::vector<std::string>& more) {
+  if (!more.empty()) gather_agent_files(cfg.swarm.agents, results_dir, more);
   // Logged data lives on the robots: where this host cannot read every agent's file, there is no
   // reference (theta_emp) and no simulation to compare with, and the report says so.
   std::optional<problem::Scenario> with_data;

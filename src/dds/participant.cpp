@@ -230,6 +230,7 @@ nlohmann::json apply_security(fdds::DomainParticipantQos& qos, const config::Dds
     throw std::runtime_error("dds.security is set but participant '" + name + "' has no security identity");
   security::Files f = security::files_of(cfg.security_dir, identity);
   f.passphrase_file = security::passphrase_file_from_environment();
+  if (const auto key = security::key_credential_from_environment(); !key.empty()) f.private_key = key;
   const security::Checked c = security::check_participant(f, std::time(nullptr), cfg.domain);
   for (const auto& w : c.warnings) runtime::log_warn("dds_security_warning", {{"identity", identity}, {"problem", w}});
   auto file = [](const std::filesystem::path& p) { return "file://" + std::filesystem::absolute(p).lexically_normal().string(); };

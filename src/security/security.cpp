@@ -435,6 +435,15 @@ fs::path passphrase_file_from_environment() {
   return {};
 }
 
+fs::path key_credential_from_environment() {
+  if (const char* d = std::getenv("CREDENTIALS_DIRECTORY"); d != nullptr && *d != '\0') {
+    const fs::path p = fs::path(d) / "fdpe-key";
+    std::error_code ec;
+    if (fs::exists(p, ec)) return p;
+  }
+  return {};
+}
+
 fs::path default_ca_dir(const fs::path& dir) {
   const fs::path d = dir.lexically_normal();
   const fs::path base = d.filename().empty() ? d.parent_path() : d;

@@ -27,7 +27,7 @@ for f in bin/fdpe-agent bin/fdpe-datagen bin/fdpe-sim bin/fdpe-swarm bin/fdpe-mo
   [ -e "$P/$f" ] || fail "missing $P/$f"
 done
 U="$P/lib/systemd/system"
-grep -qxF "ExecStart=\"$P/bin/fdpe-agent\" --config \${FDPE_CONFIG} --id %i --state-dir /var/lib/fdpe/agent-%i --out /var/lib/fdpe/results" \
+grep -qxF "ExecStart=\"$P/bin/fdpe-agent\" --config \${FDPE_CONFIG} --id %i --state-dir /var/lib/fdpe/agent-%i --out /var/lib/fdpe/agent-%i/results" \
   "$U/fdpe-agent@.service" || fail "fdpe-agent@.service does not run $P/bin/fdpe-agent"
 grep -qxF "Environment=\"FDPE_CONFIG=$P/etc/fdpe/swarm.yaml\"" "$U/fdpe-agent@.service" || fail "fdpe-agent@.service does not read $P/etc/fdpe/swarm.yaml"
 

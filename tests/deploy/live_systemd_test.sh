@@ -8,8 +8,9 @@
 #            0-2 on host 1, agents 3-4 on host 2. The results are collected from both.
 # Then agent 1's main PID is SIGKILLed (systemd restarts it: NRestarts >= 1) and, once it is
 # back, agent 3 is SIGSTOPped (only the watchdog can notice: it kills it, systemd restarts it).
-# Every agent must end with exit 0 and `fdpe-swarm check` must find the results bit-identical to
-# fdpe-sim. Everything the test makes (containers, namespaces, folders) is removed when it ends,
+# Both run under DDS-Security, each unit with its own key (LoadCredential=) and its own user
+# (DynamicUser=): as agent 3's user, agent 4's key and state cannot be read. Every agent must end
+# with exit 0 and `fdpe-swarm check` must find the results bit-identical to fdpe-sim. Everything the test makes (containers, namespaces, folders) is removed when it ends,
 # also on failure or a signal.
 # Usage: live_systemd_test.sh BUILD_DIR SOURCE_DIR [HOSTS]          (root; `make test-live`)
 set -euo pipefail
@@ -79,13 +80,21 @@ cat >> "$R/etc/fdpe/swarm.yaml" << 'EOF'
   rejoin_timeout_s: 40
   liveliness_lease_s: 3
 EOF
-# Two hosts talk over their eth0: the profile with UDP on every interface.
-[ "$HOSTS" = 2 ] && printf '  participant_profile: fdpe_participant_lan\n  security: off\n' >> "$R/etc/fdpe/swarm.yaml"
+# DDS-Security: certificates from an offline CA that stays outside the rootfs; each unit gets its
+# key as a credential (fdpe-swarm systemd writes LoadCredential=).
+echo "  security: /etc/fdpe/security" >> "$R/etc/fdpe/swarm.yaml"
+# Two hosts talk over their eth0: the profile with UDP on every interface, unicast discovery.
+[ "$HOSTS" = 2 ] && printf '  participant_profile: fdpe_participant_lan\n  peers: [10.77.0.1, 10.77.0.2]\n' >> "$R/etc/fdpe/swarm.yaml"
+"$BUILD/services/swarm/fdpe-swarm" certs "$R/etc/fdpe/swarm.yaml" "$R/etc/fdpe/security" --ca "$T/ca" > /dev/null ||
+  fail "fdpe-swarm certs"
+[ -z "$(find "$R" -xdev -name '*ca.key.pem')" ] || fail "a CA key is inside the rootfs"
 grep -q "^  agents: 5$" "$R/etc/fdpe/swarm.yaml" && grep -q "^  domain: $DOMAIN$" "$R/etc/fdpe/swarm.yaml" ||
   fail "config/small.yaml changed shape: cannot edit agents/domain"
 "$BUILD/services/swarm/fdpe-swarm" systemd "$R/etc/fdpe/swarm.yaml" "$R/etc/systemd/system" \
   --config-path /etc/fdpe/swarm.yaml > /dev/null || fail "fdpe-swarm systemd"
 grep -q "^WatchdogSec=3$" "$R/etc/systemd/system/fdpe-agent@.service.d/50-fdpe-swarm.conf" || fail "unexpected WatchdogSec"
+grep -qxF "LoadCredential=fdpe-key:/etc/fdpe/security/agent-%i/key.pem" "$R/etc/systemd/system/fdpe-agent@.service.d/50-fdpe-swarm.conf" ||
+  fail "no LoadCredential of the agent's key in the drop-in"
 
 # ---- the hosts' network: loopback only (1 host), or a bridge in a namespace of its own (2) ------
 for h in $(seq "$HOSTS"); do
@@ -129,6 +138,9 @@ for h in $(seq "$HOSTS"); do
   done
   case "$booted" in running | degraded) ;; *) cat "$T/nspawn-$h.log" >&2; fail "host $h did not boot: '$booted'" ;; esac
   in_h "$h" id fdpe > /dev/null || fail "systemd-sysusers did not create the user fdpe on host $h (lib/sysusers.d/fdpe.conf)"
+  # The installed units and this swarm's drop-ins verify without a word on stderr.
+  v=$(in_h "$h" systemd-analyze verify --man=no fdpe-agent@1.service fdpe-datagen.service fdpe-swarm.target 2>&1 || true)
+  [ -z "$v" ] || fail "systemd-analyze verify on host $h: $v"
   log "host $h ($NAME-h$h) booted ($booted)"
 done
 log "$HOSTS host(s), DDS domain $DOMAIN"
@@ -160,6 +172,26 @@ else
   wait_for 300 "every agent READY on both hosts" all_active
   log "units started on both hosts: every agent READY after $((SECONDS - start_s)) s"
 fi
+
+# ---- isolation: two agents on one host cannot read each other's key or state ------------------
+# As agent 3's own (dynamic) user, in its own mount namespace: its credential and its state are
+# readable (so the probe works), agent 4's key, credential and state are not, and no CA key is on
+# the host.
+H34=$(host_of 3)
+PID3=$(prop 3 MainPID)
+UID3=$(in_h "$H34" stat -c %u "/proc/$PID3")
+UID4=$(in_h "$H34" stat -c %u "/proc/$(prop 4 MainPID)")
+[ "$UID3" != 0 ] && [ "$UID3" != "$UID4" ] || fail "agents 3 and 4 do not run as users of their own (uids $UID3, $UID4)"
+# In agent 3's own view: its mount namespace (where systemd shows it its state), its user.
+as3() { in_h "$H34" nsenter -t "$PID3" -m setpriv --reuid="$UID3" --regid="$UID3" --clear-groups "$@" > /dev/null 2>&1; }
+as3 cat /run/credentials/fdpe-agent@3.service/fdpe-key || fail "agent 3 cannot read its own key credential"
+as3 ls /var/lib/fdpe/agent-3/ || fail "agent 3 cannot read its own state"
+for f in /etc/fdpe/security/agent-4/key.pem /run/credentials/fdpe-agent@4.service/fdpe-key; do
+  if as3 cat "$f"; then fail "agent 3's user can read $f"; fi
+done
+if as3 ls /var/lib/fdpe/agent-4/ || as3 ls /var/lib/private/fdpe/agent-4/; then fail "agent 3's user can list agent 4's state"; fi
+[ -z "$(in_h "$H34" find / -xdev -name '*ca.key.pem' 2> /dev/null)" ] || fail "a CA key is on host $H34"
+log "isolation: agent 3 (uid $UID3) reads its own key and state, not agent 4's, and no CA key is on host $H34"
 
 # ---- kill -9 of agent 1's main PID ------------------------------------------------------------
 wait_for 120 "agent 1 in run 1 epoch 100" past 1 1 100
@@ -207,13 +239,15 @@ for k in 0 1 2 3 4; do
   [ "$(last_exit "$k")" = 0 ] || fail "fdpe-agent@$k: its last agent_end says exit code '$(last_exit "$k")'"
 done
 [ "$(in_h 1 systemctl show -p ActiveState --value fdpe-datagen)" = active ] || fail "fdpe-datagen (--serve) is not running any more"
+# Each agent wrote its own results folder; `fdpe-swarm check` gathers them into a report folder.
+in_h 1 mkdir -p /root/report/agents
 if [ "$HOSTS" = 2 ]; then  # the operator collects host 2's results files on host 1
   for k in 3 4; do
-    in_h 2 cat "/var/lib/fdpe/results/agents/agent-$k.json" > "$T/agent-$k.json" || fail "no results of agent $k on host 2"
-    in_h 1 sh -c "cat > /var/lib/fdpe/results/agents/agent-$k.json" < "$T/agent-$k.json"
+    in_h 2 cat "/var/lib/fdpe/agent-$k/results/agents/agent-$k.json" > "$T/agent-$k.json" || fail "no results of agent $k on host 2"
+    in_h 1 sh -c "cat > /root/report/agents/agent-$k.json" < "$T/agent-$k.json"
   done
 fi
-in_h 1 /usr/bin/fdpe-swarm check /etc/fdpe/swarm.yaml /var/lib/fdpe/results > "$T/check.txt" 2>&1 ||
+in_h 1 sh -c 'exec /usr/bin/fdpe-swarm check /etc/fdpe/swarm.yaml /root/report /var/lib/fdpe/agent-*/results' > "$T/check.txt" 2>&1 ||
   { cat "$T/check.txt"; fail "fdpe-swarm check"; }
 cat "$T/check.txt"
 [ "$(grep -cE '^  (fast_diffusion|gtd2|alg2) .* yes$' "$T/check.txt")" = 3 ] || fail "not bit-identical for all three runs"

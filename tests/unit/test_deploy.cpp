@@ -214,6 +214,29 @@ TEST(DeployCompose, OneServicePerAgentAndTheDataGeneratorWithBoundedRestartsAndA
   EXPECT_EQ(doc["networks"]["fdpe"]["driver"].as<std::string>(), "bridge");
 }
 
+// Under DDS-Security each unit gets its own key as a credential, from the folder as the units
+// see it (a folder relative to the YAML moves with --config-path); without it, no credential.
+// Shared memory cannot serve units that each run as a user of their own.
+TEST(DeploySystemd, UnderSecurityEachUnitLoadsItsOwnKeyAsACredential) {
+  auto cfg = config::load_config((kSource / "config/swarm-demo.yaml").string());
+  auto agent_of = [](const std::map<std::string, std::string>& f) { return f.at("fdpe-agent@.service.d/50-fdpe-swarm.conf"); };
+  auto datagen_of = [](const std::map<std::string, std::string>& f) { return f.at("fdpe-datagen.service.d/50-fdpe-swarm.conf"); };
+  EXPECT_EQ(agent_of(deploy::systemd_units(cfg, "/etc/fdpe/swarm.yaml")).find("LoadCredential"), std::string::npos);
+  cfg.dds.security = config::DdsConfig::Security::kOn;
+  cfg.dds.security_dir = "/etc/fdpe/security";
+  auto files = deploy::systemd_units(cfg, "/etc/fdpe/swarm.yaml");
+  EXPECT_NE(agent_of(files).find("\nLoadCredential=fdpe-key:/etc/fdpe/security/agent-%i/key.pem\n"), std::string::npos)
+      << agent_of(files);
+  EXPECT_NE(datagen_of(files).find("\nLoadCredential=fdpe-key:/etc/fdpe/security/datagen/key.pem\n"), std::string::npos)
+      << datagen_of(files);
+  cfg.dds.security_dir = (std::filesystem::absolute(cfg.source).parent_path() / "certs").string();
+  files = deploy::systemd_units(cfg, "/srv/robot/swarm.yaml");
+  EXPECT_NE(agent_of(files).find("LoadCredential=fdpe-key:/srv/robot/certs/agent-%i/key.pem"), std::string::npos)
+      << agent_of(files);
+  cfg.dds.participant_profile = "fdpe_participant_shm";
+  EXPECT_THROW(deploy::systemd_units(cfg, "/etc/fdpe/swarm.yaml"), config::ConfigError);
+}
+
 TEST(DeployCompose, ALoopbackOrSharedMemoryProfileIsRefusedWithTheFieldNamed) {
   auto cfg = config::load_config((kSource / "config/swarm-demo.yaml").string());
   deploy::ComposeOptions o;

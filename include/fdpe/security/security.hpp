@@ -48,6 +48,10 @@ struct Files {
 /// Where a participant finds its key's passphrase: $FDPE_KEY_PASSPHRASE_FILE when set, else
 /// $CREDENTIALS_DIRECTORY/fdpe-key-passphrase when it exists (systemd LoadCredential=), else "".
 std::filesystem::path passphrase_file_from_environment();
+/// The participant's private key handed over by systemd (LoadCredential=fdpe-key:PATH, which
+/// `fdpe-swarm systemd` writes under security): $CREDENTIALS_DIRECTORY/fdpe-key when it exists,
+/// else "" (the key of the identity folder is used).
+std::filesystem::path key_credential_from_environment();
 /// The files of `identity` under `dir` (paths only; nothing is read).
 Files files_of(const std::filesystem::path& dir, const std::string& identity);
 
