@@ -16,6 +16,82 @@
 #include "fdpe/security/security.hpp"
 #include "swarm_app.hpp"
 
+namespace {
+
+namespace fs = std::filesystem;
+
+/// `fdpe-swarm certs`: issue, renew or revoke (docs/security.md).
+int run_certs(const std::string& config_path, const std::string& dir, const std::string& ca, const std::string& not_before,
+              const std::string& passphrase_file, fdpe::security::GenerateOptions ct) {
+  using namespace fdpe;
+  const auto cfg = config::load_config(config_path);
+  if (!not_before.empty()) {
+    std::tm tm{};
+    const char* end = strptime(not_before.c_str(), "%Y-%m-%dT%H:%M:%SZ", &tm);
+    if (end == nullptr || *end != '\0')
+      throw config::ConfigError("--not-before: '" + not_before + "' is not a UTC time YYYY-MM-DDTHH:MM:SSZ");
+    ct.not_before = timegm(&tm);
+  }
+  ct.ca_dir = ca;
+  if (!passphrase_file.empty()) {
+    std::ifstream pf(passphrase_file);
+    if (!pf || !std::getline(pf, ct.passphrase)) throw config::ConfigError("--passphrase-file: cannot read " + passphrase_file);
+    if (!ct.passphrase.empty() && ct.passphrase.back() == '\r') ct.passphrase.pop_back();
+    if (ct.passphrase.size() < 8)
+      throw config::ConfigError("--passphrase-file: the passphrase in " + passphrase_file + " has fewer than 8 characters");
+  }
+  const auto rep = security::generate(cfg, dir, ct);
+  if (!rep.revoked.empty())
+    std::printf("revoked %s\n", CLI::detail::join(rep.revoked, ",").c_str());
+  else if (!ct.renew_crl)
+    std::printf("%s %s: %zu files (%s), identities: %s\n", rep.created_cas ? "created" : "updated", dir.c_str(),
+                rep.written.size(), rep.created_cas ? "new CAs" : "its CAs reused",
+                ct.only.empty() ? "all" : CLI::detail::join(ct.only, ",").c_str());
+  if (rep.crl_next_update != 0)
+    std::printf("%s/identity_crl.pem expires %s: copy it to every robot's folder and restart them; renew it before "
+                "then with --renew-crl\n",
+                dir.c_str(), security::format_utc(rep.crl_next_update).c_str());
+  std::printf("deploy %s (no CA key inside); keep the offline CA folder %s off the robots\n", dir.c_str(),
+              rep.ca_dir.c_str());
+  return runtime::kExitOk;
+}
+
+/// `fdpe-swarm compose`: the compose file, and under security each container's key copy.
+int run_compose(const std::string& config_path, const std::string& output, const std::string& command_line,
+                fdpe::deploy::ComposeOptions cp) {
+  using namespace fdpe;
+  const auto cfg = config::load_config(config_path);
+  const fs::path base = output.empty() ? fs::current_path() : fs::absolute(output).parent_path();
+  // Paths relative to the compose file; compose reads a bare name as a named volume.
+  auto relative = [&](const fs::path& p) {
+    std::string r = fs::absolute(p).lexically_normal().lexically_relative(base.lexically_normal()).string();
+    return r.rfind("../", 0) == 0 ? r : "./" + r;
+  };
+  cp.config_mount = relative(config_path);
+  cp.command_line = command_line;
+  // Under security: the public files from the security folder, and each container's key as a
+  // copy that the image's user alone can read, beside the compose file.
+  const bool secure = cfg.dds.security == config::DdsConfig::Security::kOn;
+  if (secure && output.empty())
+    throw config::ConfigError("compose: with dds.security on, give -o FILE: each container's key is copied beside it");
+  if (secure) {
+    cp.security_mount = relative(cfg.dds.security_dir);
+    cp.secrets_mount = "./fdpe-secrets";
+  }
+  const std::string text = deploy::compose_file(cfg, cp);
+  if (secure) deploy::write_container_keys(cfg, base / "fdpe-secrets", deploy::kContainerUid);
+  if (output.empty()) {
+    std::cout << text;
+    return runtime::kExitOk;
+  }
+  std::ofstream o(output);
+  o << text;
+  if (!o.flush()) throw std::runtime_error("cannot write " + output);
+  return runtime::kExitOk;
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   using namespace fdpe;
   CLI::App cli{"fdpe-swarm: run an FDPE swarm of real processes on this host, check a swarm's results, or write\n"
@@ -79,6 +155,8 @@ int main(int argc, char** argv) {
   compose->add_option("-o,--output", cp_output, "compose file to write (default: stdout)");
   compose->add_option("--image", cp.image, "image of every service (default fdpe:latest)");
   compose->add_option("--build-context", cp.build_context, "add a build section with this context (relative to the compose file)");
+  compose->add_option("--subnet", cp.subnet, "with dds.security: the bridge's /24, datagen at .2, agent k at .(10+k) "
+                                             "(default 10.211.0.0/24)");
   compose->add_option("--max-restarts", cp.max_restarts, "restart: on-failure:N, 1..1000 (default 5; Docker reads 0 as no limit)")
       ->check(CLI::Range(1, 1000));
 
@@ -128,56 +206,11 @@ int main(int argc, char** argv) {
       }
       return runtime::kExitOk;
     }
-    if (*certs) {
-      const auto cfg = config::load_config(ct_config);
-      if (!ct_start.empty()) {
-        std::tm tm{};
-        const char* end = strptime(ct_start.c_str(), "%Y-%m-%dT%H:%M:%SZ", &tm);
-        if (end == nullptr || *end != '\0')
-          throw config::ConfigError("--not-before: '" + ct_start + "' is not a UTC time YYYY-MM-DDTHH:MM:SSZ");
-        ct.not_before = timegm(&tm);
-      }
-      ct.ca_dir = ct_ca;
-      if (!ct_passphrase.empty()) {
-        std::ifstream pf(ct_passphrase);
-        if (!pf || !std::getline(pf, ct.passphrase))
-          throw config::ConfigError("--passphrase-file: cannot read " + ct_passphrase);
-        if (!ct.passphrase.empty() && ct.passphrase.back() == '\r') ct.passphrase.pop_back();
-        if (ct.passphrase.size() < 8)
-          throw config::ConfigError("--passphrase-file: the passphrase in " + ct_passphrase + " has fewer than 8 characters");
-      }
-      const auto rep = security::generate(cfg, ct_dir, ct);
-      if (!rep.revoked.empty())
-        std::printf("revoked %s\n", CLI::detail::join(rep.revoked, ",").c_str());
-      else if (!ct.renew_crl)
-        std::printf("%s %s: %zu files (%s), identities: %s\n", rep.created_cas ? "created" : "updated", ct_dir.c_str(),
-                    rep.written.size(), rep.created_cas ? "new CAs" : "its CAs reused",
-                    ct.only.empty() ? "all" : CLI::detail::join(ct.only, ",").c_str());
-      if (rep.crl_next_update != 0)
-        std::printf("%s/identity_crl.pem expires %s: copy it to every robot's folder and restart them; renew it before "
-                    "then with --renew-crl\n",
-                    ct_dir.c_str(), security::format_utc(rep.crl_next_update).c_str());
-      std::printf("deploy %s (no CA key inside); keep the offline CA folder %s off the robots\n", ct_dir.c_str(),
-                  rep.ca_dir.c_str());
-      return runtime::kExitOk;
-    }
+    if (*certs) return run_certs(ct_config, ct_dir, ct_ca, ct_start, ct_passphrase, ct);
     if (*compose) {
-      const auto cfg = config::load_config(cp_config);
-      const fs::path base = cp_output.empty() ? fs::current_path() : fs::absolute(cp_output).parent_path();
-      std::string mount = fs::absolute(cp_config).lexically_normal().lexically_relative(base.lexically_normal()).string();
-      if (mount.rfind("../", 0) != 0) mount = "./" + mount;  // compose: a bare name would be a named volume
-      cp.config_mount = mount;
-      cp.command_line = "fdpe-swarm";
-      for (int i = 1; i < argc; ++i) cp.command_line += std::string(" ") + argv[i];
-      const std::string text = deploy::compose_file(cfg, cp);
-      if (cp_output.empty()) {
-        std::cout << text;
-        return runtime::kExitOk;
-      }
-      std::ofstream o(cp_output);
-      o << text;
-      if (!o.flush()) throw std::runtime_error("cannot write " + cp_output);
-      return runtime::kExitOk;
+      std::string command_line = "fdpe-swarm";
+      for (int i = 1; i < argc; ++i) command_line += std::string(" ") + argv[i];
+      return run_compose(cp_config, cp_output, command_line, cp);
     }
   } catch (const config::ConfigError& e) {
     std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());

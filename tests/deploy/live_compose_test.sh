@@ -6,9 +6,15 @@
 # its host PID (`docker kill` would count as a manual stop, which the restart policy ignores);
 # the engine restarts it (RestartCount >= 1) and it resumes from its checkpoint in the volume.
 # Then agent 4 is SIGSTOPped until its healthcheck reports it unhealthy, and continued.
+# The swarm runs under DDS-Security (certificates from an offline CA outside anything mounted):
+# inside agent-3's container its own key is readable, and agent-4's key and state and the CA
+# keys are not there. An outsider container on the same bridge, with no credentials (the same
+# YAML with security off, another seed, every address as its peers), serves forged trajectories
+# and reads statuses: it reads nothing and changes nothing.
 # Every agent container must exit 0, the data generator must be healthy, and `fdpe-swarm check`
-# (run in the image, on the volume) must find the results bit-identical to fdpe-sim. The test
-# removes what it made: the compose project and its volume, and the engine it started.
+# (run in the image, on every agent's volume) must find the results bit-identical to fdpe-sim.
+# The test removes what it made: the compose project and its volumes, the outsider, and the
+# engine it started.
 # Usage: live_compose_test.sh BUILD_DIR SOURCE_DIR          (root; `make test-live`)
 set -euo pipefail
 BUILD=$(cd "$1" && pwd)
@@ -39,6 +45,7 @@ fail() {
 }
 cleanup() {
   set +e
+  "$DOCKER" rm -f "$PROJECT-outsider" > /dev/null 2>&1
   [ "$UP" = 1 ] && compose down -v --timeout 30 > "$T/down.log" 2>&1
   [ "$STARTED_ENGINE" = 1 ] && bash "$SRC/scripts/live/dockerd.sh" stop "$ENGINE_DIR" > /dev/null
   rm -rf "$T"
@@ -75,8 +82,17 @@ cat >> "$T/swarm.yaml" << 'EOF'
 EOF
 grep -q "^  domain: $DOMAIN$" "$T/swarm.yaml" && grep -q "^  epochs: 1500$" "$T/swarm.yaml" ||
   fail "docker/swarm-5.yaml changed shape: cannot edit domain/epochs"
+# The outsider's YAML: no credentials, another seed (forged trajectories would change the bits),
+# and every address of the swarm as its peers so that its announcements reach the agents.
+sed -e "s/^  seed: .*/  seed: 777/" "$T/swarm.yaml" > "$T/outsider.yaml"
+echo "  peers: [10.211.0.2, 10.211.0.10, 10.211.0.11, 10.211.0.12, 10.211.0.13, 10.211.0.14]" >> "$T/outsider.yaml"
+grep -q "^  security: off" "$T/swarm.yaml" && grep -q "^  seed: 777" "$T/outsider.yaml" ||
+  fail "docker/swarm-5.yaml changed shape: cannot edit security/seed"
+sed -i "s|^  security: off.*|  security: ./security|" "$T/swarm.yaml"
+"$BUILD/services/swarm/fdpe-swarm" certs "$T/swarm.yaml" "$T/security" --ca "$T/offline-ca" > /dev/null || fail "fdpe-swarm certs"
 "$BUILD/services/swarm/fdpe-swarm" compose "$T/swarm.yaml" -o "$T/compose.yaml" --image "$IMAGE" ||
   fail "fdpe-swarm compose"
+grep -q "agent-4" <(grep -A12 '^  agent-3:' "$T/compose.yaml" | grep -v "^  agent-4:") && fail "agent-3's service mentions agent-4"
 compose config -q || fail "docker-compose config refused the generated file"
 
 cid() { compose ps -q "$1"; }
@@ -96,6 +112,35 @@ s=$SECONDS
 UP=1
 compose up -d > "$T/up.log" 2>&1 || { cat "$T/up.log"; fail "docker-compose up"; }
 log "docker-compose up: 6 containers in $((SECONDS - s)) s"
+# The outsider, on the same bridge: a generator of forged trajectories, and a status reader.
+"$DOCKER" run -d --name "$PROJECT-outsider" --network "${PROJECT}_fdpe" -v "$T/outsider.yaml:/etc/fdpe/swarm.yaml:ro" \
+  "$IMAGE" fdpe-datagen --config /etc/fdpe/swarm.yaml --serve --out /tmp/outsider > /dev/null || fail "cannot start the outsider"
+wait_for 180 "agent 3 to log 10 epochs" at_least_epochs agent-3 10
+# Isolation, inside agent-3's container.
+in3() { "$DOCKER" exec "$(cid agent-3)" sh -c "$1" > /dev/null 2>&1; }
+in3 "cat /run/secrets/fdpe-key" || fail "agent-3 cannot read its own key"
+in3 "ls /var/lib/fdpe/agent-3" || fail "agent-3 cannot read its own state"
+for f in /etc/fdpe/security/agent-4/key.pem /run/secrets/agent-4-key /etc/fdpe/security/agent-4/cert.pem; do
+  if in3 "cat $f"; then fail "agent-3's container can read $f"; fi
+done
+if in3 "ls /var/lib/fdpe/agent-4"; then fail "agent-3's container holds agent-4's state"; fi
+[ -z "$("$DOCKER" exec "$(cid agent-3)" sh -c "find / -name '*.key.pem' -not -path '/proc/*' 2> /dev/null")" ] ||
+  fail "a key file is inside agent-3's container"
+log "isolation: agent-3 reads its own key and state; agent-4's key and state and the CA keys are not in its container"
+# The control: from the same place on the bridge, with the monitor's credentials (as root: its
+# key is root's), statuses are read. So the outsider below reaches the swarm, and is refused.
+sed -e "s/^  seed: 777/  seed: $(sed -n 's/^  seed: \([0-9]*\).*/\1/p' "$T/swarm.yaml")/" -e "s|^  security: off.*|  security: ./security|" \
+  "$T/outsider.yaml" > "$T/control.yaml"
+"$DOCKER" run --rm --user 0 --network "${PROJECT}_fdpe" -v "$T/control.yaml:/etc/fdpe/swarm.yaml:ro" \
+  -v "$T/security:/etc/fdpe/security:ro" "$IMAGE" \
+  fdpe-monitor --dds /etc/fdpe/swarm.yaml --once --wait 20 --json > "$T/control-read.json" 2> "$T/control-read.err" ||
+  { cat "$T/control-read.err"; fail "the control monitor failed"; }
+[ "$(grep -c '"state": "unknown"' "$T/control-read.json")" = 0 ] || { cat "$T/control-read.json"; fail "the control read no status"; }
+"$DOCKER" run --rm --network "${PROJECT}_fdpe" -v "$T/outsider.yaml:/etc/fdpe/swarm.yaml:ro" "$IMAGE" \
+  fdpe-monitor --dds /etc/fdpe/swarm.yaml --once --wait 10 --json > "$T/outsider-read.json" 2> "$T/outsider-read.err" ||
+  { cat "$T/outsider-read.err"; fail "the outsider's monitor failed"; }
+[ "$(grep -c '"state": "unknown"' "$T/outsider-read.json")" = 5 ] || { cat "$T/outsider-read.json"; fail "the outsider read a status"; }
+log "from the same bridge, the monitor's credentials read every status, and the outsider's none"
 wait_for 180 "agent 2 to log 300 epochs" at_least_epochs agent-2 300
 PID=$(state agent-2 '{{.State.Pid}}')
 log "SIGKILL agent-2's main process (host PID $PID) after $(epochs_logged agent-2) epoch lines"
@@ -125,9 +170,14 @@ done
 wait_for 60 "fdpe-datagen to be healthy (its health file fresh)" healthy datagen
 log "every agent exited 0 after $((SECONDS - s)) s; datagen healthy"
 
-# ---- the bits, checked in the image on the volume ---------------------------------------------
-"$DOCKER" run --rm --network none -v "${PROJECT}_fdpe-state:/var/lib/fdpe" -v "$T/swarm.yaml:/etc/fdpe/swarm.yaml:ro" \
-  "$IMAGE" fdpe-swarm check /etc/fdpe/swarm.yaml /var/lib/fdpe/results > "$T/check.txt" 2>&1 ||
+"$DOCKER" logs "$PROJECT-outsider" 2>&1 | grep -q '"event":"dds_security_off"' || fail "the outsider did not run (no dds_security_off line)"
+"$DOCKER" rm -f "$PROJECT-outsider" > /dev/null
+
+# ---- the bits, checked in the image on every agent's volume -----------------------------------
+vols=()
+for k in 0 1 2 3 4; do vols+=(-v "${PROJECT}_fdpe-agent-$k:/gather/$k:ro"); done
+"$DOCKER" run --rm --network none "${vols[@]}" -v "$T/swarm.yaml:/etc/fdpe/swarm.yaml:ro" "$IMAGE" \
+  sh -c 'mkdir -p /tmp/report && exec fdpe-swarm check /etc/fdpe/swarm.yaml /tmp/report /gather/*/results' > "$T/check.txt" 2>&1 ||
   { cat "$T/check.txt"; fail "fdpe-swarm check"; }
 cat "$T/check.txt"
 grep -qE '^  fast_diffusion .* yes$' "$T/check.txt" || fail "not bit-identical to fdpe-sim"

@@ -201,7 +201,10 @@ TEST(DeployCompose, OneServicePerAgentAndTheDataGeneratorWithBoundedRestartsAndA
     EXPECT_EQ(base["healthcheck"]["test"][1].as<std::string>(),
               std::string("test $$(( $$(date +%s) - $$(stat -c %Y ") + deploy::kContainerHealthFile + ") )) -lt 30");
     EXPECT_EQ(base["environment"]["FDPE_HEALTH_FILE"].as<std::string>(), deploy::kContainerHealthFile);
-    EXPECT_EQ(base["volumes"][1].as<std::string>(), "./swarm-5.yaml:/etc/fdpe/swarm.yaml:ro");
+    // A state volume of its own, mounted into this agent alone, and the config.
+    EXPECT_EQ(s["volumes"][0].as<std::string>(), "fdpe-agent-" + std::to_string(k) + ":/var/lib/fdpe");
+    EXPECT_EQ(s["volumes"][1].as<std::string>(), "./swarm-5.yaml:/etc/fdpe/swarm.yaml:ro");
+    EXPECT_TRUE(doc["volumes"]["fdpe-agent-" + std::to_string(k)]);
     std::vector<std::string> cmd;
     for (const auto& c : s["command"]) cmd.push_back(c.as<std::string>());
     ASSERT_GE(cmd.size(), 5u);
@@ -235,6 +238,40 @@ TEST(DeploySystemd, UnderSecurityEachUnitLoadsItsOwnKeyAsACredential) {
       << agent_of(files);
   cfg.dds.participant_profile = "fdpe_participant_shm";
   EXPECT_THROW(deploy::systemd_units(cfg, "/etc/fdpe/swarm.yaml"), config::ConfigError);
+}
+
+// Under DDS-Security a compose file gives each container only the public files and its own
+// identity, its key as a secret, a fixed address and every address as its peers; each service
+// has a volume of its own.
+TEST(DeployCompose, UnderSecurityEachContainerGetsOnlyItsOwnIdentity) {
+  auto cfg = config::load_config((kSource / "docker/swarm-5.yaml").string());
+  cfg.dds.security = config::DdsConfig::Security::kOn;
+  cfg.dds.security_dir = (kSource / "docker" / "security").string();
+  deploy::ComposeOptions o;
+  o.config_mount = "./swarm-5.yaml";
+  EXPECT_THROW(deploy::compose_file(cfg, o), config::ConfigError);  // nowhere for the keys
+  o.security_mount = "./security";
+  o.secrets_mount = "./fdpe-secrets";
+  const std::string text = deploy::compose_file(cfg, o);
+  const YAML::Node doc = YAML::Load(text);
+  const YAML::Node a3 = doc["services"]["agent-3"];
+  std::string mounts;
+  for (const auto& v : a3["volumes"]) mounts += v.as<std::string>() + "\n";
+  EXPECT_NE(mounts.find("fdpe-agent-3:/var/lib/fdpe\n"), std::string::npos) << mounts;
+  EXPECT_NE(mounts.find("./security/agent-3/cert.pem:/etc/fdpe/security/agent-3/cert.pem:ro\n"), std::string::npos) << mounts;
+  EXPECT_NE(mounts.find("./security/governance.p7s:/etc/fdpe/security/governance.p7s:ro\n"), std::string::npos) << mounts;
+  EXPECT_EQ(mounts.find("agent-4"), std::string::npos) << mounts;
+  EXPECT_EQ(mounts.find("key"), std::string::npos) << mounts;
+  EXPECT_EQ(a3["secrets"][0]["source"].as<std::string>(), "agent-3-key");
+  EXPECT_EQ(a3["secrets"][0]["target"].as<std::string>(), "fdpe-key");
+  EXPECT_EQ(a3["networks"]["fdpe"]["ipv4_address"].as<std::string>(), "10.211.0.13");
+  EXPECT_NE(text.find("--peers, \"10.211.0.2,10.211.0.10,10.211.0.11,10.211.0.12,10.211.0.13,10.211.0.14\""), std::string::npos);
+  EXPECT_EQ(doc["secrets"]["agent-3-key"]["file"].as<std::string>(), "./fdpe-secrets/agent-3.key.pem");
+  EXPECT_EQ(doc["x-fdpe"]["environment"]["CREDENTIALS_DIRECTORY"].as<std::string>(), "/run/secrets");
+  EXPECT_FALSE(doc["volumes"]["fdpe-state"]);
+  EXPECT_TRUE(doc["volumes"]["fdpe-agent-4"]);
+  o.subnet = "10.211.0.0/16";
+  EXPECT_THROW(deploy::compose_file(cfg, o), config::ConfigError);
 }
 
 TEST(DeployCompose, ALoopbackOrSharedMemoryProfileIsRefusedWithTheFieldNamed) {

@@ -2,6 +2,7 @@
 // Deployment files generated from a swarm's YAML (docs/deployment.md): the systemd target and
 // drop-ins of a one-host lab swarm, and a docker-compose file. Pure text from config::Config;
 // fdpe-swarm writes them (`fdpe-swarm systemd`, `fdpe-swarm compose`).
+#include <filesystem>
 #include <map>
 #include <string>
 #include <vector>
@@ -56,13 +57,27 @@ struct ComposeOptions {
   std::string dockerfile = "docker/Dockerfile";  ///< relative to build_context
   std::string command_line;   ///< how it was generated, for the header
   int max_restarts = 5;       ///< restart: on-failure:N
+  /// Under dds.security, relative to the compose file: the security folder (each container
+  /// gets the public files and its own identity's, file by file) and the key copies of
+  /// write_container_keys() (each container gets its own as the secret fdpe-key).
+  std::string security_mount, secrets_mount;
+  std::string subnet = "10.211.0.0/24";  ///< under security: datagen .2, agent k .(10+k)
 };
+/// The image's user (docker/Dockerfile: fdpe, uid 10001).
+inline constexpr unsigned kContainerUid = 10001;
+/// Copies each identity's key (datagen, agent-<k>) of cfg's security folder to
+/// <dir>/<identity>.key.pem, owned by `uid`, mode 0400: compose binds file secrets with the
+/// host's owner and mode, so the container's user alone can read its own. Throws
+/// config::ConfigError naming the file (not root: cannot chown).
+void write_container_keys(const config::Config& cfg, const std::filesystem::path& dir, unsigned uid);
 
 /// `fdpe-swarm compose`: one service per agent and one for the data generator on a bridge
-/// network, the state and results in one volume, restart on-failure:N, a healthcheck on each
+/// network, each with a state and results volume of its own, restart on-failure:N, a healthcheck on each
 /// process's health file (fresh while its thread makes progress), stop on SIGTERM with a grace
 /// period above the end barrier's wait. Throws config::ConfigError when the DDS profile cannot
-/// reach other containers (loopback or shared memory).
+/// reach other containers (loopback or shared memory). Under dds.security each container gets
+/// only the CA certificates, the governance, the CRL when present and its own identity, its key
+/// as a secret, a fixed address, and `--peers` with every address.
 std::string compose_file(const config::Config& cfg, const ComposeOptions& o);
 
 /// In a container: where the YAML is mounted, the state volume, the health file.
