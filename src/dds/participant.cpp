@@ -5,6 +5,7 @@
 #include <fastdds/dds/topic/TypeSupport.hpp>
 #include <fastdds/rtps/builtin/data/WriterProxyData.h>
 #include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
+#include <fastdds/rtps/transport/shared_mem/SharedMemTransportDescriptor.h>
 #include <fastrtps/utils/IPLocator.h>
 
 #include <algorithm>
@@ -166,14 +167,15 @@ std::optional<RemoteWriter> DiscoveryListener::find(const fdds::InstanceHandle_t
 
 namespace {
 
-/// Whether every transport of `qos` is UDPv4 limited to 127.0.0.1: the built-in QoS on
-/// dds.interfaces: loopback, or an XML profile such as fdpe_participant. Nothing else keeps the
-/// traffic on the host (the builtin transports, shared memory aside, listen everywhere).
+/// Whether every transport of `qos` stays on the host: UDPv4 limited to 127.0.0.1 or shared
+/// memory (the built-in QoS on dds.interfaces: loopback; the profiles fdpe_participant and
+/// fdpe_participant_shm). The builtin transports listen on every interface.
 bool loopback_only(const fdds::DomainParticipantQos& qos) {
   bool loopback = !qos.transport().use_builtin_transports && !qos.transport().user_transports.empty();
   for (const auto& t : qos.transport().user_transports) {
     auto udp = std::dynamic_pointer_cast<eprosima::fastdds::rtps::UDPv4TransportDescriptor>(t);
-    loopback = loopback && udp && udp->interfaceWhiteList.size() == 1 && udp->interfaceWhiteList[0] == "127.0.0.1";
+    const bool shm = std::dynamic_pointer_cast<eprosima::fastdds::rtps::SharedMemTransportDescriptor>(t) != nullptr;
+    loopback = loopback && (shm || (udp && udp->interfaceWhiteList.size() == 1 && udp->interfaceWhiteList[0] == "127.0.0.1"));
   }
   return loopback;
 }

@@ -193,6 +193,34 @@ TEST(DdsProfiles, BuiltInWithoutXml) {
   EXPECT_EQ(p.qos_source(), "built-in");
 }
 
+// The security decision (docs/security.md): the one-host profiles (loopback UDP, shared memory)
+// need none; a profile on every interface, or a remote peer, is refused before the participant
+// exists unless dds.security is decided; off runs.
+TEST(DdsProfiles, OnlyTrafficThatCanLeaveTheHostNeedsASecurityDecision) {
+  using S = fdpe::config::DdsConfig::Security;
+  for (const std::string profile : {"fdpe_participant", "fdpe_participant_shm"}) {
+    auto cfg = test_config();
+    cfg.participant_profile = profile;
+    EXPECT_NO_THROW(fdpe::dds::check_security_decision(cfg)) << profile;
+    EXPECT_NO_THROW(fdpe::dds::Participant(cfg, "one-host")) << profile;
+  }
+  auto lan = test_config();
+  lan.participant_profile = "fdpe_participant_lan";
+  try {
+    fdpe::dds::Participant p(lan, "lan");
+    FAIL() << "a LAN participant without a security decision";
+  } catch (const fdpe::dds::SecurityDecisionError& e) {
+    EXPECT_NE(std::string(e.what()).find("participant profile fdpe_participant_lan is not limited to 127.0.0.1"),
+              std::string::npos) << e.what();
+  }
+  auto peer = test_config();
+  peer.peers = {"127.0.0.1", "10.9.9.9"};
+  EXPECT_THROW(fdpe::dds::check_security_decision(peer), fdpe::dds::SecurityDecisionError);
+  EXPECT_THROW(fdpe::dds::check_security_decision(test_config(), "fdpe-swarm up --hosts 2"), fdpe::dds::SecurityDecisionError);
+  lan.security = S::kOff;
+  EXPECT_NO_THROW(fdpe::dds::Participant(lan, "lan-off"));
+}
+
 TEST(DdsProfiles, LoadErrorsAreOneLineRuntimeErrors) {
   auto cfg = test_config();
   cfg.profiles_file = "/nonexistent/fdpe-profiles.xml";
