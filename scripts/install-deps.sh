@@ -22,6 +22,7 @@ PACKAGES=(
   libyaml-cpp-dev libspdlog-dev libfmt-dev
   libcli11-dev nlohmann-json3-dev
   libssl-dev
+  openssl bc  # openssl: the revocation test signs an expired CRL with `openssl ca`; bc: make secure-starts
   libhdf5-dev  # scenario.kind dataset: HDF5 logs (Minari layout)
   libsystemd-dev systemd
   libgtest-dev libgmock-dev googletest libbenchmark-dev
