@@ -129,7 +129,11 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
   void stop_keeper();
   /// Announces the combine writer and reader again (a QoS update with a new user_data: fresh
   /// DATA(w)/DATA(r) through endpoint discovery). See start().
+  /// Under DDS-Security, creates the readers anew instead (see the definition).
   void reannounce(int count, const char* waiting_for);
+  /// The combine reader and (lockstep) the vectors reader, in `subscriber`.
+  void create_readers();
+  void delete_readers();
   void destroy_entities();
   void drain();
   void on_event(const detail::ReaderEvent& ev);
@@ -190,6 +194,10 @@ void DdsNeighbourExchange::Impl::create_entities() {
   fdds::SubscriberQos sq = fdds::SUBSCRIBER_QOS_DEFAULT;
   for (int n : session.neighbours) sq.partition().push_back(partition_of(n).c_str());
   subscriber = detail::ensure_created(participant->create_subscriber(sq), "cannot create DDS subscriber");
+  create_readers();
+}
+
+void DdsNeighbourExchange::Impl::create_readers() {
   // A reader's history is one instance shared by all neighbours (the topics have no key): make
   // room for a replay batch of every neighbour at once (a restarted agent catching up) even if
   // the listener lags.
@@ -204,6 +212,7 @@ void DdsNeighbourExchange::Impl::create_entities() {
     }
     return q;
   };
+  fdds::Topic* topic = p.topic(Endpoint::kCombine);
   const fdds::DataReaderQos rq = widened(p.reader_qos(subscriber, Endpoint::kCombine));
   fdds::StatusMask mask = fdds::StatusMask::data_available();
   mask << fdds::StatusMask::subscription_matched() << fdds::StatusMask::liveliness_changed();
@@ -218,6 +227,15 @@ void DdsNeighbourExchange::Impl::create_entities() {
                                              detail::topic_name(Endpoint::kVectors) + " (profile " +
                                              detail::reader_profile(Endpoint::kVectors) + "): " +
                                              detail::refusal_reason(p));
+}
+
+void DdsNeighbourExchange::Impl::delete_readers() {
+  for (fdds::DataReader** r : {&vectors_reader, &reader}) {
+    if (*r == nullptr) continue;
+    (*r)->set_listener(nullptr);
+    subscriber->delete_datareader(*r);
+    *r = nullptr;
+  }
 }
 
 void DdsNeighbourExchange::Impl::start_keeper(double period_s) {
@@ -240,16 +258,7 @@ void DdsNeighbourExchange::Impl::stop_keeper() {
 void DdsNeighbourExchange::Impl::destroy_entities() {
   on_stop.reset();
   stop_keeper();
-  if (vectors_reader != nullptr) {
-    vectors_reader->set_listener(nullptr);
-    subscriber->delete_datareader(vectors_reader);
-    vectors_reader = nullptr;
-  }
-  if (reader != nullptr) {
-    reader->set_listener(nullptr);
-    subscriber->delete_datareader(reader);
-    reader = nullptr;
-  }
+  if (subscriber != nullptr) delete_readers();
   if (subscriber != nullptr) {
     p.participant->delete_subscriber(subscriber);
     subscriber = nullptr;
@@ -484,26 +493,44 @@ DdsNeighbourExchange::~DdsNeighbourExchange() {
 const std::vector<int>& DdsNeighbourExchange::neighbours() const { return impl_->session.neighbours; }
 
 void DdsNeighbourExchange::Impl::reannounce(int count, const char* waiting_for) {
-  const std::string tag = "fdpe-reannounce-" + std::to_string(count);
-  const std::vector<eprosima::fastrtps::rtps::octet> bytes(tag.begin(), tag.end());
   bool ok = true;
-  {
-    // Not while the liveliness thread asserts on the same writer (it holds keeper_mu to do so).
-    std::lock_guard<std::mutex> lk(keeper_mu);
-    fdds::DataWriterQos wq = writer->get_qos();
-    wq.user_data().data_vec(bytes);
-    ok = writer->set_qos(wq) == ReturnCode_t::RETCODE_OK && ok;
-  }
-  for (fdds::DataReader* r : {reader, vectors_reader}) {
-    if (r == nullptr) continue;
-    fdds::DataReaderQos rq = r->get_qos();
-    rq.user_data().data_vec(bytes);
-    ok = r->set_qos(rq) == ReturnCode_t::RETCODE_OK && ok;
-  }
-  if (vectors_writer != nullptr) {
-    fdds::DataWriterQos vq = vectors_writer->get_qos();
-    vq.user_data().data_vec(bytes);
-    ok = vectors_writer->set_qos(vq) == ReturnCode_t::RETCODE_OK && ok;
+  const bool secure = !p.identity.empty();
+  if (secure) {
+    // Fast DDS 2.9.1 refuses a QoS update of a secure endpoint ("Received incompatible update
+    // for WriterQos"), so the readers are created anew: a new reader is a new endpoint (GUID)
+    // that every neighbour's writer discovers afresh, which repairs a writer that never learned
+    // of the old one. TRANSIENT_LOCAL hands it each writer's last 8 samples again (the protocol
+    // drops them as duplicates and re-requests anything older), and the lockstep protocol re-sends
+    // lost vectors. The writers stay: a stall the other way leaves the neighbour's own wait
+    // incomplete (it hears nothing from this agent), so the neighbour re-creates its readers.
+    delete_readers();
+    {
+      std::lock_guard<std::mutex> lk(box.mu);
+      box.reader_matched = 0;
+      box.vectors_reader_matched = 0;
+    }
+    create_readers();
+  } else {
+    const std::string tag = "fdpe-reannounce-" + std::to_string(count);
+    const std::vector<eprosima::fastrtps::rtps::octet> bytes(tag.begin(), tag.end());
+    {
+      // Not while the liveliness thread asserts on the same writer (it holds keeper_mu to do so).
+      std::lock_guard<std::mutex> lk(keeper_mu);
+      fdds::DataWriterQos wq = writer->get_qos();
+      wq.user_data().data_vec(bytes);
+      ok = writer->set_qos(wq) == ReturnCode_t::RETCODE_OK && ok;
+    }
+    for (fdds::DataReader* r : {reader, vectors_reader}) {
+      if (r == nullptr) continue;
+      fdds::DataReaderQos rq = r->get_qos();
+      rq.user_data().data_vec(bytes);
+      ok = r->set_qos(rq) == ReturnCode_t::RETCODE_OK && ok;
+    }
+    if (vectors_writer != nullptr) {
+      fdds::DataWriterQos vq = vectors_writer->get_qos();
+      vq.user_data().data_vec(bytes);
+      ok = vectors_writer->set_qos(vq) == ReturnCode_t::RETCODE_OK && ok;
+    }
   }
   int wm = 0, rm = 0;
   {
@@ -513,6 +540,7 @@ void DdsNeighbourExchange::Impl::reannounce(int count, const char* waiting_for) 
   }
   runtime::log_info("endpoints_reannounced", {{"for", waiting_for},
                                               {"count", count},
+                                              {"how", secure ? "readers_recreated" : "qos_update"},
                                               {"writer_matched", wm},
                                               {"reader_matched", rm},
                                               {"degree", session.neighbours.size()},
@@ -529,11 +557,9 @@ core::ExchangeStatus DdsNeighbourExchange::start(const core::IterationTag& resum
   // period doubles up to 60 s; wait_reannouncing): a new DATA(w)/DATA(r) that the server relays
   // (and simple discovery sends) afresh. Peers that know the endpoint just update its QoS, but
   // at K=100 on two cores a start of minutes re-announced every 5 s by every agent kept discovery
-  // flooded (44 re-announcements per agent, no round after 4 minutes). Not under DDS-Security:
-  // Fast DDS 2.9.1 refuses such updates of a secure endpoint ("Received incompatible update for
-  // WriterQos"), so they would only add warnings.
-  const bool secure = !m.p.identity.empty();
-  return m.wait_reannouncing([&](net::TimePoint now) { return m.protocol.start(r, now); }, [&] { return !secure; }, 60.0,
+  // flooded (44 re-announcements per agent, no round after 4 minutes). Under DDS-Security the
+  // readers are created anew instead (reannounce()).
+  return m.wait_reannouncing([&](net::TimePoint now) { return m.protocol.start(r, now); }, [] { return true; }, 60.0,
                               "neighbour_handshake");
 }
 
@@ -554,15 +580,14 @@ core::ExchangeStatus DdsNeighbourExchange::collect(const core::IterationTag& tag
   // Lockstep: the handshake proves the reliable path only. If endpoint discovery of the
   // BEST_EFFORT vectors stalled (as start() guards against for the reliable pair), re-sends and
   // replays would vanish while keepalive hellos keep the silence timeout away: a long wait
-  // announces the endpoints again, as start() does (not under DDS-Security, for the same reason),
+  // announces the endpoints again, as start() does (under DDS-Security: creates the readers anew),
   // but only while some neighbour has never delivered a vector on that topic (one that has knows
   // our reader: a slow round on a loaded host is no discovery stall), and ever less often. At
   // K=100 on two cores, re-announcing every slow round's endpoints every 5 s flooded discovery
   // (104 re-announcements per agent in 20 epochs, load average 280, 2 iterations/s), which made
   // the rounds slower still.
-  const bool can = m.lockstep && m.p.identity.empty();
   return m.wait_reannouncing([&](net::TimePoint now) { return m.protocol.collect(r, now, out); },
-                              [&] { return can && m.vectors_unproven(); }, 60.0, "neighbour_vectors");
+                              [&] { return m.lockstep && m.vectors_unproven(); }, 60.0, "neighbour_vectors");
 }
 
 core::ExchangeStatus DdsNeighbourExchange::finish() {

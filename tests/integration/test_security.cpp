@@ -13,6 +13,7 @@
 #include <memory>
 #include <fstream>
 #include <regex>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -449,6 +450,54 @@ TEST(Security, AnEncryptedKeyNeedsItsPassphraseFromACredentialOrAFile) {
                       s.log("swarm.err").string(), {"FDPE_KEY_PASSPHRASE_FILE=" + pass.string()});
   const StopSwarm stop_swarm{swarm};
   ASSERT_EQ(swarm.wait(600), 0) << swarm.out() << swarm.err();
+  test::expect_bit_identical_to_simulator(s);
+  done(s);
+}
+
+// Under DDS-Security, Fast DDS 2.9.1 refuses the QoS update that re-announces an endpoint whose
+// discovery stalled, so an agent whose handshake (or, in lockstep, a neighbour's vectors) is
+// still missing after 5 s creates its readers anew: new endpoints that every neighbour's writer
+// discovers afresh. Here three lockstep agents wait for a late fourth long enough to do so
+// (each waits on it); their new readers still match it, and the bits are the simulator's.
+TEST(Security, AgentsWaitingForALateNeighbourCreateTheirReadersAnewAndStillMatchIt) {
+  const fs::path dir = fs::temp_directory_path() / ("fdpe-sec-late-" + std::to_string(getpid())) / "certs";
+  const Swarm s = test::make_small_swarm(
+      "fdpe-sec", "late", 4, 3, 46,
+      {true, "  security: " + dir.string() + "\n  combine_protocol: lockstep\n  start_timeout_s: " +
+                 std::to_string(test::scaled(120)) + "\n"});
+  ASSERT_EQ(certs(s, certs_dir(s)), 0);
+  auto agent = [&](int k) {
+    return std::make_unique<test::Process>(
+        std::vector<std::string>{FDPE_AGENT_BIN, "--config", s.yaml.string(), "--id", std::to_string(k)},
+        s.log("agent-" + std::to_string(k) + ".out").string(), s.log("agent-" + std::to_string(k) + ".err").string());
+  };
+  test::Process datagen({FDPE_DATAGEN_BIN, "--config", s.yaml.string()}, s.log("datagen.out").string(),
+                        s.log("datagen.err").string());
+  std::vector<std::unique_ptr<test::Process>> agents;
+  for (int k = 0; k < 3; ++k) agents.push_back(agent(k));
+  const auto net = fdpe::problem::build_network(s.cfg);
+  // A line of agent k's log that says it created its readers anew while waiting for its handshake.
+  auto recreated = [&](int k) {
+    std::istringstream in(slurp(s.log("agent-" + std::to_string(k) + ".err")));
+    for (std::string line; std::getline(in, line);)
+      if (line.find("\"event\":\"endpoints_reannounced\"") != std::string::npos &&
+          line.find("\"for\":\"neighbour_handshake\"") != std::string::npos &&
+          line.find("\"how\":\"readers_recreated\"") != std::string::npos)
+        return true;
+    return false;
+  };
+  // Every neighbour of agent 3 waits for it, so each of them creates its readers anew.
+  for (int k : net.graph.neighbours[3])
+    ASSERT_TRUE(test::wait_until([&] { return recreated(k); }, test::scaled(120)))
+        << slurp(s.log("agent-" + std::to_string(k) + ".err")).substr(0, 4000);
+  agents.push_back(agent(3));
+  for (int k = 0; k < 4; ++k) EXPECT_EQ(agents[static_cast<std::size_t>(k)]->wait(300), 0) << agents[static_cast<std::size_t>(k)]->err();
+  EXPECT_EQ(datagen.wait(120), 0) << datagen.err();
+  for (int k : net.graph.neighbours[3]) {
+    const std::string log = slurp(s.log("agent-" + std::to_string(k) + ".err"));
+    EXPECT_EQ(log.find("\"ok\":false"), std::string::npos) << "agent " << k << ": " << log.substr(0, 4000);
+    EXPECT_EQ(log.find("incompatible update"), std::string::npos) << "agent " << k;
+  }
   test::expect_bit_identical_to_simulator(s);
   done(s);
 }
