@@ -92,6 +92,7 @@ find_package(HDF5 REQUIRED COMPONENTS C)  # scenario.kind dataset: HDF5 logs (De
 
 set(FDPE_SOURCE_DIR ${CMAKE_CURRENT_SOURCE_DIR})
 
+add_subdirectory(src/version)
 add_subdirectory(src/core)
 add_subdirectory(src/config)
 add_subdirectory(src/problem)
@@ -128,10 +129,10 @@ endif()
 #   lib/cmake/fdpe/, include/ find_package(fdpe) -> fdpe::core
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
-install(DIRECTORY config/ DESTINATION ${CMAKE_INSTALL_DATADIR}/fdpe/config)
-install(FILES README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
-install(DIRECTORY docs/ DESTINATION ${CMAKE_INSTALL_DOCDIR} FILES_MATCHING PATTERN "*.md")
-install(FILES services/systemd/fdpe.sysusers DESTINATION lib/sysusers.d RENAME fdpe.conf)
+install(DIRECTORY config/ DESTINATION ${CMAKE_INSTALL_DATADIR}/fdpe/config COMPONENT fdpe)
+install(FILES README.md CHANGELOG.md DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT fdpe)
+install(DIRECTORY docs/ DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT fdpe FILES_MATCHING PATTERN "*.md")
+install(FILES services/systemd/fdpe.sysusers DESTINATION lib/sysusers.d RENAME fdpe.conf COMPONENT fdpe)
 # etc/fdpe and the units are placed at install time, so that `cmake --install build --prefix DIR`
 # (and `make install PREFIX=DIR`) give a tree whose units point into DIR: the configuration
 # goes to DIR/etc, or to /etc for the prefix /usr (as GNUInstallDirs does).
@@ -156,26 +157,27 @@ install(CODE "
   string(REPLACE % %% BINDIR \"\${FDPE_PREFIX}/${CMAKE_INSTALL_BINDIR}\")
   string(REPLACE % %% DOCURL \"\${FDPE_PREFIX}/${CMAKE_INSTALL_DOCDIR}\")
   string(REPLACE \" \" %%20 DOCURL \"\${DOCURL}\")
-")
+" COMPONENT fdpe)
 foreach(unit fdpe-agent@.service fdpe-datagen.service fdpe-swarm.target fdpe-discovery-server@.service)
   install(CODE "
     configure_file(\"${CMAKE_CURRENT_SOURCE_DIR}/services/systemd/${unit}.in\"
                    \"\$ENV{DESTDIR}\${FDPE_PREFIX}/lib/systemd/system/${unit}\" @ONLY)
     message(STATUS \"Installing: \$ENV{DESTDIR}\${FDPE_PREFIX}/lib/systemd/system/${unit}\")
-  ")
+  " COMPONENT fdpe)
 endforeach()
 # The CMake package: fdpe::core (the numerical core, Eigen only) for other projects.
 set_target_properties(fdpe_core PROPERTIES EXPORT_NAME core)
 set_target_properties(fdpe_flags PROPERTIES EXPORT_NAME flags)
-install(TARGETS fdpe_core fdpe_flags EXPORT fdpeTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
-install(DIRECTORY include/fdpe/core DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/fdpe)
-install(EXPORT fdpeTargets NAMESPACE fdpe:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fdpe)
+install(TARGETS fdpe_core fdpe_flags EXPORT fdpeTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev)
+install(DIRECTORY include/fdpe/core DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/fdpe COMPONENT dev)
+install(EXPORT fdpeTargets NAMESPACE fdpe:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fdpe COMPONENT dev)
 configure_package_config_file(src/core/fdpeConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/fdpeConfig.cmake
                               INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fdpe)
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/fdpeConfigVersion.cmake VERSION ${PROJECT_VERSION}
                                  COMPATIBILITY SameMinorVersion)
 install(FILES ${CMAKE_CURRENT_BINARY_DIR}/fdpeConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/fdpeConfigVersion.cmake
-        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fdpe)
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fdpe COMPONENT dev)
+include(cmake/packaging.cmake)
 
 if(FDPE_BUILD_TESTS)
   enable_testing()

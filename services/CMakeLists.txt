@@ -10,6 +10,6 @@ endforeach()
 
 foreach(exe fdpe-sim fdpe-value fdpe-agent fdpe-datagen fdpe-swarm fdpe-monitor)
   if(TARGET ${exe})
-    install(TARGETS ${exe} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+    install(TARGETS ${exe} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT fdpe)
   endif()
 endforeach()

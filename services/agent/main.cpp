@@ -29,6 +29,7 @@ int main(int argc, char** argv) {
   cli.add_option("--state-dir", opts.state_dir, "checkpoints and dataset copy (overrides agent.state_dir)");
   cli.add_flag("--fresh", opts.fresh, "discard this agent's checkpoints and dataset copy, start at round 0");
   runtime::add_log_level_option(cli, log_level, log_format);
+  runtime::add_version_flag(cli, "fdpe-agent");
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   runtime::init_logging("fdpe-agent", opts.id, log_level, log_format);
   return runtime::run_service("fdpe-agent", [&] {

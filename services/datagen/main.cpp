@@ -23,6 +23,7 @@ int main(int argc, char** argv) {
   cli.add_option("-o,--out", opts.results_dir, "results folder (overrides output.dir)");
   cli.add_flag("--serve", opts.linger_forever, "keep serving late joiners until SIGTERM");
   runtime::add_log_level_option(cli, log_level, log_format);
+  runtime::add_version_flag(cli, "fdpe-datagen");
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   runtime::init_logging("fdpe-datagen", -1, log_level, log_format);
   return runtime::run_service("fdpe-datagen", [&] {

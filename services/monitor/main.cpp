@@ -10,6 +10,7 @@
 #include "fdpe/monitor/follower.hpp"
 #include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
+#include "fdpe/runtime/service.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/signals.hpp"
 #include "monitor_app.hpp"
@@ -56,6 +57,7 @@ int main(int argc, char** argv) {
   plot_cmd->add_option("--gnuplot", plot.gnuplot, "gnuplot executable (default: gnuplot on PATH)");
   plot_cmd->add_option("--width", plot.width, "width in pixels (default 1400)")->check(CLI::Range(300, 10000));
 
+  runtime::add_version_flag(cli, "fdpe-monitor");
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   runtime::init_logging("fdpe-monitor", -1, log_level, log_format);
   if (*stall) o.stall_after_s = stall_after;
@@ -81,17 +83,7 @@ int main(int argc, char** argv) {
     runtime::StopSignals signals([&stop](int) { stop.request_stop(); });
     if (!o.dds_config.empty()) return services::run_dds_monitor(o, stop.token());
     return services::run_log_monitor(o, stop.token());
-  } catch (const monitor::PathError& e) {
-    std::fprintf(stderr, "fdpe-monitor: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  } catch (const config::ConfigError& e) {
-    std::fprintf(stderr, "fdpe-monitor: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  } catch (const core::Error& e) {  // e.g. security::CredentialsError (--dds with dds.security)
-    std::fprintf(stderr, "fdpe-monitor: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fdpe-monitor: %s\n", e.what());
-    return runtime::kExitError;
+  } catch (const std::exception& e) {  // a PathError, ConfigError or CredentialsError is bad input (2)
+    return runtime::exit_on("fdpe-monitor", e, runtime::Stage::kRunning);
   }
 }

@@ -24,6 +24,7 @@ int main(int argc, char** argv) {
   cli.add_flag("--alone", opts.alone,
                "also run each agent alone on its own data (the first fast_diffusion run): alone.csv, alone.png");
   runtime::add_log_level_option(cli, log_level, log_format);
+  runtime::add_version_flag(cli, "fdpe-sim");
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   if (epochs > 0) opts.epochs = epochs;
   if (no_progress) opts.progress = false;

@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <optional>
 
 #include "fdpe/config/config.hpp"
 #include "fdpe/problem/dataset.hpp"
@@ -12,6 +13,7 @@
 #include "fdpe/deploy/deploy.hpp"
 #include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
+#include "fdpe/runtime/service.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/security/security.hpp"
 #include "swarm_app.hpp"
@@ -90,6 +92,17 @@ int run_compose(const std::string& config_path, const std::string& output, const
   return runtime::kExitOk;
 }
 
+}  // namespace
+
+namespace {
+/// What to put before a message that does not name its own file: the config's path (a
+/// ConfigError names its file and line, a DatasetError its file, line and column).
+std::string context_of(const std::exception& e, const std::string& config_path) {
+  if (dynamic_cast<const fdpe::config::ConfigError*>(&e) != nullptr) return "";
+  if (dynamic_cast<const fdpe::problem::DatasetError*>(&e) != nullptr) return "";
+  if (dynamic_cast<const fdpe::core::Error*>(&e) != nullptr) return config_path;
+  return "";
+}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -185,6 +198,7 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1L, 3650L));
 
   runtime::add_log_level_option(cli, log_level, log_format);
+  runtime::add_version_flag(cli, "fdpe-swarm");
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   namespace fs = std::filesystem;
   try {
@@ -212,37 +226,22 @@ int main(int argc, char** argv) {
       for (int i = 1; i < argc; ++i) command_line += std::string(" ") + argv[i];
       return run_compose(cp_config, cp_output, command_line, cp);
     }
-  } catch (const config::ConfigError& e) {
-    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  } catch (const core::Error& e) {
-    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  } catch (const std::invalid_argument& e) {  // an option value (certs --only, --days)
-    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  } catch (const std::exception& e) {
-    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
-    return runtime::kExitError;
+  } catch (const std::exception& e) {  // each subcommand runs to its end or fails
+    return runtime::exit_on("fdpe-swarm", e, runtime::Stage::kRunning);
   }
   opts.compare_with_simulator = !no_compare;
   opts.restart_on_failure = restart == "on-failure";
   opts.progress = !no_progress;
   runtime::init_logging("fdpe-swarm", -1, log_level, log_format);
+  std::optional<services::SwarmApp> app;
   try {
-    services::SwarmApp app(config::load_config(opts.config_path), opts);
-    return app.run();
-  } catch (const config::ConfigError& e) {
-    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  } catch (const problem::DatasetError& e) {  // names its own file, line and column
-    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
-    return runtime::kExitBadConfig;
-  } catch (const core::Error& e) {
-    std::fprintf(stderr, "fdpe-swarm: %s: %s\n", opts.config_path.c_str(), e.what());
-    return runtime::kExitBadConfig;
+    app.emplace(config::load_config(opts.config_path), opts);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "fdpe-swarm: %s\n", e.what());
-    return runtime::kExitError;
+    return runtime::exit_on("fdpe-swarm", e, runtime::Stage::kStarting, false, context_of(e, opts.config_path));
+  }
+  try {
+    return app->run();
+  } catch (const std::exception& e) {
+    return runtime::exit_on("fdpe-swarm", e, runtime::Stage::kRunning, false, context_of(e, opts.config_path));
   }
 }

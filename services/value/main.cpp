@@ -11,6 +11,7 @@
 #include "fdpe/report/value_file.hpp"
 #include "fdpe/runtime/cli.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
+#include "fdpe/runtime/service.hpp"
 
 int main(int argc, char** argv) {
   using namespace fdpe;
@@ -23,6 +24,7 @@ int main(int argc, char** argv) {
   cli.add_option("states", states_path, "CSV file of states, with a header")->required();
   cli.add_option("--run", run, "the run to evaluate (default: the first in the file)");
   cli.add_flag("--json", as_json, "print one JSON object instead of CSV");
+  runtime::add_version_flag(cli, "fdpe-value");
   if (const auto rc = runtime::parse_cli(cli, argc, argv)) return *rc;
   try {
     const report::ValueFunction vf = report::read_value_file(value_path);
@@ -52,11 +54,7 @@ int main(int argc, char** argv) {
       }
     }
     return runtime::kExitOk;
-  } catch (const core::Error& e) {
-    std::fprintf(stderr, "fdpe-value: %s\n", e.what());
-    return runtime::kExitBadConfig;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "fdpe-value: %s\n", e.what());
-    return runtime::kExitBadConfig;
+    return runtime::exit_on("fdpe-value", e, runtime::Stage::kRunning);
   }
 }

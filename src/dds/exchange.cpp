@@ -8,6 +8,7 @@
 #include "detail.hpp"
 #include "fdpe/core/errors.hpp"
 #include "fdpe/runtime/log.hpp"
+#include "fdpe/version.hpp"
 #include "fdpePubSubTypes.h"
 #include "wire.hpp"
 
@@ -120,7 +121,8 @@ struct DdsNeighbourExchange::Impl final : net::PeerTransport {
         cfg(c),
         session(std::move(s)),
         lockstep(c.combine_protocol == config::DdsConfig::CombineProtocol::kLockstep),
-        protocol(net::PeerIdentity{session.agent, session.run_id, session.incarnation, session.fingerprint},
+        protocol(net::PeerIdentity{session.agent, session.run_id, session.incarnation, session.fingerprint,
+                                   session.protocol, fdpe::version_line("fdpe")},
                  session.neighbours, session.dim, session.schedule, protocol_options(c, session.retention), *this) {}
 
   void send(const net::PeerMessage& m) override;
@@ -290,6 +292,8 @@ void DdsNeighbourExchange::Impl::send(const net::PeerMessage& m) {
   out.kind(to_wire(m.kind));
   out.incarnation(m.incarnation);
   out.fingerprint(m.fingerprint);
+  out.protocol(m.protocol);
+  out.software(m.software);
   out.phase(to_wire(m.phase));
   out.target(m.target);
   out.cause(m.cause);
@@ -460,6 +464,7 @@ DdsNeighbourExchange::DdsNeighbourExchange(Participant& participant, const confi
                    std::to_string(session.dim) + ")");
   core::ensure(session.neighbours.size() <= detail::kMaxVector, "at most 1024 neighbours");
   detail::check_bounded("run_id", session.run_id, detail::kMaxRunId);
+  detail::check_bounded("software", fdpe::version_line("fdpe"), 64);
   impl_ = std::make_unique<Impl>(participant.impl(), cfg, std::move(session));
   auto& m = *impl_;
   m.stop_token = stop;

@@ -51,6 +51,8 @@ bool from_wire(wire::CombineMessage& w, net::PeerMessage& out) {
   out.tag = core::IterationTag{w.run(), w.epoch(), w.iteration()};
   out.phi = std::move(w.phi());
   out.fingerprint = w.fingerprint();
+  out.protocol = w.protocol();
+  out.software = w.software().to_string();
   out.target = w.target();
   out.cause = w.cause();
   out.lockstep = w.lockstep();

@@ -205,6 +205,25 @@ void PeerProtocol::on_vector(Peer& p, const PeerMessage& m, TimePoint now) {
 }
 
 void PeerProtocol::on_hello(Peer& p, const PeerMessage& m, TimePoint now) {
+  if (m.protocol != self_.protocol) {
+    if (failure_ == Failure::kNone) {
+      const std::string theirs = m.software.empty() ? std::string("an unknown FDPE build") : m.software;
+      const std::string ours = self_.software.empty() ? std::string("this build") : self_.software;
+      runtime::log_error("protocol_mismatch",
+                         {{"neighbour", p.agent},
+                          {"protocol", m.protocol},
+                          {"software", theirs},
+                          {"ours", self_.protocol},
+                          {"our_software", ours},
+                          {"detail", "neighbour " + std::to_string(p.agent) + " runs " + theirs + ", combine protocol " +
+                                         std::to_string(m.protocol) + "; this agent runs " + ours +
+                                         ", combine protocol " + std::to_string(self_.protocol) +
+                                         ": every agent of a swarm must run one FDPE protocol"}});
+      failure_ = Failure::kProtocolMismatch;
+    }
+    failed_agent_ = p.agent;
+    return;
+  }
   if (m.fingerprint != self_.fingerprint) {
     if (failure_ == Failure::kNone)
       runtime::log_error("config_mismatch", {{"neighbour", p.agent},
@@ -333,6 +352,8 @@ void PeerProtocol::send_hello(TimePoint now) {
   h.run_id = self_.run_id;
   h.incarnation = self_.incarnation;
   h.fingerprint = self_.fingerprint;
+  h.protocol = self_.protocol;
+  h.software = self_.software;
   h.phase = phase_;
   h.cause = phase_ == PeerPhase::kFailed ? lost_agent_ : -1;
   h.lockstep = opt_.lockstep;
@@ -395,8 +416,9 @@ core::ExchangeStatus PeerProtocol::check_lost(const std::vector<int>& who, TimeP
       send_hello(now);
     }
     const char* reason = failure_ == Failure::kReplayMismatch ? "replay_mismatch"
-                         : failure_ == Failure::kConfigMismatch ? "config_mismatch"
-                                                                : "out_of_reach";
+                         : failure_ == Failure::kConfigMismatch   ? "config_mismatch"
+                         : failure_ == Failure::kProtocolMismatch ? "protocol_mismatch"
+                                                                  : "out_of_reach";
     runtime::log_error("exchange_failed", {{"for", waiting_for}, {"neighbour", failed_agent_}, {"reason", reason}});
     return core::ExchangeStatus::kFailed;
   }

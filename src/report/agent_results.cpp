@@ -73,6 +73,8 @@ void to_json(nlohmann::json& j, const AgentResults& r) {
   j["reader_matched_at_end"] = r.reader_matched_at_end;
   j["starts"] = r.starts;
   j["exit_code"] = r.exit_code;
+  j["version"] = r.version;
+  j["commit"] = r.commit;
   j["counters"] = r.counters;
   j["runs"] = r.runs;
 }
@@ -87,6 +89,8 @@ void from_json(const nlohmann::json& j, AgentResults& r) {
   r.reader_matched_at_end = j.at("reader_matched_at_end").get<int>();
   r.starts = j.at("starts").get<std::uint32_t>();
   r.exit_code = j.at("exit_code").get<int>();
+  r.version = j.value("version", std::string("unknown"));
+  r.commit = j.value("commit", std::string("unknown"));
   r.counters = j.at("counters");
   r.runs = j.at("runs").get<std::vector<AgentRunResult>>();
 }

@@ -1,3 +1,4 @@
+#include "fdpe/version.hpp"
 #include "fdpe/report/report.hpp"
 
 #include <algorithm>
@@ -317,6 +318,8 @@ nlohmann::json summary_json(const ReportContext& ctx, const std::vector<problem:
   const int B = cfg.algorithm.minibatch;
   json j;
   j["format"] = "fdpe-summary/1";
+  j["version"] = fdpe::version();  // the build that wrote this summary
+  j["commit"] = fdpe::commit();
   j["run_id"] = cfg.swarm.run_id;
   j["config_source"] = cfg.source;
   j["scenario"] = config::to_string(cfg.scenario.kind);

@@ -226,11 +226,11 @@ void write_value_file(const std::filesystem::path& path, const ValueFunction& v)
 
 ValueFunction read_value_file(const std::filesystem::path& path) {
   std::ifstream f(path);
-  if (!f) throw std::runtime_error(path.string() + ": cannot read the value file");
+  if (!f) throw core::InvalidArgument(path.string() + ": cannot read the value file");
   try {
     return json::parse(f).get<ValueFunction>();
   } catch (const std::exception& e) {
-    throw std::runtime_error(path.string() + ": not an FDPE value file (" + e.what() + ")");
+    throw core::InvalidArgument(path.string() + ": not an FDPE value file (" + e.what() + ")");
   }
 }
 

@@ -13,7 +13,7 @@ add_library(fdpe_runtime STATIC
 )
 add_library(fdpe::runtime ALIAS fdpe_runtime)
 target_include_directories(fdpe_runtime PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>)
-target_link_libraries(fdpe_runtime PUBLIC spdlog::spdlog nlohmann_json::nlohmann_json CLI11::CLI11 PRIVATE fdpe_flags)
+target_link_libraries(fdpe_runtime PUBLIC fdpe_version spdlog::spdlog nlohmann_json::nlohmann_json CLI11::CLI11 PRIVATE fdpe_flags)
 find_package(Threads REQUIRED)
 target_link_libraries(fdpe_runtime PUBLIC Threads::Threads)
 target_link_libraries(fdpe_runtime PRIVATE OpenSSL::Crypto)  # SHA-256 of checkpoints

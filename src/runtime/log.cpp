@@ -1,5 +1,7 @@
 #include "fdpe/runtime/log.hpp"
 
+#include "fdpe/version.hpp"
+
 #include <spdlog/sinks/basic_file_sink.h>
 #include <spdlog/sinks/stdout_sinks.h>
 #include <spdlog/spdlog.h>
@@ -22,6 +24,8 @@ struct LogState {
   bool colour = false;  // ANSI colour for the level (a terminal)
   std::shared_ptr<spdlog::logger> logger;
   std::shared_ptr<spdlog::logger> file;  // add_log_file(): a JSON copy of every line
+  // The first line a service writes to each sink carries its version and commit.
+  bool versioned = false, file_versioned = false;
 };
 LogState& state() {
   static LogState s;
@@ -103,6 +107,7 @@ void init_logging(const std::string& service, int agent, const std::string& leve
   std::lock_guard<std::mutex> lk(s.mu);
   s.service = service;
   s.agent = agent;
+  s.versioned = false;
   const bool tty = isatty(STDERR_FILENO) == 1;
   s.text = format == "text" || (format == "auto" && tty);
   s.colour = s.text && tty;
@@ -119,13 +124,14 @@ void add_log_file(const std::string& path, bool append) {
   lg->flush_on(spdlog::level::debug);
   std::lock_guard<std::mutex> lk(s.mu);
   s.file = lg;
+  s.file_versioned = false;
 }
 
 void log(Level level, const std::string& event, const nlohmann::json& fields) {
   auto& s = state();
   std::shared_ptr<spdlog::logger> lg, file;
   nlohmann::json line;
-  bool text = false, colour = false;
+  bool text = false, colour = false, versioned = true;
   {
     std::lock_guard<std::mutex> lk(s.mu);
     if (!s.logger) s.logger = make_logger();
@@ -138,10 +144,17 @@ void log(Level level, const std::string& event, const nlohmann::json& fields) {
     line["agent"] = s.agent >= 0 ? nlohmann::json(s.agent) : nlohmann::json(nullptr);
     text = s.text;
     colour = s.colour;
+    versioned = s.versioned && (!file || s.file_versioned);
+    s.versioned = true;
+    if (file) s.file_versioned = true;
   }
   line["event"] = event;
   if (fields.is_object())
     for (auto it = fields.begin(); it != fields.end(); ++it) line[it.key()] = it.value();
+  if (!versioned) {
+    line["version"] = fdpe::version();
+    line["commit"] = fdpe::commit();
+  }
   // On a terminal a line starts by clearing the current one: a progress line that another
   // stream keeps redrawing there (fdpe-swarm up) is replaced, not cut in two.
   const std::string json = line.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);

@@ -393,7 +393,7 @@ std::string permissions_xml(const config::Config& cfg, const std::string& identi
     int k = -1;
     for (int i = 0; i < cfg.swarm.agents && k < 0; ++i)
       if (identity == agent_identity(i)) k = i;
-    if (k < 0) throw std::invalid_argument("no identity '" + identity + "' in a swarm of " + std::to_string(cfg.swarm.agents) +
+    if (k < 0) throw core::InvalidArgument("no identity '" + identity + "' in a swarm of " + std::to_string(cfg.swarm.agents) +
                                            " agents (agent-0 .. agent-" + std::to_string(cfg.swarm.agents - 1) +
                                            ", datagen, monitor)");
     pub.push_back({{kCombine, kVectors, kStatus}, {partition_of(k)}});
@@ -587,16 +587,16 @@ Cas load_or_create_cas(const fs::path& dir, const fs::path& ca_dir, bool may_cre
 }  // namespace
 
 GenerateReport generate(const config::Config& cfg, const fs::path& dir, const GenerateOptions& opts) {
-  if (opts.days < 1) throw std::invalid_argument("certificates must be valid for at least 1 day (got " + std::to_string(opts.days) + ")");
-  if (opts.crl_days < 1) throw std::invalid_argument("the CRL must be valid for at least 1 day (got " + std::to_string(opts.crl_days) + ")");
+  if (opts.days < 1) throw core::InvalidArgument("certificates must be valid for at least 1 day (got " + std::to_string(opts.days) + ")");
+  if (opts.crl_days < 1) throw core::InvalidArgument("the CRL must be valid for at least 1 day (got " + std::to_string(opts.crl_days) + ")");
   const std::vector<std::string> all = identities(cfg);
   const bool issuing = opts.revoke.empty() && !opts.renew_crl;
-  if (!issuing && !opts.only.empty()) throw std::invalid_argument("--only issues certificates; --revoke and --renew-crl issue none");
+  if (!issuing && !opts.only.empty()) throw core::InvalidArgument("--only issues certificates; --revoke and --renew-crl issue none");
   std::vector<std::string> issue_for = !issuing ? std::vector<std::string>{} : opts.only.empty() ? all : opts.only;
   for (const auto* list : std::initializer_list<const std::vector<std::string>*>{&issue_for, &opts.revoke})
     for (const auto& id : *list)
       if (std::find(all.begin(), all.end(), id) == all.end())
-        throw std::invalid_argument("no identity '" + id + "' in this swarm (agent-0 .. agent-" +
+        throw core::InvalidArgument("no identity '" + id + "' in this swarm (agent-0 .. agent-" +
                                     std::to_string(cfg.swarm.agents - 1) + ", datagen, monitor)");
   const fs::path ca_dir = opts.ca_dir.empty() ? default_ca_dir(dir) : opts.ca_dir;
   std::error_code ec;

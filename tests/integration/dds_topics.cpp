@@ -258,6 +258,27 @@ TEST(DdsExchange, AnotherConfigurationIsRefusedAtTheHandshake) {
   EXPECT_EQ(a.protocol().failure(), fdpe::net::PeerProtocol::Failure::kConfigMismatch);
 }
 
+// The protocol version travels in the hello over DDS: a neighbour that speaks another one is
+// refused at the handshake (the agent then exits 2).
+TEST(DdsExchange, AnotherProtocolVersionIsRefusedAtTheHandshake) {
+  auto cfg = test_config();
+  cfg.start_timeout_s = 30;
+  fdpe::dds::Participant pa(cfg, "a");
+  fdpe::dds::Participant pb(cfg, "b");
+  fdpe::dds::DdsNeighbourExchange a(pa, cfg, session(0, {1}, 10, 42));
+  auto sb_session = session(1, {0}, 10, 42);
+  sb_session.protocol = fdpe::net::kProtocolVersion + 1;
+  fdpe::dds::DdsNeighbourExchange b(pb, cfg, sb_session);
+  ExchangeStatus sb = ExchangeStatus::kPending;
+  std::thread tb([&] { sb = b.start({0, 0, 0}); });
+  const ExchangeStatus sa = a.start({0, 0, 0});
+  tb.join();
+  EXPECT_EQ(sa, ExchangeStatus::kFailed);
+  EXPECT_EQ(sb, ExchangeStatus::kFailed);
+  EXPECT_EQ(a.protocol().failure(), fdpe::net::PeerProtocol::Failure::kProtocolMismatch);
+  EXPECT_EQ(b.protocol().failure(), fdpe::net::PeerProtocol::Failure::kProtocolMismatch);
+}
+
 TEST(DdsExchange, AStopWakesTheHandshakeAndCollectAtOnce) {
   auto cfg = test_config();
   cfg.start_timeout_s = 600;

@@ -1,12 +1,16 @@
 # Whole-swarm tests: fdpe-swarm, fdpe-agent and fdpe-datagen as real processes over Fast DDS.
 add_executable(test_swarm integration/test_swarm.cpp)
-target_link_libraries(test_swarm PRIVATE fdpe_sim fdpe_report fdpe_runtime GTest::gtest_main nlohmann_json::nlohmann_json fdpe_flags)
+target_link_libraries(test_swarm PRIVATE fdpe_sim fdpe_report fdpe_runtime fdpe_version GTest::gtest_main nlohmann_json::nlohmann_json fdpe_flags)
 target_compile_definitions(test_swarm PRIVATE
   FDPE_CONFIG_DIR="${FDPE_SOURCE_DIR}/config"
+  FDPE_CMAKE_VERSION="${PROJECT_VERSION}"
   FDPE_AGENT_BIN="$<TARGET_FILE:fdpe-agent>"
   FDPE_DATAGEN_BIN="$<TARGET_FILE:fdpe-datagen>"
-  FDPE_SWARM_BIN="$<TARGET_FILE:fdpe-swarm>")
-add_dependencies(test_swarm fdpe-agent fdpe-datagen fdpe-swarm)
+  FDPE_SWARM_BIN="$<TARGET_FILE:fdpe-swarm>"
+  FDPE_SIM_BIN="$<TARGET_FILE:fdpe-sim>"
+  FDPE_MONITOR_BIN="$<TARGET_FILE:fdpe-monitor>"
+  FDPE_VALUE_BIN="$<TARGET_FILE:fdpe-value>")
+add_dependencies(test_swarm fdpe-agent fdpe-datagen fdpe-swarm fdpe-sim fdpe-monitor fdpe-value)
 gtest_discover_tests(test_swarm TEST_FILTER "-SwarmScale.*")
 # gtest_discover_tests flattens list-valued PROPERTIES (LABELS "integration;swarm" became the
 # label "integration" plus a bogus property "swarm"), so the labels and the timeout are set by a

@@ -17,6 +17,7 @@
 #include "fdpe/report/report.hpp"
 #include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
+#include "fdpe/version.hpp"
 
 using namespace fdpe;
 namespace fs = std::filesystem;
@@ -538,5 +539,48 @@ TEST(SwarmScale, HundredLockstepAgentsRunThePapersNetworkFor200Epochs) {
   expect_matched_exactly_degree(s);
   expect_bit_identical_to_simulator(s);
   std::printf("%s", swarm.out().c_str());
+  fs::remove_all(s.dir);
+}
+
+// Which FDPE runs: every binary prints CMake's version and the git commit with --version; the
+// first line of every service's log, summary.json and each agent's results file carry the same.
+TEST(Version, EveryBinaryAndEveryServiceSaysWhichBuildItIs) {
+  const std::regex line("(fdpe-[a-z]+) " + std::regex_replace(std::string(FDPE_CMAKE_VERSION), std::regex("\\."), "\\.") +
+                        " \\(commit ([0-9a-f]{12}(-dirty)?|unknown)\\)\n");
+  const Swarm s = make_swarm("version", 4, 1, 61);
+  for (const std::string bin : {FDPE_AGENT_BIN, FDPE_DATAGEN_BIN, FDPE_SWARM_BIN, FDPE_SIM_BIN, FDPE_MONITOR_BIN,
+                                 FDPE_VALUE_BIN}) {
+    test::Process p({bin, "--version"}, s.log("version.out").string(), s.log("version.err").string());
+    ASSERT_EQ(p.wait(30), 0) << bin << ": " << p.err();
+    std::smatch m;
+    const std::string out = p.out();
+    ASSERT_TRUE(std::regex_match(out, m, line)) << bin << " printed: " << out;
+    EXPECT_EQ(m[1].str(), fs::path(bin).filename().string());
+    EXPECT_EQ(m[2].str(), std::string(fdpe::commit())) << "the binary and the test come from one build";
+  }
+  test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, s.log("swarm.out").string(),
+                      s.log("swarm.err").string());
+  ASSERT_EQ(swarm.wait(300), 0) << swarm.err();
+  int logs = 0;
+  for (const auto& e : fs::directory_iterator(s.results() / "logs")) {
+    if (e.path().extension() != ".log") continue;
+    std::ifstream f(e.path());
+    std::string first;
+    ASSERT_TRUE(std::getline(f, first)) << e.path();
+    const auto j = nlohmann::json::parse(first);
+    EXPECT_EQ(j.value("version", ""), FDPE_CMAKE_VERSION) << e.path() << ": " << first;
+    EXPECT_EQ(j.value("commit", ""), fdpe::commit()) << e.path() << ": " << first;
+    ++logs;
+  }
+  EXPECT_GE(logs, 5) << "the agents' and the generator's logs";
+  std::ifstream sf(s.results() / "summary.json");
+  const auto summary = nlohmann::json::parse(sf);
+  EXPECT_EQ(summary.at("version"), FDPE_CMAKE_VERSION);
+  EXPECT_EQ(summary.at("commit"), fdpe::commit());
+  for (int k = 0; k < 4; ++k) {
+    const auto j = agent_results(s, k);
+    EXPECT_EQ(j.at("version"), FDPE_CMAKE_VERSION) << "agent " << k;
+    EXPECT_EQ(j.at("commit"), fdpe::commit()) << "agent " << k;
+  }
   fs::remove_all(s.dir);
 }

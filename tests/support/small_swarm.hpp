@@ -85,6 +85,8 @@ inline void expect_bit_identical_to_simulator(const SmallSwarm& s) {
     ASSERT_FALSE(ref.diverged);
     for (int k = 0; k < sc.K(); ++k) {
       const auto res = report::read_agent_results(s.agent_results(k));
+      EXPECT_EQ(res.version, fdpe::version()) << "agent " << k << " of another build";
+      EXPECT_EQ(res.commit, fdpe::commit()) << "agent " << k << " of another build";
       ASSERT_GT(res.runs.size(), r);
       ASSERT_EQ(res.runs[r].name, s.cfg.algorithm.runs[r].name);
       // A run the stopping rule ended early has the simulator's stopping epoch.

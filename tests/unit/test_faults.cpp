@@ -3,6 +3,9 @@
 // clock moves only when nobody can, to the next deadline, so every timeout is exact and every
 // run deterministic. Each completed run is compared bit for bit with the lockstep simulator.
 #include <gtest/gtest.h>
+#include <unistd.h>
+#include <fstream>
+#include <filesystem>
 
 #include <cstring>
 #include <limits>
@@ -770,14 +773,17 @@ struct Pair {
   std::unique_ptr<net::PeerProtocol> a, b;
   net::TimePoint t = net::TimePoint{} + std::chrono::hours(1);
 
-  Pair(bool lockstep_a, bool lockstep_b) {
+  /// b speaks combine protocol `protocol_b` (its build says `software_b`).
+  Pair(bool lockstep_a, bool lockstep_b, std::uint32_t protocol_b = net::kProtocolVersion,
+       const std::string& software_b = "fdpe test-b") {
     net::ProtocolOptions o;
     o.log_interval_s = 1e6;
     o.lockstep = lockstep_a;
-    a = std::make_unique<net::PeerProtocol>(net::PeerIdentity{0, "pair", net::make_incarnation(1, 1), 7},
-                                            std::vector<int>{1}, 2, schedule, o, ta);
+    a = std::make_unique<net::PeerProtocol>(
+        net::PeerIdentity{0, "pair", net::make_incarnation(1, 1), 7, net::kProtocolVersion, "fdpe test-a"},
+        std::vector<int>{1}, 2, schedule, o, ta);
     o.lockstep = lockstep_b;
-    b = std::make_unique<net::PeerProtocol>(net::PeerIdentity{1, "pair", net::make_incarnation(1, 2), 7},
+    b = std::make_unique<net::PeerProtocol>(net::PeerIdentity{1, "pair", net::make_incarnation(1, 2), 7, protocol_b, software_b},
                                             std::vector<int>{0}, 2, schedule, o, tb);
   }
   /// Delivers everything sent so far; vectors of b of round `drop_b_round` are lost.
@@ -1019,4 +1025,37 @@ TEST(LockstepProtocol, NeighboursOnDifferentCombineProtocolsRefuseEachOtherNamin
   EXPECT_EQ(p.b->failure(), net::PeerProtocol::Failure::kConfigMismatch);
   EXPECT_EQ(p.a->lost_agent(), 1);
   EXPECT_EQ(p.b->lost_agent(), 0);
+}
+
+// A fleet of mixed builds: neighbours that speak different combine protocols refuse each other at
+// the handshake, and the log line names both builds and both protocol versions.
+TEST(PeerProtocolVersion, NeighboursOnDifferentProtocolVersionsRefuseEachOtherNamingBoth) {
+  const std::string log = (std::filesystem::temp_directory_path() / ("fdpe-protocol-" + std::to_string(getpid()) + ".log")).string();
+  runtime::init_logging("test_faults", -1, "error");
+  runtime::add_log_file(log);
+  Pair p(false, false, net::kProtocolVersion + 1, "fdpe 9.9.9 (commit 0123456789ab)");
+  core::ExchangeStatus sa = core::ExchangeStatus::kPending, sb = sa;
+  for (int i = 0; i < 10 && (sa == core::ExchangeStatus::kPending || sb == core::ExchangeStatus::kPending); ++i) {
+    if (sa == core::ExchangeStatus::kPending) sa = p.a->start(0, p.t);
+    if (sb == core::ExchangeStatus::kPending) sb = p.b->start(0, p.t);
+    p.deliver();
+  }
+  EXPECT_EQ(sa, core::ExchangeStatus::kFailed);
+  EXPECT_EQ(sb, core::ExchangeStatus::kFailed);
+  EXPECT_EQ(p.a->failure(), net::PeerProtocol::Failure::kProtocolMismatch);
+  EXPECT_EQ(p.b->failure(), net::PeerProtocol::Failure::kProtocolMismatch);
+  EXPECT_EQ(p.a->lost_agent(), 1);
+  std::ifstream in(log);
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string v = std::to_string(net::kProtocolVersion), w = std::to_string(net::kProtocolVersion + 1);
+  EXPECT_NE(text.find("neighbour 1 runs fdpe 9.9.9 (commit 0123456789ab), combine protocol " + w +
+                      "; this agent runs fdpe test-a, combine protocol " + v),
+            std::string::npos)
+      << text;
+  EXPECT_NE(text.find("neighbour 0 runs fdpe test-a, combine protocol " + v +
+                      "; this agent runs fdpe 9.9.9 (commit 0123456789ab), combine protocol " + w),
+            std::string::npos)
+      << text;
+  EXPECT_NE(text.find("\"reason\":\"protocol_mismatch\""), std::string::npos) << text;
+  std::filesystem::remove(log);
 }

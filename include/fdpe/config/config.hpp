@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "fdpe/core/algorithm.hpp"
+#include "fdpe/core/errors.hpp"
 #include "fdpe/core/auv_lqr.hpp"
 #include "fdpe/core/features.hpp"
 #include "fdpe/core/finite_mdp.hpp"
@@ -22,9 +23,9 @@
 namespace fdpe::config {
 
 /// A configuration error. what() is one line: "<file>:<line>: <field.path> <problem> (got <value>)".
-class ConfigError : public std::runtime_error {
+class ConfigError : public core::Error {  // bad input: exit code 2 (runtime::exit_code_of)
  public:
-  using std::runtime_error::runtime_error;
+  using core::Error::Error;
 };
 
 struct SwarmConfig {

@@ -31,6 +31,7 @@ struct ExchangeSession {
   std::uint64_t fingerprint = 0;      ///< of the configuration that determines the bits
   core::RoundSchedule schedule;
   std::int64_t retention = 92;        ///< rounds kept for replays (3 x checkpoint interval + 2)
+  std::uint32_t protocol = net::kProtocolVersion;  ///< the combine protocol spoken (another only in tests)
 };
 
 /// The protocol's timeouts as the configuration sets them.

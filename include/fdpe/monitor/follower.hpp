@@ -18,12 +18,14 @@
 #include <string_view>
 #include <vector>
 
+#include "fdpe/core/errors.hpp"
+
 namespace fdpe::monitor {
 
 /// A path that cannot be read. what() is one line naming it: "cannot read <path>: <reason>".
-class PathError : public std::runtime_error {
+class PathError : public core::Error {  // bad input: exit code 2 (runtime::exit_code_of)
  public:
-  using std::runtime_error::runtime_error;
+  using core::Error::Error;
 };
 
 class LogFollower {

@@ -69,6 +69,8 @@ struct PeerMessage {
   std::vector<PeerRef> heard;     ///< hello: the sender's neighbours as it knows them
   bool lockstep = false;          ///< hello: the sender runs the lockstep combine protocol (ProtocolOptions::lockstep)
   bool repeat = false;            ///< vector: a re-send (retransmission or replay), not the first send
+  std::uint32_t protocol = 0;     ///< hello: the sender's kProtocolVersion
+  std::string software;           ///< hello: the sender's build, "fdpe 0.1.0 (commit ...)"
 };
 
 /// Where the protocol's messages go: every neighbour of the agent (the transport's graph edges).
@@ -79,12 +81,20 @@ class PeerTransport {
   virtual void send(const PeerMessage& m) = 0;
 };
 
+/// The version of the combine protocol: what the hellos, vectors and re-requests mean and how
+/// they travel (idl/fdpe.idl). Neighbours that speak different ones refuse each other at the
+/// handshake (protocol_mismatch, exit 2). Raise it with every change that two builds would
+/// disagree on.
+inline constexpr std::uint32_t kProtocolVersion = 1;
+
 /// Who this agent is.
 struct PeerIdentity {
   int agent = -1;
   std::string run_id;
   std::uint64_t incarnation = 0;  ///< larger on every restart of the same agent (see make_incarnation)
   std::uint64_t fingerprint = 0;  ///< of the configuration that determines the bits
+  std::uint32_t protocol = kProtocolVersion;  ///< what this agent speaks (another value only in tests)
+  std::string software{};         ///< this agent's build, for the message that refuses another protocol
 };
 
 /// An incarnation number: the restart count in the high 32 bits (so that a restart always
@@ -223,7 +233,7 @@ class PeerProtocol {
   /// failed neighbour blamed, or the one whose messages were refused), -1 if none.
   int lost_agent() const { return lost_agent_; }
   /// Why the last kFailed.
-  enum class Failure { kNone, kReplayMismatch, kConfigMismatch, kOutOfReach };
+  enum class Failure { kNone, kReplayMismatch, kConfigMismatch, kProtocolMismatch, kOutOfReach };
   Failure failure() const { return failure_; }
   const PeerIdentity& identity() const { return self_; }
   const std::vector<int>& neighbours() const { return neighbours_; }

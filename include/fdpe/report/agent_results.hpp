@@ -9,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "fdpe/version.hpp"
 #include "fdpe/core/algorithm.hpp"
 
 namespace fdpe::report {
@@ -43,6 +44,8 @@ struct AgentResults {
   int writer_matched_at_end = -1, reader_matched_at_end = -1;
   std::uint32_t starts = 1;        ///< how many times this agent started (1 + restarts)
   int exit_code = -1;              ///< the exit code this file was written with
+  /// The FDPE build that wrote the file (fdpe/version.hpp); "unknown" in files of builds before 0.1.0's.
+  std::string version = fdpe::version(), commit = fdpe::commit();
   nlohmann::json counters = nlohmann::json::object();  ///< the exchange's counters (docs/dds.md)
   std::vector<AgentRunResult> runs;
 };

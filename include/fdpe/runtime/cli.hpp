@@ -5,6 +5,7 @@
 #include <string>
 
 #include "fdpe/runtime/exit_codes.hpp"
+#include "fdpe/version.hpp"
 
 namespace fdpe::runtime {
 
@@ -16,6 +17,11 @@ inline void add_log_level_option(CLI::App& app, std::string& level, std::string&
   app.add_option("--log-format", format,
                  "auto (readable text on a terminal, else one JSON object per line), text or json")
       ->check(CLI::IsMember({"auto", "text", "json"}));
+}
+
+/// Adds --version: prints "<program> <version> (commit <commit>)" and exits 0.
+inline void add_version_flag(CLI::App& app, const std::string& program) {
+  app.set_version_flag("--version", version_line(program), "print the version and the git commit it was built from");
 }
 
 /// Parses argv. Returns nothing to go on, or the exit code to return now: 0 after --help,

@@ -15,12 +15,26 @@
 
 namespace fdpe::runtime {
 
+/// Ends a service on `e`: one line "<service>: [<context>: ]<what>" on stderr, and with `log` a
+/// log line whose event says which kind it was (diverged, bad_input, fatal). Returns
+/// exit_code_of(e, stage), the one mapping every main uses.
+inline int exit_on(const std::string& service, const std::exception& e, Stage stage, bool log = false,
+                   const std::string& context = "") {
+  const int code = exit_code_of(e, stage);
+  if (log)
+    log_error(code == kExitDiverged ? "diverged" : code == kExitBadConfig ? "bad_input" : "fatal", {{"error", e.what()}});
+  if (context.empty()) {
+    std::fprintf(stderr, "%s: %s\n", service.c_str(), e.what());
+  } else {
+    std::fprintf(stderr, "%s: %s: %s\n", service.c_str(), context.c_str(), e.what());
+  }
+  return code;
+}
+
 /// `make()` returns a std::unique_ptr<App> (App has int run() and a thread-safe void stop()).
-/// A throw from make() is a config or start-up error: one line "<service>: <what>" on stderr
-/// and kExitBadConfig. Signals are blocked (and handled on a thread) before run() starts any
-/// library thread. Exceptions from run(): DivergenceError → kExitDiverged, other core::Error
-/// (bad input such as a malformed dataset) → kExitBadConfig, anything else → kExitError; each
-/// is logged and printed as one line.
+/// A throw from make() (Stage::kStarting) or run() (kRunning) ends the service through exit_on()
+/// (logged only from run(): a config error before logging starts is one line). Signals are blocked (and handled on a
+/// thread) before run() starts any library thread.
 template <typename Make>
 int run_service(const std::string& service, Make make) {
   (void)keep_freed_memory();  // a refusal only costs speed
@@ -28,8 +42,7 @@ int run_service(const std::string& service, Make make) {
   try {
     app = make();
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "%s: %s\n", service.c_str(), e.what());
-    return kExitBadConfig;
+    return exit_on(service, e, Stage::kStarting);
   }
   StopSignals signals([&app](int sig) {
     log_warn("signal", {{"signal", sig}, {"action", "stopping"}});
@@ -38,18 +51,8 @@ int run_service(const std::string& service, Make make) {
   });
   try {
     return app->run();
-  } catch (const core::DivergenceError& e) {
-    log_error("diverged", {{"error", e.what()}});
-    std::fprintf(stderr, "%s: %s\n", service.c_str(), e.what());
-    return kExitDiverged;
-  } catch (const core::Error& e) {
-    log_error("bad_input", {{"error", e.what()}});
-    std::fprintf(stderr, "%s: %s\n", service.c_str(), e.what());
-    return kExitBadConfig;
   } catch (const std::exception& e) {
-    log_error("fatal", {{"error", e.what()}});
-    std::fprintf(stderr, "%s: %s\n", service.c_str(), e.what());
-    return kExitError;
+    return exit_on(service, e, Stage::kRunning, true);
   }
 }
 
