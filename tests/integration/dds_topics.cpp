@@ -117,6 +117,7 @@ class FakeNeighbour {
     auto m = message(agent, run_id, incarnation, {0, 0, 0});
     m.kind(fdpe::wire::HELLO);
     m.fingerprint(fingerprint);
+    m.protocol(fdpe::net::kProtocolVersion);
     m.phase(fdpe::wire::RUNNING);
     fdpe::wire::PeerRef r;
     r.agent(heard_agent);

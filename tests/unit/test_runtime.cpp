@@ -26,6 +26,7 @@
 #include <system_error>
 #include <vector>
 
+#include "fdpe/version.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/subprocess.hpp"
 #include "fdpe/runtime/teardown.hpp"
@@ -506,6 +507,38 @@ TEST(LogFormat, ALogFileGetsEveryLineAsJsonWhateverTheFormat) {
   std::filesystem::remove(path);
 }
 
+// Which build is running: the first line a service writes carries its version and commit, and
+// only the first (and the first of a log file it adds).
+TEST(LogFormat, TheFirstLineOfAServiceNamesItsBuildAndOnlyTheFirst) {
+  fdpe::runtime::init_logging("test-runtime", 2, "info", "json");
+  testing::internal::CaptureStderr();
+  fdpe::runtime::log_info("first");
+  fdpe::runtime::log_info("second");
+  std::istringstream lines(testing::internal::GetCapturedStderr());
+  std::string a, b;
+  ASSERT_TRUE(std::getline(lines, a));
+  ASSERT_TRUE(std::getline(lines, b));
+  const auto ja = nlohmann::json::parse(a), jb = nlohmann::json::parse(b);
+  EXPECT_EQ(ja["event"], "first");
+  EXPECT_EQ(ja["version"], fdpe::version());
+  EXPECT_EQ(ja["commit"], fdpe::commit());
+  EXPECT_FALSE(jb.contains("version")) << b;
+  EXPECT_FALSE(jb.contains("commit")) << b;
+  const auto path = std::filesystem::temp_directory_path() / ("fdpe-first-line-" + std::to_string(getpid()) + ".log");
+  fdpe::runtime::add_log_file(path.string());
+  testing::internal::CaptureStderr();
+  fdpe::runtime::log_info("third");
+  fdpe::runtime::log_info("fourth");
+  (void)testing::internal::GetCapturedStderr();
+  std::ifstream f(path);
+  std::string c, d;
+  ASSERT_TRUE(std::getline(f, c));
+  ASSERT_TRUE(std::getline(f, d));
+  EXPECT_EQ(nlohmann::json::parse(c)["version"], fdpe::version()) << c;
+  EXPECT_FALSE(nlohmann::json::parse(d).contains("version")) << d;
+  std::filesystem::remove(path);
+}
+
 TEST(LogFormat, AutoIsJsonOffATerminalAndTextIsText) {
   for (const std::string format : {"auto", "json", "text"}) {
     fdpe::runtime::init_logging("test-runtime", 7, "info", format);
@@ -513,7 +546,9 @@ TEST(LogFormat, AutoIsJsonOffATerminalAndTextIsText) {
     fdpe::runtime::log_info("probe", {{"x", 1}});
     const std::string out = testing::internal::GetCapturedStderr();
     if (format == "text") {
-      EXPECT_NE(out.find("INFO  test-runtime[7] probe x=1"), std::string::npos) << out;
+      // The first line after init_logging also names the build (commit=..., version=...).
+      EXPECT_NE(out.find("INFO  test-runtime[7] probe commit="), std::string::npos) << out;
+      EXPECT_NE(out.find(" x=1"), std::string::npos) << out;
       EXPECT_EQ(out.find('{'), std::string::npos) << out;
     } else {
       const auto j = nlohmann::json::parse(out);  // one JSON object
