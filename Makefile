@@ -7,7 +7,7 @@ CTEST_ARGS ?=
 CONFIG ?=
 
 .PHONY: deps deps-live deps-fuzz configure build demo fleet-demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan secure-starts \
-        install compose-file bench bench-lossy bench-secure bench-lockstep bench-memory bench-load bench-steps bench-steps-sweep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
+        install package compose-file bench bench-lossy bench-secure bench-lockstep bench-memory bench-load bench-steps bench-steps-sweep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
 	@bash scripts/install-deps.sh
@@ -46,6 +46,11 @@ sim-demo: build
 
 test: build
 	@cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS) -LE 'long|live' $(CTEST_ARGS)
+
+# The Debian packages (docs/deployment.md, "Packages"): fdpe_<version>_amd64.deb and
+# fdpe-dev_<version>_amd64.deb in $(BUILD_DIR)/packages; lintian checks them in `make test`.
+package: build
+	@bash scripts/package.sh $(BUILD_DIR)
 
 # Long runs (K=100 process swarm and friends), not run by CI.
 test-long: build

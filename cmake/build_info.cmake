@@ -1,7 +1,12 @@
 # Writes OUT (a C++ file defining fdpe::version() and fdpe::commit()) from VERSION and the git
 # commit of SOURCE_DIR, at every build (src/version/CMakeLists.txt runs it). configure_file
 # rewrites OUT only when its text changes, so an unchanged commit recompiles nothing.
+# Outside a checkout (a Docker build context without .git) the environment may name the commit:
+# FDPE_COMMIT (docker build --build-arg FDPE_COMMIT=..., docker/Dockerfile).
 set(commit "unknown")
+if(DEFINED ENV{FDPE_COMMIT} AND "$ENV{FDPE_COMMIT}" MATCHES "^[0-9a-f]+(-dirty)?$")
+  set(commit "$ENV{FDPE_COMMIT}")
+endif()
 find_package(Git QUIET)
 if(GIT_FOUND AND EXISTS "${SOURCE_DIR}/.git")
   execute_process(COMMAND "${GIT_EXECUTABLE}" -C "${SOURCE_DIR}" rev-parse --short=12 HEAD

@@ -100,7 +100,7 @@ set(CPACK_DEBIAN_PACKAGE_PRIORITY optional)
 set(CPACK_DEBIAN_PACKAGE_HOMEPAGE "https://github.com/fdpe/fdpe")
 set(CPACK_DEBIAN_FDPE_PACKAGE_NAME fdpe)
 set(CPACK_DEBIAN_FDPE_PACKAGE_SHLIBDEPS ON)
-set(CPACK_DEBIAN_FDPE_PACKAGE_RECOMMENDS "gnuplot-nox | gnuplot, fastdds-tools")
+set(CPACK_DEBIAN_FDPE_PACKAGE_RECOMMENDS "systemd, gnuplot-nox | gnuplot, fastdds-tools")
 set(CPACK_DEBIAN_FDPE_PACKAGE_SUGGESTS "docker-compose")
 set(CPACK_DEBIAN_FDPE_PACKAGE_CONTROL_EXTRA
     "${FDPE_DEB_DIR}/postinst;${FDPE_DEB_DIR}/postrm;${FDPE_DEB_DIR}/conffiles")

@@ -10,3 +10,6 @@ set_tests_properties(Live.ComposeSwarmSurvivesKillBitIdentical PROPERTIES LABELS
 add_test(NAME Live.SystemdOnTwoHostsSurvivesKillAndStopBitIdentical
          COMMAND ${CMAKE_CURRENT_LIST_DIR}/live_systemd_test.sh ${CMAKE_BINARY_DIR} ${FDPE_SOURCE_DIR} 2)
 set_tests_properties(Live.SystemdOnTwoHostsSurvivesKillAndStopBitIdentical PROPERTIES LABELS "live" TIMEOUT 1200 RUN_SERIAL ON)
+add_test(NAME Live.TheDebianPackageInstallsOnABareDebianAndRunsAPreset
+         COMMAND ${CMAKE_CURRENT_LIST_DIR}/live_package_test.sh ${CMAKE_BINARY_DIR} ${FDPE_SOURCE_DIR})
+set_tests_properties(Live.TheDebianPackageInstallsOnABareDebianAndRunsAPreset PROPERTIES LABELS "live" TIMEOUT 1200 RUN_SERIAL ON)

@@ -67,10 +67,18 @@ else
 fi
 bash "$SRC/scripts/docker-base-image.sh" "$BUILD/live" || fail "no debian:12 base image"
 s=$SECONDS
-"$DOCKER" build --network host -f "$SRC/docker/Dockerfile" -t "$IMAGE" "$SRC" > "$T/build.log" 2>&1 ||
+COMMIT=$(git -C "$SRC" rev-parse --short=12 HEAD 2>/dev/null || echo unknown)
+"$DOCKER" build --network host --build-arg FDPE_COMMIT="$COMMIT" -f "$SRC/docker/Dockerfile" -t "$IMAGE" "$SRC" \
+  > "$T/build.log" 2>&1 ||
   { tail -40 "$T/build.log"; fail "docker build"; }
 log "image $IMAGE built in $((SECONDS - s)) s ($("$DOCKER" image inspect -f '{{.Size}}' "$IMAGE" | awk '{printf "%.0f MB", $1/1e6}'))"
 [ "$("$DOCKER" run --rm "$IMAGE" id -un)" = fdpe ] || fail "the image does not run as the user fdpe"
+# The runtime stage installed the Debian package (dpkg knows it), built from this commit.
+PKG=$("$DOCKER" run --rm "$IMAGE" dpkg-query -W -f '${Package} ${Version} ${Status}' fdpe) ||
+  fail "the image has no fdpe package installed"
+[ "$PKG" = "fdpe $("$BUILD/services/sim/fdpe-sim" --version | awk '{print $2}') install ok installed" ] ||
+  fail "the image's fdpe package: $PKG"
+"$DOCKER" run --rm "$IMAGE" fdpe-sim --version | grep -q "(commit $COMMIT)" || fail "the image's fdpe-sim names another commit"
 
 # ---- the swarm: docker/swarm-5.yaml, this test's run id and domain --------------------------
 take_dds_domain || fail "no free DDS test domain in 100..219"

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Live systemd test: systemd as PID 1 in systemd-nspawn containers, each in a network namespace
-# of this test's own, with FDPE installed into their rootfs (`cmake --install`, prefix /usr) and
+# of this test's own, with FDPE's Debian package installed into their rootfs (dpkg -i) and
 # the unit drop-ins of a 5-agent swarm written by `fdpe-swarm systemd`.
 #   HOSTS=1: one container; `systemctl start fdpe-swarm.target` returns when every agent is READY.
 #   HOSTS=2: two containers ("robots") joined by a bridge in a namespace of its own, the LAN DDS
@@ -65,7 +65,14 @@ trap 'exit 143' TERM HUP
 bash "$SRC/scripts/live/nspawn-rootfs.sh" "$BUILD/live" > "$T/rootfs.log" 2>&1 || { cat "$T/rootfs.log"; fail "rootfs build"; }
 R="$T/rootfs"
 cp -a "$BUILD/live/nspawn" "$R"
-DESTDIR="$R" cmake --install "$BUILD" --prefix /usr > "$T/install.log" 2>&1 || { cat "$T/install.log"; fail "cmake --install into the rootfs"; }
+# FDPE as its Debian package (scripts/package.sh), installed with dpkg into the machine's rootfs:
+# the nspawn base has every dependency, and the postinst runs systemd-sysusers there.
+bash "$SRC/scripts/package.sh" "$BUILD" "$T/pkg" > "$T/package.log" 2>&1 || { cat "$T/package.log"; fail "scripts/package.sh"; }
+cp "$T"/pkg/fdpe_*_amd64.deb "$R/tmp/fdpe.deb"
+chroot "$R" /usr/bin/env -i PATH=/usr/sbin:/usr/bin:/sbin:/bin dpkg -i /tmp/fdpe.deb > "$T/install.log" 2>&1 ||
+  { cat "$T/install.log"; fail "dpkg -i fdpe.deb in the rootfs"; }
+rm -f "$R/tmp/fdpe.deb"
+chroot "$R" getent passwd fdpe > /dev/null || fail "the package's postinst did not create the user fdpe"
 
 # A DDS domain no other test on this host holds (the containers have their own network anyway).
 take_dds_domain || fail "no free DDS test domain in 100..219"
