@@ -18,9 +18,6 @@ target_include_directories(fdpe_dds PUBLIC
 target_link_libraries(fdpe_dds
   PUBLIC fdpe_core fdpe_net fdpe_runtime
   PRIVATE fdpe_idl fastrtps fastcdr fdpe_security fdpe_flags)
-# DdsConfig is a plain struct in fdpe/config/config.hpp; link the loader library when the tree
-# has it (src/config is added before src/dds).
-if(TARGET fdpe_config)
-  target_link_libraries(fdpe_dds PUBLIC fdpe_config)
-endif()
+# fdpe_dds reads only fdpe/config/dds_config.hpp (DdsConfig and the wire bounds, a header of
+# plain structs): it does not link the config loader. fdpe_security (credentials) does.
 set_target_properties(fdpe_dds PROPERTIES POSITION_INDEPENDENT_CODE ON)

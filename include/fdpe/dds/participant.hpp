@@ -6,7 +6,7 @@
 #include <memory>
 #include <string>
 
-#include "fdpe/config/config.hpp"
+#include "fdpe/config/dds_config.hpp"
 #include "fdpe/core/errors.hpp"
 
 namespace fdpe::dds {

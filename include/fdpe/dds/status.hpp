@@ -15,7 +15,7 @@
 #include <string>
 #include <vector>
 
-#include "fdpe/config/config.hpp"
+#include "fdpe/config/dds_config.hpp"
 #include "fdpe/core/stop.hpp"
 #include "fdpe/dds/participant.hpp"
 

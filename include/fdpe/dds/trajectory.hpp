@@ -9,7 +9,7 @@
 #include <optional>
 #include <string>
 
-#include "fdpe/config/config.hpp"
+#include "fdpe/config/dds_config.hpp"
 #include "fdpe/core/stop.hpp"
 #include "fdpe/core/problem.hpp"
 #include "fdpe/dds/participant.hpp"
