@@ -98,13 +98,16 @@ std::string refusal_reason(const Participant::Impl& p) {
          " (Fast DDS logs the rule as a fastdds line)";
 }
 
-WriterEndpoint::WriterEndpoint(Participant::Impl& p, Endpoint e, const std::string& partition) : p_(p) {
+WriterEndpoint::WriterEndpoint(Participant::Impl& p, Endpoint e, const std::string& partition,
+                               const std::function<void(fdds::DataWriterQos&)>& adjust)
+    : p_(p) {
   fdds::PublisherQos pq = fdds::PUBLISHER_QOS_DEFAULT;
   if (!partition.empty()) pq.partition().push_back(partition.c_str());
   publisher_ = ensure_created(p.participant->create_publisher(pq),
                               std::string("cannot create DDS publisher for ") + topic_name(e));
-  writer_ = publisher_->create_datawriter(p.topic(e), p.writer_qos(publisher_, e), &listener_,
-                                          fdds::StatusMask::publication_matched());
+  fdds::DataWriterQos wq = p.writer_qos(publisher_, e);
+  if (adjust) adjust(wq);
+  writer_ = publisher_->create_datawriter(p.topic(e), wq, &listener_, fdds::StatusMask::publication_matched());
   if (writer_ == nullptr) {
     p.participant->delete_publisher(publisher_);
     throw std::runtime_error(std::string("cannot create DataWriter on ") + topic_name(e) + " (profile " +
@@ -125,6 +128,12 @@ void WriterEndpoint::write(void* sample, const std::string& what) {
 int WriterEndpoint::matched() const {
   std::lock_guard<std::mutex> lk(sig_.mu);
   return sig_.writer_matched;
+}
+
+bool WriterEndpoint::wait_matched(int count, double timeout_s, const core::StopToken& stop,
+                                  const std::function<void()>& on_log) {
+  return wait_logged(sig_, p_.keepalive, timeout_s, p_.cfg.log_interval_s, stop, [&] { return sig_.writer_matched >= count; },
+                     on_log);
 }
 
 bool WriterEndpoint::wait_acknowledged(double timeout_s, const core::StopToken& stop, const std::string& what) {

@@ -36,7 +36,7 @@
 #include <string>
 #include <vector>
 
-#include "fdpe/config/config.hpp"
+#include "fdpe/config/dds_config.hpp"
 #include "fdpe/core/stop.hpp"
 #include "fdpe/dds/participant.hpp"
 
@@ -56,7 +56,7 @@ inline constexpr std::size_t kMaxTrajectory = 200000;  // states, actions, rewar
 // The config refuses at load time what these bounds cannot carry (config.hpp): keep them in step.
 static_assert(config::kMaxRunIdLength == kMaxRunId, "config::kMaxRunIdLength is the IDL's run_id bound");
 static_assert(2 * static_cast<std::size_t>(config::kMaxFeatures) <= kMaxVector, "2M values must fit a combine vector");
-static_assert(static_cast<std::size_t>(core::kMaxMdpStates) <= kMaxBehaviour,
+static_assert(static_cast<std::size_t>(config::kMaxMdpStates) <= kMaxBehaviour,
               "finite_mdp's behaviour table (one value per state) must fit a trajectory message");
 static_assert(2 * static_cast<std::size_t>(config::kMaxSamples) <= kMaxTrajectory,
               "config::kMaxSamples transitions (2 state values each) must fit a trajectory message");
@@ -339,12 +339,14 @@ T* ensure_created(T* p, const std::string& what) {
   return p;
 }
 
-/// A publisher + writer of one endpoint kind, with its matched count (for the simple durable
-/// topics: status, reference).
+/// A publisher + writer of one endpoint kind, with its matched count (status, reference,
+/// trajectory).
 class WriterEndpoint {
  public:
-  /// `partition`: the publisher's one partition; empty = the default one.
-  WriterEndpoint(Participant::Impl& p, Endpoint e, const std::string& partition = {});
+  /// `partition`: the publisher's one partition; empty = the default one. `adjust` may change
+  /// the writer's QoS (from the profile) before it is created.
+  WriterEndpoint(Participant::Impl& p, Endpoint e, const std::string& partition = {},
+                 const std::function<void(fdds::DataWriterQos&)>& adjust = {});
   ~WriterEndpoint();
   WriterEndpoint(const WriterEndpoint&) = delete;
   WriterEndpoint& operator=(const WriterEndpoint&) = delete;
@@ -353,6 +355,9 @@ class WriterEndpoint {
   int matched() const;
   /// wait_for_acknowledgments in 100 ms slices; logs {"for": what} every log_interval_s.
   bool wait_acknowledged(double timeout_s, const core::StopToken& stop, const std::string& what);
+  /// Until `count` readers matched (true), the timeout or a stop (false); on_log() every
+  /// log_interval_s while waiting.
+  bool wait_matched(int count, double timeout_s, const core::StopToken& stop, const std::function<void()>& on_log);
 
  private:
   Participant::Impl& p_;
@@ -367,14 +372,19 @@ template <class Wire>
 class ReaderEndpoint {
  public:
   /// `partition`: the subscriber's one partition (wildcards allowed); empty = the default one.
-  ReaderEndpoint(Participant::Impl& p, Endpoint e, const std::string& partition = {}) : p_(p) {
+  /// `description`: what to read instead of the endpoint's topic (a content-filtered topic of
+  /// it, which must outlive this reader); null = the topic.
+  ReaderEndpoint(Participant::Impl& p, Endpoint e, const std::string& partition = {},
+                 fdds::TopicDescription* description = nullptr)
+      : p_(p) {
     fdds::SubscriberQos sq = fdds::SUBSCRIBER_QOS_DEFAULT;
     if (!partition.empty()) sq.partition().push_back(partition.c_str());
     subscriber_ = ensure_created(p.participant->create_subscriber(sq),
                                  std::string("cannot create DDS subscriber for ") + topic_name(e));
     fdds::StatusMask mask = fdds::StatusMask::data_available();
     mask << fdds::StatusMask::subscription_matched();
-    reader_ = subscriber_->create_datareader(p.topic(e), p.reader_qos(subscriber_, e), &listener_, mask);
+    reader_ = subscriber_->create_datareader(description != nullptr ? description : p.topic(e),
+                                             p.reader_qos(subscriber_, e), &listener_, mask);
     if (reader_ == nullptr) {
       p.participant->delete_subscriber(subscriber_);
       throw std::runtime_error(std::string("cannot create DataReader on ") + topic_name(e) + " (profile " +

@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <cstring>
+#include <optional>
 #include <stdexcept>
 
 #include "detail.hpp"
@@ -90,40 +91,26 @@ ReturnCode_t AgentFilterFactory::delete_content_filter(const char*, fdds::IConte
 
 struct TrajectoryPublisher::Impl {
   Participant::Impl& p;
-  config::DdsConfig cfg;
-  detail::Signals sig;
-  detail::WriterListener listener{sig};
-  fdds::Publisher* publisher = nullptr;
-  fdds::DataWriter* writer = nullptr;
+  detail::WriterEndpoint w;
   Wire out;
 
-  Impl(Participant::Impl& pi, const config::DdsConfig& c) : p(pi), cfg(c) {}
-  ~Impl() {
-    if (writer != nullptr) {
-      writer->set_listener(nullptr);
-      publisher->delete_datawriter(writer);
-    }
-    if (publisher != nullptr) p.participant->delete_publisher(publisher);
+  /// agent_filter_class() first: it lets this writer evaluate the agents' filters on its side.
+  static Participant::Impl& with_filter_class(Participant::Impl& pi) {
+    pi.agent_filter_class();
+    return pi;
   }
+  explicit Impl(Participant::Impl& pi)
+      : p(with_filter_class(pi)),
+        // Writer-side filtering is applied to at most reader_filters_allocation.maximum readers
+        // (32 by default, not settable in 2.9's XML): make room for one filtered reader per agent.
+        w(pi, Endpoint::kTrajectory, {}, [](fdds::DataWriterQos& wq) {
+          auto& rfa = wq.writer_resource_limits().reader_filters_allocation;
+          if (rfa.maximum < 1024u) rfa.maximum = 1024u;
+        }) {}
 };
 
-TrajectoryPublisher::TrajectoryPublisher(Participant& participant, const config::DdsConfig& cfg)
-    : impl_(std::make_unique<Impl>(participant.impl(), cfg)) {
-  auto& m = *impl_;
-  m.p.agent_filter_class();  // lets this writer evaluate the agents' filters on its side
-  m.publisher = detail::ensure_created(m.p.participant->create_publisher(fdds::PUBLISHER_QOS_DEFAULT),
-                                       "cannot create DDS publisher for trajectories");
-  fdds::DataWriterQos wq = m.p.writer_qos(m.publisher, Endpoint::kTrajectory);
-  // Writer-side filtering is applied to at most reader_filters_allocation.maximum readers (32 by
-  // default, not settable in 2.9's XML): make room for one filtered reader per agent.
-  auto& rfa = wq.writer_resource_limits().reader_filters_allocation;
-  if (rfa.maximum < 1024u) rfa.maximum = 1024u;
-  m.writer = m.publisher->create_datawriter(m.p.topic(Endpoint::kTrajectory), wq, &m.listener,
-                                            fdds::StatusMask::publication_matched());
-  detail::ensure_created(m.writer, std::string("cannot create DataWriter on ") +
-                                       detail::topic_name(Endpoint::kTrajectory) + " (profile " +
-                                       detail::writer_profile(Endpoint::kTrajectory) + "): " + detail::refusal_reason(m.p));
-}
+TrajectoryPublisher::TrajectoryPublisher(Participant& participant, const config::DdsConfig&)
+    : impl_(std::make_unique<Impl>(participant.impl())) {}
 
 TrajectoryPublisher::~TrajectoryPublisher() = default;
 
@@ -141,41 +128,20 @@ void TrajectoryPublisher::publish(const core::RawDataset& data, const std::strin
   w.actions(data.actions);
   w.rewards(data.rewards);
   w.next_states(data.next_states);
-  if (!impl_->writer->write(&w))
-    throw std::runtime_error("DDS write of the trajectory of agent " + std::to_string(data.agent) + " failed");
+  impl_->w.write(&w, "DDS write of the trajectory of agent " + std::to_string(data.agent));
   runtime::log_debug("trajectory_published", {{"to_agent", data.agent}, {"transitions", data.size()}});
 }
 
-int TrajectoryPublisher::matched_readers() const {
-  std::lock_guard<std::mutex> lk(impl_->sig.mu);
-  return impl_->sig.writer_matched;
-}
+int TrajectoryPublisher::matched_readers() const { return impl_->w.matched(); }
 
 bool TrajectoryPublisher::wait_for_readers(int count, double timeout_s, const core::StopToken& stop) {
-  auto& m = *impl_;
-  return detail::wait_logged(
-      m.sig, m.p.keepalive, timeout_s, m.cfg.log_interval_s, stop, [&] { return m.sig.writer_matched >= count; },
-      [&] {
-        runtime::log_info("waiting", {{"for", "trajectory_readers"}, {"matched", matched_readers()}, {"wanted", count}});
-      });
+  return impl_->w.wait_matched(count, timeout_s, stop, [&] {
+    runtime::log_info("waiting", {{"for", "trajectory_readers"}, {"matched", matched_readers()}, {"wanted", count}});
+  });
 }
 
 bool TrajectoryPublisher::wait_acknowledged(double timeout_s, const core::StopToken& stop) {
-  auto& m = *impl_;
-  const auto deadline = detail::deadline_after(timeout_s);
-  auto next_log = detail::deadline_after(m.cfg.log_interval_s > 0 ? m.cfg.log_interval_s : 1e7);
-  for (;;) {
-    if (stop.stop_requested()) return false;
-    // Fast DDS cannot interrupt wait_for_acknowledgments: 100 ms slices, so a stop is seen in one.
-    if (m.writer->wait_for_acknowledgments(detail::to_duration(0.1)) == ReturnCode_t::RETCODE_OK) return true;
-    const auto now = Clock::now();
-    m.p.keepalive.tick(now);
-    if (now >= deadline) return false;
-    if (now >= next_log) {
-      runtime::log_info("waiting", {{"for", "trajectory_acknowledgments"}, {"matched", matched_readers()}});
-      next_log = detail::deadline_after(m.cfg.log_interval_s);
-    }
-  }
+  return impl_->w.wait_acknowledged(timeout_s, stop, "trajectory_acknowledgments");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -185,33 +151,20 @@ struct TrajectorySubscriber::Impl {
   config::DdsConfig cfg;
   std::string run_id;
   int only_agent;
-  detail::Mailbox<Wire> box;
-  detail::ReaderListener<Wire> listener{box};
-  fdds::ContentFilteredTopic* filtered = nullptr;
-  fdds::Subscriber* subscriber = nullptr;
-  fdds::DataReader* reader = nullptr;
+  fdds::ContentFilteredTopic* filtered = nullptr;  ///< only_agent >= 0; outlives the reader
+  std::optional<detail::ReaderEndpoint<Wire>> reader;
   std::map<int, core::RawDataset> got;
   std::atomic<std::uint64_t> rejected{0};
 
   Impl(Participant::Impl& pi, const config::DdsConfig& c, std::string rid, int a)
       : p(pi), cfg(c), run_id(std::move(rid)), only_agent(a) {}
   ~Impl() {
-    if (reader != nullptr) {
-      reader->set_listener(nullptr);
-      subscriber->delete_datareader(reader);
-    }
-    if (subscriber != nullptr) p.participant->delete_subscriber(subscriber);
+    reader.reset();
     if (filtered != nullptr) p.participant->delete_contentfilteredtopic(filtered);
   }
 
   void drain() {
-    std::deque<detail::Received<Wire>> samples;
-    {
-      std::lock_guard<std::mutex> lk(box.mu);
-      samples.swap(box.samples);
-      box.events.clear();
-    }
-    for (auto& r : samples) accept(r.data);
+    for (auto& r : reader->take_all()) accept(r.data);
   }
 
   void reject(int agent, const std::string& rid, const std::string& reason, const std::string& what) {
@@ -244,23 +197,13 @@ TrajectorySubscriber::TrajectorySubscriber(Participant& participant, const confi
   auto& m = *impl_;
   detail::check_bounded("run_id", m.run_id, detail::kMaxRunId);
   fdds::Topic* topic = m.p.topic(Endpoint::kTrajectory);
-  fdds::TopicDescription* description = topic;
   if (only_agent >= 0) {
     m.filtered = m.p.participant->create_contentfilteredtopic(
         m.p.unique_filter_name("fdpe_trajectory_agent_" + std::to_string(only_agent)), topic, "agent = %0",
         {std::to_string(only_agent)}, m.p.agent_filter_class());
     detail::ensure_created(m.filtered, "cannot create the content-filtered trajectory topic");
-    description = m.filtered;
   }
-  m.subscriber = detail::ensure_created(m.p.participant->create_subscriber(fdds::SUBSCRIBER_QOS_DEFAULT),
-                                        "cannot create DDS subscriber for trajectories");
-  fdds::StatusMask mask = fdds::StatusMask::data_available();
-  mask << fdds::StatusMask::subscription_matched();
-  m.reader = m.subscriber->create_datareader(description, m.p.reader_qos(m.subscriber, Endpoint::kTrajectory),
-                                             &m.listener, mask);
-  detail::ensure_created(m.reader, std::string("cannot create DataReader on ") +
-                                       detail::topic_name(Endpoint::kTrajectory) + " (profile " +
-                                       detail::reader_profile(Endpoint::kTrajectory) + "): " + detail::refusal_reason(m.p));
+  m.reader.emplace(m.p, Endpoint::kTrajectory, std::string(), m.filtered);
 }
 
 TrajectorySubscriber::~TrajectorySubscriber() = default;
@@ -275,7 +218,6 @@ std::optional<core::RawDataset> TrajectorySubscriber::wait_for(int agent, double
   const auto deadline = detail::deadline_after(timeout_s);
   const double interval = m.cfg.log_interval_s > 0 ? m.cfg.log_interval_s : 1e7;
   auto next_log = detail::deadline_after(interval);
-  const core::StopCallback wake(stop, [&m] { detail::notify_under_lock(m.box.mu, m.box.cv); });
   for (;;) {
     m.drain();
     if (auto it = m.got.find(agent); it != m.got.end()) {
@@ -302,10 +244,7 @@ std::optional<core::RawDataset> TrajectorySubscriber::wait_for(int agent, double
                                     {"waited_s", waited}});
       next_log = detail::deadline_after(interval);
     }
-    const auto ka = m.p.keepalive.tick(now);
-    std::unique_lock<std::mutex> lk(m.box.mu);
-    m.box.cv.wait_until(lk, std::min({deadline, next_log, ka}),
-                        [&] { return !m.box.samples.empty() || stop.stop_requested(); });
+    m.reader->wait_sample(std::min(deadline, next_log), stop);  // also runs the keepalive when due
   }
 }
 
@@ -316,9 +255,6 @@ std::map<int, core::RawDataset> TrajectorySubscriber::received() {
 
 std::uint64_t TrajectorySubscriber::rejected() const { return impl_->rejected.load(); }
 
-int TrajectorySubscriber::matched_writers() const {
-  std::lock_guard<std::mutex> lk(impl_->box.mu);
-  return impl_->box.reader_matched;
-}
+int TrajectorySubscriber::matched_writers() const { return impl_->reader->matched(); }
 
 }  // namespace fdpe::dds
