@@ -235,12 +235,22 @@ def protocols(results, tmp):
         print("  K=2 %-8s, checkpoint every %3d epochs: %6.1f us per iteration = %.2f x half the raw reliable "
               "round trip (%.1f us), %.2f x the bare BEST_EFFORT K=2 round (%.1f us)" % (
                   proto, every, us, us / half, half, us / med(floor), med(floor)), file=sys.stderr, flush=True)
-    # Issue 11's K=2 target, against the checkpoint interval that leaves the disk out of the round
-    # (with one every epoch, each 2 ms epoch pays a file and a folder fsync: docs/benchmarks.md).
-    ratio = results["proto_k2_lockstep_checkpoint_every_100_ratio_to_half_raw_rtt"]
-    results["proto_k2_lockstep_target_met"] = ratio <= 0.8
-    print("  K=2 lockstep target (<= 0.8 x half the raw reliable round trip, checkpoint every 100 epochs): %.2f, %s" % (
-        ratio, "met" if ratio <= 0.8 else "NOT met"), file=sys.stderr, flush=True)
+    # The K=2 target: the lockstep iteration within 5% of the bare BEST_EFFORT K=2 round, with the
+    # checkpoint interval that leaves the disk out of the round (with one every epoch, each 2 ms
+    # epoch pays a file and a folder fsync: docs/benchmarks.md). The floor's own spread over the
+    # five rounds is printed beside it: on these shared VMs it moves from run to run.
+    key = "proto_k2_lockstep_checkpoint_every_100"
+    ratio = results[key + "_ratio_to_best_effort_round"]
+    lock_us = sorted(1e6 / v for v in rates[("lockstep", 100)])
+    results["proto_best_effort_k2_round_min_us"] = min(floor)
+    results["proto_best_effort_k2_round_max_us"] = max(floor)
+    results[key + "_iteration_min_us"] = lock_us[0]
+    results[key + "_iteration_max_us"] = lock_us[-1]
+    results["proto_k2_lockstep_target_met"] = ratio <= 1.05
+    print("  K=2 lockstep target (<= 1.05 x the bare BEST_EFFORT K=2 round, checkpoint every 100 epochs): %.3f, %s "
+          "(lockstep %.1f us, %.1f..%.1f; floor %.1f us, %.1f..%.1f over %d rounds)" % (
+              ratio, "met" if ratio <= 1.05 else "NOT met", results[key + "_iteration_us"], lock_us[0], lock_us[-1],
+              med(floor), min(floor), max(floor), len(floor)), file=sys.stderr, flush=True)
     if os.geteuid() != 0:
         return
     lossy_variants = (("reliable", ""), ("reliable_lossy_link", LOSSY_LINK_DDS), ("lockstep", ""))

@@ -436,17 +436,21 @@ int AgentApp::run() {
   // restarted after the generator has left still logs (and reports) its errors.
   std::optional<agent::References> kept_refs = state_->load_references(fingerprint_, cfg_.swarm.run_id);
   bool refs_saved = kept_refs.has_value();
-  agent::EpochLogger logger(runs, [&]() -> std::optional<agent::References> {
-    if (auto r = references.latest()) {
-      agent::References got{r->theta_o, r->theta_emp};
-      if (!refs_saved) {
-        state_->save_references(fingerprint_, cfg_.swarm.run_id, got);
-        refs_saved = true;
-      }
-      return got;
-    }
-    return kept_refs;
-  });
+  agent::EpochLogger logger(
+      runs,
+      [&]() -> std::optional<agent::References> {
+        if (auto r = references.latest()) {
+          agent::References got{r->theta_o, r->theta_emp};
+          if (!refs_saved) {
+            state_->save_references(fingerprint_, cfg_.swarm.run_id, got);
+            refs_saved = true;
+          }
+          return got;
+        }
+        return kept_refs;
+      },
+      std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+          std::chrono::duration<double>(cfg_.agent.epoch_log_interval_s)));
   agent::StatusReporter reporter([&](const std::string& state, const core::AgentRunner* r) {
     st.sq_error = logger.sq_error();
     st.sq_emp_error = logger.sq_emp_error();

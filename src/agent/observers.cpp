@@ -139,8 +139,9 @@ void Checkpointer::on_checkpoint_due(const core::AgentRunner& r) {
 
 // ---- EpochLogger ----------------------------------------------------------------------------
 
-EpochLogger::EpochLogger(const std::vector<config::RunConfig>& runs, std::function<std::optional<References>()> references)
-    : runs_(runs), source_(std::move(references)), sq_error_(std::nan("")), sq_emp_error_(std::nan("")) {}
+EpochLogger::EpochLogger(const std::vector<config::RunConfig>& runs, std::function<std::optional<References>()> references,
+                         std::chrono::steady_clock::duration min_period)
+    : runs_(runs), source_(std::move(references)), period_(min_period), sq_error_(std::nan("")), sq_emp_error_(std::nan("")) {}
 
 void EpochLogger::on_run_start(const core::AgentRunner& r) {
   const auto& run = runs_.at(r.run_index());
@@ -152,19 +153,28 @@ void EpochLogger::on_run_start(const core::AgentRunner& r) {
   if (r.resumed()) f["resumed_at"] = {{"epoch", r.tag().epoch}, {"iteration", r.tag().iteration}};
   runtime::log_info("run_start", f);
   last_ = Clock::now();
+  iterations_ = 0;
+  logged_in_run_ = false;
   first_iteration_ = r.resumed() ? r.tag().iteration : 0;
 }
 
 void EpochLogger::on_epoch_end(const core::AgentRunner& r) {
-  if (!refs_ && source_) refs_ = source_();
+  iterations_ += r.schedule().iterations - first_iteration_;
+  first_iteration_ = 0;
   const auto now = Clock::now();
+  // The run's last epoch: its cap, or the one the stopping rule ends it at.
+  const std::int64_t epoch = r.tag().run == r.run_index() ? r.tag().epoch : r.schedule().epochs_of(r.run_index());
+  const bool last = r.tag().run != r.run_index() || epoch >= r.schedule().epochs_of(r.run_index());
+  if (logged_in_run_ && !last && !vote_ && now - last_ < period_) return;
+  logged_in_run_ = true;
+  if (!refs_ && source_) refs_ = source_();
   const double dt = std::chrono::duration<double>(now - last_).count();
   last_ = now;
   const std::vector<double> theta = theta_of(r);
   nlohmann::json line = {{"run", runs_.at(r.run_index()).name},
-                         {"epoch", r.tag().run == r.run_index() ? r.tag().epoch : r.schedule().epochs_of(r.run_index())},
+                         {"epoch", epoch},
                          {"theta", theta},
-                         {"iterations_per_s", dt > 0 ? (r.schedule().iterations - first_iteration_) / dt : 0.0},
+                         {"iterations_per_s", dt > 0 ? static_cast<double>(iterations_) / dt : 0.0},
                          // E and the run's index on every line: a monitor that starts reading in
                          // the middle (journalctl -f, docker logs --tail) has no run_start line.
                          {"epochs", r.schedule().epochs},
@@ -184,7 +194,7 @@ void EpochLogger::on_epoch_end(const core::AgentRunner& r) {
     vote_.reset();
   }
   runtime::log_info("epoch", line);
-  first_iteration_ = 0;
+  iterations_ = 0;
 }
 
 void EpochLogger::on_vote(const core::AgentRunner& r) {

@@ -992,12 +992,13 @@ void parse_output(const Reader& r, const Field& f, OutputConfig& o) {
 }
 
 void parse_agent(const Reader& r, const Field& f, AgentConfig& a) {
-  const Section m(r, f, {"state_dir", "checkpoint_every_epochs", "checkpoint_max_rounds"});
+  const Section m(r, f, {"state_dir", "checkpoint_every_epochs", "checkpoint_max_rounds", "epoch_log_interval_s"});
   if (auto g = m.get("state_dir")) a.state_dir = r.nonempty_string(*g);
   if (auto g = m.get("checkpoint_every_epochs"))
     a.checkpoint_every_epochs = r.integer(*g, 1, std::numeric_limits<std::int64_t>::max());
   if (auto g = m.get("checkpoint_max_rounds"))
     a.checkpoint_max_rounds = r.integer(*g, 1, std::numeric_limits<std::int64_t>::max());
+  m.read("epoch_log_interval_s", a.epoch_log_interval_s, Bound::kNonNegative);
 }
 
 const std::vector<std::string> kDdsKeys = {

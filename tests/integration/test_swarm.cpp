@@ -103,7 +103,11 @@ class SwarmBitIdentity : public ::testing::TestWithParam<int> {};
 
 TEST_P(SwarmBitIdentity, EveryAgentEqualsTheSimulatorForEveryAlgorithm) {
   const int K = GetParam();
-  const Swarm s = make_swarm("bits" + std::to_string(K), K, 6, K);
+  // agent.epoch_log_interval_s: K=5 logs every epoch (0), K=10 only each run's first and last
+  // (an interval longer than the run).
+  const bool every_epoch = K == 5;
+  const Swarm s = make_swarm("bits" + std::to_string(K), K, 6, K,
+                             std::string("agent:\n  epoch_log_interval_s: ") + (every_epoch ? "0" : "3600") + "\n");
   test::Process swarm({FDPE_SWARM_BIN, "up", s.yaml.string(), "--no-progress"}, log_of(s, "swarm.out"),
                       log_of(s, "swarm.err"));
   ASSERT_EQ(swarm.wait(600), 0) << swarm.out() << swarm.err();
@@ -116,20 +120,25 @@ TEST_P(SwarmBitIdentity, EveryAgentEqualsTheSimulatorForEveryAlgorithm) {
     EXPECT_TRUE(summary["extra"]["bit_identical_to_simulator"][r.name].get<bool>()) << r.name;
   EXPECT_TRUE(fs::exists(s.dir / "results" / "figure1.png"));
   EXPECT_TRUE(fs::exists(s.dir / "results" / "dataset" / "features.csv"));
-  // One JSON log line per epoch and run from every agent, each a parseable object.
+  // The epoch lines agent.epoch_log_interval_s lets through, each a parseable object: every epoch
+  // (0), or each run's first and last (3600 s); every other line is JSON too.
   const std::string log = test::Process::slurp((s.dir / "results" / "logs" / "agent-0.log").string());
   std::istringstream lines(log);
   std::string line;
-  int epochs = 0;
+  std::vector<std::int64_t> logged;
   while (std::getline(lines, line)) {
     const auto j = nlohmann::json::parse(line);  // throws on a non-JSON line
     if (j["event"] == "epoch") {
-      ++epochs;
+      logged.push_back(j["epoch"].get<std::int64_t>());
       EXPECT_EQ(j["theta"].size(), 3u);
-      EXPECT_TRUE(j.contains("iterations_per_s"));
+      EXPECT_GT(j["iterations_per_s"].get<double>(), 0.0);
     }
   }
-  EXPECT_EQ(epochs, 6 * static_cast<int>(s.cfg.algorithm.runs.size()));
+  std::vector<std::int64_t> want;
+  for (std::size_t r = 0; r < s.cfg.algorithm.runs.size(); ++r)
+    for (std::int64_t e = 1; e <= 6; ++e)
+      if (every_epoch || e == 1 || e == 6) want.push_back(e);
+  EXPECT_EQ(logged, want);
   fs::remove_all(s.dir);
 }
 

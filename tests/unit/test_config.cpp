@@ -579,7 +579,7 @@ TEST(ConfigAgent, Errors) {
   EXPECT_EQ(parse_error("agent:\n  state_dir: ''\n"), "mem.yaml:2: agent.state_dir must not be empty (got '')");
   EXPECT_EQ(parse_error("agent:\n  state_dir: [a]\n"), "mem.yaml:2: agent.state_dir must be a string (got a list)");
   EXPECT_EQ(parse_error("swarm: {agents: 2}\nagent:\n  checkpoint_every: 5\n"),
-            "mem.yaml:3: agent.checkpoint_every is not a known key (allowed: state_dir, checkpoint_every_epochs, checkpoint_max_rounds)");
+            "mem.yaml:3: agent.checkpoint_every is not a known key (allowed: state_dir, checkpoint_every_epochs, checkpoint_max_rounds, epoch_log_interval_s)");
   EXPECT_EQ(parse_error("agent: 5\n"), "mem.yaml:1: agent must be a mapping (got '5')");
 }
 

@@ -47,12 +47,18 @@ class ResultsRecorder final : public core::RunnerObserver {
   ResultsJournal* journal_ = nullptr;
 };
 
-/// Logs run_start, one "epoch" line per epoch (theta, iterations/s, errors once the references
-/// are known), run_end and diverged, as JSON lines (docs/operations.md).
+/// Logs run_start, "epoch" lines (theta, iterations/s, errors once the references are known),
+/// run_end and diverged, as JSON lines (docs/operations.md). An epoch line is written at most every
+/// `min_period` (agent.epoch_log_interval_s), besides a run's first and last epoch and an epoch
+/// with a decided vote: at K=2 an epoch lasts about 2 ms, and a line per epoch cost the lockstep
+/// round a measurable share (docs/benchmarks.md). A line's iterations_per_s covers the epochs
+/// since the previous line.
 class EpochLogger final : public core::RunnerObserver {
  public:
-  /// `references` is asked at every epoch end until it returns a value.
-  EpochLogger(const std::vector<config::RunConfig>& runs, std::function<std::optional<References>()> references);
+  static constexpr std::chrono::milliseconds kDefaultPeriod{250};
+  /// `references` is asked at every logged epoch end until it returns a value.
+  EpochLogger(const std::vector<config::RunConfig>& runs, std::function<std::optional<References>()> references,
+              std::chrono::steady_clock::duration min_period = kDefaultPeriod);
   void on_run_start(const core::AgentRunner& r) override;
   void on_epoch_end(const core::AgentRunner& r) override;
   void on_run_end(const core::AgentRunner& r) override;
@@ -66,7 +72,10 @@ class EpochLogger final : public core::RunnerObserver {
   std::vector<config::RunConfig> runs_;
   std::function<std::optional<References>()> source_;
   std::optional<References> refs_;
-  std::chrono::steady_clock::time_point last_;
+  std::chrono::steady_clock::duration period_;
+  std::chrono::steady_clock::time_point last_;  ///< of the last epoch line (or the run's start)
+  std::int64_t iterations_ = 0;  ///< computed since last_
+  bool logged_in_run_ = false;   ///< an epoch line of the running run was written
   int first_iteration_ = 0;  ///< where the epoch in progress started: > 0 after a resume inside it
   double sq_error_, sq_emp_error_;
   std::optional<core::VoteResult> vote_;  ///< decided since the last epoch line
