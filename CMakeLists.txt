@@ -165,12 +165,24 @@ foreach(unit fdpe-agent@.service fdpe-datagen.service fdpe-swarm.target fdpe-dis
     message(STATUS \"Installing: \$ENV{DESTDIR}\${FDPE_PREFIX}/lib/systemd/system/${unit}\")
   " COMPONENT fdpe)
 endforeach()
-# The CMake package: fdpe::core (the numerical core, Eigen only) for other projects.
-set_target_properties(fdpe_core PROPERTIES EXPORT_NAME core)
-set_target_properties(fdpe_flags PROPERTIES EXPORT_NAME flags)
+# The CMake package for other projects (src/core/fdpeConfig.cmake.in):
+#   fdpe::core     the numerical core, Eigen only (export set fdpeTargets, always loaded)
+#   fdpe::sim      the in-process simulator, with fdpe::problem (scenarios, logged data),
+#                  fdpe::config (the YAML loader), fdpe::runtime and fdpe::version (export set
+#                  fdpeSimTargets, loaded for find_package(fdpe COMPONENTS sim|problem|config|runtime),
+#                  which also finds their link dependencies: yaml-cpp, HDF5, OpenSSL, spdlog, ...)
+foreach(t core flags version runtime config problem sim)
+  set_target_properties(fdpe_${t} PROPERTIES EXPORT_NAME ${t})
+endforeach()
 install(TARGETS fdpe_core fdpe_flags EXPORT fdpeTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev)
-install(DIRECTORY include/fdpe/core DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/fdpe COMPONENT dev)
+install(TARGETS fdpe_version fdpe_runtime fdpe_config fdpe_problem fdpe_sim EXPORT fdpeSimTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev)
+foreach(d core config problem sim runtime)
+  install(DIRECTORY include/fdpe/${d} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/fdpe COMPONENT dev)
+endforeach()
+install(FILES include/fdpe/version.hpp DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/fdpe COMPONENT dev)
 install(EXPORT fdpeTargets NAMESPACE fdpe:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fdpe COMPONENT dev)
+install(EXPORT fdpeSimTargets NAMESPACE fdpe:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fdpe COMPONENT dev)
 configure_package_config_file(src/core/fdpeConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/fdpeConfig.cmake
                               INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/fdpe)
 write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/fdpeConfigVersion.cmake VERSION ${PROJECT_VERSION}

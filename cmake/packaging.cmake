@@ -1,7 +1,7 @@
 # Debian packages (`make package`, docs/deployment.md "Packages"): CPack's DEB generator writes
 #   fdpe_<version>_amd64.deb      the binaries (stripped), systemd units, sysusers file, DDS
 #                                 profiles and presets (/usr/share/fdpe), docs, /etc/fdpe as conffiles
-#   fdpe-dev_<version>_amd64.deb  the headers, the static fdpe::core and its CMake package
+#   fdpe-dev_<version>_amd64.deb  the headers, the static fdpe::core and fdpe::sim, their CMake package
 # The runtime dependencies come from dpkg-shlibdeps (the shared libraries the binaries link), so
 # that `apt-get install ./fdpe_<version>_amd64.deb` on a bare Debian 12 pulls in everything.
 set(FDPE_DEB_MAINTAINER "FDPE developers <fdpe@example.org>")
@@ -115,12 +115,15 @@ generator, the launcher fdpe-swarm, fdpe-monitor, fdpe-sim and fdpe-value,
 systemd units (one per robot), the DDS profiles and the presets.")
 set(CPACK_DEBIAN_DEV_PACKAGE_NAME fdpe-dev)
 set(CPACK_DEBIAN_DEV_PACKAGE_ARCHITECTURE amd64)
-set(CPACK_DEBIAN_DEV_PACKAGE_DEPENDS "libeigen3-dev (>= 3.3)")
+# fdpe::core needs Eigen; the sim component's static libraries need what they link.
+set(CPACK_DEBIAN_DEV_PACKAGE_DEPENDS
+    "libeigen3-dev (>= 3.3), libyaml-cpp-dev, libhdf5-dev, libssl-dev, libspdlog-dev, nlohmann-json3-dev, libcli11-dev, libsystemd-dev, pkg-config")
 set(CPACK_DEBIAN_DEV_PACKAGE_SECTION libdevel)
 set(CPACK_DEBIAN_DEV_DESCRIPTION
-"numerical core of FDPE (fdpe::core) for C++ projects
-The headers, the static library and the CMake package of fdpe::core: the
-per-agent state machines of Fast Diffusion for Policy Evaluation, Diffusion
-GTD2 and ALG2, and the driver that runs them. It needs Eigen and nothing
-else: find_package(fdpe) and link fdpe::core.")
+"FDPE's numerical core and simulator for C++ projects
+The headers, static libraries and CMake package of fdpe::core (the per-agent
+state machines of Fast Diffusion for Policy Evaluation, Diffusion GTD2 and
+ALG2, and the driver that runs them; Eigen only) and of fdpe::sim (the
+in-process simulator with the scenarios and the YAML loader):
+find_package(fdpe COMPONENTS sim) and link fdpe::core or fdpe::sim.")
 include(CPack)

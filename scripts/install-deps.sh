@@ -30,7 +30,7 @@ PACKAGES=(
   python3 python3-numpy python3-h5py python3-yaml  # the dataset tests: logs written with h5py, theta checked with numpy
   procps iproute2 nftables  # network namespaces as hosts, packet loss (fdpe-swarm up --hosts, tests)
   docker-compose  # `docker-compose config` checks the generated compose files (no engine needed)
-  dpkg-dev lintian  # make package (CPack DEB, dpkg-shlibdeps) and the packages' lintian check
+  dpkg-dev lintian help2man  # make package (CPack DEB, dpkg-shlibdeps), the manual pages, the lintian check
   universal-ctags  # scripts/longest-functions.sh (docs/architecture.md)
 )
 [ "$LIVE" = 1 ] && PACKAGES+=(docker.io debootstrap systemd-container)

@@ -9,5 +9,5 @@ add_library(fdpe_problem STATIC
   hdf5_log.cpp
 )
 add_library(fdpe::problem ALIAS fdpe_problem)
-target_include_directories(fdpe_problem PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>)
+target_include_directories(fdpe_problem PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
 target_link_libraries(fdpe_problem PUBLIC fdpe_core fdpe_config PRIVATE fdpe_runtime hdf5::hdf5 OpenSSL::Crypto fdpe_flags)

@@ -12,7 +12,7 @@ add_library(fdpe_runtime STATIC
   gnuplot.cpp
 )
 add_library(fdpe::runtime ALIAS fdpe_runtime)
-target_include_directories(fdpe_runtime PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>)
+target_include_directories(fdpe_runtime PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
 target_link_libraries(fdpe_runtime PUBLIC fdpe_version spdlog::spdlog nlohmann_json::nlohmann_json CLI11::CLI11 PRIVATE fdpe_flags)
 find_package(Threads REQUIRED)
 target_link_libraries(fdpe_runtime PUBLIC Threads::Threads)

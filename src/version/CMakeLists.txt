@@ -10,5 +10,5 @@ add_custom_target(fdpe_build_info
 add_library(fdpe_version STATIC ${FDPE_BUILD_INFO})
 add_library(fdpe::version ALIAS fdpe_version)
 add_dependencies(fdpe_version fdpe_build_info)
-target_include_directories(fdpe_version PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include>)
+target_include_directories(fdpe_version PUBLIC $<BUILD_INTERFACE:${FDPE_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
 target_link_libraries(fdpe_version PRIVATE fdpe_flags)

@@ -72,5 +72,15 @@ cmake -S "$SRC/tests/deploy/consumer" -B "$T/consumer" -DCMAKE_PREFIX_PATH="$P" 
 cmake --build "$T/consumer" >> "$T/consumer.log" 2>&1 || { cat "$T/consumer.log"; fail "the consumer does not build"; }
 "$T/consumer/consumer" | tee "$T/consumer.out"
 grep -qx "fdpe-consumer: ok" "$T/consumer.out" || fail "the consumer did not run correctly"
+# fdpe::sim (find_package(fdpe COMPONENTS sim)): the consumer's simulation of an installed preset
+# has the bits of the installed fdpe-sim's final_theta.csv.
+"$T/consumer/consumer-sim" "$P/share/fdpe/config/small.yaml" 20 > "$T/consumer-sim.out" || fail "consumer-sim failed"
+"$P/bin/fdpe-sim" --config "$P/share/fdpe/config/small.yaml" --out "$T/sim" --epochs 20 --only fast_diffusion \
+  --no-progress > /dev/null 2>&1 || fail "the installed fdpe-sim failed"
+awk -F, 'NR > 1 && $1 == "fast_diffusion" { line = $1 "," $2; for (i = 3 + (NF - 2) / 2; i <= NF; ++i) line = line "," $i; print line }' \
+  "$T/sim/final_theta.csv" > "$T/sim.hex"
+[ -s "$T/sim.hex" ] && diff -u "$T/sim.hex" "$T/consumer-sim.out" ||
+  fail "the consumer's fdpe::sim and the installed fdpe-sim disagree on the bits"
+echo "install_test: fdpe::sim in a consumer gives the installed fdpe-sim's bits ($(wc -l < "$T/sim.hex") agents)"
 "$P/bin/fdpe-agent" --help > /dev/null || fail "the installed fdpe-agent does not run"
 echo "install_test: ok ($P)"

@@ -23,7 +23,7 @@ RUN="$T/pkg/fdpe_${VERSION}_amd64.deb"
 DEV="$T/pkg/fdpe-dev_${VERSION}_amd64.deb"
 [ -f "$RUN" ] && [ -f "$DEV" ] || fail "expected $(basename "$RUN") and $(basename "$DEV"), got: $(ls "$T/pkg")"
 
-# lintian: warnings are allowed (no manual pages yet), errors are not.
+# lintian: warnings are allowed (the units' unusual WantedBy=fdpe-swarm.target), errors are not.
 lintian --tag-display-limit 0 "$RUN" "$DEV" > "$T/lintian" 2>&1
 if grep -q '^E: ' "$T/lintian"; then cat "$T/lintian" >&2; fail "lintian reports errors"; fi
 
@@ -32,6 +32,7 @@ dpkg-deb -x "$RUN" "$T/run" && dpkg-deb -e "$RUN" "$T/run-ctrl" || fail "cannot 
 dpkg-deb -x "$DEV" "$T/dev" || fail "cannot unpack $DEV"
 for b in fdpe-agent fdpe-datagen fdpe-swarm fdpe-monitor fdpe-sim fdpe-value; do
   [ -x "$T/run/usr/bin/$b" ] || fail "fdpe has no /usr/bin/$b"
+  [ -f "$T/run/usr/share/man/man1/$b.1.gz" ] || fail "fdpe has no manual page of $b (help2man)"
   ! readelf -S "$T/run/usr/bin/$b" | grep -q '\.symtab' || fail "/usr/bin/$b is not stripped"
 done
 for f in usr/lib/systemd/system/fdpe-agent@.service usr/lib/systemd/system/fdpe-datagen.service \
@@ -55,6 +56,8 @@ done
 find "$T/dev" -name 'libfdpe_core.a' | grep -q . || fail "fdpe-dev has no libfdpe_core.a"
 [ -f "$T/dev/usr/include/fdpe/core/runner.hpp" ] || fail "fdpe-dev has no fdpe/core/runner.hpp"
 find "$T/dev" -path '*cmake/fdpe/fdpeConfig.cmake' | grep -q . || fail "fdpe-dev has no fdpeConfig.cmake"
+find "$T/dev" -name 'libfdpe_sim.a' | grep -q . || fail "fdpe-dev has no libfdpe_sim.a"
+[ -f "$T/dev/usr/include/fdpe/sim/simulator.hpp" ] || fail "fdpe-dev has no fdpe/sim/simulator.hpp"
 [ -f "$T/dev/usr/share/doc/fdpe-dev/copyright" ] || fail "fdpe-dev has no copyright file"
 [ -z "$(find "$T/dev" -path '*/bin/*' -type f)" ] || fail "fdpe-dev carries binaries"
 echo "package_test: $(basename "$RUN") and $(basename "$DEV"): lintian $(grep -c '^W: ' "$T/lintian") warnings, 0 errors"
