@@ -45,7 +45,7 @@ endif()
 # and durable tests for `make test-tsan`.
 add_custom_target(fdpe_unit_and_swarm_tests)
 add_dependencies(fdpe_unit_and_swarm_tests test_core test_finite_mdp test_step_rule test_dataset test_config test_report test_sim test_faults
-                 test_runtime test_allocator test_checkpoint test_driver test_deploy test_monitor)
+                 test_runtime test_supervisor test_allocator test_checkpoint test_driver test_deploy test_monitor)
 if(FDPE_BUILD_DDS)
   add_dependencies(fdpe_unit_and_swarm_tests test_swarm)
   add_custom_target(fdpe_dds_and_swarm_tests)

@@ -4,6 +4,7 @@ add_library(fdpe_runtime STATIC
   log.cpp
   signals.cpp
   subprocess.cpp
+  supervisor.cpp
   durable_file.cpp
   checkpoint_store.cpp
   state_dir.cpp
