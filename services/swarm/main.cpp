@@ -16,6 +16,7 @@
 #include "fdpe/runtime/service.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/security/security.hpp"
+#include "results.hpp"
 #include "swarm_app.hpp"
 
 namespace {

@@ -3,16 +3,12 @@
 #include <signal.h>
 #include <unistd.h>
 
-#include <algorithm>
 #include <cerrno>
 #include <chrono>
-#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
-#include <limits>
 #include <memory>
 #include <optional>
 #include <sstream>
@@ -21,16 +17,12 @@
 #include "fdpe/dds/participant.hpp"
 #include "fdpe/dds/status.hpp"
 #include "fdpe/netlab/netlab.hpp"
-#include "fdpe/report/agent_results.hpp"
-#include "fdpe/report/report.hpp"
-#include "fdpe/report/value_file.hpp"
 #include "fdpe/runtime/exit_codes.hpp"
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/runtime/supervisor.hpp"
 #include "fdpe/security/security.hpp"
-#include "fdpe/problem/dataset.hpp"
 #include "fdpe/problem/scenario.hpp"
-#include "fdpe/sim/simulator.hpp"
+#include "results.hpp"
 #include "swarm_observers.hpp"
 
 namespace fdpe::services {
@@ -60,162 +52,6 @@ std::string find_binary(const std::string& given, const std::string& name, const
     if (fs::exists(p)) return fs::weakly_canonical(p).string();
   throw std::runtime_error("cannot find " + name + " next to fdpe-swarm (" + dir.string() + "); pass --" + subdir +
                            "-bin");
-}
-
-bool same_bits(const Eigen::VectorXd& a, const std::vector<double>& b) {
-  if (static_cast<std::size_t>(a.size()) != b.size()) return false;
-  for (Eigen::Index i = 0; i < a.size(); ++i)
-    if (report::double_hex(a(i)) != report::double_hex(b[static_cast<std::size_t>(i)])) return false;
-  return true;
-}
-
-/// What gather_and_report() found.
-struct ResultsCheck {
-  bool all_read = true;   ///< every agent's results file was read (and, when strict, is this run's, finished)
-  bool identical = true;  ///< every run's final thetas are the simulator's (when compared)
-  std::string plot_error;
-};
-
-/// Reads the K agents' results files (<out>/agents/agent-<k>.json), compares every run's final
-/// thetas with the in-process simulator (when `compare` and `all_ok`: every process finished and
-/// every file was read), writes the results folder as fdpe-sim does (summary.json with `extra`,
-/// curves, final_theta.csv, Figure 1) and prints the summary table under `title`. `strict`
-/// (fdpe-swarm check, results from elsewhere): every file must be of this run_id, say exit code 0
-/// and hold every configured run with all its epochs.
-ResultsCheck gather_and_report(const config::Config& cfg, const problem::Scenario& sc, const fs::path& out, bool compare,
-                               bool all_ok, nlohmann::json extra, const std::string& title, bool strict) {
-  const int K = cfg.swarm.agents;
-  ResultsCheck out_check;
-  std::vector<std::optional<report::AgentResults>> agents(static_cast<std::size_t>(K));
-  for (int k = 0; k < K; ++k) {
-    try {
-      agents[static_cast<std::size_t>(k)] = report::read_agent_results(out / "agents" / ("agent-" + std::to_string(k) + ".json"));
-    } catch (const std::exception& e) {
-      std::printf("  agent %d: %s\n", k, e.what());
-      all_ok = false;
-      out_check.all_read = false;
-      continue;
-    }
-    if (!strict) continue;  // `up` knows its children's exit codes and has reported them
-    // `check`: results from elsewhere must be this swarm's, finished, with every run.
-    const auto& a = *agents[static_cast<std::size_t>(k)];
-    std::string problem;
-    if (a.run_id != cfg.swarm.run_id)
-      problem = "belongs to run_id " + a.run_id + ", not " + cfg.swarm.run_id;
-    else if (a.exit_code != 0)
-      problem = "says exit code " + std::to_string(a.exit_code) + " (not finished)";
-    else if (a.runs.size() != cfg.algorithm.runs.size())
-      problem = "has " + std::to_string(a.runs.size()) + " runs, the config " + std::to_string(cfg.algorithm.runs.size());
-    else
-      for (std::size_t r = 0; r < a.runs.size() && problem.empty(); ++r) {
-        // A run the stopping rule ended early has its stopping epoch's epochs.
-        const std::int64_t want = a.runs[r].stopped_epoch >= 0 ? a.runs[r].stopped_epoch : cfg.algorithm.epochs;
-        if (a.runs[r].name != cfg.algorithm.runs[r].name || a.runs[r].epochs_completed() != want)
-          problem = "run " + std::to_string(r) + " is " + a.runs[r].name + " with " +
-                    std::to_string(a.runs[r].epochs_completed()) + " epochs, the config's " +
-                    cfg.algorithm.runs[r].name + " has " + std::to_string(want);
-      }
-    if (!problem.empty()) {
-      std::printf("  agent %d: its results file %s\n", k, problem.c_str());
-      all_ok = false;
-      out_check.all_read = false;
-    }
-  }
-  std::vector<problem::RunResult> results;
-  std::vector<std::size_t> result_run;  // results[i] is configured run result_run[i]
-  int matched_ok = 0;
-  for (const auto& a : agents)
-    matched_ok += (a && a->degree >= 0 && a->writer_matched == a->degree && a->reader_matched == a->degree) ? 1 : 0;
-  extra["agents_matched_exactly_their_degree"] = matched_ok;
-  for (std::size_t r = 0; r < cfg.algorithm.runs.size(); ++r) {
-    problem::RunResult rr;
-    rr.name = cfg.algorithm.runs[r].name;
-    rr.kind = cfg.algorithm.runs[r].kind;
-    // The steps the agents derive (auto: from the edges they agree on, which are the minimum of
-    // the edges this launcher computes from the same data; the bit-for-bit check confirms it).
-    const config::RunConfig& rc = cfg.algorithm.runs[r];
-    rr.steps = rc.auto_steps && sc.step_edges ? problem::resolve_steps(rc, *sc.step_edges, cfg.q()).steps : rc.steps;
-    rr.auto_steps = rc.auto_steps;
-    std::size_t epochs = std::numeric_limits<std::size_t>::max();
-    double rate = 0.0;
-    for (const auto& a : agents) {
-      if (!a || a->runs.size() <= r) {
-        epochs = 0;
-        continue;
-      }
-      const auto& ar = a->runs[r];
-      epochs = std::min(epochs, ar.theta_per_epoch.size());
-      if (&a == &agents.front()) {  // every agent votes the same: agent 0 speaks for the run
-        rr.stopped_epoch = ar.stopped_epoch;
-        rr.votes_decided = std::isfinite(ar.last_change);
-        rr.last_change = ar.last_change;
-        rr.last_agree = ar.last_agree;
-      }
-      rr.diverged = rr.diverged || ar.diverged;
-      if (ar.diverged && rr.error.empty()) rr.error = ar.error;
-      rate += ar.iterations_per_s() / K;
-    }
-    if (epochs == 0 || epochs == std::numeric_limits<std::size_t>::max()) continue;
-    for (std::size_t e = 0; e < epochs; ++e) {
-      std::vector<Eigen::VectorXd> th;
-      for (const auto& a : agents) th.push_back(Eigen::Map<const Eigen::VectorXd>(a->runs[r].theta_per_epoch[e].data(),
-                                                                                  static_cast<Eigen::Index>(a->runs[r].theta_per_epoch[e].size())));
-      rr.curve.push_back(problem::epoch_metrics(static_cast<std::int64_t>(e), th, sc.theta_o, sc.empirical.theta));
-    }
-    for (const auto& a : agents) {
-      const auto& th = a->runs[r].theta_per_epoch[epochs - 1];
-      rr.final_theta.push_back(Eigen::Map<const Eigen::VectorXd>(th.data(), static_cast<Eigen::Index>(th.size())));
-    }
-    problem::detect_error_growth(rr, cfg.algorithm.divergence_growth);
-    extra["iterations_per_s"][rr.name] = rate;
-    results.push_back(std::move(rr));
-    result_run.push_back(r);
-  }
-
-  // ---- bit-for-bit check against the in-process simulator -------------------------------------
-  if (compare && all_ok) {
-    if (results.size() != cfg.algorithm.runs.size()) out_check.identical = false;  // a run nobody recorded
-    for (std::size_t i = 0; i < results.size(); ++i) {
-      const std::size_t r = result_run[i];
-      const auto ref = sim::run_simulation(sc, cfg, cfg.algorithm.runs[r], static_cast<std::uint32_t>(r));
-      int mismatched = 0;
-      for (int k = 0; k < K; ++k)
-        mismatched += same_bits(ref.final_theta[static_cast<std::size_t>(k)],
-                                agents[static_cast<std::size_t>(k)]->runs[r].theta_per_epoch.back())
-                          ? 0
-                          : 1;
-      extra["bit_identical_to_simulator"][results[i].name] = mismatched == 0;
-      out_check.identical = out_check.identical && mismatched == 0;
-      if (mismatched) runtime::log_error("simulator_mismatch", {{"run", results[i].name}, {"agents_differing", mismatched}});
-    }
-  }
-
-  config::Config report_cfg = cfg;
-  // fdpe-datagen already wrote dataset/; logged data (dataset) is the agents' own files.
-  report_cfg.output.export_dataset = false;
-  // The scenario gives summary.json its finite_mdp block, as fdpe-sim's; no dataset export.
-  report::ReportContext ctx = report::make_report_context(report_cfg, sc);
-  ctx.extra = extra;
-  std::string plot_error;
-  report::write_results(out, ctx, results, &plot_error);
-  if (!plot_error.empty()) runtime::log_warn("plot_failed", {{"error", plot_error}});
-  if (cfg.scenario.kind == config::ScenarioKind::kDataset && !results.empty())
-    report::write_value_file(out / "value.json", report::network_value_function(cfg, results));
-
-  std::printf("%s, %zu edges; %d/%d writers matched exactly their degree\n", title.c_str(),
-              sc.net.graph.edges().size(), matched_ok, K);
-  std::printf("  %-16s %8s %14s %14s %14s %12s %s\n", "algorithm", "epochs", "sq_emp_error", "sq_error", "disagreement",
-              "iter/s/agent", compare ? "same bits as fdpe-sim" : "");
-  for (const auto& r : results) {
-    const auto& mm = r.curve.back();
-    const bool same = extra.contains("bit_identical_to_simulator") && extra["bit_identical_to_simulator"].value(r.name, false);
-    std::printf("  %-16s %8lld %14.4e %14.4e %14.4e %12.0f %s%s\n", r.name.c_str(), static_cast<long long>(mm.epoch),
-                mm.sq_emp_error, mm.sq_error, mm.disagreement, extra["iterations_per_s"].value(r.name, 0.0),
-                !compare || !all_ok ? "" : same ? "yes" : "NO",
-                r.diverged ? "  DIVERGED" : "");
-  }
-  out_check.plot_error = plot_error;
-  return out_check;
 }
 
 }  // namespace
@@ -498,36 +334,41 @@ struct SwarmObservers {
   std::optional<DatagenRule> datagen;
 };
 
-/// The results of `up`: every process's exit, the agents' results gathered and checked against
-/// the simulator, the restarts; the launcher's exit code.
-int report(const config::Config& cfg, const SwarmOptions& o, const problem::Scenario& sc, const Session& s,
-           const runtime::Supervisor& sup, const SwarmChildren& ids, const SwarmObservers& obs) {
-  const int K = cfg.swarm.agents;
-  const fs::path& out = s.out;
-  const int signals_seen = sup.signals_seen();
-  bool all_ok = true;
-  bool child_failed = false;  // a failure of its own, not a stop the launcher asked for
+double seconds_lost(const SwarmObservers& obs, ChildId id) {
+  const int k = obs.agents.agent_of(id);
+  return k < 0 ? 0.0 : obs.agents.agents()[static_cast<std::size_t>(k)].lost_s;
+}
+
+/// How the processes ended.
+struct Exits {
+  bool all_ok = true;         ///< every process finished with 0 (but an ignored generator's error)
+  bool child_failed = false;  ///< a failure of its own, not a stop the launcher asked for
+};
+
+/// Prints each process that did not finish (but those the launcher stopped).
+Exits judge_exits(const runtime::Supervisor& sup, const SwarmChildren& ids, const SwarmObservers& obs) {
+  Exits x;
   for (ChildId id = 0; id < sup.size(); ++id) {
     const auto& c = sup.child(id);
     const std::string& log = c.spec.spawn.stdout_path;
-    if (c.code != 0 && !(c.spec.sidecar && sup.sidecars_stopped())) {
-      if (ids.datagen == id && obs.datagen->exit_ignored()) {
-        std::printf("  %s exited %d after every agent had its data (ignored); last log line: %s\n", c.spec.name.c_str(),
-                    c.code, runtime::last_log_line(log).c_str());
-        continue;
-      }
-      all_ok = false;
-      const bool stopped = signals_seen > 0 && (c.code == runtime::kExitStopped || c.code == 128 + SIGTERM ||
-                                                c.code == 128 + SIGKILL);
-      if (stopped) continue;
-      child_failed = true;
-      std::printf("  %s exited %d; last log line: %s\n", c.spec.name.c_str(), c.code, runtime::last_log_line(log).c_str());
+    if (c.code == 0 || (c.spec.sidecar && sup.sidecars_stopped())) continue;
+    if (ids.datagen == id && obs.datagen->exit_ignored()) {
+      std::printf("  %s exited %d after every agent had its data (ignored); last log line: %s\n", c.spec.name.c_str(),
+                  c.code, runtime::last_log_line(log).c_str());
+      continue;
     }
+    x.all_ok = false;
+    const bool stopped = sup.signals_seen() > 0 && (c.code == runtime::kExitStopped || c.code == 128 + SIGTERM ||
+                                                    c.code == 128 + SIGKILL);
+    if (stopped) continue;
+    x.child_failed = true;
+    std::printf("  %s exited %d; last log line: %s\n", c.spec.name.c_str(), c.code, runtime::last_log_line(log).c_str());
   }
-  auto lost_s = [&](ChildId id) {
-    const int k = obs.agents.agent_of(id);
-    return k < 0 ? 0.0 : obs.agents.agents()[static_cast<std::size_t>(k)].lost_s;
-  };
+  return x;
+}
+
+/// The launcher's part of summary.json ("extra"): exit codes, restarts, seconds lost, hosts.
+nlohmann::json launcher_extra(const SwarmOptions& o, const runtime::Supervisor& sup, const SwarmObservers& obs) {
   nlohmann::json extra;
   extra["launcher"] = "fdpe-swarm";
   extra["exit_codes"] = nlohmann::json::object();
@@ -543,40 +384,51 @@ int report(const config::Config& cfg, const SwarmOptions& o, const problem::Scen
     }
     extra["exit_codes"][c.spec.name] = c.code;
     extra["restarts"][c.spec.name] = c.restarts;
-    if (obs.agents.agent_of(id) >= 0) extra["seconds_lost"][c.spec.name] = lost_s(id);
+    if (obs.agents.agent_of(id) >= 0) extra["seconds_lost"][c.spec.name] = seconds_lost(obs, id);
   }
-  char title[160];
-  std::snprintf(title, sizeof title, "FDPE swarm: %d agent processes%s", K, s.has_datagen ? " + fdpe-datagen" : " (each reading its own log)");
-  const ResultsCheck checked =
-      gather_and_report(cfg, sc, out, o.compare_with_simulator, all_ok, extra, title, /*strict=*/false);
-  all_ok = all_ok && checked.all_read;
-  const bool identical = checked.identical;
-  const std::string& plot_error = checked.plot_error;
+  return extra;
+}
+
+void print_restarts(const runtime::Supervisor& sup, const SwarmObservers& obs) {
   int total_restarts = 0;
   double total_lost = 0.0;
   std::string detail;
   for (ChildId id = 0; id < sup.size(); ++id) {
     const auto& c = sup.child(id);
     total_restarts += c.restarts;
-    total_lost += lost_s(id);
+    total_lost += seconds_lost(obs, id);
     if (c.restarts == 0) continue;
     char buf[160];
     if (obs.agents.agent_of(id) >= 0)
       std::snprintf(buf, sizeof buf, "%s%s: %d (%.1f s lost)", detail.empty() ? "" : ", ", c.spec.name.c_str(), c.restarts,
-                    lost_s(id));
+                    seconds_lost(obs, id));
     else
       std::snprintf(buf, sizeof buf, "%s%s: %d", detail.empty() ? "" : ", ", c.spec.name.c_str(), c.restarts);
     detail += buf;
   }
   std::printf("  restarts: %d%s%s (%.1f s lost in all)\n", total_restarts, detail.empty() ? "" : " -- ", detail.c_str(),
               total_lost);
-  std::printf("Results in %s/ (summary.json, final_theta.csv, curves/, %sdataset/, agents/, logs/)\n", out.c_str(),
-              plot_error.empty() && cfg.output.plot ? "figure1.png, " : "");
+}
+
+/// The results of `up`: every process's exit, the agents' results gathered and checked against
+/// the simulator (results.hpp), the restarts; the launcher's exit code.
+int report(const config::Config& cfg, const SwarmOptions& o, const problem::Scenario& sc, const Session& s,
+           const runtime::Supervisor& sup, const SwarmChildren& ids, const SwarmObservers& obs) {
+  const Exits exits = judge_exits(sup, ids, obs);
+  char title[160];
+  std::snprintf(title, sizeof title, "FDPE swarm: %d agent processes%s", cfg.swarm.agents,
+                s.has_datagen ? " + fdpe-datagen" : " (each reading its own log)");
+  const ResultsCheck checked = gather_and_report(cfg, sc, s.out, o.compare_with_simulator, exits.all_ok,
+                                                 launcher_extra(o, sup, obs), title, /*strict=*/false);
+  const bool all_ok = exits.all_ok && checked.all_read;
+  print_restarts(sup, obs);
+  std::printf("Results in %s/ (summary.json, final_theta.csv, curves/, %sdataset/, agents/, logs/)\n", s.out.c_str(),
+              checked.plot_error.empty() && cfg.output.plot ? "figure1.png, " : "");
   std::fflush(stdout);
-  if (child_failed) return runtime::kExitChildFailed;
-  if (signals_seen > 0 && !all_ok) return runtime::kExitStopped;
+  if (exits.child_failed) return runtime::kExitChildFailed;
+  if (sup.signals_seen() > 0 && !all_ok) return runtime::kExitStopped;
   if (!all_ok) return runtime::kExitChildFailed;
-  return identical ? runtime::kExitOk : runtime::kExitError;
+  return checked.identical ? runtime::kExitOk : runtime::kExitError;
 }
 
 }  // namespace
@@ -600,59 +452,6 @@ int SwarmApp::run() {
   observers.progress.finish();
   if (observers.datagen) observers.datagen->settle();
   return report(cfg_, opts_, sc, session, supervisor, ids, observers);
-}
-
-
-namespace {
-/// Copies agents/agent-<k>.* of each folder in `from` into <into>/agents/, for the agents whose
-/// results file `into` lacks: each agent of a systemd swarm writes its own folder
-/// (/var/lib/fdpe/agent-<k>/results), readable by root and that agent alone.
-void gather_agent_files(int K, const fs::path& into, const std::vector<std::string>& from) {
-  fs::create_directories(into / "agents");
-  for (int k = 0; k < K; ++k) {
-    const std::string base = "agent-" + std::to_string(k);
-    if (fs::exists(into / "agents" / (base + ".json"))) continue;
-    for (const auto& dir : from) {
-      const fs::path src = fs::path(dir) / "agents";
-      if (!fs::exists(src / (base + ".json"))) continue;
-      for (const auto& e : fs::directory_iterator(src)) {
-        const std::string name = e.path().filename().string();
-        if (name == base + ".json" || name.rfind(base + ".", 0) == 0)
-          fs::copy_file(e.path(), into / "agents" / name, fs::copy_options::overwrite_existing);
-      }
-      runtime::log_info("results_gathered", {{"agent", k}, {"from", src.string()}});
-      break;
-    }
-  }
-}
-}  // namespace
-
-int check_results(const config::Config& cfg, const std::string& results_dir, const std::vector<std::string>& more) {
-  if (!more.empty()) gather_agent_files(cfg.swarm.agents, results_dir, more);
-  // Logged data lives on the robots: where this host cannot read every agent's file, there is no
-  // reference (theta_emp) and no simulation to compare with, and the report says so.
-  std::optional<problem::Scenario> with_data;
-  std::string no_reference;
-  try {
-    with_data = problem::build_scenario(cfg);
-  } catch (const problem::DatasetError& e) {
-    if (cfg.scenario.kind != config::ScenarioKind::kDataset) throw;
-    no_reference = e.what();
-    runtime::log_warn("no_reference", {{"reason", no_reference}, {"consequence", "no theta_emp, no bit check against fdpe-sim"}});
-    std::printf("  no reference: this host cannot read every agent's log (%s)\n", no_reference.c_str());
-  }
-  const problem::Scenario sc = with_data ? std::move(*with_data) : problem::network_only(cfg);
-  nlohmann::json extra;
-  extra["launcher"] = "fdpe-swarm check";
-  if (!no_reference.empty()) extra["no_reference"] = no_reference;
-  char title[200];
-  std::snprintf(title, sizeof title, "FDPE swarm results in %s: %d agents", results_dir.c_str(), cfg.swarm.agents);
-  const ResultsCheck c = gather_and_report(cfg, sc, results_dir, no_reference.empty(), true, extra, title, /*strict=*/true);
-  std::printf("Report in %s/ (summary.json, final_theta.csv, curves/%s)\n", results_dir.c_str(),
-              c.plot_error.empty() && cfg.output.plot ? ", figure1.png" : "");
-  std::fflush(stdout);
-  if (!c.all_read) return runtime::kExitChildFailed;
-  return c.identical ? runtime::kExitOk : runtime::kExitError;
 }
 
 }  // namespace fdpe::services

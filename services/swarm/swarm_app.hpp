@@ -59,13 +59,4 @@ class SwarmApp {
   SwarmOptions opts_;
 };
 
-/// `fdpe-swarm check`: the results of a swarm run some other way (systemd units, compose): reads
-/// <results_dir>/agents/agent-<k>.json for every agent of `cfg`, writes the report there (as
-/// `up` does) and compares every run with the in-process simulator bit for bit. Returns 0 when
-/// every agent finished and matches, 1 when the bits differ, 6 when an agent's results are
-/// missing, unfinished, of another run_id or without every configured run. `more`: folders to
-/// gather from first, each holding agents/agent-<k>.* of some agents (a systemd swarm writes one
-/// per agent); the files of the agents that <results_dir> lacks are copied into it.
-int check_results(const config::Config& cfg, const std::string& results_dir, const std::vector<std::string>& more = {});
-
 }  // namespace fdpe::services
