@@ -116,6 +116,26 @@ std::string status_line(const dds::AgentStatus& st, const std::vector<config::Ru
   return s;
 }
 
+/// The rounds a neighbour keeps for a restart. A restart replays from its newest durable checkpoint:
+/// at most two intervals old (one being written in the background, one before it), one more if the
+/// newest is damaged. Neighbours keep that many rounds, plus the rounds in flight. The first
+/// checkpoint comes after the agreement rounds (a restart before it starts them again), so they
+/// count too. The interval is at most checkpoint_max_rounds, so none of this grows with N.
+std::int64_t retention_rounds(const config::Config& cfg, int J, const core::RoundSchedule& schedule) {
+  const std::int64_t checkpoint_interval =
+      core::checkpoint_interval_rounds(cfg.agent.checkpoint_every_epochs, J, cfg.agent.checkpoint_max_rounds);
+  // (Saturated: more rounds than the session has are never asked for.)
+  return std::min<std::int64_t>(checkpoint_interval, schedule.rounds()) * 3 + 2 + schedule.agreement;
+}
+
+/// The STATUS= line while the start barrier waits.
+void notify_start_barrier(const std::vector<int>& neighbours, int domain) {
+  std::string waiting_for;
+  for (int n : neighbours) waiting_for += (waiting_for.empty() ? "" : ",") + std::to_string(n);
+  runtime::notify::status("start barrier: waiting for neighbours " + (waiting_for.empty() ? "(none)" : waiting_for) +
+                          " on DDS domain " + std::to_string(domain));
+}
+
 }  // namespace
 
 AgentApp::AgentApp(config::Config cfg, AgentOptions opts) : cfg_(std::move(cfg)), opts_(std::move(opts)) {
@@ -272,89 +292,63 @@ std::optional<problem::AgentData> AgentApp::load_log(int J, std::string* digest)
   return logged;
 }
 
-int AgentApp::run() {
-  const int id = opts_.id;
-  const auto& dcfg = cfg_.dds;
-  const auto& runs = cfg_.algorithm.runs;
-  // Everything but the data is derived from the config, exactly as the simulator does.
-  const problem::Network net = problem::build_network(cfg_);
-  const problem::Model model = problem::build_model(cfg_);
-  const std::vector<int>& neighbours = net.graph.neighbours[static_cast<std::size_t>(id)];
-  const int degree = static_cast<int>(neighbours.size());
-  const int J = cfg_.iterations_per_epoch();
-  // Auto steps: the agents agree on the network's edges first, in as many rounds as the graph's
-  // diameter (every agent knows the graph from the config).
-  const core::RoundSchedule schedule{static_cast<std::uint32_t>(runs.size()), cfg_.algorithm.epochs, J,
-                                     problem::agreement_rounds(cfg_, net)};
-  // A restart replays from its newest durable checkpoint: at most two intervals old (one being
-  // written in the background, one before it), one more if the newest is damaged. Neighbours
-  // keep that many rounds, plus the rounds in flight. The first checkpoint comes after the
-  // agreement rounds (a restart before it starts them again), so they count too. The interval
-  // is at most checkpoint_max_rounds, so none of this grows with N.
-  const std::int64_t checkpoint_interval =
-      core::checkpoint_interval_rounds(cfg_.agent.checkpoint_every_epochs, J, cfg_.agent.checkpoint_max_rounds);
-  // (Saturated: more rounds than the session has are never asked for.)
-  const std::int64_t retention =
-      std::min<std::int64_t>(checkpoint_interval, schedule.rounds()) * 3 + 2 + schedule.agreement;
-  std::random_device entropy;
-  const std::uint64_t incarnation = net::make_incarnation(starts_before_, static_cast<std::uint32_t>(entropy()));
-  const fs::path results_path = fs::path(cfg_.output.dir) / "agents" / ("agent-" + std::to_string(id) + ".json");
+/// What run() derives from the config before it starts: everything but the data, exactly as the
+/// simulator does.
+struct AgentApp::Plan {
+  explicit Plan(const AgentApp& app);
+  Plan(const Plan&) = delete;  // neighbours refers into net
+  Plan& operator=(const Plan&) = delete;
 
-  log_start(neighbours, incarnation);
-
-  // ---- logged data (scenario.kind dataset): the agent's own file, read before DDS starts -------
-  // (an HDF5 file is read in a forked child, which is safest before Fast DDS's threads exist).
-  std::string data_digest;
-  std::optional<problem::AgentData> logged = load_log(J, &data_digest);
-
-  report::AgentResults results;
-  results.agent = id;
-  results.run_id = cfg_.swarm.run_id;
-  results.degree = degree;
-  results.starts = starts_before_ + 1;
-
-  if (checkpoint_ && checkpoint_->complete) {
-    // Nothing is left to do: the results are in the checkpoint.
-    results.runs = checkpoint_->runs;
-    results.exit_code = runtime::kExitOk;
-    report::write_agent_results(results_path, results);
-    if (cfg_.scenario.kind == config::ScenarioKind::kDataset) write_value(results.runs);
-    runtime::log_info("already_complete", {{"checkpoint", checkpoint_generation_}, {"results", results_path.string()}});
-    runtime::notify::ready("complete (checkpoint " + std::to_string(checkpoint_generation_) + "); nothing to do");
-    return runtime::kExitOk;
-  }
-
-  // ---- DDS ------------------------------------------------------------------------------------
-  // Bounds the teardown of everything below (declared first: destroyed last); armed on return.
-  runtime::TeardownDeadline teardown;
-  auto finish = [&teardown](int code) {
-    teardown.arm(kTeardownS, code, "fdpe-agent: deleting its DDS entities");
-    return code;
-  };
-  dds::Participant participant(dcfg, "fdpe-agent-" + std::to_string(id), opts_.participant_id, security::agent_identity(id));
-  // WATCHDOG=1 from this thread: every DDS wait below wakes for it, and every round ticks it.
-  participant.set_keepalive(runtime::notify::keepalive_interval_s(), runtime::notify::alive);
-  dds::StatusPublisher status(participant, dcfg, id);
-  dds::ReferenceSubscriber references(participant, dcfg, cfg_.swarm.run_id);
-  dds::ExchangeSession session;
-  session.agent = id;
-  session.neighbours = neighbours;
+  problem::Network net;
+  problem::Model model;
+  const std::vector<int>& neighbours;
+  int degree;
+  int J;
   // Under the stopping rule every vector carries the vote's entries after its 2M.
-  const bool voting = cfg_.algorithm.tolerance > 0;
+  bool voting;
+  core::RoundSchedule schedule;
+  std::int64_t retention;
+  std::uint64_t incarnation;
+  fs::path results_path;
+  dds::ExchangeSession session;
+};
+
+AgentApp::Plan::Plan(const AgentApp& app)
+    : net(problem::build_network(app.cfg_)),
+      model(problem::build_model(app.cfg_)),
+      neighbours(net.graph.neighbours[static_cast<std::size_t>(app.opts_.id)]),
+      degree(static_cast<int>(neighbours.size())),
+      J(app.cfg_.iterations_per_epoch()),
+      voting(app.cfg_.algorithm.tolerance > 0),
+      // Auto steps: the agents agree on the network's edges first, in as many rounds as the graph's
+      // diameter (every agent knows the graph from the config).
+      schedule{static_cast<std::uint32_t>(app.cfg_.algorithm.runs.size()), app.cfg_.algorithm.epochs, J,
+               problem::agreement_rounds(app.cfg_, net)},
+      retention(retention_rounds(app.cfg_, J, schedule)),
+      incarnation(net::make_incarnation(app.starts_before_, static_cast<std::uint32_t>(std::random_device{}()))),
+      results_path(fs::path(app.cfg_.output.dir) / "agents" / ("agent-" + std::to_string(app.opts_.id) + ".json")) {
+  session.agent = app.opts_.id;
+  session.neighbours = neighbours;
   session.dim = 2 * model.features() + (voting ? core::kVoteEntries : 0);
-  session.run_id = cfg_.swarm.run_id;
+  session.run_id = app.cfg_.swarm.run_id;
   session.incarnation = incarnation;
-  session.fingerprint = fingerprint_;
+  session.fingerprint = app.fingerprint_;
   session.schedule = schedule;
   session.retention = retention;
-  dds::DdsNeighbourExchange exchange(participant, dcfg, session, stop_.token());
+}
 
-  dds::AgentStatus st;
-  st.agent = id;
-  st.run_id = cfg_.swarm.run_id;
-  st.incarnation = incarnation;
-  st.sq_error = st.sq_emp_error = std::nan("");
-  auto say = [&](const std::string& state, const core::AgentRunner* r) {
+/// What the agent says of itself: its fdpe_status sample, and the service manager's STATUS= line.
+class AgentApp::StatusBoard {
+ public:
+  StatusBoard(dds::StatusPublisher& status, const AgentApp& app, std::uint64_t incarnation)
+      : status_(status), runs_(app.cfg_.algorithm.runs) {
+    st.agent = app.opts_.id;
+    st.run_id = app.cfg_.swarm.run_id;
+    st.incarnation = incarnation;
+    st.sq_error = st.sq_emp_error = std::nan("");
+  }
+
+  void say(const std::string& state, const core::AgentRunner* r) {
     st.state = state;
     if (r != nullptr) {
       st.run = r->tag().run;
@@ -366,131 +360,275 @@ int AgentApp::run() {
       }
     }
     st.timestamp_ns = 0;
-    status.publish(st);
-    runtime::notify::status(status_line(st, runs, r != nullptr));
+    status_.publish(st);
+    runtime::notify::status(status_line(st, runs_, r != nullptr));
+  }
+
+  dds::AgentStatus st;
+
+ private:
+  dds::StatusPublisher& status_;
+  const std::vector<config::RunConfig>& runs_;
+};
+
+/// The runner's observers, declared in the order they are added (and destroyed in reverse), and
+/// the checkpoints they write.
+class AgentApp::Observers {
+ public:
+  Observers(AgentApp& app, const std::string& data_digest, dds::ReferenceSubscriber& references,
+            dds::DdsNeighbourExchange& exchange, StatusBoard& board);
+  Observers(const Observers&) = delete;
+  Observers& operator=(const Observers&) = delete;
+
+  /// Adds them to the runner, in this order.
+  void attach(core::AgentRunner& runner);
+  /// Continues from the checkpoint: the recorded runs, the exchange's state, the runner's position.
+  void resume(core::AgentRunner& runner);
+  agent::AgentCheckpoint checkpoint_of(const core::AgentRunner& r, bool complete) const;
+
+ private:
+  // What the observers' callbacks and checkpoint_of() use.
+  AgentApp& app_;
+  const std::string& data_digest_;
+  dds::ReferenceSubscriber& references_;
+  dds::DdsNeighbourExchange& exchange_;
+  StatusBoard& board_;
+
+ public:
+  agent::ResultsRecorder recorder;
+  // The data generator's references, kept in the state directory on first receipt: an agent
+  // restarted after the generator has left still logs (and reports) its errors.
+  std::optional<agent::References> kept_refs;
+  bool refs_saved;
+  agent::EpochLogger logger;
+  agent::StatusReporter reporter;
+  agent::CheckpointWriter writer;
+  agent::Checkpointer checkpointer;
+  MatchedAtStart matched;
+  ReadyNotifier ready;
+};
+
+AgentApp::Observers::Observers(AgentApp& app, const std::string& data_digest, dds::ReferenceSubscriber& references,
+                               dds::DdsNeighbourExchange& exchange, StatusBoard& board)
+    : app_(app),
+      data_digest_(data_digest),
+      references_(references),
+      exchange_(exchange),
+      board_(board),
+      recorder(app.cfg_.algorithm.runs),
+      kept_refs(app.state_->load_references(app.fingerprint_, app.cfg_.swarm.run_id)),
+      refs_saved(kept_refs.has_value()),
+      logger(app.cfg_.algorithm.runs,
+             [this]() -> std::optional<agent::References> {
+               if (auto r = references_.latest()) {
+                 agent::References got{r->theta_o, r->theta_emp};
+                 if (!refs_saved) {
+                   app_.state_->save_references(app_.fingerprint_, app_.cfg_.swarm.run_id, got);
+                   refs_saved = true;
+                 }
+                 return got;
+               }
+               return kept_refs;
+             }),
+      reporter([this](const std::string& state, const core::AgentRunner* r) {
+        board_.st.sq_error = logger.sq_error();
+        board_.st.sq_emp_error = logger.sq_emp_error();
+        board_.say(state, r);
+      }),
+      writer(*app.state_),
+      checkpointer(writer, [this](const core::AgentRunner& r) { return checkpoint_of(r, false); }),
+      matched(exchange),
+      ready(app.cfg_.algorithm.runs) {}
+
+void AgentApp::Observers::attach(core::AgentRunner& runner) {
+  for (core::RunnerObserver* o :
+       std::initializer_list<core::RunnerObserver*>{&recorder, &logger, &reporter, &checkpointer, &matched, &ready})
+    runner.add_observer(*o);
+  recorder.set_journal(&app_.state_->journal());
+}
+
+void AgentApp::Observers::resume(core::AgentRunner& runner) {
+  recorder.restore(app_.checkpoint_->runs);
+  exchange_.restore(app_.checkpoint_->exchange);
+  runner.resume(app_.checkpoint_->position);
+}
+
+agent::AgentCheckpoint AgentApp::Observers::checkpoint_of(const core::AgentRunner& r, bool complete) const {
+  agent::AgentCheckpoint c;
+  c.fingerprint = app_.fingerprint_;
+  c.run_id = app_.cfg_.swarm.run_id;
+  c.agent = app_.opts_.id;
+  c.data_digest = data_digest_;
+  c.complete = complete;
+  c.position = r.position();
+  if (!complete) c.exchange = exchange_.save();
+  c.runs = recorder.summary(&c.recorded);
+  c.journal_records = app_.state_->journal().records();
+  c.journal_chain = app_.state_->journal().chain();
+  return c;
+}
+
+int AgentApp::run() {
+  const Plan plan(*this);
+  log_start(plan.neighbours, plan.incarnation);
+
+  // ---- logged data (scenario.kind dataset): the agent's own file, read before DDS starts -------
+  // (an HDF5 file is read in a forked child, which is safest before Fast DDS's threads exist).
+  std::string data_digest;
+  std::optional<problem::AgentData> logged = load_log(plan.J, &data_digest);
+  if (checkpoint_ && checkpoint_->complete) return report_already_complete(plan);
+
+  // ---- DDS ------------------------------------------------------------------------------------
+  // Bounds the teardown of everything below (declared first: destroyed last); armed on return.
+  runtime::TeardownDeadline teardown;
+  auto finish = [&teardown](int code) {
+    teardown.arm(kTeardownS, code, "fdpe-agent: deleting its DDS entities");
+    return code;
   };
+  dds::Participant participant(cfg_.dds, "fdpe-agent-" + std::to_string(opts_.id), opts_.participant_id,
+                               security::agent_identity(opts_.id));
+  // WATCHDOG=1 from this thread: every DDS wait below wakes for it, and every round ticks it.
+  participant.set_keepalive(runtime::notify::keepalive_interval_s(), runtime::notify::alive);
+  dds::StatusPublisher status(participant, cfg_.dds, opts_.id);
+  dds::ReferenceSubscriber references(participant, cfg_.dds, cfg_.swarm.run_id);
+  dds::DdsNeighbourExchange exchange(participant, cfg_.dds, plan.session, stop_.token());
+  StatusBoard board(status, *this, plan.incarnation);
 
   // ---- data: its log, or its own copy, else from the data generator (then kept) ------------------
+  std::optional<core::RawDataset> raw = logged ? std::nullopt : load_data_copy();
+  if (!raw && !logged) {
+    const int code = receive_data(participant, board, &raw);
+    if (code != runtime::kExitOk) return finish(code);
+  }
+  const problem::AgentData data = agent_data_of(plan.model, &logged, &raw);
+  board.say("data_received", nullptr);
+
+  // ---- the runner and its observers -----------------------------------------------------------
+  const core::ProblemSpec spec = problem::problem_spec(cfg_, data.data->M);
+  const core::AgentRunner::Options ro = runner_options(plan, data, spec);
+  core::AgentRunner runner(opts_.id, plan.schedule,
+                           problem::algorithm_factory(cfg_, cfg_.algorithm.runs, opts_.id, data.data, spec, plan.net),
+                           exchange, ro);
+  Observers observers(*this, data_digest, references, exchange, board);
+  observers.attach(runner);
+  if (checkpoint_) observers.resume(runner);
+  notify_start_barrier(plan.neighbours, cfg_.dds.domain);
+  const core::RunnerOutcome outcome = runner.run(stop_.token());
+
+  // ---- the end ----------------------------------------------------------------------------------
+  return finish(end_session(outcome, runner, exchange, observers, board, plan));
+}
+
+/// The results file's header: who, and which start of the agent this is.
+report::AgentResults AgentApp::results_of_this_start(int degree) const {
+  report::AgentResults results;
+  results.agent = opts_.id;
+  results.run_id = cfg_.swarm.run_id;
+  results.degree = degree;
+  results.starts = starts_before_ + 1;
+  return results;
+}
+
+/// A complete checkpoint: nothing is left to do, the results are in the checkpoint.
+int AgentApp::report_already_complete(const Plan& plan) const {
+  report::AgentResults results = results_of_this_start(plan.degree);
+  results.runs = checkpoint_->runs;
+  results.exit_code = runtime::kExitOk;
+  report::write_agent_results(plan.results_path, results);
+  if (cfg_.scenario.kind == config::ScenarioKind::kDataset) write_value(results.runs);
+  runtime::log_info("already_complete",
+                    {{"checkpoint", checkpoint_generation_}, {"results", plan.results_path.string()}});
+  runtime::notify::ready("complete (checkpoint " + std::to_string(checkpoint_generation_) + "); nothing to do");
+  return runtime::kExitOk;
+}
+
+/// The agent's own dataset copy in its state directory, if it is one of this run and configuration
+/// (else nullopt, and a warning when there was a copy it cannot use).
+std::optional<core::RawDataset> AgentApp::load_data_copy() const {
   std::string copy_problem;
   std::optional<core::RawDataset> raw;
-  if (logged) {
-    // read above, before DDS
-  } else if (auto copy = state_->load_data(&copy_problem)) {
-    if (copy->fingerprint == fingerprint_ && copy->run_id == cfg_.swarm.run_id && copy->data.agent == id) {
+  if (auto copy = state_->load_data(&copy_problem)) {
+    if (copy->fingerprint == fingerprint_ && copy->run_id == cfg_.swarm.run_id && copy->data.agent == opts_.id) {
       raw = std::move(copy->data);
       runtime::log_info("data_loaded", {{"source", "state_dir"}, {"samples", raw->size()}});
     } else {
       copy_problem = "the dataset copy belongs to another run or configuration";
     }
   }
-  if (!copy_problem.empty()) runtime::log_warn("data_copy_unusable", {{"detail", copy_problem}, {"action", "waiting for fdpe-datagen"}});
-  if (!raw && !logged) {
-    say("waiting_data", nullptr);
-    {
-      dds::TrajectorySubscriber trajectories(participant, dcfg, cfg_.swarm.run_id, id);
-      raw = trajectories.wait_for(id, dcfg.start_timeout_s, stop_.token());
-    }  // the reader goes, and with it Fast DDS's copy of the sample, before the dataset is saved
-    if (!raw) {
-      if (stop_.stop_requested()) return finish(runtime::kExitStopped);
-      runtime::log_error("timeout", {{"for", "trajectory"},
-                                     {"waited_s", dcfg.start_timeout_s},
-                                     {"hint", "is fdpe-datagen running on DDS domain " + std::to_string(dcfg.domain) +
-                                                  " with run_id " + cfg_.swarm.run_id + "?"}});
-      say("no_data", nullptr);
-      return finish(runtime::kExitTimeout);
-    }
-    agent::DataCopy copy{fingerprint_, cfg_.swarm.run_id, std::move(*raw)};  // moved in and out: no copy
-    state_->save_data(copy);  // before confirming
-    raw = std::move(copy.data);
-    runtime::log_info("data_received", {{"samples", raw->size()}, {"behaviour", raw->behaviour}, {"kept_in", state_->dir().string()}});
+  if (!copy_problem.empty())
+    runtime::log_warn("data_copy_unusable", {{"detail", copy_problem}, {"action", "waiting for fdpe-datagen"}});
+  return raw;
+}
+
+/// Waits for its trajectory from the data generator and keeps it in the state directory. Returns
+/// kExitOk with *raw set, else the exit code to end with: stopped, or no data in time.
+int AgentApp::receive_data(dds::Participant& participant, StatusBoard& board, std::optional<core::RawDataset>* raw) {
+  const auto& dcfg = cfg_.dds;
+  board.say("waiting_data", nullptr);
+  {
+    dds::TrajectorySubscriber trajectories(participant, dcfg, cfg_.swarm.run_id, opts_.id);
+    *raw = trajectories.wait_for(opts_.id, dcfg.start_timeout_s, stop_.token());
+  }  // the reader goes, and with it Fast DDS's copy of the sample, before the dataset is saved
+  if (!*raw) {
+    if (stop_.stop_requested()) return runtime::kExitStopped;
+    runtime::log_error("timeout", {{"for", "trajectory"},
+                                   {"waited_s", dcfg.start_timeout_s},
+                                   {"hint", "is fdpe-datagen running on DDS domain " + std::to_string(dcfg.domain) +
+                                                " with run_id " + cfg_.swarm.run_id + "?"}});
+    board.say("no_data", nullptr);
+    return runtime::kExitTimeout;
   }
-  const problem::AgentData data = logged ? std::move(*logged) : problem::build_agent_data(cfg_, model, *raw);
-  logged.reset();
-  raw.reset();  // converted (and kept on disk): the run needs only the features
+  agent::DataCopy copy{fingerprint_, cfg_.swarm.run_id, std::move(**raw)};  // moved in and out: no copy
+  state_->save_data(copy);  // before confirming
+  *raw = std::move(copy.data);
+  runtime::log_info("data_received",
+                    {{"samples", (*raw)->size()}, {"behaviour", (*raw)->behaviour}, {"kept_in", state_->dir().string()}});
+  return runtime::kExitOk;
+}
+
+/// The run's data, from the log or converted from the raw samples; both are released.
+problem::AgentData AgentApp::agent_data_of(const problem::Model& model, std::optional<problem::AgentData>* logged,
+                                           std::optional<core::RawDataset>* raw) const {
+  problem::AgentData data = *logged ? std::move(**logged) : problem::build_agent_data(cfg_, model, **raw);
+  logged->reset();
+  raw->reset();  // converted (and kept on disk): the run needs only the features
   // The load's buffers (the DDS sample, its decoding, the copy's encoding) are free now; give
   // them back rather than keep them resident for the whole run (docs/benchmarks.md, "Memory").
   runtime::release_freed_memory();
   if (data.importance.collapsed)
     runtime::log_warn("importance_collapse", {{"effective_sample_size", data.importance.effective_sample_size},
                                               {"samples", data.data->size()}});
-  say("data_received", nullptr);
+  return data;
+}
 
-  // ---- the runner and its observers -----------------------------------------------------------
-  const core::ProblemSpec spec = problem::problem_spec(cfg_, data.data->M);
+core::AgentRunner::Options AgentApp::runner_options(const Plan& plan, const problem::AgentData& data,
+                                                    const core::ProblemSpec& spec) const {
   core::AgentRunner::Options ro;
   ro.checkpoint_every_epochs = cfg_.agent.checkpoint_every_epochs;
   ro.checkpoint_max_rounds = cfg_.agent.checkpoint_max_rounds;
   ro.refuse_non_finite = true;  // a non-finite vector cannot go on the wire: report the divergence now
   ro.tolerance = cfg_.algorithm.tolerance;
-  ro.vote_rounds = voting ? net.graph.diameter() : 0;
+  ro.vote_rounds = plan.voting ? plan.net.graph.diameter() : 0;
   if (problem::needs_step_edges(cfg_)) {  // auto steps (a swarm of one agrees with itself in 0 rounds)
     const core::BlockSteps own = core::local_step_edges(*data.data, spec, cfg_.iterations_per_epoch());
     ro.agreement = problem::agreement_of(own);
-    ro.agreement_dim = session.dim;
-    runtime::log_info("step_edges", {{"theta", own.theta}, {"omega", own.omega}, {"agreement_rounds", schedule.agreement}});
+    ro.agreement_dim = plan.session.dim;
+    runtime::log_info("step_edges",
+                      {{"theta", own.theta}, {"omega", own.omega}, {"agreement_rounds", plan.schedule.agreement}});
   }
-  core::AgentRunner runner(id, schedule, problem::algorithm_factory(cfg_, runs, id, data.data, spec, net), exchange, ro);
+  return ro;
+}
 
-  agent::ResultsRecorder recorder(runs);
-  // The data generator's references, kept in the state directory on first receipt: an agent
-  // restarted after the generator has left still logs (and reports) its errors.
-  std::optional<agent::References> kept_refs = state_->load_references(fingerprint_, cfg_.swarm.run_id);
-  bool refs_saved = kept_refs.has_value();
-  agent::EpochLogger logger(runs, [&]() -> std::optional<agent::References> {
-    if (auto r = references.latest()) {
-      agent::References got{r->theta_o, r->theta_emp};
-      if (!refs_saved) {
-        state_->save_references(fingerprint_, cfg_.swarm.run_id, got);
-        refs_saved = true;
-      }
-      return got;
-    }
-    return kept_refs;
-  });
-  agent::StatusReporter reporter([&](const std::string& state, const core::AgentRunner* r) {
-    st.sq_error = logger.sq_error();
-    st.sq_emp_error = logger.sq_emp_error();
-    say(state, r);
-  });
-  agent::CheckpointWriter writer(*state_);
-  auto checkpoint_of = [&](const core::AgentRunner& r, bool complete) {
-    agent::AgentCheckpoint c;
-    c.fingerprint = fingerprint_;
-    c.run_id = cfg_.swarm.run_id;
-    c.agent = id;
-    c.data_digest = data_digest;
-    c.complete = complete;
-    c.position = r.position();
-    if (!complete) c.exchange = exchange.save();
-    c.runs = recorder.summary(&c.recorded);
-    c.journal_records = state_->journal().records();
-    c.journal_chain = state_->journal().chain();
-    return c;
-  };
-  agent::Checkpointer checkpointer(writer, [&](const core::AgentRunner& r) { return checkpoint_of(r, false); });
-  MatchedAtStart matched(exchange);
-  ReadyNotifier ready(runs);
-  for (core::RunnerObserver* o :
-       std::initializer_list<core::RunnerObserver*>{&recorder, &logger, &reporter, &checkpointer, &matched, &ready})
-    runner.add_observer(*o);
-  recorder.set_journal(&state_->journal());
-  if (checkpoint_) {
-    recorder.restore(checkpoint_->runs);
-    exchange.restore(checkpoint_->exchange);
-    runner.resume(checkpoint_->position);
-  }
-
-  std::string waiting_for;
-  for (int n : neighbours) waiting_for += (waiting_for.empty() ? "" : ",") + std::to_string(n);
-  runtime::notify::status("start barrier: waiting for neighbours " + (waiting_for.empty() ? "(none)" : waiting_for) +
-                          " on DDS domain " + std::to_string(dcfg.domain));
-  const core::RunnerOutcome outcome = runner.run(stop_.token());
-
-  // ---- the end ----------------------------------------------------------------------------------
+/// The final checkpoint (or why the session failed), the results file, the last status and the
+/// agent_end line. Returns the exit code.
+int AgentApp::end_session(core::RunnerOutcome outcome, const core::AgentRunner& runner,
+                          const dds::DdsNeighbourExchange& exchange, Observers& observers, StatusBoard& board,
+                          const Plan& plan) {
+  agent::CheckpointWriter& writer = observers.writer;
   const int exit_code = exit_code_of(outcome, exchange.protocol().failure());
   writer.flush();  // the checkpoints submitted so far are durable (or this throws)
   if (outcome == core::RunnerOutcome::kCompleted) {
-    writer.submit(checkpoint_of(runner, true));
+    writer.submit(observers.checkpoint_of(runner, true));
     writer.flush();
   } else if (outcome != core::RunnerOutcome::kStopped && outcome != core::RunnerOutcome::kDiverged) {
     const int lost = exchange.protocol().lost_agent();
@@ -499,30 +637,32 @@ int AgentApp::run() {
                                           {"neighbour", lost},
                                           {"tag", tag_json(runner.tag())}});
   }
-  results.writer_matched = matched.writer;
-  results.reader_matched = matched.reader;
+  report::AgentResults results = results_of_this_start(plan.degree);
+  results.writer_matched = observers.matched.writer;
+  results.reader_matched = observers.matched.reader;
   results.writer_matched_at_end = exchange.writer_matched();
   results.reader_matched_at_end = exchange.reader_matched();
   results.counters = counters_json(exchange.protocol().counters(), exchange.transport_rejected());
   results.counters["checkpoints"] = writer.written();
   results.counters["checkpoint_seconds"] = writer.seconds();
   results.counters["checkpoint_wait_seconds"] = writer.wait_seconds();
-  results.runs = recorder.snapshot();
+  results.runs = observers.recorder.snapshot();
   results.exit_code = exit_code;
-  report::write_agent_results(results_path, results);
+  report::write_agent_results(plan.results_path, results);
   if (exit_code == runtime::kExitOk && cfg_.scenario.kind == config::ScenarioKind::kDataset)
     write_value(results.runs);
-  say(exit_code == runtime::kExitOk ? "done" : exit_code == runtime::kExitStopped ? "stopped" : "failed", &runner);
+  board.say(exit_code == runtime::kExitOk ? "done" : exit_code == runtime::kExitStopped ? "stopped" : "failed",
+            &runner);
   nlohmann::json end = counters_json(exchange.protocol().counters(), exchange.transport_rejected());
   end["exit_code"] = exit_code;
   end["outcome"] = core::to_string(outcome);
   end["max_rss_kb"] = runtime::peak_resident_kb();  // the peak: the dataset's load, usually
   end["rss_kb"] = runtime::resident_kb();            // at the end: what the run itself held
-  end["results"] = results_path.string();
+  end["results"] = plan.results_path.string();
   end["checkpoints"] = writer.written();
   end["checkpoint_wait_seconds"] = writer.wait_seconds();
   runtime::log_info("agent_end", end);
-  return finish(exit_code);
+  return exit_code;
 }
 
 }  // namespace fdpe::services

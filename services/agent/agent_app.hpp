@@ -15,6 +15,11 @@
 #include "fdpe/problem/scenario.hpp"
 #include "fdpe/report/agent_results.hpp"
 
+namespace fdpe::dds {
+class Participant;
+class DdsNeighbourExchange;
+}  // namespace fdpe::dds
+
 namespace fdpe::services {
 
 struct AgentOptions {
@@ -43,11 +48,27 @@ class AgentApp {
   void stop() { stop_.request_stop(); }
 
  private:
+  // run()'s steps and what they share (agent_app.cpp).
+  struct Plan;
+  class StatusBoard;
+  class Observers;
+
   /// scenario.kind dataset: agents/agent-<id>.value.json, the runs' final thetas as a value
   /// function (report/value_file.hpp).
   void write_value(const std::vector<report::AgentRunResult>& runs) const;
   void log_start(const std::vector<int>& neighbours, std::uint64_t incarnation) const;
   std::optional<problem::AgentData> load_log(int J, std::string* digest) const;
+  report::AgentResults results_of_this_start(int degree) const;
+  int report_already_complete(const Plan& plan) const;
+  std::optional<core::RawDataset> load_data_copy() const;
+  int receive_data(dds::Participant& participant, StatusBoard& board, std::optional<core::RawDataset>* raw);
+  problem::AgentData agent_data_of(const problem::Model& model, std::optional<problem::AgentData>* logged,
+                                   std::optional<core::RawDataset>* raw) const;
+  core::AgentRunner::Options runner_options(const Plan& plan, const problem::AgentData& data,
+                                            const core::ProblemSpec& spec) const;
+  int end_session(core::RunnerOutcome outcome, const core::AgentRunner& runner,
+                  const dds::DdsNeighbourExchange& exchange, Observers& observers, StatusBoard& board,
+                  const Plan& plan);
 
   config::Config cfg_;
   AgentOptions opts_;
