@@ -67,6 +67,150 @@ class ProgressObserver final : public sim::Observer {
   std::chrono::steady_clock::time_point last_{};
 };
 
+/// The scenario line, and a warning when some agents' importance weights collapsed.
+void log_scenario(const config::Config& cfg, const problem::Scenario& sc) {
+  runtime::log_info("scenario", {{"config", cfg.source},
+                                 {"agents", sc.K()},
+                                 {"edges", sc.net.graph.edges().size()},
+                                 {"samples", sc.agents.front().data->size()},
+                                 {"condition_number", sc.conditioning.condition_number()},
+                                 {"iterations_per_epoch", sc.J()},
+                                 {"theta_o", std::vector<double>(sc.theta_o.data(), sc.theta_o.data() + sc.theta_o.size())},
+                                 {"theta_emp", std::vector<double>(sc.empirical.theta.data(),
+                                                                   sc.empirical.theta.data() + sc.empirical.theta.size())}});
+  int collapsed = 0;
+  for (const auto& a : sc.agents) collapsed += a.importance.collapsed ? 1 : 0;
+  if (collapsed > 0)
+    runtime::log_warn("importance_collapse", {{"agents", collapsed},
+                                              {"ess_warn_fraction", cfg.scenario.ess_warn_fraction},
+                                              {"hint", cfg.scenario.kind == config::ScenarioKind::kAuvLqr
+                                                           ? "exact importance weights are degenerate here; "
+                                                             "scenario.importance: on_policy is the documented default"
+                                                           : "the behaviour policies are far from the target policy; "
+                                                             "narrow scenario.mdp.behaviour_min..behaviour_max"}});
+}
+
+/// Every configured run over the in-process network, in order, until a stop. Sets *diverged when
+/// one diverged, *stopped when a stop was requested.
+std::vector<problem::RunResult> run_network(const config::Config& cfg, const problem::Scenario& sc,
+                                            sim::Observer* progress, const core::StopSource& stop, bool* diverged,
+                                            bool* stopped) {
+  std::vector<problem::RunResult> results;
+  for (std::size_t i = 0; i < cfg.algorithm.runs.size() && !*stopped; ++i) {
+    results.push_back(sim::run_simulation(sc, cfg, cfg.algorithm.runs[i], static_cast<std::uint32_t>(i), progress,
+                                          stop.token()));
+    *diverged = *diverged || results.back().diverged;
+    *stopped = stop.stop_requested();
+  }
+  return results;
+}
+
+/// Each agent alone (output.alone): the first Fast Diffusion run again, on one agent's data.
+report::AloneComparison run_each_alone(const config::Config& cfg, const problem::Scenario& sc,
+                                       const std::vector<problem::RunResult>& results, const core::StopSource& stop,
+                                       bool* stopped) {
+  report::AloneComparison alone;
+  for (std::size_t i = 0; i < results.size() && cfg.output.alone && !*stopped; ++i) {
+    if (cfg.algorithm.runs[i].kind != core::AlgorithmKind::kFastDiffusion) continue;
+    alone.network = &results[i];
+    alone.against_theta_o = sc.has_theta_o();
+    for (int k = 0; k < sc.K() && !*stopped; ++k) {
+      double scale = 1.0;
+      alone.alone.push_back(sim::run_alone(sc, cfg, cfg.algorithm.runs[i], k, stop.token(), &scale));
+      alone.step_scale.push_back(scale);
+      *stopped = stop.stop_requested();
+    }
+    break;
+  }
+  if (cfg.output.alone && alone.network == nullptr)
+    runtime::log_warn("alone_skipped", {{"reason", "output.alone needs a fast_diffusion run"}});
+  return alone;
+}
+
+/// The results folder (report::write_results), with the alone rows in summary.json and, for
+/// logged data, value.json. Returns the files written; *alone_rows: the rows, when every agent
+/// ran alone.
+std::vector<std::filesystem::path> write_results_folder(const config::Config& cfg, const problem::Scenario& sc,
+                                                        const std::vector<problem::RunResult>& results,
+                                                        const report::AloneComparison& alone, bool stopped,
+                                                        std::vector<report::AloneRow>* alone_rows,
+                                                        std::string* plot_error) {
+  auto ctx = report::make_report_context(cfg, sc);
+  if (alone.network != nullptr && !stopped) {
+    *alone_rows = report::alone_rows(sc, cfg, alone);
+    ctx.extra["alone"] = report::alone_json(*alone_rows);
+  }
+  auto files = report::write_results(cfg.output.dir, ctx, results, plot_error);
+  if (cfg.scenario.kind == config::ScenarioKind::kDataset) {
+    // The answer as a value function anyone can evaluate (fdpe-value, docs/outputs.md).
+    const auto path = std::filesystem::path(cfg.output.dir) / "value.json";
+    report::write_value_file(path, report::network_value_function(cfg, results));
+    files.push_back(path);
+  }
+  if (!plot_error->empty()) runtime::log_warn("plot_failed", {{"error", *plot_error}});
+  return files;
+}
+
+/// alone.csv, alone_theta.csv and the alone figure.
+void write_alone_files(const config::Config& cfg, const report::AloneComparison& alone,
+                       const std::vector<report::AloneRow>& alone_rows) {
+  report::write_alone_csv(std::filesystem::path(cfg.output.dir) / "alone.csv", alone_rows);
+  // Each agent's own answer (its theta alone), as final_theta.csv holds the network's.
+  problem::RunResult lone;
+  lone.name = alone.network->name + " alone";
+  for (const auto& a : alone.alone)
+    if (!a.final_theta.empty()) lone.final_theta.push_back(a.final_theta.front());
+  report::write_final_thetas_csv(std::filesystem::path(cfg.output.dir) / "alone_theta.csv", {lone});
+  std::string alone_error;
+  if (cfg.output.plot &&
+      !report::plot_alone(cfg.output.dir, alone,
+                          cfg.swarm.run_id + ": the network against each agent alone (" + alone.network->name + ")",
+                          &alone_error))
+    runtime::log_warn("plot_failed", {{"error", alone_error}});
+}
+
+/// The summary on stdout: the scenario, then each run's final errors.
+void print_runs(const config::Config& cfg, const problem::Scenario& sc,
+                const std::vector<problem::RunResult>& results) {
+  int n_min = sc.agents.front().data->size(), n_max = n_min;
+  for (const auto& a : sc.agents) n_min = std::min(n_min, a.data->size()), n_max = std::max(n_max, a.data->size());
+  const std::string n_text = n_min == n_max ? std::to_string(n_min) : std::to_string(n_min) + ".." + std::to_string(n_max);
+  std::printf("FDPE simulator: K=%d agents, N=%s samples, J=%d iterations/epoch, %zu edges (%s)\n", sc.K(),
+              n_text.c_str(), sc.J(), sc.net.graph.edges().size(), cfg.source.c_str());
+  if (sc.has_theta_o())
+    std::printf("  ||theta_emp - theta_o||^2 = %.3e\n", (sc.empirical.theta - sc.theta_o).squaredNorm());
+  else
+    std::printf("  no theta_o (logged data: the true value is unknown); theta_emp from every agent's file, condition "
+                "number %.3e\n",
+                sc.conditioning.condition_number());
+  std::printf("  %-16s %8s %14s %14s %14s %9s\n", "algorithm", "epochs", "sq_emp_error", "sq_error", "disagreement",
+              "seconds");
+  for (const auto& r : results) {
+    const auto& m = r.curve.back();
+    std::printf("  %-16s %8lld %14.4e %14.4e %14.4e %9.2f%s\n", r.name.c_str(), static_cast<long long>(m.epoch),
+                m.sq_emp_error, m.sq_error, m.disagreement, r.seconds, r.diverged ? "  DIVERGED" : "");
+    if (r.diverged) std::printf("    %s\n", r.error.c_str());
+  }
+}
+
+/// The summary's table of each agent alone.
+void print_alone(const config::Config& cfg, const problem::Scenario& sc, const report::AloneComparison& alone,
+                 const std::vector<report::AloneRow>& alone_rows) {
+  std::printf("  each agent alone (%s on its own data, %lld epochs), against theta_o%s:\n", alone.network->name.c_str(),
+              static_cast<long long>(cfg.algorithm.epochs),
+              sc.has_theta_o() ? "" : " (none for logged data: alone_theta.csv holds each agent's own theta)");
+  std::printf("  %5s %8s %9s %7s %10s %10s %12s %14s %11s %14s %14s\n", "agent", "states", "features", "rank C",
+              "cond C", "cond A", "own problem", "own solution", "step scale", "alone sq_error", "network's");
+  for (const auto& r : alone_rows) {
+    const auto& c = r.conditioning;
+    std::printf("  %5d %8d %9d %4d/%-2lld %10.2e %10.2e %12s %14.4e %11.3f %14.4e %14.4e%s\n", r.agent, r.states_seen,
+                r.features_seen, c.rank_C, static_cast<long long>(sc.problem.theta_prior.size()),
+                c.min_eig_C > 0 ? c.max_eig_C / c.min_eig_C : INFINITY, c.min_sv_A > 0 ? c.max_sv_A / c.min_sv_A : INFINITY,
+                c.well_posed() ? "well-posed" : "ill-posed", r.own_solution_sq_error, r.step_scale, r.alone_sq_error,
+                r.network_sq_error, r.diverged ? "  DIVERGED" : "");
+  }
+}
+
 }  // namespace
 
 SimApp::SimApp(config::Config cfg, SimOptions opts) : cfg_(std::move(cfg)), opts_(std::move(opts)) {
@@ -100,116 +244,19 @@ SimApp::SimApp(config::Config cfg, SimOptions opts) : cfg_(std::move(cfg)), opts
 int SimApp::run() {
   const auto t0 = std::chrono::steady_clock::now();
   const problem::Scenario sc = problem::build_scenario(cfg_);
-  runtime::log_info("scenario", {{"config", cfg_.source},
-                                 {"agents", sc.K()},
-                                 {"edges", sc.net.graph.edges().size()},
-                                 {"samples", sc.agents.front().data->size()},
-                                 {"condition_number", sc.conditioning.condition_number()},
-                                 {"iterations_per_epoch", sc.J()},
-                                 {"theta_o", std::vector<double>(sc.theta_o.data(), sc.theta_o.data() + sc.theta_o.size())},
-                                 {"theta_emp", std::vector<double>(sc.empirical.theta.data(),
-                                                                   sc.empirical.theta.data() + sc.empirical.theta.size())}});
-  int collapsed = 0;
-  for (const auto& a : sc.agents) collapsed += a.importance.collapsed ? 1 : 0;
-  if (collapsed > 0)
-    runtime::log_warn("importance_collapse", {{"agents", collapsed},
-                                              {"ess_warn_fraction", cfg_.scenario.ess_warn_fraction},
-                                              {"hint", cfg_.scenario.kind == config::ScenarioKind::kAuvLqr
-                                                           ? "exact importance weights are degenerate here; "
-                                                             "scenario.importance: on_policy is the documented default"
-                                                           : "the behaviour policies are far from the target policy; "
-                                                             "narrow scenario.mdp.behaviour_min..behaviour_max"}});
+  log_scenario(cfg_, sc);
   ProgressObserver progress(cfg_.output.progress);
-  std::vector<problem::RunResult> results;
   bool diverged = false, stopped = false;
-  for (std::size_t i = 0; i < cfg_.algorithm.runs.size() && !stopped; ++i) {
-    results.push_back(sim::run_simulation(sc, cfg_, cfg_.algorithm.runs[i], static_cast<std::uint32_t>(i), &progress,
-                                          stop_.token()));
-    diverged = diverged || results.back().diverged;
-    stopped = stop_.stop_requested();
-  }
-  // Each agent alone (output.alone): the first Fast Diffusion run again, on one agent's data.
-  report::AloneComparison alone;
-  std::vector<report::AloneRow> alone_rows;
-  for (std::size_t i = 0; i < results.size() && cfg_.output.alone && !stopped; ++i) {
-    if (cfg_.algorithm.runs[i].kind != core::AlgorithmKind::kFastDiffusion) continue;
-    alone.network = &results[i];
-    alone.against_theta_o = sc.has_theta_o();
-    for (int k = 0; k < sc.K() && !stopped; ++k) {
-      double scale = 1.0;
-      alone.alone.push_back(sim::run_alone(sc, cfg_, cfg_.algorithm.runs[i], k, stop_.token(), &scale));
-      alone.step_scale.push_back(scale);
-      stopped = stop_.stop_requested();
-    }
-    break;
-  }
-  if (cfg_.output.alone && alone.network == nullptr)
-    runtime::log_warn("alone_skipped", {{"reason", "output.alone needs a fast_diffusion run"}});
+  const std::vector<problem::RunResult> results = run_network(cfg_, sc, &progress, stop_, &diverged, &stopped);
+  const report::AloneComparison alone = run_each_alone(cfg_, sc, results, stop_, &stopped);
   std::string plot_error;
-  auto ctx = report::make_report_context(cfg_, sc);
-  if (alone.network != nullptr && !stopped) {
-    alone_rows = report::alone_rows(sc, cfg_, alone);
-    ctx.extra["alone"] = report::alone_json(alone_rows);
-  }
-  auto files = report::write_results(cfg_.output.dir, ctx, results, &plot_error);
-  if (cfg_.scenario.kind == config::ScenarioKind::kDataset) {
-    // The answer as a value function anyone can evaluate (fdpe-value, docs/outputs.md).
-    const auto path = std::filesystem::path(cfg_.output.dir) / "value.json";
-    report::write_value_file(path, report::network_value_function(cfg_, results));
-    files.push_back(path);
-  }
-  if (!plot_error.empty()) runtime::log_warn("plot_failed", {{"error", plot_error}});
-  if (!alone_rows.empty()) {
-    report::write_alone_csv(std::filesystem::path(cfg_.output.dir) / "alone.csv", alone_rows);
-    // Each agent's own answer (its theta alone), as final_theta.csv holds the network's.
-    problem::RunResult lone;
-    lone.name = alone.network->name + " alone";
-    for (const auto& a : alone.alone)
-      if (!a.final_theta.empty()) lone.final_theta.push_back(a.final_theta.front());
-    report::write_final_thetas_csv(std::filesystem::path(cfg_.output.dir) / "alone_theta.csv", {lone});
-    std::string alone_error;
-    if (cfg_.output.plot &&
-        !report::plot_alone(cfg_.output.dir, alone,
-                            cfg_.swarm.run_id + ": the network against each agent alone (" + alone.network->name + ")",
-                            &alone_error))
-      runtime::log_warn("plot_failed", {{"error", alone_error}});
-  }
+  std::vector<report::AloneRow> alone_rows;
+  const auto files = write_results_folder(cfg_, sc, results, alone, stopped, &alone_rows, &plot_error);
+  if (!alone_rows.empty()) write_alone_files(cfg_, alone, alone_rows);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-  int n_min = sc.agents.front().data->size(), n_max = n_min;
-  for (const auto& a : sc.agents) n_min = std::min(n_min, a.data->size()), n_max = std::max(n_max, a.data->size());
-  const std::string n_text = n_min == n_max ? std::to_string(n_min) : std::to_string(n_min) + ".." + std::to_string(n_max);
-  std::printf("FDPE simulator: K=%d agents, N=%s samples, J=%d iterations/epoch, %zu edges (%s)\n", sc.K(),
-              n_text.c_str(), sc.J(), sc.net.graph.edges().size(), cfg_.source.c_str());
-  if (sc.has_theta_o())
-    std::printf("  ||theta_emp - theta_o||^2 = %.3e\n", (sc.empirical.theta - sc.theta_o).squaredNorm());
-  else
-    std::printf("  no theta_o (logged data: the true value is unknown); theta_emp from every agent's file, condition "
-                "number %.3e\n",
-                sc.conditioning.condition_number());
-  std::printf("  %-16s %8s %14s %14s %14s %9s\n", "algorithm", "epochs", "sq_emp_error", "sq_error", "disagreement",
-              "seconds");
-  for (const auto& r : results) {
-    const auto& m = r.curve.back();
-    std::printf("  %-16s %8lld %14.4e %14.4e %14.4e %9.2f%s\n", r.name.c_str(), static_cast<long long>(m.epoch),
-                m.sq_emp_error, m.sq_error, m.disagreement, r.seconds, r.diverged ? "  DIVERGED" : "");
-    if (r.diverged) std::printf("    %s\n", r.error.c_str());
-  }
-  if (!alone_rows.empty()) {
-    std::printf("  each agent alone (%s on its own data, %lld epochs), against theta_o%s:\n", alone.network->name.c_str(),
-                static_cast<long long>(cfg_.algorithm.epochs),
-                sc.has_theta_o() ? "" : " (none for logged data: alone_theta.csv holds each agent's own theta)");
-    std::printf("  %5s %8s %9s %7s %10s %10s %12s %14s %11s %14s %14s\n", "agent", "states", "features", "rank C",
-                "cond C", "cond A", "own problem", "own solution", "step scale", "alone sq_error", "network's");
-    for (const auto& r : alone_rows) {
-      const auto& c = r.conditioning;
-      std::printf("  %5d %8d %9d %4d/%-2lld %10.2e %10.2e %12s %14.4e %11.3f %14.4e %14.4e%s\n", r.agent, r.states_seen,
-                  r.features_seen, c.rank_C, static_cast<long long>(sc.problem.theta_prior.size()),
-                  c.min_eig_C > 0 ? c.max_eig_C / c.min_eig_C : INFINITY, c.min_sv_A > 0 ? c.max_sv_A / c.min_sv_A : INFINITY,
-                  c.well_posed() ? "well-posed" : "ill-posed", r.own_solution_sq_error, r.step_scale, r.alone_sq_error,
-                  r.network_sq_error, r.diverged ? "  DIVERGED" : "");
-    }
-  }
+  print_runs(cfg_, sc, results);
+  if (!alone_rows.empty()) print_alone(cfg_, sc, alone, alone_rows);
   std::printf("Results in %s/ (%zu files: summary.json, final_theta.csv, curves/, %sdataset/) in %.1f s\n",
               cfg_.output.dir.c_str(), files.size(), plot_error.empty() && cfg_.output.plot ? "figure1.png, " : "",
               secs);
