@@ -110,6 +110,45 @@ void print_once(const MonitorOptions& o, const monitor::Snapshot& s) {
   write_out(monitor::render_table(s, style));
 }
 
+/// Feeds the model the statuses that are new since the last call (*fed: the timestamp_ns of each
+/// agent's status fed last).
+void feed_new_statuses(const config::Config& cfg, int J, dds::StatusSubscriber& statuses,
+                       std::map<int, std::int64_t>* fed, monitor::SwarmModel* model) {
+  const double now = wall_now();
+  for (const auto& [k, st] : statuses.latest()) {
+    auto it = fed->find(k);
+    if (it != fed->end() && it->second == st.timestamp_ns) continue;
+    (*fed)[k] = st.timestamp_ns;
+    monitor::StatusUpdate u;
+    u.agent = k;
+    u.incarnation = st.incarnation;
+    u.run_index = static_cast<int>(st.run);
+    const bool known = st.run < cfg.algorithm.runs.size();
+    u.run = known ? cfg.algorithm.runs[st.run].name : "run " + std::to_string(st.run);
+    u.algorithm = known ? core::to_string(cfg.algorithm.runs[st.run].kind) : "";
+    u.runs = static_cast<int>(cfg.algorithm.runs.size());
+    u.epoch = st.epoch;
+    u.epochs = cfg.algorithm.epochs;
+    u.state = st.state;
+    u.sq_emp_error = st.sq_emp_error;
+    u.sq_error = st.sq_error;
+    u.ts = static_cast<double>(st.timestamp_ns) * 1e-9;
+    u.iterations_per_epoch = J;
+    model->feed_status(u, now);
+  }
+}
+
+/// True when every agent still running has sent a status since `first` (the timestamp_ns fed
+/// first): its second status gives its rate.
+bool every_rate_known(const dds::StatusSubscriber::StatusMap& m, const std::map<int, std::int64_t>& first) {
+  for (const auto& [k, st] : m) {
+    const auto it = first.find(k);
+    const bool over = st.state == "done" || st.state == "failed" || st.state == "stopped" || st.state == "no_data";
+    if (!over && (it == first.end() || it->second == st.timestamp_ns)) return false;
+  }
+  return true;
+}
+
 }  // namespace
 
 int run_log_monitor(const MonitorOptions& o, const core::StopToken& stop) {
@@ -156,46 +195,15 @@ int run_dds_monitor(const MonitorOptions& o, const core::StopToken& stop) {
   mo.agents = K;
   monitor::SwarmModel model(mo);
   std::map<int, std::int64_t> fed;  // agent -> timestamp_ns of the status fed last
-  auto feed = [&] {
-    const double now = wall_now();
-    for (const auto& [k, st] : statuses.latest()) {
-      auto it = fed.find(k);
-      if (it != fed.end() && it->second == st.timestamp_ns) continue;
-      fed[k] = st.timestamp_ns;
-      monitor::StatusUpdate u;
-      u.agent = k;
-      u.incarnation = st.incarnation;
-      u.run_index = static_cast<int>(st.run);
-      const bool known = st.run < cfg.algorithm.runs.size();
-      u.run = known ? cfg.algorithm.runs[st.run].name : "run " + std::to_string(st.run);
-      u.algorithm = known ? core::to_string(cfg.algorithm.runs[st.run].kind) : "";
-      u.runs = static_cast<int>(cfg.algorithm.runs.size());
-      u.epoch = st.epoch;
-      u.epochs = cfg.algorithm.epochs;
-      u.state = st.state;
-      u.sq_emp_error = st.sq_emp_error;
-      u.sq_error = st.sq_error;
-      u.ts = static_cast<double>(st.timestamp_ns) * 1e-9;
-      u.iterations_per_epoch = J;
-      model.feed_status(u, now);
-    }
-  };
+  auto feed = [&] { feed_new_statuses(cfg, J, statuses, &fed, &model); };
   if (o.once) {
     statuses.wait_until([&](const dds::StatusSubscriber::StatusMap& m) { return static_cast<int>(m.size()) >= K; },
                         o.dds_wait_s, stop, "agent_status");
     feed();
     // A second status of each agent gives its rate (iterations/s): wait briefly for it.
     const std::map<int, std::int64_t> first = fed;
-    statuses.wait_until(
-        [&](const dds::StatusSubscriber::StatusMap& m) {
-          for (const auto& [k, st] : m) {
-            const auto it = first.find(k);
-            const bool over = st.state == "done" || st.state == "failed" || st.state == "stopped" || st.state == "no_data";
-            if (!over && (it == first.end() || it->second == st.timestamp_ns)) return false;
-          }
-          return true;
-        },
-        std::min(o.dds_wait_s, 3.0), stop, "agent_status");
+    statuses.wait_until([&](const dds::StatusSubscriber::StatusMap& m) { return every_rate_known(m, first); },
+                        std::min(o.dds_wait_s, 3.0), stop, "agent_status");
     feed();
     print_once(o, model.snapshot(wall_now()));
     return runtime::kExitOk;
