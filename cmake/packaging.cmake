@@ -85,6 +85,10 @@ file(CHMOD ${FDPE_DEB_DIR}/postinst ${FDPE_DEB_DIR}/postrm
 set(FDPE_CONFFILES "/etc/fdpe/swarm.yaml\n/etc/fdpe/dds/fdpe-profiles.xml\n")
 file(WRITE ${FDPE_DEB_DIR}/conffiles "${FDPE_CONFFILES}")
 
+# CPack packages what is built and builds nothing itself (`make package` builds first): without
+# this its preinstall step would rebuild the tree, and relink the binaries under any test that is
+# running them (Deploy.TheDebianPackagesAreCompleteAndLintianFindsNoError runs in `make test`).
+set(CMAKE_SKIP_INSTALL_ALL_DEPENDENCY TRUE)
 set(CPACK_GENERATOR DEB)
 set(CPACK_PACKAGE_NAME fdpe)
 set(CPACK_PACKAGE_VERSION ${PROJECT_VERSION})

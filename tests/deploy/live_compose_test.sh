@@ -105,7 +105,13 @@ compose config -q || fail "docker-compose config refused the generated file"
 
 cid() { compose ps -q "$1"; }
 state() { "$DOCKER" inspect -f "$2" "$(cid "$1")"; }
-epochs_logged() { "$DOCKER" logs "$(cid "$1")" 2>&1 | grep -c '"event":"epoch"' || true; }
+# How far the service's log says it got: run_index x epochs + epoch of its last epoch line (the
+# lines are limited by agent.epoch_log_interval_s, so counting them would not do).
+epochs_logged() {
+  "$DOCKER" logs "$(cid "$1")" 2>&1 | grep '"event":"epoch"' | tail -n 1 |
+    sed -n 's/.*"epoch":\([0-9]*\),"epochs":\([0-9]*\),.*"run_index":\([0-9]*\).*/\3 \2 \1/p' |
+    { read -r r e n && echo $((r * e + n)) || echo 0; }
+}
 at_least_epochs() { [ "$(epochs_logged "$1")" -ge "$2" ]; }
 restarted() { [ "$(state "$1" '{{.RestartCount}}')" -ge 1 ]; }
 all_exited() {
@@ -151,7 +157,7 @@ sed -e "s/^  seed: 777/  seed: $(sed -n 's/^  seed: \([0-9]*\).*/\1/p' "$T/swarm
 log "from the same bridge, the monitor's credentials read every status, and the outsider's none"
 wait_for 180 "agent 2 to log 300 epochs" at_least_epochs agent-2 300
 PID=$(state agent-2 '{{.State.Pid}}')
-log "SIGKILL agent-2's main process (host PID $PID) after $(epochs_logged agent-2) epoch lines"
+log "SIGKILL agent-2's main process (host PID $PID) after $(epochs_logged agent-2) epochs"
 kill -KILL "$PID"
 wait_for 60 "the engine restarting agent-2" restarted agent-2
 log "agent-2 restarted by its restart policy (RestartCount $(state agent-2 '{{.RestartCount}}'))"

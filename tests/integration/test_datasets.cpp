@@ -252,12 +252,7 @@ TEST(Datasets, TheStoppingRuleStopsEveryAgentAtTheSimulatorsEpochAlsoThroughAKil
   const fs::path log2 = d.path / "agent-2.1.err";
   const int kill_at = static_cast<int>(ref.stopped_epoch) / 2;
   ASSERT_TRUE(test::wait_until(
-      [&] {
-        const std::string t = slurp(log2);
-        int n = 0;
-        for (auto p = t.find("\"event\":\"epoch\""); p != std::string::npos; p = t.find("\"event\":\"epoch\"", p + 1)) ++n;
-        return n >= kill_at;
-      },
+      [&] { return fdpe::test::epochs_reached(slurp(log2)) >= kill_at; },
       test::scaled(120)))
       << slurp(log2);
   agents[2]->signal(SIGKILL);

@@ -115,9 +115,9 @@ class Procs {
 
 using test::expect_bit_identical_to_simulator;
 
-/// Waits until agent k's log shows `n` epoch lines (progress), or fails.
+/// Waits until agent k's log shows `n` epochs of progress (over all runs), or fails.
 ::testing::AssertionResult reached_epochs(const fs::path& log, int n, double timeout_s = 120) {
-  if (test::wait_until([&] { return count_of(log, "\"event\":\"epoch\"") >= n; }, timeout_s))
+  if (test::wait_until([&] { return test::epochs_reached(test::Process::slurp(log.string())) >= n; }, timeout_s))
     return ::testing::AssertionSuccess();
   return ::testing::AssertionFailure() << log << " did not reach " << n << " epochs";
 }

@@ -131,4 +131,22 @@ inline int unique_domain(int salt = 0) {
   throw std::runtime_error("no free DDS test domain in 100..219 (all locked by other test processes)");
 }
 
+/// How far an agent's log says it got: the largest run_index x epochs + epoch of its `epoch`
+/// lines (the epochs computed over all runs so far, when each run has `epochs` epochs), 0 when
+/// none. Counting the lines would not do: agent.epoch_log_interval_s leaves most epochs unlogged.
+inline long long epochs_reached(const std::string& log_text) {
+  long long best = 0;
+  std::istringstream in(log_text);
+  for (std::string line; std::getline(in, line);) {
+    if (line.find("\"event\":\"epoch\"") == std::string::npos) continue;
+    auto number = [&](const std::string& key) -> long long {
+      const auto at = line.find("\"" + key + "\":");
+      return at == std::string::npos ? -1 : std::atoll(line.c_str() + at + key.size() + 3);
+    };
+    const long long e = number("epoch"), E = number("epochs"), r = number("run_index");
+    if (e >= 0 && E >= 0 && r >= 0) best = std::max(best, r * E + e);
+  }
+  return best;
+}
+
 }  // namespace fdpe::test
