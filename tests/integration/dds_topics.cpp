@@ -243,41 +243,43 @@ TEST(DdsExchange, TwoExchangesHandshakeExchangeAndFinish) {
   EXPECT_EQ(a.protocol().counters().replay_mismatches + b.protocol().counters().replay_mismatches, 0u);
 }
 
-TEST(DdsExchange, AnotherConfigurationIsRefusedAtTheHandshake) {
+/// Two exchanges, agents 0 and 1 of one edge, over DDS: both handshakes, run side by side, and
+/// what each protocol says went wrong.
+struct Refusal {
+  ExchangeStatus a, b;
+  fdpe::net::PeerProtocol::Failure fa, fb;
+};
+Refusal handshake_of(const fdpe::dds::ExchangeSession& session_a, const fdpe::dds::ExchangeSession& session_b) {
   auto cfg = test_config();
   cfg.start_timeout_s = 30;
   fdpe::dds::Participant pa(cfg, "a");
   fdpe::dds::Participant pb(cfg, "b");
-  fdpe::dds::DdsNeighbourExchange a(pa, cfg, session(0, {1}, 10, 42));
-  fdpe::dds::DdsNeighbourExchange b(pb, cfg, session(1, {0}, 10, 43));
+  fdpe::dds::DdsNeighbourExchange a(pa, cfg, session_a);
+  fdpe::dds::DdsNeighbourExchange b(pb, cfg, session_b);
   ExchangeStatus sb = ExchangeStatus::kPending;
   std::thread tb([&] { sb = b.start({0, 0, 0}); });
   const ExchangeStatus sa = a.start({0, 0, 0});
   tb.join();
-  EXPECT_EQ(sa, ExchangeStatus::kFailed);
-  EXPECT_EQ(sb, ExchangeStatus::kFailed);
-  EXPECT_EQ(a.protocol().failure(), fdpe::net::PeerProtocol::Failure::kConfigMismatch);
+  return {sa, sb, a.protocol().failure(), b.protocol().failure()};
+}
+
+TEST(DdsExchange, AnotherConfigurationIsRefusedAtTheHandshake) {
+  const Refusal r = handshake_of(session(0, {1}, 10, 42), session(1, {0}, 10, 43));
+  EXPECT_EQ(r.a, ExchangeStatus::kFailed);
+  EXPECT_EQ(r.b, ExchangeStatus::kFailed);
+  EXPECT_EQ(r.fa, fdpe::net::PeerProtocol::Failure::kConfigMismatch);
 }
 
 // The protocol version travels in the hello over DDS: a neighbour that speaks another one is
 // refused at the handshake (the agent then exits 2).
 TEST(DdsExchange, AnotherProtocolVersionIsRefusedAtTheHandshake) {
-  auto cfg = test_config();
-  cfg.start_timeout_s = 30;
-  fdpe::dds::Participant pa(cfg, "a");
-  fdpe::dds::Participant pb(cfg, "b");
-  fdpe::dds::DdsNeighbourExchange a(pa, cfg, session(0, {1}, 10, 42));
-  auto sb_session = session(1, {0}, 10, 42);
-  sb_session.protocol = fdpe::net::kProtocolVersion + 1;
-  fdpe::dds::DdsNeighbourExchange b(pb, cfg, sb_session);
-  ExchangeStatus sb = ExchangeStatus::kPending;
-  std::thread tb([&] { sb = b.start({0, 0, 0}); });
-  const ExchangeStatus sa = a.start({0, 0, 0});
-  tb.join();
-  EXPECT_EQ(sa, ExchangeStatus::kFailed);
-  EXPECT_EQ(sb, ExchangeStatus::kFailed);
-  EXPECT_EQ(a.protocol().failure(), fdpe::net::PeerProtocol::Failure::kProtocolMismatch);
-  EXPECT_EQ(b.protocol().failure(), fdpe::net::PeerProtocol::Failure::kProtocolMismatch);
+  auto other = session(1, {0}, 10, 42);
+  other.protocol = fdpe::net::kProtocolVersion + 1;
+  const Refusal r = handshake_of(session(0, {1}, 10, 42), other);
+  EXPECT_EQ(r.a, ExchangeStatus::kFailed);
+  EXPECT_EQ(r.b, ExchangeStatus::kFailed);
+  EXPECT_EQ(r.fa, fdpe::net::PeerProtocol::Failure::kProtocolMismatch);
+  EXPECT_EQ(r.fb, fdpe::net::PeerProtocol::Failure::kProtocolMismatch);
 }
 
 TEST(DdsExchange, AStopWakesTheHandshakeAndCollectAtOnce) {

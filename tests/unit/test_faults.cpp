@@ -795,6 +795,16 @@ struct Pair {
     for (const auto& m : sb)
       if (!(m.kind == net::MessageKind::kVector && schedule.index(m.tag) == drop_b_round)) a->on_message(m, t);
   }
+  /// Both handshakes, delivering everything, until neither is pending (or 10 tries).
+  std::pair<core::ExchangeStatus, core::ExchangeStatus> start_until_decided() {
+    core::ExchangeStatus sa = core::ExchangeStatus::kPending, sb = sa;
+    for (int i = 0; i < 10 && (sa == core::ExchangeStatus::kPending || sb == core::ExchangeStatus::kPending); ++i) {
+      if (sa == core::ExchangeStatus::kPending) sa = a->start(0, t);
+      if (sb == core::ExchangeStatus::kPending) sb = b->start(0, t);
+      deliver();
+    }
+    return {sa, sb};
+  }
   void handshake() {
     for (int i = 0; i < 10; ++i) {
       const auto sa = a->start(0, t), sb = b->start(0, t);
@@ -1013,12 +1023,7 @@ TEST(LockstepProtocol, ARoundThatARepeatCompletedHalvesTheFactor) {
 TEST(LockstepProtocol, NeighboursOnDifferentCombineProtocolsRefuseEachOtherNamingIt) {
   runtime::init_logging("test_faults", -1, "error");
   Pair p(true, false);
-  core::ExchangeStatus sa = core::ExchangeStatus::kPending, sb = sa;
-  for (int i = 0; i < 10 && (sa == core::ExchangeStatus::kPending || sb == core::ExchangeStatus::kPending); ++i) {
-    if (sa == core::ExchangeStatus::kPending) sa = p.a->start(0, p.t);
-    if (sb == core::ExchangeStatus::kPending) sb = p.b->start(0, p.t);
-    p.deliver();
-  }
+  const auto [sa, sb] = p.start_until_decided();
   EXPECT_EQ(sa, core::ExchangeStatus::kFailed);
   EXPECT_EQ(sb, core::ExchangeStatus::kFailed);
   EXPECT_EQ(p.a->failure(), net::PeerProtocol::Failure::kConfigMismatch);
@@ -1034,12 +1039,7 @@ TEST(PeerProtocolVersion, NeighboursOnDifferentProtocolVersionsRefuseEachOtherNa
   runtime::init_logging("test_faults", -1, "error");
   runtime::add_log_file(log);
   Pair p(false, false, net::kProtocolVersion + 1, "fdpe 9.9.9 (commit 0123456789ab)");
-  core::ExchangeStatus sa = core::ExchangeStatus::kPending, sb = sa;
-  for (int i = 0; i < 10 && (sa == core::ExchangeStatus::kPending || sb == core::ExchangeStatus::kPending); ++i) {
-    if (sa == core::ExchangeStatus::kPending) sa = p.a->start(0, p.t);
-    if (sb == core::ExchangeStatus::kPending) sb = p.b->start(0, p.t);
-    p.deliver();
-  }
+  const auto [sa, sb] = p.start_until_decided();
   EXPECT_EQ(sa, core::ExchangeStatus::kFailed);
   EXPECT_EQ(sb, core::ExchangeStatus::kFailed);
   EXPECT_EQ(p.a->failure(), net::PeerProtocol::Failure::kProtocolMismatch);
