@@ -126,7 +126,10 @@ def lossy(results, tmp):
     for loss in (0, 5, 20, 40):
         for label, dds in (("default", ""), ("lossy_link", LOSSY_LINK_DDS)):
             name = "bench-loss-%d-%s" % (loss, label)
-            y = small_yaml(tmp, name, 10, 30, 224, dds_extra="  participant_profile: fdpe_participant_lan\n" + dds)
+            # Traffic leaves each namespace: a security decision is required (docs/security.md);
+            # these measure the protocol, so plain DDS, asked for.
+            y = small_yaml(tmp, name, 10, 30, 224, dds_extra="  participant_profile: fdpe_participant_lan\n"
+                           "  security: off\n" + dds)
             out = os.path.join(tmp, name)
             t0 = time.time()
             p = subprocess.run([os.path.join(BUILD, "services", "swarm", "fdpe-swarm"), "up", y, "--no-progress",
@@ -200,7 +203,10 @@ K2_EPOCHS = 1000
 def checked_swarm(y, out, what):
     p = subprocess.run([os.path.join(BUILD, "services", "swarm", "fdpe-swarm"), "up", y, "--no-progress"] + list(what[1:]),
                        capture_output=True, text=True)
-    summary = json.load(open(os.path.join(out, "summary.json")))
+    path = os.path.join(out, "summary.json")
+    if p.returncode != 0 and not os.path.exists(path):
+        raise SystemExit("bench: %s failed (exit %d)\n%s" % (what[0], p.returncode, p.stderr[-2000:]))
+    summary = json.load(open(path))
     if p.returncode != 0 or not summary["extra"]["bit_identical_to_simulator"]["fast_diffusion"]:
         raise SystemExit("bench: %s did not end bit-identical (exit %d)\n%s" % (what[0], p.returncode, p.stderr[-2000:]))
     return summary["extra"]["iterations_per_s"]["fast_diffusion"]
@@ -260,7 +266,7 @@ def protocols(results, tmp):
             proto = "lockstep" if label == "lockstep" else "reliable"
             name = "bench-proto-loss20-%s-%d" % (label, rep)
             y = small_yaml(tmp, name, 10, 30, 224, dds_extra="  participant_profile: fdpe_participant_lan\n"
-                           "  combine_protocol: %s\n" % proto + extra)
+                           "  security: off\n  combine_protocol: %s\n" % proto + extra)
             lossy_rates[label].append(checked_swarm(y, os.path.join(tmp, name), (name, "--hosts", "10", "--loss", "20")))
     for label, _ in lossy_variants:
         results["proto_loss20_k10_%s_iterations_per_s_per_agent" % label] = med(lossy_rates[label])
