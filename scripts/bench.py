@@ -21,7 +21,8 @@
 8. The combine protocols (dds.combine_protocol, docs/dds.md), always; --lockstep-only alone: the
    K=2 swarm iteration time with reliable and with lockstep, with a checkpoint every epoch and
    every 100 epochs, against half the raw reliable round trip and against the bare BEST_EFFORT
-   K=2 round (the lockstep floor), five interleaved rounds of all, medians; every swarm checked
+   K=2 round (the lockstep floor: its mean over as many rounds as a swarm runs, as a swarm's
+   iteration time is a mean), five interleaved rounds of all, medians; every swarm checked
    bit for bit. As root also K=10 over 10 namespaced hosts at 20% loss: reliable with the
    defaults, reliable with the lossy-link settings, lockstep; interleaved, medians of 3.
 9. (--memory-only) Memory against N (the O(1) claim): K=2 lockstep swarms at N = 60, 6000 and
@@ -187,10 +188,15 @@ def secure(results, tmp):
                 protocol, k, plain, sec, plain / sec), file=sys.stderr, flush=True)
 
 
-def pingpong(path, pin=False, extra=()):
+def pingpong_stats(path, pin=False, extra=(), samples=5000):
+    """fdpe-dds-pingpong's JSON line: median_us, mean_us, p90_us, ... over `samples` rounds after 500."""
     cmd = [os.path.join(BUILD, "tests", "fdpe-dds-pingpong"), "--path", path, "--mode", "process",
-           "--samples", "5000", "--warmup", "500", "--profiles", PROFILES, "--domain", "223"]
-    return json.loads(run(cmd + (["--pin"] if pin else []) + list(extra)).stdout.strip().splitlines()[-1])["median_us"]
+           "--samples", str(samples), "--warmup", "500", "--profiles", PROFILES, "--domain", "223"]
+    return json.loads(run(cmd + (["--pin"] if pin else []) + list(extra)).stdout.strip().splitlines()[-1])
+
+
+def pingpong(path, pin=False, extra=()):
+    return pingpong_stats(path, pin, extra)["median_us"]
 
 
 PROTOCOLS = ("reliable", "lockstep")
@@ -217,12 +223,18 @@ def protocols(results, tmp):
     checkpoint every epoch (the default: at K=2 an epoch lasts about 2 ms, so the fsync rate
     bounds the iteration) and every 100 epochs."""
     med = lambda v: sorted(v)[len(v) // 2]
-    raw, floor = [], []
+    raw, floor, floor_median = [], [], []
     variants = [(proto, every) for every in (1, 100) for proto in PROTOCOLS]
     rates = {v: [] for v in variants}
     for rep in range(5):
         raw.append(pingpong("raw"))
-        floor.append(pingpong("raw-symmetric", extra=["--best-effort"]))
+        # The floor as the swarm's figure is: a swarm's iteration time is its run's duration over
+        # its rounds (1e6 / iterations_per_s), a mean, so the floor is the mean round of as many
+        # rounds (K2_EPOCHS x 30) on bare Fast DDS. Its median is recorded beside it: on these
+        # VMs a tail of slow rounds puts the mean well above the median, for FDPE and bare DDS alike.
+        f = pingpong_stats("raw-symmetric", extra=["--best-effort"], samples=K2_EPOCHS * 30)
+        floor.append(f["mean_us"])
+        floor_median.append(f["median_us"])
         for proto, every in variants:
             name = "bench-proto-k2-%s-%d-%d" % (proto, every, rep)
             # The cap lifted to the interval itself: every 100 epochs means 3000 rounds here.
@@ -231,7 +243,8 @@ def protocols(results, tmp):
             rates[(proto, every)].append(checked_swarm(y, os.path.join(tmp, name), (name,)))
     half = med(raw) / 2
     results["proto_raw_pingpong_rtt_median_us"] = med(raw)
-    results["proto_best_effort_k2_round_median_us"] = med(floor)
+    results["proto_best_effort_k2_round_mean_us"] = med(floor)
+    results["proto_best_effort_k2_round_median_of_rounds_us"] = med(floor_median)
     for proto, every in variants:
         us = 1e6 / med(rates[(proto, every)])
         key = "proto_k2_%s_checkpoint_every_%d" % (proto, every)
@@ -243,8 +256,9 @@ def protocols(results, tmp):
                   proto, every, us, us / half, half, us / med(floor), med(floor)), file=sys.stderr, flush=True)
     # The K=2 target: the lockstep iteration within 5% of the bare BEST_EFFORT K=2 round, with the
     # checkpoint interval that leaves the disk out of the round (with one every epoch, each 2 ms
-    # epoch pays a file and a folder fsync: docs/benchmarks.md). The floor's own spread over the
-    # five rounds is printed beside it: on these shared VMs it moves from run to run.
+    # epoch pays a file and a folder fsync: docs/benchmarks.md). Both are medians of 5 means of
+    # 30 000 rounds; the floor's own spread over the five is printed beside it: on these shared
+    # VMs it moves from run to run.
     key = "proto_k2_lockstep_checkpoint_every_100"
     ratio = results[key + "_ratio_to_best_effort_round"]
     lock_us = sorted(1e6 / v for v in rates[("lockstep", 100)])
@@ -253,10 +267,11 @@ def protocols(results, tmp):
     results[key + "_iteration_min_us"] = lock_us[0]
     results[key + "_iteration_max_us"] = lock_us[-1]
     results["proto_k2_lockstep_target_met"] = ratio <= 1.05
-    print("  K=2 lockstep target (<= 1.05 x the bare BEST_EFFORT K=2 round, checkpoint every 100 epochs): %.3f, %s "
-          "(lockstep %.1f us, %.1f..%.1f; floor %.1f us, %.1f..%.1f over %d rounds)" % (
-              ratio, "met" if ratio <= 1.05 else "NOT met", results[key + "_iteration_us"], lock_us[0], lock_us[-1],
-              med(floor), min(floor), max(floor), len(floor)), file=sys.stderr, flush=True)
+    print("  K=2 lockstep target (<= 1.05 x the bare BEST_EFFORT K=2 round, checkpoint every 100 epochs, "
+          "means of %d rounds): %.3f, %s (lockstep %.1f us, %.1f..%.1f; floor %.1f us, %.1f..%.1f over %d runs, "
+          "its median round %.1f us)" % (
+              K2_EPOCHS * 30, ratio, "met" if ratio <= 1.05 else "NOT met", results[key + "_iteration_us"], lock_us[0],
+              lock_us[-1], med(floor), min(floor), max(floor), len(floor), med(floor_median)), file=sys.stderr, flush=True)
     if os.geteuid() != 0:
         return
     lossy_variants = (("reliable", ""), ("reliable_lossy_link", LOSSY_LINK_DDS), ("lockstep", ""))
