@@ -280,6 +280,169 @@ double SilenceEstimator::threshold(double min_s) const {
 
 // ---- SwarmModel -------------------------------------------------------------------------------
 
+namespace {
+
+/// What an agent's record tells without judging it: its progress, restarts and last line.
+AgentView recorded_view(int id, const Rec& r, int runs_seen, double now) {
+  AgentView v;
+  v.agent = id;
+  v.run = r.run;
+  v.algorithm = r.algorithm;
+  v.run_index = r.run_index;
+  v.runs = r.runs > 0 ? r.runs : runs_seen;
+  v.epoch = r.epoch;
+  v.epochs = r.epochs;
+  v.sq_emp_error = r.sq_emp;
+  v.sq_error = r.sq;
+  v.iterations_per_s = r.ips;
+  v.start = r.start;
+  v.lines = r.lines;
+  // Not from agent_start.start: the start count of a state directory survives sessions and
+  // --fresh. The agent_start lines read, one more if the first of them already resumed a
+  // checkpoint (a restart before these logs begin, or an fdpe-swarm --resume session).
+  v.restarts = std::max({0, r.starts_seen - 1 + (r.first_start_resumed ? 1 : 0), r.launcher_restarts,
+                         r.new_incarnations});
+  if (r.lines > 0) {
+    v.last_line = r.last_line;
+    v.since_last_line_s = now - r.last_line;
+  }
+  return v;
+}
+
+void set_state(AgentView& v, AgentState s, std::string detail) {
+  v.state = s;
+  v.detail = std::move(detail);
+}
+
+std::string exit_text(int code) {
+  return code > 128 ? "killed by signal " + std::to_string(code - 128) : "exit code " + std::to_string(code);
+}
+
+/// Its incarnation ended: the launcher may have restarted it, or given up.
+void judge_ended(const Rec& r, double relaunched, AgentView& v) {
+  if (r.proc_failed_ts >= r.end_ts) {
+    v.exit_code = r.proc_failed_code;
+    set_state(v, AgentState::kFailed,
+              exit_text(r.proc_failed_code) + ", not restarted" + (r.error.empty() ? "" : "; " + r.error));
+  } else if (relaunched > r.end_ts) {
+    set_state(v, AgentState::kRestarting, exit_text(r.exit_code) + ", restarted by the launcher");
+  } else {
+    v.exit_code = r.exit_code;
+    if (r.exit_code == 0)
+      set_state(v, AgentState::kFinished, r.complete ? "already complete" : "");
+    else if (r.exit_code == 5)
+      set_state(v, AgentState::kStopped, "stopped on request");
+    else
+      set_state(v, AgentState::kFailed, exit_text(r.exit_code) + (r.outcome.empty() ? "" : " (" + r.outcome + ")") +
+                                            (r.error.empty() ? "" : "; " + r.error));
+  }
+}
+
+/// The launcher's lines about its process, then a neighbour's peer_failed, when newer than its
+/// current incarnation (or its last line). Returns whether one of them decided the state.
+bool judge_by_launcher_or_peer(const Rec& r, double relaunched, AgentView& v) {
+  const double life = r.start_ts;
+  if (r.proc_failed_ts != kNever && r.proc_failed_ts > life) {
+    v.exit_code = r.proc_failed_code;
+    set_state(v, AgentState::kFailed, exit_text(r.proc_failed_code) + " (process_failed)");
+  } else if (r.proc_done_ts != kNever && r.proc_done_ts > life) {
+    v.exit_code = 0;
+    set_state(v, AgentState::kFinished, "");
+  } else if (r.proc_stopped_ts != kNever && r.proc_stopped_ts > life) {
+    v.exit_code = r.proc_stopped_code;
+    set_state(v, AgentState::kStopped, exit_text(r.proc_stopped_code) + " (process_stopped)");
+  } else if (relaunched != kNever && relaunched > life) {
+    set_state(v, AgentState::kRestarting, r.killed_ts >= r.restarted_ts && r.killed_ts != kNever
+                                              ? "killed (chaos_kill), waiting for its restart"
+                                              : exit_text(r.restart_code) + ", restarted by the launcher");
+  } else if (r.peer_failed_ts != kNever && r.peer_failed_ts > r.last_line) {
+    set_state(v, AgentState::kFailed,
+              "reported failed by agent " + std::to_string(r.peer_failed_by) +
+                  (r.peer_failed_cause >= 0 ? " (cause: agent " + std::to_string(r.peer_failed_cause) + ")" : ""));
+  } else {
+    return false;
+  }
+  return true;
+}
+
+/// The neighbours whose peer_lost about it is newer than its last line and than their own
+/// recovery report, and the time of the newest of those reports.
+struct LostReports {
+  std::vector<int> by;
+  double latest = kNever;
+};
+
+LostReports lost_reports(const Rec& r) {
+  LostReports lost;
+  for (const auto& [by, t] : r.lost_by) {
+    const auto rec = r.recovered_by.find(by);
+    if (t > r.last_line && (rec == r.recovered_by.end() || t > rec->second)) {
+      lost.by.push_back(by);
+      lost.latest = std::max(lost.latest, t);
+    }
+  }
+  return lost;
+}
+
+/// The phase its latest activity line shows (`runs`: how many runs it computes).
+std::pair<AgentState, std::string> phase_of(const Rec& r, int runs) {
+  switch (r.act) {
+    case Activity::kNone:
+    case Activity::kStarted: return {AgentState::kWaitingData, ""};
+    case Activity::kWaitingData: return {AgentState::kWaitingData, waiting_text(r.waiting_for, r.waiting)};
+    case Activity::kHaveData: return {AgentState::kStartBarrier, "handshake with its neighbours"};
+    case Activity::kBarrier: return {AgentState::kStartBarrier, waiting_text(r.waiting_for, r.waiting)};
+    case Activity::kMatched:
+    case Activity::kRunning: return {AgentState::kRunning, ""};
+    case Activity::kRunEnded:
+      if (runs > 0 && r.run_index + 1 >= runs) return {AgentState::kEndBarrier, "every run computed"};
+      return {AgentState::kRunning, "between runs"};
+    case Activity::kWaiting: return {AgentState::kWaiting, waiting_text(r.waiting_for, r.waiting)};
+    case Activity::kEnded: return {AgentState::kFinished, ""};
+  }
+  return {AgentState::kUnknown, ""};
+}
+
+/// No end and no other process's word: its own lines, its neighbours' peer_lost and its silence.
+void judge_by_own_lines(const Rec& r, double now, double threshold, bool silent, AgentView& v) {
+  const LostReports lost = lost_reports(r);
+  v.lost_reported_by = lost.by;
+  const bool early = r.act == Activity::kNone || r.act == Activity::kStarted || r.act == Activity::kWaitingData ||
+                     r.act == Activity::kHaveData || r.act == Activity::kBarrier;
+  const auto [s, d] = phase_of(r, v.runs);
+  if (r.lines == 0 && lost.by.empty()) {
+    set_state(v, AgentState::kUnknown, "no lines yet");
+  } else if ((r.starts_seen > 1 || r.new_incarnations > 0 || r.resumed) && early && !silent) {
+    // Not start > 1: earlier sessions count too.
+    set_state(v, AgentState::kRestarting,
+              "start " + std::to_string(r.start) + ": " + to_string(s) + (d.empty() ? "" : ", " + d));
+  } else if (!lost.by.empty()) {
+    set_state(v, AgentState::kLost,
+              "peer_lost from " + ids(lost.by) + (r.lost_reason.empty() ? "" : " (" + r.lost_reason + ")") + " " +
+                  seconds_text(now - lost.latest) + " ago");
+  } else if (silent) {
+    set_state(v, AgentState::kStalled, "no line for " + seconds_text(v.since_last_line_s) + " (threshold " +
+                                           seconds_text(threshold) + "); last " + to_string(s));
+  } else {
+    set_state(v, s, d);
+  }
+}
+
+/// A process that runs: any phase of a run, and a restart whose new incarnation has begun.
+bool alive(AgentState s, bool silent, double life, double relaunched) {
+  switch (s) {
+    case AgentState::kWaitingData:
+    case AgentState::kStartBarrier:
+    case AgentState::kRunning:
+    case AgentState::kWaiting:
+    case AgentState::kEndBarrier: return true;
+    case AgentState::kRestarting: return !silent && life != kNever && life >= relaunched;
+    default: return false;
+  }
+}
+
+}  // namespace
+
 struct SwarmModel::Impl {
   ModelOptions opts;
   std::map<int, Rec> recs;
@@ -442,130 +605,19 @@ struct SwarmModel::Impl {
   }
 
   AgentView view(int id, const Rec& r, double now, double threshold) const {
-    AgentView v;
-    v.agent = id;
-    v.run = r.run;
-    v.algorithm = r.algorithm;
-    v.run_index = r.run_index;
-    v.runs = r.runs > 0 ? r.runs : static_cast<int>(run_order.size());
-    v.epoch = r.epoch;
-    v.epochs = r.epochs;
-    v.sq_emp_error = r.sq_emp;
-    v.sq_error = r.sq;
-    v.iterations_per_s = r.ips;
-    v.start = r.start;
-    v.lines = r.lines;
-    // Not from agent_start.start: the start count of a state directory survives sessions and
-    // --fresh. The agent_start lines read, one more if the first of them already resumed a
-    // checkpoint (a restart before these logs begin, or an fdpe-swarm --resume session).
-    v.restarts = std::max({0, r.starts_seen - 1 + (r.first_start_resumed ? 1 : 0), r.launcher_restarts,
-                           r.new_incarnations});
-    const bool has_lines = r.lines > 0;
-    if (has_lines) {
-      v.last_line = r.last_line;
-      v.since_last_line_s = now - r.last_line;
-    }
-    const bool silent = has_lines && v.since_last_line_s > threshold;
-    const double life = r.start_ts;
+    AgentView v = recorded_view(id, r, static_cast<int>(run_order.size()), now);
+    const bool silent = r.lines > 0 && v.since_last_line_s > threshold;
     const double relaunched = std::max(r.restarted_ts, r.killed_ts);
-    auto set = [&](AgentState s, std::string detail) {
-      v.state = s;
-      v.detail = std::move(detail);
-    };
-    auto exit_text = [](int code) {
-      return code > 128 ? "killed by signal " + std::to_string(code - 128) : "exit code " + std::to_string(code);
-    };
-    if (r.end_ts != kNever && r.end_ts >= life) {
-      // This incarnation ended; the launcher may have restarted it, or given up.
-      if (r.proc_failed_ts >= r.end_ts) {
-        v.exit_code = r.proc_failed_code;
-        set(AgentState::kFailed, exit_text(r.proc_failed_code) + ", not restarted" + (r.error.empty() ? "" : "; " + r.error));
-      } else if (relaunched > r.end_ts) {
-        set(AgentState::kRestarting, exit_text(r.exit_code) + ", restarted by the launcher");
-      } else {
-        v.exit_code = r.exit_code;
-        if (r.exit_code == 0)
-          set(AgentState::kFinished, r.complete ? "already complete" : "");
-        else if (r.exit_code == 5)
-          set(AgentState::kStopped, "stopped on request");
-        else
-          set(AgentState::kFailed, exit_text(r.exit_code) + (r.outcome.empty() ? "" : " (" + r.outcome + ")") +
-                                       (r.error.empty() ? "" : "; " + r.error));
-      }
-    } else if (r.proc_failed_ts != kNever && r.proc_failed_ts > life) {
-      v.exit_code = r.proc_failed_code;
-      set(AgentState::kFailed, exit_text(r.proc_failed_code) + " (process_failed)");
-    } else if (r.proc_done_ts != kNever && r.proc_done_ts > life) {
-      v.exit_code = 0;
-      set(AgentState::kFinished, "");
-    } else if (r.proc_stopped_ts != kNever && r.proc_stopped_ts > life) {
-      v.exit_code = r.proc_stopped_code;
-      set(AgentState::kStopped, exit_text(r.proc_stopped_code) + " (process_stopped)");
-    } else if (relaunched != kNever && relaunched > life) {
-      set(AgentState::kRestarting, r.killed_ts >= r.restarted_ts && r.killed_ts != kNever
-                                       ? "killed (chaos_kill), waiting for its restart"
-                                       : exit_text(r.restart_code) + ", restarted by the launcher");
-    } else if (r.peer_failed_ts != kNever && r.peer_failed_ts > r.last_line) {
-      set(AgentState::kFailed, "reported failed by agent " + std::to_string(r.peer_failed_by) +
-                                   (r.peer_failed_cause >= 0 ? " (cause: agent " + std::to_string(r.peer_failed_cause) + ")" : ""));
-    } else {
-      std::vector<int> lost;
-      double lost_at = kNever;
-      for (const auto& [by, t] : r.lost_by) {
-        const auto rec = r.recovered_by.find(by);
-        if (t > r.last_line && (rec == r.recovered_by.end() || t > rec->second)) {
-          lost.push_back(by);
-          lost_at = std::max(lost_at, t);
-        }
-      }
-      v.lost_reported_by = lost;
-      const bool early = r.act == Activity::kNone || r.act == Activity::kStarted || r.act == Activity::kWaitingData ||
-                         r.act == Activity::kHaveData || r.act == Activity::kBarrier;
-      auto phase = [&]() -> std::pair<AgentState, std::string> {
-        switch (r.act) {
-          case Activity::kNone:
-          case Activity::kStarted: return {AgentState::kWaitingData, ""};
-          case Activity::kWaitingData: return {AgentState::kWaitingData, waiting_text(r.waiting_for, r.waiting)};
-          case Activity::kHaveData: return {AgentState::kStartBarrier, "handshake with its neighbours"};
-          case Activity::kBarrier: return {AgentState::kStartBarrier, waiting_text(r.waiting_for, r.waiting)};
-          case Activity::kMatched:
-          case Activity::kRunning: return {AgentState::kRunning, ""};
-          case Activity::kRunEnded:
-            if (v.runs > 0 && r.run_index + 1 >= v.runs) return {AgentState::kEndBarrier, "every run computed"};
-            return {AgentState::kRunning, "between runs"};
-          case Activity::kWaiting: return {AgentState::kWaiting, waiting_text(r.waiting_for, r.waiting)};
-          case Activity::kEnded: return {AgentState::kFinished, ""};
-        }
-        return {AgentState::kUnknown, ""};
-      };
-      if (!has_lines && lost.empty()) {
-        set(AgentState::kUnknown, "no lines yet");
-      } else if ((r.starts_seen > 1 || r.new_incarnations > 0 || r.resumed) && early && !silent) {  // not start > 1: earlier sessions count too
-        const auto [s, d] = phase();
-        set(AgentState::kRestarting, "start " + std::to_string(r.start) + ": " + to_string(s) + (d.empty() ? "" : ", " + d));
-      } else if (!lost.empty()) {
-        set(AgentState::kLost, "peer_lost from " + ids(lost) + (r.lost_reason.empty() ? "" : " (" + r.lost_reason + ")") +
-                                   " " + seconds_text(now - lost_at) + " ago");
-      } else if (silent) {
-        const auto [s, d] = phase();
-        set(AgentState::kStalled, "no line for " + seconds_text(v.since_last_line_s) + " (threshold " +
-                                      seconds_text(threshold) + "); last " + to_string(s));
-      } else {
-        const auto [s, d] = phase();
-        set(s, d);
-      }
-    }
-    const bool over = v.state == AgentState::kFinished || v.state == AgentState::kStopped || v.state == AgentState::kFailed;
+    // The most final word decides: the end of its current incarnation, then the launcher's and
+    // its neighbours' lines about it, and only then what its own lines and its silence show.
+    if (r.end_ts != kNever && r.end_ts >= r.start_ts)
+      judge_ended(r, relaunched, v);
+    else if (!judge_by_launcher_or_peer(r, relaunched, v))
+      judge_by_own_lines(r, now, threshold, silent, v);
+    const bool over =
+        v.state == AgentState::kFinished || v.state == AgentState::kStopped || v.state == AgentState::kFailed;
     v.stalled = silent && !over;
-    switch (v.state) {
-      case AgentState::kWaitingData:
-      case AgentState::kStartBarrier:
-      case AgentState::kRunning:
-      case AgentState::kWaiting:
-      case AgentState::kEndBarrier: v.alive = true; break;
-      case AgentState::kRestarting: v.alive = !silent && life != kNever && life >= relaunched; break;
-      default: v.alive = false;
-    }
+    v.alive = alive(v.state, silent, r.start_ts, relaunched);
     return v;
   }
 };
