@@ -223,7 +223,7 @@ def protocols(results, tmp):
     checkpoint every epoch (the default: at K=2 an epoch lasts about 2 ms, so the fsync rate
     bounds the iteration) and every 100 epochs."""
     med = lambda v: sorted(v)[len(v) // 2]
-    raw, floor, floor_median = [], [], []
+    raw, floor, floor_median, exchange = [], [], [], []
     variants = [(proto, every) for every in (1, 100) for proto in PROTOCOLS]
     rates = {v: [] for v in variants}
     for rep in range(5):
@@ -235,6 +235,9 @@ def protocols(results, tmp):
         f = pingpong_stats("raw-symmetric", extra=["--best-effort"], samples=K2_EPOCHS * 30)
         floor.append(f["mean_us"])
         floor_median.append(f["median_us"])
+        # Between the two: FDPE's lockstep exchange alone in the same pattern, no agent around it.
+        exchange.append(pingpong_stats("symmetric", extra=["--combine-protocol", "lockstep"],
+                                       samples=K2_EPOCHS * 30)["mean_us"])
         for proto, every in variants:
             name = "bench-proto-k2-%s-%d-%d" % (proto, every, rep)
             # The cap lifted to the interval itself: every 100 epochs means 3000 rounds here.
@@ -245,6 +248,8 @@ def protocols(results, tmp):
     results["proto_raw_pingpong_rtt_median_us"] = med(raw)
     results["proto_best_effort_k2_round_mean_us"] = med(floor)
     results["proto_best_effort_k2_round_median_of_rounds_us"] = med(floor_median)
+    results["proto_exchange_k2_lockstep_round_mean_us"] = med(exchange)
+    results["proto_exchange_k2_lockstep_ratio_to_best_effort_round"] = med(exchange) / med(floor)
     for proto, every in variants:
         us = 1e6 / med(rates[(proto, every)])
         key = "proto_k2_%s_checkpoint_every_%d" % (proto, every)
@@ -269,9 +274,10 @@ def protocols(results, tmp):
     results["proto_k2_lockstep_target_met"] = ratio <= 1.05
     print("  K=2 lockstep target (<= 1.05 x the bare BEST_EFFORT K=2 round, checkpoint every 100 epochs, "
           "means of %d rounds): %.3f, %s (lockstep %.1f us, %.1f..%.1f; floor %.1f us, %.1f..%.1f over %d runs, "
-          "its median round %.1f us)" % (
+          "its median round %.1f us; the lockstep exchange alone %.1f us, %.2f x)" % (
               K2_EPOCHS * 30, ratio, "met" if ratio <= 1.05 else "NOT met", results[key + "_iteration_us"], lock_us[0],
-              lock_us[-1], med(floor), min(floor), max(floor), len(floor), med(floor_median)), file=sys.stderr, flush=True)
+              lock_us[-1], med(floor), min(floor), max(floor), len(floor), med(floor_median), med(exchange),
+              med(exchange) / med(floor)), file=sys.stderr, flush=True)
     if os.geteuid() != 0:
         return
     lossy_variants = (("reliable", ""), ("reliable_lossy_link", LOSSY_LINK_DDS), ("lockstep", ""))
