@@ -1,16 +1,24 @@
 // The simulator on the presets: convergence, consensus, baselines, divergence, determinism,
-// and the fdpe-sim executable's outputs and exit codes.
+// the fdpe-sim executable's outputs and exit codes, and each preset's final theta against the bits
+// recorded in tests/data/preset-final-theta.sha256.
 #include <gtest/gtest.h>
+
+#include <openssl/evp.h>
 
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <sstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
 #include <nlohmann/json.hpp>
 
 #include "fdpe/core/errors.hpp"
 
 #include "../support/process.hpp"
+#include "../support/temp_dir.hpp"
 #include "fdpe/config/config.hpp"
 #include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
@@ -290,6 +298,82 @@ TEST(SimCli, DefaultLikeRunWritesEveryOutputAndPaperPresetExitsWithTheDivergence
   fs::remove_all(out);
   for (const char* f : {".small.out", ".small.err", ".paper.out", ".paper.err", ".bad.out", ".bad.err"})
     fs::remove(out.string() + f);
+}
+
+// ---- the presets' bits ------------------------------------------------------------------------
+
+namespace {
+struct RecordedBits {
+  std::string preset;  // config/<preset>.yaml
+  std::string sha256;  // of its final_theta.csv, lowercase hex
+};
+
+/// The "<sha256>  <preset>" lines of tests/data/preset-final-theta.sha256 ('#' lines are comments).
+std::vector<RecordedBits> recorded_bits() {
+  std::ifstream in(FDPE_PRESET_BITS_FILE);
+  if (!in) throw std::runtime_error(std::string("cannot read ") + FDPE_PRESET_BITS_FILE);
+  std::vector<RecordedBits> out;
+  int n = 0;
+  for (std::string line; std::getline(in, line);) {
+    ++n;
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream ss(line);
+    RecordedBits r;
+    std::string rest;
+    if (!(ss >> r.sha256 >> r.preset) || (ss >> rest) || r.sha256.size() != 64 ||
+        r.sha256.find_first_not_of("0123456789abcdef") != std::string::npos)
+      throw std::runtime_error(std::string(FDPE_PRESET_BITS_FILE) + ":" + std::to_string(n) +
+                               ": not \"<sha256>  <preset>\": " + line);
+    out.push_back(r);
+  }
+  return out;
+}
+
+/// SHA-256 of a file's bytes, lowercase hex.
+std::string sha256_of_file(const fs::path& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw std::runtime_error("cannot read " + path.string());
+  const std::string bytes((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  unsigned char md[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  if (EVP_Digest(bytes.data(), bytes.size(), md, &len, EVP_sha256(), nullptr) != 1)
+    throw std::runtime_error("SHA-256 failed (OpenSSL EVP)");
+  static const char* kHex = "0123456789abcdef";
+  std::string hex;
+  for (unsigned int i = 0; i < len; ++i) {
+    hex += kHex[md[i] >> 4];
+    hex += kHex[md[i] & 0xf];
+  }
+  return hex;
+}
+}  // namespace
+
+TEST(Presets, FinalThetaIsByteIdenticalToTheRecordedBits) {
+  // Each preset's final_theta.csv (decimal and hex columns of every agent's theta, every run), as
+  // the fdpe-sim executable writes it, has the SHA-256 recorded in tests/data/: a refactoring that
+  // changes one bit of any preset's results fails here. auv-paper diverges by design (exit 4).
+  const auto recorded = recorded_bits();
+  ASSERT_FALSE(recorded.empty()) << FDPE_PRESET_BITS_FILE << " lists no preset";
+  const test::TempDir tmp("fdpe-preset-bits");
+  for (const auto& r : recorded) {
+    const fs::path out = tmp / r.preset;
+    test::Process p({FDPE_SIM_BIN, "--config", kConfigDir + "/" + r.preset + ".yaml", "--out", out.string(),
+                     "--no-progress"},
+                    out.string() + ".out", out.string() + ".err");
+    const int code = p.wait(120);
+    if (code != 0 && code != 4) {
+      ADD_FAILURE() << "preset " << r.preset << ": fdpe-sim exited " << code << "\n" << p.err();
+      continue;
+    }
+    const std::string actual = sha256_of_file(out / "final_theta.csv");
+    EXPECT_EQ(actual, r.sha256)
+        << "preset " << r.preset << " (config/" << r.preset << ".yaml): final_theta.csv has SHA-256 " << actual
+        << ", recorded " << r.sha256 << " in " << FDPE_PRESET_BITS_FILE << ".\n"
+        << "The simulator's results changed. If that is intended (a change of the maths, the data or the\n"
+        << "preset, not a refactoring), record the new bits with `scripts/record-preset-bits.sh <build dir>`\n"
+        << "and say why in the commit; otherwise find the commit that changed them (FDPE_KEEP_TEST_OUTPUT=1\n"
+        << "keeps this run's output in " << tmp.path().string() << " for a look at the hex columns).";
+  }
 }
 
 namespace {
