@@ -7,7 +7,8 @@ CTEST_ARGS ?=
 CONFIG ?=
 
 .PHONY: deps deps-live deps-fuzz configure build demo fleet-demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan secure-starts \
-        install package compose-file bench bench-lossy bench-secure bench-lockstep bench-memory bench-load bench-steps bench-steps-sweep configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
+        install package compose-file bench bench-lossy bench-secure bench-lockstep bench-memory bench-load bench-steps bench-steps-sweep \
+        bench-record configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
 	@bash scripts/install-deps.sh
@@ -35,7 +36,8 @@ demo: build
 # The worked example of logged data (docs/datasets.md): six robots' HDF5 logs written by
 # scripts/fleet_logs.py, a new controller evaluated by a DDS swarm (one fdpe-agent per robot, each
 # reading only its own file) and in fdpe-sim with each robot alone; prints V(s) of the network,
-# of each robot and the closed-form v_pi, writes results/fleet-demo/fleet-demo.png (docs/benchmarks.md has its duration).
+# of each robot and the closed-form v_pi, writes results/fleet-demo/fleet-demo.png (docs/benchmarks.md, "Demos and long runs",
+# has its duration).
 fleet-demo: build
 	@/usr/bin/python3 scripts/fleet_demo.py $(BUILD_DIR) results/fleet-demo
 
@@ -110,6 +112,15 @@ install: build
 compose-file: build
 	@cd docker && ../$(BUILD_DIR)/services/swarm/fdpe-swarm compose swarm-5.yaml --build-context .. > compose.yaml
 
+# ---- benchmarks (docs/benchmarks.md) ---------------------------------------------------------
+# Each target prints its figures and writes its run, {"meta": {command, date, commit, machine},
+# "results": {...}}, to $(BUILD_DIR)/bench/<variant>.json (bench, lossy, secure, lockstep, memory,
+# load, steps, steps-sweep). The docs' tables are generated from docs/benchmarks.json: record a run
+# and render them with
+#   python3 scripts/benchmarks.py record $(BUILD_DIR)/bench/lockstep.json && python3 scripts/benchmarks.py render
+# or `make bench-record` (every run file in $(BUILD_DIR)/bench, oldest first). Never edit the tables by hand.
+
+# Simulator, K=2 latency against raw Fast DDS, K=10 swarm and memory, durable agents, the combine protocols.
 bench: build
 	@bash scripts/bench.sh $(BUILD_DIR)
 
@@ -129,11 +140,10 @@ bench-memory: build
 
 # Loading a robot's log (scenario.kind dataset): 10^6 transitions from CSV and from HDF5 (the
 # Minari layout), episodes of 100 and of 1000 steps, medians of 5 interleaved loads, each in a
-# fresh process; time and peak memory. ~2 min. JSON lines in $(BUILD_DIR)/bench/load-*.json.
+# fresh process; time and peak memory. ~2 min. JSON lines in $(BUILD_DIR)/bench/load-*.json; under
+# GLIBC_TUNABLES=glibc.malloc.hugetlb=1 the run is load-hugetlb.json.
 bench-load: build
-	@mkdir -p $(BUILD_DIR)/bench
-	@for T in 100 1000; do $(BUILD_DIR)/tests/bench/bench_load --episode $$T --repeat 5 --dir $(BUILD_DIR)/bench/load-files \
-	  > $(BUILD_DIR)/bench/load-$$T.json && tail -1 $(BUILD_DIR)/bench/load-$$T.json; done
+	@bash scripts/bench.sh $(BUILD_DIR) --load-only
 
 # DDS-Security against plain DDS, both combine protocols: K=2 iteration time and K=10 iterations/s, ~6 min.
 bench-secure: build
@@ -154,6 +164,15 @@ bench-steps: build
 SWEEP_SEED ?= 11
 bench-steps-sweep: build
 	@python3 scripts/sweep_auto_steps.py $(BUILD_DIR) --jobs $(JOBS) --seed $(SWEEP_SEED)
+
+# Records the bench runs of $(BUILD_DIR)/bench (or BENCH_RUNS=FILE...) into docs/benchmarks.json, the
+# oldest first, then renders the tables and figures of docs/benchmarks.md, README.md and docs/.
+BENCH_RUNS ?= $(wildcard $(addprefix $(BUILD_DIR)/bench/,bench.json lossy.json secure.json lockstep.json memory.json \
+              load.json load-hugetlb.json steps.json steps-sweep.json))
+bench-record:
+	$(if $(BENCH_RUNS),,$(error no bench run in $(BUILD_DIR)/bench: run make bench or one of its variants first))
+	@for f in $$(ls -tr $(BENCH_RUNS)); do python3 scripts/benchmarks.py record $$f || exit 1; done
+	@python3 scripts/benchmarks.py render
 
 # ---- fuzzing (docs/fuzzing.md) ---------------------------------------------------------------
 # A separate clang build with libFuzzer, ASan and UBSan; each fuzzer runs FUZZ_SECONDS on a copy

@@ -1,7 +1,14 @@
 #!/usr/bin/env python3
-"""FDPE benchmarks: prints the figures recorded in docs/benchmarks.md.
+"""FDPE benchmarks: measures the figures of docs/benchmarks.md.
 
-  python3 scripts/bench.py [BUILD_DIR] [--k100]
+  python3 scripts/bench.py [BUILD_DIR] [--k100] [--lossy] [--secure]
+  python3 scripts/bench.py [BUILD_DIR] --lossy-only | --secure-only | --lockstep-only | --memory-only | --load-only
+
+Prints every figure, then one JSON line of them (the last line of stdout), and writes the run,
+{"meta": {command, date, commit, machine}, "results": {...}}, to BUILD_DIR/bench/<variant>.json
+(bench, lossy, secure, lockstep, memory, load; load-hugetlb under GLIBC_TUNABLES with
+glibc.malloc.hugetlb). Record it in docs/benchmarks.json and the docs with
+  python3 scripts/benchmarks.py record BUILD_DIR/bench/<variant>.json && python3 scripts/benchmarks.py render
 
 1. Simulator throughput (Google Benchmark, single thread, the paper's K=100 scenario).
 2. K=2 swarm iteration time against a raw Fast DDS ping-pong of the same message, same run,
@@ -30,6 +37,9 @@
    RSS at the end of the run and its largest checkpoint's size, with agent.checkpoint_max_rounds at its default and uncapped
    (a checkpoint interval of whole epochs, J = N / 2 rounds), interleaved; every swarm checked
    bit for bit against the simulator.
+10. (--load-only) Loading a robot's log: build/tests/bench/bench_load, 10^6 transitions from CSV
+   and from HDF5 (the Minari layout), episodes of 100 and of 1000 steps, medians of 5 interleaved
+   loads, each in a fresh process; its JSON lines in BUILD_DIR/bench/load-<T>.json as before.
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
 """
 import json
@@ -42,6 +52,9 @@ import tempfile
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
+from benchmarks import build_arg, write_run  # noqa: E402  (the run's meta: docs/benchmarks.md, "How to measure and record")
+
 args = [a for a in sys.argv[1:] if not a.startswith("--")]
 BUILD = os.path.abspath(args[0] if args else os.path.join(ROOT, "build"))
 K100 = "--k100" in sys.argv
@@ -51,6 +64,8 @@ SECURE_ONLY = "--secure-only" in sys.argv
 SECURE = SECURE_ONLY or "--secure" in sys.argv
 LOCKSTEP_ONLY = "--lockstep-only" in sys.argv
 MEMORY_ONLY = "--memory-only" in sys.argv
+LOAD_ONLY = "--load-only" in sys.argv
+HUGETLB = re.search(r"glibc\.malloc\.hugetlb=[12]\b", os.environ.get("GLIBC_TUNABLES", "")) is not None
 PROFILES = os.path.join(ROOT, "config", "dds", "fdpe-profiles.xml")
 
 
@@ -328,6 +343,9 @@ def memory(results, tmp):
             for n in ns[1:]:
                 results["mem_n%d_%s_%s_bytes_per_added_sample" % (n, label, what)] = (
                     (results["mem_n%d_%s_%s_rss_kb" % (n, label, what)] - base) * 1024.0 / (n - 60))
+    # From N = 6000 on the retention window no longer grows (the checkpoint cap): what remains is the data.
+    results["mem_n6000_to_n60000_capped_end_bytes_per_added_sample"] = (
+        (results["mem_n60000_capped_end_rss_kb"] - results["mem_n6000_capped_end_rss_kb"]) * 1024.0 / (60000 - 6000))
     for what in ("peak", "end"):
         print("  %s RSS per agent (MiB), N = %s: capped %s; uncapped %s" % (
             what, ", ".join(str(n) for n in ns),
@@ -336,19 +354,61 @@ def memory(results, tmp):
             file=sys.stderr, flush=True)
 
 
+def load(results, tmp):
+    """Section 10: bench_load for episodes of 100 and of 1000 steps; its JSON lines (one per load,
+    then the summary) in BUILD/bench/load-<T>.json, its summary's figures as load_t<T>_<name>
+    (load_hugetlb_t<T>_<name> under GLIBC_TUNABLES=glibc.malloc.hugetlb=1)."""
+    out = os.path.join(BUILD, "bench")
+    os.makedirs(out, exist_ok=True)
+    prefix = "load_hugetlb" if HUGETLB else "load"
+    for t in (100, 1000):
+        p = subprocess.run([os.path.join(BUILD, "tests", "bench", "bench_load"), "--episode", str(t), "--repeat", "5",
+                            "--dir", os.path.join(out, "load-files")], stdout=subprocess.PIPE, text=True)
+        open(os.path.join(out, "load-%d.json" % t), "w").write(p.stdout)
+        if p.returncode != 0:
+            raise SystemExit("bench: bench_load --episode %d failed (exit %d)" % (t, p.returncode))
+        summary = json.loads(p.stdout.strip().splitlines()[-1])
+        print(json.dumps(summary), file=sys.stderr, flush=True)
+        for k, v in summary.items():
+            if k not in ("summary", "transitions", "episode_steps", "repeat"):
+                results["%s_t%d_%s" % (prefix, t, k)] = v
+
+
+# The make target of each variant: the command recorded with its figures.
+VARIANTS = {"--lossy-only": ("lossy", "make bench-lossy"), "--secure-only": ("secure", "make bench-secure"),
+            "--lockstep-only": ("lockstep", "make bench-lockstep"), "--memory-only": ("memory", "make bench-memory"),
+            "--load-only": ("load", "make bench-load")}
+
+
+def record_run(results):
+    """Writes BUILD/bench/<variant>.json ({"meta", "results"}) for scripts/benchmarks.py record."""
+    flags = [a for a in sys.argv[1:] if a.startswith("--")]
+    only_flags = [f for f in flags if f in VARIANTS]
+    variant, command = VARIANTS[only_flags[0]] if only_flags else ("bench", "make bench")
+    if flags and flags != only_flags[:1]:  # not what a make target runs
+        command = "python3 scripts/bench.py %s %s" % (build_arg(BUILD), " ".join(flags))
+    if variant == "load" and HUGETLB:
+        variant = "load-hugetlb"
+    if os.environ.get("GLIBC_TUNABLES"):
+        command = "GLIBC_TUNABLES=%s %s" % (os.environ["GLIBC_TUNABLES"], command)
+    write_run(os.path.join(BUILD, "bench", variant + ".json"), command, results)
+
+
 def only(section):
-    """Runs one section alone (--lossy-only, --secure-only) and prints its figures."""
+    """Runs one section alone (--lossy-only, --secure-only, ...) and prints its figures."""
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         section(results, tmp)
     for k, v in results.items():
         print("%-48s %s" % (k, ("%.4g" % v) if isinstance(v, float) else v))
+    record_run(results)
     print(json.dumps(results))
 
 
 def main():
-    if SECURE_ONLY or LOSSY_ONLY or LOCKSTEP_ONLY or MEMORY_ONLY:
-        only(secure if SECURE_ONLY else lossy if LOSSY_ONLY else memory if MEMORY_ONLY else protocols)
+    if SECURE_ONLY or LOSSY_ONLY or LOCKSTEP_ONLY or MEMORY_ONLY or LOAD_ONLY:
+        only(secure if SECURE_ONLY else lossy if LOSSY_ONLY else memory if MEMORY_ONLY else load if LOAD_ONLY
+             else protocols)
         return
     results = {}
     # 1. simulator
@@ -419,6 +479,7 @@ def main():
             secure(results, tmp)
     for k, v in results.items():
         print("%-40s %s" % (k, ("%.4g" % v) if isinstance(v, float) else v))
+    record_run(results)
     print(json.dumps(results))
 
 

@@ -9,17 +9,20 @@ steps, then a coordinate search of constant steps around them, in half octaves: 
 and prints the table of docs/benchmarks.md: epochs to a mean squared empirical error of 1e-10
 with auto (which may take 4 times the budget) and with the best constant pair found within the
 budget, and their ratio. Not part of CI: the whole grid takes about 20 minutes with --jobs 2 on 2
-cores (--quick: the first five networks).
+cores (--quick: the first five networks). Writes the run, {"meta", "results"}, to
+BUILD_DIR/bench/steps.json: python3 scripts/benchmarks.py record BUILD_DIR/bench/steps.json.
 """
 import json
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 # (name, agents, radius, samples, minibatch, heading_deg, epochs budget). The radius keeps the
 # random geometric graph connected with a few neighbours per agent at each K.
@@ -85,6 +88,7 @@ def preset_config(tmp, preset, epochs):
 
 
 def main():
+    from benchmarks import build_arg, steps_slug, write_run  # the keys of docs/benchmarks.md's tables, the run's meta
     build = sys.argv[1] if len(sys.argv) > 1 and not sys.argv[1].startswith("--") else os.path.join(ROOT, "build")
     jobs = int(sys.argv[sys.argv.index("--jobs") + 1]) if "--jobs" in sys.argv else 2
     tool = os.path.join(build, "tests", "bench", "bench_steps")
@@ -107,6 +111,7 @@ def main():
     print("| network | K | N | B | heading | auto: epochs to 1e-10 | best constant: epochs | best / auto steps (θ, ω) | auto ÷ best | constant pairs tried (diverged) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     worst = 0.0
+    results, ratios = {}, []
     for name, j in rows:
         a, b = j["auto"]["outcome"], j["best"]["outcome"]
         def cell(o, budget):
@@ -123,6 +128,13 @@ def main():
         else:
             ratio = "n/a"
         factors = "2^%.1f, 2^%.1f" % (j["best"]["theta_half_octaves"] / 2, j["best"]["omega_half_octaves"] / 2)
+        key = steps_slug(name)
+        results[key + "_auto_epochs"] = a["epochs"] if a["epochs"] is not None else cell(a, j["auto_budget_epochs"])
+        results[key + "_best_epochs"] = b["epochs"] if b["epochs"] is not None else cell(b, j["budget_epochs"])
+        results[key + "_best_over_auto_steps"] = factors
+        results[key + "_auto_over_best"] = j["ratio"] if "ratio" in j else ratio
+        if "ratio" in j:
+            ratios.append(j["ratio"])
         print("| %s | %d | %d | %d | %s | %s | %s | %s | %s | %d (%d) |" % (
             name, j["agents"], j["samples"], j["minibatch"], "%g°" % j["heading_range_deg"] if "heading_range_deg" in j else "-",
             cell(a, j["auto_budget_epochs"]), cell(b, j["budget_epochs"]), factors, ratio, j["grid_runs"], j["grid_diverged"]))
@@ -130,6 +142,15 @@ def main():
     print()
     print("auto diverged on: %s" % (", ".join(diverged) if diverged else "none"))
     print("largest auto / best ratio where both reached the target: %.2f" % worst)
+    results["steps_networks"] = len(rows)
+    results["steps_auto_diverged"] = len(diverged)
+    if ratios:
+        results["steps_auto_over_best_min"] = min(ratios)
+        results["steps_auto_over_best_median"] = statistics.median(ratios)
+        results["steps_auto_over_best_max"] = max(ratios)
+    quick = "--quick" in sys.argv
+    write_run(os.path.join(build, "bench", "steps.json"), "python3 scripts/bench_steps.py %s --quick" % build_arg(build)
+             if quick else "make bench-steps", results)
     return 1 if diverged else 0
 
 

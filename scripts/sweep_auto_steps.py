@@ -15,12 +15,15 @@ diverged, the epoch it reached a squared empirical error of 1e-10, or the error 
 ended. Exit status 1 if any run diverged or failed. A drawn config that the loader refuses (for
 example a finite MDP whose agents together leave a feature unvisited) is listed with the
 loader's message and not run. Not part of CI: about 5 minutes for --count 24 with --jobs 2 on 2 cores.
+Writes the run, {"meta", "results"}, to BUILD_DIR/bench/steps-sweep.json: python3
+scripts/benchmarks.py record BUILD_DIR/bench/steps-sweep.json.
 """
 import json
 import math
 import os
 import random
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -163,6 +166,25 @@ def main():
             j["budget_epochs"], outcome))
     print()
     print("diverged or failed: %d of %d" % (bad, len(rows)))
+    reached = {"auv_lqr": [], "finite_mdp": []}
+    not_reached = 0
+    for desc, j in rows:
+        if "error" not in j and not j["auto"]["outcome"]["diverged"]:
+            epochs = j["auto"]["outcome"]["epochs"]
+            if epochs is None:
+                not_reached += 1
+            else:
+                reached[desc["scenario"]].append(epochs)
+    results = {"steps_sweep_networks": len(rows), "steps_sweep_diverged": bad, "steps_sweep_not_reached": not_reached}
+    for scenario, name in (("auv_lqr", "auv"), ("finite_mdp", "mdp")):
+        if reached[scenario]:
+            results["steps_sweep_%s_epochs_min" % name] = min(reached[scenario])
+            results["steps_sweep_%s_epochs_median" % name] = statistics.median(reached[scenario])
+            results["steps_sweep_%s_epochs_max" % name] = max(reached[scenario])
+    from benchmarks import write_run  # noqa: E402  (the run's meta)
+    default = count == 24 and kind == "both" and not keep
+    write_run(os.path.join(build, "bench", "steps-sweep.json"), "make bench-steps-sweep SWEEP_SEED=%d" % seed if default
+              else "python3 scripts/sweep_auto_steps.py %s" % " ".join(sys.argv[1:]), results)
     return 1 if bad else 0
 
 
