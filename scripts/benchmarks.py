@@ -574,17 +574,33 @@ def cmd_render(root):
     return 1 if problems else 0
 
 
+def region_differences(where, text, data):
+    """One line per generated region of `text` that differs from what render writes."""
+    out = []
+    line = lambda pos: text.count("\n", 0, pos) + 1
+    for m in TABLE_RE.finditer(text):
+        if m.group(2) in TABLES and m.group(3) != render_table(m.group(2), data) + "\n":
+            new = (render_table(m.group(2), data) + "\n").splitlines()
+            old = m.group(3).splitlines()
+            i = next((i for i, (a, b) in enumerate(zip(old, new)) if a != b), min(len(old), len(new)))
+            out.append("%s:%d: table %s differs from docs/benchmarks.json (run `python3 scripts/benchmarks.py render`): "
+                       "%r, rendered %r" % (where, line(m.start(3)) + i, m.group(2), old[i] if i < len(old) else "",
+                                            new[i] if i < len(new) else ""))
+    for m in INLINE_RE.finditer(text):
+        name = m.group(2)
+        if (name in FIGURES or name in INLINE) and m.group(3) != show_inline(name, data):
+            out.append("%s:%d: figure %s reads %r, docs/benchmarks.json gives %r (run `python3 scripts/benchmarks.py "
+                       "render`)" % (where, line(m.start()), name, m.group(3), show_inline(name, data)))
+    return out
+
+
 def cmd_check(root):
     problems = []
     data = load_data(root)
     docs = rendered(root, data, problems)
     for path, (old, new) in docs.items():
         if new != old:
-            for i, (a, b) in enumerate(zip(old.splitlines() + [""] * 9999, new.splitlines())):
-                if a != b:
-                    problems.append("%s:%d: differs from what `python3 scripts/benchmarks.py render` writes "
-                                    "(edit docs/benchmarks.json, then render)" % (os.path.relpath(path, root), i + 1))
-                    break
+            problems.extend(region_differences(os.path.relpath(path, root), old, data))
     bench = docs.get(os.path.join(root, BENCHMARKS_MD), ("", ""))[0]
     in_bench = set(m.group(2) for m in TABLE_RE.finditer(bench))
     shown = set(k for name in in_bench if name in TABLES for k in table_keys(name))
