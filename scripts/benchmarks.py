@@ -110,7 +110,7 @@ one("dds_latency", [
     ("pinned, one process per CPU: raw RTT", fig("raw_pingpong_rtt_median_us_pinned", US, nd=1)),
     ("pinned: raw K=2 round", fig("raw_k2_round_median_us_pinned", US, nd=1)),
     ("pinned: exchange K=2 round", fig("exchange_k2_round_median_us_pinned", US, nd=1)),
-    ("K=2 swarm iteration (reliable, 300 epochs, no checkpoints)", fig("k2_iteration_us", US, nd=1)),
+    ("K=2 swarm iteration (reliable, 300 epochs)", fig("k2_iteration_us", US, nd=1)),
     ("K=2 swarm, iterations/s per agent", fig("k2_iterations_per_s", "iterations/s")),
     ("K=2 iteration ÷ half the raw RTT", fig("k2_ratio_to_half_raw_rtt", "×", nd=2)),
     ("the floor on this host: raw K=2 round ÷ half the raw RTT", fig("raw_k2_round_ratio_to_half_raw_rtt", "×", nd=2)),
@@ -121,7 +121,7 @@ one("dds_latency", [
 one("k10", [
     ("K=10, a checkpoint every epoch (the default), " + IT, fig("k10_iterations_per_s_checkpoint_every_epoch", IT)),
     ("K=10, no periodic checkpoint, " + IT, fig("k10_iterations_per_s_no_periodic_checkpoint", IT)),
-    ("K=10, peak RSS per agent, mean (`ru_maxrss`: an upper bound)", fig("k10_rss_kb_mean", "KiB", "MB", 1)),
+    ("K=10, peak RSS per agent (`max_rss_kb`), mean", fig("k10_rss_kb_mean", "KiB", "MB", 1)),
 ])
 
 one("k100_reliable", [
@@ -167,6 +167,9 @@ one("durable", [
 ])
 
 table("settings", ["setting", "what is measured"], ["before, or without", "after, or with (shipped)"], [
+    (["simulator: `send()` and `receive()` runner by runner → `AgentRunner::lockstep_epoch`",
+      "Fast Diffusion throughput ÷ the simulator before the runners (d568d3b), per-CPU medians, run at the same moments"],
+     [fig("ab_sim_runner_by_runner_over_loop", "×"), fig("ab_sim_lockstep_epoch_over_loop", "×")]),
     (["combine durability: VOLATILE → TRANSIENT_LOCAL", "K=10, 300 epochs, " + IT],
      [fig("ab_k10_volatile_iterations_per_s", IT), fig("ab_k10_transient_local_iterations_per_s", IT)]),
     (["checkpoints: none periodic → every epoch", "K=10, 300 epochs, " + IT],
