@@ -4,7 +4,7 @@
     python3 scripts/benchmarks.py record FILE.json [--command CMD]
     python3 scripts/benchmarks.py render
     python3 scripts/benchmarks.py check
-    python3 scripts/benchmarks.py meta
+    python3 scripts/benchmarks.py meta [--command CMD]
 
 docs/benchmarks.json holds one entry per figure key: value, unit, command, date, commit, machine.
 The layout below (TABLES, FIGURES, INLINE) says which keys each table of docs/benchmarks.md
@@ -21,8 +21,9 @@ check   exits 1, one line per problem, if a region differs from what render woul
         inline figure is not shown in a table of docs/benchmarks.md, or if docs/benchmarks.json has
         a key that no table shows.
 meta    prints the meta of a run on this checkout: date (UTC), commit (12 hex digits, -dirty with
-        local changes to tracked files), machine (cores, OS, host). scripts/bench.py and
-        scripts/bench_steps.py take it from run_meta() here.
+        local changes to tracked files), machine (cores, OS, host), and the command if given.
+        scripts/bench.py, bench_steps.py and sweep_auto_steps.py write their runs with
+        write_run() here.
 
 Standard library only.
 """
@@ -719,12 +720,13 @@ def main(argv):
         return cmd_render(root)
     if cmd == "check" and len(argv) == 1:
         return cmd_check(root)
-    if cmd == "meta" and len(argv) == 1:
-        print(json.dumps(run_meta(None), ensure_ascii=False))
+    if cmd == "meta" and (len(argv) == 1 or (len(argv) == 3 and argv[1] == "--command")):
+        meta = run_meta(argv[2] if len(argv) == 3 else None)
+        print(json.dumps({k: v for k, v in meta.items() if v is not None}, ensure_ascii=False))
         return 0
     if cmd == "record" and len(argv) in (2, 4) and (len(argv) == 2 or argv[2] == "--command"):
         return cmd_record(root, argv[1], argv[3] if len(argv) == 4 else None)
-    print("usage: benchmarks.py record FILE.json [--command CMD] | render | check | meta", file=sys.stderr)
+    print("usage: benchmarks.py record FILE.json [--command CMD] | render | check | meta [--command CMD]", file=sys.stderr)
     return 2
 
 
