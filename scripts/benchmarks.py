@@ -688,9 +688,17 @@ def run_meta(command):
                 pretty = line.split("=", 1)[1].strip().strip('"')
     except OSError:
         pass
+    cpu = "CPU"
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return {"command": command, "date": time.strftime("%Y-%m-%d", time.gmtime()), "commit": commit,
-            "machine": "%d-core %s, host %s" % (cores, pretty, socket.gethostname())}
+            "machine": "%d-core %s, %s, host %s" % (cores, cpu, pretty, socket.gethostname())}
 
 
 def build_arg(build):
