@@ -210,8 +210,17 @@ table("settings", ["setting", "what is measured"], ["before, or without", "after
      [fig("ab_writer_nice0_iterations_per_s", IT), fig("ab_writer_nice10_iterations_per_s", IT)]),
     (["allocator: glibc's thresholds → M_MMAP_THRESHOLD 32 MiB, M_TRIM_THRESHOLD 64 MiB (writer at nice 10)", "the same"],
      ["ab_writer_nice10_iterations_per_s", fig("ab_writer_nice10_allocator_iterations_per_s", IT)]),
-    (["`epoch` log lines: every epoch → at most 4 per second", "K=2 lockstep iteration, a checkpoint every 100 epochs"],
-     [fig("ab_epoch_log_every_epoch_k2_lockstep_us", US, nd=1), "proto_k2_lockstep_checkpoint_every_100_iteration_us"]),
+    (["agent binary: 3085686 → the supervisor, the exit mapping, the version, `epoch` lines at most 4 per second",
+      "K=2 lockstep, a checkpoint every 100 epochs, " + IT + ", median of 7 alternating pairs"],
+     [fig("ab_agent_before_k2_lockstep_iterations_per_s", IT), fig("ab_agent_after_k2_lockstep_iterations_per_s", IT)]),
+    (["the same", "its spread over the 7 runs"],
+     [fig("ab_agent_before_k2_lockstep_spread", IT), fig("ab_agent_after_k2_lockstep_spread", IT)]),
+    (["the same", "K=10, 300 epochs, " + IT + ", median of 3 alternating pairs"],
+     [fig("ab_agent_before_k10_iterations_per_s", IT, nd=1), fig("ab_agent_after_k10_iterations_per_s", IT, nd=1)]),
+    (["the same", "its spread over the 3 runs"],
+     [fig("ab_agent_before_k10_spread", IT), fig("ab_agent_after_k10_spread", IT)]),
+    (["the same", "K=100, 10 epochs, " + IT + ", 2 alternating pairs"],
+     [fig("ab_agent_before_k100_iterations_per_s", IT), fig("ab_agent_after_k100_iterations_per_s", IT)]),
 ])
 
 table("checkpoint_encode", ["ms per call"], ["glibc's defaults", "`--keep-freed-memory` (what the services set)"], [
