@@ -384,7 +384,7 @@ class AgentApp::Observers {
   void attach(core::AgentRunner& runner);
   /// Continues from the checkpoint: the recorded runs, the exchange's state, the runner's position.
   void resume(core::AgentRunner& runner);
-  agent::AgentCheckpoint checkpoint_of(const core::AgentRunner& r, bool complete) const;
+  agent::AgentCheckpoint checkpoint_of(const core::AgentRunner& r, bool complete);
 
  private:
   // What the observers' callbacks and checkpoint_of() use.
@@ -455,7 +455,7 @@ void AgentApp::Observers::resume(core::AgentRunner& runner) {
   runner.resume(app_.checkpoint_->position);
 }
 
-agent::AgentCheckpoint AgentApp::Observers::checkpoint_of(const core::AgentRunner& r, bool complete) const {
+agent::AgentCheckpoint AgentApp::Observers::checkpoint_of(const core::AgentRunner& r, bool complete) {
   agent::AgentCheckpoint c;
   c.fingerprint = app_.fingerprint_;
   c.run_id = app_.cfg_.swarm.run_id;
@@ -463,7 +463,12 @@ agent::AgentCheckpoint AgentApp::Observers::checkpoint_of(const core::AgentRunne
   c.data_digest = data_digest_;
   c.complete = complete;
   c.position = r.position();
-  if (!complete) c.exchange = exchange_.save();
+  if (!complete) {
+    // Into the storage of the last checkpoint written: at a checkpoint the agent's thread then
+    // copies the retained rounds without allocating a vector for each.
+    c.exchange = writer.take_spare();
+    exchange_.save(c.exchange);
+  }
   c.runs = recorder.summary(&c.recorded);
   c.journal_records = app_.state_->journal().records();
   c.journal_chain = app_.state_->journal().chain();

@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 #include <thread>
+#include <utility>
 
 #include "fdpe/report/report.hpp"
 #include "fdpe/runtime/log.hpp"
@@ -234,6 +235,7 @@ struct CheckpointWriter::Impl {
   std::string error;                    ///< the last write's failure, until reported
   std::uint64_t written = 0, generation = 0;
   double seconds = 0.0, wait_seconds = 0.0;
+  net::PeerProtocol::State spare;       ///< the last written checkpoint's exchange state, to reuse
   std::thread thread;
 
   explicit Impl(AgentState& s) : state(s) {
@@ -261,6 +263,7 @@ struct CheckpointWriter::Impl {
       runtime::log_debug("checkpoint", {{"generation", gen}, {"run", c.position.run}, {"ms", dt * 1e3}});
       lk.lock();
       busy = false;
+      spare = std::move(c.exchange);  // its vectors' storage serves the next checkpoint
       seconds += dt;
       if (failure.empty()) {
         ++written;
@@ -314,6 +317,11 @@ void CheckpointWriter::submit(AgentCheckpoint c) {
 void CheckpointWriter::flush() {
   std::unique_lock<std::mutex> lk(impl_->mu);
   impl_->drain(lk);
+}
+
+net::PeerProtocol::State CheckpointWriter::take_spare() {
+  std::lock_guard<std::mutex> lk(impl_->mu);
+  return std::exchange(impl_->spare, net::PeerProtocol::State{});
 }
 
 std::uint64_t CheckpointWriter::written() const {

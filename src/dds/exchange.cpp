@@ -603,6 +603,7 @@ core::ExchangeStatus DdsNeighbourExchange::finish() {
 void DdsNeighbourExchange::abandon() { impl_->protocol.abandon(-1, Clock::now()); }
 
 net::PeerProtocol::State DdsNeighbourExchange::save() const { return impl_->protocol.save(); }
+void DdsNeighbourExchange::save(net::PeerProtocol::State& into) const { impl_->protocol.save(into); }
 void DdsNeighbourExchange::restore(net::PeerProtocol::State s) { impl_->protocol.restore(std::move(s)); }
 const net::PeerProtocol& DdsNeighbourExchange::protocol() const { return impl_->protocol; }
 

@@ -796,22 +796,35 @@ void PeerProtocol::abandon(int cause, TimePoint now) {
 
 PeerProtocol::State PeerProtocol::save() const {
   State s;
-  s.sent_first = sent_first_;
-  s.sent.assign(sent_.begin(), sent_.end());
-  const std::int64_t next = floor_ + 1;  // between rounds: floor_ was collected
-  s.received.reserve(neighbours_.size());
-  for (int n : neighbours_) {
-    State::Lane lane;
-    lane.agent = n;
-    lane.first = std::max<std::int64_t>(0, next - opt_.retention);
-    lane.rounds.reserve(static_cast<std::size_t>(std::max<std::int64_t>(0, next - lane.first)));
-    for (std::int64_t r = lane.first; r < next; ++r) {
-      const auto* v = buffer_.find(n, r);
-      lane.rounds.push_back(v != nullptr ? *v : std::vector<double>{});
-    }
-    s.received.push_back(std::move(lane));
-  }
+  save(s);
   return s;
+}
+
+namespace {
+/// `to` = `from`, in `to`'s own storage (assign keeps its capacity).
+void copy_into(std::vector<double>& to, const std::vector<double>* from) {
+  if (from == nullptr)
+    to.clear();
+  else
+    to.assign(from->begin(), from->end());
+}
+}  // namespace
+
+void PeerProtocol::save(State& s) const {
+  s.sent_first = sent_first_;
+  s.sent.resize(sent_.size());
+  std::size_t i = 0;
+  for (const auto& v : sent_) copy_into(s.sent[i++], &v);
+  const std::int64_t next = floor_ + 1;  // between rounds: floor_ was collected
+  s.received.resize(neighbours_.size());
+  for (std::size_t k = 0; k < neighbours_.size(); ++k) {
+    State::Lane& lane = s.received[k];
+    lane.agent = neighbours_[k];
+    lane.first = std::max<std::int64_t>(0, next - opt_.retention);
+    lane.rounds.resize(static_cast<std::size_t>(std::max<std::int64_t>(0, next - lane.first)));
+    for (std::int64_t r = lane.first; r < next; ++r)
+      copy_into(lane.rounds[static_cast<std::size_t>(r - lane.first)], buffer_.find(lane.agent, r));
+  }
 }
 
 void PeerProtocol::restore(State s) {

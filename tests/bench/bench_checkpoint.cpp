@@ -68,6 +68,17 @@ void Copy(benchmark::State& st) {  // what the agent thread does: copy the windo
   }
 }
 
+// What it does since it saves into the last written checkpoint's state (PeerProtocol::save(State&)):
+// the same copy into vectors that already have their storage.
+void CopyIntoReused(benchmark::State& st) {
+  const AgentCheckpoint c = make(st.range(0), static_cast<int>(st.range(1)), 6);
+  AgentCheckpoint d = c;
+  for (auto _ : st) {
+    d = c;
+    benchmark::DoNotOptimize(d.exchange.sent.data());
+  }
+}
+
 void EncodeAndSave(benchmark::State& st) {
   const AgentCheckpoint c = make(st.range(0), static_cast<int>(st.range(1)), 6);
   char tmpl[] = "/tmp/fdpe-bench-checkpoint-XXXXXX";
@@ -88,6 +99,7 @@ void Args(benchmark::internal::Benchmark* b) {
 
 BENCHMARK(Encode)->Apply(Args);
 BENCHMARK(Copy)->Apply(Args);
+BENCHMARK(CopyIntoReused)->Apply(Args);
 BENCHMARK(EncodeAndSave)->Apply(Args)->UseRealTime();
 
 }  // namespace

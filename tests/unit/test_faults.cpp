@@ -26,6 +26,16 @@ using namespace fdpe;
 
 namespace {
 
+/// Every field of two saved exchange states (net::PeerProtocol::State) equal.
+bool same_state(const net::PeerProtocol::State& a, const net::PeerProtocol::State& b) {
+  if (a.sent_first != b.sent_first || a.sent != b.sent || a.received.size() != b.received.size()) return false;
+  for (std::size_t i = 0; i < a.received.size(); ++i)
+    if (a.received[i].agent != b.received[i].agent || a.received[i].first != b.received[i].first ||
+        a.received[i].rounds != b.received[i].rounds)
+      return false;
+  return true;
+}
+
 const std::string kConfigDir = FDPE_CONFIG_DIR;
 constexpr double kLease = 2.0;
 constexpr double kRejoin = 10.0;
@@ -194,7 +204,11 @@ class Swarm {
     void on_checkpoint_due(const core::AgentRunner& r) override {
       Saved& out = s_.saved_[static_cast<std::size_t>(k_)];
       out.position = r.position();
-      out.exchange = s_.net_.protocol(k_).save();
+      // Into the previous checkpoint's state, as the agent saves (its vectors reused): it must
+      // end as a fresh save(), whatever the sizes it had; the restarts restore from it.
+      const net::PeerProtocol::State fresh = s_.net_.protocol(k_).save();
+      s_.net_.protocol(k_).save(out.exchange);
+      EXPECT_TRUE(same_state(out.exchange, fresh)) << "agent " << k_ << ": save(into) differs from save()";
       out.valid = true;
       if (s_.keep_history_) s_.history_[static_cast<std::size_t>(k_)].push_back(out);
     }

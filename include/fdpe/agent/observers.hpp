@@ -130,6 +130,9 @@ class CheckpointWriter {
   void submit(AgentCheckpoint c);
   /// Waits until everything submitted is durable; rethrows a write failure.
   void flush();
+  /// The exchange state of the last checkpoint written, for the next checkpoint to save into
+  /// (DdsNeighbourExchange::save(State&)); empty while a write is in flight or none was written.
+  net::PeerProtocol::State take_spare();
   std::uint64_t written() const;
   std::uint64_t last_generation() const;
   double seconds() const;       ///< total time the writer spent writing

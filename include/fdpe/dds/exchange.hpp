@@ -72,6 +72,8 @@ class DdsNeighbourExchange final : public core::NeighbourExchange {
 
   /// The exchange part of a checkpoint. save(): between rounds; restore(): before start().
   net::PeerProtocol::State save() const;
+  /// save() into a state saved before, reusing its vectors (net::PeerProtocol::save(State&)).
+  void save(net::PeerProtocol::State& into) const;
   void restore(net::PeerProtocol::State s);
 
   const net::PeerProtocol& protocol() const;

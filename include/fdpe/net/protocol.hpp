@@ -222,6 +222,11 @@ class PeerProtocol {
   };
   /// REQUIRES: between rounds (after a collect, before the next publish).
   State save() const;
+  /// The same into `into`, whose vectors are reused: a state saved before (and written out)
+  /// takes the next checkpoint's retained rounds without allocating one vector per round, which
+  /// the agent's thread would otherwise pay inside the round (3 x the checkpoint interval vectors
+  /// per lane). `into` ends equal to what save() returns.
+  void save(State& into) const;
   /// Restores a saved state. REQUIRES: before the first start(); the state of this agent. Throws
   /// core::InvalidArgument for a state save() cannot have written: vectors of another length, or
   /// rounds outside 0..schedule.rounds().
