@@ -221,6 +221,9 @@ table("settings", ["setting", "what is measured"], ["before, or without", "after
      [fig("ab_agent_before_k10_spread", IT), fig("ab_agent_after_k10_spread", IT)]),
     (["the same", "K=100, 10 epochs, " + IT + ", 2 alternating pairs"],
      [fig("ab_agent_before_k100_iterations_per_s", IT), fig("ab_agent_after_k100_iterations_per_s", IT)]),
+    (["checkpoint: the retention window copied into a fresh state → into the last written one's",
+      "K=2 lockstep, a checkpoint every 100 epochs, " + IT + ", medians of 9 pairs, before-first; after-first"],
+     [fig("ab_ckpt_copy_fresh_k2_lockstep_iterations_per_s", IT), fig("ab_ckpt_copy_reused_k2_lockstep_iterations_per_s", IT)]),
 ])
 
 table("checkpoint_encode", ["ms per call"], ["glibc's defaults", "`--keep-freed-memory` (what the services set)"], [
@@ -232,6 +235,14 @@ table("checkpoint_encode", ["ms per call"], ["glibc's defaults", "`--keep-freed-
                                                         fig("ckpt_save_9002_rounds_10_lanes_keep_ms", "ms", nd=1)]),
     ("encode, 92 rounds, 1 lane (a checkpoint every epoch)", [fig("ckpt_encode_92_rounds_1_lane_ms", "ms", nd=3),
                                                               fig("ckpt_encode_92_rounds_1_lane_keep_ms", "ms", nd=3)]),
+])
+
+table("checkpoint_copy", ["ms per call"], ["into a fresh state (a vector allocated per round)",
+                                          "into the last written checkpoint's state (what the agent does)"], [
+    ("copy the retention window, 9002 rounds, 1 lane", [fig("ckpt_copy_fresh_9002_rounds_1_lane_ms", "ms", nd=3),
+                                                       fig("ckpt_copy_reused_9002_rounds_1_lane_ms", "ms", nd=3)]),
+    ("the same, 10 lanes", [fig("ckpt_copy_fresh_9002_rounds_10_lanes_ms", "ms", nd=2),
+                            fig("ckpt_copy_reused_9002_rounds_10_lanes_ms", "ms", nd=3)]),
 ])
 
 table("lossy", ["loss"], ["defaults", "lossy-link settings", "same bits as fdpe-sim", "`peer_lost` lines"], [
