@@ -3,6 +3,14 @@ include(GoogleTest)
 # The default of fdpe::test::time_scale() (tests/support/process.hpp) in this build.
 add_compile_definitions(FDPE_TEST_TIME_SCALE_DEFAULT=${FDPE_TEST_TIME_SCALE})
 
+# The Python interpreter of the tests that run scripts/ (report's theta_emp check, the docs' figures).
+find_package(Python3 COMPONENTS Interpreter QUIET)
+if(Python3_Interpreter_FOUND)
+  set(FDPE_TEST_PYTHON3 ${Python3_EXECUTABLE})
+else()
+  set(FDPE_TEST_PYTHON3 python3)
+endif()
+
 # Unit tests are grouped by area; each area file adds its own executables and tests.
 include(unit/core.cmake)
 include(unit/config.cmake OPTIONAL)

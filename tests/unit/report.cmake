@@ -1,12 +1,5 @@
 # Unit tests of fdpe_report: CSV/JSON round trips, the dataset export, Figure 1 and the
-# independent theta_emp check (scripts/check_theta_emp.py, run through python3).
-find_package(Python3 COMPONENTS Interpreter QUIET)
-if(Python3_Interpreter_FOUND)
-  set(FDPE_TEST_PYTHON3 ${Python3_EXECUTABLE})
-else()
-  set(FDPE_TEST_PYTHON3 python3)
-endif()
-
+# independent theta_emp check (scripts/check_theta_emp.py, run through FDPE_TEST_PYTHON3).
 add_executable(test_report unit/test_report.cpp)
 target_link_libraries(test_report PRIVATE fdpe_report fdpe_sim GTest::gtest_main fdpe_flags)
 target_compile_definitions(test_report PRIVATE
