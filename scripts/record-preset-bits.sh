@@ -8,8 +8,9 @@
 # changes the file; a refactoring must leave the file as it is.
 #
 # PRESET... (names without .yaml) defaults to the presets the file lists now, or to every
-# config/*.yaml when there is no file yet. Add a preset by naming all of them; keep out presets
-# whose fdpe-sim run takes more than a few seconds in a plain build (the test is labelled unit).
+# config/*.yaml when there is no file yet. Named presets are recorded anew (or added) and the
+# file's other lines are kept as they are. Keep out presets whose fdpe-sim run takes more than a
+# few seconds in a plain build (the test is labelled unit).
 # The file's comment lines name the fdpe-sim build (version and commit) that recorded it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,7 +33,15 @@ fi
 tmp=$(mktemp -d "${TMPDIR:-/tmp}/fdpe-preset-bits-XXXXXX")
 trap 'rm -rf "$tmp"' EXIT
 build=$("$SIM" --version)
-lines=()
+# The file's lines, in its order, each replaced below when its preset is recorded anew.
+declare -A hash_of=()
+order=()
+if [ -f "$FILE" ]; then
+  while read -r h p; do
+    hash_of[$p]=$h
+    order+=("$p")
+  done < <(grep -v -e '^#' -e '^[[:space:]]*$' "$FILE")
+fi
 for p in "${presets[@]}"; do
   [ -f "config/$p.yaml" ] || { echo "record-preset-bits.sh: no config/$p.yaml" >&2; exit 1; }
   rc=0
@@ -46,16 +55,17 @@ for p in "${presets[@]}"; do
   fi
   hash=$(sha256sum "$tmp/$p/final_theta.csv" | awk '{print $1}')
   printf '%-24s %s  (%.1f s, exit %d)\n' "$p" "$hash" "$(echo "$(date +%s.%N) - $start" | bc)" "$rc"
-  lines+=("$hash  $p")
+  [ -n "${hash_of[$p]+set}" ] || order+=("$p")
+  hash_of[$p]=$hash
 done
 
 {
   echo "# SHA-256 of the final_theta.csv that fdpe-sim writes for each preset (fdpe-sim --config"
   echo "# config/<preset>.yaml --out DIR --no-progress), one \"<sha256>  <preset>\" a line. Checked by"
   echo "# Presets.FinalThetaIsByteIdenticalToTheRecordedBits (tests/unit/test_sim.cpp)."
-  echo "# Recorded by scripts/record-preset-bits.sh with $build."
+  echo "# Last recorded by scripts/record-preset-bits.sh with $build, for: ${presets[*]}."
   echo "# Change it only when a change of results is intended: scripts/record-preset-bits.sh BUILD_DIR,"
   echo "# and the commit says why."
-  printf '%s\n' "${lines[@]}"
+  for p in "${order[@]}"; do printf '%s  %s\n' "${hash_of[$p]}" "$p"; done
 } >"$FILE"
 echo "wrote $FILE"
