@@ -26,6 +26,24 @@ using namespace fdpe;
 
 namespace {
 
+/// A saved exchange state made larger and wrong everywhere: what save(State&) must overwrite.
+void poison(net::PeerProtocol::State& s) {
+  s.sent_first = -7;
+  for (auto& v : s.sent) v.push_back(1e300);
+  s.sent.push_back({1e300, -1e300});
+  for (auto& l : s.received) {
+    l.agent = -3;
+    l.first = -5;
+    for (auto& v : l.rounds) v.push_back(1e300);
+    l.rounds.push_back({});
+    l.rounds.push_back({2e300});
+  }
+  net::PeerProtocol::State::Lane extra;
+  extra.agent = 999;
+  extra.rounds = {{3e300}, {}};
+  s.received.push_back(extra);
+}
+
 /// Every field of two saved exchange states (net::PeerProtocol::State) equal.
 bool same_state(const net::PeerProtocol::State& a, const net::PeerProtocol::State& b) {
   if (a.sent_first != b.sent_first || a.sent != b.sent || a.received.size() != b.received.size()) return false;
@@ -205,8 +223,11 @@ class Swarm {
       Saved& out = s_.saved_[static_cast<std::size_t>(k_)];
       out.position = r.position();
       // Into the previous checkpoint's state, as the agent saves (its vectors reused): it must
-      // end as a fresh save(), whatever the sizes it had; the restarts restore from it.
+      // end as a fresh save(), whatever it held; the restarts restore from it. Made larger and
+      // wrong first (a lane too many, a round too many, longer vectors, a kept round where none
+      // is), so that every checkpoint also tries the shrinking paths.
       const net::PeerProtocol::State fresh = s_.net_.protocol(k_).save();
+      poison(out.exchange);
       s_.net_.protocol(k_).save(out.exchange);
       EXPECT_TRUE(same_state(out.exchange, fresh)) << "agent " << k_ << ": save(into) differs from save()";
       out.valid = true;
