@@ -238,7 +238,7 @@ table("checkpoint_encode", ["ms per call"], ["glibc's defaults", "`--keep-freed-
 ])
 
 table("checkpoint_copy", ["ms per call"], ["into a fresh state (a vector allocated per round)",
-                                          "into the last written checkpoint's state (what the agent does)"], [
+                                          "into vectors that have their storage (as the agent's save into the last written state)"], [
     ("copy the retention window, 9002 rounds, 1 lane", [fig("ckpt_copy_fresh_9002_rounds_1_lane_ms", "ms", nd=3),
                                                        fig("ckpt_copy_reused_9002_rounds_1_lane_ms", "ms", nd=3)]),
     ("the same, 10 lanes", [fig("ckpt_copy_fresh_9002_rounds_10_lanes_ms", "ms", nd=2),

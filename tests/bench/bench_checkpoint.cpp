@@ -68,8 +68,9 @@ void Copy(benchmark::State& st) {  // what the agent thread does: copy the windo
   }
 }
 
-// What it does since it saves into the last written checkpoint's state (PeerProtocol::save(State&)):
-// the same copy into vectors that already have their storage.
+// The same copy into vectors that already have their storage, as PeerProtocol::save(State&)
+// copies into the last written checkpoint's state (save also walks its own deque and the round
+// buffer's lookups, which this leaves out, in both).
 void CopyIntoReused(benchmark::State& st) {
   const AgentCheckpoint c = make(st.range(0), static_cast<int>(st.range(1)), 6);
   AgentCheckpoint d = c;
