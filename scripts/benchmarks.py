@@ -621,10 +621,38 @@ def region_differences(where, text, data):
     return out
 
 
+MARKER_RE = re.compile(r"<!-- /?bench")
+
+
+def stray_markers(where, text):
+    """One line per marker that no region uses: a malformed opening (a trailing space, CRLF, a
+    wrapped inline figure) or a missing closing marker, which render would otherwise skip, or
+    let a table run on to the next table's end and swallow it."""
+    out = []
+    line = lambda pos: text.count("\n", 0, pos) + 1
+    used = set()
+    for m in TABLE_RE.finditer(text):
+        used.update((m.start(1), m.start(4)))
+        inner = MARKER_RE.search(m.group(3))
+        if inner:
+            out.append("%s:%d: table %s holds another marker before its end (a missing <!-- /bench:table -->?)"
+                       % (where, line(m.start(3) + inner.start()), m.group(2)))
+    for m in INLINE_RE.finditer(text):
+        used.update((m.start(1), m.start(4)))
+    for m in MARKER_RE.finditer(text):
+        if m.start() not in used and not any(a < m.start() < b for a, b in
+                                              ((t.start(3), t.end(3)) for t in TABLE_RE.finditer(text))):
+            out.append("%s:%d: a bench marker that no region uses (malformed, or without its other half): %r"
+                       % (where, line(m.start()), text[m.start():text.find("\n", m.start())][:60]))
+    return out
+
+
 def cmd_check(root):
     problems = []
     data = load_data(root)
     docs = rendered(root, data, problems)
+    for path, (old, _) in docs.items():
+        problems.extend(stray_markers(os.path.relpath(path, root), old))
     for path, (old, new) in docs.items():
         if new != old:
             problems.extend(region_differences(os.path.relpath(path, root), old, data))
