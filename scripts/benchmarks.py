@@ -706,10 +706,15 @@ def cmd_record(root, path, command=None):
             print("%s: meta has no %s" % (path, field), file=sys.stderr)
             return 2
     data, known = load_data(root), known_keys()
-    recorded, ignored = [], []
+    recorded, ignored, newer = [], [], []
     for key, value in sorted(results.items()):
         if key not in known:
             ignored.append(key)
+            continue
+        # An old run file (make bench-record records every one in build/bench) must not replace a
+        # figure measured later: dates are YYYY-MM-DD, so they compare as strings.
+        if key in data and str(data[key].get("date", "")) > meta["date"]:
+            newer.append(key)
             continue
         data[key] = {"value": value, "unit": FIGURES[key]["unit"], "command": meta["command"], "date": meta["date"],
                      "commit": meta["commit"], "machine": meta["machine"]}
@@ -718,6 +723,9 @@ def cmd_record(root, path, command=None):
     print("recorded %d figures from %s (%s, %s)" % (len(recorded), path, meta["command"], meta["date"]))
     if ignored:
         print("ignored (no table shows them): %s" % ", ".join(ignored), file=sys.stderr)
+    if newer:
+        print("kept (benchmarks.json has a later figure; edit it by hand to go back): %s" % ", ".join(newer),
+              file=sys.stderr)
     return 0
 
 
