@@ -412,6 +412,9 @@ def only(section):
 
 
 def main():
+    only_flags = [a for a in sys.argv[1:] if a in VARIANTS]
+    if len(only_flags) > 1:
+        raise SystemExit("bench.py: one --*-only section at a time, not %s" % " and ".join(only_flags))
     if SECURE_ONLY or LOSSY_ONLY or LOCKSTEP_ONLY or MEMORY_ONLY or LOAD_ONLY:
         only(secure if SECURE_ONLY else lossy if LOSSY_ONLY else memory if MEMORY_ONLY else load if LOAD_ONLY
              else protocols)
