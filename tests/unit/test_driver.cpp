@@ -40,6 +40,7 @@
 #include "fdpe/report/report.hpp"
 #include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
+#include "../support/exchange_state.hpp"
 
 using namespace fdpe;
 namespace fs = std::filesystem;
@@ -1781,18 +1782,7 @@ void expect_same_checkpoint(const agent::AgentCheckpoint& a, const agent::AgentC
   EXPECT_EQ(a.position.run, b.position.run);
   EXPECT_EQ(a.position.algorithm, b.position.algorithm);
   EXPECT_EQ(a.position.agreed, b.position.agreed);  // bit for bit (operator== on doubles, none NaN)
-  EXPECT_EQ(a.exchange.sent_first, b.exchange.sent_first);
-  ASSERT_EQ(a.exchange.sent.size(), b.exchange.sent.size());
-  for (std::size_t i = 0; i < a.exchange.sent.size(); ++i) EXPECT_TRUE(same_bits(a.exchange.sent[i], b.exchange.sent[i])) << i;
-  ASSERT_EQ(a.exchange.received.size(), b.exchange.received.size());
-  for (std::size_t i = 0; i < a.exchange.received.size(); ++i) {
-    const auto& x = a.exchange.received[i];
-    const auto& y = b.exchange.received[i];
-    EXPECT_EQ(x.agent, y.agent);
-    EXPECT_EQ(x.first, y.first);
-    ASSERT_EQ(x.rounds.size(), y.rounds.size());
-    for (std::size_t j = 0; j < x.rounds.size(); ++j) EXPECT_TRUE(same_bits(x.rounds[j], y.rounds[j])) << i << "," << j;
-  }
+  EXPECT_TRUE(test::same_exchange_state(a.exchange, b.exchange));
   ASSERT_EQ(a.runs.size(), b.runs.size());
   for (std::size_t i = 0; i < a.runs.size(); ++i) {
     SCOPED_TRACE("run " + std::to_string(i));

@@ -21,6 +21,7 @@
 #include "fdpe/runtime/log.hpp"
 #include "fdpe/problem/scenario.hpp"
 #include "fdpe/sim/simulator.hpp"
+#include "../support/exchange_state.hpp"
 
 using namespace fdpe;
 
@@ -44,15 +45,6 @@ void poison(net::PeerProtocol::State& s) {
   s.received.push_back(extra);
 }
 
-/// Every field of two saved exchange states (net::PeerProtocol::State) equal.
-bool same_state(const net::PeerProtocol::State& a, const net::PeerProtocol::State& b) {
-  if (a.sent_first != b.sent_first || a.sent != b.sent || a.received.size() != b.received.size()) return false;
-  for (std::size_t i = 0; i < a.received.size(); ++i)
-    if (a.received[i].agent != b.received[i].agent || a.received[i].first != b.received[i].first ||
-        a.received[i].rounds != b.received[i].rounds)
-      return false;
-  return true;
-}
 
 const std::string kConfigDir = FDPE_CONFIG_DIR;
 constexpr double kLease = 2.0;
@@ -229,7 +221,7 @@ class Swarm {
       const net::PeerProtocol::State fresh = s_.net_.protocol(k_).save();
       poison(out.exchange);
       s_.net_.protocol(k_).save(out.exchange);
-      EXPECT_TRUE(same_state(out.exchange, fresh)) << "agent " << k_ << ": save(into) differs from save()";
+      EXPECT_TRUE(test::same_exchange_state(out.exchange, fresh)) << "agent " << k_ << ": save(into) differs from save()";
       out.valid = true;
       if (s_.keep_history_) s_.history_[static_cast<std::size_t>(k_)].push_back(out);
     }
