@@ -358,14 +358,14 @@ one("demos", [
     ("`make test-long` (both K=100 tests, after the build): wall time", fig("test_long_wall_s", "s")),
 ])
 
-GRID = [("base K20 N60 B2 180deg", 20, 60, 2, "180°"), ("K2", 2, 60, 2, "180°"), ("K5", 5, 60, 2, "180°"),
-        ("K100 r0.2 (paper)", 100, 60, 2, "180°"), ("K200", 200, 60, 2, "180°"), ("N20", 20, 20, 2, "180°"),
-        ("N200", 20, 200, 2, "180°"), ("N2000", 20, 2000, 2, "180°"), ("B1", 20, 60, 1, "180°"),
-        ("B5", 20, 60, 5, "180°"), ("B10", 20, 60, 10, "180°"), ("heading 10deg", 20, 60, 2, "10°"),
-        ("heading 45deg", 20, 60, 2, "45°"), ("heading 90deg", 20, 60, 2, "90°"), ("K200 N2000 B1", 200, 2000, 1, "180°"),
-        ("K2 N20 B10 10deg", 2, 20, 10, "10°"), ("K50 N600 B5 30deg", 50, 600, 5, "30°"),
-        ("small.yaml (preset)", 10, 60, 2, "180°"), ("auv-default.yaml (preset)", 100, 60, 2, "180°"),
-        ("mdp-regions.yaml (preset)", 12, 2000, 2, "-")]
+def steps_grid():
+    """The networks of the steps table: scripts/bench_steps.py's GRID (name, K, N, B, heading), then
+    its PRESETS, whose K, N, B and heading are their configs' (bench_steps does not declare them)."""
+    import bench_steps  # its module level declares the grid and does nothing else
+    preset_shape = {"small.yaml": (10, 60, 2, "180°"), "auv-default.yaml": (100, 60, 2, "180°"),
+                    "mdp-regions.yaml": (12, 2000, 2, "-")}
+    rows = [(name, k, n, b, "%g°" % h) for name, k, _radius, n, b, h, _budget in bench_steps.GRID]
+    return rows + [(p + " (preset)",) + preset_shape[p] for p, _ in bench_steps.PRESETS]
 
 
 def steps_slug(name):
@@ -379,7 +379,7 @@ table("steps_grid", ["network", "K", "N", "B", "heading"],
                                          fig(steps_slug(name) + "_best_epochs", "epochs"),
                                          fig(steps_slug(name) + "_best_over_auto_steps", ""),
                                          fig(steps_slug(name) + "_auto_over_best", "×", nd=2)])
-    for name, k, n, b, h in GRID])
+    for name, k, n, b, h in steps_grid()])
 
 one("steps", [
     ("networks of the grid (presets included)", fig("steps_networks", "")),
