@@ -30,7 +30,9 @@ glibc.malloc.hugetlb). Record it in docs/benchmarks.json and the docs with
    every 100 epochs, against half the raw reliable round trip and against the bare BEST_EFFORT
    K=2 round (the lockstep floor: its mean over as many rounds as a swarm runs, as a swarm's
    iteration time is a mean), five interleaved rounds of all, medians; every swarm checked
-   bit for bit. As root also K=10 over 10 namespaced hosts at 20% loss: reliable with the
+   bit for bit. In the same rounds, pinned one process per CPU (the swarm's agents through
+   scripts/pinned-agent.sh): the floor, the lockstep exchange alone and the lockstep swarm, so
+   that what FDPE adds is seen apart from the scheduler's placement of threads. As root also K=10 over 10 namespaced hosts at 20% loss: reliable with the
    defaults, reliable with the lossy-link settings, lockstep; interleaved, medians of 3.
 9. (--memory-only) Memory against N (the O(1) claim): K=2 lockstep swarms at N = 60, 6000 and
    60 000 samples per agent (B=2, 3 epochs, a checkpoint every epoch), each agent's peak RSS, its
@@ -241,6 +243,12 @@ def protocols(results, tmp):
     raw, floor, floor_median, exchange = [], [], [], []
     variants = [(proto, every) for every in (1, 100) for proto in PROTOCOLS]
     rates = {v: [] for v in variants}
+    # The same three pinned, one process per CPU (the swarm's agents through scripts/pinned-agent.sh):
+    # on two vCPUs, where the scheduler puts the six hot threads moves a run's mean by a third
+    # (docs/dds.md, "What lockstep costs and gains"); pinned, what FDPE adds is seen apart from that.
+    pinned = {"floor": [], "exchange": [], "swarm": []}
+    os.environ["FDPE_PINNED_AGENT_BIN"] = os.path.join(BUILD, "services", "agent", "fdpe-agent")
+    pinned_agent = os.path.join(ROOT, "scripts", "pinned-agent.sh")
     for rep in range(5):
         raw.append(pingpong("raw"))
         # The floor as the swarm's figure is: a swarm's iteration time is its run's duration over
@@ -259,6 +267,14 @@ def protocols(results, tmp):
             y = small_yaml(tmp, name, 2, K2_EPOCHS, 220, edges=[[0, 1]], q=0.005, checkpoint_every=every,
                            checkpoint_max_rounds=every * 30, dds_extra="  combine_protocol: %s\n" % proto)
             rates[(proto, every)].append(checked_swarm(y, os.path.join(tmp, name), (name,)))
+        pinned["floor"].append(pingpong_stats("raw-symmetric", pin=True, extra=["--best-effort"],
+                                              samples=K2_EPOCHS * 30)["mean_us"])
+        pinned["exchange"].append(pingpong_stats("symmetric", pin=True, extra=["--combine-protocol", "lockstep"],
+                                                 samples=K2_EPOCHS * 30)["mean_us"])
+        name = "bench-proto-k2-lockstep-100-pinned-%d" % rep
+        y = small_yaml(tmp, name, 2, K2_EPOCHS, 220, edges=[[0, 1]], q=0.005, checkpoint_every=100,
+                       checkpoint_max_rounds=100 * 30, dds_extra="  combine_protocol: lockstep\n")
+        pinned["swarm"].append(1e6 / checked_swarm(y, os.path.join(tmp, name), (name, "--agent-bin", pinned_agent)))
     half = med(raw) / 2
     results["proto_raw_pingpong_rtt_median_us"] = med(raw)
     results["proto_best_effort_k2_round_mean_us"] = med(floor)
@@ -293,6 +309,24 @@ def protocols(results, tmp):
               K2_EPOCHS * 30, ratio, "met" if ratio <= 1.05 else "NOT met", results[key + "_iteration_us"], lock_us[0],
               lock_us[-1], med(floor), min(floor), max(floor), len(floor), med(floor_median), med(exchange),
               med(exchange) / med(floor)), file=sys.stderr, flush=True)
+    results["proto_k2_lockstep_checkpoint_every_100_over_exchange"] = results[key + "_iteration_us"] / med(exchange)
+    pf, pe, ps = med(pinned["floor"]), med(pinned["exchange"]), med(pinned["swarm"])
+    results["proto_pinned_best_effort_k2_round_mean_us"] = pf
+    results["proto_pinned_best_effort_k2_round_min_us"] = min(pinned["floor"])
+    results["proto_pinned_best_effort_k2_round_max_us"] = max(pinned["floor"])
+    results["proto_pinned_exchange_k2_lockstep_round_mean_us"] = pe
+    results["proto_pinned_k2_lockstep_checkpoint_every_100_iteration_us"] = ps
+    results["proto_pinned_k2_lockstep_checkpoint_every_100_iteration_min_us"] = min(pinned["swarm"])
+    results["proto_pinned_k2_lockstep_checkpoint_every_100_iteration_max_us"] = max(pinned["swarm"])
+    results["proto_pinned_exchange_k2_lockstep_ratio_to_best_effort_round"] = pe / pf
+    results["proto_pinned_k2_lockstep_checkpoint_every_100_ratio_to_best_effort_round"] = ps / pf
+    results["proto_pinned_k2_lockstep_checkpoint_every_100_over_exchange"] = ps / pe
+    print("  Pinned, one process per CPU (the same, medians of %d): floor %.1f us (%.1f..%.1f), lockstep exchange "
+          "alone %.1f us (%.2f x), lockstep swarm %.1f us (%.1f..%.1f; %.2f x the floor, %.2f x its exchange alone); "
+          "unpinned the swarm is %.2f x its exchange alone" % (
+              len(pinned["floor"]), pf, min(pinned["floor"]), max(pinned["floor"]), pe, pe / pf, ps,
+              min(pinned["swarm"]), max(pinned["swarm"]), ps / pf, ps / pe,
+              results["proto_k2_lockstep_checkpoint_every_100_over_exchange"]), file=sys.stderr, flush=True)
     if os.geteuid() != 0:
         return
     lossy_variants = (("reliable", ""), ("reliable_lossy_link", LOSSY_LINK_DDS), ("lockstep", ""))
