@@ -7,7 +7,7 @@ CTEST_ARGS ?=
 CONFIG ?=
 
 .PHONY: deps deps-live deps-fuzz configure build demo fleet-demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan secure-starts \
-        install package compose-file bench bench-lossy bench-secure bench-lockstep bench-memory bench-load bench-steps bench-steps-sweep \
+        install package compose-file bench bench-lossy bench-secure bench-lockstep bench-checkpoint bench-memory bench-load bench-steps bench-steps-sweep \
         bench-record configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
@@ -115,7 +115,7 @@ compose-file: build
 # ---- benchmarks (docs/benchmarks.md) ---------------------------------------------------------
 # Each target prints its figures and writes its run, {"meta": {command, date, commit, machine},
 # "results": {...}}, to $(BUILD_DIR)/bench/<variant>.json (bench, lossy, secure, lockstep, memory,
-# load, steps, steps-sweep). The docs' tables are generated from docs/benchmarks.json: record a run
+# load, checkpoint, steps, steps-sweep). The docs' tables are generated from docs/benchmarks.json: record a run
 # and render them with
 #   python3 scripts/benchmarks.py record $(BUILD_DIR)/bench/lockstep.json && python3 scripts/benchmarks.py render
 # or `make bench-record` (every run file in $(BUILD_DIR)/bench, oldest first). Never edit the tables by hand.
@@ -132,6 +132,11 @@ bench-lossy: build
 # trips, interleaved, medians of 5; as root also K=10 over 10 hosts at 20% loss. ~6 min.
 bench-lockstep: build
 	@bash scripts/bench.sh $(BUILD_DIR) --lockstep-only
+
+# What a checkpoint costs (build/tests/bench/bench_checkpoint): encode, durable save and the
+# retention window's copy, with glibc's allocator defaults and the services' settings, ~2 min.
+bench-checkpoint: build
+	@bash scripts/bench.sh $(BUILD_DIR) --checkpoint-only
 
 # Memory against N (the O(1) claim): K=2 peak RSS per agent at N = 60, 6000 and 60 000, the
 # checkpoint interval capped (agent.checkpoint_max_rounds) and uncapped, about a minute.
@@ -168,7 +173,7 @@ bench-steps-sweep: build
 # Records the bench runs of $(BUILD_DIR)/bench (or BENCH_RUNS=FILE...) into docs/benchmarks.json, the
 # oldest first, then renders the tables and figures of docs/benchmarks.md, README.md and docs/.
 BENCH_RUNS ?= $(wildcard $(addprefix $(BUILD_DIR)/bench/,bench.json lossy.json secure.json lockstep.json memory.json \
-              load.json load-hugetlb.json steps.json steps-sweep.json))
+              load.json load-hugetlb.json checkpoint.json steps.json steps-sweep.json))
 bench-record:
 	$(if $(BENCH_RUNS),,$(error no bench run in $(BUILD_DIR)/bench: run make bench or one of its variants first))
 	@for f in $$(ls -tr $(BENCH_RUNS)); do python3 scripts/benchmarks.py record $$f || exit 1; done

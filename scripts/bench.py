@@ -3,10 +3,11 @@
 
   python3 scripts/bench.py [BUILD_DIR] [--k100] [--lossy] [--secure]
   python3 scripts/bench.py [BUILD_DIR] --lossy-only | --secure-only | --lockstep-only | --memory-only | --load-only
+                                      | --checkpoint-only
 
 Prints every figure, then one JSON line of them (the last line of stdout), and writes the run,
 {"meta": {command, date, commit, machine}, "results": {...}}, to BUILD_DIR/bench/<variant>.json
-(bench, lossy, secure, lockstep, memory, load; load-hugetlb under GLIBC_TUNABLES with
+(bench, lossy, secure, lockstep, memory, load, checkpoint; load-hugetlb under GLIBC_TUNABLES with
 glibc.malloc.hugetlb). Record it in docs/benchmarks.json and the docs with
   python3 scripts/benchmarks.py record BUILD_DIR/bench/<variant>.json && python3 scripts/benchmarks.py render
 
@@ -42,6 +43,9 @@ glibc.malloc.hugetlb). Record it in docs/benchmarks.json and the docs with
 10. (--load-only) Loading a robot's log: build/tests/bench/bench_load, 10^6 transitions from CSV
    and from HDF5 (the Minari layout), episodes of 100 and of 1000 steps, medians of 5 interleaved
    loads, each in a fresh process; its JSON lines in BUILD_DIR/bench/load-<T>.json as before.
+11. (--checkpoint-only) What a checkpoint costs: build/tests/bench/bench_checkpoint (encode,
+   encode and durable save, the retention window's copy) with glibc's allocator defaults and with
+   --keep-freed-memory, medians of 3 repetitions, wall time per call.
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
 """
 import json
@@ -67,6 +71,7 @@ SECURE = SECURE_ONLY or "--secure" in sys.argv
 LOCKSTEP_ONLY = "--lockstep-only" in sys.argv
 MEMORY_ONLY = "--memory-only" in sys.argv
 LOAD_ONLY = "--load-only" in sys.argv
+CHECKPOINT_ONLY = "--checkpoint-only" in sys.argv
 HUGETLB = re.search(r"glibc\.malloc\.hugetlb=[12]\b", os.environ.get("GLIBC_TUNABLES", "")) is not None
 PROFILES = os.path.join(ROOT, "config", "dds", "fdpe-profiles.xml")
 
@@ -414,10 +419,36 @@ def load(results, tmp):
                 results["%s_t%d_%s" % (prefix, t, k)] = v
 
 
+def checkpoint(results, tmp):
+    """Section 11: build/tests/bench/bench_checkpoint with glibc's allocator defaults and with
+    --keep-freed-memory (what the services set), medians of 3 repetitions each, in ms per call:
+    encode, encode and durable save (wall time: it waits for the disk), the retention window's copy
+    into a fresh state and into one that has its storage. Keys ckpt_<what>_<R>_rounds_<L>_lane(s)
+    [_keep]_ms; the copies with --keep-freed-memory only."""
+    del tmp
+    for keep in (False, True):
+        p = run([os.path.join(BUILD, "tests", "bench", "bench_checkpoint"), "--benchmark_repetitions=3",
+                 "--benchmark_report_aggregates_only=true", "--benchmark_format=json"] +
+                (["--keep-freed-memory"] if keep else []))
+        for b in json.loads(p.stdout)["benchmarks"]:
+            if b.get("aggregate_name") != "median":
+                continue
+            m = re.match(r"(\w+)/rounds:(\d+)/lanes:(\d+)", b["run_name"])
+            what = {"Encode": "encode", "EncodeAndSave": "save", "Copy": "copy_fresh", "CopyIntoReused": "copy_reused"}
+            if not m or m.group(1) not in what or b["time_unit"] != "ms":
+                raise SystemExit("bench: unexpected bench_checkpoint result %s (%s)" % (b["run_name"], b["time_unit"]))
+            if what[m.group(1)].startswith("copy") and not keep:
+                continue
+            lanes = "1_lane" if m.group(3) == "1" else "%s_lanes" % m.group(3)
+            key = "ckpt_%s_%s_rounds_%s%s_ms" % (what[m.group(1)], m.group(2), lanes,
+                                                 "_keep" if keep and not what[m.group(1)].startswith("copy") else "")
+            results[key] = b["real_time"]
+
+
 # The make target of each variant: the command recorded with its figures.
 VARIANTS = {"--lossy-only": ("lossy", "make bench-lossy"), "--secure-only": ("secure", "make bench-secure"),
             "--lockstep-only": ("lockstep", "make bench-lockstep"), "--memory-only": ("memory", "make bench-memory"),
-            "--load-only": ("load", "make bench-load")}
+            "--load-only": ("load", "make bench-load"), "--checkpoint-only": ("checkpoint", "make bench-checkpoint")}
 
 
 def record_run(results):
@@ -449,9 +480,9 @@ def main():
     only_flags = [a for a in sys.argv[1:] if a in VARIANTS]
     if len(only_flags) > 1:
         raise SystemExit("bench.py: one --*-only section at a time, not %s" % " and ".join(only_flags))
-    if SECURE_ONLY or LOSSY_ONLY or LOCKSTEP_ONLY or MEMORY_ONLY or LOAD_ONLY:
+    if SECURE_ONLY or LOSSY_ONLY or LOCKSTEP_ONLY or MEMORY_ONLY or LOAD_ONLY or CHECKPOINT_ONLY:
         only(secure if SECURE_ONLY else lossy if LOSSY_ONLY else memory if MEMORY_ONLY else load if LOAD_ONLY
-             else protocols)
+             else checkpoint if CHECKPOINT_ONLY else protocols)
         return
     results = {}
     # 1. simulator
