@@ -227,9 +227,9 @@ table("settings", ["setting", "what is measured"], ["before, or without", "after
 ])
 
 table("checkpoint_encode", ["ms per call"], ["glibc's defaults", "`--keep-freed-memory` (what the services set)"], [
-    ("encode, 9002 rounds, 1 lane (0.94 MB)", [fig("ckpt_encode_9002_rounds_1_lane_ms", "ms", nd=1),
+    ("encode, 9002 rounds, 1 lane (0.94 MB)", [fig("ckpt_encode_9002_rounds_1_lane_ms", "ms", nd=2),
                                                fig("ckpt_encode_9002_rounds_1_lane_keep_ms", "ms", nd=2)]),
-    ("encode, 9002 rounds, 10 lanes (5.2 MB)", [fig("ckpt_encode_9002_rounds_10_lanes_ms", "ms", nd=1),
+    ("encode, 9002 rounds, 10 lanes (5.2 MB)", [fig("ckpt_encode_9002_rounds_10_lanes_ms", "ms", nd=2),
                                                 fig("ckpt_encode_9002_rounds_10_lanes_keep_ms", "ms", nd=2)]),
     ("encode and durable save, 9002 rounds, 1 lane (a K=2 agent, every 100 epochs, the cap lifted)",
      [fig("ckpt_save_9002_rounds_1_lane_ms", "ms", nd=2), fig("ckpt_save_9002_rounds_1_lane_keep_ms", "ms", nd=2)]),
