@@ -281,7 +281,7 @@
           <max_blocking_time><sec>1</sec></max_blocking_time>
         </reliability>
         <durability><kind>TRANSIENT_LOCAL</kind></durability>
-        <publishMode><kind>SYNCHRONOUS</kind></publishMode>
+        <publishMode><kind>ASYNCHRONOUS</kind></publishMode>
         <data_sharing><kind>OFF</kind></data_sharing>
       </qos>
       <times>
@@ -289,6 +289,14 @@
         <nackResponseDelay><nanosec>1000000</nanosec></nackResponseDelay>
       </times>
       <historyMemoryPolicy>DYNAMIC_REUSABLE</historyMemoryPolicy>
+      <!-- Fragments of at most 32 KiB (a flow controller of 32 KiB per 1 ms, which needs
+           ASYNCHRONOUS): Fast DDS 2.9 fills a datagram with a full fragment and leaves no room
+           for the content-filter inline QoS that writer-side filtering adds, so an agent whose
+           filter the writer knows never gets a fragmented trajectory (src/dds/qos.cpp). -->
+      <throughputController>
+        <bytesPerPeriod>32768</bytesPerPeriod>
+        <periodMillisecs>1</periodMillisecs>
+      </throughputController>
     </data_writer>
 
     <data_reader profile_name="fdpe_trajectory_reader">

@@ -81,6 +81,10 @@ fdds::DomainParticipantQos builtin_participant_qos(const config::DdsConfig& cfg)
 /// Throws std::runtime_error for a list Fast DDS cannot parse.
 std::string apply_discovery(fdds::DomainParticipantQos& qos, const config::DdsConfig& cfg);
 fdds::DataWriterQos builtin_writer_qos(Endpoint e);
+/// The trajectory writer's fragments kept small enough for writer-side filtering's inline QoS
+/// (ASYNCHRONOUS, with a flow controller; qos.cpp says why). Part of its built-in QoS and of
+/// its XML profile, and applied over any profile by TrajectoryPublisher.
+void bound_trajectory_fragments(fdds::DataWriterQos& q);
 fdds::DataReaderQos builtin_reader_qos(Endpoint e);
 
 /// Applies the DdsConfig values that override any profile: heartbeat_ms (combine writer) and
@@ -105,6 +109,11 @@ class AgentFilterFactory final : public fdds::IContentFilterFactory {
                                      const ParameterSeq& filter_parameters,
                                      fdds::IContentFilter*& filter_instance) override;
   ReturnCode_t delete_content_filter(const char* filter_class_name, fdds::IContentFilter* filter_instance) override;
+  /// The filters this participant's writers evaluate now (one per matched filtered reader).
+  int live() const { return live_.load(std::memory_order_acquire); }
+
+ private:
+  std::atomic<int> live_{0};
 };
 inline constexpr const char* kAgentFilterClass = "FDPE_AGENT_FILTER";
 

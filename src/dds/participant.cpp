@@ -9,11 +9,15 @@
 #include <fastrtps/utils/IPLocator.h>
 
 #include <algorithm>
+#include <cstdint>
 #include <cstdlib>
 #include <memory>
+#include <mutex>
 #include <set>
 #include <sstream>
 #include <stdexcept>
+#include <string>
+#include <unordered_map>
 
 #include "detail.hpp"
 #include "fdpePubSubTypes.h"
@@ -31,10 +35,23 @@ namespace {
 
 // Forwards Fast DDS's own log entries (warnings and errors) into FDPE's JSON log lines, so that
 // stdout/stderr stay machine-readable.
+//
+// A message that repeats is logged its first kFirstRepeats times, then every kRepeatEvery-th
+// time with the count so far: Fast DDS can log one error per retry in a loop (1.5 million
+// "Buffer too small" lines a minute, before bound_trajectory_fragments), which would fill a
+// robot's disk with one message.
 class JsonLogBridge : public fdds::LogConsumer {
  public:
+  static constexpr std::uint64_t kFirstRepeats = 10;
+  static constexpr std::uint64_t kRepeatEvery = 10000;
+
   void Consume(const fdds::Log::Entry& e) override {
-    const nlohmann::json f = {{"category", e.context.category ? e.context.category : ""}, {"message", e.message}};
+    const std::string category = e.context.category ? e.context.category : "";
+    const std::uint64_t n = count(category, e.message);
+    if (n > kFirstRepeats && n % kRepeatEvery != 0) return;
+    nlohmann::json f = {{"category", category}, {"message", e.message}};
+    if (n > 1) f["repeated"] = n;
+    if (n == kFirstRepeats) f["note"] = "further repeats are logged every " + std::to_string(kRepeatEvery) + "th time";
     if (e.kind == fdds::Log::Kind::Warning && expected(e.message)) {
       runtime::log_debug("fastdds", f);
       return;
@@ -54,6 +71,17 @@ class JsonLogBridge : public fdds::LogConsumer {
   // (Fast DDS issue #6206, seen with any segment size; the message is repaired by reliability);
   // and, under DDS-Security, a secure submessage that arrives before its endpoint's key material
   // (thousands per start while the keys are exchanged; dropped and repaired by reliability).
+  /// How often (category, message) has come, this one included. Fast DDS calls consumers from
+  /// its logging thread; the lock keeps a flush from another thread safe too.
+  std::uint64_t count(const std::string& category, const std::string& message) {
+    std::lock_guard<std::mutex> lk(mu_);
+    if (seen_.size() >= kMaxDistinct) seen_.clear();  // many distinct messages: count afresh
+    return ++seen_[category + '\x1f' + message];
+  }
+  static constexpr std::size_t kMaxDistinct = 4096;
+  std::mutex mu_;
+  std::unordered_map<std::string, std::uint64_t> seen_;
+
   static bool expected(const std::string& m) {
     return m.find("Different Partitions") != std::string::npos ||
            m.find("Automatically unmatching on ~WriterProxy") != std::string::npos ||

@@ -1,5 +1,6 @@
 // The QoS catalogue. Every value here has its twin in config/dds/fdpe-profiles.xml; the
 // reasons are in docs/dds.md.
+#include <fastdds/rtps/flowcontrol/ThroughputControllerDescriptor.h>
 #include <fastdds/rtps/transport/UDPv4TransportDescriptor.h>
 
 #include <fastdds/rtps/attributes/ServerAttributes.h>
@@ -36,6 +37,9 @@ constexpr double kDiscoveryLeaseS = 3600.0;  // see docs/dds.md: a short lease c
 constexpr std::uint32_t kSocketBufferBytes = 4u << 20;
 constexpr const char* kLoopbackOnly = "127.0.0.1";  // the interface white list of the default profile
 constexpr unsigned kMutationTries = 250;  // default 100 caps a host at ~100 participants
+// The trajectory writer's fragments (bound_trajectory_fragments): 32 KiB per 1 ms period.
+constexpr std::uint32_t kTrajectoryBytesPerPeriod = 32u << 10;
+constexpr std::uint32_t kTrajectoryPeriodMs = 1;
 
 void keep_last(fdds::HistoryQosPolicy& h, fdds::ResourceLimitsQosPolicy& r, int depth, int instances,
                int allocated) {
@@ -186,6 +190,23 @@ void apply_endpoint_qos(Qos& q, Endpoint e) {
   }
 }
 
+void bound_trajectory_fragments(fdds::DataWriterQos& q) {
+  // Fast DDS 2.9 cuts a large sample into fragments that fill a datagram, with no room for
+  // inline QoS (RTPSWriter::calculateMaxDataSize: "inlineqos in future"). Writer-side content
+  // filtering puts a PID_CONTENT_FILTER_INFO (16 bytes per filtered reader) in every fragment, so
+  // once the agents' filters are registered a full fragment no longer fits: the writer logs
+  // "Cannot add RTPS submesage to the CDRMessage. Buffer too small" for every try and the agents
+  // never get their trajectory (eProsima/Fast-DDS#6017). A trajectory is fragmented from about
+  // 1400 transitions; agents that start before the data generator has written hit it. The
+  // writer's flow controller bounds the fragments instead (RTPSWriter::getMaxDataSize takes the
+  // smaller of it and the message size): 32 KiB per 1 ms period leaves room in a 64 KiB datagram
+  // for the filter information of 1024 readers (16.5 KB), and moves 32 MB/s. A flow controller
+  // needs ASYNCHRONOUS publication; the data generator waits for acknowledgements anyway.
+  q.publish_mode().kind = fdds::ASYNCHRONOUS_PUBLISH_MODE;
+  q.throughput_controller(eprosima::fastrtps::rtps::ThroughputControllerDescriptor{kTrajectoryBytesPerPeriod,
+                                                                                    kTrajectoryPeriodMs});
+}
+
 fdds::DataWriterQos builtin_writer_qos(Endpoint e) {
   fdds::DataWriterQos q;
   q.reliability().kind = e == Endpoint::kVectors ? fdds::BEST_EFFORT_RELIABILITY_QOS : fdds::RELIABLE_RELIABILITY_QOS;
@@ -197,6 +218,7 @@ fdds::DataWriterQos builtin_writer_qos(Endpoint e) {
   q.data_sharing().off();
   apply_endpoint_qos(q, e);
   if (e == Endpoint::kCombine) q.liveliness().announcement_period = to_duration(kLivelinessLeaseS / kAssertionsPerLease);
+  if (e == Endpoint::kTrajectory) bound_trajectory_fragments(q);
   return q;
 }
 

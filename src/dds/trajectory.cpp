@@ -75,11 +75,13 @@ ReturnCode_t AgentFilterFactory::create_content_filter(const char*, const char*,
     static_cast<AgentFilter*>(instance)->set(static_cast<std::int32_t>(v));
   } else {
     instance = new AgentFilter(static_cast<std::int32_t>(v));
+    live_.fetch_add(1, std::memory_order_acq_rel);
   }
   return ReturnCode_t::RETCODE_OK;
 }
 
 ReturnCode_t AgentFilterFactory::delete_content_filter(const char*, fdds::IContentFilter* instance) {
+  if (instance != nullptr) live_.fetch_sub(1, std::memory_order_acq_rel);
   delete static_cast<AgentFilter*>(instance);
   return ReturnCode_t::RETCODE_OK;
 }
@@ -103,9 +105,11 @@ struct TrajectoryPublisher::Impl {
       : p(with_filter_class(pi)),
         // Writer-side filtering is applied to at most reader_filters_allocation.maximum readers
         // (32 by default, not settable in 2.9's XML): make room for one filtered reader per agent.
+        // Its inline QoS needs room in every fragment, whatever a user's profile says.
         w(pi, Endpoint::kTrajectory, {}, [](fdds::DataWriterQos& wq) {
           auto& rfa = wq.writer_resource_limits().reader_filters_allocation;
           if (rfa.maximum < 1024u) rfa.maximum = 1024u;
+          detail::bound_trajectory_fragments(wq);
         }) {}
 };
 

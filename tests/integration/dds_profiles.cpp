@@ -57,6 +57,8 @@ void expect_same(const fdds::DataWriterQos& x, const fdds::DataWriterQos& b) {
   EXPECT_EQ(x.liveliness().lease_duration, b.liveliness().lease_duration);
   EXPECT_EQ(x.liveliness().announcement_period, b.liveliness().announcement_period);
   EXPECT_EQ(x.publish_mode().kind, b.publish_mode().kind);
+  EXPECT_EQ(x.throughput_controller().bytesPerPeriod, b.throughput_controller().bytesPerPeriod);
+  EXPECT_EQ(x.throughput_controller().periodMillisecs, b.throughput_controller().periodMillisecs);
   EXPECT_EQ(x.data_sharing().kind(), b.data_sharing().kind());
   EXPECT_EQ(x.reliable_writer_qos().times.heartbeatPeriod, b.reliable_writer_qos().times.heartbeatPeriod);
   EXPECT_EQ(x.reliable_writer_qos().times.nackResponseDelay, b.reliable_writer_qos().times.nackResponseDelay);

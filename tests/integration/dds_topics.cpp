@@ -5,19 +5,26 @@
 // malformed samples. Malformed samples are written with raw Fast DDS
 // writers of the generated types, which is why this test links fdpe_idl.
 #include <gtest/gtest.h>
+#include <fastdds/dds/log/Log.hpp>
 
 #include <fastdds/dds/publisher/DataWriter.hpp>
 #include <fastdds/dds/publisher/Publisher.hpp>
 #include <fastdds/dds/subscriber/DataReader.hpp>
 #include <fastdds/dds/subscriber/Subscriber.hpp>
+#include <fastrtps/attributes/LibrarySettingsAttributes.h>
+#include <fastrtps/xmlparser/XMLProfileManager.h>
 
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <limits>
 #include <thread>
+#include <vector>
 #include <unistd.h>
 
+#include <nlohmann/json.hpp>
 #include "detail.hpp"  // src/dds: internal QoS catalogue and entities
 #include "fdpe/core/errors.hpp"
 #include "fdpe/dds/exchange.hpp"
@@ -25,6 +32,7 @@
 #include "fdpe/dds/reference.hpp"
 #include "fdpe/dds/status.hpp"
 #include "fdpe/dds/trajectory.hpp"
+#include "fdpe/runtime/log.hpp"
 #include "fdpePubSubTypes.h"
 
 #include "../support/process.hpp"  // fdpe::test::unique_domain: a host-wide locked DDS domain
@@ -428,6 +436,68 @@ TEST(DdsTrajectory, LateJoinerGetsItsOwnValidTrajectoryOnly) {
   EXPECT_FALSE(all.wait_for(7, 0.3).has_value());  // other run: never ours
   EXPECT_TRUE(pub.wait_for_readers(2, 10));
   EXPECT_TRUE(pub.wait_acknowledged(10));
+}
+
+// Agents that are up before the data generator writes: the writer knows their filters, filters
+// on its side, and puts the filter information into every fragment (src/dds/qos.cpp,
+// bound_trajectory_fragments). Without room for it a full fragment was never sent: "Buffer too
+// small" for every try, and no agent got its trajectory.
+TEST(DdsTrajectory, FragmentedTrajectoriesReachAgentsWhoseFiltersTheWriterKnows) {
+  // As between processes: within one, Fast DDS hands samples over without RTPS messages, and
+  // without writer-side filters. (ctest runs each test in a process of its own.)
+  eprosima::fastrtps::LibrarySettingsAttributes library;
+  library.intraprocess_delivery = eprosima::fastrtps::INTRAPROCESS_OFF;
+  eprosima::fastrtps::xmlparser::XMLProfileManager::library_settings(library);
+  auto cfg = test_config();
+  fdpe::dds::Participant a0(cfg, "agent-0"), a1(cfg, "agent-1");
+  fdpe::dds::TrajectorySubscriber s0(a0, cfg, "run-f", 0), s1(a1, cfg, "run-f", 1);
+  fdpe::dds::Participant gen(cfg, "datagen");
+  fdpe::dds::TrajectoryPublisher pub(gen, cfg);
+  ASSERT_TRUE(pub.wait_for_readers(2, 30));
+  // The condition the data generator meets by chance: both filters registered at the writer.
+  ASSERT_TRUE(fdpe::test::wait_until([&] { return gen.impl().agent_filter->live() == 2; }, 30))
+      << "the writer registered " << gen.impl().agent_filter->live() << " of the agents' 2 filters";
+  const auto d0 = dataset(0, 50000), d1 = dataset(1, 50000);  // 2.4 MB each: about 75 fragments
+  pub.publish(d0, "run-f");
+  pub.publish(d1, "run-f");
+  auto g0 = s0.wait_for(0, 30);
+  auto g1 = s1.wait_for(1, 30);
+  ASSERT_TRUE(g0.has_value());
+  ASSERT_TRUE(g1.has_value());
+  expect_same(d0, *g0);
+  expect_same(d1, *g1);
+  EXPECT_TRUE(pub.wait_acknowledged(30));
+}
+
+// Fast DDS may log one error per retry in a loop; the bridge into FDPE's log keeps a repeated
+// message to its first 10 lines and then every 10 000th, with the count so far.
+TEST(DdsLog, ARepeatedFastDdsMessageIsLoggedTenTimesThenEveryTenThousandthWithItsCount) {
+  const auto path = std::filesystem::temp_directory_path() / ("fdpe-bridge-" + std::to_string(getpid()) + ".log");
+  fdpe::runtime::init_logging("fdpe-test", -1, "info", "json");
+  fdpe::runtime::add_log_file(path.string());
+  fdpe::dds::Participant p(test_config(), "log-bridge");  // installs the bridge
+  for (int i = 0; i < 25000; ++i) EPROSIMA_LOG_ERROR(FDPE_TEST, "the same error every time");
+  EPROSIMA_LOG_ERROR(FDPE_TEST, "another error");
+  eprosima::fastdds::dds::Log::Flush();
+  std::vector<nlohmann::json> same, other;
+  std::ifstream f(path);
+  for (std::string line; std::getline(f, line);) {
+    const auto j = nlohmann::json::parse(line);
+    if (j["event"] != "fastdds") continue;
+    if (j["message"] == "the same error every time") same.push_back(j);
+    if (j["message"] == "another error") other.push_back(j);
+  }
+  std::filesystem::remove(path);
+  ASSERT_EQ(same.size(), 12u);  // 1..10, 10 000, 20 000
+  EXPECT_FALSE(same[0].contains("repeated"));
+  EXPECT_EQ(same[1]["repeated"], 2);
+  EXPECT_EQ(same[9]["repeated"], 10);
+  EXPECT_TRUE(same[9].contains("note"));
+  EXPECT_EQ(same[10]["repeated"], 10000);
+  EXPECT_EQ(same[11]["repeated"], 20000);
+  EXPECT_EQ(same[11]["level"], "error");
+  EXPECT_EQ(same[11]["category"], "FDPE_TEST");
+  ASSERT_EQ(other.size(), 1u);  // counted on its own
 }
 
 TEST(DdsTrajectory, MalformedSamplesAreRejectedWithoutCrashing) {
