@@ -1,6 +1,6 @@
 #!/bin/sh
-# fdpe-agent pinned to one CPU, for benchmarks: agent K runs on CPU K mod (the CPUs it may use),
-# with every thread it starts (Fast DDS's included). The diagnostic rows of `make bench-lockstep`
+# fdpe-agent pinned to one CPU, for benchmarks: agent K runs on the (K mod n)-th of the n CPUs
+# it may use, with every thread it starts (Fast DDS's included). The diagnostic rows of `make bench-lockstep`
 # (docs/benchmarks.md) run a swarm through it, beside a ping-pong pinned the same way, so that
 # what FDPE adds to a bare Fast DDS round is seen apart from where the scheduler puts the threads.
 #
@@ -19,5 +19,14 @@ done
 case "$id" in
   ''|*[!0-9]*) echo "pinned-agent.sh: no --id K among the arguments" >&2; exit 2 ;;
 esac
-cpus=$(nproc)
-exec taskset -c "$((id % cpus))" "$bin" "$@"
+# The CPUs this process may use (a container may allow 2-3 only), as a list of their numbers.
+allowed=$(sed -n 's/^Cpus_allowed_list:[[:space:]]*//p' /proc/self/status)
+cpus=""
+for part in $(echo "$allowed" | tr ',' ' '); do
+  case "$part" in
+    *-*) i=${part%-*}; while [ "$i" -le "${part#*-}" ]; do cpus="$cpus $i"; i=$((i + 1)); done ;;
+    *) cpus="$cpus $part" ;;
+  esac
+done
+cpu=$(echo "$cpus" | awk -v k="$id" '{ print $((k % NF) + 1) }')
+exec taskset -c "$cpu" "$bin" "$@"

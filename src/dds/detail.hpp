@@ -23,6 +23,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <unordered_map>
 #include <chrono>
 #include <condition_variable>
 #include <cstddef>
@@ -85,6 +86,8 @@ fdds::DataWriterQos builtin_writer_qos(Endpoint e);
 /// (ASYNCHRONOUS, with a flow controller; qos.cpp says why). Part of its built-in QoS and of
 /// its XML profile, and applied over any profile by TrajectoryPublisher.
 void bound_trajectory_fragments(fdds::DataWriterQos& q);
+/// Its bound: 32 KiB per 1 ms period (the largest fragment).
+inline constexpr std::uint32_t kTrajectoryBytesPerPeriod = 32u << 10;
 fdds::DataReaderQos builtin_reader_qos(Endpoint e);
 
 /// Applies the DdsConfig values that override any profile: heartbeat_ms (combine writer) and
@@ -109,7 +112,8 @@ class AgentFilterFactory final : public fdds::IContentFilterFactory {
                                      const ParameterSeq& filter_parameters,
                                      fdds::IContentFilter*& filter_instance) override;
   ReturnCode_t delete_content_filter(const char* filter_class_name, fdds::IContentFilter* filter_instance) override;
-  /// The filters this participant's writers evaluate now (one per matched filtered reader).
+  /// The filters this factory has made and not deleted: one per filtered reader matched by
+  /// one of the participant's writers (and one per content-filtered topic of its own).
   int live() const { return live_.load(std::memory_order_acquire); }
 
  private:
@@ -118,6 +122,33 @@ class AgentFilterFactory final : public fdds::IContentFilterFactory {
 inline constexpr const char* kAgentFilterClass = "FDPE_AGENT_FILTER";
 
 using Clock = std::chrono::steady_clock;
+
+/// Which repeats of a log message are written (the Fast DDS log bridge, participant.cpp): Fast
+/// DDS can log one error per retry in a loop (1.5 million "Buffer too small" lines a minute,
+/// before bound_trajectory_fragments), which would fill a robot's disk with one message. Per
+/// message: the first kFirst of every kWindow, and every kEvery-th of all. Thread-safe.
+class RepeatFilter {
+ public:
+  static constexpr std::uint64_t kFirst = 10;
+  static constexpr std::uint64_t kEvery = 10000;
+  static constexpr std::chrono::seconds kWindow{60};
+  struct Verdict {
+    bool write = false;
+    std::uint64_t total = 0;      ///< this message's count so far, this one included
+    std::uint64_t in_window = 0;  ///< its count in the current window
+    std::uint64_t skipped = 0;    ///< repeats left out since the last one written
+  };
+  Verdict admit(const std::string& message, Clock::time_point now);
+
+ private:
+  struct Seen {
+    std::uint64_t total = 0, in_window = 0, skipped = 0;
+    Clock::time_point window_start;
+  };
+  static constexpr std::size_t kMaxDistinct = 4096;  ///< then counting starts afresh
+  std::mutex mu_;
+  std::unordered_map<std::string, Seen> seen_;
+};
 
 /// Participant::set_keepalive's call. Every fdpe_dds wait loop calls tick() (on the waiting
 /// thread) and wakes no later than the time it returns; the exchange also ticks on every round.

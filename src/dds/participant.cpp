@@ -31,27 +31,46 @@ namespace fdds = eprosima::fastdds::dds;
 using detail::Endpoint;
 using detail::ReturnCode_t;
 
+namespace detail {
+
+RepeatFilter::Verdict RepeatFilter::admit(const std::string& message, Clock::time_point now) {
+  std::lock_guard<std::mutex> lk(mu_);
+  if (seen_.size() >= kMaxDistinct && seen_.find(message) == seen_.end()) seen_.clear();
+  Seen& s = seen_[message];
+  if (s.total == 0 || now - s.window_start >= kWindow) {
+    s.window_start = now;
+    s.in_window = 0;
+  }
+  ++s.total;
+  ++s.in_window;
+  Verdict v;
+  v.write = s.in_window <= kFirst || s.total % kEvery == 0;
+  v.total = s.total;
+  v.in_window = s.in_window;
+  v.skipped = s.skipped;
+  s.skipped = v.write ? 0 : s.skipped + 1;
+  return v;
+}
+
+}  // namespace detail
+
 namespace {
 
 // Forwards Fast DDS's own log entries (warnings and errors) into FDPE's JSON log lines, so that
-// stdout/stderr stay machine-readable.
-//
-// A message that repeats is logged its first kFirstRepeats times, then every kRepeatEvery-th
-// time with the count so far: Fast DDS can log one error per retry in a loop (1.5 million
-// "Buffer too small" lines a minute, before bound_trajectory_fragments), which would fill a
-// robot's disk with one message.
+// stdout/stderr stay machine-readable; a message that repeats is kept to what
+// detail::RepeatFilter admits, with its count.
 class JsonLogBridge : public fdds::LogConsumer {
  public:
-  static constexpr std::uint64_t kFirstRepeats = 10;
-  static constexpr std::uint64_t kRepeatEvery = 10000;
-
   void Consume(const fdds::Log::Entry& e) override {
     const std::string category = e.context.category ? e.context.category : "";
-    const std::uint64_t n = count(category, e.message);
-    if (n > kFirstRepeats && n % kRepeatEvery != 0) return;
+    const auto v = repeats_.admit(category + '\x1f' + e.message, detail::Clock::now());
+    if (!v.write) return;
     nlohmann::json f = {{"category", category}, {"message", e.message}};
-    if (n > 1) f["repeated"] = n;
-    if (n == kFirstRepeats) f["note"] = "further repeats are logged every " + std::to_string(kRepeatEvery) + "th time";
+    if (v.total > 1) f["repeated"] = v.total;
+    if (v.skipped > 0) f["not_logged_since_last"] = v.skipped;
+    if (v.in_window == detail::RepeatFilter::kFirst)
+      f["note"] = "further repeats within a minute are logged every " + std::to_string(detail::RepeatFilter::kEvery) +
+                  "th time";
     if (e.kind == fdds::Log::Kind::Warning && expected(e.message)) {
       runtime::log_debug("fastdds", f);
       return;
@@ -64,6 +83,8 @@ class JsonLogBridge : public fdds::LogConsumer {
   }
 
  private:
+  detail::RepeatFilter repeats_;
+
   // Warnings that FDPE's design produces on every run, logged at debug so that real warnings
   // stand out: partitions keep non-neighbours apart by design (Fast DDS reports each such pair
   // as "INCOMPATIBLE QOS ... Different Partitions", O(K^2) lines per swarm); deleting matched
@@ -71,17 +92,6 @@ class JsonLogBridge : public fdds::LogConsumer {
   // (Fast DDS issue #6206, seen with any segment size; the message is repaired by reliability);
   // and, under DDS-Security, a secure submessage that arrives before its endpoint's key material
   // (thousands per start while the keys are exchanged; dropped and repaired by reliability).
-  /// How often (category, message) has come, this one included. Fast DDS calls consumers from
-  /// its logging thread; the lock keeps a flush from another thread safe too.
-  std::uint64_t count(const std::string& category, const std::string& message) {
-    std::lock_guard<std::mutex> lk(mu_);
-    if (seen_.size() >= kMaxDistinct) seen_.clear();  // many distinct messages: count afresh
-    return ++seen_[category + '\x1f' + message];
-  }
-  static constexpr std::size_t kMaxDistinct = 4096;
-  std::mutex mu_;
-  std::unordered_map<std::string, std::uint64_t> seen_;
-
   static bool expected(const std::string& m) {
     return m.find("Different Partitions") != std::string::npos ||
            m.find("Automatically unmatching on ~WriterProxy") != std::string::npos ||

@@ -37,9 +37,7 @@ constexpr double kDiscoveryLeaseS = 3600.0;  // see docs/dds.md: a short lease c
 constexpr std::uint32_t kSocketBufferBytes = 4u << 20;
 constexpr const char* kLoopbackOnly = "127.0.0.1";  // the interface white list of the default profile
 constexpr unsigned kMutationTries = 250;  // default 100 caps a host at ~100 participants
-// The trajectory writer's fragments (bound_trajectory_fragments): 32 KiB per 1 ms period.
-constexpr std::uint32_t kTrajectoryBytesPerPeriod = 32u << 10;
-constexpr std::uint32_t kTrajectoryPeriodMs = 1;
+constexpr std::uint32_t kTrajectoryPeriodMs = 1;  // bound_trajectory_fragments
 
 void keep_last(fdds::HistoryQosPolicy& h, fdds::ResourceLimitsQosPolicy& r, int depth, int instances,
                int allocated) {
@@ -201,7 +199,8 @@ void bound_trajectory_fragments(fdds::DataWriterQos& q) {
   // writer's flow controller bounds the fragments instead (RTPSWriter::getMaxDataSize takes the
   // smaller of it and the message size): 32 KiB per 1 ms period leaves room in a 64 KiB datagram
   // for the filter information of 1024 readers (16.5 KB), and moves 32 MB/s. A flow controller
-  // needs ASYNCHRONOUS publication; the data generator waits for acknowledgements anyway.
+  // needs ASYNCHRONOUS publication, which changes nothing the data generator relies on: it
+  // waits for every agent's confirmation that its data arrived before it leaves.
   q.publish_mode().kind = fdds::ASYNCHRONOUS_PUBLISH_MODE;
   q.throughput_controller(eprosima::fastrtps::rtps::ThroughputControllerDescriptor{kTrajectoryBytesPerPeriod,
                                                                                     kTrajectoryPeriodMs});

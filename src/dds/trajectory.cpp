@@ -3,9 +3,11 @@
 #include <fastdds/dds/topic/ContentFilteredTopic.hpp>
 
 #include <atomic>
+#include <cstdint>
 #include <cstring>
 #include <optional>
 #include <stdexcept>
+#include <string>
 
 #include "detail.hpp"
 #include "fdpe/core/errors.hpp"
@@ -110,7 +112,19 @@ struct TrajectoryPublisher::Impl {
           auto& rfa = wq.writer_resource_limits().reader_filters_allocation;
           if (rfa.maximum < 1024u) rfa.maximum = 1024u;
           detail::bound_trajectory_fragments(wq);
-        }) {}
+        }) {
+    // Fast DDS 2.9 registers a writer's own throughput controller under the participant's
+    // name, which a participant-wide one already holds: the writer then gets the participant's.
+    const auto& tc = pi.participant->get_qos().wire_protocol().throughput_controller;
+    if (tc.periodMillisecs != 0 && tc.bytesPerPeriod != UINT32_MAX &&
+        tc.bytesPerPeriod > detail::kTrajectoryBytesPerPeriod)
+      throw std::runtime_error("the participant profile's throughputController (" + std::to_string(tc.bytesPerPeriod) +
+                               " bytes per " + std::to_string(tc.periodMillisecs) +
+                               " ms) would govern the trajectory writer: above " +
+                               std::to_string(detail::kTrajectoryBytesPerPeriod) +
+                               " bytes a fragment leaves no room for writer-side filtering and no agent gets a "
+                               "large trajectory (docs/dds.md); lower it or remove it");
+  }
 };
 
 TrajectoryPublisher::TrajectoryPublisher(Participant& participant, const config::DdsConfig&)

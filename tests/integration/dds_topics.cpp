@@ -19,7 +19,9 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <limits>
+#include <string>
 #include <thread>
 #include <vector>
 #include <unistd.h>
@@ -444,10 +446,16 @@ TEST(DdsTrajectory, LateJoinerGetsItsOwnValidTrajectoryOnly) {
 // small" for every try, and no agent got its trajectory.
 TEST(DdsTrajectory, FragmentedTrajectoriesReachAgentsWhoseFiltersTheWriterKnows) {
   // As between processes: within one, Fast DDS hands samples over without RTPS messages, and
-  // without writer-side filters. (ctest runs each test in a process of its own.)
-  eprosima::fastrtps::LibrarySettingsAttributes library;
+  // without writer-side filters. Restored at the end, for the tests after this one when the
+  // binary runs them all in one process.
+  using eprosima::fastrtps::xmlparser::XMLProfileManager;
+  struct Restore {
+    eprosima::fastrtps::LibrarySettingsAttributes before = XMLProfileManager::library_settings();
+    ~Restore() { XMLProfileManager::library_settings(before); }
+  } restore;
+  eprosima::fastrtps::LibrarySettingsAttributes library = restore.before;
   library.intraprocess_delivery = eprosima::fastrtps::INTRAPROCESS_OFF;
-  eprosima::fastrtps::xmlparser::XMLProfileManager::library_settings(library);
+  XMLProfileManager::library_settings(library);
   auto cfg = test_config();
   fdpe::dds::Participant a0(cfg, "agent-0"), a1(cfg, "agent-1");
   fdpe::dds::TrajectorySubscriber s0(a0, cfg, "run-f", 0), s1(a1, cfg, "run-f", 1);
@@ -467,6 +475,31 @@ TEST(DdsTrajectory, FragmentedTrajectoriesReachAgentsWhoseFiltersTheWriterKnows)
   expect_same(d0, *g0);
   expect_same(d1, *g1);
   EXPECT_TRUE(pub.wait_acknowledged(30));
+}
+
+// A participant-wide throughput controller would replace the trajectory writer's (Fast DDS 2.9
+// registers both under the participant's name): above the bound, the publisher refuses.
+TEST(DdsTrajectory, AParticipantThroughputControllerAboveTheFragmentBoundIsRefused) {
+  std::ifstream in(FDPE_DDS_PROFILES);
+  std::string xml((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::string anchor = "<participant profile_name=\"fdpe_participant\">\n      <rtps>";
+  const auto at = xml.find(anchor);
+  ASSERT_NE(at, std::string::npos);
+  xml.insert(at + anchor.size(),
+             "<throughputController><bytesPerPeriod>60000</bytesPerPeriod>"
+             "<periodMillisecs>1</periodMillisecs></throughputController>");
+  const auto path = std::filesystem::temp_directory_path() / ("fdpe-tc-" + std::to_string(getpid()) + ".xml");
+  std::ofstream(path) << xml;
+  auto cfg = test_config();
+  cfg.profiles_file = path.string();
+  fdpe::dds::Participant gen(cfg, "datagen");
+  std::filesystem::remove(path);
+  try {
+    fdpe::dds::TrajectoryPublisher pub(gen, cfg);
+    ADD_FAILURE() << "a 60000-byte participant throughput controller was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("throughputController (60000 bytes per 1 ms)"), std::string::npos) << e.what();
+  }
 }
 
 // Fast DDS may log one error per retry in a loop; the bridge into FDPE's log keeps a repeated
@@ -494,10 +527,31 @@ TEST(DdsLog, ARepeatedFastDdsMessageIsLoggedTenTimesThenEveryTenThousandthWithIt
   EXPECT_EQ(same[9]["repeated"], 10);
   EXPECT_TRUE(same[9].contains("note"));
   EXPECT_EQ(same[10]["repeated"], 10000);
+  EXPECT_EQ(same[10]["not_logged_since_last"], 9989);
   EXPECT_EQ(same[11]["repeated"], 20000);
+  EXPECT_EQ(same[11]["not_logged_since_last"], 9999);
   EXPECT_EQ(same[11]["level"], "error");
   EXPECT_EQ(same[11]["category"], "FDPE_TEST");
   ASSERT_EQ(other.size(), 1u);  // counted on its own
+}
+
+// The repeats admitted per message: the first 10 of each minute, and every 10 000th of all.
+TEST(DdsLog, RepeatFilterAdmitsTheFirstTenOfEachMinuteAndEveryTenThousandth) {
+  using fdpe::dds::detail::RepeatFilter;
+  RepeatFilter r;
+  const auto t0 = fdpe::dds::detail::Clock::now();
+  std::vector<std::uint64_t> written;
+  for (int i = 0; i < 25000; ++i)
+    if (r.admit("m", t0 + std::chrono::milliseconds(i)).write) written.push_back(written.size());
+  EXPECT_EQ(written.size(), 12u);  // 25 s: one window
+  const auto later = r.admit("m", t0 + std::chrono::seconds(86));  // a new window: written again
+  EXPECT_TRUE(later.write);
+  EXPECT_EQ(later.total, 25001u);
+  EXPECT_EQ(later.in_window, 1u);
+  EXPECT_EQ(later.skipped, 5000u);  // 20 001 .. 25 000
+  EXPECT_TRUE(r.admit("another", t0).write);
+  for (int i = 2; i <= 10; ++i) EXPECT_TRUE(r.admit("m", t0 + std::chrono::seconds(87)).write);
+  EXPECT_FALSE(r.admit("m", t0 + std::chrono::seconds(87)).write);
 }
 
 TEST(DdsTrajectory, MalformedSamplesAreRejectedWithoutCrashing) {
