@@ -511,16 +511,25 @@ TEST(DdsLog, ARepeatedFastDdsMessageIsLoggedTenTimesThenEveryTenThousandthWithIt
   fdpe::dds::Participant p(test_config(), "log-bridge");  // installs the bridge
   for (int i = 0; i < 25000; ++i) EPROSIMA_LOG_ERROR(FDPE_TEST, "the same error every time");
   EPROSIMA_LOG_ERROR(FDPE_TEST, "another error");
-  eprosima::fastdds::dds::Log::Flush();
+  // Fast DDS's logging thread consumes the entries in order; Log::Flush may return before it has
+  // (seen in CI), so the test waits for the last one to reach the file.
   std::vector<nlohmann::json> same, other;
-  std::ifstream f(path);
-  for (std::string line; std::getline(f, line);) {
-    const auto j = nlohmann::json::parse(line);
-    if (j["event"] != "fastdds") continue;
-    if (j["message"] == "the same error every time") same.push_back(j);
-    if (j["message"] == "another error") other.push_back(j);
-  }
+  const bool all_there = fdpe::test::wait_until(
+      [&] {
+        same.clear();
+        other.clear();
+        std::ifstream f(path);
+        for (std::string line; std::getline(f, line);) {
+          const auto j = nlohmann::json::parse(line);
+          if (j["event"] != "fastdds") continue;
+          if (j["message"] == "the same error every time") same.push_back(j);
+          if (j["message"] == "another error") other.push_back(j);
+        }
+        return !other.empty();
+      },
+      30);
   std::filesystem::remove(path);
+  ASSERT_TRUE(all_there) << "the last Fast DDS entry never reached the log";
   ASSERT_EQ(same.size(), 12u);  // 1..10, 10 000, 20 000
   EXPECT_FALSE(same[0].contains("repeated"));
   EXPECT_EQ(same[1]["repeated"], 2);
