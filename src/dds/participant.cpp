@@ -9,7 +9,6 @@
 #include <fastrtps/utils/IPLocator.h>
 
 #include <algorithm>
-#include <cstdint>
 #include <cstdlib>
 #include <memory>
 #include <mutex>
@@ -17,7 +16,6 @@
 #include <sstream>
 #include <stdexcept>
 #include <string>
-#include <unordered_map>
 
 #include "detail.hpp"
 #include "fdpePubSubTypes.h"

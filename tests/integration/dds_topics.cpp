@@ -549,10 +549,9 @@ TEST(DdsLog, RepeatFilterAdmitsTheFirstTenOfEachMinuteAndEveryTenThousandth) {
   using fdpe::dds::detail::RepeatFilter;
   RepeatFilter r;
   const auto t0 = fdpe::dds::detail::Clock::now();
-  std::vector<std::uint64_t> written;
-  for (int i = 0; i < 25000; ++i)
-    if (r.admit("m", t0 + std::chrono::milliseconds(i)).write) written.push_back(written.size());
-  EXPECT_EQ(written.size(), 12u);  // 25 s: one window
+  int written = 0;
+  for (int i = 0; i < 25000; ++i) written += r.admit("m", t0 + std::chrono::milliseconds(i)).write ? 1 : 0;
+  EXPECT_EQ(written, 12);  // 25 s: one window
   const auto later = r.admit("m", t0 + std::chrono::seconds(86));  // a new window: written again
   EXPECT_TRUE(later.write);
   EXPECT_EQ(later.total, 25001u);
