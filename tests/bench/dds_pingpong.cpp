@@ -26,6 +26,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
 #include <numeric>
 #include <optional>
@@ -197,6 +198,8 @@ int main(int argc, char** argv) {
       ->check(CLI::IsMember({"reliable", "lockstep"}));
   app.add_flag("--best-effort", o.best_effort,
                "raw paths: BEST_EFFORT, VOLATILE (profiles fdpe_vectors_*), the bare floor of the lockstep protocol");
+  std::string rounds_out;
+  app.add_option("--rounds-out", rounds_out, "also write every measured round (ping side), one per line in microseconds, to this file");
   bool pin = false;
   app.add_flag("--pin", pin, "pin ping (and all its threads) to CPU 0 and pong to CPU 1 (--mode process)");
   CLI11_PARSE(app, argc, argv);
@@ -257,6 +260,14 @@ int main(int argc, char** argv) {
     if (rtt.empty() || pong_rc != 0) {
       std::cerr << "fdpe-dds-pingpong: " << o.path << " ping-pong failed (pong exit " << pong_rc << ")\n";
       return 3;
+    }
+    if (!rounds_out.empty()) {
+      std::ofstream f(rounds_out);
+      for (double r : rtt) f << r << "\n";
+      if (!f) {
+        std::cerr << "fdpe-dds-pingpong: cannot write " << rounds_out << "\n";
+        return 1;
+      }
     }
     const double mean = std::accumulate(rtt.begin(), rtt.end(), 0.0) / static_cast<double>(rtt.size());
     nlohmann::json out = {{"bench", "dds_pingpong"},
