@@ -470,6 +470,7 @@ agent::AgentCheckpoint AgentApp::Observers::checkpoint_of(const core::AgentRunne
     exchange_.save(c.exchange);
   }
   c.runs = recorder.summary(&c.recorded);
+  app_.state_->journal().flush();  // the checkpoint names written records only
   c.journal_records = app_.state_->journal().records();
   c.journal_chain = app_.state_->journal().chain();
   return c;

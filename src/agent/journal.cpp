@@ -39,21 +39,6 @@ std::uint64_t get_u64(const std::uint8_t* p) {
   return v;
 }
 
-/// First 8 bytes (little-endian) of SHA-256(previous || record).
-std::uint64_t next_chain(std::uint64_t previous, const std::uint8_t* record, std::size_t size) {
-  EVP_MD_CTX* ctx = EVP_MD_CTX_new();
-  std::uint8_t prev[8];
-  for (int i = 0; i < 8; ++i) prev[i] = static_cast<std::uint8_t>(previous >> (8 * i));
-  unsigned char md[EVP_MAX_MD_SIZE];
-  unsigned int len = 0;
-  const bool ok = ctx != nullptr && EVP_DigestInit_ex(ctx, EVP_sha256(), nullptr) == 1 &&
-                  EVP_DigestUpdate(ctx, prev, sizeof prev) == 1 && EVP_DigestUpdate(ctx, record, size) == 1 &&
-                  EVP_DigestFinal_ex(ctx, md, &len) == 1 && len >= 8;
-  EVP_MD_CTX_free(ctx);
-  if (!ok) throw std::runtime_error("results journal: SHA-256 failed");
-  return get_u64(md);
-}
-
 std::string errno_text() { return std::strerror(errno); }
 
 void write_all(int fd, const std::uint8_t* data, std::size_t size, const std::string& what) {
@@ -68,7 +53,39 @@ void write_all(int fd, const std::uint8_t* data, std::size_t size, const std::st
 
 }  // namespace
 
-ResultsJournal::ResultsJournal(std::filesystem::path file) : path_(std::move(file)) {
+/// SHA-256 fetched once and one context reused: OpenSSL 3 fetches the algorithm again at every
+/// EVP_DigestInit_ex(EVP_sha256()), which made a record cost several microseconds.
+struct ResultsJournal::Digest {
+  EVP_MD* md = EVP_MD_fetch(nullptr, "SHA256", nullptr);
+  EVP_MD_CTX* ctx = EVP_MD_CTX_new();
+  Digest() {
+    if (md == nullptr || ctx == nullptr) {
+      EVP_MD_free(md);
+      EVP_MD_CTX_free(ctx);
+      throw std::runtime_error("results journal: OpenSSL has no SHA-256");
+    }
+  }
+  ~Digest() {
+    EVP_MD_CTX_free(ctx);
+    EVP_MD_free(md);
+  }
+  Digest(const Digest&) = delete;
+  Digest& operator=(const Digest&) = delete;
+
+  /// First 8 bytes (little-endian) of SHA-256(previous || record).
+  std::uint64_t next_chain(std::uint64_t previous, const std::uint8_t* record, std::size_t size) {
+    std::uint8_t prev[8];
+    for (int i = 0; i < 8; ++i) prev[i] = static_cast<std::uint8_t>(previous >> (8 * i));
+    unsigned char out[EVP_MAX_MD_SIZE];
+    unsigned int len = 0;
+    const bool ok = EVP_DigestInit_ex2(ctx, md, nullptr) == 1 && EVP_DigestUpdate(ctx, prev, sizeof prev) == 1 &&
+                    EVP_DigestUpdate(ctx, record, size) == 1 && EVP_DigestFinal_ex(ctx, out, &len) == 1 && len >= 8;
+    if (!ok) throw std::runtime_error("results journal: SHA-256 failed");
+    return get_u64(out);
+  }
+};
+
+ResultsJournal::ResultsJournal(std::filesystem::path file) : path_(std::move(file)), digest_(std::make_unique<Digest>()) {
   fd_ = ::open(path_.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0640);
   if (fd_ < 0) throw std::runtime_error("cannot open results journal " + path_.string() + ": " + errno_text());
   struct stat st {};
@@ -98,10 +115,19 @@ ResultsJournal::ResultsJournal(std::filesystem::path file) : path_(std::move(fil
 }
 
 ResultsJournal::~ResultsJournal() {
-  if (fd_ >= 0) ::close(fd_);
+  if (fd_ >= 0) {
+    // Best effort: records no checkpoint names are recomputed after a restart anyway.
+    try {
+      flush();
+    } catch (const std::exception&) {
+    }
+    ::close(fd_);
+  }
 }
 
 void ResultsJournal::truncate_to(std::uint64_t bytes) {
+  pending_.clear();
+  unwritten_ = 0;
   if (::ftruncate(fd_, static_cast<off_t>(bytes)) != 0)
     throw std::runtime_error("cannot truncate " + path_.string() + ": " + errno_text());
   if (::lseek(fd_, static_cast<off_t>(bytes), SEEK_SET) < 0)
@@ -158,7 +184,7 @@ void ResultsJournal::replay(std::uint64_t count, std::uint64_t chain, std::vecto
     rec.resize(body + 8);
     if (at + body + 8 > bytes_ || !read_at(rec.data() + kRecordHead, body + 8 - kRecordHead, at + kRecordHead))
       throw core::StateError(what + " is missing (the file ends first)");
-    h = next_chain(h, rec.data(), body);
+    h = digest_->next_chain(h, rec.data(), body);
     if (get_u64(&rec[body]) != h) throw core::StateError(what + " is damaged (hash chain broken)");
     if (run >= runs.size() || run < last_run || index != runs[run].theta_per_epoch.size())
       throw core::StateError(what + " is out of order (run " + std::to_string(run) + ", index " + std::to_string(index) + ")");
@@ -184,23 +210,31 @@ void ResultsJournal::append(std::uint32_t run, std::uint32_t index, const std::v
   if (!ready_) throw std::logic_error("results journal " + path_.string() + ": append() before replay() or reset()");
   if (theta.empty() || theta.size() > kMaxLength)
     throw std::invalid_argument("results journal: a theta of " + std::to_string(theta.size()) + " values");
-  std::vector<std::uint8_t> b;
-  b.reserve(kRecordHead + 8 * theta.size() + 8);
-  put_u32(b, run);
-  put_u32(b, index);
-  put_u32(b, static_cast<std::uint32_t>(theta.size()));
-  put_u32(b, 0);
+  const std::size_t at = pending_.size();
+  pending_.reserve(at + kRecordHead + 8 * theta.size() + 8);
+  put_u32(pending_, run);
+  put_u32(pending_, index);
+  put_u32(pending_, static_cast<std::uint32_t>(theta.size()));
+  put_u32(pending_, 0);
   for (double v : theta) {
     std::uint64_t bits = 0;
     std::memcpy(&bits, &v, sizeof bits);
-    put_u64(b, bits);
+    put_u64(pending_, bits);
   }
-  const std::uint64_t h = next_chain(chain_, b.data(), b.size());
-  put_u64(b, h);
-  write_all(fd_, b.data(), b.size(), path_.string());
-  bytes_ += b.size();
+  const std::uint64_t h = digest_->next_chain(chain_, pending_.data() + at, pending_.size() - at);
+  put_u64(pending_, h);
   ++records_;
+  ++unwritten_;
   chain_ = h;
+  if (pending_.size() >= kFlushBytes) flush();
+}
+
+void ResultsJournal::flush() {
+  if (pending_.empty()) return;
+  write_all(fd_, pending_.data(), pending_.size(), path_.string());
+  bytes_ += pending_.size();
+  pending_.clear();
+  unwritten_ = 0;
 }
 
 void ResultsJournal::sync() {

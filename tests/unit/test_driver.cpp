@@ -2275,6 +2275,7 @@ std::vector<std::uint64_t> write_journal(const fs::path& file, const std::vector
       j.append(r, i, theta_for(r, i));
       chains.push_back(j.chain());
     }
+  j.flush();
   j.sync();
   return chains;
 }
@@ -2331,6 +2332,37 @@ TEST(DriverJournal, ReplaysEveryRunsThetasBitForBitAndCutsWhatFollows) {
   // Zero records of a fresh session: nothing to read, everything cut.
   EXPECT_EQ(journal_error(file, 0, 0), "");
   EXPECT_EQ(fs::file_size(file), 16u);
+  fs::remove_all(dir);
+}
+
+TEST(DriverJournal, AppendedRecordsReachTheFileAtFlushOrOnceTheyFillTheBuffer) {
+  const fs::path dir = temp_dir("journal-flush");
+  fs::create_directories(dir);
+  const fs::path file = dir / "results.journal";
+  const std::uintmax_t header = 16, record = 16 + 3 * 8 + 8;  // theta_for: 3 values
+  std::uint64_t chain = 0;
+  {
+    agent::ResultsJournal j(file);
+    j.reset();
+    for (std::uint32_t i = 0; i < 3; ++i) j.append(0, i, theta_for(0, i));
+    EXPECT_EQ(j.records(), 3u);
+    EXPECT_EQ(j.unwritten(), 3u);
+    EXPECT_EQ(fs::file_size(file), header);  // nothing written per record
+    j.flush();
+    EXPECT_EQ(j.unwritten(), 0u);
+    EXPECT_EQ(fs::file_size(file), header + 3 * record);
+    chain = j.chain();
+    EXPECT_EQ(journal_error(file, 3, chain, 1), "");  // what a checkpoint built now would name
+    // Past the buffer's bound, append() writes by itself: memory stays bounded.
+    std::uint32_t i = 3;
+    while (fs::file_size(file) == header + 3 * record && i < 100000) {
+      j.append(0, i, theta_for(0, i));
+      ++i;
+    }
+    EXPECT_EQ(fs::file_size(file), header + i * record);
+    EXPECT_EQ(j.unwritten(), 0u);
+    EXPECT_EQ((i - 3) * record, (agent::ResultsJournal::kFlushBytes + record - 1) / record * record);
+  }
   fs::remove_all(dir);
 }
 
@@ -2430,6 +2462,7 @@ TEST(DriverJournal, CheckpointSizeDoesNotGrowWithEpochsAndTheJournalReplaysTheRe
     ASSERT_TRUE(drive(rs));
     agent::AgentCheckpoint c;
     c.runs = recorder.summary(&c.recorded);
+    journal.flush();  // as the agent's checkpoint_of(): a checkpoint names written records
     c.journal_records = journal.records();
     c.journal_chain = journal.chain();
     ASSERT_EQ(c.recorded, (std::vector<std::uint64_t>{static_cast<std::uint64_t>(epochs) + 1,

@@ -14,10 +14,17 @@
 // with the agent's identity: a foreign journal with the very same thetas would pass, and would
 // give the very same results.
 //
-// Thread safety: append(), reset(), records(), chain() and replay() from one thread (the agent's);
-// sync() from any thread (the checkpoint writer calls it before each checkpoint it writes).
+// append() keeps the records in memory and flush() writes them in one write(): an epoch at K=2
+// lasts about 1 ms, and a write() per epoch cost the lockstep round about 2 % (docs/dds.md). The
+// agent flushes before each checkpoint it builds, which names only written records; records
+// after the newest checkpoint are recomputed on a restart anyway (replay() cuts them).
+//
+// Thread safety: append(), flush(), reset(), records(), chain() and replay() from one thread (the
+// agent's); sync() from any thread (the checkpoint writer calls it before each checkpoint it
+// writes, and it makes durable what flush() wrote before).
 #include <cstdint>
 #include <filesystem>
+#include <memory>
 #include <vector>
 
 #include "fdpe/report/agent_results.hpp"
@@ -40,11 +47,18 @@ class ResultsJournal {
   void replay(std::uint64_t count, std::uint64_t chain, std::vector<report::AgentRunResult>& runs);
   /// Empties the journal (a session that starts from its beginning).
   void reset();
-  /// Appends one record (written, not yet synced). Throws std::runtime_error on a write error,
-  /// std::logic_error before replay() or reset().
+  /// Appends one record to those not yet written (flush() writes them; so does append() itself
+  /// once they hold kFlushBytes). Throws std::runtime_error on a write error, std::logic_error
+  /// before replay() or reset().
   void append(std::uint32_t run, std::uint32_t index, const std::vector<double>& theta);
-  /// Makes every appended record durable (fdatasync). Throws std::runtime_error.
+  /// Writes the appended records (not yet synced). Throws std::runtime_error.
+  void flush();
+  /// Makes every record that flush() wrote durable (fdatasync). Throws std::runtime_error.
   void sync();
+  /// Appended records that flush() has not yet written.
+  std::uint64_t unwritten() const { return unwritten_; }
+
+  static constexpr std::size_t kFlushBytes = 64 * 1024;
 
   std::uint64_t records() const { return records_; }
   std::uint64_t chain() const { return chain_; }
@@ -57,6 +71,10 @@ class ResultsJournal {
   std::uint64_t records_ = 0;
   std::uint64_t chain_ = 0;
   std::uint64_t bytes_ = 0;  ///< the file's length as this object wrote it
+  std::vector<std::uint8_t> pending_;  ///< records appended, not yet written
+  std::uint64_t unwritten_ = 0;        ///< how many records pending_ holds
+  struct Digest;                       ///< a SHA-256 context, made once (OpenSSL)
+  std::unique_ptr<Digest> digest_;
   bool ready_ = false;       ///< replay() or reset() positioned the file
   bool header_ok_ = false;
 };
