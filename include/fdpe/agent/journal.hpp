@@ -15,7 +15,7 @@
 // give the very same results.
 //
 // append() keeps the records in memory and flush() writes them in one write(): an epoch at K=2
-// lasts about 1 ms, and a write() per epoch cost the lockstep round about 2 % (docs/dds.md). The
+// lasts about 1 ms, and a write() per epoch cost the lockstep round about 3 % (docs/dds.md). The
 // agent flushes before each checkpoint it builds, which names only written records; records
 // after the newest checkpoint are recomputed on a restart anyway (replay() cuts them).
 //
