@@ -153,12 +153,23 @@ std::vector<double> run_ping(const Options& o) {
   return rtt;
 }
 
-/// Pins this process (threads created later inherit it) to `cpu` modulo the CPUs available.
-void pin_to_cpu(int cpu) {
-  const long n = sysconf(_SC_NPROCESSORS_ONLN);
+/// Pins this process (threads created later inherit it) to the `k`-th of the CPUs it may use,
+/// modulo their number (a container or a cpuset may allow CPUs 2 and 3 only), as
+/// scripts/pinned-agent.sh does for a swarm's agents.
+void pin_to_cpu(int k) {
+  cpu_set_t allowed;
+  CPU_ZERO(&allowed);
+  if (sched_getaffinity(0, sizeof(allowed), &allowed) != 0) {
+    std::perror("fdpe-dds-pingpong: sched_getaffinity");
+    return;
+  }
+  std::vector<int> cpus;
+  for (int c = 0; c < CPU_SETSIZE; ++c)
+    if (CPU_ISSET(c, &allowed)) cpus.push_back(c);
+  if (cpus.empty()) return;
   cpu_set_t set;
   CPU_ZERO(&set);
-  CPU_SET(static_cast<int>(cpu % std::max(1L, n)), &set);
+  CPU_SET(cpus[static_cast<std::size_t>(k) % cpus.size()], &set);
   if (sched_setaffinity(0, sizeof(set), &set) != 0) std::perror("fdpe-dds-pingpong: sched_setaffinity");
 }
 
@@ -201,7 +212,8 @@ int main(int argc, char** argv) {
   std::string rounds_out;
   app.add_option("--rounds-out", rounds_out, "also write every measured round (ping side), one per line in microseconds, to this file");
   bool pin = false;
-  app.add_flag("--pin", pin, "pin ping (and all its threads) to CPU 0 and pong to CPU 1 (--mode process)");
+  app.add_flag("--pin", pin,
+               "pin ping (and all its threads) to the first CPU it may use and pong to the second (--mode process)");
   CLI11_PARSE(app, argc, argv);
   if (o.cfg.domain < 0) o.cfg.domain = fdpe::test::unique_domain();
   o.cfg.combine_protocol = protocol == "lockstep" ? fdpe::config::DdsConfig::CombineProtocol::kLockstep
