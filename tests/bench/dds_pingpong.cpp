@@ -153,23 +153,25 @@ std::vector<double> run_ping(const Options& o) {
   return rtt;
 }
 
-/// Pins this process (threads created later inherit it) to the `k`-th of the CPUs it may use,
-/// modulo their number (a container or a cpuset may allow CPUs 2 and 3 only), as
-/// scripts/pinned-agent.sh does for a swarm's agents.
-void pin_to_cpu(int k) {
+/// The CPUs this process may use (a container or a cpuset may allow CPUs 2 and 3 only).
+std::vector<int> allowed_cpus() {
   cpu_set_t allowed;
   CPU_ZERO(&allowed);
+  std::vector<int> cpus;
   if (sched_getaffinity(0, sizeof(allowed), &allowed) != 0) {
     std::perror("fdpe-dds-pingpong: sched_getaffinity");
-    return;
+    return cpus;
   }
-  std::vector<int> cpus;
   for (int c = 0; c < CPU_SETSIZE; ++c)
     if (CPU_ISSET(c, &allowed)) cpus.push_back(c);
-  if (cpus.empty()) return;
+  return cpus;
+}
+
+/// Pins this process (threads created later inherit it) to `cpu`.
+void pin_to_cpu(int cpu) {
   cpu_set_t set;
   CPU_ZERO(&set);
-  CPU_SET(cpus[static_cast<std::size_t>(k) % cpus.size()], &set);
+  CPU_SET(cpu, &set);
   if (sched_setaffinity(0, sizeof(set), &set) != 0) std::perror("fdpe-dds-pingpong: sched_setaffinity");
 }
 
@@ -214,6 +216,8 @@ int main(int argc, char** argv) {
   bool pin = false;
   app.add_flag("--pin", pin,
                "pin ping (and all its threads) to the first CPU it may use and pong to the second (--mode process)");
+  int pin_cpu = -1;
+  app.add_option("--pin-cpu", pin_cpu, "internal: the CPU the pong pins itself to (--pin)")->check(CLI::NonNegativeNumber);
   CLI11_PARSE(app, argc, argv);
   if (o.cfg.domain < 0) o.cfg.domain = fdpe::test::unique_domain();
   o.cfg.combine_protocol = protocol == "lockstep" ? fdpe::config::DdsConfig::CombineProtocol::kLockstep
@@ -223,8 +227,14 @@ int main(int argc, char** argv) {
   fdpe::runtime::init_logging("fdpe-dds-pingpong", role == "pong" ? 1 : 0, log_level);
 
   try {
-    if (pin) pin_to_cpu(role == "pong" ? 1 : 0);
-    if (role == "pong") return run_pong(o);
+    if (role == "pong") {
+      if (pin_cpu >= 0) pin_to_cpu(pin_cpu);
+      return run_pong(o);
+    }
+    // The ping chooses both CPUs among those it may use before it pins itself (the pong would
+    // inherit the ping's single CPU): the first for the ping, the second (modulo) for the pong.
+    const std::vector<int> cpus = pin ? allowed_cpus() : std::vector<int>{};
+    if (!cpus.empty()) pin_to_cpu(cpus[0]);
 
     std::optional<fdpe::runtime::Subprocess> child;
     std::thread pong_thread;
@@ -237,7 +247,7 @@ int main(int argc, char** argv) {
                                        "--domain",     std::to_string(o.cfg.domain),
                                        "--run-id",     o.run_id,
                                        "--log-level",  log_level};
-      if (pin) args.push_back("--pin");
+      if (!cpus.empty()) args.insert(args.end(), {"--pin-cpu", std::to_string(cpus[1 % cpus.size()])});
       args.insert(args.end(), {"--combine-protocol", protocol});
       if (o.best_effort) args.push_back("--best-effort");
       if (!o.cfg.profiles_file.empty()) {
