@@ -21,8 +21,13 @@
 #include <fastdds/dds/topic/IContentFilterFactory.hpp>
 #include <fastdds/dds/topic/Topic.hpp>
 
+#include <semaphore.h>
+
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
+#include <ctime>
+#include <system_error>
 #include <unordered_map>
 #include <chrono>
 #include <condition_variable>
@@ -251,9 +256,65 @@ struct ReaderEvent {
   int channel = 0;  ///< which reader of a shared mailbox saw it (ReaderListener's channel)
 };
 
+/// A wake-up without a mutex hand-off, for a thread that waits for its listeners and stop
+/// callback. std::condition_variable re-locks its mutex on waking, and glibc marks the lock
+/// contended when it does, so the waiter's unlock makes a FUTEX_WAKE system call every time. On
+/// the lockstep round's critical path that was most of the 1.3 us from the agent thread's wake-up
+/// to its first sample (docs/dds.md, "What lockstep costs and gains").
+///
+/// ring() from any thread (no lock needed, never blocks). wait_until() on one thread: returns
+/// once a ring came since it last returned, or at `until`. A ring before the wait is kept, so a
+/// waiter that checks its queue, then waits, misses nothing that was queued before a ring.
+class Doorbell {
+ public:
+  Doorbell() {
+    if (sem_init(&sem_, 0, 0) != 0) throw std::system_error(errno, std::generic_category(), "sem_init");
+  }
+  ~Doorbell() { sem_destroy(&sem_); }
+  Doorbell(const Doorbell&) = delete;
+  Doorbell& operator=(const Doorbell&) = delete;
+
+  void ring() noexcept { sem_post(&sem_); }
+
+  /// True on a ring (every ring so far is consumed), false at `until`.
+  bool wait_until(std::chrono::steady_clock::time_point until) {
+    for (;;) {
+      int r = 0;
+      if (until == std::chrono::steady_clock::time_point::max()) {
+        r = sem_wait(&sem_);
+      } else {
+        // libstdc++'s steady_clock is CLOCK_MONOTONIC.
+        const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(until.time_since_epoch()).count();
+        timespec ts{};
+        ts.tv_sec = static_cast<std::time_t>(ns / 1000000000);
+        ts.tv_nsec = static_cast<long>(ns % 1000000000);
+        if (ts.tv_nsec < 0) ts.tv_nsec = 0;
+        r = sem_clockwait(&sem_, CLOCK_MONOTONIC, &ts);
+      }
+      if (r == 0) {
+        while (sem_trywait(&sem_) == 0) {
+        }  // the rings that came meanwhile announce what the caller is about to read
+        return true;
+      }
+      if (errno == EINTR) continue;
+      if (errno == ETIMEDOUT) return false;
+      throw std::system_error(errno, std::generic_category(), "sem_wait");
+    }
+  }
+
+ private:
+  sem_t sem_;
+};
+
 struct Signals {
   std::mutex mu;
   std::condition_variable cv;
+  Doorbell bell;  ///< rung with cv by notify(): the exchange's thread waits on it
+  /// Wakes the waiters of cv and bell. After the change, outside `mu`.
+  void notify() {
+    cv.notify_all();
+    bell.ring();
+  }
   bool stopped = false;
   int writer_matched = 0;  ///< PublicationMatchedStatus::current_count
   int reader_matched = 0;  ///< SubscriptionMatchedStatus::current_count
@@ -283,7 +344,7 @@ class WriterListener : public fdds::DataWriterListener {
       std::lock_guard<std::mutex> lk(s_.mu);
       s_.*count_ = st.current_count;
     }
-    s_.cv.notify_all();
+    s_.notify();
   }
 
  private:
@@ -315,7 +376,7 @@ class ReaderListener : public fdds::DataReaderListener {
       std::lock_guard<std::mutex> lk(m_.mu);
       for (auto& r : got) m_.samples.push_back(std::move(r));
     }
-    m_.cv.notify_all();
+    m_.notify();
   }
 
   void on_subscription_matched(fdds::DataReader*, const fdds::SubscriptionMatchedStatus& st) override {
@@ -326,7 +387,7 @@ class ReaderListener : public fdds::DataReaderListener {
         m_.events.push_back({st.current_count_change > 0 ? ReaderEvent::kMatched : ReaderEvent::kUnmatched,
                              st.last_publication_handle, channel_});
     }
-    m_.cv.notify_all();
+    m_.notify();
   }
 
   void on_liveliness_changed(fdds::DataReader*, const fdds::LivelinessChangedStatus& st) override {
@@ -336,7 +397,7 @@ class ReaderListener : public fdds::DataReaderListener {
         m_.events.push_back({ReaderEvent::kNotAlive, st.last_publication_handle, channel_});
       if (st.alive_count_change > 0) m_.events.push_back({ReaderEvent::kAlive, st.last_publication_handle, channel_});
     }
-    m_.cv.notify_all();
+    m_.notify();
   }
 
  private:

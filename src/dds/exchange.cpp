@@ -417,14 +417,9 @@ core::ExchangeStatus DdsNeighbourExchange::Impl::wait(Poll poll) {
     const auto ka = p.keepalive.tick(now);  // every round too: a computing agent is alive
     const core::ExchangeStatus s = poll(now);
     if (s != core::ExchangeStatus::kPending) return s;
-    std::unique_lock<std::mutex> lk(box.mu);
-    const auto until = std::min(protocol.next_deadline(), ka);
-    auto ready = [&] { return box.stopped || !box.samples.empty() || !box.events.empty(); };
-    if (until == net::TimePoint::max()) {
-      box.cv.wait(lk, ready);
-    } else {
-      box.cv.wait_until(lk, until, ready);
-    }
+    // Every sample, event and stop rings after it is queued: one queued since drain() above
+    // makes this return at once.
+    box.bell.wait_until(std::min(protocol.next_deadline(), ka));
   }
 }
 
@@ -473,7 +468,7 @@ DdsNeighbourExchange::DdsNeighbourExchange(Participant& participant, const confi
       std::lock_guard<std::mutex> lk(m.box.mu);
       m.box.stopped = true;
     }
-    m.box.cv.notify_all();
+    m.box.notify();
   });
   try {
     m.create_entities();

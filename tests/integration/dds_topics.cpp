@@ -14,6 +14,7 @@
 #include <fastrtps/attributes/LibrarySettingsAttributes.h>
 #include <fastrtps/xmlparser/XMLProfileManager.h>
 
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -24,6 +25,7 @@
 #include <string>
 #include <thread>
 #include <vector>
+#include <sys/syscall.h>
 #include <unistd.h>
 
 #include <nlohmann/json.hpp>
@@ -545,6 +547,47 @@ TEST(DdsLog, ARepeatedFastDdsMessageIsLoggedTenTimesThenEveryTenThousandthWithIt
 }
 
 // The repeats admitted per message: the first 10 of each minute, and every 10 000th of all.
+// ---- the exchange's doorbell -------------------------------------------------------------------
+
+TEST(DdsDoorbell, RingsBeforeTheWaitAreKeptAndOneWaitConsumesThemAll) {
+  fdpe::dds::detail::Doorbell bell;
+  const auto past = std::chrono::steady_clock::now() - std::chrono::seconds(1);
+  EXPECT_FALSE(bell.wait_until(past));  // nothing rang: the deadline
+  bell.ring();
+  bell.ring();
+  bell.ring();
+  EXPECT_TRUE(bell.wait_until(past));   // kept, though the deadline has passed
+  EXPECT_FALSE(bell.wait_until(past));  // all three consumed by that one return
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_FALSE(bell.wait_until(t0 + std::chrono::milliseconds(20)));
+  EXPECT_GE(std::chrono::steady_clock::now() - t0, std::chrono::milliseconds(20));  // waited for it
+}
+
+TEST(DdsDoorbell, ARingFromAnotherThreadWakesAWaiterBlockedWithoutADeadline) {
+  fdpe::dds::detail::Doorbell bell;
+  std::atomic<pid_t> tid{0};
+  std::atomic<bool> woke{false};
+  std::thread waiter([&] {
+    tid = static_cast<pid_t>(::syscall(SYS_gettid));
+    woke = bell.wait_until(std::chrono::steady_clock::time_point::max());
+  });
+  // Ring only once the waiter sleeps in the kernel (its /proc state is S): a ring that could
+  // only be kept would not show the wake-up.
+  const auto sleeping = [&] {
+    if (tid == 0) return false;
+    std::ifstream st("/proc/self/task/" + std::to_string(tid.load()) + "/stat");
+    std::string line;
+    std::getline(st, line);
+    const auto close = line.rfind(')');
+    return close != std::string::npos && close + 2 < line.size() && line[close + 2] == 'S';
+  };
+  ASSERT_TRUE(fdpe::test::wait_until(sleeping, 10)) << "the waiter never blocked";
+  EXPECT_FALSE(woke);
+  bell.ring();
+  waiter.join();
+  EXPECT_TRUE(woke);
+}
+
 TEST(DdsLog, RepeatFilterAdmitsTheFirstTenOfEachMinuteAndEveryTenThousandth) {
   using fdpe::dds::detail::RepeatFilter;
   RepeatFilter r;
