@@ -8,7 +8,7 @@ CONFIG ?=
 
 .PHONY: deps deps-live deps-fuzz configure build demo fleet-demo sim-demo test test-long test-live test-asan test-asan-ci test-tsan secure-starts \
         install package compose-file bench bench-lossy bench-secure bench-lockstep bench-checkpoint bench-memory bench-load bench-steps bench-steps-sweep \
-        bench-record configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
+        bench-k100-lockstep bench-record configure-fuzz build-fuzz fuzz fuzz-smoke fuzz-corpus clean
 
 deps:
 	@bash scripts/install-deps.sh
@@ -137,6 +137,11 @@ bench-lockstep: build
 # retention window's copy, with glibc's allocator defaults and the services' settings, ~2 min.
 bench-checkpoint: build
 	@bash scripts/bench.sh $(BUILD_DIR) --checkpoint-only
+
+# The paper's network of 100 lockstep agent processes for 200 epochs (tests/bench/k100-lockstep.yaml,
+# 5-8 minutes on 2 cores): docs/benchmarks.md, "K=100 agent processes, lockstep".
+bench-k100-lockstep: build
+	@bash scripts/bench.sh $(BUILD_DIR) --k100-lockstep-only
 
 # Memory against N (the O(1) claim): K=2 peak RSS per agent at N = 60, 6000 and 60 000, the
 # checkpoint interval capped (agent.checkpoint_max_rounds) and uncapped, about a minute.

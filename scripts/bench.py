@@ -3,7 +3,7 @@
 
   python3 scripts/bench.py [BUILD_DIR] [--k100] [--lossy] [--secure]
   python3 scripts/bench.py [BUILD_DIR] --lossy-only | --secure-only | --lockstep-only | --memory-only | --load-only
-                                      | --checkpoint-only
+                                      | --checkpoint-only | --k100-lockstep-only
 
 Prints every figure, then one JSON line of them (the last line of stdout), and writes the run,
 {"meta": {command, date, commit, machine}, "results": {...}}, to BUILD_DIR/bench/<variant>.json
@@ -46,6 +46,11 @@ glibc.malloc.hugetlb). Record it in docs/benchmarks.json and the docs with
 11. (--checkpoint-only) What a checkpoint costs: build/tests/bench/bench_checkpoint (encode,
    encode and durable save, the retention window's copy) with glibc's allocator defaults and with
    --keep-freed-memory, medians of 3 repetitions, wall time per call.
+12. (--k100-lockstep-only) The paper's network of 100 lockstep agent processes for 200 epochs
+   (tests/bench/k100-lockstep.yaml, about 5-8 minutes): wall time, start-up and the epochs'
+   time (medians over agents, from their logs), iterations/s, the CPU and context switches of
+   every process (getrusage of the waited-for descendants), the protocol's re-send counters
+   summed over the agents' results files, RSS per agent; checked bit for bit against fdpe-sim.
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
 """
 import json
@@ -72,6 +77,7 @@ LOCKSTEP_ONLY = "--lockstep-only" in sys.argv
 MEMORY_ONLY = "--memory-only" in sys.argv
 LOAD_ONLY = "--load-only" in sys.argv
 CHECKPOINT_ONLY = "--checkpoint-only" in sys.argv
+K100_LOCKSTEP_ONLY = "--k100-lockstep-only" in sys.argv
 HUGETLB = re.search(r"glibc\.malloc\.hugetlb=[12]\b", os.environ.get("GLIBC_TUNABLES", "")) is not None
 PROFILES = os.path.join(ROOT, "config", "dds", "fdpe-profiles.xml")
 
@@ -445,10 +451,85 @@ def checkpoint(results, tmp):
             results[key] = b["real_time"]
 
 
+def k100_lockstep(results, tmp):
+    """Section 12: tests/bench/k100-lockstep.yaml under fdpe-swarm up, in `tmp`, on domain 226.
+    Keys k100_lockstep_*."""
+    import datetime
+    import resource
+    text = open(os.path.join(ROOT, "tests", "bench", "k100-lockstep.yaml")).read()
+    out = os.path.join(tmp, "k100-lockstep")
+    for key, value in (("dir", out), ("domain", 226)):
+        text, n = re.subn(r"(\n *%s: *)[^ #\n]+" % key, lambda m: m.group(1) + str(value), text, count=1)
+        assert n == 1, key
+    y = os.path.join(tmp, "k100-lockstep.yaml")
+    open(y, "w").write(text)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.monotonic()
+    p = subprocess.run([os.path.join(BUILD, "services", "swarm", "fdpe-swarm"), "up", y, "--no-progress"],
+                       capture_output=True, text=True)
+    wall = time.monotonic() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    summary_path = os.path.join(out, "summary.json")
+    if not os.path.exists(summary_path):
+        raise SystemExit("bench: the K=100 lockstep swarm failed (exit %d)\n%s" % (p.returncode, p.stderr[-2000:]))
+    summary = json.load(open(summary_path))
+    if p.returncode != 0 or not summary["extra"]["bit_identical_to_simulator"]["fast_diffusion"]:
+        raise SystemExit("bench: the K=100 lockstep swarm did not end bit-identical (exit %d)" % p.returncode)
+    med = lambda v: sorted(v)[len(v) // 2]
+    stamp = lambda j: datetime.datetime.strptime(j["ts"].rstrip("Z"), "%Y-%m-%dT%H:%M:%S.%f")
+    logs = os.path.join(out, "logs")
+    launch = stamp(json.loads(open(os.path.join(logs, "swarm.log")).readline()))
+    startup, epochs, rss = [], [], []
+    for f in os.listdir(logs):
+        if not f.startswith("agent-"):
+            continue
+        first = end = None
+        for line in open(os.path.join(logs, f)):
+            j = json.loads(line)
+            if j.get("event") == "epoch" and first is None:
+                first = stamp(j)
+            elif j.get("event") == "run_end":
+                end = stamp(j)
+            elif j.get("event") == "agent_end":
+                rss.append(j["max_rss_kb"])
+        startup.append((first - launch).total_seconds())
+        epochs.append((end - first).total_seconds())
+    counters = {k: 0 for k in ("retransmit_timeouts", "retransmitted", "duplicates", "unrepaired_timeouts",
+                               "resend_requests", "published")}
+    edges = 0
+    agents = os.path.join(out, "agents")
+    for f in os.listdir(agents):
+        a = json.load(open(os.path.join(agents, f)))
+        edges += a["degree"]
+        for k in counters:
+            counters[k] += a["counters"][k]
+    user = after.ru_utime - before.ru_utime
+    system = after.ru_stime - before.ru_stime
+    rounds = counters.pop("published") // len(os.listdir(agents))  # every agent publishes every round once
+    results["k100_lockstep_wall_s"] = wall
+    results["k100_lockstep_startup_s"] = med(startup)
+    results["k100_lockstep_epochs_s"] = med(epochs)
+    results["k100_lockstep_iterations_per_s_per_agent"] = summary["extra"]["iterations_per_s"]["fast_diffusion"]
+    results["k100_lockstep_cpu_user_s"] = user
+    results["k100_lockstep_cpu_system_s"] = system
+    results["k100_lockstep_cpu_per_vector_ms"] = 1e3 * (user + system) / (rounds * edges)
+    results["k100_lockstep_voluntary_switches"] = after.ru_nvcsw - before.ru_nvcsw
+    results["k100_lockstep_involuntary_switches"] = after.ru_nivcsw - before.ru_nivcsw
+    for k, v in counters.items():
+        results["k100_lockstep_" + k] = v
+    results["k100_lockstep_rss_kb_median"] = med(rss)
+    results["k100_lockstep_rss_kb_max"] = max(rss)
+    print("  K=100 lockstep, 200 epochs: %.0f iterations/s per agent, wall %.0f s (start-up %.0f s, epochs %.0f s), "
+          "CPU %.0f s user + %.0f s system, %d rounds x %d directed edges" % (
+              results["k100_lockstep_iterations_per_s_per_agent"], wall, med(startup), med(epochs), user, system,
+              rounds, edges), file=sys.stderr, flush=True)
+
+
 # The make target of each variant: the command recorded with its figures.
 VARIANTS = {"--lossy-only": ("lossy", "make bench-lossy"), "--secure-only": ("secure", "make bench-secure"),
             "--lockstep-only": ("lockstep", "make bench-lockstep"), "--memory-only": ("memory", "make bench-memory"),
-            "--load-only": ("load", "make bench-load"), "--checkpoint-only": ("checkpoint", "make bench-checkpoint")}
+            "--load-only": ("load", "make bench-load"), "--checkpoint-only": ("checkpoint", "make bench-checkpoint"),
+            "--k100-lockstep-only": ("k100-lockstep", "make bench-k100-lockstep")}
 
 
 def record_run(results):
@@ -480,9 +561,9 @@ def main():
     only_flags = [a for a in sys.argv[1:] if a in VARIANTS]
     if len(only_flags) > 1:
         raise SystemExit("bench.py: one --*-only section at a time, not %s" % " and ".join(only_flags))
-    if SECURE_ONLY or LOSSY_ONLY or LOCKSTEP_ONLY or MEMORY_ONLY or LOAD_ONLY or CHECKPOINT_ONLY:
+    if SECURE_ONLY or LOSSY_ONLY or LOCKSTEP_ONLY or MEMORY_ONLY or LOAD_ONLY or CHECKPOINT_ONLY or K100_LOCKSTEP_ONLY:
         only(secure if SECURE_ONLY else lossy if LOSSY_ONLY else memory if MEMORY_ONLY else load if LOAD_ONLY
-             else checkpoint if CHECKPOINT_ONLY else protocols)
+             else checkpoint if CHECKPOINT_ONLY else k100_lockstep if K100_LOCKSTEP_ONLY else protocols)
         return
     results = {}
     # 1. simulator
