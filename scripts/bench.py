@@ -458,7 +458,7 @@ def k100_lockstep(results, tmp):
     import resource
     text = open(os.path.join(ROOT, "tests", "bench", "k100-lockstep.yaml")).read()
     out = os.path.join(tmp, "k100-lockstep")
-    for key, value in (("dir", out), ("domain", 226)):
+    for key, value in (("dir", out), ("domain", 226), ("profiles", PROFILES)):
         text, n = re.subn(r"(\n *%s: *)[^ #\n]+" % key, lambda m: m.group(1) + str(value), text, count=1)
         assert n == 1, key
     y = os.path.join(tmp, "k100-lockstep.yaml")
