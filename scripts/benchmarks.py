@@ -224,6 +224,14 @@ table("settings", ["setting", "what is measured"], ["before, or without", "after
     (["checkpoint: the retention window copied into a fresh state → into the last written one's",
       "K=2 lockstep, a checkpoint every 100 epochs, " + IT + ", medians of 9 pairs, before-first; after-first"],
      [fig("ab_ckpt_copy_fresh_k2_lockstep_iterations_per_s", IT), fig("ab_ckpt_copy_reused_k2_lockstep_iterations_per_s", IT)]),
+    (["results journal: a `write()` and an OpenSSL fetch per epoch → one `write()` per checkpoint",
+      "K=2 lockstep, a checkpoint every 100 epochs, pinned, µs per iteration, median of 7 alternating pairs"],
+     [fig("ab_journal_per_epoch_k2_pinned_us", US, nd=2), fig("ab_journal_per_checkpoint_k2_pinned_us", US, nd=2)]),
+    (["the exchange's wake-up: condition variable → semaphore (`detail::Doorbell`)",
+      "K=2 lockstep exchange alone, pinned, µs per round, median of 7 alternating pairs"],
+     [fig("ab_wake_cv_exchange_k2_pinned_us", US, nd=2), fig("ab_wake_doorbell_exchange_k2_pinned_us", US, nd=2)]),
+    (["the same", "K=2 lockstep swarm as above, pinned, µs per iteration, median of 7 alternating pairs"],
+     [fig("ab_wake_cv_swarm_k2_pinned_us", US, nd=2), fig("ab_wake_doorbell_swarm_k2_pinned_us", US, nd=2)]),
 ])
 
 table("checkpoint_encode", ["ms per call"], ["glibc's defaults", "`--keep-freed-memory` (what the services set)"], [
