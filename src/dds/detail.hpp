@@ -4,8 +4,8 @@
 // plumbing every topic shares.
 //
 // Threading model: Fast DDS calls listeners on its own threads. A listener only copies what it
-// got into a Mailbox under the Mailbox's mutex and notifies its condition variable; every check,
-// conversion and log line happens later on the owner's thread.
+// got into a Mailbox under the Mailbox's mutex and notifies its condition variable and doorbell
+// (Signals::notify); every check, conversion and log line happens later on the owner's thread.
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/domain/DomainParticipantListener.hpp>
 #include <fastdds/dds/domain/qos/DomainParticipantQos.hpp>

@@ -58,8 +58,8 @@ class DdsNeighbourExchange final : public core::NeighbourExchange {
   const std::vector<int>& neighbours() const override;
 
   /// Blocking versions of net::PeerProtocol's start, collect and finish (which document the
-  /// statuses). They wait on a condition variable that new samples, liveliness events, the
-  /// protocol's next deadline and the stop token all wake; they never return kPending.
+  /// statuses). They wait on a semaphore (detail::Doorbell) that new samples, liveliness events
+  /// and the stop token ring, or until the protocol's next deadline; they never return kPending.
   /// While waiting they log {"event":"waiting","for":...} every dds.log_interval_s.
   core::ExchangeStatus start(const core::IterationTag& resume) override;
   /// Writes the vector for `tag`. phi.size() must equal dim (throws core::InvalidArgument);
