@@ -53,9 +53,11 @@ glibc.malloc.hugetlb). Record it in docs/benchmarks.json and the docs with
    summed over the agents' results files, RSS per agent; checked bit for bit against fdpe-sim.
 Standard library only. Every swarm runs on its own DDS domain in a temporary folder.
 """
+import datetime
 import json
 import os
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -86,14 +88,20 @@ def run(cmd, **kw):
     return subprocess.run(cmd, check=True, capture_output=True, text=True, **kw)
 
 
+def set_yaml_key(text, key, value):
+    """`text` with the first `key:` line's value replaced by `value` (its comment kept)."""
+    text, n = re.subn(r"(\n *%s: *)[^ #\n]+" % key, lambda m: m.group(1) + str(value), text, count=1)
+    assert n == 1, key
+    return text
+
+
 def small_yaml(tmp, name, agents, epochs, domain, edges=None, only_fd=True, radius=None, q=None, base="small.yaml",
                checkpoint_every=None, dds_extra="", samples=None, checkpoint_max_rounds=None):
     text = open(os.path.join(ROOT, "config", base)).read()
 
     def setkey(key, value):
         nonlocal text
-        text, n = re.subn(r"(\n *%s: *)[^ #\n]+" % key, lambda m: m.group(1) + str(value), text, count=1)
-        assert n == 1, key
+        text = set_yaml_key(text, key, value)
 
     setkey("agents", agents)
     setkey("epochs", epochs)
@@ -454,13 +462,10 @@ def checkpoint(results, tmp):
 def k100_lockstep(results, tmp):
     """Section 12: tests/bench/k100-lockstep.yaml under fdpe-swarm up, in `tmp`, on domain 226.
     Keys k100_lockstep_*."""
-    import datetime
-    import resource
     text = open(os.path.join(ROOT, "tests", "bench", "k100-lockstep.yaml")).read()
     out = os.path.join(tmp, "k100-lockstep")
     for key, value in (("dir", out), ("domain", 226), ("profiles", PROFILES)):
-        text, n = re.subn(r"(\n *%s: *)[^ #\n]+" % key, lambda m: m.group(1) + str(value), text, count=1)
-        assert n == 1, key
+        text = set_yaml_key(text, key, value)
     y = os.path.join(tmp, "k100-lockstep.yaml")
     open(y, "w").write(text)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)

@@ -287,8 +287,7 @@ class Doorbell {
         const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(until.time_since_epoch()).count();
         timespec ts{};
         ts.tv_sec = static_cast<std::time_t>(ns / 1000000000);
-        ts.tv_nsec = static_cast<long>(ns % 1000000000);
-        if (ts.tv_nsec < 0) ts.tv_nsec = 0;
+        ts.tv_nsec = static_cast<long>(ns % 1000000000);  // steady_clock counts from boot: >= 0
         r = sem_clockwait(&sem_, CLOCK_MONOTONIC, &ts);
       }
       if (r == 0) {
