@@ -277,6 +277,7 @@ void PeerProtocol::on_hello(Peer& p, const PeerMessage& m, TimePoint now) {
 void PeerProtocol::on_resend(Peer& p, const PeerMessage& m, TimePoint now) {
   if (m.target != self_.agent && m.target != -1) return;
   if (!(m.round >= 0 && m.round < schedule_.rounds())) return reject("bad_round", m);
+  if (opt_.lockstep) note_repair(now);  // it lost something of ours: the link is not quiet
   const std::int64_t from = m.round;
   // A repeated request for the same rounds within half a hello interval is answered once.
   if (from == p.last_served && now - p.last_served_at < seconds(opt_.hello_interval_s / 2)) return;
@@ -722,8 +723,8 @@ double PeerProtocol::retransmit_timeout_s() const {
   // Never more than twice the longest recent round: a factor raised by slow rounds that have
   // left the window (or by a burst of short ones) must not keep a later loss waiting.
   const double t = std::min(retransmit_factor_ * *shortest, 2.0 * *longest);
-  // dds.resend_after_s (the maximum) may be set below the 2 ms floor: it wins.
-  const double lo = std::min(opt_.retransmit_min_s, opt_.retransmit_max_s);
+  // dds.resend_after_s (the maximum) may be set below the floor: it wins.
+  const double lo = std::min(repairing_ ? opt_.retransmit_min_s : opt_.retransmit_quiet_min_s, opt_.retransmit_max_s);
   return std::clamp(t, lo, opt_.retransmit_max_s);
 }
 
@@ -739,11 +740,13 @@ void PeerProtocol::round_done(TimePoint now) {
   // come from their own slow rounds, and counting them kept every factor at 2 (measured, K=30).
   if (repaired) {
     retransmit_factor_ = std::max(opt_.retransmit_factor, retransmit_factor_ / 2);
+    note_repair(now);
   } else if (fired_) {
     ++counters_.unrepaired_timeouts;
     retransmit_factor_ = std::min(opt_.retransmit_factor_max, retransmit_factor_ * 1.25);
   }
   fired_ = false;
+  if (repairing_ && now - last_repair_ >= seconds(opt_.retransmit_quiet_after_s)) repairing_ = false;
   if (have_round_done_ && !repaired) {
     const double sample = since(last_round_done_, now);
     if (round_samples_.size() < kRoundWindow) {

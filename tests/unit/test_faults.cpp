@@ -958,8 +958,8 @@ TEST(LockstepProtocol, SlowRoundsWithoutLossRaiseTheFactorUpToItsMaximum) {
   runtime::init_logging("test_faults", -1, "error");
   Pair p(true, true);
   p.handshake();
-  ASSERT_TRUE(p.clean_rounds(0, 32, 1.0));  // the shortest round: 1 ms
-  EXPECT_NEAR(p.a->retransmit_timeout_s(), 0.002, 1e-9);
+  ASSERT_TRUE(p.clean_rounds(0, 32, 1.0));  // the shortest round: 1 ms; nothing lost: the quiet floor
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), net::ProtocolOptions{}.retransmit_quiet_min_s, 1e-9);
   const std::vector<const double*>* out = nullptr;
   auto slow_round = [&](std::int64_t r) {  // b's vector comes 30 ms after a's, unlost
     p.a->publish(r, {1.0 * r, 2.0}, p.t);
@@ -1045,6 +1045,57 @@ TEST(LockstepProtocol, ARoundThatARepeatCompletedHalvesTheFactor) {
   EXPECT_EQ(out->at(0)[0], 108.0);
   EXPECT_EQ(p.a->counters().unrepaired_timeouts, 4u);
   EXPECT_NEAR(p.a->retransmit_timeout_s(), raised / 2, 1e-9);
+}
+
+// On a quiet link the timeout's floor is retransmit_quiet_min_s (10 ms), not retransmit_min_s
+// (2 ms): a timer due before the kernel's next tick costs two traps per round on a VM. A repair
+// brings the 2 ms floor back (on the side whose round a re-sent vector completed, and on the side
+// asked to re-send), and retransmit_quiet_after_s without one takes it away again.
+TEST(LockstepProtocol, OnAQuietLinkTheTimeoutsFloorIsHigherUntilALossIsRepaired) {
+  runtime::init_logging("test_faults", -1, "error");
+  const net::ProtocolOptions o;
+  ASSERT_GT(o.retransmit_quiet_min_s, 2 * 0.001);
+  Pair p(true, true);
+  p.handshake();
+  ASSERT_TRUE(p.clean_rounds(0, 32, 1.0));  // rounds of 1 ms: twice that is the 2 ms floor
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), o.retransmit_quiet_min_s, 1e-9);
+  EXPECT_NEAR(p.b->retransmit_timeout_s(), o.retransmit_quiet_min_s, 1e-9);
+
+  // Round 32: b's vector is lost. b has a's and moves on; its round-33 vector tells a that b is
+  // ahead, so a asks at once, b re-sends, and a's round 32 completes with the repeat.
+  const std::vector<const double*>* out = nullptr;
+  p.t += Pair::ms(1);
+  p.a->publish(32, {32.0, 2.0}, p.t);
+  p.b->publish(32, {96.0, 4.0}, p.t);
+  p.deliver(32);
+  ASSERT_EQ(p.b->collect(32, p.t, out), core::ExchangeStatus::kOk);
+  p.b->publish(33, {99.0, 4.0}, p.t);
+  ASSERT_EQ(p.b->collect(33, p.t, out), core::ExchangeStatus::kPending);
+  ASSERT_EQ(p.a->collect(32, p.t, out), core::ExchangeStatus::kPending);
+  for (int i = 0; i < 4 && p.a->collect(32, p.t, out) != core::ExchangeStatus::kOk; ++i) {
+    p.t += Pair::ms(0.1);
+    p.deliver();
+  }
+  ASSERT_EQ(p.a->collect(32, p.t, out), core::ExchangeStatus::kOk);
+  EXPECT_EQ(out->at(0)[0], 96.0);
+  EXPECT_GE(p.a->counters().resend_requests, 1u);
+  EXPECT_EQ(p.a->counters().retransmit_timeouts, 0u);  // repaired without waiting for a timer
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), o.retransmit_min_s, 1e-9);
+  EXPECT_NEAR(p.b->retransmit_timeout_s(), o.retransmit_min_s, 1e-9);
+
+  // Round 33 on, nothing lost for longer than retransmit_quiet_after_s: quiet again.
+  p.a->publish(33, {33.0, 2.0}, p.t);
+  p.deliver();
+  ASSERT_EQ(p.a->collect(33, p.t, out), core::ExchangeStatus::kOk);  // b's came before
+  ASSERT_EQ(p.b->collect(33, p.t, out), core::ExchangeStatus::kOk);
+  const int quiet_rounds = static_cast<int>(o.retransmit_quiet_after_s / 0.050) + 2;
+  ASSERT_LT(34 + quiet_rounds, 100);
+  ASSERT_TRUE(p.clean_rounds(34, 34 + quiet_rounds / 2, 50.0));
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), o.retransmit_min_s, 1e-9);  // half the spell: still repairing
+  ASSERT_TRUE(p.clean_rounds(34 + quiet_rounds / 2, 34 + quiet_rounds, 50.0));
+  // The shortest of the last 32 rounds is still 1 ms: the floor alone sets the timeout.
+  EXPECT_NEAR(p.a->retransmit_timeout_s(), o.retransmit_quiet_min_s, 1e-9);
+  EXPECT_NEAR(p.b->retransmit_timeout_s(), o.retransmit_quiet_min_s, 1e-9);
 }
 
 TEST(LockstepProtocol, NeighboursOnDifferentCombineProtocolsRefuseEachOtherNamingIt) {

@@ -140,6 +140,16 @@ struct ProtocolOptions {
   /// re-sent without any loss.
   double retransmit_factor_max = 512.0;
   double retransmit_min_s = 0.002;
+  /// The floor on a quiet link instead: before any repair, and once retransmit_quiet_after_s
+  /// pass without one (a repair: a round that a re-sent vector completed, or a neighbour's
+  /// re-request). On a clean link a round ends long before its timer. A timer due sooner than
+  /// the kernel's next scheduler tick (4 ms at Debian's HZ=250) is the CPU's earliest, so the
+  /// kernel reprograms the CPU's timer when the wait starts and again when a vector ends it
+  /// early; on a VM each reprogramming is a trap to the hypervisor (its share of the K=2 round:
+  /// docs/dds.md, "What lockstep costs and gains"). The first loss after a quiet spell waits up
+  /// to this long, the next ones retransmit_min_s again.
+  double retransmit_quiet_min_s = 0.010;
+  double retransmit_quiet_after_s = 1.0;
   double retransmit_max_s = 1.0;
   double retransmit_initial_s = 0.05;
 };
@@ -244,6 +254,7 @@ class PeerProtocol {
   const std::vector<int>& neighbours() const { return neighbours_; }
   PeerPhase phase() const { return phase_; }
   /// Lockstep: the current retransmission timeout (from the measured round time), in seconds.
+  /// retransmit_min_s, or on a quiet link retransmit_quiet_min_s, bounds it from below.
   double retransmit_timeout_s() const;
   double retransmit_factor() const { return retransmit_factor_; }  ///< the adaptive factor, now
 
@@ -297,6 +308,11 @@ class PeerProtocol {
   void maybe_retransmit(TimePoint now);
   /// Lockstep: a round was collected at `now`; feeds the round-time estimator.
   void round_done(TimePoint now);
+  /// Lockstep: a loss was repaired at `now`; the timeout's floor is retransmit_min_s for a while.
+  void note_repair(TimePoint now) {
+    repairing_ = true;
+    last_repair_ = now;
+  }
   core::IterationTag tag_of(std::int64_t round) const;
 
   PeerIdentity self_;
@@ -333,6 +349,8 @@ class PeerProtocol {
   double retransmit_interval_s_ = 0.0;
   double retransmit_factor_ = 0.0;       ///< the adaptive factor (ProtocolOptions::retransmit_factor_max)
   bool fired_ = false;                   ///< the current wait's timer fired
+  bool repairing_ = false;               ///< a repair within retransmit_quiet_after_s (the 2 ms floor)
+  TimePoint last_repair_{};
   std::deque<std::vector<double>> sent_;  ///< own vectors of rounds [sent_first_, sent_end())
   std::int64_t sent_first_ = 0;
   State restored_;
