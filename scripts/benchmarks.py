@@ -232,6 +232,13 @@ table("settings", ["setting", "what is measured"], ["before, or without", "after
      [fig("ab_wake_cv_exchange_k2_pinned_us", US, nd=2), fig("ab_wake_doorbell_exchange_k2_pinned_us", US, nd=2)]),
     (["the same", "K=2 lockstep swarm as above, pinned, µs per iteration, median of 7 alternating pairs"],
      [fig("ab_wake_cv_swarm_k2_pinned_us", US, nd=2), fig("ab_wake_doorbell_swarm_k2_pinned_us", US, nd=2)]),
+    (["the retransmit timer's floor on a quiet link: 2 ms → 10 ms (2 ms for 1 s after a repair)",
+      "K=2 lockstep exchange alone, pinned, µs per round, median of 5 alternating pairs"],
+     [fig("ab_timer_2ms_exchange_k2_pinned_us", US, nd=2), fig("ab_timer_quiet_exchange_k2_pinned_us", US, nd=2)]),
+    (["the same", "K=2 lockstep swarm as above, pinned, µs per iteration, median of 5 alternating pairs"],
+     [fig("ab_timer_2ms_swarm_k2_pinned_us", US, nd=2), fig("ab_timer_quiet_swarm_k2_pinned_us", US, nd=2)]),
+    (["the same", "the same swarm unpinned, µs per iteration, median of 6 alternating pairs"],
+     [fig("ab_timer_2ms_swarm_k2_us", US, nd=2), fig("ab_timer_quiet_swarm_k2_us", US, nd=2)]),
 ])
 
 table("checkpoint_encode", ["ms per call"], ["glibc's defaults", "`--keep-freed-memory` (what the services set)"], [
