@@ -184,7 +184,9 @@ done
 wait_for 60 "fdpe-datagen to be healthy (its health file fresh)" healthy datagen
 log "every agent exited 0 after $((SECONDS - s)) s; datagen healthy"
 
-"$DOCKER" logs "$PROJECT-outsider" 2>&1 | grep -q '"event":"dds_security_off"' || fail "the outsider did not run (no dds_security_off line)"
+# Not grep -q (see resumed() above): the outsider's log outgrows the pipe buffer in a run.
+"$DOCKER" logs "$PROJECT-outsider" 2>&1 | grep -F '"event":"dds_security_off"' > /dev/null ||
+  fail "the outsider did not run (no dds_security_off line)"
 "$DOCKER" rm -f "$PROJECT-outsider" > /dev/null
 
 # ---- the bits, checked in the image on every agent's volume -----------------------------------
