@@ -1093,7 +1093,7 @@ TEST(LockstepProtocol, OnAQuietLinkTheTimeoutsFloorIsHigherUntilALossIsRepaired)
   ASSERT_TRUE(p.clean_rounds(34, 34 + quiet_rounds / 2, 50.0));
   EXPECT_NEAR(p.a->retransmit_timeout_s(), o.retransmit_min_s, 1e-9);  // half the spell: still repairing
   ASSERT_TRUE(p.clean_rounds(34 + quiet_rounds / 2, 34 + quiet_rounds, 50.0));
-  // The shortest of the last 32 rounds is still 1 ms: the floor alone sets the timeout.
+  // Round 33 completed at once (a sample of 0 ms among the last 32): the floor alone sets it.
   EXPECT_NEAR(p.a->retransmit_timeout_s(), o.retransmit_quiet_min_s, 1e-9);
   EXPECT_NEAR(p.b->retransmit_timeout_s(), o.retransmit_quiet_min_s, 1e-9);
 }
