@@ -15,9 +15,10 @@
 // give the very same results.
 //
 // append() keeps the records in memory and flush() writes them in one write(): an epoch at K=2
-// lasts about 1 ms, and a write() per epoch cost the lockstep round about 3 % (docs/dds.md). The
-// agent flushes before each checkpoint it builds, which names only written records; records
-// after the newest checkpoint are recomputed on a restart anyway (replay() cuts them).
+// lasts about 1 ms, and a write() per epoch was a measurable share of the lockstep round
+// (docs/dds.md, "What lockstep costs and gains"). The agent flushes before each checkpoint it
+// builds, which names only written records; records after the newest checkpoint are recomputed
+// on a restart anyway (replay() cuts them).
 //
 // Thread safety: append(), flush(), reset(), records(), chain() and replay() from one thread (the
 // agent's); sync() from any thread (the checkpoint writer calls it before each checkpoint it
